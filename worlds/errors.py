@@ -1,0 +1,49 @@
+"""Typed input errors that name the file, the field and the fix.
+
+Library code raises :class:`InputError`; the CLI turns it into a one-line message and a
+non-zero exit. Nothing here prints.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+
+class InputError(ValueError):
+    """Bad input: a file, a field or a value that cannot be used.
+
+    Args:
+        problem: What is wrong, in one sentence.
+        source: The file (or other named source) the bad value came from, if any.
+        field: The field inside that source, dotted for nesting (``obstacles.3.size``).
+        hint: What to do about it.
+    """
+
+    def __init__(
+        self,
+        problem: str,
+        *,
+        source: str | Path | None = None,
+        field: str | None = None,
+        hint: str | None = None,
+    ) -> None:
+        self.problem = problem
+        self.source = None if source is None else str(source)
+        self.field = field
+        self.hint = hint
+        super().__init__(self._message())
+
+    def _message(self) -> str:
+        where = ": ".join(
+            part
+            for part in (self.source, None if self.field is None else f"field '{self.field}'")
+            if part
+        )
+        text = f"{where}: {self.problem}" if where else self.problem
+        return f"{text} ({self.hint})" if self.hint else text
+
+    def within(self, source: str | Path) -> InputError:
+        """Return the same error attributed to ``source`` (when it had none)."""
+        if self.source is not None:
+            return self
+        return InputError(self.problem, source=source, field=self.field, hint=self.hint)

@@ -1,0 +1,137 @@
+"""2D lidar description and scans.
+
+A :class:`Scan` stores one range per beam. Invalid beams are kept in place so beam ``i``
+always has angle ``angles_rad[i]``: ``inf`` means no return within the maximum range,
+``nan`` a dropped beam. :meth:`Scan.points` drops them.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from worlds.errors import InputError
+from worlds.se2 import as_poses, transform_points
+
+FULL_CIRCLE_RAD = 2.0 * np.pi
+
+
+@dataclass(frozen=True)
+class LidarSpec:
+    """A planar lidar mounted at the robot's centre, facing its heading.
+
+    Args:
+        beams: Number of beams.
+        fov_rad: Field of view, centred on the heading. A full circle does not repeat
+            the first beam at the end.
+        max_range_m: Ranges beyond this are no-returns (``inf``).
+        min_range_m: Ranges below this are no-returns too (hits on the robot itself).
+        range_noise_std_m: Standard deviation of additive Gaussian range noise.
+        dropout_prob: Probability that a beam returns nothing (``nan``).
+    """
+
+    beams: int = 360
+    fov_rad: float = FULL_CIRCLE_RAD
+    max_range_m: float = 12.0
+    min_range_m: float = 0.05
+    range_noise_std_m: float = 0.01
+    dropout_prob: float = 0.0
+
+    def __post_init__(self) -> None:
+        checks = {
+            "beams": self.beams >= 1,
+            "fov_rad": 0.0 < self.fov_rad <= FULL_CIRCLE_RAD + 1e-9,
+            "max_range_m": self.max_range_m > 0.0,
+            "min_range_m": 0.0 <= self.min_range_m < self.max_range_m,
+            "range_noise_std_m": self.range_noise_std_m >= 0.0,
+            "dropout_prob": 0.0 <= self.dropout_prob <= 1.0,
+        }
+        for name, ok in checks.items():
+            if not ok:
+                raise InputError(
+                    f"invalid value {getattr(self, name)!r}",
+                    field=f"lidar.{name}",
+                    hint="see LidarSpec for the allowed range",
+                )
+
+    @property
+    def full_circle(self) -> bool:
+        return self.fov_rad >= FULL_CIRCLE_RAD - 1e-9
+
+    def angles(self) -> NDArray[np.float64]:
+        """Beam angles in the sensor frame, ``(beams,)`` radians, right to left."""
+        if self.full_circle:
+            return -np.pi + FULL_CIRCLE_RAD * np.arange(self.beams) / self.beams
+        if self.beams == 1:
+            return np.zeros(1)
+        return np.linspace(-self.fov_rad / 2.0, self.fov_rad / 2.0, self.beams)
+
+    def corrupt(
+        self, true_ranges_m: ArrayLike, rng: np.random.Generator
+    ) -> NDArray[np.float64]:
+        """Apply the sensor's noise to exact ranges.
+
+        Args:
+            true_ranges_m: ``(..., beams)`` exact ranges; ``inf`` for no hit.
+            rng: The only source of randomness.
+
+        Returns:
+            Noisy ranges of the same shape: Gaussian noise on hits, ``inf`` outside
+            ``[min_range_m, max_range_m]``, ``nan`` for dropped beams.
+        """
+        r = np.asarray(true_ranges_m, dtype=float)
+        noisy = r + rng.normal(0.0, self.range_noise_std_m, size=r.shape)
+        noisy = np.where((noisy < self.min_range_m) | (noisy > self.max_range_m), np.inf, noisy)
+        noisy = np.where(np.isfinite(r), noisy, np.inf)
+        dropped = rng.random(r.shape) < self.dropout_prob
+        return np.where(dropped, np.nan, noisy)
+
+
+@dataclass(frozen=True)
+class Scan:
+    """One 2D lidar scan.
+
+    Args:
+        ranges_m: ``(B,)`` ranges; ``inf`` no return, ``nan`` dropped.
+        angles_rad: ``(B,)`` beam angles in the sensor frame.
+        pose_world: ``(3,)`` pose the scan was taken at (ground truth in simulation, the
+            corrected pose for logs), or ``None`` when unknown.
+        stamp_s: Time stamp in seconds.
+    """
+
+    ranges_m: NDArray[np.float64]
+    angles_rad: NDArray[np.float64]
+    pose_world: NDArray[np.float64] | None = None
+    stamp_s: float = 0.0
+
+    def __post_init__(self) -> None:
+        ranges = np.asarray(self.ranges_m, dtype=float)
+        angles = np.asarray(self.angles_rad, dtype=float)
+        if ranges.ndim != 1 or ranges.shape != angles.shape:
+            raise InputError(
+                f"ranges {ranges.shape} and angles {angles.shape} must be equal 1-D shapes",
+                field="scan.ranges_m",
+            )
+        object.__setattr__(self, "ranges_m", ranges)
+        object.__setattr__(self, "angles_rad", angles)
+        if self.pose_world is not None:
+            object.__setattr__(self, "pose_world", as_poses(self.pose_world).reshape(3))
+
+    @property
+    def valid(self) -> NDArray[np.bool_]:
+        """``(B,)`` mask of beams with a finite return."""
+        return np.isfinite(self.ranges_m)
+
+    def points(self) -> NDArray[np.float64]:
+        """End points of the valid beams in the sensor frame, ``(M, 2)`` metres."""
+        ok = self.valid
+        r, a = self.ranges_m[ok], self.angles_rad[ok]
+        return np.stack([r * np.cos(a), r * np.sin(a)], axis=-1)
+
+    def points_world(self) -> NDArray[np.float64]:
+        """End points of the valid beams in the world frame, ``(M, 2)`` metres."""
+        if self.pose_world is None:
+            raise InputError("this scan has no pose", field="scan.pose_world")
+        return transform_points(self.pose_world, self.points())

@@ -1,0 +1,103 @@
+"""SE(2) helpers over pose arrays.
+
+A pose is ``(x, y, yaw)`` in metres and radians; functions take ``(3,)`` or ``(N, 3)``
+arrays (any leading shape broadcasts) and return new arrays, never editing their inputs.
+``compose(a, b)`` is the pose of frame ``b`` (expressed in ``a``) seen from the frame
+``a`` is expressed in: ``T_wa * T_ab = T_wb``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+TWO_PI = 2.0 * np.pi
+
+
+def wrap_angle(angle_rad: ArrayLike) -> NDArray[np.float64]:
+    """Wrap angles to the half-open interval (-pi, pi]."""
+    a = np.asarray(angle_rad, dtype=float)
+    wrapped = np.pi - np.mod(np.pi - a, TWO_PI)
+    # np.mod can round up to exactly 2*pi for tiny negative arguments.
+    wrapped = np.where(wrapped <= -np.pi, wrapped + TWO_PI, wrapped)
+    # Angles already in range are returned exactly, so wrapping is idempotent bit for bit.
+    return np.where((a > -np.pi) & (a <= np.pi), a, wrapped)
+
+
+def as_poses(poses: ArrayLike) -> NDArray[np.float64]:
+    """Validate a pose array: float, last axis of size 3, every value finite."""
+    p = np.asarray(poses, dtype=float)
+    if p.ndim == 0 or p.shape[-1] != 3:
+        raise ValueError(f"poses must have a last axis of size 3 (x, y, yaw), got shape {p.shape}")
+    if not np.all(np.isfinite(p)):
+        raise ValueError("poses contain NaN or infinite values")
+    return p
+
+
+def compose(a: ArrayLike, b: ArrayLike) -> NDArray[np.float64]:
+    """Compose poses: ``T_a * T_b`` (``b`` is expressed in the frame of ``a``)."""
+    a = np.asarray(a, dtype=float)
+    b = np.asarray(b, dtype=float)
+    c, s = np.cos(a[..., 2]), np.sin(a[..., 2])
+    x = a[..., 0] + c * b[..., 0] - s * b[..., 1]
+    y = a[..., 1] + s * b[..., 0] + c * b[..., 1]
+    return np.stack([x, y, wrap_angle(a[..., 2] + b[..., 2])], axis=-1)
+
+
+def inverse(p: ArrayLike) -> NDArray[np.float64]:
+    """Inverse pose: ``T_p^-1``, so that ``compose(p, inverse(p))`` is the identity."""
+    p = np.asarray(p, dtype=float)
+    c, s = np.cos(p[..., 2]), np.sin(p[..., 2])
+    x = -c * p[..., 0] - s * p[..., 1]
+    y = s * p[..., 0] - c * p[..., 1]
+    return np.stack([x, y, wrap_angle(-p[..., 2])], axis=-1)
+
+
+def relative(a: ArrayLike, b: ArrayLike) -> NDArray[np.float64]:
+    """Pose of ``b`` seen from ``a``: ``T_a^-1 * T_b``, so ``compose(a, relative(a, b)) == b``."""
+    return compose(inverse(a), b)
+
+
+def transform_points(pose: ArrayLike, points: ArrayLike) -> NDArray[np.float64]:
+    """Map points from a pose's local frame to the frame the pose is expressed in.
+
+    Args:
+        pose: ``(3,)`` or ``(..., 3)`` pose(s).
+        points: ``(M, 2)`` points in the local frame, or ``(..., M, 2)`` broadcasting with
+            ``pose``'s leading shape.
+
+    Returns:
+        Points of shape ``(..., M, 2)``.
+    """
+    pose = np.asarray(pose, dtype=float)
+    pts = np.asarray(points, dtype=float)
+    c = np.cos(pose[..., 2])[..., None]
+    s = np.sin(pose[..., 2])[..., None]
+    x = pose[..., 0, None] + c * pts[..., 0] - s * pts[..., 1]
+    y = pose[..., 1, None] + s * pts[..., 0] + c * pts[..., 1]
+    return np.stack([x, y], axis=-1)
+
+
+@dataclass(frozen=True)
+class Pose2:
+    """One SE(2) pose: x, y in metres, yaw in radians."""
+
+    x: float
+    y: float
+    yaw: float
+
+    @classmethod
+    def from_array(cls, p: ArrayLike) -> Pose2:
+        x, y, yaw = as_poses(p).reshape(3)
+        return cls(float(x), float(y), float(wrap_angle(yaw)))
+
+    def as_array(self) -> NDArray[np.float64]:
+        return np.array([self.x, self.y, self.yaw])
+
+    def __matmul__(self, other: Pose2) -> Pose2:
+        return Pose2.from_array(compose(self.as_array(), other.as_array()))
+
+    def inverse(self) -> Pose2:
+        return Pose2.from_array(inverse(self.as_array()))
