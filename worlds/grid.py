@@ -10,12 +10,17 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 from functools import cached_property
+from pathlib import Path
 
 import numpy as np
+import yaml
 from numpy.typing import ArrayLike, NDArray
+from PIL import Image
+from pydantic import BaseModel, ConfigDict, ValidationError
 
 from worlds.errors import InputError
 from worlds.se2 import as_poses, compose, inverse, transform_points
+from worlds.world import Box, World, boxes_contain, read_yaml
 
 FREE = 0
 OCCUPIED = 100
@@ -39,9 +44,13 @@ class OccupancyGrid:
     def __post_init__(self) -> None:
         cells = np.asarray(self.cells)
         if cells.ndim != 2 or cells.size == 0:
-            raise InputError(f"cells must be a non-empty 2-D array, got {cells.shape}", field="cells")
+            raise InputError(
+                f"cells must be a non-empty 2-D array, got {cells.shape}", field="cells"
+            )
         if not np.all(np.isin(cells, (FREE, OCCUPIED, UNKNOWN))):
-            raise InputError("cells must be FREE (0), OCCUPIED (100) or UNKNOWN (-1)", field="cells")
+            raise InputError(
+                "cells must be FREE (0), OCCUPIED (100) or UNKNOWN (-1)", field="cells"
+            )
         if not (np.isfinite(self.resolution_m) and self.resolution_m > 0.0):
             raise InputError(
                 f"resolution must be a positive number of metres, got {self.resolution_m!r}",
@@ -140,3 +149,192 @@ class OccupancyGrid:
             dist = distance_transform_edt(~occ) * self.resolution_m
         dist.setflags(write=False)
         return dist
+
+    def inflate(self, radius_m: float) -> OccupancyGrid:
+        """A new grid with every cell within ``radius_m`` of an occupied cell marked occupied."""
+        if not radius_m >= 0.0:
+            raise InputError(f"inflation radius must be >= 0, got {radius_m!r}", field="radius_m")
+        cells = np.where(self.distance_field <= radius_m, OCCUPIED, self.cells)
+        return OccupancyGrid(cells.astype(np.int8), self.resolution_m, self.origin)
+
+    @classmethod
+    def from_world(cls, world: World, resolution_m: float = 0.05) -> OccupancyGrid:
+        """Rasterise a world over its bounds.
+
+        A cell is occupied when its centre lies inside an obstacle; boxes thinner than a
+        cell are widened to one cell so that no wall vanishes. Everything else inside the
+        bounds is free.
+        """
+        if not (np.isfinite(resolution_m) and resolution_m > 0.0):
+            raise InputError(
+                f"resolution must be a positive number of metres, got {resolution_m!r}",
+                field="resolution",
+            )
+        x0, y0, x1, y1 = world.bounds
+        w = max(1, int(np.ceil((x1 - x0) / resolution_m - 1e-9)))
+        h = max(1, int(np.ceil((y1 - y0) / resolution_m - 1e-9)))
+        grid = cls(np.zeros((h, w), np.int8), resolution_m, np.array([x0, y0, 0.0]))
+        boxes = world.box_array()
+        boxes[:, 3:5] = np.maximum(boxes[:, 3:5], resolution_m)
+        centres = grid.cell_centers()
+        occupied = np.zeros((h, w), bool)
+        for box in boxes:
+            # Test only the cells under the box's bounding square: a loop over boxes, not cells.
+            reach = 0.5 * np.hypot(box[3], box[4])
+            lo = np.floor((box[:2] - reach - (x0, y0)) / resolution_m).astype(int)
+            hi = np.ceil((box[:2] + reach - (x0, y0)) / resolution_m).astype(int)
+            ix0, iy0 = np.maximum(lo, 0)
+            ix1, iy1 = np.minimum(hi, (w, h))
+            window = centres[iy0:iy1, ix0:ix1].reshape(-1, 2)
+            inside = boxes_contain(box[None, :], window)[0]
+            occupied[iy0:iy1, ix0:ix1] |= inside.reshape(iy1 - iy0, ix1 - ix0)
+        cells = np.where(occupied, OCCUPIED, FREE).astype(np.int8)
+        return cls(cells, resolution_m, grid.origin)
+
+    def to_world(self, name: str, unknown_as_occupied: bool = False) -> World:
+        """Turn the grid into a :class:`World` whose boxes cover the occupied cells.
+
+        Horizontal runs of occupied cells are found per row and runs with the same column
+        span in consecutive rows merge into one rectangle, so a straight wall becomes one
+        box. Free cells become free space; unknown cells too unless ``unknown_as_occupied``.
+        """
+        solid = self.occupied | (self.unknown if unknown_as_occupied else False)
+        h, w = self.shape
+        padded = np.zeros((h, w + 2), np.int8)
+        padded[:, 1:-1] = solid
+        edges = np.diff(padded, axis=1)
+        start_rows, start_cols = np.nonzero(edges == 1)
+        _, end_cols = np.nonzero(edges == -1)  # same row order as the starts
+        # Group runs by column span, then by consecutive rows: each group is one rectangle.
+        order = np.lexsort((start_rows, end_cols, start_cols))
+        rows, c0, c1 = start_rows[order], start_cols[order], end_cols[order]
+        new_rect = np.ones(len(rows), bool)
+        new_rect[1:] = (c0[1:] != c0[:-1]) | (c1[1:] != c1[:-1]) | (rows[1:] != rows[:-1] + 1)
+        rect_id = np.cumsum(new_rect) - 1
+        first = np.nonzero(new_rect)[0]
+        n_rows = np.bincount(rect_id)
+        r0, col0, col1 = rows[first], c0[first], c1[first]
+        res = self.resolution_m
+        centres_grid = np.stack([(col0 + col1) / 2.0 * res, (r0 + n_rows / 2.0) * res], axis=-1)
+        centres = transform_points(self.origin, centres_grid)
+        yaw = float(self.origin[2])
+        obstacles = tuple(
+            Box(float(cx), float(cy), yaw, float(lx), float(ly), "map")
+            for (cx, cy), lx, ly in zip(centres, (col1 - col0) * res, n_rows * res, strict=True)
+        )
+        corners = transform_points(
+            self.origin, [[0, 0], [w * res, 0], [w * res, h * res], [0, h * res]]
+        )
+        bounds = (*corners.min(axis=0), *corners.max(axis=0))
+        return World(name=name, bounds=tuple(float(b) for b in bounds), obstacles=obstacles)
+
+    def save(self, yaml_path: str | Path) -> Path:
+        """Write a ROS ``map_server`` map: ``NAME.yaml`` beside ``NAME.pgm`` (trinary levels).
+
+        Free cells are written as 254, occupied as 0 and unknown as 205, with the thresholds
+        of ``map_saver`` so that ``map_server`` reads the same cells back.
+        """
+        yaml_path = Path(yaml_path)
+        yaml_path.parent.mkdir(parents=True, exist_ok=True)
+        image_path = yaml_path.with_suffix(".pgm")
+        pixels = np.full(self.shape, PGM_UNKNOWN, np.uint8)
+        pixels[self.free] = PGM_FREE
+        pixels[self.occupied] = PGM_OCCUPIED
+        Image.fromarray(pixels[::-1]).save(image_path)
+        doc = {
+            "image": image_path.name,
+            "mode": "trinary",
+            "resolution": self.resolution_m,
+            "origin": [float(v) for v in self.origin],
+            "negate": 0,
+            "occupied_thresh": SAVE_OCCUPIED_THRESH,
+            "free_thresh": SAVE_FREE_THRESH,
+        }
+        yaml_path.write_text(yaml.safe_dump(doc, sort_keys=False, default_flow_style=None))
+        return yaml_path
+
+
+# map_saver's trinary levels and thresholds: p = (255 - v) / 255 puts 205 between them.
+PGM_FREE = 254
+PGM_OCCUPIED = 0
+PGM_UNKNOWN = 205
+SAVE_OCCUPIED_THRESH = 0.65
+SAVE_FREE_THRESH = 0.196
+
+
+class _MapYaml(BaseModel):
+    model_config = ConfigDict(extra="ignore", allow_inf_nan=False)
+    image: str
+    resolution: float
+    origin: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    negate: int = 0
+    occupied_thresh: float = SAVE_OCCUPIED_THRESH
+    free_thresh: float = SAVE_FREE_THRESH
+    mode: str = "trinary"
+
+
+def load_map(yaml_path: str | Path) -> OccupancyGrid:
+    """Load a ROS ``map_server`` map (YAML + PGM/PNG), honouring negate, thresholds and origin."""
+    yaml_path = Path(yaml_path)
+    doc = read_yaml(yaml_path)
+    try:
+        m = _MapYaml.model_validate(doc)
+    except ValidationError as exc:
+        err = exc.errors()[0]
+        loc = ".".join(str(p) for p in err["loc"]) or "(document)"
+        raise InputError(err["msg"], source=yaml_path, field=loc) from None
+    if m.mode not in ("trinary", "scale"):
+        raise InputError(
+            f"map mode {m.mode!r} is not supported",
+            source=yaml_path,
+            field="mode",
+            hint="use trinary or scale",
+        )
+    try:
+        return load_image(
+            yaml_path.parent / m.image,
+            resolution_m=m.resolution,
+            origin=m.origin,
+            negate=bool(m.negate),
+            occupied_thresh=m.occupied_thresh,
+            free_thresh=m.free_thresh,
+        )
+    except InputError as exc:
+        raise InputError(exc.problem, source=yaml_path, field=exc.field, hint=exc.hint) from None
+
+
+def load_image(
+    image_path: str | Path,
+    resolution_m: float,
+    origin: ArrayLike = (0.0, 0.0, 0.0),
+    negate: bool = False,
+    occupied_thresh: float = SAVE_OCCUPIED_THRESH,
+    free_thresh: float = SAVE_FREE_THRESH,
+) -> OccupancyGrid:
+    """Load a map image with the ``map_server`` rule.
+
+    With ``p = (255 - v) / 255`` (or ``v / 255`` when ``negate``), a pixel is occupied if
+    ``p > occupied_thresh``, free if ``p < free_thresh``, unknown otherwise. Colour images
+    are averaged over their channels, as ``map_server`` does; alpha is ignored.
+    """
+    image_path = Path(image_path)
+    if not image_path.is_file():
+        raise InputError(
+            f"map image {str(image_path)!r} not found", field="image", hint="check the path"
+        )
+    if not 0.0 <= free_thresh <= occupied_thresh <= 1.0:
+        raise InputError(
+            f"need 0 <= free_thresh ({free_thresh}) <= occupied_thresh ({occupied_thresh}) <= 1",
+            field="free_thresh",
+        )
+    try:
+        with Image.open(image_path) as img:
+            pixels = np.asarray(img.convert("RGBA" if img.mode in ("RGB", "RGBA", "P") else "L"))
+    except OSError as exc:
+        raise InputError(f"cannot read image: {exc}", field="image") from None
+    value = pixels[..., :3].mean(axis=-1) if pixels.ndim == 3 else pixels.astype(float)
+    p = value / 255.0 if negate else (255.0 - value) / 255.0
+    cells = np.full(p.shape, UNKNOWN, np.int8)
+    cells[p > occupied_thresh] = OCCUPIED
+    cells[p < free_thresh] = FREE
+    return OccupancyGrid(cells[::-1], resolution_m, np.asarray(origin, dtype=float))

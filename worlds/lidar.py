@@ -68,9 +68,7 @@ class LidarSpec:
             return np.zeros(1)
         return np.linspace(-self.fov_rad / 2.0, self.fov_rad / 2.0, self.beams)
 
-    def corrupt(
-        self, true_ranges_m: ArrayLike, rng: np.random.Generator
-    ) -> NDArray[np.float64]:
+    def corrupt(self, true_ranges_m: ArrayLike, rng: np.random.Generator) -> NDArray[np.float64]:
         """Apply the sensor's noise to exact ranges.
 
         Args:

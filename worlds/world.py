@@ -278,10 +278,14 @@ def world_from_dict(doc: Any, source: str | Path | None = None) -> World:
             name=m.name,
             bounds=m.bounds,
             obstacles=tuple(
-                Box(b.center[0], b.center[1], float(wrap_angle(b.yaw)), b.size[0], b.size[1], b.kind)
+                Box(
+                    b.center[0], b.center[1], float(wrap_angle(b.yaw)), b.size[0], b.size[1], b.kind
+                )
                 for b in m.obstacles
             ),
-            waypoints={n: Pose2(x, y, float(wrap_angle(t))) for n, (x, y, t) in m.waypoints.items()},
+            waypoints={
+                n: Pose2(x, y, float(wrap_angle(t))) for n, (x, y, t) in m.waypoints.items()
+            },
             routes={n: tuple(r) for n, r in m.routes.items()},
             pairs=tuple(tuple(p) for p in m.pairs),
             wall_height_m=m.wall_height_m,

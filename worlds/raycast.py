@@ -1,0 +1,108 @@
+"""Ray casting against an occupancy grid: the fast path for expected scans.
+
+Each ray marches through the grid frame in cell units. Far from walls it jumps ahead
+by a distance the Euclidean distance field proves empty (sphere tracing); near walls it
+steps exactly from cell boundary to cell boundary (a DDA). The range returned is the
+distance to the boundary of the first occupied cell the ray enters, which is exact for
+the rasterised map. The kernel is compiled with numba and runs in parallel over rays.
+"""
+
+from __future__ import annotations
+
+import numba
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from worlds.errors import InputError
+from worlds.grid import OccupancyGrid
+from worlds.lidar import LidarSpec
+from worlds.se2 import as_poses
+
+# A point in a cell is at most sqrt(2)/2 cells from that cell's centre, and so is any point
+# of an occupied cell from its own centre: a jump of (distance field - sqrt(2)) cells is safe.
+SAFE_MARGIN_CELLS = np.sqrt(2.0) + 1e-6
+# Below this clearance a jump is shorter than a DDA step, so the kernel steps cell by cell.
+JUMP_MIN_CELLS = 2.0
+# Nudge past a cell boundary so that flooring lands in the next cell.
+BOUNDARY_NUDGE_CELLS = 1e-9
+# The distance field's value where the map has no occupied cell at all.
+NO_OBSTACLE_CELLS = 1e12
+
+
+@numba.njit(parallel=True, cache=True)
+def _cast_kernel(occupied, clearance, px, py, yaw, angles, t_max):
+    """Ranges in cells for every (pose, beam); ``inf`` for no hit within ``t_max``."""
+    n_poses = px.shape[0]
+    n_beams = angles.shape[0]
+    h, w = occupied.shape
+    out = np.empty((n_poses, n_beams))
+    for k in numba.prange(n_poses * n_beams):
+        i = k // n_beams
+        j = k - i * n_beams
+        a = yaw[i] + angles[j]
+        dx = np.cos(a)
+        dy = np.sin(a)
+        t = 0.0
+        hit = np.inf
+        while t <= t_max:
+            x = px[i] + t * dx
+            y = py[i] + t * dy
+            ix = int(np.floor(x))
+            iy = int(np.floor(y))
+            if ix < 0 or iy < 0 or ix >= w or iy >= h:
+                break
+            if occupied[iy, ix]:
+                hit = t
+                break
+            free_cells = clearance[iy, ix] - SAFE_MARGIN_CELLS
+            if free_cells >= JUMP_MIN_CELLS:
+                t += free_cells
+                continue
+            tx = ((ix + 1.0 - x) / dx if dx > 0.0 else (ix - x) / dx) if dx != 0.0 else np.inf
+            ty = ((iy + 1.0 - y) / dy if dy > 0.0 else (iy - y) / dy) if dy != 0.0 else np.inf
+            t += min(tx, ty) + BOUNDARY_NUDGE_CELLS
+        out[i, j] = hit if hit <= t_max else np.inf
+    return out
+
+
+def raycast(
+    grid: OccupancyGrid,
+    poses: ArrayLike,
+    spec: LidarSpec,
+    angles_rad: ArrayLike | None = None,
+) -> NDArray[np.float64]:
+    """Exact (noise-free) lidar ranges for many poses against an occupancy grid.
+
+    Args:
+        grid: The map. Only OCCUPIED cells stop a ray; a ray that leaves the grid or
+            reaches ``spec.max_range_m`` returns no hit.
+        poses: ``(N, 3)`` or ``(3,)`` sensor poses in the world frame.
+        spec: The lidar; its ``max_range_m`` and beam angles are used.
+        angles_rad: ``(B,)`` beam angles in the sensor frame, overriding ``spec.angles()``.
+
+    Returns:
+        ``(N, B)`` ranges in metres (``(B,)`` for a single pose); ``inf`` for no hit and
+        0 for a sensor inside an occupied cell.
+    """
+    try:
+        p = as_poses(poses)
+    except ValueError as exc:
+        raise InputError(str(exc), field="poses") from None
+    single = p.ndim == 1
+    p_grid = grid.poses_to_grid_frame(p.reshape(-1, 3))
+    angles = spec.angles() if angles_rad is None else np.asarray(angles_rad, dtype=float)
+    res = grid.resolution_m
+    clearance = grid.distance_field / res
+    if not np.isfinite(clearance).all():
+        clearance = np.full(grid.shape, NO_OBSTACLE_CELLS)
+    ranges = _cast_kernel(
+        grid.occupied,
+        np.ascontiguousarray(clearance),
+        np.ascontiguousarray(p_grid[:, 0] / res),
+        np.ascontiguousarray(p_grid[:, 1] / res),
+        np.ascontiguousarray(p_grid[:, 2]),
+        np.ascontiguousarray(angles.reshape(-1)),
+        spec.max_range_m / res,
+    )
+    ranges *= res
+    return ranges[0] if single else ranges
