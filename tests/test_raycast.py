@@ -63,8 +63,7 @@ def test_matches_dense_reference_on_random_boxes():
     # ...and the dense reference never finds an occupied sample before it.
     assert np.all(want >= got - 1e-9)
     # The reference can step over a corner the ray clips for less than one step; rarely.
-    close = np.abs(got - want) <= step + 1e-9
-    assert np.mean(close[hit]) > 0.99
+    assert np.mean(np.abs(got[hit] - want[hit]) <= step + 1e-9) > 0.99
     assert np.array_equal(np.isinf(got), np.isinf(want))
 
 

@@ -1,0 +1,110 @@
+"""Figures. Matplotlib's object API only (no pyplot state); every function writes a PNG."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+from matplotlib.axes import Axes
+from matplotlib.collections import PolyCollection
+from matplotlib.figure import Figure
+
+from worlds import OccupancyGrid, Scan, World
+
+KIND_COLOURS = {
+    "wall": "#404040",
+    "shelf": "#b5651d",
+    "pallet": "#2a7ab0",
+    "clutter": "#6a9a3a",
+    "map": "#202020",
+}
+DEFAULT_COLOUR = "#7f7f7f"
+
+
+def draw_world(ax: Axes, world: World, show_routes: bool = True) -> None:
+    """Obstacles coloured by kind, waypoints and the default route."""
+    kinds = [b.kind for b in world.obstacles]
+    polys = [b.corners() for b in world.obstacles]
+    if polys:
+        colours = [KIND_COLOURS.get(k, DEFAULT_COLOUR) for k in kinds]
+        ax.add_collection(PolyCollection(polys, facecolors=colours, edgecolors="none"))
+    for kind in sorted(set(kinds)):
+        ax.plot([], [], "s", color=KIND_COLOURS.get(kind, DEFAULT_COLOUR), label=kind)
+    if world.waypoints:
+        xy = world.poses(list(world.waypoints))
+        ax.plot(xy[:, 0], xy[:, 1], "k.", ms=4)
+    if show_routes and world.routes:
+        route = world.route_poses()
+        ax.plot(
+            route[:, 0],
+            route[:, 1],
+            "-",
+            color="tab:red",
+            lw=1.2,
+            alpha=0.8,
+            label=f"route '{world.default_route}'",
+        )
+    x0, y0, x1, y1 = world.bounds
+    ax.set_xlim(x0, x1)
+    ax.set_ylim(y0, y1)
+    ax.set_aspect("equal")
+    ax.set_xlabel("x (m)")
+    ax.set_ylabel("y (m)")
+
+
+def draw_grid(ax: Axes, grid: OccupancyGrid) -> None:
+    """The grid as a grey image: white free, black occupied, mid-grey unknown."""
+    shade = np.select([grid.free, grid.occupied], [1.0, 0.0], 0.6)
+    w, h = grid.size_m
+    ox, oy = grid.origin[:2]
+    ax.imshow(
+        shade,
+        origin="lower",
+        cmap="gray",
+        vmin=0,
+        vmax=1,
+        extent=(ox, ox + w, oy, oy + h),
+        interpolation="nearest",
+    )
+    ax.set_aspect("equal")
+    ax.set_xlabel("x (m)")
+
+
+def plot_world_overview(
+    world: World, grid: OccupancyGrid, scan: Scan, expected_ranges_m: np.ndarray, out: Path
+) -> Path:
+    """World, its grid, and a scan from PyBullet beside the grid ray caster's prediction."""
+    fig = Figure(figsize=(14, 6.5), layout="constrained")
+    ax_world, ax_grid = fig.subplots(1, 2, sharex=True, sharey=True)
+    draw_world(ax_world, world)
+    ax_world.set_title(
+        f"{world.name}: {len(world.obstacles)} obstacles, "
+        f"{len(world.waypoints)} waypoints, {len(world.routes)} routes"
+    )
+    ax_world.legend(loc="upper right", fontsize=8, framealpha=0.9)
+
+    draw_grid(ax_grid, grid)
+    pose = scan.pose_world
+    expected = Scan(expected_ranges_m, scan.angles_rad, pose)
+    pts = scan.points_world()
+    exp = expected.points_world()
+    ax_grid.plot(exp[:, 0], exp[:, 1], ".", color="tab:orange", ms=3, label="grid ray cast")
+    ax_grid.plot(pts[:, 0], pts[:, 1], ".", color="tab:blue", ms=2, label="PyBullet lidar")
+    ax_grid.plot(*pose[:2], "o", color="tab:red", ms=6, label="robot")
+    ax_grid.arrow(
+        pose[0],
+        pose[1],
+        np.cos(pose[2]),
+        np.sin(pose[2]),
+        color="tab:red",
+        width=0.08,
+        length_includes_head=True,
+    )
+    ax_grid.set_title(
+        f"grid {grid.shape[1]}x{grid.shape[0]} at {grid.resolution_m:g} m, "
+        f"scan of {scan.valid.sum()}/{scan.ranges_m.size} returns"
+    )
+    ax_grid.legend(loc="upper right", fontsize=8, framealpha=0.9)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(out, dpi=110)
+    return out
