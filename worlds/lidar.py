@@ -87,7 +87,7 @@ class LidarSpec:
         return np.where(dropped, np.nan, noisy)
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class Scan:
     """One 2D lidar scan.
 
@@ -105,17 +105,26 @@ class Scan:
     stamp_s: float = 0.0
 
     def __post_init__(self) -> None:
-        ranges = np.asarray(self.ranges_m, dtype=float)
-        angles = np.asarray(self.angles_rad, dtype=float)
+        ranges = np.array(self.ranges_m, dtype=float)
+        angles = np.array(self.angles_rad, dtype=float)
         if ranges.ndim != 1 or ranges.shape != angles.shape:
             raise InputError(
                 f"ranges {ranges.shape} and angles {angles.shape} must be equal 1-D shapes",
                 field="scan.ranges_m",
             )
+        if not np.all(np.isfinite(angles)):
+            raise InputError("beam angles must be finite", field="scan.angles_rad")
+        ranges.setflags(write=False)
+        angles.setflags(write=False)
         object.__setattr__(self, "ranges_m", ranges)
         object.__setattr__(self, "angles_rad", angles)
         if self.pose_world is not None:
-            object.__setattr__(self, "pose_world", as_poses(self.pose_world).reshape(3))
+            try:
+                pose = as_poses(self.pose_world).reshape(3).copy()
+            except ValueError as exc:
+                raise InputError(str(exc), field="scan.pose_world") from None
+            pose.setflags(write=False)
+            object.__setattr__(self, "pose_world", pose)
 
     @property
     def valid(self) -> NDArray[np.bool_]:

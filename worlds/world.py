@@ -216,14 +216,14 @@ class World:
             "wall_height_m": float(self.wall_height_m),
             "obstacles": [
                 {
-                    "center": [_r(b.x), _r(b.y)],
-                    "size": [_r(b.length), _r(b.width)],
-                    "yaw": _r(b.yaw),
+                    "center": [float(b.x), float(b.y)],
+                    "size": [float(b.length), float(b.width)],
+                    "yaw": float(b.yaw),
                     "kind": b.kind,
                 }
                 for b in self.obstacles
             ],
-            "waypoints": {n: [_r(p.x), _r(p.y), _r(p.yaw)] for n, p in self.waypoints.items()},
+            "waypoints": {n: p.as_array().tolist() for n, p in self.waypoints.items()},
             "routes": {n: list(r) for n, r in self.routes.items()},
             "pairs": [list(p) for p in self.pairs],
             "meta": self.meta,
@@ -236,11 +236,6 @@ class World:
         text = yaml.safe_dump(self.to_dict(), sort_keys=False, default_flow_style=None, width=100)
         path.write_text(text)
         return path
-
-
-def _r(v: float) -> float:
-    """Round for YAML: micrometres are below any grid we use and keep files readable."""
-    return round(float(v), 6)
 
 
 class _BoxModel(BaseModel):
