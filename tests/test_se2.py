@@ -16,6 +16,7 @@ from worlds.se2 import (
     relative,
     transform_points,
     wrap_angle,
+    wrap_scalar,
 )
 
 # Positions up to a kilometre: float error in x, y stays near 1e3 * eps ~ 2e-13 m.
@@ -407,3 +408,10 @@ def test_as_poses_rejects_non_finite(bad: list) -> None:
 def test_as_poses_rejects_wrong_shape(bad: object) -> None:
     with pytest.raises(ValueError, match="last axis of size 3"):
         as_poses(bad)
+
+
+@given(st.floats(min_value=-1e6, max_value=1e6, allow_nan=False))
+def test_wrap_scalar_matches_wrap_angle(a: float) -> None:
+    w = wrap_scalar(a)
+    assert -np.pi < w <= np.pi
+    assert abs(float(wrap_angle(w - wrap_angle(a)))) < 1e-9

@@ -25,6 +25,10 @@ from worlds.world import Box, World, boxes_contain, read_yaml
 FREE = 0
 OCCUPIED = 100
 UNKNOWN = -1
+# Marks occupied cells in :attr:`OccupancyGrid.ray_clearance`.
+OCCUPIED_MARK = -1.0
+# Clearance, in cells, of a map with no occupied cell at all.
+NO_OBSTACLE_CELLS = 1e12
 
 
 @dataclass(frozen=True, eq=False)
@@ -149,6 +153,21 @@ class OccupancyGrid:
             dist = distance_transform_edt(~occ) * self.resolution_m
         dist.setflags(write=False)
         return dist
+
+    @cached_property
+    def ray_clearance(self) -> NDArray[np.float32]:
+        """``(H, W)`` float32 distance field in cells, OCCUPIED_MARK on occupied cells.
+
+        What ray marching reads: one array lookup per step tells both whether the cell is
+        occupied and how far the ray may jump.
+        """
+        clearance = np.where(
+            self.occupied,
+            OCCUPIED_MARK,
+            np.minimum(self.distance_field / self.resolution_m, NO_OBSTACLE_CELLS),
+        ).astype(np.float32)
+        clearance.setflags(write=False)
+        return clearance
 
     def inflate(self, radius_m: float) -> OccupancyGrid:
         """A new grid with every cell within ``radius_m`` of an occupied cell marked occupied."""

@@ -14,54 +14,59 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from worlds.errors import InputError
-from worlds.grid import OccupancyGrid
+from worlds.grid import OCCUPIED_MARK, OccupancyGrid
 from worlds.lidar import LidarSpec
 from worlds.se2 import as_poses
 
 # A point in a cell is at most sqrt(2)/2 cells from that cell's centre, and so is any point
 # of an occupied cell from its own centre: a jump of (distance field - sqrt(2)) cells is safe.
 SAFE_MARGIN_CELLS = np.sqrt(2.0) + 1e-6
-# Below this clearance a jump is shorter than a DDA step, so the kernel steps cell by cell.
-JUMP_MIN_CELLS = 2.0
-# Nudge past a cell boundary so that flooring lands in the next cell.
+# Below this clearance a jump gains less than a DDA step, so the kernel steps cell by cell.
+JUMP_MIN_CELLS = 0.5
+# Nudge past a cell boundary so that truncation lands in the next cell.
 BOUNDARY_NUDGE_CELLS = 1e-9
-# The distance field's value where the map has no occupied cell at all.
-NO_OBSTACLE_CELLS = 1e12
 
 
 @numba.njit(parallel=True, cache=True)
-def _cast_kernel(occupied, clearance, px, py, yaw, angles, t_max):
-    """Ranges in cells for every (pose, beam); ``inf`` for no hit within ``t_max``."""
+def _cast_kernel(clearance, px, py, cos_yaw, sin_yaw, cos_beam, sin_beam, t_max):
+    """Ranges in cells for every (pose, beam); ``inf`` for no hit within ``t_max``.
+
+    ``clearance`` is :attr:`OccupancyGrid.ray_clearance`;
+    poses are in the grid frame in cell units, given by position and heading cos / sin.
+    """
     n_poses = px.shape[0]
-    n_beams = angles.shape[0]
-    h, w = occupied.shape
+    n_beams = cos_beam.shape[0]
+    h, w = clearance.shape
     out = np.empty((n_poses, n_beams))
-    for k in numba.prange(n_poses * n_beams):
-        i = k // n_beams
-        j = k - i * n_beams
-        a = yaw[i] + angles[j]
-        dx = np.cos(a)
-        dy = np.sin(a)
-        t = 0.0
-        hit = np.inf
-        while t <= t_max:
-            x = px[i] + t * dx
-            y = py[i] + t * dy
-            ix = int(np.floor(x))
-            iy = int(np.floor(y))
-            if ix < 0 or iy < 0 or ix >= w or iy >= h:
-                break
-            if occupied[iy, ix]:
-                hit = t
-                break
-            free_cells = clearance[iy, ix] - SAFE_MARGIN_CELLS
-            if free_cells >= JUMP_MIN_CELLS:
-                t += free_cells
-                continue
-            tx = ((ix + 1.0 - x) / dx if dx > 0.0 else (ix - x) / dx) if dx != 0.0 else np.inf
-            ty = ((iy + 1.0 - y) / dy if dy > 0.0 else (iy - y) / dy) if dy != 0.0 else np.inf
-            t += min(tx, ty) + BOUNDARY_NUDGE_CELLS
-        out[i, j] = hit if hit <= t_max else np.inf
+    for i in numba.prange(n_poses):
+        x0 = px[i]
+        y0 = py[i]
+        for j in range(n_beams):
+            dx = cos_yaw[i] * cos_beam[j] - sin_yaw[i] * sin_beam[j]
+            dy = sin_yaw[i] * cos_beam[j] + cos_yaw[i] * sin_beam[j]
+            t = 0.0
+            hit = np.inf
+            while t <= t_max:
+                x = x0 + t * dx
+                y = y0 + t * dy
+                if x < 0.0 or y < 0.0:
+                    break
+                ix = int(x)
+                iy = int(y)
+                if ix >= w or iy >= h:
+                    break
+                c = clearance[iy, ix]
+                if c == OCCUPIED_MARK:
+                    hit = t
+                    break
+                free_cells = c - SAFE_MARGIN_CELLS
+                if free_cells >= JUMP_MIN_CELLS:
+                    t += free_cells
+                    continue
+                tx = ((ix + 1.0 - x) / dx if dx > 0.0 else (ix - x) / dx) if dx != 0.0 else np.inf
+                ty = ((iy + 1.0 - y) / dy if dy > 0.0 else (iy - y) / dy) if dy != 0.0 else np.inf
+                t += min(tx, ty) + BOUNDARY_NUDGE_CELLS
+            out[i, j] = hit if hit <= t_max else np.inf
     return out
 
 
@@ -92,16 +97,14 @@ def raycast(
     p_grid = grid.poses_to_grid_frame(p.reshape(-1, 3))
     angles = spec.angles() if angles_rad is None else np.asarray(angles_rad, dtype=float)
     res = grid.resolution_m
-    clearance = grid.distance_field / res
-    if not np.isfinite(clearance).all():
-        clearance = np.full(grid.shape, NO_OBSTACLE_CELLS)
     ranges = _cast_kernel(
-        grid.occupied,
-        np.ascontiguousarray(clearance),
-        np.ascontiguousarray(p_grid[:, 0] / res),
-        np.ascontiguousarray(p_grid[:, 1] / res),
-        np.ascontiguousarray(p_grid[:, 2]),
-        np.ascontiguousarray(angles.reshape(-1)),
+        grid.ray_clearance,
+        p_grid[:, 0] / res,
+        p_grid[:, 1] / res,
+        np.cos(p_grid[:, 2]),
+        np.sin(p_grid[:, 2]),
+        np.cos(angles.reshape(-1)),
+        np.sin(angles.reshape(-1)),
         spec.max_range_m / res,
     )
     ranges *= res

@@ -8,6 +8,7 @@ arrays (any leading shape broadcasts) and return new arrays, never editing their
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -24,6 +25,12 @@ def wrap_angle(angle_rad: ArrayLike) -> NDArray[np.float64]:
     wrapped = np.where(wrapped <= -np.pi, wrapped + TWO_PI, wrapped)
     # Angles already in range are returned exactly, so wrapping is idempotent bit for bit.
     return np.where((a > -np.pi) & (a <= np.pi), a, wrapped)
+
+
+def wrap_scalar(angle_rad: float) -> float:
+    """:func:`wrap_angle` for one Python float, without numpy's per-call overhead."""
+    wrapped = angle_rad - TWO_PI * math.ceil((angle_rad - math.pi) / TWO_PI)
+    return wrapped + TWO_PI if wrapped <= -math.pi else wrapped
 
 
 def as_poses(poses: ArrayLike) -> NDArray[np.float64]:

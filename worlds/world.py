@@ -184,7 +184,7 @@ class World:
     def poses(self, names: tuple[str, ...] | list[str]) -> NDArray[np.float64]:
         """Poses of the named waypoints, ``(K, 3)``."""
         self._check_names(tuple(names), "waypoints")
-        return np.stack([self.waypoints[n].as_array() for n in names])
+        return np.array([self.waypoints[n].as_array() for n in names]).reshape(-1, 3)
 
     @property
     def default_route(self) -> str:

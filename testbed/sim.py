@@ -1,0 +1,646 @@
+"""A kinematic PyBullet simulator: a disc robot, exact unicycle motion, lidar, noisy odometry.
+
+Each :class:`Simulator` owns one PyBullet client in ``DIRECT`` mode and nothing is shared
+between instances, so several simulators can live in one process. The world is built
+twice, once per job:
+
+- **ray targets**: the side faces (and caps) of every box as one static triangle mesh.
+  Bullet ray-casts triangles exactly; ray casts against ``GEOM_BOX`` bodies go through a
+  GJK convex cast whose range error reaches several millimetres.
+- **solids**: one static ``GEOM_BOX`` body per box with zero collision margin, so the
+  disc-to-box distance from ``getClosestPoints`` is exact at corners too (Bullet's default
+  0.04 m margin rounds box corners). Solids are what the robot collides with; they sit in
+  a collision group that rays do not see, and so does the robot's own body.
+
+The robot is moved kinematically (``resetBasePositionAndOrientation``); the physics is
+never stepped. Collisions are found with ``getClosestPoints`` against the few boxes whose
+bounding boxes a numpy broadphase picks out.
+
+Odometry follows the odometry motion model of Thrun, Burgard and Fox, *Probabilistic
+Robotics*, section 5.4 (``sample_motion_model_odometry``): the true increment
+``(rot1, trans, rot2)`` of every step is corrupted and accumulated onto the odometry pose,
+so odometry drifts as wheel encoders do.
+"""
+
+from __future__ import annotations
+
+import math
+import weakref
+from dataclasses import dataclass
+from types import TracebackType
+
+import numpy as np
+import pybullet as p
+from numpy.typing import ArrayLike, NDArray
+
+from worlds.errors import InputError
+from worlds.lidar import LidarSpec, Scan
+from worlds.se2 import wrap_scalar
+from worlds.world import World, boxes_contain
+
+# rayTestBatch accepts at most 16,384 rays, but pybullet 3.2.7 returns an empty tuple for
+# a numpy batch of exactly 16,384 and 16,383 results for such a list. Batches of 8,192
+# are as fast per ray (measured) and well clear of that edge.
+RAY_BATCH_SIZE = 8192
+
+# Collision groups. Rays are cast with a mask that sees only the ray-target mesh; the
+# solids and the robot are in groups no ray mask names. A ray's own group is Bullet's
+# DefaultFilter (1), so the mesh's mask must contain it for rays to hit the mesh.
+_RAY_TARGET_GROUP = 0b001
+_SOLID_GROUP = 0b010
+_ROBOT_GROUP = 0b100
+_RAY_OWN_GROUP = 0b001
+
+# Touching is not a collision; 1 nm absorbs rounding in Bullet's distance queries.
+CONTACT_TOLERANCE_M = 1e-9
+
+# A step's arc is checked for collisions at centres this fraction of the robot radius
+# apart, so no obstacle, however thin, can be jumped over in one step.
+ARC_CHECK_SPACING_RADII = 0.5
+
+# Poses per chunk in the numpy broadphase of :meth:`Simulator.in_collision`; bounds the
+# (poses, boxes) mask at a few megabytes.
+BROADPHASE_CHUNK_POSES = 4096
+
+# Where the robot's body waits before the first reset: below the floor, out of every
+# ray's and box's way (m).
+_PARKED_Z_M = -100.0
+
+# Below this half turn |w dt / 2| the chord factor sin(x)/x uses its Taylor series (no 0/0).
+_SMALL_ANGLE_RAD = 1e-8
+
+
+class SimulatorClosedError(RuntimeError):
+    """A :class:`Simulator` was used after :meth:`Simulator.close`."""
+
+
+@dataclass(frozen=True)
+class RobotSpec:
+    """The robot's footprint and sensor mount.
+
+    Args:
+        radius_m: Radius of the disc footprint (m).
+        height_m: Height of the cylinder body (m); it only matters for display.
+        lidar_height_m: Height of the lidar's scan plane above the floor (m); must be
+            below the world's wall height or every beam flies over the obstacles.
+    """
+
+    radius_m: float = 0.25
+    height_m: float = 0.4
+    lidar_height_m: float = 0.3
+
+    def __post_init__(self) -> None:
+        for name in ("radius_m", "height_m", "lidar_height_m"):
+            value = getattr(self, name)
+            if not (math.isfinite(value) and value > 0.0):
+                raise InputError(
+                    f"must be a positive number of metres, got {value!r}", field=f"robot.{name}"
+                )
+
+
+@dataclass(frozen=True)
+class OdometryNoise:
+    """Noise of the odometry motion model (Probabilistic Robotics, table 5.6).
+
+    The true increment of a step, ``rot1`` (turn towards the chord), ``trans`` (chord
+    length) and ``rot2`` (final turn), is corrupted by zero-mean Gaussian noise with
+    variances::
+
+        var(rot1)  = alpha1 * rot1**2 + alpha2 * trans**2
+        var(trans) = alpha3 * trans**2 + alpha4 * (rot1**2 + rot2**2)
+        var(rot2)  = alpha1 * rot2**2 + alpha2 * trans**2
+
+    (the convention of ROS ``amcl``'s ``odom_alpha1..4``). Noise is drawn per step, so
+    drift depends on the step length ``d`` as well as the distance ``D``: driving straight,
+    the along-track std after ``D`` metres is ``sqrt(alpha3 * D * d)`` and the heading
+    std ``sqrt(2 * alpha2 * D * d)``. The defaults give 22 % of a step's translation and
+    rotation as std (``sqrt(0.05)``) and 0.1 rad of rotation std per metre of a step
+    (``sqrt(0.01)``): after 10 m in 5 cm steps, about 0.16 m along track and 0.1 rad of
+    heading, a modest differential-drive base. :meth:`zero` gives perfect odometry.
+
+    Args:
+        alpha1: Rotation noise from rotation (rad^2 / rad^2).
+        alpha2: Rotation noise from translation (rad^2 / m^2).
+        alpha3: Translation noise from translation (m^2 / m^2).
+        alpha4: Translation noise from rotation (m^2 / rad^2).
+    """
+
+    alpha1: float = 0.05
+    alpha2: float = 0.01
+    alpha3: float = 0.05
+    alpha4: float = 0.01
+
+    def __post_init__(self) -> None:
+        for name in ("alpha1", "alpha2", "alpha3", "alpha4"):
+            value = getattr(self, name)
+            if not (math.isfinite(value) and value >= 0.0):
+                raise InputError(
+                    f"must be a non-negative number, got {value!r}", field=f"odometry.{name}"
+                )
+
+    @classmethod
+    def zero(cls) -> OdometryNoise:
+        """Perfect odometry: the odometry pose equals the true pose."""
+        return cls(0.0, 0.0, 0.0, 0.0)
+
+    def stds(self, rot1: float, trans: float, rot2: float) -> tuple[float, float, float]:
+        """Standard deviations of the noise on ``(rot1, trans, rot2)`` (rad, m, rad).
+
+        A reversing robot turns by about pi towards its chord; the rotation that drives
+        the noise is then the smaller turn to the chord's reverse, as in ROS ``amcl``.
+        """
+        r1 = min(abs(rot1), abs(wrap_scalar(rot1 - math.pi)))
+        r2 = min(abs(rot2), abs(wrap_scalar(rot2 - math.pi)))
+        t2 = trans * trans
+        return (
+            math.sqrt(self.alpha1 * r1 * r1 + self.alpha2 * t2),
+            math.sqrt(self.alpha3 * t2 + self.alpha4 * (r1 * r1 + r2 * r2)),
+            math.sqrt(self.alpha1 * r2 * r2 + self.alpha2 * t2),
+        )
+
+
+@dataclass(frozen=True)
+class StepResult:
+    """What one :meth:`Simulator.step` did.
+
+    Args:
+        pose_true: ``(3,)`` true pose after the step, world frame (m, m, rad).
+        odom_pose: ``(3,)`` odometry pose after the step, in the odometry frame (which
+            starts at the pose given to :meth:`Simulator.reset`).
+        collided: True when the motion would have hit an obstacle; the robot then
+            stayed where it was and odometry did not change.
+    """
+
+    pose_true: NDArray[np.float64]
+    odom_pose: NDArray[np.float64]
+    collided: bool
+
+
+def arc_increment(v_mps: float, w_radps: float, dt_s: float) -> tuple[float, float, float]:
+    """The exact unicycle motion over ``dt_s`` as an odometry increment.
+
+    Constant ``v`` and ``w`` drive an arc whose chord has length
+    ``|2 v / w * sin(w dt / 2)|`` and points half-way through the turn.
+
+    Args:
+        v_mps: Forward speed (m/s); negative reverses.
+        w_radps: Turn rate (rad/s), counter-clockwise positive.
+        dt_s: Duration (s).
+
+    Returns:
+        ``(rot1, trans, rot2)``: turn to the chord (rad), chord length (m, >= 0), turn
+        from the chord to the final heading (rad); ``rot1 + rot2 = w dt`` modulo 2 pi.
+    """
+    half_turn = 0.5 * w_radps * dt_s
+    if abs(half_turn) < _SMALL_ANGLE_RAD:
+        sinc = 1.0 - half_turn * half_turn / 6.0
+    else:
+        sinc = math.sin(half_turn) / half_turn
+    chord = v_mps * dt_s * sinc
+    rot1 = half_turn if chord >= 0.0 else wrap_scalar(half_turn + math.pi)
+    return rot1, abs(chord), wrap_scalar(2.0 * half_turn - rot1)
+
+
+def apply_increment(
+    pose: tuple[float, float, float], rot1: float, trans: float, rot2: float
+) -> tuple[float, float, float]:
+    """Move a pose by an odometry increment: turn ``rot1``, go ``trans``, turn ``rot2``."""
+    x, y, yaw = pose
+    heading = yaw + rot1
+    return x + trans * math.cos(heading), y + trans * math.sin(heading), wrap_scalar(heading + rot2)
+
+
+def _yaw_quaternion(yaw_rad: float) -> tuple[float, float, float, float]:
+    return (0.0, 0.0, math.sin(0.5 * yaw_rad), math.cos(0.5 * yaw_rad))
+
+
+def _frozen(values: ArrayLike) -> NDArray[np.float64]:
+    a = np.array(values, dtype=float)
+    a.setflags(write=False)
+    return a
+
+
+class Simulator:
+    """A disc robot in a :class:`~worlds.world.World`, simulated with PyBullet.
+
+    Use as a context manager or call :meth:`close`; a simulator that is garbage
+    collected releases its client too. Call :meth:`reset` before :meth:`step` or
+    :meth:`scan`; :meth:`expected_ranges` and :meth:`in_collision` work at any time.
+
+    The world's bounds are not walls: worlds that need walls include them as boxes.
+
+    Args:
+        world: The world; every obstacle becomes a static box of height
+            ``world.wall_height_m``.
+        lidar: The lidar, mounted at the robot's centre at ``robot.lidar_height_m``.
+        robot: Footprint and sensor mount.
+        odometry: Odometry noise.
+        seed: Seeds two independent streams (lidar noise, odometry noise); the same seed
+            and the same commands give bit-identical scans and odometry.
+    """
+
+    def __init__(
+        self,
+        world: World,
+        lidar: LidarSpec | None = None,
+        robot: RobotSpec | None = None,
+        odometry: OdometryNoise | None = None,
+        seed: int = 0,
+    ) -> None:
+        self.world = world
+        self.lidar = LidarSpec() if lidar is None else lidar
+        self.robot = RobotSpec() if robot is None else robot
+        self.odometry = OdometryNoise() if odometry is None else odometry
+        if not self.robot.lidar_height_m < world.wall_height_m:
+            raise InputError(
+                f"lidar at {self.robot.lidar_height_m} m would scan over the "
+                f"{world.wall_height_m} m walls of world {world.name!r}",
+                field="robot.lidar_height_m",
+                hint="lower the lidar or raise the world's wall_height_m",
+            )
+        self._lidar_rng, self._odom_rng = _spawn_rngs(seed)
+        self._angles = _frozen(self.lidar.angles())
+        self._boxes = world.box_array()
+        self._pose: tuple[float, float, float] | None = None
+        self._odom: tuple[float, float, float] | None = None
+
+        cid = p.connect(p.DIRECT)
+        if cid < 0:
+            raise RuntimeError("could not start a PyBullet DIRECT client")
+        self._cid: int | None = cid
+        self._finalizer = weakref.finalize(self, p.disconnect, physicsClientId=cid)
+        try:
+            self._build_world()
+            self._build_robot()
+        except BaseException:
+            self.close()
+            raise
+
+    # ----------------------------------------------------------------- construction
+
+    def _build_world(self) -> None:
+        cid = self._cid
+        height = self.world.wall_height_m
+        self._solid_ids = np.zeros(0, dtype=np.int64)
+        # Broadphase boxes: each obstacle's axis-aligned bounds grown by the robot radius.
+        self._reach_lo = np.zeros((0, 2))
+        self._reach_hi = np.zeros((0, 2))
+        self._mesh_id = -1
+        if len(self._boxes) == 0:
+            return
+        corners = np.stack([b.corners() for b in self.world.obstacles])  # (K, 4, 2)
+        self._mesh_id = _add_box_mesh(cid, corners, height)
+
+        solids = []
+        for box in self.world.obstacles:
+            shape = p.createCollisionShape(
+                p.GEOM_BOX,
+                halfExtents=[box.length / 2.0, box.width / 2.0, height / 2.0],
+                physicsClientId=cid,
+            )
+            body = p.createMultiBody(
+                baseMass=0.0,
+                baseCollisionShapeIndex=shape,
+                basePosition=[box.x, box.y, height / 2.0],
+                baseOrientation=_yaw_quaternion(box.yaw),
+                physicsClientId=cid,
+            )
+            # Bullet's default margin rounds box corners by 4 cm; zero makes them exact.
+            p.changeDynamics(body, -1, collisionMargin=0.0, physicsClientId=cid)
+            p.setCollisionFilterGroupMask(body, -1, _SOLID_GROUP, 0, physicsClientId=cid)
+            solids.append(body)
+        self._solid_ids = np.array(solids, dtype=np.int64)
+        r = self.robot.radius_m
+        self._reach_lo = corners.min(axis=1) - r
+        self._reach_hi = corners.max(axis=1) + r
+
+    def _build_robot(self) -> None:
+        cid = self._cid
+        self._robot_shape = p.createCollisionShape(
+            p.GEOM_CYLINDER,
+            radius=self.robot.radius_m,
+            height=self.robot.height_m,
+            physicsClientId=cid,
+        )
+        self._robot_id = p.createMultiBody(
+            baseMass=0.0,
+            baseCollisionShapeIndex=self._robot_shape,
+            basePosition=[0.0, 0.0, _PARKED_Z_M],
+            physicsClientId=cid,
+        )
+        p.changeDynamics(self._robot_id, -1, collisionMargin=0.0, physicsClientId=cid)
+        p.setCollisionFilterGroupMask(self._robot_id, -1, _ROBOT_GROUP, 0, physicsClientId=cid)
+
+    # ------------------------------------------------------------------- life cycle
+
+    @property
+    def client_id(self) -> int:
+        """The PyBullet client id (for inspection; do not disconnect it yourself)."""
+        return self._client()
+
+    @property
+    def closed(self) -> bool:
+        return self._cid is None
+
+    def close(self) -> None:
+        """Release the PyBullet client. Calling it again does nothing."""
+        self._cid = None
+        self._finalizer()
+
+    def __enter__(self) -> Simulator:
+        self._client()
+        return self
+
+    def __exit__(
+        self,
+        exc_type: type[BaseException] | None,
+        exc: BaseException | None,
+        tb: TracebackType | None,
+    ) -> None:
+        self.close()
+
+    def _client(self) -> int:
+        if self._cid is None:
+            raise SimulatorClosedError("this Simulator is closed; create a new one")
+        return self._cid
+
+    def _require_reset(self) -> tuple[float, float, float]:
+        self._client()
+        if self._pose is None:
+            raise RuntimeError("call Simulator.reset(pose) before step() or scan()")
+        return self._pose
+
+    # ---------------------------------------------------------------------- driving
+
+    def reset(self, pose: ArrayLike, seed: int | None = None) -> NDArray[np.float64]:
+        """Place the robot and restart odometry at that pose.
+
+        Args:
+            pose: ``(3,)`` world pose ``(x, y, yaw)``; the centre must lie inside the
+                bounds and the disc must not overlap an obstacle.
+            seed: When given, restart both noise streams from this seed.
+
+        Returns:
+            The ``(3,)`` pose placed (yaw wrapped to (-pi, pi]).
+
+        Raises:
+            InputError: The pose is malformed, not finite, outside the bounds or in
+                collision.
+        """
+        self._client()
+        q = _as_pose_array(pose, "pose").reshape(-1, 3)
+        if q.shape[0] != 1:
+            raise InputError(f"expected one pose (3,), got shape {np.shape(pose)}", field="pose")
+        x, y, yaw = (float(v) for v in q[0])
+        x0, y0, x1, y1 = self.world.bounds
+        if not (x0 <= x <= x1 and y0 <= y <= y1):
+            raise InputError(
+                f"pose ({x:g}, {y:g}) lies outside the bounds {self.world.bounds}",
+                field="pose",
+            )
+        if self._discs_collide(np.array([[x, y]]))[0]:
+            raise InputError(
+                f"a robot of radius {self.robot.radius_m} m at ({x:g}, {y:g}) overlaps an obstacle",
+                field="pose",
+                hint="choose a pose in free space (see Simulator.in_collision)",
+            )
+        if seed is not None:
+            self._lidar_rng, self._odom_rng = _spawn_rngs(seed)
+        self._place((x, y, wrap_scalar(yaw)))
+        self._odom = self._pose
+        return self.pose
+
+    def step(self, v_mps: float, w_radps: float, dt_s: float) -> StepResult:
+        """Drive with constant speed and turn rate for ``dt_s``, on the exact arc.
+
+        Args:
+            v_mps: Forward speed (m/s); negative reverses.
+            w_radps: Turn rate (rad/s), counter-clockwise positive.
+            dt_s: Duration (s), positive.
+
+        Returns:
+            The new true and odometry poses, and whether the motion was blocked. A
+            blocked motion (any point of the arc in collision) leaves the robot and its
+            odometry where they were.
+        """
+        pose = self._require_reset()
+        if not (math.isfinite(v_mps) and math.isfinite(w_radps)):
+            raise InputError(f"command ({v_mps!r}, {w_radps!r}) is not finite", field="command")
+        if not (math.isfinite(dt_s) and dt_s > 0.0):
+            raise InputError(f"must be positive, got {dt_s!r}", field="dt_s")
+        rot1, trans, rot2 = arc_increment(v_mps, w_radps, dt_s)
+        new_pose = apply_increment(pose, rot1, trans, rot2)
+        if self._arc_collides(pose, v_mps, w_radps, dt_s):
+            return StepResult(_frozen(pose), _frozen(self._odom), collided=True)
+        self._place(new_pose)
+        # The odometry model: the encoders see the true increment, corrupted.
+        s1, st, s2 = self.odometry.stds(rot1, trans, rot2)
+        e1, et, e2 = self._odom_rng.standard_normal(3).tolist()
+        self._odom = apply_increment(self._odom, rot1 - s1 * e1, trans - st * et, rot2 - s2 * e2)
+        return StepResult(_frozen(new_pose), _frozen(self._odom), collided=False)
+
+    @property
+    def pose(self) -> NDArray[np.float64]:
+        """The true pose, ``(3,)`` world frame (a copy)."""
+        return np.array(self._require_reset())
+
+    @property
+    def odom_pose(self) -> NDArray[np.float64]:
+        """The odometry pose, ``(3,)`` odometry frame (a copy)."""
+        self._require_reset()
+        return np.array(self._odom)
+
+    def _place(self, pose: tuple[float, float, float]) -> None:
+        self._pose = pose
+        p.resetBasePositionAndOrientation(
+            self._robot_id,
+            [pose[0], pose[1], self.robot.height_m / 2.0],
+            _yaw_quaternion(pose[2]),
+            physicsClientId=self._cid,
+        )
+
+    def _arc_collides(
+        self, pose: tuple[float, float, float], v_mps: float, w_radps: float, dt_s: float
+    ) -> bool:
+        """Whether the disc hits an obstacle anywhere on the arc (end point included)."""
+        arc_m = abs(v_mps) * dt_s
+        n = max(1, math.ceil(arc_m / (ARC_CHECK_SPACING_RADII * self.robot.radius_m)))
+        xy = np.empty((n, 2))
+        for i in range(n):
+            rot1, trans, rot2 = arc_increment(v_mps, w_radps, dt_s * (i + 1) / n)
+            xy[i] = apply_increment(pose, rot1, trans, rot2)[:2]
+        # Far end first: it is where a blocked motion is usually blocked.
+        return bool(self._discs_collide(xy[::-1], stop_at_first=True).any())
+
+    # ------------------------------------------------------------------- collisions
+
+    def in_collision(self, poses: ArrayLike) -> NDArray[np.bool_]:
+        """Whether the robot's disc overlaps an obstacle at each pose.
+
+        Args:
+            poses: ``(N, 3)`` (or ``(3,)``) world poses; yaw does not matter for a disc.
+
+        Returns:
+            ``(N,)`` bool, true where the disc overlaps a box (touching is free). Poses
+            outside the bounds are judged against the obstacles only.
+        """
+        self._client()
+        q = _as_pose_array(poses, "poses").reshape(-1, 3)
+        out = np.zeros(len(q), dtype=bool)
+        for i in range(0, len(q), BROADPHASE_CHUNK_POSES):
+            out[i : i + BROADPHASE_CHUNK_POSES] = self._discs_collide(
+                q[i : i + BROADPHASE_CHUNK_POSES, :2]
+            )
+        return out
+
+    def _discs_collide(
+        self, xy: NDArray[np.float64], stop_at_first: bool = False
+    ) -> NDArray[np.bool_]:
+        """Disc-vs-boxes test for ``(M, 2)`` centres: numpy broadphase, Bullet narrowphase."""
+        hit = np.zeros(len(xy), dtype=bool)
+        if len(self._solid_ids) == 0:
+            return hit
+        near = np.all(
+            (xy[:, None, :] >= self._reach_lo[None]) & (xy[:, None, :] <= self._reach_hi[None]),
+            axis=2,
+        )  # (M, K)
+        rows, cols = np.nonzero(near)
+        z = self.robot.height_m / 2.0
+        for m, k in zip(rows.tolist(), cols.tolist(), strict=True):
+            if hit[m]:
+                continue
+            points = p.getClosestPoints(
+                bodyA=-1,
+                bodyB=int(self._solid_ids[k]),
+                distance=0.0,
+                collisionShapeA=self._robot_shape,
+                collisionShapePositionA=[float(xy[m, 0]), float(xy[m, 1]), z],
+                physicsClientId=self._cid,
+            )
+            # Field 8 of a closest-point record is the signed distance (negative inside).
+            hit[m] = any(pt[8] < -CONTACT_TOLERANCE_M for pt in points)
+            if hit[m] and stop_at_first:
+                break
+        return hit
+
+    # ----------------------------------------------------------------------- sensing
+
+    def scan(self, stamp_s: float = 0.0) -> Scan:
+        """A noisy lidar scan from the current true pose.
+
+        Args:
+            stamp_s: Time stamp to put on the scan (s).
+
+        Returns:
+            A :class:`~worlds.lidar.Scan` with ``pose_world`` the true pose; noise,
+            no-returns (``inf``) and dropouts (``nan``) as ``lidar.corrupt`` makes them.
+        """
+        pose = self._require_reset()
+        true_ranges = self.expected_ranges(np.array(pose))[0]
+        ranges = self.lidar.corrupt(true_ranges, self._lidar_rng)
+        return Scan(ranges, self._angles, pose_world=np.array(pose), stamp_s=stamp_s)
+
+    def expected_ranges(self, poses: ArrayLike, num_threads: int = 1) -> NDArray[np.float64]:
+        """Exact, noise-free lidar ranges for many poses at once.
+
+        Beams start at the pose's centre at the lidar height and are cast against the
+        obstacles only (never the robot's own body, wherever it is).
+
+        Args:
+            poses: ``(N, 3)`` (or ``(3,)``) world poses of the robot.
+            num_threads: ``rayTestBatch``'s ``numThreads``: 1 single core, 0 lets Bullet
+                choose, more picks a count. Results do not depend on it.
+
+        Returns:
+            ``(N, B)`` ranges in metres, ``B = lidar.beams``; ``inf`` where nothing is
+            within ``lidar.max_range_m``; ``0`` for every beam of a pose whose centre lies
+            inside an obstacle (the beam starts inside a solid). Beams that graze a box
+            corner by less than about 0.3 mm may count as hits (Bullet's edge tolerance).
+        """
+        cid = self._client()
+        q = _as_pose_array(poses, "poses").reshape(-1, 3)
+        n_poses, n_beams = len(q), len(self._angles)
+        n_rays = n_poses * n_beams
+        max_range = self.lidar.max_range_m
+        ranges = np.full(n_rays, np.inf)
+        if self._mesh_id < 0 or n_rays == 0:
+            return ranges.reshape(n_poses, n_beams)
+        z = self.robot.lidar_height_m
+        for start in range(0, n_rays, RAY_BATCH_SIZE):
+            k = np.arange(start, min(start + RAY_BATCH_SIZE, n_rays))
+            pose = q[k // n_beams]
+            heading = pose[:, 2] + self._angles[k % n_beams]
+            origin = np.column_stack([pose[:, 0], pose[:, 1], np.full(len(k), z)])
+            end = origin.copy()
+            end[:, 0] += max_range * np.cos(heading)
+            end[:, 1] += max_range * np.sin(heading)
+            results = p.rayTestBatch(
+                origin,
+                end,
+                numThreads=num_threads,
+                collisionFilterMask=_RAY_TARGET_GROUP,
+                physicsClientId=cid,
+            )
+            if len(results) != len(k):
+                raise RuntimeError(
+                    f"rayTestBatch returned {len(results)} results for {len(k)} rays"
+                )
+            # Result records: (objectUniqueId, linkIndex, hitFraction, hitPosition, normal).
+            hit_id = np.fromiter((r[0] for r in results), dtype=np.int64, count=len(k))
+            fraction = np.fromiter((r[2] for r in results), dtype=float, count=len(k))
+            ranges[k] = np.where(hit_id >= 0, fraction * max_range, np.inf)
+        ranges = ranges.reshape(n_poses, n_beams)
+        inside = boxes_contain(self._boxes, q[:, :2]).any(axis=0)
+        ranges[inside] = 0.0
+        return ranges
+
+
+def _spawn_rngs(seed: int) -> tuple[np.random.Generator, np.random.Generator]:
+    """Independent lidar and odometry streams from one seed."""
+    lidar_seq, odom_seq = np.random.SeedSequence(seed).spawn(2)
+    return np.random.default_rng(lidar_seq), np.random.default_rng(odom_seq)
+
+
+def _as_pose_array(poses: ArrayLike, field: str) -> NDArray[np.float64]:
+    """Validate poses as a float array with a last axis of 3 and finite values."""
+    try:
+        q = np.asarray(poses, dtype=float)
+    except (TypeError, ValueError):
+        raise InputError("poses must be numbers (x, y, yaw)", field=field) from None
+    if q.ndim == 0 or q.shape[-1] != 3:
+        raise InputError(
+            f"poses must have a last axis of size 3 (x, y, yaw), got shape {q.shape}",
+            field=field,
+        )
+    if not np.all(np.isfinite(q)):
+        raise InputError("poses contain NaN or infinite values", field=field)
+    return q
+
+
+def _add_box_mesh(cid: int, corners: NDArray[np.float64], height_m: float) -> int:
+    """One static triangle mesh with the side faces and caps of every box; returns its id.
+
+    Args:
+        cid: PyBullet client.
+        corners: ``(K, 4, 2)`` box corners, counter-clockwise, world metres.
+        height_m: Extrusion height from the floor (m).
+    """
+    k = len(corners)
+    bottom = np.concatenate([corners, np.zeros((k, 4, 1))], axis=2)
+    top = np.concatenate([corners, np.full((k, 4, 1), height_m)], axis=2)
+    vertices = np.concatenate([bottom, top], axis=1)  # (K, 8, 3): 0-3 bottom, 4-7 top
+    sides = [(i, (i + 1) % 4, 4 + (i + 1) % 4, i, 4 + (i + 1) % 4, 4 + i) for i in range(4)]
+    caps = [(0, 2, 1, 0, 3, 2), (4, 5, 6, 4, 6, 7)]
+    local = np.array(sides + caps).reshape(-1)  # (36,): 12 triangles per box
+    indices = (local[None, :] + 8 * np.arange(k)[:, None]).reshape(-1)
+    shape = p.createCollisionShape(
+        p.GEOM_MESH,
+        vertices=vertices.reshape(-1, 3).tolist(),
+        indices=indices.tolist(),
+        physicsClientId=cid,
+    )
+    if shape < 0:
+        raise RuntimeError("PyBullet could not build the obstacle mesh")
+    body = p.createMultiBody(baseMass=0.0, baseCollisionShapeIndex=shape, physicsClientId=cid)
+    p.setCollisionFilterGroupMask(body, -1, _RAY_TARGET_GROUP, _RAY_OWN_GROUP, physicsClientId=cid)
+    return body
