@@ -25,7 +25,7 @@ world_app = typer.Typer(help="List and inspect worlds.", no_args_is_help=True)
 app.add_typer(world_app, name="world")
 
 console = Console()
-err_console = Console(stderr=True)
+err_console = Console(stderr=True, soft_wrap=True)
 
 WorldArg = Annotated[
     str,
@@ -55,7 +55,7 @@ def friendly_errors(command: Callable[..., Any]) -> Callable[..., Any]:
 def world_list() -> None:
     """List shipped worlds and world generators."""
     from worlds.catalog import shipped_worlds
-    from worlds.generators import GENERATORS
+    from worlds.generators import GENERATOR_PARAMS
     from worlds.world import load_world
 
     table = Table(title="Shipped worlds")
@@ -77,8 +77,8 @@ def world_list() -> None:
     gens = Table(title="Generators (use as NAME:key=value,...)")
     gens.add_column("name")
     gens.add_column("parameters (defaults)")
-    for name, fn in GENERATORS.items():
-        gens.add_row(name, ", ".join(f"{k}={v}" for k, v in fn().meta["params"].items()))
+    for name, params in GENERATOR_PARAMS.items():
+        gens.add_row(name, ", ".join(f"{k}={v}" for k, v in params().model_dump().items()))
     console.print(gens)
 
 
@@ -152,3 +152,7 @@ def _scan_pose(w: Any, grid: Any, waypoint: str | None) -> Any:
 
 def main() -> None:
     app()
+
+
+if __name__ == "__main__":
+    main()

@@ -16,7 +16,7 @@ import numpy as np
 import yaml
 from numpy.typing import ArrayLike, NDArray
 from PIL import Image
-from pydantic import BaseModel, ConfigDict, ValidationError
+from pydantic import BaseModel, ConfigDict, Field, ValidationError
 
 from worlds.errors import InputError
 from worlds.se2 import as_poses, compose, inverse, transform_points
@@ -284,7 +284,7 @@ SAVE_FREE_THRESH = 0.196
 class _MapYaml(BaseModel):
     model_config = ConfigDict(extra="ignore", allow_inf_nan=False)
     image: str
-    resolution: float
+    resolution: float = Field(gt=0.0)
     origin: tuple[float, float, float] = (0.0, 0.0, 0.0)
     negate: int = 0
     occupied_thresh: float = SAVE_OCCUPIED_THRESH

@@ -73,13 +73,15 @@ def transform_points(pose: ArrayLike, points: ArrayLike) -> NDArray[np.float64]:
     Args:
         pose: ``(3,)`` or ``(..., 3)`` pose(s).
         points: ``(M, 2)`` points in the local frame, or ``(..., M, 2)`` broadcasting with
-            ``pose``'s leading shape.
+            ``pose``'s leading shape, or one ``(2,)`` point.
 
     Returns:
-        Points of shape ``(..., M, 2)``.
+        Points of shape ``(..., M, 2)`` (``(2,)`` for one point and one pose).
     """
     pose = np.asarray(pose, dtype=float)
     pts = np.asarray(points, dtype=float)
+    if pts.ndim == 1 and pose.ndim == 1:
+        return transform_points(pose, pts[None, :])[0]
     c = np.cos(pose[..., 2])[..., None]
     s = np.sin(pose[..., 2])[..., None]
     x = pose[..., 0, None] + c * pts[..., 0] - s * pts[..., 1]

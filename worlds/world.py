@@ -287,7 +287,9 @@ def world_from_dict(doc: Any, source: str | Path | None = None) -> World:
             meta=m.meta,
         )
     except InputError as exc:
-        raise exc.within(source) if source is not None else exc from None
+        if source is None:
+            raise
+        raise exc.within(source) from None
 
 
 def read_yaml(path: str | Path) -> Any:
