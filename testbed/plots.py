@@ -19,6 +19,8 @@ KIND_COLOURS = {
     "map": "#202020",
 }
 DEFAULT_COLOUR = "#7f7f7f"
+# Legends sit under the axes so that they never hide part of the map.
+LEGEND_BELOW = {"loc": "upper center", "bbox_to_anchor": (0.5, -0.16), "ncol": 5, "fontsize": 8}
 
 
 def draw_world(ax: Axes, world: World, show_routes: bool = True) -> None:
@@ -74,14 +76,15 @@ def plot_world_overview(
     world: World, grid: OccupancyGrid, scan: Scan, expected_ranges_m: np.ndarray, out: Path
 ) -> Path:
     """World, its grid, and a scan from PyBullet beside the grid ray caster's prediction."""
-    fig = Figure(figsize=(14, 6.5), layout="constrained")
+    width_m, height_m = world.size_m
+    fig = Figure(figsize=(14, 2.0 + 6.4 * height_m / width_m), layout="constrained")
     ax_world, ax_grid = fig.subplots(1, 2, sharex=True, sharey=True)
     draw_world(ax_world, world)
     ax_world.set_title(
         f"{world.name}: {len(world.obstacles)} obstacles, "
         f"{len(world.waypoints)} waypoints, {len(world.routes)} routes"
     )
-    ax_world.legend(loc="upper right", fontsize=8, framealpha=0.9)
+    ax_world.legend(**LEGEND_BELOW)
 
     draw_grid(ax_grid, grid)
     pose = scan.pose_world
@@ -104,7 +107,7 @@ def plot_world_overview(
         f"grid {grid.shape[1]}x{grid.shape[0]} at {grid.resolution_m:g} m, "
         f"scan of {scan.valid.sum()}/{scan.ranges_m.size} returns"
     )
-    ax_grid.legend(loc="upper right", fontsize=8, framealpha=0.9)
+    ax_grid.legend(**LEGEND_BELOW)
     out.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(out, dpi=110)
     return out
