@@ -1,0 +1,411 @@
+"""Pure-pursuit path following for a differential-drive (unicycle) robot.
+
+:class:`PurePursuit` steers on a pose *estimate* handed to it every step (in the closed
+loop, the localiser's estimate); it never sees the simulator or the true pose. Each
+:meth:`PurePursuit.command` is the classic algorithm (Coulter, *Implementation of the
+Pure Pursuit Path Tracking Algorithm*, CMU-RI-TR-92-01, 1992):
+
+1. project the estimate on the path, searching forward from the last projection only;
+2. take the point ``lookahead_m`` further along the path (clamped to its end);
+3. express that point in the robot frame: bearing ``alpha``, distance ``d``;
+4. steer on the circle through both points: curvature ``kappa = 2 sin(alpha) / d``;
+5. ``w = v kappa``, with ``v`` lowered so that ``|w| <= max_turn_radps`` keeps ``kappa``.
+
+A point far off the heading makes the robot turn on the spot first; the speed ramps down
+over the last ``slowdown_m`` of the path. The follower keeps only its projection and the
+stuck timer. :func:`follow` is a small driver that closes the loop with a
+:class:`~testbed.sim.Simulator`.
+
+Frames: poses ``(x, y, yaw)`` and path points are in the world frame (m, rad); ``v`` is
+forward speed (m/s), ``w`` counter-clockwise turn rate (rad/s).
+"""
+
+from __future__ import annotations
+
+import math
+import numbers
+from collections.abc import Callable
+from dataclasses import dataclass, fields
+from typing import TYPE_CHECKING
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from worlds.errors import InputError
+
+if TYPE_CHECKING:
+    from testbed.sim import Simulator, StepResult
+
+# Consecutive path points closer than this are one point (m).
+DUPLICATE_POINT_M = 1e-9
+
+# Below this distance to the lookahead point its bearing is meaningless; the curvature
+# uses this floor instead of dividing by (almost) zero (m).
+MIN_LOOKAHEAD_DISTANCE_M = 1e-6
+
+# Rounding allowance when turning max_time_s / dt_s into a whole number of steps.
+TIME_ROUNDING_STEPS = 1e-9
+
+# An estimator maps the simulator and the last step (``None`` before the first step) to
+# a ``(3,)`` world pose estimate.
+Estimator = Callable[["Simulator", "StepResult | None"], ArrayLike]
+
+
+@dataclass(frozen=True)
+class PursuitConfig:
+    """Tuning of the pure-pursuit follower and of :func:`follow`'s stop rules.
+
+    Args:
+        lookahead_m: Arc length from the projection to the pursued point (m). Longer is
+            smoother and cuts corners more; about three robot diameters is a good start.
+        max_speed_mps: Cruise speed (m/s).
+        max_turn_radps: Turn-rate limit (rad/s); at cruise speed it bounds the turning
+            radius below by ``max_speed_mps / max_turn_radps``.
+        min_speed_mps: Speed floor of the slow-down near the goal (m/s), so the robot
+            still arrives; at most ``max_speed_mps``. The turn limit can still lower ``v``.
+        slowdown_m: Remaining path length over which the speed ramps linearly from
+            ``max_speed_mps`` down to ``min_speed_mps`` (m).
+        goal_tolerance_m: Done when the estimate is this close to the path's last point
+            (and the projection is within ``lookahead_m`` of the end) (m).
+        rotate_in_place_rad: Turn on the spot (``v = 0``) while the pursued point's
+            bearing exceeds this (rad), in ``(0, pi]``; the default is 60 degrees.
+        stuck_distance_m: Progress along the path (m) that must be made within
+            ``stuck_time_s``, or the follower reports stuck.
+        stuck_time_s: See ``stuck_distance_m`` (s); longer than a half turn on the spot
+            (``pi / max_turn_radps``) so an initial rotation is not taken for being stuck.
+        projection_window_m: How far beyond the current progress the projection may move
+            in one command (m). It keeps a path that passes close to itself (a hairpin)
+            from being short-cut; it must exceed one step's travel.
+        max_time_s: :func:`follow` stops with ``timed_out`` after this long (s).
+    """
+
+    lookahead_m: float = 0.8
+    max_speed_mps: float = 0.5
+    max_turn_radps: float = 1.0
+    min_speed_mps: float = 0.1
+    slowdown_m: float = 1.0
+    goal_tolerance_m: float = 0.2
+    rotate_in_place_rad: float = math.pi / 3.0
+    stuck_distance_m: float = 0.1
+    stuck_time_s: float = 10.0
+    projection_window_m: float = 2.0
+    max_time_s: float = 600.0
+
+    def __post_init__(self) -> None:
+        for f in fields(self):
+            value = getattr(self, f.name)
+            real = isinstance(value, numbers.Real) and not isinstance(value, bool)
+            if not (real and math.isfinite(value) and value > 0.0):
+                raise InputError(
+                    f"must be a positive finite number, got {value!r}", field=f"control.{f.name}"
+                )
+        if self.min_speed_mps > self.max_speed_mps:
+            raise InputError(
+                f"{self.min_speed_mps} m/s exceeds max_speed_mps {self.max_speed_mps} m/s",
+                field="control.min_speed_mps",
+            )
+        if self.rotate_in_place_rad > math.pi:
+            raise InputError(
+                f"must be at most pi, got {self.rotate_in_place_rad!r}",
+                field="control.rotate_in_place_rad",
+            )
+
+
+@dataclass(frozen=True)
+class Command:
+    """One velocity command and what the follower knew when it made it.
+
+    Args:
+        v_mps: Forward speed (m/s), ``0 <= v <= max_speed_mps``.
+        w_radps: Turn rate (rad/s), ``|w| <= max_turn_radps``.
+        done: The estimate is within ``goal_tolerance_m`` of the goal (``v = w = 0``).
+        stuck: Less than ``stuck_distance_m`` of progress in the last ``stuck_time_s``
+            (``v = w = 0``).
+        progress_m: Arc length of the estimate's projection on the path (m); never
+            decreases between :meth:`PurePursuit.reset` calls.
+        cross_track_m: Distance from the estimate to its projection (m).
+        lookahead_xy: ``(2,)`` world point pursued (m).
+    """
+
+    v_mps: float
+    w_radps: float
+    done: bool
+    stuck: bool
+    progress_m: float
+    cross_track_m: float
+    lookahead_xy: NDArray[np.float64]
+
+
+class PurePursuit:
+    """Pure-pursuit follower of a polyline path.
+
+    Args:
+        path_xy: ``(K, 2)`` world waypoints (m), ``K >= 2`` after consecutive duplicates
+            are removed. The follower does not turn to a final yaw.
+        config: Tuning; defaults when ``None``.
+
+    Raises:
+        InputError: The path is malformed, not finite or has fewer than two distinct points
+            (field ``path_xy``).
+    """
+
+    def __init__(self, path_xy: ArrayLike, config: PursuitConfig | None = None) -> None:
+        self.config = PursuitConfig() if config is None else config
+        pts = _as_path(path_xy)
+        self.path_xy = pts
+        self._start = pts[:-1]  # (S, 2) segment starts
+        self._delta = np.diff(pts, axis=0)  # (S, 2) segment vectors
+        self._seg_len = np.hypot(self._delta[:, 0], self._delta[:, 1])  # (S,)
+        self._seg_arc = np.concatenate([[0.0], np.cumsum(self._seg_len)[:-1]])  # (S,) start arcs
+        self.length_m = float(self._seg_arc[-1] + self._seg_len[-1])
+        self.reset()
+
+    def reset(self) -> None:
+        """Forget the projection and the stuck timer (start the path again)."""
+        self._segment = 0
+        self._progress_m = 0.0
+        self._anchor_progress_m = 0.0
+        self._anchor_t_s: float | None = None
+        self._last_t_s: float | None = None
+
+    @property
+    def progress_m(self) -> float:
+        """Arc length of the last projection (m)."""
+        return self._progress_m
+
+    def command(self, estimate_pose: ArrayLike, t_s: float) -> Command:
+        """The velocity command for one pose estimate.
+
+        Args:
+            estimate_pose: ``(3,)`` estimated world pose ``(x, y, yaw)`` (m, m, rad).
+            t_s: Time of the estimate (s); must not decrease between calls.
+
+        Returns:
+            The command; ``done`` or ``stuck`` come with ``v = w = 0``.
+        """
+        pose = _as_pose(estimate_pose)
+        t_s = self._check_time(t_s)
+        cfg = self.config
+        # 1. Project on the path, forward of the last projection only.
+        progress, cross_track = self._project(pose[:2])
+        goal = self.path_xy[-1]
+        remaining = self.length_m - progress
+        to_goal = float(np.hypot(*(goal - pose[:2])))
+        # 2. The pursued point, lookahead_m further along (the goal once that is closer).
+        target = self._point_at(min(progress + cfg.lookahead_m, self.length_m))
+        stuck = self._update_stuck(progress, t_s)
+        done = to_goal <= cfg.goal_tolerance_m and remaining <= cfg.lookahead_m
+
+        def make(v: float, w: float) -> Command:
+            return Command(v, w, done, stuck and not done, progress, cross_track, target)
+
+        if done or stuck:
+            return make(0.0, 0.0)
+        # 3. The pursued point in the robot frame.
+        dx, dy = target - pose[:2]
+        c, s = math.cos(pose[2]), math.sin(pose[2])
+        alpha = math.atan2(-s * dx + c * dy, c * dx + s * dy)
+        distance = max(math.hypot(dx, dy), MIN_LOOKAHEAD_DISTANCE_M)
+        if abs(alpha) > cfg.rotate_in_place_rad:
+            return make(0.0, math.copysign(cfg.max_turn_radps, alpha))
+        # 4. Curvature of the circle through the robot and the pursued point.
+        kappa = 2.0 * math.sin(alpha) / distance
+        # 5. Speed ramps down near the goal; the turn limit lowers it to keep kappa.
+        ramp = min(1.0, remaining / cfg.slowdown_m)
+        v = max(cfg.min_speed_mps, cfg.max_speed_mps * ramp)
+        if abs(v * kappa) > cfg.max_turn_radps:
+            v = cfg.max_turn_radps / abs(kappa)
+        w = float(np.clip(v * kappa, -cfg.max_turn_radps, cfg.max_turn_radps))
+        return make(v, w)
+
+    def _check_time(self, t_s: float) -> float:
+        t = float(t_s)
+        if not math.isfinite(t):
+            raise InputError(f"must be finite, got {t_s!r}", field="t_s")
+        if self._last_t_s is not None and t < self._last_t_s:
+            raise InputError(
+                f"time went back from {self._last_t_s} s to {t} s",
+                field="t_s",
+                hint="call reset() before following the path again",
+            )
+        self._last_t_s = t
+        return t
+
+    def _project(self, xy: NDArray[np.float64]) -> tuple[float, float]:
+        """Closest path point at or beyond the current progress, within the window.
+
+        Updates the segment index and the progress; returns ``(progress_m, distance_m)``.
+        """
+        lo = self._segment
+        reach = self._progress_m + self.config.projection_window_m
+        hi = max(lo + 1, int(np.searchsorted(self._seg_arc, reach, side="right")))
+        a, d, n = self._start[lo:hi], self._delta[lo:hi], self._seg_len[lo:hi]
+        # Segment parameters below the current progress are out of bounds (no going back).
+        t_min = np.clip((self._progress_m - self._seg_arc[lo:hi]) / n, 0.0, 1.0)
+        t = np.clip(np.einsum("ij,ij->i", xy - a, d) / (n * n), t_min, 1.0)
+        closest = a + t[:, None] * d
+        dist = np.hypot(closest[:, 0] - xy[0], closest[:, 1] - xy[1])
+        k = int(np.argmin(dist))
+        self._segment = lo + k
+        self._progress_m = max(self._progress_m, float(self._seg_arc[lo + k] + t[k] * n[k]))
+        return self._progress_m, float(dist[k])
+
+    def _point_at(self, arc_m: float) -> NDArray[np.float64]:
+        """The ``(2,)`` path point at arc length ``arc_m`` (clamped to the path)."""
+        i = int(np.clip(np.searchsorted(self._seg_arc, arc_m, side="right") - 1, 0, None))
+        t = min(max((arc_m - self._seg_arc[i]) / self._seg_len[i], 0.0), 1.0)
+        point = self._start[i] + t * self._delta[i]
+        point.setflags(write=False)
+        return point
+
+    def _update_stuck(self, progress_m: float, t_s: float) -> bool:
+        """Restart the timer on enough progress; stuck once it runs past ``stuck_time_s``."""
+        cfg = self.config
+        if self._anchor_t_s is None or progress_m - self._anchor_progress_m > cfg.stuck_distance_m:
+            self._anchor_progress_m, self._anchor_t_s = progress_m, t_s
+        return t_s - self._anchor_t_s >= cfg.stuck_time_s
+
+
+@dataclass(frozen=True)
+class FollowResult:
+    """A followed path: the time series and how it ended.
+
+    Row ``k`` of the series is the state when command ``k`` was computed: the pose was
+    then moved by ``commands[k]`` for ``dt_s`` (unless that command ended the run).
+
+    Args:
+        t_s: ``(N,)`` times (s) from the start of :func:`follow`.
+        poses_true: ``(N, 3)`` true world poses.
+        poses_est: ``(N, 3)`` estimated world poses the commands were computed from.
+        commands: ``(N, 2)`` commands ``(v_mps, w_radps)``.
+        progress_m: ``(N,)`` the follower's progress along the path (m).
+        final_pose_true: ``(3,)`` true world pose at the end.
+        reached: The last command reported the goal reached (by the estimate).
+        collisions: Number of blocked steps.
+        stuck: The follower reported stuck.
+        timed_out: ``max_time_s`` ran out first.
+    """
+
+    t_s: NDArray[np.float64]
+    poses_true: NDArray[np.float64]
+    poses_est: NDArray[np.float64]
+    commands: NDArray[np.float64]
+    progress_m: NDArray[np.float64]
+    final_pose_true: NDArray[np.float64]
+    reached: bool
+    collisions: int
+    stuck: bool
+    timed_out: bool
+
+    @property
+    def collided(self) -> bool:
+        """At least one step was blocked by an obstacle."""
+        return self.collisions > 0
+
+    @property
+    def outcome(self) -> str:
+        """``reached``, ``collided``, ``stuck`` or ``timed_out`` (in that precedence)."""
+        for name in ("reached", "collided", "stuck", "timed_out"):
+            if getattr(self, name):
+                return name
+        return "running"
+
+
+def follow(
+    sim: Simulator,
+    path_xy: ArrayLike,
+    config: PursuitConfig | None = None,
+    dt_s: float = 0.1,
+    estimator: Estimator | None = None,
+    stop_on_collision: bool = True,
+) -> FollowResult:
+    """Drive ``sim`` along ``path_xy`` with pure pursuit until done, blocked, stuck or late.
+
+    Each step: get the estimate, compute the command, step the simulator. The robot is
+    not moved to the path's start: reset the simulator there first.
+
+    Args:
+        sim: A simulator that has been reset.
+        path_xy: ``(K, 2)`` world waypoints (m).
+        config: Follower tuning and ``max_time_s``.
+        dt_s: Control period (s).
+        estimator: ``estimator(sim, step_result)`` returns the ``(3,)`` world pose to
+            steer on; ``step_result`` is ``None`` before the first step. ``None`` steers
+            on the true pose.
+        stop_on_collision: End at the first blocked step; otherwise keep counting them
+            (a robot pressed against a wall then ends stuck).
+
+    Returns:
+        The time series and the outcome.
+    """
+    if not (math.isfinite(dt_s) and dt_s > 0.0):
+        raise InputError(f"must be positive, got {dt_s!r}", field="dt_s")
+    pursuit = PurePursuit(path_xy, config)
+    # Integer step count, so the time limit does not depend on float accumulation.
+    max_steps = math.ceil(pursuit.config.max_time_s / dt_s - TIME_ROUNDING_STEPS)
+    ts, true, est, cmds, prog = [], [], [], [], []
+    collisions, step, ended = 0, None, False
+    command: Command | None = None
+    for k in range(max_steps):
+        t = k * dt_s
+        estimate = sim.pose if estimator is None else _as_pose(estimator(sim, step))
+        command = pursuit.command(estimate, t)
+        ts.append(t)
+        true.append(sim.pose)
+        est.append(estimate)
+        cmds.append((command.v_mps, command.w_radps))
+        prog.append(command.progress_m)
+        if command.done or command.stuck:
+            ended = True
+            break
+        step = sim.step(command.v_mps, command.w_radps, dt_s)
+        if step.collided:
+            collisions += 1
+            if stop_on_collision:
+                ended = True
+                break
+    return FollowResult(
+        t_s=np.array(ts, dtype=float),
+        poses_true=np.array(true, dtype=float).reshape(-1, 3),
+        poses_est=np.array(est, dtype=float).reshape(-1, 3),
+        commands=np.array(cmds, dtype=float).reshape(-1, 2),
+        progress_m=np.array(prog, dtype=float),
+        final_pose_true=sim.pose,
+        reached=command is not None and command.done,
+        collisions=collisions,
+        stuck=command is not None and command.stuck,
+        timed_out=not ended,
+    )
+
+
+def _as_path(path_xy: ArrayLike) -> NDArray[np.float64]:
+    """Validate a ``(K, 2)`` path and drop consecutive duplicate points."""
+    try:
+        pts = np.array(path_xy, dtype=float)
+    except (TypeError, ValueError):
+        raise InputError("path points must be numbers (x, y)", field="path_xy") from None
+    if pts.ndim != 2 or pts.shape[1] != 2:
+        raise InputError(f"path must have shape (K, 2), got {pts.shape}", field="path_xy")
+    if not np.all(np.isfinite(pts)):
+        raise InputError("path contains NaN or infinite values", field="path_xy")
+    if len(pts) > 0:
+        step = np.hypot(*np.diff(pts, axis=0).T)
+        pts = pts[np.concatenate([[True], step > DUPLICATE_POINT_M])]
+    if len(pts) < 2:
+        raise InputError(
+            f"path needs at least two distinct points, got {len(pts)}",
+            field="path_xy",
+            hint="a path to the current position needs no following",
+        )
+    pts.setflags(write=False)
+    return pts
+
+
+def _as_pose(pose: ArrayLike) -> NDArray[np.float64]:
+    q = np.array(pose, dtype=float)  # a copy: the caller may reuse its array
+    if q.shape != (3,) or not np.all(np.isfinite(q)):
+        raise InputError(
+            f"estimate must be a finite (3,) pose (x, y, yaw), got shape {q.shape}",
+            field="estimate_pose",
+        )
+    return q
