@@ -33,6 +33,7 @@ import numpy as np
 import pybullet as p
 from numpy.typing import ArrayLike, NDArray
 
+from testbed.motion import OdometryNoise, apply_increment, arc_increment
 from worlds.errors import InputError
 from worlds.lidar import LidarSpec, Scan
 from worlds.se2 import wrap_scalar
@@ -66,9 +67,6 @@ BROADPHASE_CHUNK_POSES = 4096
 # ray's and box's way (m).
 _PARKED_Z_M = -100.0
 
-# Below this half turn |w dt / 2| the chord factor sin(x)/x uses its Taylor series (no 0/0).
-_SMALL_ANGLE_RAD = 1e-8
-
 
 class SimulatorClosedError(RuntimeError):
     """A :class:`Simulator` was used after :meth:`Simulator.close`."""
@@ -99,67 +97,6 @@ class RobotSpec:
 
 
 @dataclass(frozen=True)
-class OdometryNoise:
-    """Noise of the odometry motion model (Probabilistic Robotics, table 5.6).
-
-    The true increment of a step, ``rot1`` (turn towards the chord), ``trans`` (chord
-    length) and ``rot2`` (final turn), is corrupted by zero-mean Gaussian noise with
-    variances::
-
-        var(rot1)  = alpha1 * rot1**2 + alpha2 * trans**2
-        var(trans) = alpha3 * trans**2 + alpha4 * (rot1**2 + rot2**2)
-        var(rot2)  = alpha1 * rot2**2 + alpha2 * trans**2
-
-    (the convention of ROS ``amcl``'s ``odom_alpha1..4``). Noise is drawn per step, so
-    drift depends on the step length ``d`` as well as the distance ``D``: driving straight,
-    the along-track std after ``D`` metres is ``sqrt(alpha3 * D * d)`` and the heading
-    std ``sqrt(2 * alpha2 * D * d)``. The defaults give 22 % of a step's translation and
-    rotation as std (``sqrt(0.05)``) and 0.1 rad of rotation std per metre of a step
-    (``sqrt(0.01)``): after 10 m in 5 cm steps, about 0.16 m along track and 0.1 rad of
-    heading, a modest differential-drive base. :meth:`zero` gives perfect odometry.
-
-    Args:
-        alpha1: Rotation noise from rotation (rad^2 / rad^2).
-        alpha2: Rotation noise from translation (rad^2 / m^2).
-        alpha3: Translation noise from translation (m^2 / m^2).
-        alpha4: Translation noise from rotation (m^2 / rad^2).
-    """
-
-    alpha1: float = 0.05
-    alpha2: float = 0.01
-    alpha3: float = 0.05
-    alpha4: float = 0.01
-
-    def __post_init__(self) -> None:
-        for name in ("alpha1", "alpha2", "alpha3", "alpha4"):
-            value = getattr(self, name)
-            if not (math.isfinite(value) and value >= 0.0):
-                raise InputError(
-                    f"must be a non-negative number, got {value!r}", field=f"odometry.{name}"
-                )
-
-    @classmethod
-    def zero(cls) -> OdometryNoise:
-        """Perfect odometry: the odometry pose equals the true pose."""
-        return cls(0.0, 0.0, 0.0, 0.0)
-
-    def stds(self, rot1: float, trans: float, rot2: float) -> tuple[float, float, float]:
-        """Standard deviations of the noise on ``(rot1, trans, rot2)`` (rad, m, rad).
-
-        A reversing robot turns by about pi towards its chord; the rotation that drives
-        the noise is then the smaller turn to the chord's reverse, as in ROS ``amcl``.
-        """
-        r1 = min(abs(rot1), abs(wrap_scalar(rot1 - math.pi)))
-        r2 = min(abs(rot2), abs(wrap_scalar(rot2 - math.pi)))
-        t2 = trans * trans
-        return (
-            math.sqrt(self.alpha1 * r1 * r1 + self.alpha2 * t2),
-            math.sqrt(self.alpha3 * t2 + self.alpha4 * (r1 * r1 + r2 * r2)),
-            math.sqrt(self.alpha1 * r2 * r2 + self.alpha2 * t2),
-        )
-
-
-@dataclass(frozen=True)
 class StepResult:
     """What one :meth:`Simulator.step` did.
 
@@ -174,40 +111,6 @@ class StepResult:
     pose_true: NDArray[np.float64]
     odom_pose: NDArray[np.float64]
     collided: bool
-
-
-def arc_increment(v_mps: float, w_radps: float, dt_s: float) -> tuple[float, float, float]:
-    """The exact unicycle motion over ``dt_s`` as an odometry increment.
-
-    Constant ``v`` and ``w`` drive an arc whose chord has length
-    ``|2 v / w * sin(w dt / 2)|`` and points half-way through the turn.
-
-    Args:
-        v_mps: Forward speed (m/s); negative reverses.
-        w_radps: Turn rate (rad/s), counter-clockwise positive.
-        dt_s: Duration (s).
-
-    Returns:
-        ``(rot1, trans, rot2)``: turn to the chord (rad), chord length (m, >= 0), turn
-        from the chord to the final heading (rad); ``rot1 + rot2 = w dt`` modulo 2 pi.
-    """
-    half_turn = 0.5 * w_radps * dt_s
-    if abs(half_turn) < _SMALL_ANGLE_RAD:
-        sinc = 1.0 - half_turn * half_turn / 6.0
-    else:
-        sinc = math.sin(half_turn) / half_turn
-    chord = v_mps * dt_s * sinc
-    rot1 = half_turn if chord >= 0.0 else wrap_scalar(half_turn + math.pi)
-    return rot1, abs(chord), wrap_scalar(2.0 * half_turn - rot1)
-
-
-def apply_increment(
-    pose: tuple[float, float, float], rot1: float, trans: float, rot2: float
-) -> tuple[float, float, float]:
-    """Move a pose by an odometry increment: turn ``rot1``, go ``trans``, turn ``rot2``."""
-    x, y, yaw = pose
-    heading = yaw + rot1
-    return x + trans * math.cos(heading), y + trans * math.sin(heading), wrap_scalar(heading + rot2)
 
 
 def _yaw_quaternion(yaw_rad: float) -> tuple[float, float, float, float]:

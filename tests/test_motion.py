@@ -1,0 +1,85 @@
+"""The odometry motion model: increments, their decomposition, vectorised sampling."""
+
+import math
+
+import numpy as np
+import pytest
+
+from testbed.motion import (
+    MIN_CHORD_FOR_HEADING_M,
+    OdometryNoise,
+    apply_increment,
+    arc_increment,
+    odometry_increment,
+    sample_odometry_motion,
+)
+
+# (v, w) commands over 0.5 s: straight, arcs both ways, reversing, reversing on an arc.
+COMMANDS = [(0.5, 0.0), (0.4, 0.8), (0.3, -1.2), (-0.4, 0.0), (-0.3, 0.9), (1.0, 3.0)]
+START = (1.0, -2.0, 3.0)
+
+
+@pytest.mark.parametrize(("v", "w"), COMMANDS)
+def test_decomposition_inverts_apply_increment(v, w):
+    inc = arc_increment(v, w, 0.5)
+    end = apply_increment(START, *inc)
+    rot1, trans, rot2 = odometry_increment(START, end)
+    np.testing.assert_allclose(apply_increment(START, rot1, trans, rot2), end, atol=1e-12)
+    assert trans == pytest.approx(inc[1], abs=1e-12)
+    assert math.remainder(rot1 - inc[0], 2 * math.pi) == pytest.approx(0.0, abs=1e-12)
+    assert math.remainder(rot2 - inc[2], 2 * math.pi) == pytest.approx(0.0, abs=1e-12)
+
+
+def test_reverse_motion_turns_to_the_chord_behind():
+    rot1, trans, rot2 = odometry_increment((0.0, 0.0, 0.0), (-0.3, 0.0, 0.0))
+    assert abs(rot1) == pytest.approx(math.pi)
+    assert trans == pytest.approx(0.3)
+    assert math.remainder(rot1 + rot2, 2 * math.pi) == pytest.approx(0.0, abs=1e-12)
+
+
+def test_tiny_chord_puts_the_whole_turn_in_rot2():
+    rot1, trans, rot2 = odometry_increment(
+        (0.0, 0.0, 0.0), (0.0, 0.5 * MIN_CHORD_FOR_HEADING_M, 0.3)
+    )
+    assert rot1 == 0.0
+    assert rot2 == pytest.approx(0.3)
+    assert trans == pytest.approx(0.5 * MIN_CHORD_FOR_HEADING_M)
+
+
+@pytest.mark.parametrize(("v", "w"), COMMANDS)
+def test_zero_noise_moves_every_particle_by_the_increment(v, w):
+    rng = np.random.default_rng(0)
+    particles = np.column_stack(
+        [rng.uniform(-5, 5, 50), rng.uniform(-5, 5, 50), rng.uniform(-np.pi, np.pi, 50)]
+    )
+    before = particles.copy()
+    inc = arc_increment(v, w, 0.5)
+    moved = sample_odometry_motion(particles, inc, OdometryNoise.zero(), rng)
+    expected = np.array([apply_increment(tuple(q), *inc) for q in particles])
+    np.testing.assert_allclose(moved, expected, atol=1e-12)
+    np.testing.assert_array_equal(particles, before)  # input untouched
+
+
+@pytest.mark.parametrize("increment", [(0.3, 0.5, -0.2), (math.pi - 0.1, 0.4, 0.2)])
+def test_sample_statistics_match_the_noise_model(increment):
+    # The second increment reverses: the smaller turn (0.1 rad) drives the noise.
+    # trans stays > 4 sigma from 0, so no sample flips into reverse and the increment
+    # recovered from the end pose is the noisy one that was applied.
+    noise = OdometryNoise(0.1, 0.05, 0.05, 0.02)
+    rng = np.random.default_rng(1)
+    n = 20_000
+    moved = sample_odometry_motion(np.zeros((n, 3)), increment, noise, rng)
+    # Recover each particle's noisy increment and compare its spread with stds().
+    incs = np.array([odometry_increment((0.0, 0.0, 0.0), q) for q in moved])
+    residual = incs - np.array(increment)
+    residual[:, [0, 2]] = np.remainder(residual[:, [0, 2]] + np.pi, 2 * np.pi) - np.pi
+    expected = np.array(noise.stds(*increment))
+    np.testing.assert_allclose(residual.std(axis=0), expected, rtol=0.1)
+    np.testing.assert_allclose(residual.mean(axis=0), 0.0, atol=0.1 * expected.max())
+
+
+def test_same_generator_seed_same_samples():
+    inc = (0.2, 0.4, 0.1)
+    a = sample_odometry_motion(np.zeros((10, 3)), inc, OdometryNoise(), np.random.default_rng(5))
+    b = sample_odometry_motion(np.zeros((10, 3)), inc, OdometryNoise(), np.random.default_rng(5))
+    np.testing.assert_array_equal(a, b)
