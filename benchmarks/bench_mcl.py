@@ -1,0 +1,107 @@
+"""MCL sensor-update cost: the numba likelihood-field kernel against a textbook loop.
+
+Same map, particles and scan, one process. The reference is the per-particle loop of
+Probabilistic Robotics (table 6.3) with numpy over the beams of each particle; a fully
+vectorised numpy gather is shown too. Run with ``make bench``.
+"""
+
+import time
+
+import numpy as np
+from rich.console import Console
+from rich.table import Table
+
+from testbed.localisation import MCLConfig, MonteCarloLocalizer
+from testbed.sim import Simulator
+from worlds import LidarSpec, OccupancyGrid
+from worlds.catalog import resolve_world
+
+WORLD = "warehouse"
+PARTICLES = 2000
+BEAMS = 60
+REPEATS = 5
+
+
+def best_seconds(fn, repeats=REPEATS):
+    times = []
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        fn()
+        times.append(time.perf_counter() - t0)
+    return min(times)
+
+
+def textbook_loop(table, grid, poses, points):
+    """One particle at a time: transform its end points, look them up, sum the logs."""
+    h, w = table.shape[0] - 2, table.shape[1] - 2
+    out = np.empty(len(poses))
+    for i, (x, y, yaw) in enumerate(grid.poses_to_grid_frame(poses)):
+        c, s = np.cos(yaw), np.sin(yaw)
+        gx = np.clip((x + c * points[:, 0] - s * points[:, 1]) / grid.resolution_m, -1, w)
+        gy = np.clip((y + s * points[:, 0] + c * points[:, 1]) / grid.resolution_m, -1, h)
+        out[i] = table[np.floor(gy).astype(int) + 1, np.floor(gx).astype(int) + 1].sum()
+    return out
+
+
+def numpy_gather(table, grid, poses, points):
+    """All particles and beams at once with (N, B) temporaries."""
+    h, w = table.shape[0] - 2, table.shape[1] - 2
+    p = grid.poses_to_grid_frame(poses)
+    c, s = np.cos(p[:, 2:3]), np.sin(p[:, 2:3])
+    gx = np.clip((p[:, :1] + c * points[:, 0] - s * points[:, 1]) / grid.resolution_m, -1, w)
+    gy = np.clip((p[:, 1:2] + s * points[:, 0] + c * points[:, 1]) / grid.resolution_m, -1, h)
+    return table[np.floor(gy).astype(int) + 1, np.floor(gx).astype(int) + 1].sum(axis=1)
+
+
+def main():
+    world = resolve_world(WORLD)
+    grid = OccupancyGrid.from_world(world, 0.05)
+    spec = LidarSpec(beams=360)
+    start = world.route_poses()[0]
+    with Simulator(world, lidar=spec, seed=0) as sim:
+        sim.reset(start)
+        scan = sim.scan()
+    config = MCLConfig(min_particles=PARTICLES, max_particles=PARTICLES, max_beams=BEAMS)
+    mcl = MonteCarloLocalizer(grid, spec, config, rng=np.random.default_rng(0))
+    mcl.init_pose(start, np.diag([0.3**2, 0.3**2, 0.1**2]))
+    poses = mcl.particles
+    points = mcl._beam_points(scan)
+    table = mcl._table
+    fast = mcl.log_likelihoods(poses, scan)  # compile (or load the cache) before timing
+    np.testing.assert_allclose(textbook_loop(table, grid, poses, points), fast, rtol=1e-9)
+    np.testing.assert_allclose(numpy_gather(table, grid, poses, points), fast, rtol=1e-9)
+
+    rows = [
+        (
+            "textbook per-particle loop",
+            best_seconds(lambda: textbook_loop(table, grid, poses, points), 2),
+        ),
+        ("numpy (N, B) gather", best_seconds(lambda: numpy_gather(table, grid, poses, points))),
+        ("MonteCarloLocalizer (numba)", best_seconds(lambda: mcl.log_likelihoods(poses, scan))),
+        ("full update() incl. resampling", None),
+    ]
+    odom = start.copy()
+
+    def one_update():
+        odom[0] += 0.3  # past update_min_d, so the whole filter runs every call
+        mcl.update(odom, scan)
+
+    mcl.update(odom, scan)
+    rows[-1] = (rows[-1][0], best_seconds(one_update))
+    baseline = rows[0][1]
+    n_beams = len(points)
+    table_out = Table(title=f"MCL sensor update, {PARTICLES} particles x {n_beams} beams, {WORLD}")
+    for col in ("method", "us / particle", "M particle-beams/s", "speed-up vs textbook"):
+        table_out.add_column(col, justify="right" if col != "method" else "left")
+    for name, seconds in rows:
+        table_out.add_row(
+            name,
+            f"{seconds / PARTICLES * 1e6:.2f}",
+            f"{PARTICLES * n_beams / seconds / 1e6:.0f}",
+            f"{baseline / seconds:.0f}x",
+        )
+    Console(width=120).print(table_out)
+
+
+if __name__ == "__main__":
+    main()
