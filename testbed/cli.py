@@ -137,6 +137,80 @@ def world_show(
     console.print(table)
 
 
+@app.command("drive")
+@friendly_errors
+def drive(
+    world: Annotated[str, typer.Option(help=WorldArg.__metadata__[0].help)] = "warehouse",
+    route: Annotated[
+        str | None, typer.Option(help="Route to drive (default: the world's first route).")
+    ] = None,
+    seed: Annotated[int, typer.Option(help="Seed of the simulator and the filter.")] = 0,
+    particles: Annotated[
+        int | None,
+        typer.Option(
+            help="MCL max_particles (and the initial cloud); min_particles becomes "
+            "min(its default 500, this)."
+        ),
+    ] = None,
+    lidar_range: Annotated[
+        float | None, typer.Option(help="Lidar maximum range (m); default 12.")
+    ] = None,
+    out: Annotated[
+        Path | None,
+        typer.Option(help="Results folder (default results/drive/<world>-<route>-seed<k>)."),
+    ] = None,
+) -> None:
+    """Drive a route in closed loop on the MCL estimate; write and summarise the results."""
+    import dataclasses
+
+    from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
+
+    from testbed.experiment import ExperimentConfig, run_experiment, save_results
+    from testbed.localisation import MCLConfig
+
+    config = ExperimentConfig(world=world, route=route, seed=seed)
+    if particles is not None:
+        default_min = MCLConfig().min_particles
+        config = dataclasses.replace(
+            config,
+            mcl=dataclasses.replace(
+                config.mcl, max_particles=particles, min_particles=min(default_min, particles)
+            ),
+        )
+    if lidar_range is not None:
+        config = dataclasses.replace(
+            config, lidar=dataclasses.replace(config.lidar, max_range_m=lidar_range)
+        )
+    with Progress(
+        TextColumn("[bold]drive[/]"),
+        BarColumn(),
+        TextColumn("{task.completed:.1f} / {task.total:.0f} s simulated"),
+        TimeElapsedColumn(),
+        console=err_console,
+        transient=True,
+    ) as bar:
+        task = bar.add_task("drive", total=config.time_limit_s)
+        result = run_experiment(config, progress=lambda t, _limit: bar.update(task, completed=t))
+    if out is None:
+        route_name = route if route is not None else "default"
+        world_name = Path(world).stem if world.endswith((".yaml", ".yml")) else world
+        safe = "".join(ch if ch.isalnum() or ch in "-_." else "_" for ch in world_name)
+        out = Path("results/drive") / f"{safe}-{route_name}-seed{seed}"
+    folder = save_results(result, config, out)
+    s = result.summary()
+    table = Table(title=f"drive {world} ({s['outcome']})", show_header=False)
+    table.add_row("APE rmse / max", f"{s['ape_rmse_m']:.3f} m / {s['ape_max_m']:.3f} m")
+    table.add_row("APE heading rmse", f"{s['ape_heading_rmse_rad']:.4f} rad")
+    rpe = s.get("rpe_rmse_m_per_m")
+    table.add_row("RPE rmse", "-" if rpe is None else f"{rpe:.4f} m/m")
+    table.add_row("distance", f"{s['distance_m']:.2f} m")
+    table.add_row("duration", f"{s['duration_s']:.1f} s simulated, {result.wall_s:.1f} s wall")
+    table.add_row("real-time factor", f"{s['real_time_factor']:.1f}x")
+    table.add_row("outcome", s["outcome"])
+    table.add_row("results", str(folder))
+    console.print(table)
+
+
 def _scan_pose(w: Any, grid: Any, waypoint: str | None) -> Any:
     """The pose to scan from: a named waypoint, the default route's start, or the freest cell."""
     import numpy as np

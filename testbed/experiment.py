@@ -1,0 +1,431 @@
+"""One closed-loop experiment: drive a world's route on the MCL estimate and score it.
+
+:func:`run_experiment` is a short list of named steps (build world and grid, build the
+simulator, filter and follower, drive, evaluate); :func:`save_results` writes the results
+folder with the resolved configuration beside the numbers. Library code never prints;
+a caller that wants a progress bar passes ``progress``.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import math
+import time
+from collections.abc import Callable, Mapping
+from dataclasses import asdict, dataclass, field, fields
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import yaml
+from numpy.typing import NDArray
+
+from testbed.control import TIME_ROUNDING_STEPS, PurePursuit, PursuitConfig
+from testbed.localisation import MCLConfig, MonteCarloLocalizer
+from testbed.metrics import ape, rpe_per_metre, statistics, write_tum
+from testbed.motion import OdometryNoise
+from worlds import LidarSpec, OccupancyGrid, World
+from worlds.catalog import resolve_world
+from worlds.errors import InputError
+from worlds.se2 import compose, relative
+
+# Spawn key of the filter's random stream. The simulator draws its lidar and odometry
+# streams from ``SeedSequence(seed).spawn(2)`` (keys 0 and 1); key 2 keeps the filter's
+# stream independent of both while coming from the same seed.
+MCL_STREAM_KEY = 2
+
+# RPE per metre needs at least one 1 m stretch of ground-truth path.
+RPE_DELTA_M = 1.0
+
+OUTCOMES = ("reached", "collided", "stuck", "timed_out")
+
+# Progress callback: ``progress(t_s, time_limit_s)`` after every control step.
+Progress = Callable[[float, float], None]
+
+
+def _default_lidar() -> LidarSpec:
+    """360 beams, 12 m, 2 cm range noise: a mid-range 2D lidar."""
+    return LidarSpec(beams=360, max_range_m=12.0, range_noise_std_m=0.02)
+
+
+@dataclass(frozen=True)
+class ExperimentConfig:
+    """Everything one run depends on; the same config and seed give the same run.
+
+    Args:
+        world: World spec for :func:`worlds.catalog.resolve_world` (shipped name,
+            ``generator:key=value,...`` or a YAML path).
+        route: Route of the world to drive; ``None`` is the world's default route.
+        seed: Seeds the simulator (lidar and odometry noise) and the filter.
+        grid_resolution_m: Cell size of the robot's map (m).
+        lidar: The simulated lidar (also the filter's sensor model).
+        odometry: The simulator's odometry noise.
+        mcl: Filter parameters.
+        control: Pure-pursuit tuning; ``control.max_time_s`` is the run's time limit.
+        dt_s: Control, lidar and filter period (s).
+        init_std: Standard deviations ``(x_m, y_m, yaw_rad)`` of the initial particle
+            cloud around the route's first pose (a diagonal covariance).
+    """
+
+    world: str = "warehouse"
+    route: str | None = None
+    seed: int = 0
+    grid_resolution_m: float = 0.05
+    lidar: LidarSpec = field(default_factory=_default_lidar)
+    odometry: OdometryNoise = field(default_factory=OdometryNoise)
+    mcl: MCLConfig = field(default_factory=MCLConfig)
+    control: PursuitConfig = field(default_factory=PursuitConfig)
+    dt_s: float = 0.1
+    init_std: tuple[float, float, float] = (0.1, 0.1, 0.05)
+
+    def __post_init__(self) -> None:
+        if not (math.isfinite(self.dt_s) and self.dt_s > 0.0):
+            raise InputError(f"must be positive, got {self.dt_s!r}", field="dt_s")
+        if not (math.isfinite(self.grid_resolution_m) and self.grid_resolution_m > 0.0):
+            raise InputError(
+                f"must be positive, got {self.grid_resolution_m!r}", field="grid_resolution_m"
+            )
+        std = tuple(float(s) for s in self.init_std)
+        if len(std) != 3 or not all(math.isfinite(s) and s >= 0.0 for s in std):
+            raise InputError(
+                f"need three non-negative numbers, got {self.init_std!r}", field="init_std"
+            )
+        object.__setattr__(self, "init_std", std)
+
+    @property
+    def init_cov(self) -> NDArray[np.float64]:
+        """``(3, 3)`` initial covariance (m^2, m^2, rad^2)."""
+        return np.diag(np.square(self.init_std))
+
+    @property
+    def time_limit_s(self) -> float:
+        return self.control.max_time_s
+
+    def to_dict(self) -> dict[str, Any]:
+        """The resolved configuration as plain YAML types."""
+        return {
+            "world": self.world,
+            "route": self.route,
+            "seed": self.seed,
+            "grid_resolution_m": self.grid_resolution_m,
+            "dt_s": self.dt_s,
+            "init_std": list(self.init_std),
+            "lidar": asdict(self.lidar),
+            "odometry": asdict(self.odometry),
+            "mcl": asdict(self.mcl),
+            "control": asdict(self.control),
+        }
+
+    @classmethod
+    def from_dict(cls, values: Mapping[str, Any]) -> ExperimentConfig:
+        """A config from a mapping (the experiment YAML); missing keys keep defaults.
+
+        Raises:
+            InputError: An unknown key (named with its section) or a bad value.
+        """
+        sections: dict[str, tuple[type, Callable[[Mapping[str, Any]], Any]]] = {
+            "lidar": (LidarSpec, lambda d: LidarSpec(**dict(d))),
+            "odometry": (OdometryNoise, lambda d: OdometryNoise(**dict(d))),
+            "mcl": (MCLConfig, MCLConfig.from_dict),
+            "control": (PursuitConfig, lambda d: PursuitConfig(**dict(d))),
+        }
+        known = {f.name for f in fields(cls)}
+        kwargs: dict[str, Any] = {}
+        for key, value in values.items():
+            if key not in known:
+                raise InputError(
+                    f"unknown experiment parameter {key!r}",
+                    field=key,
+                    hint=f"known parameters: {', '.join(sorted(known))}",
+                )
+            if key in sections:
+                section_cls, build = sections[key]
+                if not isinstance(value, Mapping):
+                    raise InputError(f"must be a mapping, got {value!r}", field=key)
+                names = {f.name for f in fields(section_cls)}
+                for sub in value:
+                    if sub not in names:
+                        raise InputError(
+                            f"unknown parameter {sub!r}",
+                            field=f"{key}.{sub}",
+                            hint=f"known parameters: {', '.join(sorted(names))}",
+                        )
+                kwargs[key] = build(value)
+            elif key == "init_std":
+                kwargs[key] = tuple(value)
+            else:
+                kwargs[key] = value
+        return cls(**kwargs)
+
+
+def _frozen(a: Any, dtype: Any = float) -> NDArray:
+    out = np.array(a, dtype=dtype)
+    out.setflags(write=False)
+    return out
+
+
+@dataclass(frozen=True)
+class RunResult:
+    """One closed-loop run: per-step series and how it ended.
+
+    Row 0 is the start (before the first command); row ``k > 0`` is the state after
+    control step ``k``: the true pose and the filter's estimate after its update.
+
+    Args:
+        t_s: ``(T,)`` simulated time (s).
+        pose_true: ``(T, 3)`` true world poses ``(x_m, y_m, yaw_rad)``.
+        pose_est: ``(T, 3)`` estimated poses, map (= world) frame: the last MCL mean
+            carried forward by the odometry since that filter update.
+        cov: ``(T, 3, 3)`` MCL covariances (m^2, rad^2).
+        n_particles: ``(T,)`` particle counts.
+        error_m: ``(T,)`` position error ``||xy_est - xy_true||`` (m).
+        heading_error_rad: ``(T,)`` ``|wrap(yaw_est - yaw_true)|`` (rad).
+        outcome: ``reached``, ``collided``, ``stuck`` or ``timed_out``.
+        distance_m: Ground-truth path length driven (m).
+        duration_s: Simulated time of the run (s).
+        wall_s: Wall-clock time of the drive step (s).
+    """
+
+    t_s: NDArray[np.float64]
+    pose_true: NDArray[np.float64]
+    pose_est: NDArray[np.float64]
+    cov: NDArray[np.float64]
+    n_particles: NDArray[np.int64]
+    error_m: NDArray[np.float64]
+    heading_error_rad: NDArray[np.float64]
+    outcome: str
+    distance_m: float
+    duration_s: float
+    wall_s: float
+
+    ARRAYS = ("t_s", "pose_true", "pose_est", "cov", "n_particles", "error_m", "heading_error_rad")
+
+    def summary(self) -> dict[str, Any]:
+        """Scalar results with SI-unit keys (APE/RPE with evo's definitions)."""
+        trans = statistics(self.error_m)
+        heading = statistics(self.heading_error_rad)
+        out: dict[str, Any] = {
+            "ape_rmse_m": trans.rmse,
+            "ape_mean_m": trans.mean,
+            "ape_max_m": trans.max,
+            "ape_heading_rmse_rad": heading.rmse,
+        }
+        if self.distance_m >= RPE_DELTA_M:
+            rpe = rpe_per_metre(self.pose_true, self.pose_est, RPE_DELTA_M)
+            if rpe.translation_m.size:
+                out["rpe_rmse_m_per_m"] = statistics(rpe.translation_m / rpe.path_m).rmse
+        out.update(
+            distance_m=self.distance_m,
+            duration_s=self.duration_s,
+            real_time_factor=self.duration_s / self.wall_s if self.wall_s > 0 else math.inf,
+            reached=self.outcome == "reached",
+            collisions=int(self.outcome == "collided"),
+            outcome=self.outcome,
+        )
+        return out
+
+
+@dataclass(frozen=True)
+class _Setup:
+    world: World
+    grid: OccupancyGrid
+    route_poses: NDArray[np.float64]
+
+
+def run_experiment(config: ExperimentConfig, progress: Progress | None = None) -> RunResult:
+    """Build the world, drive its route on the MCL estimate, and evaluate the run.
+
+    Args:
+        config: The experiment.
+        progress: Called as ``progress(t_s, time_limit_s)`` after every control step.
+
+    Raises:
+        InputError: Unknown world or route, or a bad parameter.
+    """
+    setup = _build_world(config)
+    return _drive(config, setup, progress)
+
+
+def _build_world(config: ExperimentConfig) -> _Setup:
+    """Step 1: the world, the robot's map, and the route's waypoint poses."""
+    world = resolve_world(config.world)
+    route = world.route_poses(config.route)
+    if len(route) < 2:
+        raise InputError("a route needs at least two waypoints", field="route")
+    grid = OccupancyGrid.from_world(world, config.grid_resolution_m)
+    return _Setup(world, grid, route)
+
+
+def _drive(config: ExperimentConfig, setup: _Setup, progress: Progress | None) -> RunResult:
+    """Steps 2-4: build simulator, filter and follower; drive; evaluate."""
+    from testbed.sim import Simulator  # pybullet: imported only when driving
+
+    start = setup.route_poses[0]
+    mcl_rng = np.random.default_rng(
+        np.random.SeedSequence(config.seed, spawn_key=(MCL_STREAM_KEY,))
+    )
+    mcl = MonteCarloLocalizer(setup.grid, config.lidar, config.mcl, rng=mcl_rng)
+    follower = PurePursuit(setup.route_poses[:, :2], config.control)
+    # Integer step count, so the time limit does not depend on float accumulation.
+    max_steps = math.ceil(config.time_limit_s / config.dt_s - TIME_ROUNDING_STEPS)
+
+    ts: list[float] = []
+    true: list[NDArray[np.float64]] = []
+    est: list[NDArray[np.float64]] = []
+    covs: list[NDArray[np.float64]] = []
+    counts: list[int] = []
+
+    # Between filter updates (gated by update_min_d / update_min_a) the estimate is the
+    # last filter mean carried forward by the odometry since then, as nav2 publishes it
+    # through the map -> odom transform; steering on the stale mean would lag by up to
+    # update_min_d. The covariance is the filter's, not propagated.
+    anchor_mean = np.zeros(3)
+    anchor_odom = np.zeros(3)
+
+    def record(t: float, pose: NDArray[np.float64], odom: NDArray[np.float64], fresh: bool):
+        nonlocal anchor_mean, anchor_odom
+        mean, cov = mcl.estimate()
+        if fresh:
+            anchor_mean, anchor_odom = mean, np.asarray(odom, dtype=float)
+        current = compose(anchor_mean, relative(anchor_odom, odom)).reshape(3)
+        ts.append(t)
+        true.append(np.asarray(pose, dtype=float))
+        est.append(current)
+        covs.append(cov)
+        counts.append(mcl.n_particles)
+        return current
+
+    wall0 = time.perf_counter()
+    outcome = "timed_out"
+    with Simulator(
+        setup.world, lidar=config.lidar, odometry=config.odometry, seed=config.seed
+    ) as sim:
+        sim.reset(start)
+        mcl.init_pose(start, config.init_cov)
+        # The first update only stores the odometry origin.
+        mcl.update(sim.odom_pose, sim.scan(0.0))
+        estimate = record(0.0, sim.pose, sim.odom_pose, fresh=True)
+        for k in range(max_steps):
+            t = k * config.dt_s
+            cmd = follower.command(estimate, t)
+            if cmd.done or cmd.stuck:
+                outcome = "reached" if cmd.done else "stuck"
+                break
+            step = sim.step(cmd.v_mps, cmd.w_radps, config.dt_s)
+            t_next = (k + 1) * config.dt_s
+            fresh = mcl.update(step.odom_pose, sim.scan(t_next))
+            estimate = record(t_next, step.pose_true, step.odom_pose, fresh)
+            if progress is not None:
+                progress(t_next, config.time_limit_s)
+            if step.collided:
+                outcome = "collided"
+                break
+    wall_s = time.perf_counter() - wall0
+    return _evaluate(ts, true, est, covs, counts, outcome, wall_s)
+
+
+def _evaluate(
+    ts: list[float],
+    true: list[NDArray[np.float64]],
+    est: list[NDArray[np.float64]],
+    covs: list[NDArray[np.float64]],
+    counts: list[int],
+    outcome: str,
+    wall_s: float,
+) -> RunResult:
+    """Step 5: stack the series and compute the per-step errors."""
+    pose_true = np.array(true).reshape(-1, 3)
+    pose_est = np.array(est).reshape(-1, 3)
+    err = ape(pose_true, pose_est)
+    steps = np.diff(pose_true[:, :2], axis=0)
+    return RunResult(
+        t_s=_frozen(ts),
+        pose_true=_frozen(pose_true),
+        pose_est=_frozen(pose_est),
+        cov=_frozen(np.array(covs).reshape(-1, 3, 3)),
+        n_particles=_frozen(counts, np.int64),
+        error_m=_frozen(err.translation_m),
+        heading_error_rad=_frozen(err.heading_rad),
+        outcome=outcome,
+        distance_m=float(np.hypot(steps[:, 0], steps[:, 1]).sum()),
+        duration_s=float(ts[-1]),
+        wall_s=wall_s,
+    )
+
+
+STEPS_COLUMNS = (
+    "t_s",
+    "x",
+    "y",
+    "yaw",
+    "x_est",
+    "y_est",
+    "yaw_est",
+    "cov_xx",
+    "cov_xy",
+    "cov_yy",
+    "cov_yawyaw",
+    "n_particles",
+    "error_m",
+)
+
+RESULT_FILES = (
+    "config.yaml",
+    "summary.json",
+    "steps.csv",
+    "groundtruth.tum",
+    "estimate.tum",
+    "run.npz",
+    "run.png",
+)
+
+
+def save_results(result: RunResult, config: ExperimentConfig, out_dir: str | Path) -> Path:
+    """Write a run's results folder (see :data:`RESULT_FILES`); returns the folder.
+
+    Args:
+        result: The run.
+        config: The configuration it ran with (written resolved, as ``config.yaml``).
+        out_dir: Folder to write into; created if missing, files in it overwritten.
+    """
+    from testbed.plots import plot_run  # matplotlib: imported only when plotting
+
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "config.yaml").write_text(yaml.safe_dump(config.to_dict(), sort_keys=False))
+    (out / "summary.json").write_text(json.dumps(result.summary(), indent=2) + "\n")
+    with (out / "steps.csv").open("w", newline="") as fh:
+        writer = csv.writer(fh)
+        writer.writerow(STEPS_COLUMNS)
+        for k in range(len(result.t_s)):
+            c = result.cov[k]
+            writer.writerow(
+                [
+                    repr(float(result.t_s[k])),
+                    *(repr(float(v)) for v in result.pose_true[k]),
+                    *(repr(float(v)) for v in result.pose_est[k]),
+                    *(repr(float(v)) for v in (c[0, 0], c[0, 1], c[1, 1], c[2, 2])),
+                    int(result.n_particles[k]),
+                    repr(float(result.error_m[k])),
+                ]
+            )
+    write_tum(out / "groundtruth.tum", result.t_s, result.pose_true)
+    write_tum(out / "estimate.tum", result.t_s, result.pose_est)
+    np.savez_compressed(
+        out / "run.npz", **{name: getattr(result, name) for name in RunResult.ARRAYS}
+    )
+    setup = _build_world(config)
+    plot_run(
+        setup.world,
+        setup.grid,
+        result.t_s,
+        result.pose_true,
+        result.pose_est,
+        result.cov,
+        result.error_m,
+        out / "run.png",
+        title=f"{setup.world.name}: {result.outcome}, "
+        f"APE rmse {result.summary()['ape_rmse_m']:.3f} m over {result.distance_m:.1f} m",
+    )
+    return out

@@ -1,0 +1,178 @@
+"""The closed-loop experiment: it reaches the goal accurately, repeats bit for bit, saves."""
+
+from __future__ import annotations
+
+import csv
+import dataclasses
+import json
+
+import numpy as np
+import pytest
+from helpers import box_world
+from typer.testing import CliRunner
+
+from testbed.cli import app
+from testbed.experiment import (
+    RESULT_FILES,
+    ExperimentConfig,
+    RunResult,
+    run_experiment,
+    save_results,
+)
+from testbed.localisation import MCLConfig
+from testbed.metrics import ape, read_tum, statistics
+from worlds import LidarSpec
+from worlds.errors import InputError
+from worlds.se2 import Pose2
+
+# A filter that tracks well on a 10 m room keeps the position error to a few cm (about
+# 3 cm rmse measured); 0.15 m fails when the estimate lags a filter update or diverges.
+APE_RMSE_BOUND_M = 0.15
+
+
+@pytest.fixture(scope="module")
+def world_file(tmp_path_factory):
+    """box_world with an L-shaped route: east along y = 4, then south-east to (9, 1)."""
+    w = box_world()
+    waypoints = dict(w.waypoints)
+    waypoints["east"] = Pose2(9.0, 1.0, -np.pi / 2.0)
+    w = dataclasses.replace(
+        w, waypoints=waypoints, routes={"ell": ("start", "mid", "goal", "east")}
+    )
+    return w.save(tmp_path_factory.mktemp("world") / "ell.yaml")
+
+
+@pytest.fixture(scope="module")
+def config(world_file):
+    return ExperimentConfig(
+        world=str(world_file),
+        seed=3,
+        lidar=LidarSpec(beams=90, max_range_m=12.0, range_noise_std_m=0.02),
+        mcl=MCLConfig(min_particles=200, max_particles=300),
+    )
+
+
+@pytest.fixture(scope="module")
+def result(config):
+    return run_experiment(config)
+
+
+def test_short_run_reaches_the_goal_accurately(result):
+    s = result.summary()
+    assert s["outcome"] == "reached" and s["reached"] and s["collisions"] == 0
+    assert s["ape_rmse_m"] < APE_RMSE_BOUND_M
+    assert 10.0 < s["distance_m"] < 12.0  # 8 m east, then ~3 m south
+    assert np.all(result.n_particles >= 200) and np.all(result.n_particles <= 300)
+    goal = np.array([9.0, 1.0])
+    assert np.hypot(*(result.pose_true[-1, :2] - goal)) < 0.4
+
+
+def test_result_arrays_are_consistent(result):
+    t = len(result.t_s)
+    assert result.pose_true.shape == result.pose_est.shape == (t, 3)
+    assert result.cov.shape == (t, 3, 3)
+    np.testing.assert_allclose(result.t_s, np.arange(t) * 0.1)
+    assert result.duration_s == pytest.approx(result.t_s[-1])
+    assert result.summary()["ape_rmse_m"] == pytest.approx(
+        float(np.sqrt(np.mean(result.error_m**2)))
+    )
+
+
+def test_same_seed_gives_bit_identical_runs(config, result):
+    again = run_experiment(config)
+    for name in RunResult.ARRAYS:
+        assert np.array_equal(getattr(result, name), getattr(again, name)), name
+    other = run_experiment(dataclasses.replace(config, seed=4))
+    assert not np.array_equal(result.pose_est, other.pose_est)
+
+
+def test_progress_reports_simulated_time(config):
+    seen = []
+    run_experiment(config, progress=lambda t, limit: seen.append((t, limit)))
+    assert seen and all(limit == config.control.max_time_s for _, limit in seen)
+    assert [t for t, _ in seen] == sorted(t for t, _ in seen)
+
+
+def test_save_results_writes_every_file(config, result, tmp_path):
+    out = save_results(result, config, tmp_path / "run")
+    for name in RESULT_FILES:
+        assert (out / name).stat().st_size > 0, name
+    summary = json.loads((out / "summary.json").read_text())
+    for key in (
+        "ape_rmse_m",
+        "ape_mean_m",
+        "ape_max_m",
+        "ape_heading_rmse_rad",
+        "rpe_rmse_m_per_m",
+        "distance_m",
+        "duration_s",
+        "real_time_factor",
+        "reached",
+        "collisions",
+        "outcome",
+    ):
+        assert key in summary, key
+    with (out / "steps.csv").open() as fh:
+        rows = list(csv.DictReader(fh))
+    assert len(rows) == len(result.t_s)
+    assert float(rows[-1]["error_m"]) == result.error_m[-1]
+    t_gt, gt = read_tum(out / "groundtruth.tum")
+    t_est, est = read_tum(out / "estimate.tum")
+    np.testing.assert_array_equal(t_gt, result.t_s)
+    np.testing.assert_array_equal(t_est, result.t_s)
+    rmse = statistics(ape(gt, est).translation_m).rmse
+    assert rmse == pytest.approx(summary["ape_rmse_m"], rel=1e-12, abs=1e-12)
+    with np.load(out / "run.npz") as npz:
+        np.testing.assert_array_equal(npz["pose_est"], result.pose_est)
+
+
+def test_config_round_trips_through_a_dict(config):
+    assert ExperimentConfig.from_dict(config.to_dict()) == config
+    assert ExperimentConfig().lidar.range_noise_std_m == 0.02
+    np.testing.assert_allclose(np.diag(ExperimentConfig().init_cov), [0.01, 0.01, 0.0025])
+
+
+@pytest.mark.parametrize(
+    ("values", "field"),
+    [
+        ({"colour": "red"}, "colour"),
+        ({"mcl": {"max_particles": 0}}, "max_particles"),
+        ({"lidar": {"beam": 3}}, "lidar.beam"),
+        ({"dt_s": 0}, "dt_s"),
+    ],
+)
+def test_bad_config_fails_with_the_field(values, field):
+    with pytest.raises(InputError, match=field):
+        ExperimentConfig.from_dict(values)
+
+
+def test_unknown_route_fails_early(config):
+    with pytest.raises(InputError, match="unknown route 'nope'"):
+        run_experiment(dataclasses.replace(config, route="nope"))
+
+
+runner = CliRunner()
+
+
+def test_cli_drive_writes_the_results_folder(world_file, tmp_path):
+    out = tmp_path / "drive"
+    args = ["drive", "--world", str(world_file), "--seed", "1", "--particles", "300"]
+    result = runner.invoke(app, [*args, "--out", str(out)])
+    assert result.exit_code == 0, result.output
+    for name in RESULT_FILES:
+        assert (out / name).exists(), name
+    assert "APE rmse" in result.output and "reached" in result.output
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["ape_rmse_m"] < APE_RMSE_BOUND_M
+
+
+@pytest.mark.parametrize(
+    ("args", "message"),
+    [(["--route", "nope"], "unknown route 'nope'"), (["--particles", "0"], "particles")],
+)
+def test_cli_drive_bad_input_exits_2(world_file, tmp_path, args, message):
+    cmd = ["drive", "--world", str(world_file), *args, "--out", str(tmp_path / "x")]
+    result = runner.invoke(app, cmd)
+    assert result.exit_code == 2, result.output
+    assert message in result.output
+    assert "Traceback" not in result.output
