@@ -21,6 +21,7 @@ import numpy as np
 import yaml
 from numpy.typing import NDArray
 
+from testbed.config import config_from_dict, frozen_array
 from testbed.control import TIME_ROUNDING_STEPS, PurePursuit, PursuitConfig
 from testbed.localisation import MCLConfig, MonteCarloLocalizer
 from testbed.metrics import ape, rpe_per_metre, statistics, write_tum
@@ -124,11 +125,11 @@ class ExperimentConfig:
         Raises:
             InputError: An unknown key (named with its section) or a bad value.
         """
-        sections: dict[str, tuple[type, Callable[[Mapping[str, Any]], Any]]] = {
-            "lidar": (LidarSpec, lambda d: LidarSpec(**dict(d))),
-            "odometry": (OdometryNoise, lambda d: OdometryNoise(**dict(d))),
-            "mcl": (MCLConfig, MCLConfig.from_dict),
-            "control": (PursuitConfig, lambda d: PursuitConfig(**dict(d))),
+        sections: dict[str, Callable[[Any], Any]] = {
+            "lidar": lambda d: config_from_dict(LidarSpec, d, "lidar"),
+            "odometry": lambda d: config_from_dict(OdometryNoise, d, "odometry"),
+            "mcl": MCLConfig.from_dict,
+            "control": lambda d: config_from_dict(PursuitConfig, d, "control"),
         }
         known = {f.name for f in fields(cls)}
         kwargs: dict[str, Any] = {}
@@ -140,29 +141,12 @@ class ExperimentConfig:
                     hint=f"known parameters: {', '.join(sorted(known))}",
                 )
             if key in sections:
-                section_cls, build = sections[key]
-                if not isinstance(value, Mapping):
-                    raise InputError(f"must be a mapping, got {value!r}", field=key)
-                names = {f.name for f in fields(section_cls)}
-                for sub in value:
-                    if sub not in names:
-                        raise InputError(
-                            f"unknown parameter {sub!r}",
-                            field=f"{key}.{sub}",
-                            hint=f"known parameters: {', '.join(sorted(names))}",
-                        )
-                kwargs[key] = build(value)
+                kwargs[key] = sections[key](value)
             elif key == "init_std":
                 kwargs[key] = tuple(value)
             else:
                 kwargs[key] = value
         return cls(**kwargs)
-
-
-def _frozen(a: Any, dtype: Any = float) -> NDArray:
-    out = np.array(a, dtype=dtype)
-    out.setflags(write=False)
-    return out
 
 
 @dataclass(frozen=True)
@@ -340,13 +324,13 @@ def _evaluate(
     err = ape(pose_true, pose_est)
     steps = np.diff(pose_true[:, :2], axis=0)
     return RunResult(
-        t_s=_frozen(ts),
-        pose_true=_frozen(pose_true),
-        pose_est=_frozen(pose_est),
-        cov=_frozen(np.array(covs).reshape(-1, 3, 3)),
-        n_particles=_frozen(counts, np.int64),
-        error_m=_frozen(err.translation_m),
-        heading_error_rad=_frozen(err.heading_rad),
+        t_s=frozen_array(ts),
+        pose_true=frozen_array(pose_true),
+        pose_est=frozen_array(pose_est),
+        cov=frozen_array(np.array(covs).reshape(-1, 3, 3)),
+        n_particles=frozen_array(counts, np.int64),
+        error_m=frozen_array(err.translation_m),
+        heading_error_rad=frozen_array(err.heading_rad),
         outcome=outcome,
         distance_m=float(np.hypot(steps[:, 0], steps[:, 1]).sum()),
         duration_s=float(ts[-1]),

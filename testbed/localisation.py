@@ -17,7 +17,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable, Mapping
-from dataclasses import dataclass, fields
+from dataclasses import dataclass
 from typing import Any
 
 import numba
@@ -25,6 +25,7 @@ import numpy as np
 from filterpy.monte_carlo import multinomial_resample, stratified_resample, systematic_resample
 from numpy.typing import ArrayLike, NDArray
 
+from testbed.config import config_from_dict
 from testbed.motion import OdometryNoise, odometry_increment, sample_odometry_motion
 from worlds.errors import InputError
 from worlds.grid import OccupancyGrid
@@ -199,15 +200,7 @@ class MCLConfig:
         Raises:
             InputError: A key that is no parameter (field ``mcl.<key>``) or a bad value.
         """
-        known = {f.name for f in fields(cls)}
-        for key in values:
-            if key not in known:
-                raise InputError(
-                    f"unknown MCL parameter {key!r}",
-                    field=f"mcl.{key}",
-                    hint=f"known parameters: {', '.join(sorted(known))}",
-                )
-        return cls(**dict(values))
+        return config_from_dict(cls, values, "mcl")
 
     @property
     def odometry_noise(self) -> OdometryNoise:

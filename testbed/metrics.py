@@ -26,6 +26,7 @@ from pathlib import Path
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from testbed.config import frozen_array
 from worlds.errors import InputError
 from worlds.se2 import relative, wrap_angle
 
@@ -39,13 +40,6 @@ TUM_HEADER = "# timestamp tx ty tz qx qy qz qw"
 
 # A quaternion this short cannot be normalised into a rotation.
 MIN_QUATERNION_NORM = 1e-9
-
-
-def _readonly(a: NDArray) -> NDArray:
-    """A read-only copy, so the frozen records below are immutable all the way down."""
-    out = np.array(a, dtype=float, copy=True)
-    out.setflags(write=False)
-    return out
 
 
 @dataclass(frozen=True)
@@ -203,7 +197,7 @@ def ape(gt: ArrayLike, est: ArrayLike) -> ApeResult:
     g, e = _check_pair(gt, est)
     translation = np.hypot(e[:, 0] - g[:, 0], e[:, 1] - g[:, 1])
     heading = np.abs(wrap_angle(e[:, 2] - g[:, 2]))
-    return ApeResult(translation_m=_readonly(translation), heading_rad=_readonly(heading))
+    return ApeResult(translation_m=frozen_array(translation), heading_rad=frozen_array(heading))
 
 
 def path_pairs(positions_m: NDArray[np.float64], delta_m: float) -> tuple[NDArray, NDArray]:
@@ -283,9 +277,9 @@ def rpe_per_metre(gt: ArrayLike, est: ArrayLike, delta_m: float = 1.0) -> RpeRes
     err = relative(relative(g[i], g[j]), relative(e[i], e[j]))
     return RpeResult(
         pairs=pairs,
-        path_m=_readonly(path),
-        translation_m=_readonly(np.hypot(err[:, 0], err[:, 1])),
-        heading_rad=_readonly(np.abs(err[:, 2])),
+        path_m=frozen_array(path),
+        translation_m=frozen_array(np.hypot(err[:, 0], err[:, 1])),
+        heading_rad=frozen_array(np.abs(err[:, 2])),
     )
 
 

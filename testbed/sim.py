@@ -33,6 +33,7 @@ import numpy as np
 import pybullet as p
 from numpy.typing import ArrayLike, NDArray
 
+from testbed.config import frozen_array
 from testbed.motion import OdometryNoise, apply_increment, arc_increment
 from worlds.errors import InputError
 from worlds.lidar import LidarSpec, Scan
@@ -117,12 +118,6 @@ def _yaw_quaternion(yaw_rad: float) -> tuple[float, float, float, float]:
     return (0.0, 0.0, math.sin(0.5 * yaw_rad), math.cos(0.5 * yaw_rad))
 
 
-def _frozen(values: ArrayLike) -> NDArray[np.float64]:
-    a = np.array(values, dtype=float)
-    a.setflags(write=False)
-    return a
-
-
 class Simulator:
     """A disc robot in a :class:`~worlds.world.World`, simulated with PyBullet.
 
@@ -162,7 +157,7 @@ class Simulator:
                 hint="lower the lidar or raise the world's wall_height_m",
             )
         self._lidar_rng, self._odom_rng = _spawn_rngs(seed)
-        self._angles = _frozen(self.lidar.angles())
+        self._angles = frozen_array(self.lidar.angles())
         self._boxes = world.box_array()
         self._pose: tuple[float, float, float] | None = None
         self._odom: tuple[float, float, float] | None = None
@@ -334,13 +329,13 @@ class Simulator:
         rot1, trans, rot2 = arc_increment(v_mps, w_radps, dt_s)
         new_pose = apply_increment(pose, rot1, trans, rot2)
         if self._arc_collides(pose, v_mps, w_radps, dt_s):
-            return StepResult(_frozen(pose), _frozen(self._odom), collided=True)
+            return StepResult(frozen_array(pose), frozen_array(self._odom), collided=True)
         self._place(new_pose)
         # The odometry model: the encoders see the true increment, corrupted.
         s1, st, s2 = self.odometry.stds(rot1, trans, rot2)
         e1, et, e2 = self._odom_rng.standard_normal(3).tolist()
         self._odom = apply_increment(self._odom, rot1 - s1 * e1, trans - st * et, rot2 - s2 * e2)
-        return StepResult(_frozen(new_pose), _frozen(self._odom), collided=False)
+        return StepResult(frozen_array(new_pose), frozen_array(self._odom), collided=False)
 
     @property
     def pose(self) -> NDArray[np.float64]:
