@@ -5,11 +5,10 @@ Probabilistic Robotics (table 6.3) with numpy over the beams of each particle; a
 vectorised numpy gather is shown too. Run with ``make bench``.
 """
 
-import time
-
 import numpy as np
 from rich.console import Console
 from rich.table import Table
+from timing import best_seconds
 
 from testbed.localisation import MCLConfig, MonteCarloLocalizer
 from testbed.sim import Simulator
@@ -20,15 +19,6 @@ WORLD = "warehouse"
 PARTICLES = 2000
 BEAMS = 60
 REPEATS = 5
-
-
-def best_seconds(fn, repeats=REPEATS):
-    times = []
-    for _ in range(repeats):
-        t0 = time.perf_counter()
-        fn()
-        times.append(time.perf_counter() - t0)
-    return min(times)
 
 
 def textbook_loop(table, grid, poses, points):
@@ -76,8 +66,14 @@ def main():
             "textbook per-particle loop",
             best_seconds(lambda: textbook_loop(table, grid, poses, points), 2),
         ),
-        ("numpy (N, B) gather", best_seconds(lambda: numpy_gather(table, grid, poses, points))),
-        ("MonteCarloLocalizer (numba)", best_seconds(lambda: mcl.log_likelihoods(poses, scan))),
+        (
+            "numpy (N, B) gather",
+            best_seconds(lambda: numpy_gather(table, grid, poses, points), REPEATS),
+        ),
+        (
+            "MonteCarloLocalizer (numba)",
+            best_seconds(lambda: mcl.log_likelihoods(poses, scan), REPEATS),
+        ),
         ("full update() incl. resampling", None),
     ]
     odom = start.copy()
@@ -87,7 +83,7 @@ def main():
         mcl.update(odom, scan)
 
     mcl.update(odom, scan)
-    rows[-1] = (rows[-1][0], best_seconds(one_update))
+    rows[-1] = (rows[-1][0], best_seconds(one_update, REPEATS))
     baseline = rows[0][1]
     n_beams = len(points)
     table_out = Table(title=f"MCL sensor update, {PARTICLES} particles x {n_beams} beams, {WORLD}")

@@ -4,12 +4,11 @@ Same world, same poses, same beams, one process. Prints rays per second of each 
 ratio. Run with ``make bench`` (or ``python benchmarks/bench_raycast.py``).
 """
 
-import time
-
 import numba
 import numpy as np
 from rich.console import Console
 from rich.table import Table
+from timing import best_seconds
 
 from testbed.sim import Simulator
 from worlds import LidarSpec, OccupancyGrid
@@ -19,17 +18,6 @@ from worlds.raycast import raycast
 WORLD = "warehouse"
 RESOLUTION_M = 0.05
 N_POSES = 2000
-REPEATS = 3
-
-
-def best_seconds(fn, repeats=REPEATS):
-    """Best wall time of ``repeats`` calls (the least disturbed by other load)."""
-    times = []
-    for _ in range(repeats):
-        t0 = time.perf_counter()
-        fn()
-        times.append(time.perf_counter() - t0)
-    return min(times)
 
 
 def main():

@@ -104,15 +104,8 @@ def statistics(errors: ArrayLike) -> Stats:
     )
 
 
-@dataclass(frozen=True)
-class ApeResult:
-    """Absolute pose error, one value per pose.
-
-    Attributes:
-        translation_m: ``(N,)`` position error ``||t_gt,i - t_est,i||`` in metres.
-        heading_rad: ``(N,)`` heading error ``|wrap(yaw_est,i - yaw_gt,i)|`` in radians,
-            in ``[0, pi]``.
-    """
+class _ErrorStats:
+    """``stats()`` for records holding ``translation_m`` and ``heading_rad`` arrays."""
 
     translation_m: NDArray[np.float64]
     heading_rad: NDArray[np.float64]
@@ -126,7 +119,21 @@ class ApeResult:
 
 
 @dataclass(frozen=True)
-class RpeResult:
+class ApeResult(_ErrorStats):
+    """Absolute pose error, one value per pose.
+
+    Attributes:
+        translation_m: ``(N,)`` position error ``||t_gt,i - t_est,i||`` in metres.
+        heading_rad: ``(N,)`` heading error ``|wrap(yaw_est,i - yaw_gt,i)|`` in radians,
+            in ``[0, pi]``.
+    """
+
+    translation_m: NDArray[np.float64]
+    heading_rad: NDArray[np.float64]
+
+
+@dataclass(frozen=True)
+class RpeResult(_ErrorStats):
     """Relative pose error, one value per pose pair ``(i, j)``.
 
     Attributes:
@@ -142,13 +149,6 @@ class RpeResult:
     path_m: NDArray[np.float64]
     translation_m: NDArray[np.float64]
     heading_rad: NDArray[np.float64]
-
-    def stats(self) -> dict[str, Stats]:
-        """Statistics of each error, keyed ``translation_m`` and ``heading_rad``."""
-        return {
-            "translation_m": statistics(self.translation_m),
-            "heading_rad": statistics(self.heading_rad),
-        }
 
 
 def _check_pair(gt: ArrayLike, est: ArrayLike) -> tuple[NDArray, NDArray]:
