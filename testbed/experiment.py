@@ -8,7 +8,6 @@ a caller that wants a progress bar passes ``progress``.
 
 from __future__ import annotations
 
-import csv
 import json
 import math
 import time
@@ -182,6 +181,8 @@ class RunResult:
     distance_m: float
     duration_s: float
     wall_s: float
+    world: World = field(compare=False, repr=False)
+    grid: OccupancyGrid = field(compare=False, repr=False)
 
     ARRAYS = ("t_s", "pose_true", "pose_est", "cov", "n_particles", "error_m", "heading_error_rad")
 
@@ -306,7 +307,7 @@ def _drive(config: ExperimentConfig, setup: _Setup, progress: Progress | None) -
                 outcome = "collided"
                 break
     wall_s = time.perf_counter() - wall0
-    return _evaluate(ts, true, est, covs, counts, outcome, wall_s)
+    return _evaluate(ts, true, est, covs, counts, outcome, wall_s, setup)
 
 
 def _evaluate(
@@ -317,6 +318,7 @@ def _evaluate(
     counts: list[int],
     outcome: str,
     wall_s: float,
+    setup: _Setup,
 ) -> RunResult:
     """Step 5: stack the series and compute the per-step errors."""
     pose_true = np.array(true).reshape(-1, 3)
@@ -335,6 +337,8 @@ def _evaluate(
         distance_m=float(np.hypot(steps[:, 0], steps[:, 1]).sum()),
         duration_s=float(ts[-1]),
         wall_s=wall_s,
+        world=setup.world,
+        grid=setup.grid,
     )
 
 
@@ -379,37 +383,45 @@ def save_results(result: RunResult, config: ExperimentConfig, out_dir: str | Pat
     out.mkdir(parents=True, exist_ok=True)
     (out / "config.yaml").write_text(yaml.safe_dump(config.to_dict(), sort_keys=False))
     (out / "summary.json").write_text(json.dumps(result.summary(), indent=2) + "\n")
-    with (out / "steps.csv").open("w", newline="") as fh:
-        writer = csv.writer(fh)
-        writer.writerow(STEPS_COLUMNS)
-        for k in range(len(result.t_s)):
-            c = result.cov[k]
-            writer.writerow(
-                [
-                    repr(float(result.t_s[k])),
-                    *(repr(float(v)) for v in result.pose_true[k]),
-                    *(repr(float(v)) for v in result.pose_est[k]),
-                    *(repr(float(v)) for v in (c[0, 0], c[0, 1], c[1, 1], c[2, 2])),
-                    int(result.n_particles[k]),
-                    repr(float(result.error_m[k])),
-                ]
-            )
+    cov = result.cov
+    table = np.column_stack(
+        [
+            result.t_s,
+            result.pose_true,
+            result.pose_est,
+            cov[:, 0, 0],
+            cov[:, 0, 1],
+            cov[:, 1, 1],
+            cov[:, 2, 2],
+            result.n_particles,
+            result.error_m,
+        ]
+    )
+    # %.17g round-trips every float64 exactly; the particle count is an integer column.
+    fmt = ["%.17g"] * (len(STEPS_COLUMNS) - 2) + ["%d", "%.17g"]
+    np.savetxt(
+        out / "steps.csv",
+        table,
+        fmt=fmt,
+        delimiter=",",
+        header=",".join(STEPS_COLUMNS),
+        comments="",
+    )
     write_tum(out / "groundtruth.tum", result.t_s, result.pose_true)
     write_tum(out / "estimate.tum", result.t_s, result.pose_est)
     np.savez_compressed(
         out / "run.npz", **{name: getattr(result, name) for name in RunResult.ARRAYS}
     )
-    setup = _build_world(config)
     plot_run(
-        setup.world,
-        setup.grid,
+        result.world,
+        result.grid,
         result.t_s,
         result.pose_true,
         result.pose_est,
         result.cov,
         result.error_m,
         out / "run.png",
-        title=f"{setup.world.name}: {result.outcome}, "
+        title=f"{result.world.name}: {result.outcome}, "
         f"APE rmse {result.summary()['ape_rmse_m']:.3f} m over {result.distance_m:.1f} m",
     )
     return out
