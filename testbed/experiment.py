@@ -383,30 +383,22 @@ def save_results(result: RunResult, config: ExperimentConfig, out_dir: str | Pat
     out.mkdir(parents=True, exist_ok=True)
     (out / "config.yaml").write_text(yaml.safe_dump(config.to_dict(), sort_keys=False))
     (out / "summary.json").write_text(json.dumps(result.summary(), indent=2) + "\n")
+    # One row per step; repr gives the shortest text that reads back to the same float.
     cov = result.cov
-    table = np.column_stack(
-        [
-            result.t_s,
-            result.pose_true,
-            result.pose_est,
-            cov[:, 0, 0],
-            cov[:, 0, 1],
-            cov[:, 1, 1],
-            cov[:, 2, 2],
-            result.n_particles,
-            result.error_m,
-        ]
-    )
-    # %.17g round-trips every float64 exactly; the particle count is an integer column.
-    fmt = ["%.17g"] * (len(STEPS_COLUMNS) - 2) + ["%d", "%.17g"]
-    np.savetxt(
-        out / "steps.csv",
-        table,
-        fmt=fmt,
-        delimiter=",",
-        header=",".join(STEPS_COLUMNS),
-        comments="",
-    )
+    columns = [
+        result.t_s[:, None],
+        result.pose_true,
+        result.pose_est,
+        np.stack([cov[:, 0, 0], cov[:, 0, 1], cov[:, 1, 1], cov[:, 2, 2]], axis=-1),
+    ]
+    rows = np.concatenate(columns, axis=1).tolist()
+    lines = [",".join(STEPS_COLUMNS)] + [
+        ",".join([*map(repr, row), str(n), repr(e)])
+        for row, n, e in zip(
+            rows, result.n_particles.tolist(), result.error_m.tolist(), strict=True
+        )
+    ]
+    (out / "steps.csv").write_text("\n".join(lines) + "\n")
     write_tum(out / "groundtruth.tum", result.t_s, result.pose_true)
     write_tum(out / "estimate.tum", result.t_s, result.pose_est)
     np.savez_compressed(
