@@ -5,16 +5,13 @@ Heavy imports (pybullet, matplotlib, numba) happen inside the commands, so ``--h
 
 from __future__ import annotations
 
-import functools
-from collections.abc import Callable
 from pathlib import Path
 from typing import Annotated, Any
 
 import typer
-from rich.console import Console
 from rich.table import Table
 
-from worlds.errors import InputError
+from testbed.cli_common import WorldArg, console, err_console, friendly_errors
 
 app = typer.Typer(
     help="Simulation-in-the-loop testbed for risk-aware robot navigation.",
@@ -23,31 +20,6 @@ app = typer.Typer(
 )
 world_app = typer.Typer(help="List and inspect worlds.", no_args_is_help=True)
 app.add_typer(world_app, name="world")
-
-console = Console()
-err_console = Console(stderr=True, soft_wrap=True)
-
-WorldArg = Annotated[
-    str,
-    typer.Argument(
-        help="A shipped world name, a generator with parameters "
-        "('warehouse:aisles=8,aisle_width=2.5,seed=3'), a world YAML or a ROS map YAML."
-    ),
-]
-
-
-def friendly_errors(command: Callable[..., Any]) -> Callable[..., Any]:
-    """Turn library input errors into one red line and exit status 2."""
-
-    @functools.wraps(command)
-    def wrapper(*args: Any, **kwargs: Any) -> Any:
-        try:
-            return command(*args, **kwargs)
-        except InputError as exc:
-            err_console.print(f"[bold red]error:[/] {exc}", highlight=False)
-            raise typer.Exit(2) from None
-
-    return wrapper
 
 
 @world_app.command("list")

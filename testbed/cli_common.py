@@ -1,0 +1,37 @@
+"""What every ``testbed`` subcommand shares: consoles, the world argument, error handling."""
+
+from __future__ import annotations
+
+import functools
+from collections.abc import Callable
+from typing import Annotated, Any
+
+import typer
+from rich.console import Console
+
+from worlds.errors import InputError
+
+console = Console()
+err_console = Console(stderr=True, soft_wrap=True)
+
+WorldArg = Annotated[
+    str,
+    typer.Argument(
+        help="A shipped world name, a generator with parameters "
+        "('warehouse:aisles=8,aisle_width=2.5,seed=3'), a world YAML or a ROS map YAML."
+    ),
+]
+
+
+def friendly_errors(command: Callable[..., Any]) -> Callable[..., Any]:
+    """Turn library input errors into one red line and exit status 2."""
+
+    @functools.wraps(command)
+    def wrapper(*args: Any, **kwargs: Any) -> Any:
+        try:
+            return command(*args, **kwargs)
+        except InputError as exc:
+            err_console.print(f"[bold red]error:[/] {exc}", highlight=False)
+            raise typer.Exit(2) from None
+
+    return wrapper
