@@ -125,7 +125,7 @@ def drive(
         ),
     ] = None,
     lidar_range: Annotated[
-        float | None, typer.Option(help="Lidar maximum range (m); default 12.")
+        float | None, typer.Option(help="Lidar maximum range (m); default 30 (the source study cropped to 6).")
     ] = None,
     out: Annotated[
         Path | None,

@@ -44,11 +44,6 @@ OUTCOMES = ("reached", "collided", "stuck", "timed_out")
 Progress = Callable[[float, float], None]
 
 
-def _default_lidar() -> LidarSpec:
-    """360 beams, 12 m, 2 cm range noise: a mid-range 2D lidar."""
-    return LidarSpec(beams=360, max_range_m=12.0, range_noise_std_m=0.02)
-
-
 @dataclass(frozen=True)
 class ExperimentConfig:
     """Everything one run depends on; the same config and seed give the same run.
@@ -72,7 +67,7 @@ class ExperimentConfig:
     route: str | None = None
     seed: int = 0
     grid_resolution_m: float = 0.05
-    lidar: LidarSpec = field(default_factory=_default_lidar)
+    lidar: LidarSpec = field(default_factory=LidarSpec)
     odometry: OdometryNoise = field(default_factory=OdometryNoise)
     mcl: MCLConfig = field(default_factory=MCLConfig)
     control: PursuitConfig = field(default_factory=PursuitConfig)

@@ -11,7 +11,7 @@ from testbed.sim import Simulator
 from worlds import InputError, LidarSpec, OccupancyGrid, Scan
 from worlds.se2 import compose, relative
 
-LIDAR = LidarSpec()  # 360 beams, 12 m, 1 cm noise: the simulator's default
+LIDAR = LidarSpec()  # 360 beams, 30 m, 2 cm noise: the simulator's default
 START = np.array([1.0, 4.0, 0.0])
 SMALL_COV = np.diag([0.1**2, 0.1**2, 0.1**2])
 # Few particles keep the file fast; KLD may drop to 300.
@@ -104,7 +104,7 @@ def test_beam_on_a_wall_scores_higher_than_half_a_metre_off(grid):
     # Known answers: log(z_hit N(d; 0, sigma_hit) + z_rand / max_range).
     for value, d in ((l_on, 0.0), (l_off, 0.5)):
         gauss = math.exp(-0.5 * (d / 0.2) ** 2) / (math.sqrt(2 * math.pi) * 0.2)
-        assert value == pytest.approx(math.log(0.5 * gauss + 0.5 / 12.0), abs=1e-9)
+        assert value == pytest.approx(math.log(0.5 * gauss + 0.5 / LIDAR.max_range_m), abs=1e-9)
     assert mcl.log_likelihoods(pose, no_return)[0] == 0.0  # invalid beams are skipped
 
 

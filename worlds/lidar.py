@@ -22,6 +22,11 @@ FULL_CIRCLE_RAD = 2.0 * np.pi
 class LidarSpec:
     """A planar lidar mounted at the robot's centre, facing its heading.
 
+    The defaults describe a 30 m-class scanner (Hokuyo UTM-30LX, SICK LMS1xx: 30 m range,
+    1-3 cm range noise), the sensor nav2 warehouse robots carry. The source study of the
+    alignability maps cropped its lidar to 6 m to provoke localisation errors; do that with
+    ``max_range_m=6``.
+
     Args:
         beams: Number of beams.
         fov_rad: Field of view, centred on the heading. A full circle does not repeat
@@ -34,9 +39,9 @@ class LidarSpec:
 
     beams: int = 360
     fov_rad: float = FULL_CIRCLE_RAD
-    max_range_m: float = 12.0
+    max_range_m: float = 30.0
     min_range_m: float = 0.05
-    range_noise_std_m: float = 0.01
+    range_noise_std_m: float = 0.02
     dropout_prob: float = 0.0
 
     def __post_init__(self) -> None:
