@@ -172,6 +172,11 @@ def drive(
     s = result.summary()
     table = Table(title=f"drive {world} ({s['outcome']})", show_header=False)
     table.add_row("APE rmse / max", f"{s['ape_rmse_m']:.3f} m / {s['ape_max_m']:.3f} m")
+    if "ape_mean_in_regions_m" in s:
+        table.add_row(
+            "APE mean in / outside regions",
+            f"{s['ape_mean_in_regions_m']:.3f} m / {s['ape_mean_outside_regions_m']:.3f} m",
+        )
     table.add_row("APE heading rmse", f"{s['ape_heading_rmse_rad']:.4f} rad")
     rpe = s.get("rpe_rmse_m_per_m")
     table.add_row("RPE rmse", "-" if rpe is None else f"{rpe:.4f} m/m")

@@ -182,7 +182,12 @@ class RunResult:
     ARRAYS = ("t_s", "pose_true", "pose_est", "cov", "n_particles", "error_m", "heading_error_rad")
 
     def summary(self) -> dict[str, Any]:
-        """Scalar results with SI-unit keys (APE/RPE with evo's definitions)."""
+        """Scalar results with SI-unit keys (APE/RPE with evo's definitions).
+
+        Where the world marks regions (aisles, corridors), ``ape_mean_in_regions_m`` and
+        ``ape_mean_outside_regions_m`` split the mean error by where the robot truly was
+        (``nan`` for a side it never visited).
+        """
         trans = statistics(self.error_m)
         heading = statistics(self.heading_error_rad)
         out: dict[str, Any] = {
@@ -191,6 +196,11 @@ class RunResult:
             "ape_max_m": trans.max,
             "ape_heading_rmse_rad": heading.rmse,
         }
+        if self.world.regions:
+            inside = self.world.in_regions(self.pose_true[:, :2])
+            for key, mask in (("in", inside), ("outside", ~inside)):
+                mean = float(self.error_m[mask].mean()) if mask.any() else math.nan
+                out[f"ape_mean_{key}_regions_m"] = mean
         if self.distance_m >= RPE_DELTA_M:
             rpe = rpe_per_metre(self.pose_true, self.pose_est, RPE_DELTA_M)
             if rpe.translation_m.size:

@@ -310,6 +310,12 @@ def test_warehouse_default_layout() -> None:
     np.testing.assert_allclose(gaps, p["aisle_width"])
     walls = [b for b in w.obstacles if b.kind == "wall"]
     assert len(walls) == 4
+    # One region per aisle, exactly the free space between two rows.
+    assert list(w.regions) == [f"aisle_{i}" for i in range(1, p["aisles"] + 1)]
+    rects = np.array(list(w.regions.values()))
+    np.testing.assert_allclose(rects[:, 1], corners[:-1, :, 1].max(1))
+    np.testing.assert_allclose(rects[:, 3], corners[1:, :, 1].min(1))
+    np.testing.assert_allclose(rects[:, 2] - rects[:, 0], p["shelf_length"])
     assert set(w.routes) == {"tour", "perimeter"}
     assert len(w.pairs) >= 4
 
@@ -377,6 +383,12 @@ def test_corridor_default_layout() -> None:
         assert length <= p["corridor_length"] + 0.1
     assert all(b.kind in ("wall", "clutter") for b in w.obstacles)
     assert sum(b.kind == "clutter" for b in w.obstacles) == 2 * p["room_boxes"]
+    # One region per corridor, spanning it mouth to mouth and wall to wall.
+    assert list(w.regions) == [f"corridor_{j}" for j in range(1, p["corridors"] + 1)]
+    for j, (x0, y0, x1, y1) in enumerate(w.regions.values(), start=1):
+        assert x1 - x0 == pytest.approx(p["corridor_length"])
+        assert y1 - y0 == pytest.approx(p["corridor_width"])
+        assert w.in_regions([w.waypoints[f"corridor_{j}_w"].as_array()[:2]]).sum() == 0
     assert set(w.routes) == {"tour", "passages"}
     assert len(w.pairs) >= 3
     # The passages route climbs through the junctions: it uses the passage.

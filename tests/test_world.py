@@ -41,6 +41,7 @@ def small_world(**overrides: object) -> World:
         },
         "routes": {"tour": ("a", "b", "c"), "back": ("c", "a")},
         "pairs": (("a", "c"), ("b", "a")),
+        "regions": {"east": (6.5, 0.0, 10.0, 8.0), "corner": (0.0, 0.0, 2.0, 2.0)},
         "wall_height_m": 2.5,
         "meta": {"generator": "test", "seed": 3, "params": {"k": [1, 2]}},
     }
@@ -199,6 +200,26 @@ def test_pair_with_unknown_waypoint(pair: tuple[str, str], index: int) -> None:
 
 
 # --- geometry --------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize(
+    "rect",
+    [(2.0, 1.0, 2.0, 3.0), (0.0, 0.0, 11.0, 1.0), (-0.5, 0.0, 1.0, 1.0), (3.0, 5.0, 4.0, 4.0)],
+)
+def test_bad_region(rect: tuple[float, float, float, float]) -> None:
+    with pytest.raises(InputError) as info:
+        small_world(regions={"r": rect})
+    assert_field(info.value, "regions.r")
+
+
+def test_in_regions() -> None:
+    w = small_world()
+    points = [[7.0, 4.0], [1.0, 1.0], [4.0, 4.0], [2.0, 2.0], [10.0, 8.0]]
+    np.testing.assert_array_equal(w.in_regions(points), [True, True, False, True, True])
+    np.testing.assert_array_equal(w.in_regions(points, ["corner"]), [0, 1, 0, 1, 0])
+    assert not small_world(regions={}).in_regions(points).any()
+    with pytest.raises(InputError, match="unknown region 'aisle'"):
+        w.in_regions(points, ["aisle"])
 
 
 def test_box_corners_counter_clockwise() -> None:

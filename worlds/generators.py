@@ -570,6 +570,10 @@ def warehouse(**params: Any) -> World:
         waypoints=waypoints,
         routes=routes,
         pairs=tuple(pairs),
+        regions={
+            f"aisle_{i}": (shelf_x0, y - p.aisle_width / 2.0, shelf_x1, y + p.aisle_width / 2.0)
+            for i, y in enumerate(aisle_y.tolist(), start=1)
+        },
         meta={"generator": "warehouse", "params": p.model_dump()},
     )
     return _checked(world, "warehouse")
@@ -707,6 +711,9 @@ def corridor(**params: Any) -> World:
         waypoints=waypoints,
         routes=routes,
         pairs=tuple(pairs),
+        regions={
+            f"corridor_{j}": (cx0, y - half, cx1, y + half) for j, y in enumerate(cy, start=1)
+        },
         meta={"generator": "corridor", "params": p.model_dump()},
     )
     return _checked(world, "corridor")

@@ -16,6 +16,7 @@ round-trips through YAML::
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -96,6 +97,9 @@ class World:
         waypoints: Named poses ``(x, y, yaw)`` in free space.
         routes: Named sequences of waypoint names; the first is the default route.
         pairs: ``(start, goal)`` waypoint names for planning experiments.
+        regions: Named axis-aligned rectangles ``(x_min, y_min, x_max, y_max)`` (m) marking
+            areas of interest for analysis (a warehouse's aisles, a building's corridors);
+            the simulator ignores them.
         wall_height_m: Height the boxes are extruded to in simulation.
         meta: Provenance (generator name, parameters, seed); carried, never interpreted.
     """
@@ -106,6 +110,7 @@ class World:
     waypoints: dict[str, Pose2] = field(default_factory=dict)
     routes: dict[str, tuple[str, ...]] = field(default_factory=dict)
     pairs: tuple[tuple[str, str], ...] = ()
+    regions: dict[str, tuple[float, float, float, float]] = field(default_factory=dict)
     wall_height_m: float = 2.0
     meta: dict[str, Any] = field(default_factory=dict)
 
@@ -159,6 +164,13 @@ class World:
                 raise InputError("a route needs at least two waypoints", field=f"routes.{route}")
         for i, pair in enumerate(self.pairs):
             self._check_names(pair, f"pairs.{i}")
+        for name, (rx0, ry0, rx1, ry1) in self.regions.items():
+            if not (x0 <= rx0 < rx1 <= x1 and y0 <= ry0 < ry1 <= y1):
+                raise InputError(
+                    f"region {(rx0, ry0, rx1, ry1)} must be a non-empty rectangle "
+                    "(x_min, y_min, x_max, y_max) inside the bounds",
+                    field=f"regions.{name}",
+                )
 
     def _check_names(self, names: tuple[str, ...], where: str) -> None:
         for name in names:
@@ -208,6 +220,27 @@ class World:
         inside = (p[:, 0] >= x0) & (p[:, 0] <= x1) & (p[:, 1] >= y0) & (p[:, 1] <= y1)
         return inside & ~boxes_contain(self.box_array(), p).any(axis=0)
 
+    def in_regions(
+        self, points_xy: ArrayLike, names: Sequence[str] | None = None
+    ) -> NDArray[np.bool_]:
+        """Whether each point lies in any of the named regions (all by default), ``(M,)``.
+
+        Raises:
+            InputError: A name that is not one of the world's regions.
+        """
+        names = list(self.regions) if names is None else list(names)
+        unknown = [n for n in names if n not in self.regions]
+        if unknown:
+            raise InputError(
+                f"unknown region {unknown[0]!r}",
+                field="regions",
+                hint=f"known: {', '.join(self.regions) or '(none)'}",
+            )
+        p = np.asarray(points_xy, dtype=float).reshape(-1, 2)
+        r = np.array([self.regions[n] for n in names], dtype=float).reshape(-1, 4)
+        x, y = p[:, 0, None], p[:, 1, None]
+        return ((x >= r[:, 0]) & (x <= r[:, 2]) & (y >= r[:, 1]) & (y <= r[:, 3])).any(axis=1)
+
     def to_dict(self) -> dict[str, Any]:
         """The YAML document, plain Python types only."""
         return {
@@ -226,6 +259,7 @@ class World:
             "waypoints": {n: p.as_array().tolist() for n, p in self.waypoints.items()},
             "routes": {n: list(r) for n, r in self.routes.items()},
             "pairs": [list(p) for p in self.pairs],
+            "regions": {n: [float(v) for v in r] for n, r in self.regions.items()},
             "meta": self.meta,
         }
 
@@ -255,6 +289,7 @@ class _WorldModel(BaseModel):
     waypoints: dict[str, tuple[float, float, float]] = Field(default_factory=dict)
     routes: dict[str, list[str]] = Field(default_factory=dict)
     pairs: list[tuple[str, str]] = Field(default_factory=list)
+    regions: dict[str, tuple[float, float, float, float]] = Field(default_factory=dict)
     meta: dict[str, Any] = Field(default_factory=dict)
 
 
@@ -283,6 +318,7 @@ def world_from_dict(doc: Any, source: str | Path | None = None) -> World:
             },
             routes={n: tuple(r) for n, r in m.routes.items()},
             pairs=tuple(tuple(p) for p in m.pairs),
+            regions=dict(m.regions),
             wall_height_m=m.wall_height_m,
             meta=m.meta,
         )

@@ -75,6 +75,9 @@ pairs:
 - [corridor_2_w, corridor_2_e]
 - [west_room, east_room]
 - [corridor_1_w, corridor_2_e]
+regions:
+  corridor_1: [8.2, 3.2, 32.2, 5.2]
+  corridor_2: [8.2, 9.2, 32.2, 11.2]
 meta:
   generator: corridor
   params: {corridors: 2, corridor_length: 24.0, corridor_width: 2.0, corridor_spacing: 6.0, passages: 1,

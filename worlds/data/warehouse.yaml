@@ -193,6 +193,13 @@ pairs:
 - [west_mid, east_mid]
 - [sw_corner, ne_corner]
 - [south_mid, north_mid]
+regions:
+  aisle_1: [8.2, 6.4, 32.2, 8.9]
+  aisle_2: [8.2, 10.1, 32.2, 12.6]
+  aisle_3: [8.2, 13.8, 32.2, 16.3]
+  aisle_4: [8.2, 17.5, 32.2, 20.0]
+  aisle_5: [8.2, 21.2, 32.2, 23.7]
+  aisle_6: [8.2, 24.9, 32.2, 27.4]
 meta:
   generator: warehouse
   params: {aisles: 6, aisle_width: 2.5, shelf_length: 24.0, shelf_depth: 1.2, end_area_length: 8.0, side_passage_width: 5.0,
