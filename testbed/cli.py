@@ -125,7 +125,8 @@ def drive(
         ),
     ] = None,
     lidar_range: Annotated[
-        float | None, typer.Option(help="Lidar maximum range (m); default 30 (the source study cropped to 6).")
+        float | None,
+        typer.Option(help="Lidar maximum range (m); default 30 (the source study cropped to 6)."),
     ] = None,
     out: Annotated[
         Path | None,
