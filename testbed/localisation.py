@@ -15,6 +15,7 @@ centre facing its heading (:class:`~worlds.lidar.LidarSpec`).
 
 from __future__ import annotations
 
+import itertools
 import math
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass
@@ -24,6 +25,8 @@ import numba
 import numpy as np
 from filterpy.monte_carlo import multinomial_resample, stratified_resample, systematic_resample
 from numpy.typing import ArrayLike, NDArray
+from scipy.sparse import coo_matrix
+from scipy.sparse.csgraph import connected_components
 
 from testbed.config import config_from_dict
 from testbed.motion import OdometryNoise, odometry_increment, sample_odometry_motion
@@ -34,6 +37,10 @@ from worlds.se2 import as_poses, compose, wrap_angle, wrap_scalar
 
 # The resamplers :class:`MCLConfig` accepts.
 RESAMPLERS = ("systematic", "stratified", "residual", "multinomial")
+
+# What :meth:`MonteCarloLocalizer.estimate` reports: the weighted mean of all particles, or
+# that of the heaviest cluster (nav2's published pose).
+ESTIMATES = ("mean", "cluster")
 
 # Selective resampling (Beluga's on_effective_size_drop): resample when the effective
 # sample size 1 / sum(w^2) falls below this fraction of the particle count.
@@ -70,6 +77,11 @@ class MCLConfig:
         laser_likelihood_max_dist: Distances to the nearest obstacle are clamped here (m);
             end points outside the map count as this far (``laser_likelihood_max_dist``).
         max_beams: Beams used per scan, picked evenly over the scan (``max_beams``).
+        squash_factor: The sensor update multiplies weights by ``p(z | x) ** (1 /
+            squash_factor)`` (MIT RACECAR particle_filter's ``squash_factor``, 2.2 there;
+            nav2 has none, i.e. 1). The product over beams treats them as independent,
+            which they are not, and is so peaked that a global initialisation collapses
+            onto the best of a sparse cloud after one update.
         alpha1: Rotation noise from rotation, rad^2 / rad^2 (``alpha1``).
         alpha2: Rotation noise from translation, rad^2 / m^2 (``alpha2``).
         alpha3: Translation noise from translation, m^2 / m^2 (``alpha3``).
@@ -102,6 +114,14 @@ class MCLConfig:
             (nav2's default; its docs suggest 0.001).
         recovery_alpha_fast: Decay of the fast average (``recovery_alpha_fast``; nav2 docs
             suggest 0.1).
+        estimate: ``mean`` (default): the weighted mean of all particles; ``cluster``: that
+            of the heaviest cluster of touching KLD bins, as nav2 publishes it. A mean over
+            a multi-modal cloud (global localisation, injected random particles) lies
+            between the modes; but the heaviest cluster jumps when an uncertain cloud
+            fragments: along a warehouse aisle seen with a 6 m lidar it picked a fragment
+            facing the wrong way and the robot drove into a shelf, where the mean gives
+            0.4 m of error. Hence ``mean`` for tracking and ``cluster`` in
+            :data:`GLOBAL_LOCALISATION`.
         resampler: ``systematic`` (default), ``stratified``, ``multinomial`` (filterpy)
             or ``residual`` (our own: filterpy 2.0's ``residual_resample`` subtracts the
             copy counts from the weights instead of from ``N * w`` and never draws the
@@ -115,6 +135,7 @@ class MCLConfig:
     sigma_hit: float = 0.2
     laser_likelihood_max_dist: float = 2.0
     max_beams: int = 60
+    squash_factor: float = 1.0
     alpha1: float = 0.2
     alpha2: float = 0.2
     alpha3: float = 0.2
@@ -129,6 +150,7 @@ class MCLConfig:
     kld_bin_yaw_rad: float = math.radians(10.0)
     recovery_alpha_slow: float = 0.0
     recovery_alpha_fast: float = 0.0
+    estimate: str = "mean"
     resampler: str = "systematic"
 
     def __post_init__(self) -> None:
@@ -140,6 +162,7 @@ class MCLConfig:
             "z_hit": ">= 0",
             "z_rand": ">= 0",
             "sigma_hit": "> 0",
+            "squash_factor": "> 0",
             "laser_likelihood_max_dist": "> 0",
             "alpha1": ">= 0",
             "alpha2": ">= 0",
@@ -186,6 +209,8 @@ class MCLConfig:
                 f"need both recovery alphas 0 (off) or 0 < slow < fast, got {slow!r}, {fast!r}",
                 hint="nav2 docs suggest recovery_alpha_slow 0.001, recovery_alpha_fast 0.1",
             )
+        if self.estimate not in ESTIMATES:
+            _fail("estimate", f"unknown estimate {self.estimate!r}", hint=f"use one of {ESTIMATES}")
         if self.resampler not in RESAMPLERS:
             _fail(
                 "resampler",
@@ -211,6 +236,20 @@ class MCLConfig:
     def recovery(self) -> bool:
         """Whether augmented MCL injects random particles."""
         return self.recovery_alpha_fast > 0.0
+
+
+# Global localisation and kidnap recovery in a building the size of the shipped warehouse
+# (~900 m^2 free): a cloud dense enough to put particles near the truth (KLD-sampling
+# shrinks it to min_particles once it has converged), weights squashed so the first updates
+# do not collapse it onto a look-alike pose, and augmented-MCL recovery on (the nav2 docs'
+# alphas). Measured: 4 of 5 seeds converge within 30 updates from a uniform start.
+GLOBAL_LOCALISATION = MCLConfig(
+    max_particles=100_000,
+    squash_factor=10.0,
+    recovery_alpha_slow=0.001,
+    recovery_alpha_fast=0.1,
+    estimate="cluster",
+)
 
 
 def _fail(name: str, problem: str, hint: str | None = None) -> None:
@@ -345,6 +384,9 @@ class MonteCarloLocalizer:
         self._log_w = np.zeros(0)
         self._odom: NDArray[np.float64] | None = None
         self._updates = 0
+        self._estimate: tuple[NDArray[np.float64], NDArray[np.float64]] | None = None
+        # Which particles the last resampling injected at random (augmented MCL).
+        self._injected = np.zeros(0, dtype=bool)
         # log of augmented MCL's w_slow, w_fast; None until the first sensor update.
         self._log_w_slow: float | None = None
         self._log_w_fast: float | None = None
@@ -395,8 +437,13 @@ class MonteCarloLocalizer:
         self._reset_particles(self._random_free_poses(self.config.max_particles))
 
     def _reset_particles(self, particles: NDArray[np.float64]) -> None:
+        """A fresh filter: these particles, equal weights, no odometry origin yet."""
         self._particles = particles
         self._log_w = np.full(len(particles), -math.log(len(particles)))
+        self._injected = np.zeros(len(particles), dtype=bool)
+        self._odom = None
+        self._updates = 0
+        self._estimate = None
         self._log_w_slow = self._log_w_fast = None
 
     def _random_free_poses(self, n: int) -> NDArray[np.float64]:
@@ -444,15 +491,22 @@ class MonteCarloLocalizer:
         # 1. Motion: every particle moves by its own noisy copy of the odometry increment.
         self._particles = sample_odometry_motion(self._particles, increment, self._noise, self._rng)
         # 2. Sensor: multiply each weight by p(z | x) (add, in log).
-        log_lik = self.log_likelihoods(self._particles, scan)
+        log_lik = self.log_likelihoods(self._particles, scan) / self.config.squash_factor
         log_prior = self._log_w - _logsumexp(self._log_w)
         log_w = log_prior + log_lik
-        # 3. Recovery averages (augmented MCL), from the mean likelihood sum(w_prior * p).
-        self._track_likelihood(_logsumexp(log_w))
+        # 3. Recovery averages (augmented MCL), from the mean likelihood sum(w_prior * p)
+        # over the particles that were not injected at the last resampling: counting the
+        # random ones would lower the average, raise the injection rate, and spiral into a
+        # cloud of random particles while the robot is well localised. (nav2 instead resets
+        # both averages after an injection, which then injects only once per kidnapping.)
+        tracked = ~self._injected
+        if tracked.any():
+            self._track_likelihood(_logsumexp(log_w[tracked]) - _logsumexp(log_prior[tracked]))
         self._log_w = log_w - _logsumexp(log_w)
         # 4. Resampling with KLD-sampling, when due.
         if self._resampling_due():
             self._resample()
+        self._estimate = None
         return True
 
     def log_likelihoods(self, poses: ArrayLike, scan: Scan) -> NDArray[np.float64]:
@@ -537,6 +591,7 @@ class MonteCarloLocalizer:
             inject = self._rng.random(m) < p_inject
             candidates[inject] = self._random_free_poses(int(inject.sum()))
         n = self._kld_count(candidates)
+        self._injected = inject[:n] if p_inject > 0.0 else np.zeros(n, dtype=bool)
         self._particles = candidates[:n]
         self._log_w = np.full(n, -math.log(n))
 
@@ -576,7 +631,14 @@ class MonteCarloLocalizer:
     # ------------------------------------------------------------------- estimate
 
     def estimate(self) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-        """Weighted mean and covariance of the particles.
+        """Mean and covariance of all particles, or of the heaviest cluster (``estimate``).
+
+        For ``cluster``, particles are clustered by their KLD histogram bins (``kld_bin_xy_m``,
+        ``kld_bin_yaw_rad``; bins touching in x, y or yaw, yaw wrapping around, belong to
+        one cluster), and the cluster with the largest total weight gives the estimate, as
+        nav2_amcl does. A single weighted mean over a multi-modal cloud (during global
+        localisation, or after recovery injected random particles) would lie between the
+        modes, where no particle is. Computed once per filter update.
 
         Returns:
             ``(3,)`` mean ``(x, y, yaw)``, map frame, yaw the weighted circular mean; and
@@ -585,14 +647,81 @@ class MonteCarloLocalizer:
         """
         if self.n_particles == 0:
             raise RuntimeError("call init_pose() or init_global() before estimate()")
-        w = _normalised(self._log_w)
-        q = self._particles
-        yaw = math.atan2(float(w @ np.sin(q[:, 2])), float(w @ np.cos(q[:, 2])))
-        mean = np.array([float(w @ q[:, 0]), float(w @ q[:, 1]), yaw])
-        r = q - mean
-        r[:, 2] = wrap_angle(r[:, 2])
-        cov = (r * w[:, None]).T @ r
-        return mean, 0.5 * (cov + cov.T)
+        if self._estimate is None:
+            w = _normalised(self._log_w)
+            if self.config.estimate == "cluster":
+                labels = particle_clusters(
+                    self._particles, self.config.kld_bin_xy_m, self.config.kld_bin_yaw_rad
+                )
+                keep = labels == np.argmax(np.bincount(labels, weights=w))
+                self._estimate = weighted_pose_stats(self._particles[keep], w[keep])
+            else:
+                self._estimate = weighted_pose_stats(self._particles, w)
+        mean, cov = self._estimate
+        return mean.copy(), cov.copy()
+
+
+def weighted_pose_stats(
+    poses: NDArray[np.float64], weights: NDArray[np.float64]
+) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """Weighted mean (circular in yaw) and covariance of poses.
+
+    Args:
+        poses: ``(N, 3)`` poses ``(x, y, yaw)``, N >= 1.
+        weights: ``(N,)`` non-negative weights with a positive sum (normalised here).
+
+    Returns:
+        ``(3,)`` mean and ``(3, 3)`` covariance, yaw residuals wrapped around the mean.
+    """
+    w = weights / weights.sum()
+    yaw = math.atan2(float(w @ np.sin(poses[:, 2])), float(w @ np.cos(poses[:, 2])))
+    mean = np.array([float(w @ poses[:, 0]), float(w @ poses[:, 1]), yaw])
+    r = poses - mean
+    r[:, 2] = wrap_angle(r[:, 2])
+    cov = (r * w[:, None]).T @ r
+    return mean, 0.5 * (cov + cov.T)
+
+
+def particle_clusters(
+    poses: NDArray[np.float64], bin_xy_m: float, bin_yaw_rad: float
+) -> NDArray[np.intp]:
+    """Cluster labels of poses whose histogram bins touch (26-neighbourhood, yaw wraps).
+
+    Args:
+        poses: ``(N, 3)`` poses ``(x, y, yaw)``, yaw in (-pi, pi].
+        bin_xy_m: Bin side in x and y (m).
+        bin_yaw_rad: Bin width in yaw (rad).
+
+    Returns:
+        ``(N,)`` labels ``0 .. C - 1``.
+    """
+    n_yaw = math.ceil(_TWO_PI / bin_yaw_rad)
+    ix = np.floor(poses[:, 0] / bin_xy_m).astype(np.int64)
+    iy = np.floor(poses[:, 1] / bin_xy_m).astype(np.int64)
+    it = np.floor((poses[:, 2] + math.pi) / bin_yaw_rad).astype(np.int64) % n_yaw
+    # One integer key per bin: x and y shifted to start at 1 (a one-bin margin keeps
+    # neighbours' keys unique), yaw innermost.
+    ix, iy = ix - ix.min() + 1, iy - iy.min() + 1
+    ny = int(iy.max()) + 2
+
+    def key(x: NDArray[np.int64], y: NDArray[np.int64], t: NDArray[np.int64]) -> NDArray:
+        return (x * ny + y) * n_yaw + t
+
+    keys, first, inverse = np.unique(key(ix, iy, it), return_index=True, return_inverse=True)
+    bx, by, bt = ix[first], iy[first], it[first]
+    rows, cols = [], []
+    for dx, dy, dt in itertools.product((-1, 0, 1), repeat=3):
+        if (dx, dy, dt) <= (0, 0, 0):  # each unordered neighbour pair once
+            continue
+        other = key(bx + dx, by + dy, (bt + dt) % n_yaw)
+        pos = np.minimum(np.searchsorted(keys, other), len(keys) - 1)
+        hit = keys[pos] == other
+        rows.append(np.flatnonzero(hit))
+        cols.append(pos[hit])
+    r, c = np.concatenate(rows), np.concatenate(cols)
+    adjacency = coo_matrix((np.ones(len(r)), (r, c)), shape=(len(keys), len(keys)))
+    _, bin_labels = connected_components(adjacency, directed=False)
+    return bin_labels[inverse.reshape(-1)]
 
 
 _FILTERPY_RESAMPLERS: dict[str, Callable[[NDArray[np.float64]], NDArray[np.intp]]] = {

@@ -285,6 +285,28 @@ class Simulator:
             InputError: The pose is malformed, not finite, outside the bounds or in
                 collision.
         """
+        x, y, yaw = self._free_pose(pose)
+        if seed is not None:
+            self._lidar_rng, self._odom_rng = _spawn_rngs(seed)
+        self._place((x, y, yaw))
+        self._odom = self._pose
+        return self.pose
+
+    def teleport(self, pose: ArrayLike) -> NDArray[np.float64]:
+        """Kidnap the robot: move it to a pose while the odometry notices nothing.
+
+        Args:
+            pose: ``(3,)`` world pose, checked as in :meth:`reset`.
+
+        Returns:
+            The ``(3,)`` pose placed.
+        """
+        self._require_reset()
+        self._place(self._free_pose(pose))
+        return self.pose
+
+    def _free_pose(self, pose: ArrayLike) -> tuple[float, float, float]:
+        """A validated pose: inside the bounds, disc clear of obstacles, yaw wrapped."""
         self._client()
         q = _as_pose_array(pose, "pose").reshape(-1, 3)
         if q.shape[0] != 1:
@@ -302,11 +324,7 @@ class Simulator:
                 field="pose",
                 hint="choose a pose in free space (see Simulator.in_collision)",
             )
-        if seed is not None:
-            self._lidar_rng, self._odom_rng = _spawn_rngs(seed)
-        self._place((x, y, wrap_scalar(yaw)))
-        self._odom = self._pose
-        return self.pose
+        return x, y, wrap_scalar(yaw)
 
     def step(self, v_mps: float, w_radps: float, dt_s: float) -> StepResult:
         """Drive with constant speed and turn rate for ``dt_s``, on the exact arc.

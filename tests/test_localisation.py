@@ -6,10 +6,10 @@ import numpy as np
 import pytest
 from helpers import box_world
 
-from testbed.localisation import MCLConfig, MonteCarloLocalizer
+from testbed.localisation import MCLConfig, MonteCarloLocalizer, particle_clusters
 from testbed.sim import Simulator
 from worlds import InputError, LidarSpec, OccupancyGrid, Scan
-from worlds.se2 import compose, relative
+from worlds.se2 import wrap_angle
 
 LIDAR = LidarSpec()  # 360 beams, 30 m, 2 cm noise: the simulator's default
 START = np.array([1.0, 4.0, 0.0])
@@ -69,6 +69,8 @@ PATH = [(0.5, 0.0)] * 60 + [(0.4, 0.5)] * 20 + [(0.5, 0.0)] * 20
         ({"pf_err": 1.5}, "mcl.pf_err"),
         ({"recovery_alpha_slow": 0.1, "recovery_alpha_fast": 0.001}, "mcl.recovery_alpha_slow"),
         ({"resampler": "roulette"}, "mcl.resampler"),
+        ({"estimate": "mode"}, "mcl.estimate"),
+        ({"squash_factor": 0.0}, "mcl.squash_factor"),
         ({"max_beams": 2.5}, "mcl.max_beams"),
         ({"selective_resampling": "yes"}, "mcl.selective_resampling"),
         ({"laser_max_dist": 2.0}, "mcl.laser_max_dist"),  # unknown key
@@ -160,13 +162,11 @@ def test_kidnapped_robot_recovers_only_with_recovery(world, grid, alphas, recove
             sim.step(0.5, 0.0, 0.1)
             mcl.update(sim.odom_pose, sim.scan())
         # Carry the robot away; its wheels did not turn, so odometry continues smoothly.
-        odom_at_kidnap = sim.odom_pose
-        sim.reset([7.0, 5.0, 2.5])
-        odom_base = sim.odom_pose
+        sim.teleport([7.0, 5.0, 2.5])
         assert _error(mcl, sim.pose) > 4.0
         for _ in range(80):  # turn in place: ~30 filter updates
             sim.step(0.0, 1.0, 0.1)
-            mcl.update(compose(odom_at_kidnap, relative(odom_base, sim.odom_pose)), sim.scan())
+            mcl.update(sim.odom_pose, sim.scan())
         error = _error(mcl, sim.pose)
     assert (error < RELOCALISED_TOL_M) == recovers, error
 
@@ -224,3 +224,30 @@ def test_circular_mean_across_pi(grid):
     assert math.sqrt(cov[2, 2]) == pytest.approx(0.05, rel=0.1)
     np.testing.assert_allclose(mean[:2], [5.0, 4.0], atol=0.03)  # 6 sigma of the mean
     assert cov.shape == (3, 3) and np.allclose(cov, cov.T)
+
+
+# ------------------------------------------------------------------ estimate, clusters
+
+
+def test_clusters_join_touching_bins_and_wrap_in_yaw():
+    rng = np.random.default_rng(0)
+    a = np.column_stack([rng.normal(2.0, 0.1, 50), rng.normal(2.0, 0.1, 50), np.zeros(50)])
+    # A blob straddling yaw = +-pi is one cluster, not two.
+    yaw = wrap_angle(math.pi + rng.normal(0.0, 0.05, 50))
+    b = np.column_stack([rng.normal(8.0, 0.1, 50), rng.normal(5.0, 0.1, 50), yaw])
+    labels = particle_clusters(np.vstack([a, b]), 0.5, math.radians(10.0))
+    assert len(set(labels[:50])) == 1 and len(set(labels[50:])) == 1
+    assert labels[0] != labels[50]
+
+
+def test_cluster_estimate_picks_the_heavier_mode(grid):
+    two_modes = np.array([[2.0, 2.0, 0.0]] * 60 + [[8.0, 6.0, 1.0]] * 40)
+    means = {}
+    for kind in ("mean", "cluster"):
+        mcl = MonteCarloLocalizer(
+            grid, LIDAR, MCLConfig(estimate=kind), rng=np.random.default_rng(0)
+        )
+        mcl._reset_particles(two_modes.copy())
+        means[kind] = mcl.estimate()[0]
+    np.testing.assert_allclose(means["cluster"], [2.0, 2.0, 0.0])
+    np.testing.assert_allclose(means["mean"][:2], [4.4, 3.6])  # between the modes
