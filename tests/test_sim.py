@@ -235,6 +235,18 @@ def test_reset_into_an_obstacle_or_with_nan_raises(sim):
     sim.reset([3.0, 2.6, 0.0])  # 0.05 m of clearance
 
 
+def test_teleport_moves_the_robot_but_not_its_odometry(sim):
+    sim.reset([1.0, 4.0, 0.0])
+    sim.step(0.5, 0.0, 0.2)
+    odom = sim.odom_pose
+    np.testing.assert_array_equal(sim.teleport([7.0, 5.0, 2.5]), [7.0, 5.0, 2.5])
+    np.testing.assert_array_equal(sim.odom_pose, odom)
+    assert sim.scan().pose_world.tolist() == [7.0, 5.0, 2.5]
+    with pytest.raises(InputError, match="overlaps"):
+        sim.teleport([3.0, 2.0, 0.0])
+    np.testing.assert_array_equal(sim.pose, [7.0, 5.0, 2.5])  # a refused kidnap moves nothing
+
+
 def test_in_collision_matches_exact_disc_box_distance(sim):
     rng = np.random.default_rng(4)
     xy = rng.uniform([0.0, 0.0], [10.0, 8.0], (3000, 2))
