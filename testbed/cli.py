@@ -12,6 +12,7 @@ import typer
 from rich.table import Table
 
 from testbed.cli_common import WorldArg, console, err_console, friendly_errors
+from worlds.errors import InputError
 
 app = typer.Typer(
     help="Simulation-in-the-loop testbed for risk-aware robot navigation.",
@@ -112,11 +113,23 @@ def world_show(
 @app.command("drive")
 @friendly_errors
 def drive(
-    world: Annotated[str, typer.Option(help=WorldArg.__metadata__[0].help)] = "warehouse",
+    config_file: Annotated[
+        Path | None,
+        typer.Option(
+            "--config",
+            help="Experiment YAML (sections lidar, odometry, mcl, control; see config.yaml "
+            "in any results folder); the options below override it.",
+        ),
+    ] = None,
+    world: Annotated[
+        str | None, typer.Option(help=WorldArg.__metadata__[0].help + " Default: warehouse.")
+    ] = None,
     route: Annotated[
         str | None, typer.Option(help="Route to drive (default: the world's first route).")
     ] = None,
-    seed: Annotated[int, typer.Option(help="Seed of the simulator and the filter.")] = 0,
+    seed: Annotated[
+        int | None, typer.Option(help="Seed of the simulator and the filter (default 0).")
+    ] = None,
     particles: Annotated[
         int | None,
         typer.Option(
@@ -140,8 +153,16 @@ def drive(
 
     from testbed.experiment import ExperimentConfig, run_experiment, save_results
     from testbed.localisation import MCLConfig
+    from worlds.world import read_yaml
 
-    config = ExperimentConfig(world=world, route=route, seed=seed)
+    config = ExperimentConfig()
+    if config_file is not None:
+        try:
+            config = ExperimentConfig.from_dict(read_yaml(config_file))
+        except InputError as exc:
+            raise exc.within(config_file) from None
+    overrides = {"world": world, "route": route, "seed": seed}
+    config = dataclasses.replace(config, **{k: v for k, v in overrides.items() if v is not None})
     if particles is not None:
         default_min = MCLConfig().min_particles
         config = dataclasses.replace(
@@ -165,13 +186,14 @@ def drive(
         task = bar.add_task("drive", total=config.time_limit_s)
         result = run_experiment(config, progress=lambda t, _limit: bar.update(task, completed=t))
     if out is None:
-        route_name = route if route is not None else "default"
-        world_name = Path(world).stem if world.endswith((".yaml", ".yml")) else world
+        route_name = config.route if config.route is not None else "default"
+        spec = config.world
+        world_name = Path(spec).stem if spec.endswith((".yaml", ".yml")) else spec
         safe = "".join(ch if ch.isalnum() or ch in "-_." else "_" for ch in world_name)
-        out = Path("results/drive") / f"{safe}-{route_name}-seed{seed}"
+        out = Path("results/drive") / f"{safe}-{route_name}-seed{config.seed}"
     folder = save_results(result, config, out)
     s = result.summary()
-    table = Table(title=f"drive {world} ({s['outcome']})", show_header=False)
+    table = Table(title=f"drive {config.world} ({s['outcome']})", show_header=False)
     table.add_row("APE rmse / max", f"{s['ape_rmse_m']:.3f} m / {s['ape_max_m']:.3f} m")
     if "ape_mean_in_regions_m" in s:
         table.add_row(
@@ -187,6 +209,49 @@ def drive(
     table.add_row("outcome", s["outcome"])
     table.add_row("results", str(folder))
     console.print(table)
+
+
+@app.command("regress")
+@friendly_errors
+def regress(
+    bounds: Annotated[
+        Path | None,
+        typer.Option(help="Bounds file (default: the test suite's tests/regression/bounds.yaml)."),
+    ] = None,
+    scenario: Annotated[
+        list[str] | None, typer.Option(help="Run only this scenario (repeatable).")
+    ] = None,
+    update: Annotated[
+        bool, typer.Option("--update", help="Re-record the bounds from this run, on purpose.")
+    ] = False,
+) -> None:
+    """Run the localisation-error regression scenarios; print measured vs bound."""
+    from testbed.regression import DEFAULT_BOUNDS, load_bounds, run_regression, write_bounds
+
+    loaded = load_bounds(DEFAULT_BOUNDS if bounds is None else bounds)
+    with err_console.status("") as status:
+        checks = run_regression(
+            loaded, scenario, progress=lambda name: status.update(f"running {name}")
+        )
+    table = Table(title=f"localisation regression, APE in m ({loaded.path})")
+    table.add_column("scenario", overflow="fold")
+    for col in ("outcome", "APE rmse", "bound", "APE max", "bound", "result"):
+        table.add_column(col)
+    for c in checks:
+        cells = []
+        for metric in ("ape_rmse_m", "ape_max_m"):
+            limit = c.limits[metric]
+            cells += [f"{c.measured[metric]:.3f}", "-" if limit is None else f"{limit:.3f}"]
+        if None in c.limits.values():
+            verdict = "[yellow]unrecorded[/]"
+        else:
+            verdict = "[green]pass[/]" if c.passed else "[red]FAIL[/]"
+        table.add_row(c.scenario.name, c.outcome, *cells, verdict)
+    console.print(table)
+    if update:
+        console.print(f"re-recorded {len(checks)} scenario(s) in {write_bounds(loaded, checks)}")
+    elif not all(c.passed for c in checks):
+        raise typer.Exit(1)
 
 
 def _scan_pose(w: Any, grid: Any, waypoint: str | None) -> Any:

@@ -28,6 +28,7 @@ from testbed.motion import OdometryNoise
 from worlds import LidarSpec, OccupancyGrid, World
 from worlds.catalog import resolve_world
 from worlds.errors import InputError
+from worlds.generators import route_clearance
 from worlds.se2 import compose, relative
 
 # Spawn key of the filter's random stream. The simulator draws its lidar and odometry
@@ -239,10 +240,27 @@ def run_experiment(config: ExperimentConfig, progress: Progress | None = None) -
 
 def _build_world(config: ExperimentConfig) -> _Setup:
     """Step 1: the world, the robot's map, and the route's waypoint poses."""
+    from testbed.sim import RobotSpec
+
     world = resolve_world(config.world)
     route = world.route_poses(config.route)
     if len(route) < 2:
         raise InputError("a route needs at least two waypoints", field="route")
+    # Pure pursuit drives the straight segments between waypoints: each must leave room
+    # for the robot's disc.
+    radius = RobotSpec().radius_m
+    clearance = route_clearance(world, config.route)
+    blocked = np.flatnonzero(clearance < radius)
+    if blocked.size:
+        names = world.routes[config.route or world.default_route]
+        k = int(blocked[0])
+        raise InputError(
+            f"the segment {names[k]} -> {names[k + 1]} passes {clearance[k]:.2f} m from an "
+            f"obstacle or the bounds, closer than the robot's radius {radius} m",
+            source=config.world,
+            field="route",
+            hint="add a waypoint that leads around the obstacle",
+        )
     grid = OccupancyGrid.from_world(world, config.grid_resolution_m)
     return _Setup(world, grid, route)
 

@@ -8,6 +8,7 @@ import json
 
 import numpy as np
 import pytest
+import yaml
 from helpers import box_world
 from typer.testing import CliRunner
 
@@ -139,6 +140,8 @@ def test_config_round_trips_through_a_dict(config):
         ({"mcl": {"max_particles": 0}}, "max_particles"),
         ({"lidar": {"beam": 3}}, "lidar.beam"),
         ({"dt_s": 0}, "dt_s"),
+        ({"odometry": {"alpha1": -0.1}}, "alpha1"),
+        ({"lidar": {"range_noise_std_m": -0.02}}, "range_noise_std_m"),
     ],
 )
 def test_bad_config_fails_with_the_field(values, field):
@@ -149,6 +152,30 @@ def test_bad_config_fails_with_the_field(values, field):
 def test_unknown_route_fails_early(config):
     with pytest.raises(InputError, match="unknown route 'nope'"):
         run_experiment(dataclasses.replace(config, route="nope"))
+
+
+def test_route_through_an_obstacle_fails_early(tmp_path):
+    # start (1, 4) -> (3, 1): the straight segment cuts the shelf at (3, 2), 2 m x 0.6 m.
+    w = box_world()
+    w = dataclasses.replace(
+        w,
+        waypoints={**w.waypoints, "below": Pose2(3.0, 1.0, 0.0)},
+        routes={"through": ("start", "below")},
+    )
+    path = w.save(tmp_path / "through.yaml")
+    with pytest.raises(InputError, match="start -> below") as info:
+        run_experiment(ExperimentConfig(world=str(path)))
+    assert info.value.field == "route" and "around" in str(info.value)
+
+
+def test_start_outside_the_map_fails_with_the_file(tmp_path):
+    doc = box_world().to_dict()
+    doc["waypoints"]["start"] = [-3.0, 4.0, 0.0]
+    path = tmp_path / "outside.yaml"
+    path.write_text(yaml.safe_dump(doc))
+    with pytest.raises(InputError, match="outside") as info:
+        run_experiment(ExperimentConfig(world=str(path)))
+    assert str(path) in str(info.value)
 
 
 runner = CliRunner()
@@ -166,9 +193,31 @@ def test_cli_drive_writes_the_results_folder(world_file, tmp_path):
     assert summary["ape_rmse_m"] < APE_RMSE_BOUND_M
 
 
+def test_cli_drive_reads_a_config_file_and_options_override_it(world_file, tmp_path):
+    doc = {
+        "world": "warehouse",
+        "seed": 5,
+        "lidar": {"beams": 90, "max_range_m": 12.0},
+        "mcl": {"min_particles": 200, "max_particles": 300},
+    }
+    cfg = tmp_path / "exp.yaml"
+    cfg.write_text(yaml.safe_dump(doc))
+    out = tmp_path / "run"
+    cmd = ["drive", "--config", str(cfg), "--world", str(world_file), "--out", str(out)]
+    result = runner.invoke(app, cmd)
+    assert result.exit_code == 0, result.output
+    resolved = yaml.safe_load((out / "config.yaml").read_text())
+    assert resolved["world"] == str(world_file)  # the option wins
+    assert resolved["seed"] == 5 and resolved["lidar"]["beams"] == 90  # the file's
+
+
 @pytest.mark.parametrize(
     ("args", "message"),
-    [(["--route", "nope"], "unknown route 'nope'"), (["--particles", "0"], "particles")],
+    [
+        (["--route", "nope"], "unknown route 'nope'"),
+        (["--particles", "0"], "particles"),
+        (["--config", "missing.yaml"], "file not found"),
+    ],
 )
 def test_cli_drive_bad_input_exits_2(world_file, tmp_path, args, message):
     cmd = ["drive", "--world", str(world_file), *args, "--out", str(tmp_path / "x")]
