@@ -503,10 +503,12 @@ class MonteCarloLocalizer:
         if tracked.any():
             self._track_likelihood(_logsumexp(log_w[tracked]) - _logsumexp(log_prior[tracked]))
         self._log_w = log_w - _logsumexp(log_w)
-        # 4. Resampling with KLD-sampling, when due.
+        # 4. The estimate, from this weighted posterior: resampling would only add noise,
+        # and the random particles recovery injects are not part of it.
+        self._estimate = self._posterior_stats()
+        # 5. Resampling with KLD-sampling, when due.
         if self._resampling_due():
             self._resample()
-        self._estimate = None
         return True
 
     def log_likelihoods(self, poses: ArrayLike, scan: Scan) -> NDArray[np.float64]:
@@ -638,7 +640,8 @@ class MonteCarloLocalizer:
         one cluster), and the cluster with the largest total weight gives the estimate, as
         nav2_amcl does. A single weighted mean over a multi-modal cloud (during global
         localisation, or after recovery injected random particles) would lie between the
-        modes, where no particle is. Computed once per filter update.
+        modes, where no particle is. Computed once per filter update, from the weighted
+        particles before resampling (nav2 takes them after, random injections included).
 
         Returns:
             ``(3,)`` mean ``(x, y, yaw)``, map frame, yaw the weighted circular mean; and
@@ -648,17 +651,20 @@ class MonteCarloLocalizer:
         if self.n_particles == 0:
             raise RuntimeError("call init_pose() or init_global() before estimate()")
         if self._estimate is None:
-            w = _normalised(self._log_w)
-            if self.config.estimate == "cluster":
-                labels = particle_clusters(
-                    self._particles, self.config.kld_bin_xy_m, self.config.kld_bin_yaw_rad
-                )
-                keep = labels == np.argmax(np.bincount(labels, weights=w))
-                self._estimate = weighted_pose_stats(self._particles[keep], w[keep])
-            else:
-                self._estimate = weighted_pose_stats(self._particles, w)
+            self._estimate = self._posterior_stats()
         mean, cov = self._estimate
         return mean.copy(), cov.copy()
+
+    def _posterior_stats(self) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """Mean and covariance of the weighted particles, or of their heaviest cluster."""
+        w = _normalised(self._log_w)
+        if self.config.estimate == "mean":
+            return weighted_pose_stats(self._particles, w)
+        labels = particle_clusters(
+            self._particles, self.config.kld_bin_xy_m, self.config.kld_bin_yaw_rad
+        )
+        keep = labels == np.argmax(np.bincount(labels, weights=w))
+        return weighted_pose_stats(self._particles[keep], w[keep])
 
 
 def weighted_pose_stats(
