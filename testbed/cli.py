@@ -196,10 +196,12 @@ def drive(
     table = Table(title=f"drive {config.world} ({s['outcome']})", show_header=False)
     table.add_row("APE rmse / max", f"{s['ape_rmse_m']:.3f} m / {s['ape_max_m']:.3f} m")
     if "ape_mean_in_regions_m" in s:
-        table.add_row(
-            "APE mean in / outside regions",
-            f"{s['ape_mean_in_regions_m']:.3f} m / {s['ape_mean_outside_regions_m']:.3f} m",
-        )
+        for stat in ("mean", "median"):
+            table.add_row(
+                f"APE {stat} in / outside regions",
+                f"{s[f'ape_{stat}_in_regions_m']:.3f} m / "
+                f"{s[f'ape_{stat}_outside_regions_m']:.3f} m",
+            )
     table.add_row("APE heading rmse", f"{s['ape_heading_rmse_rad']:.4f} rad")
     rpe = s.get("rpe_rmse_m_per_m")
     table.add_row("RPE rmse", "-" if rpe is None else f"{rpe:.4f} m/m")

@@ -185,9 +185,11 @@ class RunResult:
     def summary(self) -> dict[str, Any]:
         """Scalar results with SI-unit keys (APE/RPE with evo's definitions).
 
-        Where the world marks regions (aisles, corridors), ``ape_mean_in_regions_m`` and
-        ``ape_mean_outside_regions_m`` split the mean error by where the robot truly was
-        (``nan`` for a side it never visited).
+        Where the world marks regions (aisles, corridors), ``ape_mean_in_regions_m``,
+        ``ape_mean_outside_regions_m`` and the two ``ape_median_...`` keys split the error
+        by where the robot truly was (``nan`` for a side it never visited). The median is
+        the robust one: an error made in an aisle and carried into the open area after it
+        counts outside.
         """
         trans = statistics(self.error_m)
         heading = statistics(self.heading_error_rad)
@@ -200,8 +202,11 @@ class RunResult:
         if self.world.regions:
             inside = self.world.in_regions(self.pose_true[:, :2])
             for key, mask in (("in", inside), ("outside", ~inside)):
-                mean = float(self.error_m[mask].mean()) if mask.any() else math.nan
-                out[f"ape_mean_{key}_regions_m"] = mean
+                part = self.error_m[mask]
+                out[f"ape_mean_{key}_regions_m"] = float(part.mean()) if part.size else math.nan
+                out[f"ape_median_{key}_regions_m"] = (
+                    float(np.median(part)) if part.size else math.nan
+                )
         if self.distance_m >= RPE_DELTA_M:
             rpe = rpe_per_metre(self.pose_true, self.pose_est, RPE_DELTA_M)
             if rpe.translation_m.size:

@@ -43,8 +43,9 @@ def test_cropped_lidar_errs_in_the_aisles_not_in_the_open():
     config = ExperimentConfig(seed=0)
     config = dataclasses.replace(config, lidar=dataclasses.replace(config.lidar, max_range_m=6.0))
     s = run_experiment(config).summary()
-    # Between two solid shelf rows a 6 m lidar cannot see along the aisle.
-    assert s["ape_mean_in_regions_m"] > 3.0 * s["ape_mean_outside_regions_m"]
+    # Between two solid shelf rows a 6 m lidar cannot see along the aisle. (The median:
+    # an error made in an aisle and carried into the end area after it counts outside.)
+    assert s["ape_median_in_regions_m"] > 3.0 * s["ape_median_outside_regions_m"]
 
 
 def _errors_along_route(world, grid, config, seed, init, updates, kidnap_after=None):
