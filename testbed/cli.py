@@ -11,6 +11,7 @@ from typing import Annotated, Any
 import typer
 from rich.table import Table
 
+from testbed import cli_plan
 from testbed.cli_common import WorldArg, console, err_console, friendly_errors
 from worlds.errors import InputError
 
@@ -21,6 +22,7 @@ app = typer.Typer(
 )
 world_app = typer.Typer(help="List and inspect worlds.", no_args_is_help=True)
 app.add_typer(world_app, name="world")
+cli_plan.register(app)
 
 
 @world_app.command("list")

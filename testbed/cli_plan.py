@@ -1,0 +1,357 @@
+"""``testbed plan`` (one query: shortest, risk-aware and grid-optimal paths with a figure) and
+``testbed plan-bench`` (OMPL benchmark logs and a Planner Arena database).
+
+Heavy imports (ompl, numba, matplotlib) happen inside the commands.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import TYPE_CHECKING, Annotated
+
+import numpy as np
+import typer
+from rich.table import Table
+
+from testbed.cli_common import WorldArg, console, err_console, friendly_errors
+from worlds.errors import InputError
+
+if TYPE_CHECKING:
+    from numpy.typing import NDArray
+
+    from planners.planning import PlanResult
+    from worlds import OccupancyGrid, World
+
+COST_HELP = (
+    "Risk layer: 'open-space' (stand-in from the map's distance field), 'none' (shortest "
+    "paths only) or an .npy file with one value >= 0 per grid cell (rows from the bottom)."
+)
+PLANNER_NAMES = "rrt_star, informed_rrt_star, bit_star, fmt_star"
+WEIGHT_HELP = "Weight of the risk integral (metres of path per metre of risk 1); default 4."
+RADIUS_HELP = "Radius the obstacles are grown by (m): the robot's 0.25 plus a margin; 0.35."
+# Colours of the figure: shortest red and risk-aware blue, as in the source study.
+PATH_COLOURS = {"shortest": "tab:red", "risk-aware": "tab:blue", "grid optimum": "black"}
+
+
+def register(app: typer.Typer) -> None:
+    """Add ``plan`` and ``plan-bench`` to the ``testbed`` app."""
+    app.command("plan")(plan_command)
+    app.command("plan-bench")(plan_bench_command)
+
+
+@friendly_errors
+def plan_command(
+    world: WorldArg,
+    pair: Annotated[int, typer.Option(help="Index of the world's start/goal pair.")] = 0,
+    start: Annotated[str | None, typer.Option(help="Start 'x,y' (m), instead of a pair.")] = None,
+    goal: Annotated[str | None, typer.Option(help="Goal 'x,y' (m), instead of a pair.")] = None,
+    planner: Annotated[
+        str | None, typer.Option(help=f"Planner, {PLANNER_NAMES} (default rrt_star).")
+    ] = None,
+    cost: Annotated[str, typer.Option(help=COST_HELP)] = "open-space",
+    weight: Annotated[float | None, typer.Option(help=WEIGHT_HELP)] = None,
+    time_limit: Annotated[float | None, typer.Option(help="Time limit per plan (s); 5.")] = None,
+    iterations: Annotated[
+        int | None, typer.Option(help="Iteration budget (default: the planner's).")
+    ] = None,
+    seed: Annotated[int, typer.Option(help="Seed of OMPL's sampler.")] = 0,
+    resolution: Annotated[float, typer.Option(help="Grid resolution (m).")] = 0.05,
+    robot_radius: Annotated[float | None, typer.Option(help=RADIUS_HELP)] = None,
+    out: Annotated[
+        Path | None, typer.Option(help="PNG to write (default results/plan/<world>.png).")
+    ] = None,
+) -> None:
+    """Plan one query shortest and risk-aware with OMPL, against the exact grid optimum."""
+    from rich.progress import Progress, SpinnerColumn, TextColumn, TimeElapsedColumn
+
+    from planners import cost_ratio, grid_plan, plan
+    from worlds import OccupancyGrid
+    from worlds.catalog import resolve_world
+
+    w = resolve_world(world)
+    grid = OccupancyGrid.from_world(w, resolution)
+    s, g, label = _query(w, pair, start, goal)
+    risk = cost_layer(cost, grid)
+    common = _given(robot_radius_m=robot_radius)
+    ompl = _given(planner=planner, time_limit_s=time_limit, max_iterations=iterations)
+    weighted = _given(weight=weight)
+    steps = {
+        "shortest": lambda: plan(grid, s, g, risk, weight=0.0, seed=seed, **ompl, **common),
+        "risk-aware": lambda: plan(grid, s, g, risk, seed=seed, **weighted, **ompl, **common),
+        "grid optimum": lambda: grid_plan(grid, s, g, risk, **weighted, **common),
+    }
+    if risk is None:
+        del steps["risk-aware"]
+    results: dict[str, PlanResult] = {}
+    with Progress(
+        SpinnerColumn(),
+        TextColumn("[bold]plan[/] {task.description}"),
+        TimeElapsedColumn(),
+        console=err_console,
+        transient=True,
+    ) as bar:
+        task = bar.add_task("", total=len(steps))
+        for name, step in steps.items():
+            bar.update(task, description=name)
+            results[name] = step()
+            bar.advance(task)
+    reference = results["grid optimum"]
+    out = Path("results/plan") / f"{_safe(w.name)}-{label}.png" if out is None else out
+    path = plot_plans(w, grid, risk, results, out)
+    planner_name = results["shortest"].planner
+    table = Table(title=f"plan {w.name} {label} ({planner_name}, weight {reference.weight:g})")
+    for col in (
+        "path",
+        "status",
+        "length (m)",
+        "cost integral",
+        "objective",
+        "/ grid opt.",
+        "time (s)",
+        "motionCost calls",
+    ):
+        table.add_column(col, justify="left" if col in ("path", "status") else "right")
+    for name, r in results.items():
+        objective = r.length_m + reference.weight * r.cost_integral
+        table.add_row(
+            name,
+            r.status,
+            f"{r.length_m:.2f}",
+            f"{r.cost_integral:.2f}",
+            f"{objective:.2f}",
+            f"{objective / reference.objective:.3f}" if r.solved else "-",
+            f"{r.planning_time_s:.2f}",
+            str(r.motion_cost_calls),
+        )
+    console.print(table)
+    if "risk-aware" in results and results["risk-aware"].solved:
+        ratio = cost_ratio(results["risk-aware"], reference)
+        console.print(f"risk-aware OMPL / grid optimum: {ratio:.3f}; figure: {path}")
+    else:
+        console.print(f"figure: {path}")
+
+
+@friendly_errors
+def plan_bench_command(
+    world: WorldArg,
+    pairs: Annotated[str, typer.Option(help="Comma-separated pair indices, or 'all'.")] = "0",
+    planners: Annotated[
+        str, typer.Option(help=f"Comma-separated planners, or 'all' ({PLANNER_NAMES}).")
+    ] = "all",
+    runs: Annotated[int, typer.Option(help="Runs per planner and pair.")] = 5,
+    time_limit: Annotated[float, typer.Option(help="Time limit per run (s).")] = 1.0,
+    cost: Annotated[str, typer.Option(help=COST_HELP)] = "open-space",
+    weight: Annotated[float | None, typer.Option(help=WEIGHT_HELP)] = None,
+    seed: Annotated[int, typer.Option(help="Seed of OMPL's sampler.")] = 0,
+    resolution: Annotated[float, typer.Option(help="Grid resolution (m).")] = 0.05,
+    robot_radius: Annotated[float | None, typer.Option(help=RADIUS_HELP)] = None,
+    out: Annotated[
+        Path | None,
+        typer.Option(
+            help="Folder for the logs and benchmark.db (default results/plan-bench/<world>)."
+        ),
+    ] = None,
+) -> None:
+    """OMPL Benchmark runs per pair: logs and a Planner Arena SQLite database."""
+    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
+
+    from planners import PLANNERS
+    from planners.benchmark import BenchmarkConfig, make_query, run_benchmark
+    from worlds import OccupancyGrid
+    from worlds.catalog import resolve_world
+
+    w = resolve_world(world)
+    grid = OccupancyGrid.from_world(w, resolution)
+    names = tuple(PLANNERS) if planners == "all" else tuple(_items(planners))
+    config = BenchmarkConfig(
+        planners=names,
+        runs=runs,
+        time_limit_s=time_limit,
+        seed=seed,
+        **_given(weight=weight, robot_radius_m=robot_radius),
+    )
+    queries = [
+        make_query(f"{_safe(w.name)}-{a}-{b}", *w.poses([a, b])) for a, b in _pairs(w, pairs)
+    ]
+    out = Path("results/plan-bench") / _safe(w.name) if out is None else out
+    with Progress(
+        TextColumn("[bold]plan-bench[/]"),
+        BarColumn(),
+        MofNCompleteColumn(),
+        TextColumn("runs"),
+        TimeElapsedColumn(),
+        console=err_console,
+        transient=True,
+    ) as bar:
+        task = bar.add_task("runs", total=len(queries) * len(names) * runs)
+        report = run_benchmark(
+            grid,
+            queries,
+            cost_layer(cost, grid),
+            config,
+            out,
+            progress=lambda done, _total: bar.update(task, completed=done),
+        )
+    table = Table(
+        title=f"plan-bench {w.name}: {runs} runs x {time_limit:g} s, weight {config.weight:g}"
+    )
+    for col in (
+        "pair",
+        "planner",
+        "solved",
+        "best cost",
+        "/ grid opt.",
+        "within 10 %",
+        "time to 10 % (s)",
+    ):
+        table.add_column(col, justify="left" if col in ("pair", "planner") else "right")
+    for s in report.summaries:
+        table.add_row(
+            s.experiment.removeprefix(f"{_safe(w.name)}-"),
+            s.planner,
+            f"{s.solved}/{s.runs}",
+            f"{s.best_cost_mean:.2f}",
+            f"{s.ratio_mean:.3f}",
+            f"{s.reached}/{s.runs}",
+            f"{s.time_to_reach_s:.2f}" if np.isfinite(s.time_to_reach_s) else "never",
+        )
+    console.print(table)
+    console.print(
+        f"logs: {', '.join(str(p) for p in report.log_paths)}\n"
+        f"Planner Arena database: {report.database} (open it at plannerarena.org)"
+    )
+
+
+def cost_layer(spec: str, grid: OccupancyGrid) -> NDArray[np.float64] | None:
+    """The risk layer a ``--cost`` option names: ``none``, ``open-space`` or an ``.npy`` file."""
+    from planners import open_space_risk
+
+    if spec == "none":
+        return None
+    if spec == "open-space":
+        return open_space_risk(grid)
+    path = Path(spec)
+    if path.suffix != ".npy" or not path.is_file():
+        raise InputError(
+            f"no cost layer {spec!r}",
+            field="cost",
+            hint="use 'open-space', 'none' or an existing .npy file",
+        )
+    return np.load(path)
+
+
+def plot_plans(
+    world: World,
+    grid: OccupancyGrid,
+    risk: NDArray[np.float64] | None,
+    results: dict[str, PlanResult],
+    out: Path,
+) -> Path:
+    """The risk layer over the map with each plan drawn on it; writes ``out`` (PNG)."""
+    from matplotlib.figure import Figure
+
+    from testbed.plots import LEGEND_BELOW, draw_grid
+
+    width_m, height_m = world.size_m
+    fig = Figure(figsize=(10, 1.5 + 8.0 * height_m / width_m), layout="constrained")
+    ax = fig.add_subplot()
+    draw_grid(ax, grid)
+    if risk is not None:
+        ox, oy = grid.origin[:2]
+        shown = np.ma.masked_where(~grid.free, risk)
+        image = ax.imshow(
+            shown,
+            origin="lower",
+            cmap="magma_r",
+            alpha=0.6,
+            extent=(ox, ox + width_m, oy, oy + height_m),
+            interpolation="nearest",
+        )
+        fig.colorbar(image, ax=ax, label="risk", shrink=0.8)
+    for name, r in results.items():
+        if len(r.waypoints_xy):
+            xy = r.waypoints_xy
+            style = "--" if name == "grid optimum" else "-"
+            ax.plot(
+                xy[:, 0],
+                xy[:, 1],
+                style,
+                color=PATH_COLOURS.get(name, "tab:green"),
+                lw=1.6,
+                label=f"{name} ({r.length_m:.1f} m)",
+            )
+    first = next(iter(results.values())).waypoints_xy
+    if len(first):
+        ax.plot(*first[0], "go", ms=7, label="start")
+        ax.plot(*first[-1], "k*", ms=10, label="goal")
+    ax.set_xlim(world.bounds[0], world.bounds[2])
+    ax.set_ylim(world.bounds[1], world.bounds[3])
+    ax.set_ylabel("y (m)")
+    ax.legend(**LEGEND_BELOW)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(out, dpi=120)
+    return out
+
+
+def _query(
+    world: World, pair: int, start: str | None, goal: str | None
+) -> tuple[NDArray[np.float64], NDArray[np.float64], str]:
+    """Start, goal and a label: from ``--start/--goal`` if given, else the world's pair."""
+    if (start is None) != (goal is None):
+        raise InputError("give both --start and --goal, or neither", field="start")
+    if start is not None and goal is not None:
+        s, g = _point(start, "start"), _point(goal, "goal")
+        return s, g, "query"
+    if not world.pairs:
+        raise InputError(
+            f"world {world.name!r} has no start/goal pairs",
+            field="pair",
+            hint="give --start x,y and --goal x,y",
+        )
+    if not 0 <= pair < len(world.pairs):
+        raise InputError(
+            f"pair {pair} does not exist",
+            field="pair",
+            hint=f"use 0..{len(world.pairs) - 1}",
+        )
+    a, b = world.pairs[pair]
+    s, g = world.poses([a, b])
+    return s, g, f"{a}-{b}"
+
+
+def _pairs(world: World, spec: str) -> list[tuple[str, str]]:
+    if not world.pairs:
+        raise InputError(f"world {world.name!r} has no start/goal pairs", field="pairs")
+    if spec == "all":
+        return list(world.pairs)
+    out = []
+    for item in _items(spec):
+        if not (item.isdigit() and int(item) < len(world.pairs)):
+            raise InputError(
+                f"no pair {item!r}", field="pairs", hint=f"use 0..{len(world.pairs) - 1} or all"
+            )
+        out.append(world.pairs[int(item)])
+    return out
+
+
+def _point(text: str, name: str) -> NDArray[np.float64]:
+    try:
+        values = np.array([float(v) for v in text.split(",")])
+    except ValueError:
+        values = np.zeros(0)
+    if values.shape != (2,):
+        raise InputError(f"cannot read {text!r} as x,y", field=name, hint="e.g. 2.5,7.0")
+    return values
+
+
+def _given(**options: object) -> dict[str, object]:
+    """The options the user set (the library's defaults apply to the rest)."""
+    return {k: v for k, v in options.items() if v is not None}
+
+
+def _items(spec: str) -> list[str]:
+    return [s.strip() for s in spec.split(",") if s.strip()]
+
+
+def _safe(name: str) -> str:
+    return "".join(ch if ch.isalnum() or ch in "-_" else "_" for ch in name)
