@@ -11,7 +11,7 @@ from typing import Annotated, Any
 import typer
 from rich.table import Table
 
-from testbed import cli_plan
+from testbed import cli_alignability, cli_plan
 from testbed.cli_common import WorldArg, console, err_console, friendly_errors
 from worlds.errors import InputError
 
@@ -23,6 +23,7 @@ app = typer.Typer(
 world_app = typer.Typer(help="List and inspect worlds.", no_args_is_help=True)
 app.add_typer(world_app, name="world")
 cli_plan.register(app)
+cli_alignability.register(app)
 
 
 @world_app.command("list")
@@ -213,6 +214,98 @@ def drive(
     table.add_row("outcome", s["outcome"])
     table.add_row("results", str(folder))
     console.print(table)
+
+
+@app.command("compare")
+@friendly_errors
+def compare(
+    world: Annotated[
+        str, typer.Option(help=WorldArg.__metadata__[0].help + " Default: warehouse.")
+    ] = "warehouse",
+    seeds: Annotated[int, typer.Option(help="Runs per pair and planner (seeds 0..N-1).")] = 3,
+    pairs: Annotated[
+        str | None,
+        typer.Option(help="Comma-separated indices of the world's pairs (default: all)."),
+    ] = None,
+    lidar_range: Annotated[
+        float, typer.Option(help="The robot's lidar range (m); the source study cropped to 6.")
+    ] = 6.0,
+    layer: Annotated[str, typer.Option(help="Alignability layer of the cost map.")] = (
+        "alpha_nobili"
+    ),
+    weight: Annotated[
+        float | None, typer.Option(help="Risk weight: length + weight * integral of cost.")
+    ] = None,
+    planner: Annotated[str | None, typer.Option(help="OMPL planner (testbed plan --help).")] = None,
+    time_limit: Annotated[float, typer.Option(help="Planning time limit per path (s).")] = 2.0,
+    out: Annotated[Path, typer.Option(help="Results folder.")] = Path("results/compare"),
+) -> None:
+    """Risk-aware vs shortest paths, each driven closed loop on MCL: the main experiment."""
+    import dataclasses
+
+    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn
+
+    from testbed.compare import CompareConfig, run_comparison, save_comparison
+
+    config = CompareConfig(
+        world=world,
+        seeds=seeds,
+        pairs=None if pairs is None else _int_list(pairs, "pairs"),
+        lidar_range_m=lidar_range,
+        layer=layer,
+        time_limit_s=time_limit,
+    )
+    extra = {"weight": weight, "planner": planner}
+    config = dataclasses.replace(config, **{k: v for k, v in extra.items() if v is not None})
+    with Progress(
+        TextColumn("[bold]{task.description}[/]"),
+        BarColumn(),
+        MofNCompleteColumn(),
+        console=err_console,
+        transient=True,
+    ) as bar:
+        tasks: dict[str, Any] = {}
+
+        def report(stage: str, done: int, total: int) -> None:
+            if stage not in tasks:
+                tasks[stage] = bar.add_task(stage, total=total)
+            bar.update(tasks[stage], completed=done)
+
+        comparison = run_comparison(config, progress=report)
+    folder = save_comparison(comparison, out)
+    stats = comparison.stats()
+    table = Table(title=f"{world}: shortest vs risk-aware, lidar {lidar_range:g} m, {seeds} seeds")
+    for col in ("pair", "planner", "length (m)", "success", "APE rmse (m)", "APE max (m)"):
+        table.add_column(col)
+    for name, entry in stats["pairs"].items():
+        for kind in ("shortest", "risk_aware"):
+            e = entry[kind]
+            table.add_row(
+                name if kind == "shortest" else "",
+                kind,
+                f"{e['path_length_m']:.1f}",
+                f"{e['success_rate']:.0%}",
+                f"{e['ape_rmse_m']:.3f}",
+                f"{e['ape_max_m']:.3f}",
+            )
+    console.print(table)
+    test = stats["paired_tests_shortest_minus_risk_aware"]["ape_rmse_m"]
+    p_value = test.get("wilcoxon_p")
+    console.print(
+        f"risk-aware paths had lower mean APE rmse in {stats['risk_aware_lower_error_pairs']} "
+        f"of {stats['n_pairs']} pairs; paired Wilcoxon (shortest > risk-aware) over "
+        f"{test['n']} runs: p = {'-' if p_value is None else f'{p_value:.3g}'}"
+    )
+    cache = "cached" if comparison.cost_map_cache_hit else "built"
+    console.print(f"cost map {cache}; results in {folder} (summary.csv, stats.json, paths.png)")
+
+
+def _int_list(text: str, field: str) -> tuple[int, ...]:
+    """``"0,2,5"`` -> ``(0, 2, 5)``, or an InputError naming the option."""
+    try:
+        return tuple(int(v) for v in text.split(","))
+    except ValueError:
+        raise InputError(f"expected comma-separated integers, got {text!r}", field=field) from None
 
 
 @app.command("regress")

@@ -97,3 +97,15 @@ def test_sensor_inside_obstacle_reads_zero_and_shapes():
 def test_nan_pose_is_a_clear_error():
     with pytest.raises(InputError, match="poses"):
         raycast(_room(), [1.0, np.nan, 0.0], LidarSpec())
+
+
+def test_rays_from_cell_boundaries_along_the_axes_finish_exactly():
+    # A pose on a cell corner (0.25 m cells: exact in binary) near the walls, with beams at
+    # -pi and 3 pi / 2, whose sine or cosine is -1e-16 instead of 0: the march must not
+    # crawl along the boundary (it took seconds per ray) and must find the inner faces of
+    # the walls at x = 0.25 and y = 0.25.
+    grid = _room(0.25)
+    pose = np.array([[0.5, 0.5, 0.0]])
+    angles = np.array([-np.pi, 1.5 * np.pi, np.pi, -0.5 * np.pi])
+    got = raycast(grid, pose, LidarSpec(max_range_m=30.0), angles)
+    np.testing.assert_allclose(got[0], [0.25, 0.25, 0.25, 0.25], atol=1e-9)

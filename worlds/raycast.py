@@ -9,6 +9,8 @@ the rasterised map. The kernel is compiled with numba and runs in parallel over 
 
 from __future__ import annotations
 
+import math
+
 import numba
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -51,9 +53,12 @@ def _cast_kernel(clearance, px, py, cos_yaw, sin_yaw, cos_beam, sin_beam, t_max)
                 y = y0 + t * dy
                 if x < 0.0 or y < 0.0:
                     break
-                ix = int(x)
-                iy = int(y)
-                if ix >= w or iy >= h:
+                # The cell the ray is about to cross: on a boundary, the one it enters, so
+                # that the step to the next boundary is never zero (a zero step and a nudge
+                # too small to move x or y would stall the march).
+                ix = int(x) if dx >= 0.0 else math.ceil(x) - 1
+                iy = int(y) if dy >= 0.0 else math.ceil(y) - 1
+                if ix < 0 or iy < 0 or ix >= w or iy >= h:
                     break
                 c = clearance[iy, ix]
                 if c == OCCUPIED_MARK:

@@ -1,0 +1,686 @@
+"""Alignability maps: every per-pose metric as a layer over the free cells of a grid.
+
+:func:`build_alignability_map` ray casts the robot's lidar (``worlds.raycast``) from the
+centre of every free layer cell, at several headings where the lidar does not see all
+around, and evaluates the metrics of :mod:`quality.alignability` and :mod:`quality.ndt`
+on those expected scans. :func:`load_or_build` adds an on-disk cache keyed by a hash of
+everything the layers depend on. An :class:`AlignabilityMap` samples its layers at world
+points (:meth:`AlignabilityMap.value_at`), turns a layer into a planner cost in [0, 1]
+(:meth:`AlignabilityMap.to_costmap`, :func:`costmap_for_grid`) and saves itself as NPZ and
+as ROS map PGM + YAML files.
+
+Cells that are not evaluated (occupied, unknown or outside the map) hold the value of a
+pose that sees nothing: overlap 0, alpha 0, every std at its cap, the NDT trace at twice
+the squared cap and the log-determinant at that of the caps. So no layer holds NaN, and
+a cost map treats walls as the worst places to localise, never as unknown.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import math
+import os
+import time
+import zipfile
+from collections.abc import Callable, Mapping
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from types import MappingProxyType
+
+import numpy as np
+import yaml
+from numpy.typing import ArrayLike, NDArray
+from PIL import Image
+
+from quality.alignability import (
+    MetricConfig,
+    NormalField,
+    covariance_metrics,
+    cramer_rao_covariance,
+    nobili_alpha,
+    overlap,
+    resolve_range_std,
+    scan_geometry,
+)
+from quality.ndt import MapNDT, NDTConfig, covariance_at
+from worlds.errors import InputError
+from worlds.grid import FREE, OccupancyGrid
+from worlds.lidar import LidarSpec
+from worlds.raycast import raycast
+from worlds.se2 import as_poses, inverse, transform_points
+
+# The layers, in figure order, and whether a higher value means better alignability.
+LAYERS: dict[str, bool] = {
+    "overlap": True,
+    "alpha_nobili": True,
+    "crb_pos_std_m": False,
+    "crb_yaw_std_rad": False,
+    "ndt_trace_m2": False,
+    "ndt_pos_std_m": False,
+    "ndt_yaw_std_rad": False,
+    "ndt_logdet": False,
+}
+# Headings per cell for a lidar that does not see all around.
+DEFAULT_HEADINGS = 8
+# Cells evaluated per batch: bounds the memory of the (poses, beams) arrays and sets how
+# often ``progress`` is called. Results do not depend on it.
+CHUNK_CELLS = 256
+# Bump when the metrics change, so that cached maps of older code are not reused.
+CACHE_VERSION = 1
+CACHE_APP_DIR = "risk-aware-testbed"
+
+# ``progress(cells_done, cells_total)`` after every batch of cells.
+Progress = Callable[[int, int], None]
+
+
+@dataclass(frozen=True)
+class AlignabilityConfig:
+    """How an alignability map is built.
+
+    Args:
+        resolution_m: Side of a layer cell (m); metrics are evaluated at cell centres.
+        headings: Headings per cell, evenly spaced from 0; ``None`` is 1 for a lidar that
+            sees all around and :data:`DEFAULT_HEADINGS` otherwise.
+        heading_aggregate: ``mean`` over the headings, or ``worst`` (the least
+            alignable heading: the minimum of overlap and alpha, the maximum of stds).
+        metrics: Per-pose metric parameters.
+        ndt: NDT parameters (the covariance uses the finest resolution).
+    """
+
+    resolution_m: float = 0.5
+    headings: int | None = None
+    heading_aggregate: str = "mean"
+    metrics: MetricConfig = field(default_factory=MetricConfig)
+    ndt: NDTConfig = field(default_factory=NDTConfig)
+
+    def __post_init__(self) -> None:
+        if not (math.isfinite(self.resolution_m) and self.resolution_m > 0.0):
+            raise InputError(
+                f"must be a positive number of metres, got {self.resolution_m!r}",
+                field="alignability.resolution_m",
+            )
+        if self.headings is not None and self.headings < 1:
+            raise InputError(
+                f"need at least one heading, got {self.headings!r}", field="alignability.headings"
+            )
+        if self.heading_aggregate not in ("mean", "worst"):
+            raise InputError(
+                f"unknown aggregate {self.heading_aggregate!r}",
+                field="alignability.heading_aggregate",
+                hint="use mean or worst",
+            )
+
+    def heading_count(self, lidar: LidarSpec) -> int:
+        if self.headings is not None:
+            return self.headings
+        return 1 if lidar.full_circle else DEFAULT_HEADINGS
+
+
+def fill_values(config: MetricConfig) -> dict[str, float]:
+    """Each layer's value for a pose that sees nothing (and for non-evaluated cells)."""
+    cap, yaw_cap = config.std_cap_m, config.yaw_std_cap_rad
+    return {
+        "overlap": 0.0,
+        "alpha_nobili": 0.0,
+        "crb_pos_std_m": cap,
+        "crb_yaw_std_rad": yaw_cap,
+        "ndt_trace_m2": 2.0 * cap**2,
+        "ndt_pos_std_m": cap,
+        "ndt_yaw_std_rad": yaw_cap,
+        "ndt_logdet": math.log(cap**4 * yaw_cap**2),
+    }
+
+
+@dataclass(frozen=True, eq=False)
+class MapContext:
+    """What evaluating metrics against one map needs, built once per map.
+
+    Args:
+        grid: The robot's map.
+        lidar: The sensor.
+        config: The metric and NDT parameters.
+        normals: The map's normal field.
+        ndt: The map's NDT.
+        range_std_m: Range noise of the Cramér-Rao bound (m).
+    """
+
+    grid: OccupancyGrid
+    lidar: LidarSpec
+    config: AlignabilityConfig
+    normals: NormalField
+    ndt: MapNDT
+    range_std_m: float
+
+    @classmethod
+    def build(cls, grid: OccupancyGrid, lidar: LidarSpec, config: AlignabilityConfig) -> MapContext:
+        """Normal field and NDT of a grid.
+
+        Raises:
+            InputError: A noise-free lidar without ``range_std_m``, or a map without
+                occupied cells.
+        """
+        sigma = resolve_range_std(lidar.range_noise_std_m, config.metrics)
+        normals = NormalField.from_grid(grid, config.metrics.normal_smoothing_cells)
+        return cls(grid, lidar, config, normals, MapNDT.from_grid(grid, config.ndt), sigma)
+
+
+def pose_metrics(
+    context: MapContext, poses_world: ArrayLike, ranges_m: ArrayLike | None = None
+) -> dict[str, NDArray[np.float64]]:
+    """Every layer's metric at a batch of poses.
+
+    Args:
+        context: The map.
+        poses_world: ``(P, 3)`` sensor poses in the world frame.
+        ranges_m: ``(P, B)`` measured ranges at those poses (``inf``/``nan`` no return),
+            e.g. real scans placed at the estimated pose; ``None`` ray casts the
+            expected scans from the map.
+
+    Returns:
+        ``{layer: (P,) values}`` for every name in :data:`LAYERS`. A scan without returns
+        (or without beams) gives the values of :func:`fill_values`. The NDT covariance is
+        evaluated at the given poses, without registering the scans first.
+    """
+    try:
+        poses = as_poses(poses_world).reshape(-1, 3)
+    except ValueError as exc:
+        raise InputError(str(exc), field="poses") from None
+    lidar = context.lidar
+    angles = lidar.angles()
+    if ranges_m is None:
+        r = raycast(context.grid, poses, lidar).reshape(len(poses), -1)
+    else:
+        r = np.asarray(ranges_m, dtype=float).reshape(len(poses), -1)
+        if r.shape[1] != angles.size:
+            raise InputError(
+                f"{r.shape[1]} ranges per scan for a lidar of {angles.size} beams",
+                field="ranges_m",
+            )
+    # A range of 0 means the sensor sits inside an obstacle: no usable return.
+    r = np.where(r > 0.0, r, np.inf)
+    mc = context.config.metrics
+    geo = scan_geometry(context.normals, poses, r, angles, mc)
+    crb = covariance_metrics(cramer_rao_covariance(geo, context.range_std_m, mc), mc)
+    returned = np.isfinite(r)
+    r0 = np.where(returned, r, 0.0)
+    points = np.stack([r0 * np.cos(angles), r0 * np.sin(angles)], axis=-1)
+    points = np.where(returned[..., None], points, np.nan)
+    ndt = covariance_metrics(covariance_at(context.ndt, points, poses, context.config.ndt, mc), mc)
+    return {
+        "overlap": overlap(geo),
+        "alpha_nobili": nobili_alpha(geo, mc),
+        "crb_pos_std_m": crb.pos_std_m,
+        "crb_yaw_std_rad": crb.yaw_std_rad,
+        "ndt_trace_m2": ndt.trace_m2,
+        "ndt_pos_std_m": ndt.pos_std_m,
+        "ndt_yaw_std_rad": ndt.yaw_std_rad,
+        "ndt_logdet": ndt.logdet,
+    }
+
+
+@dataclass(frozen=True)
+class CostRamp:
+    """A monotone map from a layer's values to a cost in [0, 1].
+
+    ``cost = clip((f(v) - f(good)) / (f(bad) - f(good)), 0, 1)`` with ``f = log10`` when
+    ``log`` (for stds, which span decades) and the identity otherwise: 0 at and beyond
+    ``good``, 1 at and beyond ``bad``, linear in between. ``good > bad`` for layers
+    where higher is better (alpha), so low alignability always means high cost.
+    """
+
+    good: float
+    bad: float
+    log: bool = False
+
+    def __post_init__(self) -> None:
+        ok = math.isfinite(self.good) and math.isfinite(self.bad) and self.good != self.bad
+        if ok and self.log:
+            ok = self.good > 0.0 and self.bad > 0.0
+        if not ok:
+            raise InputError(
+                f"need finite good != bad (positive for a log ramp), got {self.good}, {self.bad}",
+                field="costmap.ramps",
+            )
+
+    def __call__(self, values: ArrayLike) -> NDArray[np.float64]:
+        v = np.asarray(values, dtype=float)
+        if self.log:
+            v = np.log10(np.maximum(v, np.finfo(float).tiny))
+            lo, hi = math.log10(self.good), math.log10(self.bad)
+        else:
+            lo, hi = self.good, self.bad
+        return np.clip((v - lo) / (hi - lo), 0.0, 1.0)
+
+
+# Ramps for the default 360-beam lidar with 1-2 cm range noise: "good" is what open areas
+# with structure all around give, "bad" what the middle of a long aisle gives.
+DEFAULT_RAMPS: Mapping[str, CostRamp] = MappingProxyType(
+    {
+        "overlap": CostRamp(good=0.6, bad=0.1),
+        "alpha_nobili": CostRamp(good=0.3, bad=0.02),
+        "crb_pos_std_m": CostRamp(good=0.005, bad=0.1, log=True),
+        "crb_yaw_std_rad": CostRamp(good=5e-4, bad=5e-3, log=True),
+        "ndt_trace_m2": CostRamp(good=2e-4, bad=5e-3, log=True),
+        "ndt_pos_std_m": CostRamp(good=0.01, bad=0.06, log=True),
+        "ndt_yaw_std_rad": CostRamp(good=0.002, bad=0.01, log=True),
+        "ndt_logdet": CostRamp(good=-31.0, bad=-25.0),
+    }
+)
+
+
+@dataclass(frozen=True)
+class CostmapConfig:
+    """Cost ramps by layer name (defaults: :data:`DEFAULT_RAMPS`)."""
+
+    ramps: Mapping[str, CostRamp] = field(default_factory=lambda: DEFAULT_RAMPS)
+
+    def ramp(self, layer: str) -> CostRamp:
+        if layer not in self.ramps:
+            raise InputError(
+                f"no cost ramp for layer {layer!r}",
+                field="costmap.ramps",
+                hint=f"ramps exist for {', '.join(self.ramps)}",
+            )
+        return self.ramps[layer]
+
+
+@dataclass(frozen=True, eq=False)
+class AlignabilityMap:
+    """Alignability layers over a grid's extent.
+
+    Args:
+        layers: ``{name: (h, w) float64}``, every value finite; row 0 at the bottom,
+            as in :class:`~worlds.grid.OccupancyGrid`.
+        resolution_m: Layer cell side (m).
+        origin: ``(3,)`` world pose of the lower-left corner of cell ``(0, 0)``.
+        evaluated: ``(h, w)`` cells whose centre is free and where metrics were computed.
+        fill: ``{name: value}`` held by the other cells (see :func:`fill_values`).
+    """
+
+    layers: Mapping[str, NDArray[np.float64]]
+    resolution_m: float
+    origin: NDArray[np.float64]
+    evaluated: NDArray[np.bool_]
+    fill: Mapping[str, float]
+
+    def __post_init__(self) -> None:
+        layers = {}
+        for name, values in self.layers.items():
+            a = np.array(values, dtype=float)
+            if a.shape != np.shape(self.evaluated) or not np.all(np.isfinite(a)):
+                raise InputError(
+                    f"layer {name!r} must be a finite {np.shape(self.evaluated)} array",
+                    field=f"layers.{name}",
+                )
+            a.setflags(write=False)
+            layers[name] = a
+        evaluated = np.array(self.evaluated, dtype=bool)
+        evaluated.setflags(write=False)
+        object.__setattr__(self, "layers", MappingProxyType(layers))
+        object.__setattr__(self, "evaluated", evaluated)
+        object.__setattr__(self, "origin", as_poses(self.origin).reshape(3).copy())
+        object.__setattr__(self, "fill", MappingProxyType({k: float(self.fill[k]) for k in layers}))
+
+    @property
+    def names(self) -> tuple[str, ...]:
+        return tuple(self.layers)
+
+    @property
+    def shape(self) -> tuple[int, int]:
+        return self.evaluated.shape  # type: ignore[return-value]
+
+    def layer(self, name: str) -> NDArray[np.float64]:
+        """One layer, ``(h, w)``; :class:`InputError` for an unknown name."""
+        if name not in self.layers:
+            raise InputError(
+                f"unknown layer {name!r}", field="layer", hint=f"layers: {', '.join(self.names)}"
+            )
+        return self.layers[name]
+
+    def value_at(
+        self, name: str, points_xy: ArrayLike, method: str = "bilinear"
+    ) -> NDArray[np.float64]:
+        """A layer at world points, ``(...)`` for points ``(..., 2)``.
+
+        ``bilinear`` interpolates between the four surrounding cell centres, weighting
+        only evaluated cells (so a point beside a wall is not dragged towards the
+        wall's fill value); ``nearest`` takes the cell the point lies in. A point with no
+        evaluated cell around it, or outside the map, gets the fill value.
+        """
+        if method not in ("bilinear", "nearest"):
+            raise InputError(
+                f"unknown method {method!r}", field="method", hint="use bilinear or nearest"
+            )
+        values = self.layer(name)
+        h, w = self.shape
+        p = np.asarray(points_xy, dtype=float)
+        g = transform_points(inverse(self.origin), p.reshape(-1, 2)) / self.resolution_m
+        inside = (g[:, 0] >= 0.0) & (g[:, 0] <= w) & (g[:, 1] >= 0.0) & (g[:, 1] <= h)
+        inside &= np.isfinite(g).all(axis=1)
+        g = np.where(np.isfinite(g), g, 0.0)
+        fill = self.fill[name]
+        if method == "nearest":
+            ix = np.clip(np.floor(g[:, 0]).astype(int), 0, w - 1)
+            iy = np.clip(np.floor(g[:, 1]).astype(int), 0, h - 1)
+            out = values[iy, ix]
+        else:
+            u, v = g[:, 0] - 0.5, g[:, 1] - 0.5
+            i0, j0 = np.floor(u).astype(int), np.floor(v).astype(int)
+            fu, fv = u - i0, v - j0
+            total = np.zeros(len(g))
+            weight = np.zeros(len(g))
+            for di, dj, wk in ((0, 0, (1 - fu) * (1 - fv)), (1, 0, fu * (1 - fv)),
+                               (0, 1, (1 - fu) * fv), (1, 1, fu * fv)):  # fmt: skip
+                ix = np.clip(i0 + di, 0, w - 1)
+                iy = np.clip(j0 + dj, 0, h - 1)
+                wk = wk * self.evaluated[iy, ix]
+                total += wk * values[iy, ix]
+                weight += wk
+            out = np.where(weight > 0.0, total / np.where(weight > 0.0, weight, 1.0), fill)
+        return np.where(inside, out, fill).reshape(p.shape[:-1])
+
+    def to_costmap(self, name: str, config: CostmapConfig | None = None) -> NDArray[np.float64]:
+        """A layer as a planner cost ``(h, w)`` in [0, 1] (low alignability -> high cost)."""
+        return (config or CostmapConfig()).ramp(name)(self.layer(name))
+
+    def save(self, path: str | Path) -> Path:
+        """Write the NPZ: one array per layer, plus ``resolution``, ``origin``, ``layers``
+        (the names), ``evaluated`` and ``fill`` (fill values in layer order)."""
+        path = Path(path)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        np.savez_compressed(
+            path,
+            **dict(self.layers),
+            resolution=np.float64(self.resolution_m),
+            origin=self.origin,
+            layers=np.array(self.names),
+            evaluated=self.evaluated,
+            fill=np.array([self.fill[n] for n in self.names]),
+        )
+        return path
+
+    @classmethod
+    def load(cls, path: str | Path) -> AlignabilityMap:
+        """Read an NPZ written by :meth:`save`.
+
+        Raises:
+            InputError: A missing, unreadable or incomplete file.
+        """
+        path = Path(path)
+        if not path.is_file():
+            raise InputError("file not found", source=path, hint="check the path")
+        try:
+            with np.load(path, allow_pickle=False) as data:
+                names = [str(n) for n in data["layers"]]
+                fill = data["fill"]
+                return cls(
+                    layers={n: data[n] for n in names},
+                    resolution_m=float(data["resolution"]),
+                    origin=data["origin"],
+                    evaluated=data["evaluated"],
+                    fill=dict(zip(names, fill.tolist(), strict=True)),
+                )
+        except (OSError, EOFError, KeyError, ValueError, zipfile.BadZipFile) as exc:
+            if isinstance(exc, InputError):
+                raise exc.within(path) from None
+            raise InputError(
+                f"not an alignability map: {exc}", source=path, hint="rebuild it"
+            ) from None
+
+    def save_layer_pgm(
+        self, name: str, yaml_path: str | Path, config: CostmapConfig | None = None
+    ) -> Path:
+        """Write one layer's cost as a ROS ``map_server`` map in ``scale`` mode.
+
+        The pixel is ``255 (1 - cost)``, so ``map_server`` reads the occupancy
+        probability ``p = (255 - v) / 255`` back as the cost; with ``free_thresh`` 0 and
+        ``occupied_thresh`` 1 its occupancy value is ``99 p``, which RViz and nav2
+        costmap tools overlay on the robot's map.
+        """
+        yaml_path = Path(yaml_path)
+        yaml_path.parent.mkdir(parents=True, exist_ok=True)
+        image_path = yaml_path.with_suffix(".pgm")
+        cost = self.to_costmap(name, config)
+        pixels = np.round(255.0 * (1.0 - cost)).astype(np.uint8)
+        Image.fromarray(pixels[::-1]).save(image_path)
+        doc = {
+            "image": image_path.name,
+            "mode": "scale",
+            "resolution": self.resolution_m,
+            "origin": [float(v) for v in self.origin],
+            "negate": 0,
+            "occupied_thresh": 1.0,
+            "free_thresh": 0.0,
+        }
+        yaml_path.write_text(yaml.safe_dump(doc, sort_keys=False, default_flow_style=None))
+        return yaml_path
+
+
+def costmap_for_grid(
+    amap: AlignabilityMap,
+    grid: OccupancyGrid,
+    layer: str,
+    config: CostmapConfig | None = None,
+    method: str = "bilinear",
+) -> NDArray[np.float64]:
+    """A layer's cost sampled at every cell centre of ``grid``: ``(H, W)`` in [0, 1].
+
+    The plain array a planner takes, in the geometry of the robot's map (same shape,
+    resolution and origin as ``grid``).
+    """
+    ramp = (config or CostmapConfig()).ramp(layer)
+    return ramp(amap.value_at(layer, grid.cell_centers(), method))
+
+
+def layer_cells(
+    grid: OccupancyGrid, resolution_m: float
+) -> tuple[NDArray[np.float64], NDArray[np.bool_]]:
+    """Centres ``(h, w, 2)`` of the layer cells over a grid and which of them are free."""
+    width_m, height_m = grid.size_m
+    w = max(1, math.ceil(width_m / resolution_m - 1e-9))
+    h = max(1, math.ceil(height_m / resolution_m - 1e-9))
+    iy, ix = np.mgrid[0:h, 0:w]
+    local = (np.stack([ix, iy], axis=-1) + 0.5) * resolution_m
+    centres = transform_points(grid.origin, local.reshape(-1, 2)).reshape(h, w, 2)
+    # A centre beyond the grid's edge reads UNKNOWN, so it is not free.
+    return centres, grid.values_at(centres) == FREE
+
+
+def build_alignability_map(
+    grid: OccupancyGrid,
+    lidar: LidarSpec,
+    config: AlignabilityConfig | None = None,
+    progress: Progress | None = None,
+) -> AlignabilityMap:
+    """Evaluate every metric at the free cells of a grid.
+
+    Args:
+        grid: The robot's map; rays stop at its OCCUPIED cells.
+        lidar: The robot's lidar: beams, field of view, maximum range and range noise
+            (the Cramér-Rao bound's sigma unless the config sets one).
+        config: Layer resolution, headings and metric parameters.
+        progress: Called as ``progress(cells_done, cells_total)`` after each batch.
+
+    Raises:
+        InputError: No free cell at the layer resolution, a map without occupied
+            cells, or a noise-free lidar without ``range_std_m``.
+    """
+    config = config or AlignabilityConfig()
+    centres, free = layer_cells(grid, config.resolution_m)
+    if not free.any():
+        raise InputError(
+            f"the grid has no free cell at {config.resolution_m:g} m",
+            field="grid",
+            hint="use a map with free space, or a finer alignability resolution",
+        )
+    context = MapContext.build(grid, lidar, config)
+    n_head = config.heading_count(lidar)
+    yaws = 2.0 * math.pi * np.arange(n_head) / n_head
+    xy = centres[free]
+    fill = fill_values(config.metrics)
+    per_cell: dict[str, list[NDArray[np.float64]]] = {name: [] for name in LAYERS}
+    for lo in range(0, len(xy), CHUNK_CELLS):
+        chunk = xy[lo : lo + CHUNK_CELLS]
+        poses = np.column_stack([np.repeat(chunk, n_head, axis=0), np.tile(yaws, len(chunk))])
+        values = pose_metrics(context, poses)
+        for name, higher_better in LAYERS.items():
+            v = values[name].reshape(len(chunk), n_head)
+            if config.heading_aggregate == "mean":
+                per_cell[name].append(v.mean(axis=1))
+            else:
+                per_cell[name].append(v.min(axis=1) if higher_better else v.max(axis=1))
+        if progress is not None:
+            progress(min(lo + CHUNK_CELLS, len(xy)), len(xy))
+    layers = {}
+    for name in LAYERS:
+        layer = np.full(free.shape, fill[name])
+        layer[free] = np.concatenate(per_cell[name])
+        layers[name] = layer
+    return AlignabilityMap(layers, config.resolution_m, grid.origin, free, fill)
+
+
+def cache_key(grid: OccupancyGrid, lidar: LidarSpec, config: AlignabilityConfig) -> str:
+    """SHA-256 of everything a map depends on: grid cells and geometry, lidar, config."""
+    h = hashlib.sha256()
+    h.update(f"alignability-v{CACHE_VERSION}".encode())
+    h.update(np.ascontiguousarray(grid.cells).tobytes())
+    h.update(np.array(grid.shape, np.int64).tobytes())
+    h.update(np.array([grid.resolution_m, *grid.origin], np.float64).tobytes())
+    h.update(json.dumps(asdict(lidar), sort_keys=True).encode())
+    h.update(json.dumps(asdict(config), sort_keys=True).encode())
+    return h.hexdigest()
+
+
+def default_cache_dir() -> Path:
+    """``$XDG_CACHE_HOME/risk-aware-testbed/alignability`` (``~/.cache`` without it)."""
+    base = os.environ.get("XDG_CACHE_HOME") or str(Path.home() / ".cache")
+    return Path(base) / CACHE_APP_DIR / "alignability"
+
+
+@dataclass(frozen=True)
+class CachedBuild:
+    """A map from :func:`load_or_build` and where it came from.
+
+    Args:
+        map: The alignability map.
+        cache_hit: Whether it was read from the cache instead of built.
+        path: The cache file.
+        seconds: Wall time of the load or the build (s).
+    """
+
+    map: AlignabilityMap
+    cache_hit: bool
+    path: Path
+    seconds: float
+
+
+def load_or_build(
+    grid: OccupancyGrid,
+    lidar: LidarSpec,
+    config: AlignabilityConfig | None = None,
+    cache_dir: str | Path | None = None,
+    progress: Progress | None = None,
+) -> CachedBuild:
+    """The map from the cache when its inputs are unchanged, else built and cached.
+
+    Args:
+        grid, lidar, config, progress: As :func:`build_alignability_map`.
+        cache_dir: Folder of the cache (default :func:`default_cache_dir`). A cache file
+            that cannot be read is rebuilt and overwritten.
+    """
+    config = config or AlignabilityConfig()
+    folder = Path(cache_dir) if cache_dir is not None else default_cache_dir()
+    path = folder / f"{cache_key(grid, lidar, config)}.npz"
+    t0 = time.perf_counter()
+    if path.is_file():
+        try:
+            amap = AlignabilityMap.load(path)
+        except InputError:
+            pass
+        else:
+            return CachedBuild(amap, True, path, time.perf_counter() - t0)
+    amap = build_alignability_map(grid, lidar, config, progress)
+    folder.mkdir(parents=True, exist_ok=True)
+    # Write beside the target and rename, so a reader never sees half a file.
+    partial = path.with_name(f"{path.stem}.{os.getpid()}.partial.npz")
+    amap.save(partial)
+    partial.replace(path)
+    return CachedBuild(amap, False, path, time.perf_counter() - t0)
+
+
+def plot_layers(
+    amap: AlignabilityMap,
+    grid: OccupancyGrid,
+    out: str | Path,
+    title: str = "",
+    config: CostmapConfig | None = None,
+) -> Path:
+    """One panel per layer: the map in grey, low-alignability cells in red shades.
+
+    The shade is the layer's cost (:meth:`AlignabilityMap.to_costmap`): white-ish where
+    localisation is well constrained, deep red where it is not. Writes a PNG.
+    """
+    from matplotlib.figure import Figure
+
+    names = amap.names
+    width_m, height_m = grid.size_m
+    # Four panels a row for squarish maps, two for long thin ones.
+    cols = 4 if height_m > 0.5 * width_m else 2
+    rows = math.ceil(len(names) / cols)
+    fig = Figure(figsize=(16, 1.2 + rows * (16 / cols) * height_m / width_m), layout="constrained")
+    axes = fig.subplots(rows, cols, sharex=True, sharey=True, squeeze=False).ravel()
+    ox, oy = grid.origin[:2]
+    grid_extent = (ox, ox + width_m, oy, oy + height_m)
+    h, w = amap.shape
+    lx, ly = amap.origin[:2]
+    layer_extent = (lx, lx + w * amap.resolution_m, ly, ly + h * amap.resolution_m)
+    shade = np.where(grid.occupied, 0.0, np.where(grid.free, 1.0, 0.6))
+    image = None
+    for ax, name in zip(axes, names, strict=False):
+        ax.imshow(shade, origin="lower", cmap="gray", vmin=0, vmax=1, extent=grid_extent)
+        cost = np.ma.masked_where(~amap.evaluated, amap.to_costmap(name, config))
+        image = ax.imshow(
+            cost,
+            origin="lower",
+            cmap="Reds",
+            vmin=0.0,
+            vmax=1.0,
+            alpha=0.85,
+            extent=layer_extent,
+            interpolation="nearest",
+        )
+        v = amap.layer(name)[amap.evaluated]
+        ax.set_title(f"{name}: {v.min():.3g} .. {v.max():.3g}", fontsize=10)
+        ax.set_aspect("equal")
+    for ax in axes[len(names) :]:
+        ax.set_visible(False)
+    if image is not None:
+        fig.colorbar(image, ax=axes.tolist(), shrink=0.6, label="cost (1 = poorly alignable)")
+    if title:
+        fig.suptitle(title)
+    out = Path(out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(out, dpi=100)
+    return out
+
+
+def save_outputs(
+    amap: AlignabilityMap,
+    grid: OccupancyGrid,
+    out_dir: str | Path,
+    title: str = "",
+    config: CostmapConfig | None = None,
+) -> dict[str, Path]:
+    """Write a map's results folder.
+
+    Files: ``alignability.npz`` (:meth:`AlignabilityMap.save`), ``layers/<name>.pgm`` and
+    ``.yaml`` per layer (:meth:`AlignabilityMap.save_layer_pgm`) and ``alignability.png``
+    (:func:`plot_layers`). Returns the paths by name (``npz``, ``figure``, each layer).
+    """
+    out = Path(out_dir)
+    paths = {"npz": amap.save(out / "alignability.npz")}
+    for name in amap.names:
+        paths[name] = amap.save_layer_pgm(name, out / "layers" / f"{name}.yaml", config)
+    paths["figure"] = plot_layers(amap, grid, out / "alignability.png", title, config)
+    return paths

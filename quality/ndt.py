@@ -1,0 +1,818 @@
+"""2D NDT: cell Gaussians, D2D-NDT registration and the pose covariance it implies.
+
+The normal distributions transform summarises points by a Gaussian (mean, covariance)
+per grid cell. D2D-NDT (Stoyanov et al., IJRR 2012) registers a moving NDT (the scan's,
+in the sensor frame) to a fixed one (the map's) by minimising, over the pose
+``x = (t, theta)``,
+
+    f(x) = sum_ij -d1 exp(-d2/2 m_ij^T (R C_i R^T + C_j)^-1 m_ij),  m_ij = R mu_i + t - mu_j,
+
+over each moving cell ``i`` and its ``n_neighbours`` nearest fixed cells ``j``, with
+Newton's method on the analytic gradient and Hessian, coarse to fine over several
+resolutions (defaults of perception_oru's ``NDTMatcherD2D``: resolutions 2, 1, 0.5 m,
+d1 = 1, d2 = 0.05, 30 iterations, steps below 1 % of the resolution stop). A
+backtracking (Armijo) line search stands in for More-Thuente, and each step is capped at
+one cell of translation and :data:`MAX_TURN_STEP_RAD` of rotation: in a nearly flat
+direction (a corridor's axis) the Newton step is otherwise huge and lands in another
+basin.
+
+The pose covariance is Censi's sandwich ``H^-1 (J_z Sigma_z J_z^T) H^-1`` at the solution,
+with ``J_z`` the derivative of the gradient with respect to every cell mean (moving and
+fixed; a fixed cell matched by several moving cells accumulates them), as
+perception_oru's ``NDTMatcherD2D::covariance``. There, every mean has the same noise
+``sigma_s = 0.03 m``; with that alone the sandwich of a linear-Gaussian problem is
+``~sigma_s^2 / N`` in every direction and cannot see a corridor. We add the cell's own
+spread: a cell's mean along a wall sits wherever the cell boundaries cut the wall, so
+it is uncertain by about the cell's extent along the wall, and by the point noise across
+it. ``Sigma_z = sigma_s^2 I + cell_spread_weight * C`` (weight 0 gives perception_oru's).
+
+A weak prior (std :data:`quality.alignability.STD_CAP_M` per coordinate, as a
+measurement with its own curvature and noise) keeps the inverse finite: a direction no
+cell constrains reads as the cap, never infinity or NaN.
+
+Frames: the map NDT lives in the occupancy grid's frame (origin at the grid's lower-left
+corner); poses in and out are world poses; covariances are over the grid frame's
+``(x, y, theta)``, whose scalar metrics equal the world frame's.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numba
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from quality.alignability import MetricConfig
+from worlds.errors import InputError
+from worlds.grid import OccupancyGrid
+from worlds.se2 import as_poses, compose, inverse
+
+# Pairs with a squared Mahalanobis distance above this contribute nothing (perception_oru's
+# score treats l > 120 as an outlier).
+MAX_MAHALANOBIS_SQ = 120.0
+# The prior's curvature, as a fraction of one cell pair's curvature ``d1 d2 / res^2``: far
+# below anything a real match gives, so it only matters where nothing else constrains.
+PRIOR_CURVATURE_FRACTION = 1e-6
+# Line search: sufficient-decrease constant and how many halvings to try.
+ARMIJO_C = 1e-4
+MAX_HALVINGS = 10
+# Largest heading change of one Newton step (rad).
+MAX_TURN_STEP_RAD = 0.1
+# Most fixed cells a moving cell may pair with (the 3 x 3 block around it).
+MAX_NEIGHBOURS = 9
+
+
+@dataclass(frozen=True)
+class NDTConfig:
+    """D2D-NDT parameters; defaults follow perception_oru's ``NDTMatcherD2D``.
+
+    Args:
+        resolutions_m: Cell sizes, coarse to fine (m). The covariance uses the last.
+        d1: Scale of the D2D score (``lfd1``).
+        d2: Width of the D2D score (``lfd2``).
+        n_neighbours: Fixed cells matched to each moving cell, nearest by mean.
+        max_iterations: Newton iterations per resolution (``ITR_MAX``).
+        step_tolerance: Stop when a step is shorter than this times the resolution
+            (``DELTA_SCORE``); the heading counts in radians times 1 m.
+        min_points: Fewest points for a cell to get a Gaussian.
+        min_eigen_ratio: Smaller covariance eigenvalue floor, relative to the larger: a
+            cell of points on a line is a thin, not a singular, Gaussian.
+        min_std_m: Absolute floor of a cell's std in every direction (m).
+        mean_std_m: Noise std of every cell mean in the covariance sandwich
+            (perception_oru's ``sigma_s``).
+        cell_spread_weight: Weight of each cell's own covariance in its mean's noise
+            (0 reproduces perception_oru).
+    """
+
+    resolutions_m: tuple[float, ...] = (2.0, 1.0, 0.5)
+    d1: float = 1.0
+    d2: float = 0.05
+    n_neighbours: int = 2
+    max_iterations: int = 30
+    step_tolerance: float = 0.01
+    min_points: int = 3
+    min_eigen_ratio: float = 0.01
+    min_std_m: float = 0.005
+    mean_std_m: float = 0.03
+    cell_spread_weight: float = 1.0
+
+    def __post_init__(self) -> None:
+        res = tuple(float(r) for r in self.resolutions_m)
+        object.__setattr__(self, "resolutions_m", res)
+        checks = {
+            "resolutions_m": len(res) >= 1 and all(math.isfinite(r) and r > 0.0 for r in res),
+            "d1": self.d1 > 0.0,
+            "d2": self.d2 > 0.0,
+            "n_neighbours": 1 <= self.n_neighbours <= MAX_NEIGHBOURS,
+            "max_iterations": self.max_iterations >= 0,
+            "step_tolerance": self.step_tolerance > 0.0,
+            "min_points": self.min_points >= 2,
+            "min_eigen_ratio": 0.0 <= self.min_eigen_ratio <= 1.0,
+            "min_std_m": self.min_std_m > 0.0,
+            "mean_std_m": self.mean_std_m >= 0.0,
+            "cell_spread_weight": self.cell_spread_weight >= 0.0,
+        }
+        for name, ok in checks.items():
+            if not ok:
+                raise InputError(
+                    f"invalid value {getattr(self, name)!r}",
+                    field=f"ndt.{name}",
+                    hint="see NDTConfig for the allowed range",
+                )
+        if self.mean_std_m == 0.0 and self.cell_spread_weight == 0.0:
+            raise InputError(
+                "cell means without noise give a zero covariance",
+                field="ndt.mean_std_m",
+                hint="make mean_std_m or cell_spread_weight positive",
+            )
+
+
+@dataclass(frozen=True, eq=False)
+class NDTGrid:
+    """One resolution of an NDT: a Gaussian per cell with enough points.
+
+    Args:
+        means: ``(H, W, 2)`` cell means in the NDT's frame (m); zero where invalid.
+        covs: ``(H, W, 3)`` regularised covariances as ``(xx, xy, yy)`` (m^2).
+        valid: ``(H, W)`` cells holding a Gaussian.
+        resolution_m: Cell side (m).
+        offset_m: ``(2,)`` corner of cell ``(0, 0)`` in the NDT's frame (m).
+    """
+
+    means: NDArray[np.float64]
+    covs: NDArray[np.float64]
+    valid: NDArray[np.bool_]
+    resolution_m: float
+    offset_m: NDArray[np.float64]
+
+    @property
+    def n_cells(self) -> int:
+        return int(self.valid.sum())
+
+
+@dataclass(frozen=True, eq=False)
+class MapNDT:
+    """The map as a multi-resolution NDT in the occupancy grid's frame.
+
+    Args:
+        levels: One :class:`NDTGrid` per resolution, coarse to fine.
+        origin: ``(3,)`` world pose of the frame (the grid's origin).
+    """
+
+    levels: tuple[NDTGrid, ...]
+    origin: NDArray[np.float64]
+
+    @classmethod
+    def from_grid(cls, grid: OccupancyGrid, config: NDTConfig) -> MapNDT:
+        """Cell Gaussians of the map's surfaces at every configured resolution.
+
+        Raises:
+            InputError: The grid has no occupied cell (nothing to register to).
+        """
+        pts = surface_points(grid)
+        if len(pts) == 0:
+            raise InputError(
+                "the map has no occupied cells, so it has no NDT",
+                field="grid",
+                hint="use a map with walls or obstacles",
+            )
+        h, w = grid.shape
+        extent = np.array([w, h]) * grid.resolution_m
+        levels = tuple(
+            ndt_from_points(pts, r, config, np.zeros(2), extent) for r in config.resolutions_m
+        )
+        return cls(levels, grid.origin.copy())
+
+
+def surface_points(grid: OccupancyGrid) -> NDArray[np.float64]:
+    """Midpoints of the faces between occupied and non-occupied cells, grid frame.
+
+    These are the points a ray caster's hits lie on, so a scan cast from the grid and
+    the map's NDT sample the same surfaces. Returns ``(M, 2)`` metres.
+    """
+    occ = np.pad(grid.occupied, 1, constant_values=False)
+    res = grid.resolution_m
+    out = []
+    for dx, dy in ((1, 0), (-1, 0), (0, 1), (0, -1)):
+        neighbour = np.roll(occ, (-dy, -dx), axis=(0, 1))
+        iy, ix = np.nonzero(occ & ~neighbour)
+        iy, ix = iy - 1, ix - 1
+        keep = (ix + dx >= 0) & (ix + dx < grid.shape[1]) & (iy + dy >= 0)
+        keep &= iy + dy < grid.shape[0]
+        cx = (ix[keep] + 0.5 + 0.5 * dx) * res
+        cy = (iy[keep] + 0.5 + 0.5 * dy) * res
+        out.append(np.stack([cx, cy], axis=-1))
+    return np.concatenate(out)
+
+
+def _cell_gaussians(
+    local: NDArray[np.float64], inverse_idx: NDArray[np.int64], n_keys: int, config: NDTConfig
+) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.int64]]:
+    """Means, regularised ``(xx, xy, yy)`` covariances and counts of binned points.
+
+    ``local`` are the points relative to their cell's centre (better conditioned sums).
+    """
+    n = np.bincount(inverse_idx, minlength=n_keys).astype(float)
+    sx = np.bincount(inverse_idx, local[:, 0], n_keys)
+    sy = np.bincount(inverse_idx, local[:, 1], n_keys)
+    sxx = np.bincount(inverse_idx, local[:, 0] ** 2, n_keys)
+    sxy = np.bincount(inverse_idx, local[:, 0] * local[:, 1], n_keys)
+    syy = np.bincount(inverse_idx, local[:, 1] ** 2, n_keys)
+    nn = np.maximum(n, 1.0)
+    mx, my = sx / nn, sy / nn
+    dof = np.maximum(n - 1.0, 1.0)
+    cxx = (sxx - n * mx**2) / dof
+    cxy = (sxy - n * mx * my) / dof
+    cyy = (syy - n * my**2) / dof
+    return np.stack([mx, my], -1), regularise_covariances(cxx, cxy, cyy, config), n.astype(int)
+
+
+def regularise_covariances(
+    cxx: NDArray[np.float64], cxy: NDArray[np.float64], cyy: NDArray[np.float64], config: NDTConfig
+) -> NDArray[np.float64]:
+    """Floor the eigenvalues of 2x2 covariances; returns ``(..., 3)`` as ``(xx, xy, yy)``.
+
+    The smaller eigenvalue becomes at least ``min_eigen_ratio`` times the larger, and
+    both at least ``min_std_m^2``.
+    """
+    half_gap = np.sqrt(0.25 * (cxx - cyy) ** 2 + cxy**2)
+    mid = 0.5 * (cxx + cyy)
+    floor = config.min_std_m**2
+    lam1 = np.maximum(mid + half_gap, floor)
+    lam2 = np.maximum(np.maximum(mid - half_gap, config.min_eigen_ratio * lam1), floor)
+    # Eigenvector of lam1: angle of the principal axis.
+    phi = 0.5 * np.arctan2(2.0 * cxy, cxx - cyy)
+    c, s = np.cos(phi), np.sin(phi)
+    return np.stack(
+        [lam1 * c**2 + lam2 * s**2, (lam1 - lam2) * c * s, lam1 * s**2 + lam2 * c**2], axis=-1
+    )
+
+
+def ndt_from_points(
+    points: ArrayLike,
+    resolution_m: float,
+    config: NDTConfig,
+    offset_m: ArrayLike,
+    extent_m: ArrayLike,
+) -> NDTGrid:
+    """An NDT grid over ``[offset, offset + extent]`` from points in the same frame.
+
+    Args:
+        points: ``(N, 2)`` points (m); those outside the extent are dropped.
+        resolution_m: Cell side (m).
+        config: Minimum points and covariance floors.
+        offset_m: ``(2,)`` lower-left corner of the grid (m).
+        extent_m: ``(2,)`` width and height to cover (m).
+    """
+    p = np.asarray(points, dtype=float).reshape(-1, 2)
+    off = np.asarray(offset_m, dtype=float)
+    w, h = np.maximum(np.ceil(np.asarray(extent_m, dtype=float) / resolution_m), 1).astype(int)
+    ij = np.floor((p - off) / resolution_m).astype(np.int64)
+    inside = (ij[:, 0] >= 0) & (ij[:, 0] < w) & (ij[:, 1] >= 0) & (ij[:, 1] < h)
+    p, ij = p[inside], ij[inside]
+    flat = ij[:, 1] * w + ij[:, 0]
+    local = p - off - (ij + 0.5) * resolution_m
+    mean_local, covs, n = _cell_gaussians(local, flat, w * h, config)
+    iy, ix = np.divmod(np.arange(w * h), w)
+    centres = off + (np.stack([ix, iy], -1) + 0.5) * resolution_m
+    valid = n >= config.min_points
+    means = np.where(valid[:, None], mean_local + centres, 0.0)
+    return NDTGrid(
+        means.reshape(h, w, 2),
+        covs.reshape(h, w, 3),
+        valid.reshape(h, w),
+        float(resolution_m),
+        off,
+    )
+
+
+@dataclass(frozen=True, eq=False)
+class ScanCells:
+    """Moving NDTs of ``P`` scans at one resolution, packed pose after pose.
+
+    Args:
+        start: ``(P + 1,)`` cells of pose ``p`` are ``start[p]:start[p + 1]``.
+        means: ``(N, 2)`` cell means in each scan's sensor frame (m).
+        covs: ``(N, 3)`` regularised covariances ``(xx, xy, yy)`` (m^2).
+    """
+
+    start: NDArray[np.int64]
+    means: NDArray[np.float64]
+    covs: NDArray[np.float64]
+
+
+def scan_cells(points_sensor: ArrayLike, resolution_m: float, config: NDTConfig) -> ScanCells:
+    """Bin each scan's end points into sensor-frame cells and fit a Gaussian per cell.
+
+    Args:
+        points_sensor: ``(P, B, 2)`` end points in the sensor frame (m); rows with a
+            non-finite coordinate (no return) are skipped.
+        resolution_m: Cell side (m); cells are aligned with the sensor's origin.
+        config: Minimum points and covariance floors.
+    """
+    pts = np.asarray(points_sensor, dtype=float)
+    n_poses = pts.shape[0]
+    pts = pts.reshape(n_poses, -1, 2)
+    ok = np.isfinite(pts).all(axis=-1)
+    pose_idx = np.broadcast_to(np.arange(n_poses)[:, None], ok.shape)[ok]
+    p = pts[ok]
+    if len(p) == 0:
+        return ScanCells(np.zeros(n_poses + 1, np.int64), np.zeros((0, 2)), np.zeros((0, 3)))
+    ij = np.floor(p / resolution_m).astype(np.int64)
+    k = int(np.abs(ij).max()) + 1
+    side = 2 * k
+    key = (pose_idx * side + ij[:, 1] + k) * side + ij[:, 0] + k
+    keys, inverse_idx = np.unique(key, return_inverse=True)
+    local = p - (ij + 0.5) * resolution_m
+    mean_local, covs, n = _cell_gaussians(local, inverse_idx, len(keys), config)
+    cell_x = keys % side - k
+    cell_y = (keys // side) % side - k
+    centres = (np.stack([cell_x, cell_y], -1) + 0.5) * resolution_m
+    keep = n >= config.min_points
+    owner = keys // (side * side)
+    counts = np.bincount(owner[keep], minlength=n_poses)
+    start = np.concatenate([[0], np.cumsum(counts)]).astype(np.int64)
+    return ScanCells(start, (mean_local + centres)[keep], covs[keep])
+
+
+# --- the D2D kernels ------------------------------------------------------------------------
+
+
+@numba.njit(cache=True, inline="always")
+def _sym_sandwich(xa, xb, xd, ya, yb, yd):
+    """``X Y X`` for symmetric 2x2 ``X = (xa, xb, xd)``, ``Y``; returns ``(a, b, d)``."""
+    # X Y
+    p00 = xa * ya + xb * yb
+    p01 = xa * yb + xb * yd
+    p10 = xb * ya + xd * yb
+    p11 = xb * yb + xd * yd
+    return (
+        p00 * xa + p01 * xb,
+        p00 * xb + p01 * xd,
+        p10 * xb + p11 * xd,
+    )
+
+
+@numba.njit(cache=True, inline="always")
+def _qf(a, b, d, ux, uy, vx, vy):
+    """``u^T X v`` for symmetric ``X = (a, b, d)``."""
+    return ux * (a * vx + b * vy) + uy * (b * vx + d * vy)
+
+
+@numba.njit(cache=True)
+def _neighbours(mx, my, fmeans, fvalid, res, offx, offy, n_neigh, out_iy, out_ix):
+    """The ``n_neigh`` valid fixed cells of the 3x3 block nearest (by mean) to a point.
+
+    Fills ``out_iy, out_ix`` and returns how many were found.
+    """
+    h, w = fvalid.shape
+    cx = math.floor((mx - offx) / res)
+    cy = math.floor((my - offy) / res)
+    best_d = np.full(MAX_NEIGHBOURS, np.inf)
+    found = 0
+    for iy in range(cy - 1, cy + 2):
+        if iy < 0 or iy >= h:
+            continue
+        for ix in range(cx - 1, cx + 2):
+            if ix < 0 or ix >= w or not fvalid[iy, ix]:
+                continue
+            d = (fmeans[iy, ix, 0] - mx) ** 2 + (fmeans[iy, ix, 1] - my) ** 2
+            # Insertion into the sorted list of the best n_neigh.
+            pos = min(found, n_neigh)
+            while pos > 0 and best_d[pos - 1] > d:
+                if pos < n_neigh:
+                    best_d[pos] = best_d[pos - 1]
+                    out_iy[pos] = out_iy[pos - 1]
+                    out_ix[pos] = out_ix[pos - 1]
+                pos -= 1
+            if pos < n_neigh:
+                best_d[pos] = d
+                out_iy[pos] = iy
+                out_ix[pos] = ix
+                found = min(found + 1, n_neigh)
+    return found
+
+
+@numba.njit(cache=True)
+def _pair_terms(c, s, tx, ty, ux, uy, ca, cb, cd, vx, vy, ja, jb, jd, d1, d2, out):
+    """Score, gradient, Hessian and mixed derivatives of one D2D pair.
+
+    Source mean ``(ux, uy)`` and covariance ``(ca, cb, cd)`` in the sensor frame; target
+    ``(vx, vy)``, ``(ja, jb, jd)`` in the fixed frame. Fills ``out``: ``[0]`` score,
+    ``[1:4]`` gradient, ``[4:13]`` Hessian (row-major), ``[13:16]`` and ``[16:19]`` the
+    2-vectors ``K_a`` (a = x, y, theta) flattened as ``K[a, k]`` at ``13 + 2a + k``,
+    ``[19:21]`` ``B m``. Returns False (out untouched) for an outlier pair.
+    """
+    rx = c * ux - s * uy
+    ry = s * ux + c * uy
+    mx = rx + tx - vx
+    my = ry + ty - vy
+    # m_theta = R' mu_i, m_thetatheta = -R mu_i.
+    tthx, tthy = -ry, rx
+    # R C_i R^T and its derivatives in theta.
+    cc, ss, cs, c2s2 = c * c, s * s, c * s, c * c - s * s
+    w00 = cc * ca - 2.0 * cs * cb + ss * cd
+    w01 = cs * ca + c2s2 * cb - cs * cd
+    w11 = ss * ca + 2.0 * cs * cb + cc * cd
+    dw00 = -2.0 * cs * ca - 2.0 * c2s2 * cb + 2.0 * cs * cd
+    dw01 = c2s2 * ca - 4.0 * cs * cb - c2s2 * cd
+    ddw00 = -2.0 * c2s2 * ca + 8.0 * cs * cb + 2.0 * c2s2 * cd
+    ddw01 = -4.0 * cs * ca - 4.0 * c2s2 * cb + 4.0 * cs * cd
+    t00, t01, t11 = w00 + ja, w01 + jb, w11 + jd
+    det = t00 * t11 - t01 * t01
+    if det <= 0.0:
+        return False
+    ba, bb, bd = t11 / det, -t01 / det, t00 / det
+    q = _qf(ba, bb, bd, mx, my, mx, my)
+    if q > MAX_MAHALANOBIS_SQ:
+        return False
+    # B' = -B C' B, B'' = 2 (B C' B) C (B C' B) - B C'' B.
+    pa, pb, pd = _sym_sandwich(ba, bb, bd, dw00, dw01, -dw00)
+    b1a, b1b, b1d = -pa, -pb, -pd
+    sa, sb, sd = _sym_sandwich(pa, pb, pd, t00, t01, t11)
+    ua, ub, ud = _sym_sandwich(ba, bb, bd, ddw00, ddw01, -ddw00)
+    b2a, b2b, b2d = 2.0 * sa - ua, 2.0 * sb - ub, 2.0 * sd - ud
+    bmx = ba * mx + bb * my
+    bmy = bb * mx + bd * my
+    b1mx = b1a * mx + b1b * my
+    b1my = b1b * mx + b1d * my
+    bthx = ba * tthx + bb * tthy
+    bthy = bb * tthx + bd * tthy
+    # q_a and q_ab.
+    qx, qy = 2.0 * bmx, 2.0 * bmy
+    qt = 2.0 * (mx * bthx + my * bthy) + (mx * b1mx + my * b1my)
+    qxx, qxy, qyy = 2.0 * ba, 2.0 * bb, 2.0 * bd
+    qxt = 2.0 * bthx + 2.0 * b1mx
+    qyt = 2.0 * bthy + 2.0 * b1my
+    qtt = (
+        2.0 * (tthx * bthx + tthy * bthy)
+        - 2.0 * (mx * (ba * rx + bb * ry) + my * (bb * rx + bd * ry))
+        + 4.0 * (tthx * b1mx + tthy * b1my)
+        + _qf(b2a, b2b, b2d, mx, my, mx, my)
+    )
+    e = math.exp(-0.5 * d2 * q)
+    d1f = 0.5 * d1 * d2 * e  # phi'
+    d2f = -0.5 * d2 * d1f  # phi''
+    out[0] = -d1 * e
+    out[1] = d1f * qx
+    out[2] = d1f * qy
+    out[3] = d1f * qt
+    qa = (qx, qy, qt)
+    qab = ((qxx, qxy, qxt), (qxy, qyy, qyt), (qxt, qyt, qtt))
+    for a in range(3):
+        for b in range(3):
+            out[4 + 3 * a + b] = d1f * qab[a][b] + d2f * qa[a] * qa[b]
+    # K_a = phi'' q_a (2 B m) + phi' D_a, D_a = 2 B m_a + 2 [a = theta] B' m.
+    out[13] = d2f * qx * 2.0 * bmx + d1f * 2.0 * ba
+    out[14] = d2f * qx * 2.0 * bmy + d1f * 2.0 * bb
+    out[15] = d2f * qy * 2.0 * bmx + d1f * 2.0 * bb
+    out[16] = d2f * qy * 2.0 * bmy + d1f * 2.0 * bd
+    out[17] = d2f * qt * 2.0 * bmx + d1f * (2.0 * bthx + 2.0 * b1mx)
+    out[18] = d2f * qt * 2.0 * bmy + d1f * (2.0 * bthy + 2.0 * b1my)
+    out[19] = d1f * bmx
+    out[20] = d1f * bmy
+    return True
+
+
+@numba.njit(cache=True)
+def _objective(pose, mm, mc, lo, hi, fmeans, fcovs, fvalid, res, offx, offy, d1, d2, n_neigh):
+    """D2D score, gradient ``(3,)`` and Hessian ``(3, 3)`` of one pose's moving cells."""
+    c, s = math.cos(pose[2]), math.sin(pose[2])
+    grad = np.zeros(3)
+    hess = np.zeros((3, 3))
+    score = 0.0
+    out = np.empty(21)
+    niy = np.empty(MAX_NEIGHBOURS, np.int64)
+    nix = np.empty(MAX_NEIGHBOURS, np.int64)
+    for i in range(lo, hi):
+        ux, uy = mm[i, 0], mm[i, 1]
+        wx = c * ux - s * uy + pose[0]
+        wy = s * ux + c * uy + pose[1]
+        found = _neighbours(wx, wy, fmeans, fvalid, res, offx, offy, n_neigh, niy, nix)
+        for k in range(found):
+            jy, jx = niy[k], nix[k]
+            ok = _pair_terms(
+                c, s, pose[0], pose[1], ux, uy, mc[i, 0], mc[i, 1], mc[i, 2],
+                fmeans[jy, jx, 0], fmeans[jy, jx, 1],
+                fcovs[jy, jx, 0], fcovs[jy, jx, 1], fcovs[jy, jx, 2], d1, d2, out,
+            )  # fmt: skip
+            if not ok:
+                continue
+            score += out[0]
+            for a in range(3):
+                grad[a] += out[1 + a]
+                for b in range(3):
+                    hess[a, b] += out[4 + 3 * a + b]
+    return score, grad, hess
+
+
+@numba.njit(cache=True)
+def _newton_direction(grad, hess):
+    """Newton step with perception_oru's Hessian shift when it is not positive definite."""
+    vals, vecs = np.linalg.eigh(hess)
+    lam_min, lam_max = vals[0], vals[2]
+    gnorm = math.sqrt(grad[0] ** 2 + grad[1] ** 2 + grad[2] ** 2)
+    shift = 0.0
+    if lam_min <= 0.0:
+        shift = gnorm if gnorm + lam_min > 0.0 else 0.001 * abs(lam_max) - lam_min
+        if shift <= -lam_min:
+            shift = -lam_min + 1e-12 + 1e-9 * abs(lam_max)
+    step = np.zeros(3)
+    for k in range(3):
+        lam = vals[k] + shift
+        proj = vecs[0, k] * grad[0] + vecs[1, k] * grad[1] + vecs[2, k] * grad[2]
+        for a in range(3):
+            step[a] -= vecs[a, k] * proj / lam
+    return step
+
+
+@numba.njit(parallel=True, cache=True)
+def _register_kernel(
+    start, mm, mc, poses0, fmeans, fcovs, fvalid, res, offx, offy, d1, d2, n_neigh, max_iter, tol
+):
+    """Newton registration of every pose's moving cells; poses in the fixed frame.
+
+    A pose converges when a step shorter than ``tol`` is accepted (or it has no cells);
+    a line search that finds no decrease stops it unconverged.
+    """
+    n = poses0.shape[0]
+    poses = poses0.copy()
+    iters = np.zeros(n, np.int64)
+    converged = np.zeros(n, np.bool_)
+    for p in numba.prange(n):
+        lo, hi = start[p], start[p + 1]
+        x = poses0[p].copy()
+        if hi == lo:
+            converged[p] = True
+            continue
+        args = (mm, mc, lo, hi, fmeans, fcovs, fvalid, res, offx, offy, d1, d2, n_neigh)
+        for it in range(max_iter):
+            score, grad, hess = _objective(x, *args)
+            if grad[0] == 0.0 and grad[1] == 0.0 and grad[2] == 0.0:
+                converged[p] = True
+                break
+            step = _newton_direction(grad, hess)
+            slope = grad[0] * step[0] + grad[1] * step[1] + grad[2] * step[2]
+            if slope >= 0.0:
+                step = -grad
+                slope = -(grad[0] ** 2 + grad[1] ** 2 + grad[2] ** 2)
+            # A nearly flat direction makes the Newton step huge: cap it at one cell of
+            # translation and MAX_TURN_STEP_RAD of rotation.
+            scale = min(
+                1.0,
+                res / max(math.sqrt(step[0] ** 2 + step[1] ** 2), 1e-300),
+                MAX_TURN_STEP_RAD / max(abs(step[2]), 1e-300),
+            )
+            step *= scale
+            slope *= scale
+            alpha = 1.0
+            accepted = False
+            for _ in range(MAX_HALVINGS):
+                trial = x + alpha * step
+                trial_score = _objective(trial, *args)[0]
+                if trial_score <= score + ARMIJO_C * alpha * slope:
+                    accepted = True
+                    break
+                alpha *= 0.5
+            iters[p] = it + 1
+            if not accepted:
+                break
+            x = trial
+            moved = alpha * math.sqrt(step[0] ** 2 + step[1] ** 2 + step[2] ** 2)
+            if moved < tol:
+                converged[p] = True
+                break
+        poses[p] = x
+    return poses, iters, converged
+
+
+@numba.njit(parallel=True, cache=True)
+def _covariance_kernel(
+    start, mm, mc, poses, fmeans, fcovs, fvalid, res, offx, offy, d1, d2, n_neigh,
+    sigma2, spread, prior_curv, prior_var,
+):  # fmt: skip
+    """Sandwich covariance ``(P, 3, 3)`` of every pose (fixed frame), prior included."""
+    n = poses.shape[0]
+    covs = np.zeros((n, 3, 3))
+    for p in numba.prange(n):
+        out = np.empty(21)
+        niy = np.empty(MAX_NEIGHBOURS, np.int64)
+        nix = np.empty(MAX_NEIGHBOURS, np.int64)
+        lo, hi = start[p], start[p + 1]
+        x = poses[p]
+        c, s = math.cos(x[2]), math.sin(x[2])
+        hess = np.zeros((3, 3))
+        m_info = np.zeros((3, 3))
+        n_max = (hi - lo) * n_neigh
+        tgt_y = np.empty(n_max, np.int64)
+        tgt_x = np.empty(n_max, np.int64)
+        tgt_g = np.zeros((n_max, 3, 2))
+        n_tgt = 0
+        for i in range(lo, hi):
+            ux, uy = mm[i, 0], mm[i, 1]
+            wx = c * ux - s * uy + x[0]
+            wy = s * ux + c * uy + x[1]
+            found = _neighbours(wx, wy, fmeans, fvalid, res, offx, offy, n_neigh, niy, nix)
+            src_g = np.zeros((3, 2))
+            for k in range(found):
+                jy, jx = niy[k], nix[k]
+                ok = _pair_terms(
+                    c, s, x[0], x[1], ux, uy, mc[i, 0], mc[i, 1], mc[i, 2],
+                    fmeans[jy, jx, 0], fmeans[jy, jx, 1],
+                    fcovs[jy, jx, 0], fcovs[jy, jx, 1], fcovs[jy, jx, 2], d1, d2, out,
+                )  # fmt: skip
+                if not ok:
+                    continue
+                for a in range(3):
+                    for b in range(3):
+                        hess[a, b] += out[4 + 3 * a + b]
+                slot = -1
+                for t in range(n_tgt):
+                    if tgt_y[t] == jy and tgt_x[t] == jx:
+                        slot = t
+                        break
+                if slot < 0:
+                    slot = n_tgt
+                    tgt_y[slot] = jy
+                    tgt_x[slot] = jx
+                    n_tgt += 1
+                for a in range(3):
+                    k0, k1 = out[13 + 2 * a], out[14 + 2 * a]
+                    # Target mean: -K_a. Source mean (sensor frame): R^T K_a, plus for the
+                    # heading 2 phi' R'^T B m.
+                    tgt_g[slot, a, 0] -= k0
+                    tgt_g[slot, a, 1] -= k1
+                    src_g[a, 0] += c * k0 + s * k1
+                    src_g[a, 1] += -s * k0 + c * k1
+                bmx, bmy = out[19], out[20]
+                src_g[2, 0] += 2.0 * (-s * bmx + c * bmy)
+                src_g[2, 1] += 2.0 * (-c * bmx - s * bmy)
+            # Noise of this source mean: sigma^2 I + spread * C_i (sensor frame).
+            za, zb, zd = sigma2 + spread * mc[i, 0], spread * mc[i, 1], sigma2 + spread * mc[i, 2]
+            for a in range(3):
+                for b in range(3):
+                    m_info[a, b] += _qf(
+                        za, zb, zd, src_g[a, 0], src_g[a, 1], src_g[b, 0], src_g[b, 1]
+                    )
+        for t in range(n_tgt):
+            jy, jx = tgt_y[t], tgt_x[t]
+            za = sigma2 + spread * fcovs[jy, jx, 0]
+            zb = spread * fcovs[jy, jx, 1]
+            zd = sigma2 + spread * fcovs[jy, jx, 2]
+            for a in range(3):
+                for b in range(3):
+                    m_info[a, b] += _qf(
+                        za, zb, zd, tgt_g[t, a, 0], tgt_g[t, a, 1], tgt_g[t, b, 0], tgt_g[t, b, 1]
+                    )
+        # At a minimum H is positive semi-definite; clamp what rounding leaves below zero.
+        vals, vecs = np.linalg.eigh(0.5 * (hess + hess.T))
+        hess = vecs @ np.diag(np.maximum(vals, 0.0)) @ vecs.T
+        for a in range(3):
+            hess[a, a] += prior_curv[a]
+            m_info[a, a] += prior_curv[a] ** 2 * prior_var[a]
+        h_inv = np.linalg.inv(hess)
+        covs[p] = h_inv @ m_info @ h_inv
+    return covs
+
+
+# --- the public API ------------------------------------------------------------------------
+
+
+@dataclass(frozen=True, eq=False)
+class Registration:
+    """D2D registrations of ``P`` scans.
+
+    Args:
+        poses: ``(P, 3)`` registered world poses.
+        covariances: ``(P, 3, 3)`` sandwich covariances over ``(x, y, theta)``.
+        iterations: ``(P,)`` Newton iterations summed over the resolutions.
+        converged: ``(P,)`` every resolution stopped on a short step (or had nothing to do).
+    """
+
+    poses: NDArray[np.float64]
+    covariances: NDArray[np.float64]
+    iterations: NDArray[np.int64]
+    converged: NDArray[np.bool_]
+
+
+def _level_args(level: NDTGrid) -> tuple:
+    return (level.means, level.covs, level.valid, level.resolution_m, *level.offset_m)
+
+
+def register(
+    map_ndt: MapNDT,
+    points_sensor: ArrayLike,
+    init_poses: ArrayLike,
+    config: NDTConfig,
+    metric_config: MetricConfig | None = None,
+) -> Registration:
+    """Register scans to the map by D2D-NDT, coarse to fine, and estimate covariances.
+
+    Args:
+        map_ndt: The map (:meth:`MapNDT.from_grid` with the same ``config``).
+        points_sensor: ``(P, B, 2)`` (or ``(B, 2)`` for one scan) end points in the
+            sensor frame (m); non-finite rows are no-returns.
+        init_poses: ``(P, 3)`` (or ``(3,)``) initial world poses of the sensor.
+        config: Registration parameters.
+        metric_config: The caps of the weak prior (default :class:`MetricConfig`).
+
+    Returns:
+        The registrations (arrays with a leading ``P`` axis, also for one scan).
+    """
+    pts = np.asarray(points_sensor, dtype=float)
+    if pts.ndim == 2:
+        pts = pts[None]
+    try:
+        init = as_poses(init_poses).reshape(-1, 3)
+    except ValueError as exc:
+        raise InputError(str(exc), field="init_poses") from None
+    if pts.ndim != 3 or pts.shape[-1] != 2 or len(pts) != len(init):
+        raise InputError(
+            f"need (P, B, 2) points for P = {len(init)} poses, got {pts.shape}",
+            field="points_sensor",
+        )
+    if len(map_ndt.levels) != len(config.resolutions_m):
+        raise InputError(
+            "the map NDT was built with other resolutions than the config's",
+            field="ndt.resolutions_m",
+            hint="build the MapNDT with the same NDTConfig",
+        )
+    x = compose(inverse(map_ndt.origin), init)
+    iterations = np.zeros(len(init), np.int64)
+    converged = np.ones(len(init), bool)
+    cells = None
+    for level in map_ndt.levels:
+        cells = scan_cells(pts, level.resolution_m, config)
+        x, it, conv = _register_kernel(
+            cells.start, cells.means, cells.covs, x, *_level_args(level),
+            config.d1, config.d2, config.n_neighbours, config.max_iterations,
+            config.step_tolerance * level.resolution_m,
+        )  # fmt: skip
+        iterations += it
+        converged &= conv
+    cov = _sandwich(map_ndt.levels[-1], cells, x, config, metric_config or MetricConfig())
+    return Registration(compose(map_ndt.origin, x), cov, iterations, converged)
+
+
+def covariance_at(
+    map_ndt: MapNDT,
+    points_sensor: ArrayLike,
+    poses_world: ArrayLike,
+    config: NDTConfig,
+    metric_config: MetricConfig | None = None,
+) -> NDArray[np.float64]:
+    """Sandwich covariances ``(P, 3, 3)`` of scans at given poses, without registering.
+
+    What an alignability map needs: its scans are cast from the map at the pose, so
+    the pose is where the objective's curvature matters.
+    """
+    pts = np.asarray(points_sensor, dtype=float)
+    try:
+        poses = as_poses(poses_world).reshape(-1, 3)
+    except ValueError as exc:
+        raise InputError(str(exc), field="poses") from None
+    level = map_ndt.levels[-1]
+    cells = scan_cells(pts.reshape(len(poses), -1, 2), level.resolution_m, config)
+    x = compose(inverse(map_ndt.origin), poses)
+    return _sandwich(level, cells, x, config, metric_config or MetricConfig())
+
+
+def _sandwich(
+    level: NDTGrid,
+    cells: ScanCells,
+    poses_frame: NDArray[np.float64],
+    config: NDTConfig,
+    metric_config: MetricConfig,
+) -> NDArray[np.float64]:
+    curv = PRIOR_CURVATURE_FRACTION * config.d1 * config.d2 / level.resolution_m**2
+    prior_var = np.array(
+        [metric_config.std_cap_m**2, metric_config.std_cap_m**2, metric_config.yaw_std_cap_rad**2]
+    )
+    # The heading's curvature is scaled as a translation's at a lever arm of 1 m.
+    prior_curv = np.full(3, curv)
+    return _covariance_kernel(
+        cells.start, cells.means, cells.covs, np.ascontiguousarray(poses_frame),
+        *_level_args(level), config.d1, config.d2, config.n_neighbours,
+        config.mean_std_m**2, config.cell_spread_weight, prior_curv, prior_var,
+    )  # fmt: skip
+
+
+def d2d_objective(
+    level: NDTGrid, cells: ScanCells, pose_index: int, pose_frame: ArrayLike, config: NDTConfig
+) -> tuple[float, NDArray[np.float64], NDArray[np.float64]]:
+    """The D2D score, its gradient ``(3,)`` and Hessian ``(3, 3)`` for one scan.
+
+    Args:
+        level: The fixed NDT.
+        cells: Moving NDTs; scan ``pose_index`` is evaluated.
+        pose_index: Which scan.
+        pose_frame: ``(3,)`` sensor pose in the fixed NDT's frame.
+        config: ``d1``, ``d2`` and ``n_neighbours``.
+    """
+    lo, hi = int(cells.start[pose_index]), int(cells.start[pose_index + 1])
+    return _objective(
+        np.asarray(pose_frame, dtype=float).reshape(3), cells.means, cells.covs, lo, hi,
+        *_level_args(level), config.d1, config.d2, config.n_neighbours,
+    )  # fmt: skip
