@@ -16,7 +16,7 @@ $(STAMP): pyproject.toml constraints.txt | $(BIN)/python
 	touch $(STAMP)
 
 demo: $(STAMP)
-	$(BIN)/testbed world show warehouse --out results/demo/warehouse.png
+	$(BIN)/testbed compare --world warehouse --seeds 3 --out results/demo
 
 test: $(STAMP)
 	$(BIN)/python -m pytest -q

@@ -53,6 +53,8 @@ class ExperimentConfig:
         world: World spec for :func:`worlds.catalog.resolve_world` (shipped name,
             ``generator:key=value,...`` or a YAML path).
         route: Route of the world to drive; ``None`` is the world's default route.
+        path_xy: A polyline ``((x, y), ...)`` (world frame, m) to drive instead of a route,
+            e.g. a planned path; the robot starts on its first point facing the second.
         seed: Seeds the simulator (lidar and odometry noise) and the filter.
         grid_resolution_m: Cell size of the robot's map (m).
         lidar: The simulated lidar (also the filter's sensor model).
@@ -66,6 +68,7 @@ class ExperimentConfig:
 
     world: str = "warehouse"
     route: str | None = None
+    path_xy: tuple[tuple[float, float], ...] | None = None
     seed: int = 0
     grid_resolution_m: float = 0.05
     lidar: LidarSpec = field(default_factory=LidarSpec)
@@ -88,6 +91,17 @@ class ExperimentConfig:
                 f"need three non-negative numbers, got {self.init_std!r}", field="init_std"
             )
         object.__setattr__(self, "init_std", std)
+        if self.path_xy is not None:
+            path = np.asarray(self.path_xy, dtype=float)
+            if path.ndim != 2 or path.shape[1] != 2 or len(path) < 2:
+                raise InputError(
+                    f"need at least two (x, y) points, got shape {path.shape}", field="path_xy"
+                )
+            if not np.all(np.isfinite(path)):
+                raise InputError("NaN or infinite coordinate", field="path_xy")
+            if self.route is not None:
+                raise InputError("give a route or a path, not both", field="path_xy")
+            object.__setattr__(self, "path_xy", tuple(map(tuple, path.tolist())))
 
     @property
     def init_cov(self) -> NDArray[np.float64]:
@@ -103,6 +117,7 @@ class ExperimentConfig:
         return {
             "world": self.world,
             "route": self.route,
+            "path_xy": None if self.path_xy is None else [list(p) for p in self.path_xy],
             "seed": self.seed,
             "grid_resolution_m": self.grid_resolution_m,
             "dt_s": self.dt_s,
@@ -139,6 +154,8 @@ class ExperimentConfig:
                 kwargs[key] = sections[key](value)
             elif key == "init_std":
                 kwargs[key] = tuple(value)
+            elif key == "path_xy" and value is not None:
+                kwargs[key] = tuple(tuple(p) for p in value)
             else:
                 kwargs[key] = value
         return cls(**kwargs)
@@ -248,6 +265,9 @@ def _build_world(config: ExperimentConfig) -> _Setup:
     from testbed.sim import RobotSpec
 
     world = resolve_world(config.world)
+    grid = OccupancyGrid.from_world(world, config.grid_resolution_m)
+    if config.path_xy is not None:
+        return _Setup(world, grid, _path_poses(np.array(config.path_xy)))
     route = world.route_poses(config.route)
     if len(route) < 2:
         raise InputError("a route needs at least two waypoints", field="route")
@@ -266,8 +286,15 @@ def _build_world(config: ExperimentConfig) -> _Setup:
             field="route",
             hint="add a waypoint that leads around the obstacle",
         )
-    grid = OccupancyGrid.from_world(world, config.grid_resolution_m)
     return _Setup(world, grid, route)
+
+
+def _path_poses(path_xy: NDArray[np.float64]) -> NDArray[np.float64]:
+    """``(K, 3)`` poses along a polyline, each facing the next point (the last, the previous
+    segment's heading)."""
+    d = np.diff(path_xy, axis=0)
+    yaw = np.arctan2(d[:, 1], d[:, 0])
+    return np.column_stack([path_xy, np.append(yaw, yaw[-1])])
 
 
 def _drive(config: ExperimentConfig, setup: _Setup, progress: Progress | None) -> RunResult:
