@@ -149,6 +149,20 @@ def test_bad_config_fails_with_the_field(values, field):
         ExperimentConfig.from_dict(values)
 
 
+def test_a_path_is_driven_instead_of_a_route(config):
+    path = ((1.0, 4.0), (5.0, 4.0), (5.5, 3.0))
+    cfg = dataclasses.replace(config, path_xy=path)
+    assert ExperimentConfig.from_dict(cfg.to_dict()) == cfg
+    r = run_experiment(cfg)
+    assert r.outcome == "reached"
+    np.testing.assert_allclose(r.pose_true[0], [1.0, 4.0, 0.0])  # facing the second point
+    assert np.hypot(*(r.pose_true[-1, :2] - path[-1])) < 0.5
+    with pytest.raises(InputError, match="not both"):
+        dataclasses.replace(cfg, route="ell")
+    with pytest.raises(InputError, match="two"):
+        dataclasses.replace(config, path_xy=((1.0, 4.0),))
+
+
 def test_unknown_route_fails_early(config):
     with pytest.raises(InputError, match="unknown route 'nope'"):
         run_experiment(dataclasses.replace(config, route="nope"))
