@@ -275,7 +275,8 @@ def compare(
     folder = save_comparison(comparison, out)
     stats = comparison.stats()
     table = Table(title=f"{world}: shortest vs risk-aware, lidar {lidar_range:g} m, {seeds} seeds")
-    for col in ("pair", "planner", "length (m)", "success", "APE rmse (m)", "APE max (m)"):
+    table.add_column("pair", overflow="fold")
+    for col in ("planner", "length (m)", "success", "APE rmse (m)", "APE max (m)"):
         table.add_column(col)
     for name, entry in stats["pairs"].items():
         for kind in ("shortest", "risk_aware"):
