@@ -1,0 +1,153 @@
+"""Map-quality VAE on CPU: training time per epoch and whole-map inference time.
+
+The map is 1000 x 1000 cells: the Intel Research Lab map (``../shared/data/maps``) tiled
+2 x 2 and cropped, so it has real structure everywhere. Baselines in the same process:
+
+* inference: one network call per patch and a per-patch slice-add into the map (the
+  textbook loop), against batched reconstruction and one ``index_add_`` scatter;
+* accumulation alone: the per-patch slice-add loop against the scatter, same losses.
+
+Run with ``make bench``; ``--threads N`` sets the torch threads (default 2).
+"""
+
+import argparse
+import time
+from pathlib import Path
+
+import numpy as np
+import torch
+from rich.console import Console
+from rich.table import Table
+from timing import best_seconds
+
+from quality.map_quality import (
+    VAEConfig,
+    cell_losses,
+    remap_cells,
+    scored_origins,
+    torch_session,
+    train_vae,
+)
+from worlds.grid import OccupancyGrid, load_image
+
+INTEL = Path(__file__).resolve().parents[2] / "shared/data/maps/ipa_coverage_planning/intel_map.png"
+# The README's thresholds for this image: >= 250 free, 216-249 unknown, <= 215 occupied.
+INTEL_FREE_THRESH = 0.02
+INTEL_OCCUPIED_THRESH = 0.155
+SIDE_CELLS = 1000
+EPOCHS = 2
+# Patches pushed through the per-patch loop (its time is scaled to the whole map).
+LOOP_PATCHES = 400
+BATCH = VAEConfig().batch_size
+
+
+def tiled_intel() -> OccupancyGrid:
+    grid = load_image(
+        INTEL, 0.05, free_thresh=INTEL_FREE_THRESH, occupied_thresh=INTEL_OCCUPIED_THRESH
+    )
+    cells = np.tile(grid.cells, (2, 2))[:SIDE_CELLS, :SIDE_CELLS]
+    return OccupancyGrid(cells, grid.resolution_m)
+
+
+def per_patch_loop(model, grid, origins):
+    """One forward pass and one slice-add per patch."""
+    n = model.config.patch_size
+    values = remap_cells(grid)
+    total = np.zeros(grid.shape)
+    count = np.zeros(grid.shape)
+    with torch_session(0, model.config.threads, torch.device("cpu")), torch.no_grad():
+        for r, c in origins:
+            x = torch.from_numpy(values[r : r + n, c : c + n].copy())[None, None]
+            err = cell_losses(model.network(x)[0], x)[0, 0].double().numpy()
+            total[r : r + n, c : c + n] += err
+            count[r : r + n, c : c + n] += 1
+    return np.where(count > 0, total / np.maximum(count, 1), 0.0)
+
+
+def slice_add_loop(shape, origins, errors, n):
+    total = np.zeros(shape)
+    for (r, c), e in zip(origins, errors, strict=True):
+        total[r : r + n, c : c + n] += e
+    return total
+
+
+def scatter_add(shape, origins, errors, n, batch=BATCH):
+    """What ``MapQualityModel.loss_map`` does: one ``index_add_`` per batch of patches."""
+    offsets = (np.arange(n)[:, None] * shape[1] + np.arange(n)[None, :]).ravel()
+    total = torch.zeros(shape[0] * shape[1], dtype=torch.float64)
+    for start in range(0, len(origins), batch):
+        chunk = origins[start : start + batch]
+        index = (chunk[:, 0] * shape[1] + chunk[:, 1])[:, None] + offsets
+        values = torch.from_numpy(errors[start : start + batch].reshape(-1))
+        total.index_add_(0, torch.from_numpy(index.ravel()), values)
+    return total.numpy().reshape(shape)
+
+
+def main():
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--threads", type=int, default=2)
+    args = parser.parse_args()
+    grid = tiled_intel()
+    config = VAEConfig(epochs=EPOCHS, patience=EPOCHS, threads=args.threads)
+    t0 = time.perf_counter()
+    model = train_vae(grid, config)
+    train_s = time.perf_counter() - t0
+    epochs = len(model.history.train_loss)
+    origins = scored_origins(grid, config)
+    batched_s = best_seconds(lambda: model.loss_map(grid), 2)
+
+    # The per-patch loop on a spread-out subset of the patches, its time scaled up.
+    rng = np.random.default_rng(0)
+    subset = origins[np.sort(rng.choice(len(origins), LOOP_PATCHES, replace=False))]
+    t0 = time.perf_counter()
+    per_patch_loop(model, grid, subset)
+    loop_s = (time.perf_counter() - t0) * len(origins) / LOOP_PATCHES
+
+    n = config.patch_size
+    errors = rng.random((len(origins), n, n))
+    np.testing.assert_allclose(
+        scatter_add(grid.shape, origins, errors, n),
+        slice_add_loop(grid.shape, origins, errors, n),
+        rtol=1e-12,
+    )
+    add_loop_s = best_seconds(lambda: slice_add_loop(grid.shape, origins, errors, n), 2)
+    scatter_s = best_seconds(lambda: scatter_add(grid.shape, origins, errors, n), 3)
+
+    h, w = grid.shape
+    title = (
+        f"map-quality VAE, {w} x {h} cells (Intel tiled), {model.history.patches} training "
+        f"patches, {len(origins)} scored patches, {args.threads} torch threads"
+    )
+    table = Table(title=title)
+    for col in ("stage", "time", "rate", "speed-up vs loop"):
+        table.add_column(col, justify="left" if col == "stage" else "right")
+    table.add_row(
+        "training, per epoch",
+        f"{train_s / epochs:.2f} s",
+        f"{model.history.patches / (train_s / epochs):.0f} patches/s",
+        "",
+    )
+    table.add_row(
+        "inference, per-patch loop (scaled)",
+        f"{loop_s:.2f} s",
+        f"{len(origins) / loop_s:.0f} patches/s",
+        "1x",
+    )
+    table.add_row(
+        "inference, batched + scatter (whole map)",
+        f"{batched_s:.2f} s",
+        f"{len(origins) / batched_s:.0f} patches/s",
+        f"{loop_s / batched_s:.1f}x",
+    )
+    table.add_row("accumulation, slice-add loop", f"{add_loop_s * 1e3:.0f} ms", "", "1x")
+    table.add_row(
+        "accumulation, index_add_ scatter",
+        f"{scatter_s * 1e3:.0f} ms",
+        "",
+        f"{add_loop_s / scatter_s:.1f}x",
+    )
+    Console(width=120).print(table)
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,110 @@
+"""Map-quality VAE on every real map: its figure, and the transfer table.
+
+For each real map in ``../shared/data/maps``: train the VAE on it (calibrating tau_L on
+it), write the three-panel figure with ``loss.npy`` / ``flags.npy`` / ``flags.png``
+(what ``testbed map-quality MAP --train`` writes), then inject defects into it and into
+every other real map and the shipped worlds and score the VAE and the baselines (what
+``testbed map-quality-bench`` writes). Finally ``transfer.csv`` holds the mean held-out
+scores per training map, defect and method, and ``transfer.png`` the VAE's mean held-out
+AUROC. Run::
+
+    .venv/bin/python scripts/map_quality_figures.py --out results/map-quality-transfer
+"""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt
+import numpy as np
+
+from quality.map_defects import DEFECTS
+from quality.map_quality import VAEConfig, train_vae
+from testbed.cli_map_quality import save_assessment, write_bench, write_csv
+from worlds.catalog import resolve_world
+from worlds.grid import OccupancyGrid, load_image, load_map
+
+MAPS_DIR = Path(__file__).resolve().parents[2] / "shared" / "data" / "maps"
+IPA = MAPS_DIR / "ipa_coverage_planning"
+# Thresholds from the data README: Intel's greys are not map_server levels (>= 250 free,
+# 216-249 unknown, <= 215 occupied); the Freiburg scans use 254 / 205 / 0 and the ROS
+# defaults. The IPA maps have no YAML; 0.05 m per cell is the README's value.
+IMAGES = {
+    "intel_map": (IPA / "intel_map.png", 0.02, 0.155),
+    "Freiburg79_scan": (IPA / "Freiburg79_scan.png", 0.196, 0.65),
+    "Freiburg101_scan": (IPA / "Freiburg101_scan.png", 0.196, 0.65),
+}
+YAMLS = {
+    "DIAG_floor1": MAPS_DIR / "patrolling_sim/DIAG_floor1/DIAG_floor1.yaml",
+    "DIAG_labs": MAPS_DIR / "patrolling_sim/DIAG_labs/DIAG_labs.yaml",
+}
+WORLDS = ("warehouse", "corridor")
+RESOLUTION_M = 0.05
+
+
+def real_maps() -> dict[str, OccupancyGrid]:
+    maps = {
+        name: load_image(path, RESOLUTION_M, free_thresh=free, occupied_thresh=occ)
+        for name, (path, free, occ) in IMAGES.items()
+    }
+    maps.update({name: load_map(path) for name, path in YAMLS.items()})
+    return maps
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--out", type=Path, default=Path("results/map-quality-transfer"))
+    parser.add_argument("--seed", type=int, default=0)
+    args = parser.parse_args()
+    real = real_maps()
+    worlds = {w: OccupancyGrid.from_world(resolve_world(w), RESOLUTION_M) for w in WORLDS}
+    summary = []
+    for train_name, grid in real.items():
+        out = args.out / f"train-{train_name}"
+        model = train_vae(grid, VAEConfig(seed=args.seed)).calibrated(grid)
+        model.save(out / "model.pt")
+        save_assessment(grid, model.assess(grid), out / "assessment", title=train_name)
+        tests = [(n, g) for n, g in {**real, **worlds}.items() if n != train_name]
+        rows, _ = write_bench(model, (train_name, grid), tests, out, seed=args.seed)
+        h = model.history
+        print(
+            f"trained on {train_name}: {h.patches} patches, {len(h.val_loss)} epochs; wrote {out}"
+        )
+        for defect in DEFECTS:
+            for method in dict.fromkeys(r.method for r in rows):
+                sel = [r for r in rows if r.held_out and r.defect == defect and r.method == method]
+                real_sel = [r for r in sel if r.map in real]
+                summary.append(
+                    {
+                        "train": train_name,
+                        "defect": defect,
+                        "method": method,
+                        "auroc_real": np.mean([r.auroc for r in real_sel]),
+                        "auroc_min_real": np.min([r.auroc for r in real_sel]),
+                        "auroc_all": np.mean([r.auroc for r in sel]),
+                        "average_precision_all": np.mean([r.average_precision for r in sel]),
+                        "iou_all": np.nanmean([r.iou for r in sel]),
+                    }
+                )
+    print(f"wrote {write_csv(args.out / 'transfer.csv', summary)}")
+    vae = [r for r in summary if r["method"] == "vae_loss"]
+    table = np.array([[r["auroc_real"] for r in vae if r["train"] == t] for t in real])
+    fig, ax = plt.subplots(figsize=(8, 3.8))
+    im = ax.imshow(table, cmap="viridis", vmin=0.5, vmax=1.0)
+    for (i, j), v in np.ndenumerate(table):
+        ax.text(j, i, f"{v:.3f}", ha="center", va="center", color="w" if v < 0.8 else "k")
+    ax.set_xticks(range(len(DEFECTS)), DEFECTS, rotation=20)
+    ax.set_yticks(range(len(real)), [f"train {t}" for t in real])
+    ax.set_title("VAE per-cell ROC-AUC, mean over the other real maps")
+    fig.colorbar(im, ax=ax)
+    fig.tight_layout()
+    fig.savefig(args.out / "transfer.png", dpi=110)
+    print(f"wrote {args.out / 'transfer.png'}")
+
+
+if __name__ == "__main__":
+    main()
