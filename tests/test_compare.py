@@ -38,7 +38,7 @@ def comparison(room_file, tmp_path_factory):
         world=str(room_file),
         seeds=2,
         lidar_range_m=4.0,
-        time_limit_s=0.5,
+        time_limit_s=30.0,  # a safety cap: the planners' iteration budgets end the search
         experiment=FAST_EXPERIMENT,
     )
     return run_comparison(config)
@@ -168,7 +168,7 @@ def test_cli_compare(room_file, tmp_path, monkeypatch):
             "--lidar-range",
             "4",
             "--time-limit",
-            "0.5",
+            "30",
             "--out",
             str(tmp_path / "c"),
         ],

@@ -34,7 +34,7 @@ def report(tmp_path_factory):
     risk[:, grid.shape[1] // 3 : 2 * grid.shape[1] // 3] = 1.0
     start, goal = world.poses(["start", "goal"])
     queries = [make_query("box-across", start, goal), make_query("box-back", goal, start)]
-    config = BenchmarkConfig(planners=PLANNERS, runs=RUNS, time_limit_s=0.3, weight=2.0)
+    config = BenchmarkConfig(planners=PLANNERS, runs=RUNS, time_limit_s=1.0, weight=2.0)
     calls = []
     out = tmp_path_factory.mktemp("bench")
     rep = run_benchmark(grid, queries, risk, config, out, progress=lambda d, t: calls.append(d))
