@@ -11,7 +11,7 @@ from typing import Annotated, Any
 import typer
 from rich.table import Table
 
-from testbed import cli_alignability, cli_map_quality, cli_plan
+from testbed import cli_alignability, cli_coral, cli_map_quality, cli_plan
 from testbed.cli_common import WorldArg, console, err_console, friendly_errors
 from worlds.errors import InputError
 
@@ -25,6 +25,7 @@ app.add_typer(world_app, name="world")
 cli_plan.register(app)
 cli_alignability.register(app)
 cli_map_quality.register(app)
+cli_coral.register(app)
 
 
 @world_app.command("list")

@@ -1,0 +1,456 @@
+"""CorAl: are two 2D point clouds correctly aligned? Differential entropy, plus baselines.
+
+CorAl (Adolfsson et al., ECMR 2021 / RAS 2022; see ``shared/research/coral.md``) fits a
+Gaussian to the neighbourhood of every point twice: within its own cloud (the *separate*
+entropy) and within the union of both clouds (the *joint* entropy). Aligned clouds see the
+same surfaces, so joint ~ separate; a misalignment smears the surfaces and joint > separate.
+The separate entropy is the scene's own baseline, which is why the score transfers across
+environments better than a raw residual.
+
+All functions take clouds already placed in one common frame (usually the world frame:
+``Scan.points()`` composed with each scan's pose). The neighbourhood statistics are
+batched: one KD-tree pair query, then per-point moment sums with ``np.bincount`` (the
+separate sums are the joint ones minus the other-cloud ones); there is no Python loop
+over points.
+
+Scorers (:class:`Coral`, :class:`PointToPoint`, :class:`PointToLine`, :class:`NDTScore`)
+wrap each score as a
+small feature vector for the alignment classifier (``quality.coral_classifier``); they are
+looked up by name in :data:`SCORERS`.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import ClassVar, Protocol
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+from scipy.spatial import cKDTree
+
+from worlds.errors import InputError
+
+# Entropy of a d = 2 Gaussian: H = 1/2 ln((2 pi e)^2 det S) = ln(2 pi e) + 1/2 ln det S.
+ENTROPY_CONST_2D = math.log(2.0 * math.pi * math.e)
+
+
+def as_cloud(points: ArrayLike, field: str) -> NDArray[np.float64]:
+    """Validate a 2D cloud: a float ``(N, 2)`` array (``N`` may be 0; NaN rows allowed)."""
+    p = np.asarray(points, dtype=float)
+    if p.size == 0:
+        return np.zeros((0, 2))
+    if p.ndim != 2 or p.shape[1] != 2:
+        raise InputError(f"need an (N, 2) array of x, y points, got shape {p.shape}", field=field)
+    return p
+
+
+@dataclass(frozen=True, eq=False)
+class CoralResult:
+    """CorAl of one pair of clouds.
+
+    Per-point arrays cover the points of ``a`` then ``b`` in input order (``N = Na + Nb``)
+    and hold NaN where a point is not scored: a NaN input point, no neighbour from the
+    other cloud within the radius (outside the overlap), or too few neighbours.
+
+    Args:
+        joint: Mean joint entropy over the scored points (nats); NaN if none.
+        separate: Mean separate entropy over the scored points (nats); NaN if none.
+        overlap: Scored points / ``N`` (0 for empty input).
+        valid: ``overlap >= min_overlap`` (and at least one scored point).
+        point_joint: ``(N,)`` joint entropy per point.
+        point_separate: ``(N,)`` separate entropy per point.
+    """
+
+    joint: float
+    separate: float
+    overlap: float
+    valid: bool
+    point_joint: NDArray[np.float64]
+    point_separate: NDArray[np.float64]
+
+    @property
+    def diff(self) -> float:
+        """``joint - separate`` (nats): near 0 when aligned, larger when misaligned."""
+        return self.joint - self.separate
+
+    @property
+    def point_diff(self) -> NDArray[np.float64]:
+        """``(N,)`` per-point ``joint - separate``: high where the two clouds disagree."""
+        return self.point_joint - self.point_separate
+
+    @property
+    def point_scored(self) -> NDArray[np.bool_]:
+        """``(N,)`` mask of the scored points."""
+        return np.isfinite(self.point_joint)
+
+
+# How the moment sums of a pair's offset d = p_j - p_i enter its second point j, which
+# sees the offset -d: the first moments flip sign, the second moments do not.
+_REVERSED_SIGN = np.array([-1.0, -1.0, 1.0, 1.0, 1.0])
+
+
+def _pair_sums(
+    i: NDArray[np.intp], j: NDArray[np.intp], offsets: NDArray[np.float64], n: int
+) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """Per-point neighbour counts and offset moment sums from unordered neighbour pairs.
+
+    Each pair ``(i, j)`` makes ``j`` a neighbour of ``i`` (offset ``d``) and ``i`` one of
+    ``j`` (offset ``-d``).
+
+    Args:
+        i: ``(P,)`` first point of each pair.
+        j: ``(P,)`` second point of each pair.
+        offsets: ``(P, 2)`` ``p_j - p_i`` (m).
+        n: Number of points.
+
+    Returns:
+        ``count (n,)`` neighbours of each point (itself excluded) and ``sums (n, 5)``
+        ``[sum dx, sum dy, sum dx^2, sum dx dy, sum dy^2]`` over its neighbour offsets.
+    """
+    dx, dy = offsets[:, 0], offsets[:, 1]
+    count = np.bincount(i, minlength=n) + np.bincount(j, minlength=n)
+    sums = np.stack(
+        [
+            np.bincount(i, w, minlength=n) + sign * np.bincount(j, w, minlength=n)
+            for w, sign in zip((dx, dy, dx * dx, dx * dy, dy * dy), _REVERSED_SIGN, strict=True)
+        ],
+        axis=-1,
+    )
+    return count.astype(float), sums
+
+
+def _entropies(
+    count: NDArray[np.float64], sums: NDArray[np.float64], noise_var_m2: float
+) -> NDArray[np.float64]:
+    """Differential entropy of the regularised covariance of each neighbourhood.
+
+    A neighbourhood is the query point (offset 0) and its ``count`` neighbours, whose
+    offset moments are ``sums`` (see :func:`_pair_sums`). With ``n = count + 1``,
+    ``S = (s2 - s1 s1^T / n) / n + noise_var * I`` and ``H = ln(2 pi e) + 1/2 ln det S``.
+    The covariance is the maximum-likelihood one (``1 / n``, as the authors' 3D code):
+    a cloud merged with a copy of itself then has exactly its own entropy.
+    Returns ``(N,)`` nats, NaN where ``det S <= 0``.
+    """
+    n = count + 1.0
+    mx, my = sums[:, 0] / n, sums[:, 1] / n
+    sxx = sums[:, 2] / n - mx * mx + noise_var_m2
+    sxy = sums[:, 3] / n - mx * my
+    syy = sums[:, 4] / n - my * my + noise_var_m2
+    det = sxx * syy - sxy * sxy
+    with np.errstate(divide="ignore", invalid="ignore"):
+        h = ENTROPY_CONST_2D + 0.5 * np.log(det)
+    return np.where(det > 0.0, h, np.nan)
+
+
+def coral(
+    points_a: ArrayLike,
+    points_b: ArrayLike,
+    radius_m: float = 0.3,
+    min_points: int = 5,
+    min_other: int = 1,
+    noise_std_m: float = 0.02,
+    min_overlap: float = 0.1,
+) -> CoralResult:
+    """CorAl alignment score of two 2D clouds placed in one common frame.
+
+    Every point ``q`` of both clouds is a query. Its *separate* neighbourhood is the
+    points of its own cloud within ``radius_m`` (``q`` included), its *joint*
+    neighbourhood the points of both clouds within ``radius_m``. ``q`` is scored if at
+    least ``min_other`` neighbours come from the other cloud (the overlap rule) and the
+    separate neighbourhood has at least ``min_points`` points. Each neighbourhood's
+    entropy is that of its covariance (``1 / n``) plus ``noise_std_m^2 I``:
+    the regulariser keeps a straight wall, whose covariance is nearly singular, at a
+    finite entropy set by the sensor noise.
+
+    Args:
+        points_a: ``(Na, 2)`` reference cloud (m, common frame). NaN rows are ignored.
+        points_b: ``(Nb, 2)`` source cloud (m, same frame).
+        radius_m: Neighbourhood radius (m). 0.3 m is the authors' lidar setting (ECMR
+            2021, ETH runs) and the best of 0.2 to 1 m on the CARMEN logs.
+        min_points: Least points in a neighbourhood for a Gaussian (the authors use 3).
+        min_other: Least neighbours from the other cloud for a point to count.
+        noise_std_m: Standard deviation of the isotropic regulariser (m), about the
+            range noise; must be positive for straight walls to score.
+        min_overlap: Least scored fraction of all points for the pair to be valid.
+
+    Returns:
+        Mean joint and separate entropy over the scored points, the overlap fraction,
+        validity and the per-point entropies. Empty, single-point, all-NaN or
+        non-overlapping clouds give ``valid=False`` with NaN means and overlap 0.
+    """
+    a = as_cloud(points_a, "points_a")
+    b = as_cloud(points_b, "points_b")
+    if not (radius_m > 0.0 and noise_std_m >= 0.0 and min_points >= 2 and min_other >= 1):
+        raise InputError(
+            "need radius_m > 0, noise_std_m >= 0, min_points >= 2 and min_other >= 1",
+            field="coral",
+        )
+    union = np.concatenate([a, b])
+    n_all = len(union)
+    point_joint = np.full(n_all, np.nan)
+    point_sep = np.full(n_all, np.nan)
+    finite = np.all(np.isfinite(union), axis=1)
+    label = np.concatenate([np.zeros(len(a), np.int8), np.ones(len(b), np.int8)])[finite]
+    pts = union[finite]
+    if min(np.count_nonzero(label == 0), np.count_nonzero(label == 1)) >= 1:
+        # Each unordered pair within the radius is a neighbour of both of its points.
+        i, j = cKDTree(pts).query_pairs(radius_m, output_type="ndarray").T
+        d = pts[j] - pts[i]
+        other = label[i] != label[j]
+        n = len(pts)
+        n_joint, sums_joint = _pair_sums(i, j, d, n)
+        n_other, sums_other = _pair_sums(i[other], j[other], d[other], n)
+        n_sep, sums_sep = n_joint - n_other, sums_joint - sums_other
+        h_joint = _entropies(n_joint, sums_joint, noise_std_m**2)
+        h_sep = _entropies(n_sep, sums_sep, noise_std_m**2)
+        scored = (
+            (n_other >= min_other)
+            & (n_sep + 1.0 >= min_points)
+            & np.isfinite(h_joint)
+            & np.isfinite(h_sep)
+        )
+        point_joint[np.flatnonzero(finite)[scored]] = h_joint[scored]
+        point_sep[np.flatnonzero(finite)[scored]] = h_sep[scored]
+    n_scored = int(np.count_nonzero(np.isfinite(point_joint)))
+    if n_scored == 0:
+        return CoralResult(np.nan, np.nan, 0.0, False, point_joint, point_sep)
+    overlap = n_scored / n_all
+    return CoralResult(
+        joint=float(np.nanmean(point_joint)),
+        separate=float(np.nanmean(point_sep)),
+        overlap=overlap,
+        valid=overlap >= min_overlap,
+        point_joint=point_joint,
+        point_separate=point_sep,
+    )
+
+
+@dataclass(frozen=True)
+class ResidualScore:
+    """A residual baseline over both directions (each cloud's points against the other).
+
+    Args:
+        mean_m: Mean residual of the inlier points (m); NaN if none.
+        inlier_fraction: Inlier points / all finite points of both clouds.
+        valid: At least one inlier.
+    """
+
+    mean_m: float
+    inlier_fraction: float
+    valid: bool
+
+
+def _residual_score(residuals: NDArray[np.float64], n_points: int) -> ResidualScore:
+    """Pool ``(M,)`` residuals (NaN for outliers) of ``n_points`` query points."""
+    inliers = residuals[np.isfinite(residuals)]
+    if inliers.size == 0:
+        return ResidualScore(np.nan, 0.0, False)
+    return ResidualScore(float(inliers.mean()), inliers.size / max(n_points, 1), True)
+
+
+def _finite(points: NDArray[np.float64]) -> NDArray[np.float64]:
+    return points[np.all(np.isfinite(points), axis=1)]
+
+
+def point_to_point(
+    points_a: ArrayLike, points_b: ArrayLike, max_distance_m: float = 0.3
+) -> ResidualScore:
+    """Mean nearest-neighbour distance between two clouds, both ways, within a gate.
+
+    Args:
+        points_a: ``(Na, 2)`` cloud (m, common frame); NaN rows ignored.
+        points_b: ``(Nb, 2)`` cloud (m, same frame).
+        max_distance_m: Nearest neighbours farther than this are outliers (not counted).
+    """
+    a = _finite(as_cloud(points_a, "points_a"))
+    b = _finite(as_cloud(points_b, "points_b"))
+    if len(a) == 0 or len(b) == 0:
+        return ResidualScore(np.nan, 0.0, False)
+    d_ab, _ = cKDTree(b).query(a, distance_upper_bound=max_distance_m)
+    d_ba, _ = cKDTree(a).query(b, distance_upper_bound=max_distance_m)
+    return _residual_score(np.concatenate([d_ab, d_ba]), len(a) + len(b))
+
+
+def _line_residuals(
+    query: NDArray[np.float64], ref: NDArray[np.float64], k: int, max_distance_m: float
+) -> NDArray[np.float64]:
+    """``(M,)`` distance of each query point to the line fitted to its ``k`` nearest
+    reference points within ``max_distance_m``; NaN with fewer than 3 such points.
+
+    The line passes through the neighbours' mean along their principal direction (the
+    eigenvector of the larger eigenvalue of their 2x2 covariance, in closed form).
+    """
+    dist, idx = cKDTree(ref).query(query, k=k, distance_upper_bound=max_distance_m)
+    dist = dist.reshape(len(query), -1)
+    idx = idx.reshape(len(query), -1)
+    ok = np.isfinite(dist)  # (M, k); missing neighbours are padded with index len(ref)
+    n = ok.sum(axis=1)
+    nb = np.where(ok[..., None], np.concatenate([ref, np.zeros((1, 2))])[idx], 0.0)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        mean = nb.sum(axis=1) / n[:, None]
+        c = np.where(ok[..., None], nb - mean[:, None, :], 0.0)
+        sxx = (c[..., 0] ** 2).sum(axis=1)
+        sxy = (c[..., 0] * c[..., 1]).sum(axis=1)
+        syy = (c[..., 1] ** 2).sum(axis=1)
+    # Principal axis angle of a 2x2 covariance; the line's normal is perpendicular to it.
+    phi = 0.5 * np.arctan2(2.0 * sxy, sxx - syy)
+    normal = np.stack([-np.sin(phi), np.cos(phi)], axis=-1)
+    res = np.abs(np.einsum("md,md->m", query - mean, normal))
+    return np.where(n >= 3, res, np.nan)
+
+
+def point_to_line(
+    points_a: ArrayLike, points_b: ArrayLike, max_distance_m: float = 0.3, neighbours: int = 5
+) -> ResidualScore:
+    """Mean point-to-line distance between two clouds, both ways, within a gate.
+
+    Each point is compared with the line through its ``neighbours`` nearest points of
+    the other cloud (at least 3 within ``max_distance_m``, else it is an outlier).
+
+    Args:
+        points_a: ``(Na, 2)`` cloud (m, common frame); NaN rows ignored.
+        points_b: ``(Nb, 2)`` cloud (m, same frame).
+        max_distance_m: Gate on the neighbours' distance (m).
+        neighbours: Nearest neighbours the local line is fitted to.
+    """
+    a = _finite(as_cloud(points_a, "points_a"))
+    b = _finite(as_cloud(points_b, "points_b"))
+    if len(a) < 3 or len(b) < 3:
+        return ResidualScore(np.nan, 0.0, False)
+    res = np.concatenate(
+        [
+            _line_residuals(a, b, neighbours, max_distance_m),
+            _line_residuals(b, a, neighbours, max_distance_m),
+        ]
+    )
+    return _residual_score(res, len(a) + len(b))
+
+
+class Scorer(Protocol):
+    """An alignment score as a feature vector for the classifier.
+
+    ``features(a, b)`` takes two ``(N, 2)`` clouds in one frame and returns
+    ``(len(feature_names),)`` floats, all NaN when the pair cannot be scored.
+    """
+
+    name: ClassVar[str]
+    feature_names: ClassVar[tuple[str, ...]]
+
+    def features(self, points_a: ArrayLike, points_b: ArrayLike) -> NDArray[np.float64]: ...
+
+
+@dataclass(frozen=True)
+class Coral:
+    """CorAl as classifier features ``[joint, separate, overlap]`` (see :func:`coral`)."""
+
+    radius_m: float = 0.3
+    min_points: int = 5
+    min_other: int = 1
+    noise_std_m: float = 0.02
+    min_overlap: float = 0.1
+
+    name: ClassVar[str] = "coral"
+    feature_names: ClassVar[tuple[str, ...]] = ("joint", "separate", "overlap")
+
+    def score(self, points_a: ArrayLike, points_b: ArrayLike) -> CoralResult:
+        """:func:`coral` with this scorer's parameters."""
+        return coral(
+            points_a,
+            points_b,
+            radius_m=self.radius_m,
+            min_points=self.min_points,
+            min_other=self.min_other,
+            noise_std_m=self.noise_std_m,
+            min_overlap=self.min_overlap,
+        )
+
+    @staticmethod
+    def features_of(result: CoralResult) -> NDArray[np.float64]:
+        """``[joint, separate, overlap]`` of a result; all NaN when it is not valid."""
+        if not result.valid:
+            return np.full(3, np.nan)
+        return np.array([result.joint, result.separate, result.overlap])
+
+    def features(self, points_a: ArrayLike, points_b: ArrayLike) -> NDArray[np.float64]:
+        return self.features_of(self.score(points_a, points_b))
+
+
+@dataclass(frozen=True)
+class PointToPoint:
+    """Baseline features ``[mean NN residual, inlier fraction]`` (see :func:`point_to_point`)."""
+
+    max_distance_m: float = 0.3
+
+    name: ClassVar[str] = "p2p"
+    feature_names: ClassVar[tuple[str, ...]] = ("mean_residual_m", "inlier_fraction")
+
+    def features(self, points_a: ArrayLike, points_b: ArrayLike) -> NDArray[np.float64]:
+        s = point_to_point(points_a, points_b, self.max_distance_m)
+        return np.array([s.mean_m, s.inlier_fraction]) if s.valid else np.full(2, np.nan)
+
+
+@dataclass(frozen=True)
+class PointToLine:
+    """Baseline features ``[mean point-to-line residual, inlier fraction]``
+    (see :func:`point_to_line`)."""
+
+    max_distance_m: float = 0.3
+    neighbours: int = 5
+
+    name: ClassVar[str] = "p2l"
+    feature_names: ClassVar[tuple[str, ...]] = ("mean_residual_m", "inlier_fraction")
+
+    def features(self, points_a: ArrayLike, points_b: ArrayLike) -> NDArray[np.float64]:
+        s = point_to_line(points_a, points_b, self.max_distance_m, self.neighbours)
+        return np.array([s.mean_m, s.inlier_fraction]) if s.valid else np.full(2, np.nan)
+
+
+@dataclass(frozen=True)
+class NDTScore:
+    """Baseline feature ``[D2D-NDT score per source cell]`` at the given placement.
+
+    The reference cloud's points become an NDT (one Gaussian per ``resolution_m`` cell,
+    ``quality.ndt``), the source cloud's too; the score is the D2D-NDT objective's
+    negated value (``sum d1 exp(-d2/2 m^T (C_i + C_j)^-1 m)`` over each source cell and
+    its nearest reference cells, as perception_oru's ``NDTMatcherD2D``) divided by the
+    number of source cells: large when the clouds' Gaussians coincide.
+
+    Args:
+        resolution_m: NDT cell size (m); the authors' NDT baselines used 0.4 to 0.6 m.
+    """
+
+    resolution_m: float = 0.5
+
+    name: ClassVar[str] = "ndt"
+    feature_names: ClassVar[tuple[str, ...]] = ("d2d_score_per_cell",)
+
+    def features(self, points_a: ArrayLike, points_b: ArrayLike) -> NDArray[np.float64]:
+        from quality.ndt import NDTConfig, d2d_objective, ndt_from_points, scan_cells
+
+        a = _finite(as_cloud(points_a, "points_a"))
+        b = _finite(as_cloud(points_b, "points_b"))
+        config = NDTConfig(resolutions_m=(self.resolution_m,))
+        if len(a) < config.min_points or len(b) < config.min_points:
+            return np.full(1, np.nan)
+        # The reference NDT covers the reference cloud with a cell of margin.
+        corner = a.min(axis=0) - self.resolution_m
+        fixed = ndt_from_points(
+            a, self.resolution_m, config, corner, np.ptp(a, axis=0) + 2.0 * self.resolution_m
+        )
+        # The source is binned where it lies (identity pose in the common frame).
+        cells = scan_cells(b[None], self.resolution_m, config)
+        n_cells = int(cells.start[1])
+        if n_cells == 0 or fixed.n_cells == 0:
+            return np.full(1, np.nan)
+        value, _, _ = d2d_objective(fixed, cells, 0, np.zeros(3), config)
+        return np.array([-value / n_cells])
+
+
+# Scorers by name: CorAl first, then the baselines it is compared with.
+SCORERS: dict[str, type[Coral] | type[PointToPoint] | type[PointToLine] | type[NDTScore]] = {
+    Coral.name: Coral,
+    PointToPoint.name: PointToPoint,
+    PointToLine.name: PointToLine,
+    NDTScore.name: NDTScore,
+}

@@ -1,0 +1,212 @@
+"""CorAl and the residual baselines on synthetic clouds: known answers, monotonic growth with
+misalignment, a per-point reference, and defined results for bad input."""
+
+import numpy as np
+import pytest
+
+from quality.coral import (
+    ENTROPY_CONST_2D,
+    SCORERS,
+    Coral,
+    NDTScore,
+    PointToLine,
+    PointToPoint,
+    coral,
+    point_to_line,
+    point_to_point,
+)
+from worlds.errors import InputError
+from worlds.se2 import transform_points
+
+# A room with a pillar: wall segments (x0, y0, x1, y1) in metres.
+SEGMENTS = np.array(
+    [
+        [0.0, 0.0, 6.0, 0.0],
+        [6.0, 0.0, 6.0, 4.0],
+        [6.0, 4.0, 0.0, 4.0],
+        [0.0, 4.0, 0.0, 0.0],
+        [2.0, 1.5, 3.0, 1.5],
+        [3.0, 1.5, 3.0, 2.5],
+        [3.0, 2.5, 2.0, 2.5],
+        [2.0, 2.5, 2.0, 1.5],
+    ]
+)
+
+
+def room_cloud(rng, spacing_m=0.04, noise_m=0.005):
+    """Points every ``spacing_m`` along the room's walls (random phase), Gaussian noise."""
+    parts = []
+    for x0, y0, x1, y1 in SEGMENTS:
+        length = np.hypot(x1 - x0, y1 - y0)
+        t = (rng.uniform(0, spacing_m) + np.arange(0.0, length, spacing_m)) / length
+        t = t[t <= 1.0]
+        parts.append(np.column_stack([x0 + t * (x1 - x0), y0 + t * (y1 - y0)]))
+    pts = np.concatenate(parts)
+    return pts + rng.normal(0.0, noise_m, pts.shape)
+
+
+def test_identical_clouds_joint_equals_separate():
+    pts = room_cloud(np.random.default_rng(0))
+    r = coral(pts, pts, radius_m=0.3)
+    assert r.valid
+    assert r.overlap == 1.0
+    np.testing.assert_allclose(r.point_joint, r.point_separate, atol=1e-9)
+    assert r.joint == pytest.approx(r.separate, abs=1e-9)
+
+
+def test_difference_grows_monotonically_with_offset():
+    rng = np.random.default_rng(1)
+    a, b = room_cloud(rng), room_cloud(rng)  # two independent "scans" of the same room
+    direction = np.array([np.cos(0.4), np.sin(0.4)])
+    diffs = [
+        coral(a, b + d * direction, radius_m=0.3).diff for d in (0.0, 0.03, 0.06, 0.1, 0.15, 0.2)
+    ]
+    assert np.all(np.diff(diffs) > 0.0), diffs
+    assert abs(diffs[0]) < 0.1 * diffs[-1]
+
+
+def test_per_point_entropies_match_direct_covariances():
+    rng = np.random.default_rng(2)
+    a = room_cloud(rng)
+    b = room_cloud(rng) + np.array([0.05, 0.02])
+    radius, noise = 0.3, 0.02
+    r = coral(a, b, radius_m=radius, noise_std_m=noise)
+    union = np.concatenate([a, b])
+    own = np.concatenate([np.zeros(len(a)), np.ones(len(b))])
+    for q in rng.choice(np.flatnonzero(r.point_scored), 12, replace=False):
+        near = np.hypot(*(union - union[q]).T) <= radius
+        for mask, value in (
+            (near, r.point_joint[q]),
+            (near & (own == own[q]), r.point_separate[q]),
+        ):
+            cov = np.cov(union[mask].T, bias=True) + noise**2 * np.eye(2)
+            expected = ENTROPY_CONST_2D + 0.5 * np.log(np.linalg.det(cov))
+            assert value == pytest.approx(expected, abs=1e-9)
+
+
+def test_straight_wall_has_finite_entropy():
+    x = np.linspace(0.0, 3.0, 100)
+    wall = np.column_stack([x, np.zeros_like(x)])  # exactly collinear: singular covariance
+    r = coral(wall, wall + np.array([0.0, 0.05]), radius_m=0.3)
+    assert r.valid and np.isfinite(r.joint) and np.isfinite(r.separate)
+    assert r.diff > 0.0
+
+
+def test_rigid_motion_of_both_clouds_changes_nothing():
+    rng = np.random.default_rng(3)
+    a, b = room_cloud(rng), room_cloud(rng) + np.array([0.07, -0.03])
+    pose = np.array([12.0, -7.5, 1.1])
+    r0 = coral(a, b, radius_m=0.3)
+    r1 = coral(transform_points(pose, a), transform_points(pose, b), radius_m=0.3)
+    np.testing.assert_allclose(r1.point_joint, r0.point_joint, atol=1e-7)
+    np.testing.assert_allclose(r1.point_separate, r0.point_separate, atol=1e-7)
+
+
+def test_per_point_difference_points_at_the_misaligned_region():
+    rng = np.random.default_rng(4)
+    a = room_cloud(rng)
+    b = room_cloud(rng)
+    pillar = (b[:, 0] > 1.8) & (b[:, 0] < 3.2) & (b[:, 1] > 1.3) & (b[:, 1] < 2.7)
+    b[pillar] += [0.15, 0.1]  # only the pillar moved (say, a misplaced object)
+    r = coral(a, b, radius_m=0.3)
+    d = r.point_diff[len(a) :]
+    assert np.nanmedian(d[pillar]) > 5.0 * np.nanmedian(d[~pillar])
+
+
+def test_overlap_is_the_scored_fraction():
+    rng = np.random.default_rng(5)
+    a = room_cloud(rng)
+    right = a[a[:, 0] > 3.0]  # a second scan seeing only the right half
+    r = coral(a, right, radius_m=0.3)
+    assert r.valid
+    n_scored = np.count_nonzero(r.point_scored)
+    assert r.overlap == pytest.approx(n_scored / (len(a) + len(right)))
+    # Points of the left half have no neighbour from the second cloud.
+    assert not r.point_scored[: len(a)][a[:, 0] < 2.5].any()
+
+
+@pytest.mark.parametrize(
+    ("a", "b"),
+    [
+        (np.zeros((0, 2)), np.zeros((0, 2))),
+        (np.zeros((0, 2)), np.array([[1.0, 2.0], [1.1, 2.0]])),
+        (np.array([[0.0, 0.0]]), np.array([[0.01, 0.0]])),
+        (np.full((5, 2), np.nan), np.zeros((5, 2))),
+        ([], []),
+    ],
+    ids=["both-empty", "one-empty", "single-points", "all-nan", "empty-lists"],
+)
+def test_degenerate_input_gives_invalid_result(a, b):
+    r = coral(a, b)
+    assert not r.valid
+    assert r.overlap == 0.0
+    assert np.isnan(r.joint) and np.isnan(r.separate)
+    assert Coral().features(a, b).shape == (3,)
+    assert np.all(np.isnan(Coral().features(a, b)))
+
+
+def test_no_overlap_gives_invalid_result():
+    rng = np.random.default_rng(6)
+    a = room_cloud(rng)
+    r = coral(a, a + np.array([100.0, 0.0]))
+    assert not r.valid and r.overlap == 0.0 and not r.point_scored.any()
+    assert not point_to_point(a, a + np.array([100.0, 0.0])).valid
+    assert not point_to_line(a, a + np.array([100.0, 0.0])).valid
+
+
+def test_nan_points_are_ignored_and_reported_unscored():
+    rng = np.random.default_rng(7)
+    a, b = room_cloud(rng), room_cloud(rng)
+    a_nan = a.copy()
+    a_nan[[3, 50, 200]] = np.nan
+    clean = coral(np.delete(a, [3, 50, 200], axis=0), b)
+    r = coral(a_nan, b)
+    assert r.valid
+    assert not r.point_scored[[3, 50, 200]].any()
+    assert r.joint == pytest.approx(clean.joint) and r.separate == pytest.approx(clean.separate)
+
+
+def test_bad_shapes_and_parameters_raise():
+    with pytest.raises(InputError, match="points_a"):
+        coral(np.zeros((4, 3)), np.zeros((4, 2)))
+    with pytest.raises(InputError):
+        coral(np.zeros((4, 2)), np.zeros((4, 2)), radius_m=0.0)
+
+
+def test_residual_baselines_zero_when_identical_and_grow_with_offset():
+    rng = np.random.default_rng(8)
+    a, b = room_cloud(rng), room_cloud(rng)
+    assert point_to_point(a, a).mean_m == 0.0
+    assert point_to_line(a, a).mean_m < 0.005  # below the clouds' noise std
+    direction = np.array([np.cos(0.4), np.sin(0.4)])
+    for score in (point_to_point, point_to_line):
+        means = [score(a, b + d * direction).mean_m for d in (0.0, 0.05, 0.1, 0.2)]
+        assert np.all(np.diff(means) > 0.0), (score.__name__, means)
+
+
+def test_point_to_line_ignores_a_slide_along_a_wall():
+    x = np.arange(0.0, 5.0, 0.03)
+    wall = np.column_stack([x, np.zeros_like(x)])
+    slid = wall + np.array([0.1, 0.0])
+    assert point_to_line(wall, slid).mean_m < 1e-9
+    assert point_to_point(wall, slid).mean_m > 0.0
+
+
+def test_ndt_score_falls_with_offset():
+    rng = np.random.default_rng(10)
+    a, b = room_cloud(rng), room_cloud(rng)
+    direction = np.array([np.cos(0.4), np.sin(0.4)])
+    scores = [NDTScore().features(a, b + d * direction)[0] for d in (0.0, 0.1, 0.2, 0.4)]
+    assert np.all(np.diff(scores) < 0.0), scores
+    assert np.isnan(NDTScore().features(a[:2], b)[0])
+
+
+def test_scorers_registry_and_features():
+    rng = np.random.default_rng(9)
+    a, b = room_cloud(rng), room_cloud(rng)
+    assert list(SCORERS) == ["coral", "p2p", "p2l", "ndt"]
+    for scorer in (Coral(), PointToPoint(), PointToLine(), NDTScore()):
+        f = scorer.features(a, b)
+        assert f.shape == (len(scorer.feature_names),)
+        assert np.all(np.isfinite(f))
+        assert SCORERS[scorer.name] is type(scorer)
