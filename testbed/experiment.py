@@ -25,7 +25,7 @@ from testbed.control import TIME_ROUNDING_STEPS, PurePursuit, PursuitConfig
 from testbed.localisation import MCLConfig, MonteCarloLocalizer
 from testbed.metrics import ape, rpe_per_metre, statistics, write_tum
 from testbed.motion import OdometryNoise
-from worlds import LidarSpec, OccupancyGrid, World
+from worlds import LidarSpec, OccupancyGrid, Scan, World
 from worlds.catalog import resolve_world
 from worlds.errors import InputError
 from worlds.generators import route_clearance
@@ -40,6 +40,9 @@ MCL_STREAM_KEY = 2
 RPE_DELTA_M = 1.0
 
 OUTCOMES = ("reached", "collided", "stuck", "timed_out")
+
+# CorAl flags a step whose P(aligned) falls below this (the classifier's decision boundary).
+CORAL_FLAG = 0.5
 
 # Progress callback: ``progress(t_s, time_limit_s)`` after every control step.
 Progress = Callable[[float, float], None]
@@ -64,6 +67,9 @@ class ExperimentConfig:
         dt_s: Control, lidar and filter period (s).
         init_std: Standard deviations ``(x_m, y_m, yaw_rad)`` of the initial particle
             cloud around the route's first pose (a diagonal covariance).
+        coral_classifier: A CorAl classifier file (``testbed coral-eval`` writes
+            ``classifier-coral-consecutive.json``); when given, every step scores the new
+            scan against the previous one at the estimates (online introspection).
     """
 
     world: str = "warehouse"
@@ -77,6 +83,7 @@ class ExperimentConfig:
     control: PursuitConfig = field(default_factory=PursuitConfig)
     dt_s: float = 0.1
     init_std: tuple[float, float, float] = (0.1, 0.1, 0.05)
+    coral_classifier: str | None = None
 
     def __post_init__(self) -> None:
         if not (math.isfinite(self.dt_s) and self.dt_s > 0.0):
@@ -122,6 +129,7 @@ class ExperimentConfig:
             "grid_resolution_m": self.grid_resolution_m,
             "dt_s": self.dt_s,
             "init_std": list(self.init_std),
+            "coral_classifier": self.coral_classifier,
             "lidar": asdict(self.lidar),
             "odometry": asdict(self.odometry),
             "mcl": asdict(self.mcl),
@@ -177,6 +185,9 @@ class RunResult:
         n_particles: ``(T,)`` particle counts.
         error_m: ``(T,)`` position error ``||xy_est - xy_true||`` (m).
         heading_error_rad: ``(T,)`` ``|wrap(yaw_est - yaw_true)|`` (rad).
+        coral_p_aligned: ``(T,)`` CorAl's P(aligned) of each step's scan against the
+            previous one at the estimates; ``nan`` on the first step and without a
+            ``coral_classifier``.
         outcome: ``reached``, ``collided``, ``stuck`` or ``timed_out``.
         distance_m: Ground-truth path length driven (m).
         duration_s: Simulated time of the run (s).
@@ -190,6 +201,7 @@ class RunResult:
     n_particles: NDArray[np.int64]
     error_m: NDArray[np.float64]
     heading_error_rad: NDArray[np.float64]
+    coral_p_aligned: NDArray[np.float64]
     outcome: str
     distance_m: float
     duration_s: float
@@ -197,7 +209,16 @@ class RunResult:
     world: World = field(compare=False, repr=False)
     grid: OccupancyGrid = field(compare=False, repr=False)
 
-    ARRAYS = ("t_s", "pose_true", "pose_est", "cov", "n_particles", "error_m", "heading_error_rad")
+    ARRAYS = (
+        "t_s",
+        "pose_true",
+        "pose_est",
+        "cov",
+        "n_particles",
+        "error_m",
+        "heading_error_rad",
+        "coral_p_aligned",
+    )
 
     def summary(self) -> dict[str, Any]:
         """Scalar results with SI-unit keys (APE/RPE with evo's definitions).
@@ -228,6 +249,10 @@ class RunResult:
             rpe = rpe_per_metre(self.pose_true, self.pose_est, RPE_DELTA_M)
             if rpe.translation_m.size:
                 out["rpe_rmse_m_per_m"] = statistics(rpe.translation_m / rpe.path_m).rmse
+        scored = np.isfinite(self.coral_p_aligned)
+        if scored.any():
+            out["coral_flagged_steps"] = int((self.coral_p_aligned[scored] < CORAL_FLAG).sum())
+            out["coral_p_aligned_min"] = float(self.coral_p_aligned[scored].min())
         out.update(
             distance_m=self.distance_m,
             duration_s=self.duration_s,
@@ -310,6 +335,14 @@ def _drive(config: ExperimentConfig, setup: _Setup, progress: Progress | None) -
     # Integer step count, so the time limit does not depend on float accumulation.
     max_steps = math.ceil(config.time_limit_s / config.dt_s - TIME_ROUNDING_STEPS)
 
+    monitor = None
+    if config.coral_classifier is not None:
+        from quality.coral_classifier import load_classifier
+        from testbed.coral_monitor import CoralMonitor
+
+        monitor = CoralMonitor(load_classifier(config.coral_classifier), CORAL_FLAG)
+    coral: list[float] = []
+
     ts: list[float] = []
     true: list[NDArray[np.float64]] = []
     est: list[NDArray[np.float64]] = []
@@ -323,7 +356,9 @@ def _drive(config: ExperimentConfig, setup: _Setup, progress: Progress | None) -
     anchor_mean = np.zeros(3)
     anchor_odom = np.zeros(3)
 
-    def record(t: float, pose: NDArray[np.float64], odom: NDArray[np.float64], fresh: bool):
+    def record(
+        t: float, pose: NDArray[np.float64], odom: NDArray[np.float64], fresh: bool, scan: Scan
+    ):
         nonlocal anchor_mean, anchor_odom
         mean, cov = mcl.estimate()
         if fresh:
@@ -334,6 +369,7 @@ def _drive(config: ExperimentConfig, setup: _Setup, progress: Progress | None) -
         est.append(current)
         covs.append(cov)
         counts.append(mcl.n_particles)
+        coral.append(math.nan if monitor is None else monitor.update(scan, current).p_aligned)
         return current
 
     wall0 = time.perf_counter()
@@ -344,8 +380,9 @@ def _drive(config: ExperimentConfig, setup: _Setup, progress: Progress | None) -
         sim.reset(start)
         mcl.init_pose(start, config.init_cov)
         # The first update only stores the odometry origin.
-        mcl.update(sim.odom_pose, sim.scan(0.0))
-        estimate = record(0.0, sim.pose, sim.odom_pose, fresh=True)
+        scan = sim.scan(0.0)
+        mcl.update(sim.odom_pose, scan)
+        estimate = record(0.0, sim.pose, sim.odom_pose, True, scan)
         for k in range(max_steps):
             t = k * config.dt_s
             cmd = follower.command(estimate, t)
@@ -354,15 +391,16 @@ def _drive(config: ExperimentConfig, setup: _Setup, progress: Progress | None) -
                 break
             step = sim.step(cmd.v_mps, cmd.w_radps, config.dt_s)
             t_next = (k + 1) * config.dt_s
-            fresh = mcl.update(step.odom_pose, sim.scan(t_next))
-            estimate = record(t_next, step.pose_true, step.odom_pose, fresh)
+            scan = sim.scan(t_next)
+            fresh = mcl.update(step.odom_pose, scan)
+            estimate = record(t_next, step.pose_true, step.odom_pose, fresh, scan)
             if progress is not None:
                 progress(t_next, config.time_limit_s)
             if step.collided:
                 outcome = "collided"
                 break
     wall_s = time.perf_counter() - wall0
-    return _evaluate(ts, true, est, covs, counts, outcome, wall_s, setup)
+    return _evaluate(ts, true, est, covs, counts, coral, outcome, wall_s, setup)
 
 
 def _evaluate(
@@ -371,6 +409,7 @@ def _evaluate(
     est: list[NDArray[np.float64]],
     covs: list[NDArray[np.float64]],
     counts: list[int],
+    coral: list[float],
     outcome: str,
     wall_s: float,
     setup: _Setup,
@@ -388,6 +427,7 @@ def _evaluate(
         n_particles=frozen_array(counts, np.int64),
         error_m=frozen_array(err.translation_m),
         heading_error_rad=frozen_array(err.heading_rad),
+        coral_p_aligned=frozen_array(coral),
         outcome=outcome,
         distance_m=float(np.hypot(steps[:, 0], steps[:, 1]).sum()),
         duration_s=float(ts[-1]),
@@ -411,6 +451,7 @@ STEPS_COLUMNS = (
     "cov_yawyaw",
     "n_particles",
     "error_m",
+    "coral_p_aligned",
 )
 
 RESULT_FILES = (
@@ -448,9 +489,13 @@ def save_results(result: RunResult, config: ExperimentConfig, out_dir: str | Pat
     ]
     rows = np.concatenate(columns, axis=1).tolist()
     lines = [",".join(STEPS_COLUMNS)] + [
-        ",".join([*map(repr, row), str(n), repr(e)])
-        for row, n, e in zip(
-            rows, result.n_particles.tolist(), result.error_m.tolist(), strict=True
+        ",".join([*map(repr, row), str(n), repr(e), repr(c)])
+        for row, n, e, c in zip(
+            rows,
+            result.n_particles.tolist(),
+            result.error_m.tolist(),
+            result.coral_p_aligned.tolist(),
+            strict=True,
         )
     ]
     (out / "steps.csv").write_text("\n".join(lines) + "\n")

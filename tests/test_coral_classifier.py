@@ -1,6 +1,7 @@
 """Self-supervised alignment classifier (train, predict, save/load) and the online CorAl
 monitor, on scans ray cast in small synthetic worlds."""
 
+import dataclasses
 import json
 
 import numpy as np
@@ -16,6 +17,8 @@ from quality.coral_classifier import (
     training_set,
 )
 from testbed.coral_monitor import FIRST_CHECK, CoralMonitor
+from testbed.experiment import ExperimentConfig, run_experiment
+from testbed.localisation import MCLConfig
 from worlds import LidarSpec, OccupancyGrid, Scan
 from worlds.errors import InputError
 from worlds.raycast import raycast
@@ -177,3 +180,26 @@ def test_monitor_needs_a_coral_classifier(trained):
         CoralMonitor(baseline)
     with pytest.raises(InputError, match="threshold"):
         CoralMonitor(clf, threshold=1.5)
+
+
+def test_monitor_in_the_closed_loop_scores_every_step(trained, tmp_path):
+    clf, _ = trained
+    path = clf.save(tmp_path / "coral.json")
+    world = box_world().save(tmp_path / "room.yaml")
+    config = ExperimentConfig(
+        world=str(world),
+        lidar=SPEC,
+        mcl=MCLConfig(min_particles=200, max_particles=300),
+        coral_classifier=str(path),
+    )
+    result = run_experiment(config)
+    p = result.coral_p_aligned
+    assert np.isnan(p[0]) and np.all(np.isfinite(p[1:]))
+    # A well-localised run: consecutive scans at the estimates agree almost everywhere.
+    assert result.outcome == "reached" and result.summary()["ape_rmse_m"] < 0.15
+    summary = result.summary()
+    assert summary["coral_flagged_steps"] <= 0.05 * len(p)
+    assert summary["coral_p_aligned_min"] == pytest.approx(np.nanmin(p))
+    # Without a classifier nothing is scored.
+    plain = run_experiment(dataclasses.replace(config, coral_classifier=None))
+    assert np.all(np.isnan(plain.coral_p_aligned)) and "coral_flagged_steps" not in plain.summary()
