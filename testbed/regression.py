@@ -109,9 +109,7 @@ def load_bounds(path: str | Path = DEFAULT_BOUNDS) -> Bounds:
     try:
         doc = _BoundsFile.model_validate(read_yaml(path))
     except ValidationError as exc:
-        err = exc.errors()[0]
-        loc = ".".join(str(p) for p in err["loc"]) or "(document)"
-        raise InputError(err["msg"], source=path, field=loc) from None
+        raise InputError.from_validation(exc, path, show_input=False) from None
     scenarios = []
     for name, s in doc.scenarios.items():
         try:

@@ -7,6 +7,10 @@ non-zero exit. Nothing here prints.
 from __future__ import annotations
 
 from pathlib import Path
+from typing import TYPE_CHECKING
+
+if TYPE_CHECKING:
+    from pydantic import ValidationError
 
 
 class InputError(ValueError):
@@ -47,3 +51,13 @@ class InputError(ValueError):
         if self.source is not None:
             return self
         return InputError(self.problem, source=source, field=self.field, hint=self.hint)
+
+    @classmethod
+    def from_validation(
+        cls, exc: ValidationError, source: str | Path | None = None, show_input: bool = True
+    ) -> InputError:
+        """The first error of a pydantic validation, with its dotted location as the field."""
+        err = exc.errors()[0]
+        loc = ".".join(str(p) for p in err["loc"]) or "(document)"
+        problem = f"{err['msg']} (got {err.get('input')!r})"[:300] if show_input else err["msg"]
+        return cls(problem, source=source, field=loc)

@@ -299,9 +299,7 @@ def load_map(yaml_path: str | Path) -> OccupancyGrid:
     try:
         m = _MapYaml.model_validate(doc)
     except ValidationError as exc:
-        err = exc.errors()[0]
-        loc = ".".join(str(p) for p in err["loc"]) or "(document)"
-        raise InputError(err["msg"], source=yaml_path, field=loc) from None
+        raise InputError.from_validation(exc, yaml_path, show_input=False) from None
     if m.mode not in ("trinary", "scale"):
         raise InputError(
             f"map mode {m.mode!r} is not supported",

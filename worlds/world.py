@@ -298,11 +298,7 @@ def world_from_dict(doc: Any, source: str | Path | None = None) -> World:
     try:
         m = _WorldModel.model_validate(doc)
     except ValidationError as exc:
-        err = exc.errors()[0]
-        loc = ".".join(str(p) for p in err["loc"]) or "(document)"
-        raise InputError(
-            f"{err['msg']} (got {err.get('input')!r})"[:300], source=source, field=loc
-        ) from None
+        raise InputError.from_validation(exc, source) from None
     try:
         return World(
             name=m.name,
