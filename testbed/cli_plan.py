@@ -250,24 +250,14 @@ def plot_plans(
     """The risk layer over the map with each plan drawn on it; writes ``out`` (PNG)."""
     from matplotlib.figure import Figure
 
-    from testbed.plots import LEGEND_BELOW, draw_grid
+    from testbed.plots import LEGEND_BELOW, draw_cost, draw_grid, save_figure
 
     width_m, height_m = world.size_m
     fig = Figure(figsize=(10, 1.5 + 8.0 * height_m / width_m), layout="constrained")
     ax = fig.add_subplot()
     draw_grid(ax, grid)
     if risk is not None:
-        ox, oy = grid.origin[:2]
-        shown = np.ma.masked_where(~grid.free, risk)
-        image = ax.imshow(
-            shown,
-            origin="lower",
-            cmap="magma_r",
-            alpha=0.6,
-            extent=(ox, ox + width_m, oy, oy + height_m),
-            interpolation="nearest",
-        )
-        fig.colorbar(image, ax=ax, label="risk", shrink=0.8)
+        draw_cost(ax, grid, risk, "risk")
     for name, r in results.items():
         if len(r.waypoints_xy):
             xy = r.waypoints_xy
@@ -288,9 +278,7 @@ def plot_plans(
     ax.set_ylim(world.bounds[1], world.bounds[3])
     ax.set_ylabel("y (m)")
     ax.legend(**LEGEND_BELOW)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(out, dpi=120)
-    return out
+    return save_figure(fig, out)
 
 
 def _query(

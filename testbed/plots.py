@@ -112,7 +112,7 @@ def plot_world_overview(
         f"scan of {scan.valid.sum()}/{scan.ranges_m.size} returns"
     )
     ax_grid.legend(**LEGEND_BELOW)
-    return _save(fig, out)
+    return save_figure(fig, out)
 
 
 # Covariance ellipses are drawn at this many standard deviations (2 sigma: ~86 % in 2D).
@@ -179,7 +179,7 @@ def plot_run(
     ax_err.set_ylim(bottom=0.0)
     ax_err.grid(True, alpha=0.3)
     ax_err.legend(fontsize=8, loc="upper right")
-    return _save(fig, out)
+    return save_figure(fig, out)
 
 
 # Shortest paths in red, risk-aware in blue, as in the source study's figures.
@@ -187,7 +187,7 @@ PLANNER_COLOURS = {"shortest": "tab:red", "risk_aware": "tab:blue"}
 
 
 def draw_cost(ax: Axes, grid: OccupancyGrid, cost: np.ndarray, label: str) -> None:
-    """A per-cell cost in [0, 1] over the grid's free cells, red where high."""
+    """A per-cell cost (>= 0, usually in [0, 1]) over the grid's free cells, red where high."""
     w, h = grid.size_m
     ox, oy = grid.origin[:2]
     image = ax.imshow(
@@ -195,7 +195,7 @@ def draw_cost(ax: Axes, grid: OccupancyGrid, cost: np.ndarray, label: str) -> No
         origin="lower",
         cmap="Reds",
         vmin=0.0,
-        vmax=1.0,
+        vmax=max(1.0, float(np.max(cost))),
         alpha=0.75,
         extent=(ox, ox + w, oy, oy + h),
         interpolation="nearest",
@@ -226,7 +226,7 @@ def plot_comparison_paths(comparison: Comparison, out: str | Path) -> Path:
         f"{world.name}: shortest vs risk-aware (lidar {comparison.config.lidar_range_m:g} m)"
     )
     ax.legend(**LEGEND_BELOW)
-    return _save(fig, out)
+    return save_figure(fig, out)
 
 
 def plot_comparison_errors(comparison: Comparison, out: str | Path) -> Path:
@@ -253,10 +253,10 @@ def plot_comparison_errors(comparison: Comparison, out: str | Path) -> Path:
     ax.set_ylabel("localisation error (m)")
     ax.set_title(f"localisation error per pair ({comparison.config.seeds} seeds, whiskers 1.5 IQR)")
     ax.legend()
-    return _save(fig, out)
+    return save_figure(fig, out)
 
 
-def _save(fig: Figure, out: str | Path) -> Path:
+def save_figure(fig: Figure, out: str | Path) -> Path:
     """Write the figure as PNG (creating the folder); returns the path."""
     path = Path(out)
     path.parent.mkdir(parents=True, exist_ok=True)
