@@ -28,12 +28,11 @@ from quality.map_quality import (
     torch_session,
     train_vae,
 )
-from worlds.grid import OccupancyGrid, load_image
+from testbed.cli_map_quality import load_grid
+from worlds.grid import OccupancyGrid
 
+# Read with the data README's thresholds (load_grid's table): >= 250 free, <= 215 occupied.
 INTEL = Path(__file__).resolve().parents[2] / "shared/data/maps/ipa_coverage_planning/intel_map.png"
-# The README's thresholds for this image: >= 250 free, 216-249 unknown, <= 215 occupied.
-INTEL_FREE_THRESH = 0.02
-INTEL_OCCUPIED_THRESH = 0.155
 SIDE_CELLS = 1000
 EPOCHS = 2
 # Patches pushed through the per-patch loop (its time is scaled to the whole map).
@@ -42,9 +41,7 @@ BATCH = VAEConfig().batch_size
 
 
 def tiled_intel() -> OccupancyGrid:
-    grid = load_image(
-        INTEL, 0.05, free_thresh=INTEL_FREE_THRESH, occupied_thresh=INTEL_OCCUPIED_THRESH
-    )
+    _, grid = load_grid(str(INTEL), 0.05)
     cells = np.tile(grid.cells, (2, 2))[:SIDE_CELLS, :SIDE_CELLS]
     return OccupancyGrid(cells, grid.resolution_m)
 

@@ -5,17 +5,20 @@ The method (see ``../shared/research/planning-mapquality.md``, section 3):
 1. Remap the cells to three values: unknown 1, occupied 0.25, free 0.
 2. Cut the map into ``N x N`` patches (N = 28) at a stride; keep for training only patches
    with at least 5% occupied and at most 45% unknown cells.
-3. Train a convolutional VAE on them (one map is enough; it transfers to maps of similar
-   structure).
+3. Train a convolutional VAE on them, each batch in a random one of the 8 rotations and
+   reflections of the square (one map is enough; it transfers to maps of similar
+   structure, whatever the orientation of their walls).
 4. Reconstruct every non-uniform patch of a map, and average each cell's reconstruction
    loss over the patches that cover it: the loss map L.
 5. Flag the cells with L above a threshold tau_L, given or calibrated as a percentile of L
    over the known cells of a clean map.
 
-The per-cell loss is the Bernoulli divergence between the remapped cell value and its
-reconstruction (binary cross-entropy minus the target's entropy): zero for a perfect
-reconstruction, and large when a wall is missed or invented (with squared error an
-occupied cell, remapped to 0.25, would weigh 16 times less than an unknown one).
+The decoder gives each cell a distribution over its three classes (free, occupied,
+unknown) and the per-cell loss is the negative log-likelihood of the cell's class. A
+regression on the remapped values would be ill-posed here: a reconstruction blurred
+between free (0) and unknown (1) passes through the occupied value (0.25), so every ragged
+frontier cost as much as a missed or invented wall, and on maps with much unexplored
+border (Intel) frontier cells outranked the doubled and thickened walls.
 
 torch is imported here only. Training and inference run inside :func:`torch_session`,
 which seeds torch, pins the thread count and turns on deterministic algorithms, then
@@ -63,10 +66,12 @@ FREE_VALUE = 0.0
 
 # Two stride-2 convolutions halve the patch twice, so N must be a multiple of this.
 PATCH_MULTIPLE = 4
-# Keeps log() finite when the decoder saturates at exactly 0 or 1.
-LOG_EPS = 1e-6
+# Decoder output classes per cell, in this order (see :func:`patch_classes`).
+CLASSES = ("free", "occupied", "unknown")
+# The dihedral group of the square: 4 rotations, each with and without a reflection.
+SYMMETRIES = 8
 CHECKPOINT_FORMAT = "map-quality-vae"
-CHECKPOINT_VERSION = 1
+CHECKPOINT_VERSION = 2
 
 # Progress callback: ``progress(done, total)`` after each epoch or inference batch.
 Progress = Callable[[int, int], None]
@@ -90,7 +95,9 @@ class VAEConfig:
         learning_rate: Adam step size.
         val_fraction: Fraction of training patches held out for early stopping.
         patience: Epochs without a better validation loss before training stops.
-        seed: Seeds weights, split, shuffling and the VAE's sampling noise.
+        augment: Train on a random rotation / reflection of each batch (the validation
+            patches are held out in all 8 of them).
+        seed: Seeds weights, split, shuffling, augmentation and the sampling noise.
         threads: torch CPU threads (results are reproducible for a fixed count). One by
             default: on a shared 2-core machine two threads ran up to 10 times slower
             than one (oversubscribed OpenMP threads spin), and one thread keeps the
@@ -112,6 +119,7 @@ class VAEConfig:
     learning_rate: float = 3e-3
     val_fraction: float = 0.1
     patience: int = 4
+    augment: bool = True
     seed: int = 0
     threads: int = 1
     threshold_percentile: float = 99.0
@@ -185,9 +193,7 @@ def patch_origins(shape: tuple[int, int], size: int, stride: int) -> NDArray[np.
     return np.stack([r.ravel(), c.ravel()], axis=1)
 
 
-def gather_patches(
-    values: NDArray[np.float32], origins: NDArray[np.int64], size: int
-) -> NDArray[np.float32]:
+def gather_patches(values: NDArray, origins: NDArray[np.int64], size: int) -> NDArray:
     """``(P, size, size)`` copies of the patches of ``values`` at ``(P, 2)`` origins."""
     windows = np.lib.stride_tricks.sliding_window_view(values, (size, size))
     return np.ascontiguousarray(windows[origins[:, 0], origins[:, 1]])
@@ -245,7 +251,8 @@ class MapVAE(nn.Module):
 
     Encoder: two 3x3 stride-2 convolutions (N -> N/2 -> N/4) and linear heads for the
     mean and log-variance of a diagonal Gaussian posterior. Decoder: a linear layer back to
-    the feature map and two 4x4 stride-2 transposed convolutions, sigmoid output.
+    the feature map and two 4x4 stride-2 transposed convolutions to ``(B, 3, N, N)``
+    logits of the cell classes :data:`CLASSES`.
     """
 
     def __init__(self, patch_size: int, latent_dim: int, channels: tuple[int, int]) -> None:
@@ -268,8 +275,7 @@ class MapVAE(nn.Module):
             nn.Unflatten(1, (c2, side, side)),
             nn.ConvTranspose2d(c2, c1, 4, stride=2, padding=1),
             nn.ReLU(),
-            nn.ConvTranspose2d(c1, 1, 4, stride=2, padding=1),
-            nn.Sigmoid(),
+            nn.ConvTranspose2d(c1, len(CLASSES), 4, stride=2, padding=1),
         )
 
     def forward(
@@ -278,8 +284,8 @@ class MapVAE(nn.Module):
         """Reconstruct ``x``; ``noise`` ``(B, latent)`` samples the posterior, None uses its mean.
 
         Returns:
-            The reconstruction ``(B, 1, N, N)``, the posterior mean and log-variance
-            ``(B, latent)``.
+            The reconstruction, class logits ``(B, 3, N, N)``; the posterior mean and
+            log-variance ``(B, latent)``.
         """
         h = self.encoder(x)
         mean, log_var = self.to_mean(h), self.to_log_var(h)
@@ -287,15 +293,28 @@ class MapVAE(nn.Module):
         return self.decoder(z), mean, log_var
 
 
-def cell_losses(recon: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
-    """Per-cell Bernoulli divergence KL(target || recon), same shape as the inputs.
+def patch_classes(x: torch.Tensor) -> torch.Tensor:
+    """Class indices (free 0, occupied 1, unknown 2) of remapped cell values, same shape."""
+    return (x > FREE_VALUE).long() + (x == UNKNOWN_VALUE).long()
 
-    Cross-entropy minus the target's entropy: zero when ``recon == target``, so a
-    perfectly reconstructed occupied cell (0.25) costs nothing.
+
+def cell_losses(logits: torch.Tensor, x: torch.Tensor) -> torch.Tensor:
+    """``(B, 1, N, N)`` per-cell loss: -log of the probability given to the cell's class.
+
+    Args:
+        logits: ``(B, 3, N, N)`` decoder output.
+        x: ``(B, 1, N, N)`` the remapped patches (the targets).
     """
-    p = recon.clamp(LOG_EPS, 1.0 - LOG_EPS)
-    t = target
-    return torch.xlogy(t, t) + torch.xlogy(1 - t, 1 - t) - t * p.log() - (1 - t) * (1 - p).log()
+    target = patch_classes(x[:, 0])
+    return nn.functional.cross_entropy(logits, target, reduction="none")[:, None]
+
+
+def symmetry(x: torch.Tensor, k: int) -> torch.Tensor:
+    """Symmetry ``k`` (0-7) of the square on the last two axes of ``(..., N, N)``.
+
+    Reflect (flip the columns) if ``k >= 4``, then rotate by ``k mod 4`` quarter turns.
+    """
+    return torch.rot90(x.flip(-1) if k >= 4 else x, k % 4, dims=(-2, -1))
 
 
 @contextlib.contextmanager
@@ -461,7 +480,9 @@ def train_vae(
 
     A seeded ``val_fraction`` of the patches is held out; training minimises the negative
     ELBO (summed per-patch cross-entropy plus ``beta`` x KL) with Adam, and stops after
-    ``patience`` epochs without a better validation loss, keeping the best weights.
+    ``patience`` epochs without a better validation loss, keeping the best weights. With
+    ``config.augment`` each batch is seen in a random symmetry of the square and the
+    validation loss is the mean over all 8 symmetries of the held-out patches.
 
     Args:
         grids: The training map(s).
@@ -488,6 +509,8 @@ def train_vae(
         order = torch.randperm(len(data), generator=generator, device=dev)
         n_val = max(1, round(config.val_fraction * len(data)))
         val, train = data[order[:n_val]], data[order[n_val:]]
+        if config.augment:
+            val = torch.cat([symmetry(val, k) for k in range(SYMMETRIES)])
         network = MapVAE(n, config.latent_dim, config.channels).to(dev)
         optimiser = torch.optim.Adam(network.parameters(), lr=config.learning_rate)
         best = (math.inf, -1, copy.deepcopy(network.state_dict()))
@@ -499,8 +522,12 @@ def train_vae(
             for idx in torch.randperm(len(train), generator=generator, device=dev).split(
                 config.batch_size
             ):
+                x = train[idx]
+                if config.augment:
+                    k = torch.randint(SYMMETRIES, (1,), generator=generator, device=dev)
+                    x = symmetry(x, int(k))
                 noise = torch.randn((len(idx), config.latent_dim), generator=generator, device=dev)
-                loss = _negative_elbo(network, train[idx], config.beta, noise).mean()
+                loss = _negative_elbo(network, x, config.beta, noise).mean()
                 optimiser.zero_grad()
                 loss.backward()
                 optimiser.step()

@@ -3,7 +3,8 @@
 For each real map in ``../shared/data/maps``: train the VAE on it (calibrating tau_L on
 it), write the three-panel figure with ``loss.npy`` / ``flags.npy`` / ``flags.png``
 (what ``testbed map-quality MAP --train`` writes), then inject defects into it and into
-every other real map and the shipped worlds and score the VAE and the baselines (what
+every other real map and the shipped worlds (obstacle interiors unknown, as a laser
+map shows them) and score the VAE and the baselines (what
 ``testbed map-quality-bench`` writes). Finally ``transfer.csv`` holds the mean held-out
 scores per training map, defect and method, and ``transfer.png`` the VAE's mean held-out
 AUROC. Run::
@@ -24,35 +25,25 @@ import numpy as np
 
 from quality.map_defects import DEFECTS
 from quality.map_quality import VAEConfig, train_vae
-from testbed.cli_map_quality import save_assessment, write_bench, write_csv
-from worlds.catalog import resolve_world
-from worlds.grid import OccupancyGrid, load_image, load_map
+from testbed.cli_map_quality import load_grid, save_assessment, write_bench, write_csv
+from worlds.grid import OccupancyGrid
 
 MAPS_DIR = Path(__file__).resolve().parents[2] / "shared" / "data" / "maps"
-IPA = MAPS_DIR / "ipa_coverage_planning"
-# Thresholds from the data README: Intel's greys are not map_server levels (>= 250 free,
-# 216-249 unknown, <= 215 occupied); the Freiburg scans use 254 / 205 / 0 and the ROS
-# defaults. The IPA maps have no YAML; 0.05 m per cell is the README's value.
-IMAGES = {
-    "intel_map": (IPA / "intel_map.png", 0.02, 0.155),
-    "Freiburg79_scan": (IPA / "Freiburg79_scan.png", 0.196, 0.65),
-    "Freiburg101_scan": (IPA / "Freiburg101_scan.png", 0.196, 0.65),
-}
-YAMLS = {
-    "DIAG_floor1": MAPS_DIR / "patrolling_sim/DIAG_floor1/DIAG_floor1.yaml",
-    "DIAG_labs": MAPS_DIR / "patrolling_sim/DIAG_labs/DIAG_labs.yaml",
-}
+# The IPA images have no YAML: 0.05 m per cell is the data README's value, and load_grid
+# reads Intel with the README's thresholds (its greys are not map_server levels).
+REAL_MAPS = (
+    MAPS_DIR / "ipa_coverage_planning/intel_map.png",
+    MAPS_DIR / "ipa_coverage_planning/Freiburg79_scan.png",
+    MAPS_DIR / "ipa_coverage_planning/Freiburg101_scan.png",
+    MAPS_DIR / "patrolling_sim/DIAG_floor1/DIAG_floor1.yaml",
+    MAPS_DIR / "patrolling_sim/DIAG_labs/DIAG_labs.yaml",
+)
 WORLDS = ("warehouse", "corridor")
 RESOLUTION_M = 0.05
 
 
 def real_maps() -> dict[str, OccupancyGrid]:
-    maps = {
-        name: load_image(path, RESOLUTION_M, free_thresh=free, occupied_thresh=occ)
-        for name, (path, free, occ) in IMAGES.items()
-    }
-    maps.update({name: load_map(path) for name, path in YAMLS.items()})
-    return maps
+    return dict(load_grid(str(path), RESOLUTION_M) for path in REAL_MAPS)
 
 
 def main() -> None:
@@ -61,7 +52,7 @@ def main() -> None:
     parser.add_argument("--seed", type=int, default=0)
     args = parser.parse_args()
     real = real_maps()
-    worlds = {w: OccupancyGrid.from_world(resolve_world(w), RESOLUTION_M) for w in WORLDS}
+    worlds = dict(load_grid(w, RESOLUTION_M) for w in WORLDS)
     summary = []
     for train_name, grid in real.items():
         out = args.out / f"train-{train_name}"

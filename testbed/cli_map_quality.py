@@ -8,7 +8,8 @@ held-out maps (:mod:`quality.map_defects`) and writes ``scores.csv``,
 ``global_metrics.csv`` and figures.
 
 A map is a ROS ``map_server`` YAML, a bare map image (PNG/PGM, read with the
-``--resolution`` and threshold options) or any world spec (rasterised). The figure
+``--resolution`` and threshold options) or any world spec (rasterised as a laser-built map
+shows it: obstacle surfaces occupied, their interiors unknown). The figure
 writers below are plain functions, so scripts can call them too. Heavy imports (torch,
 matplotlib) happen inside the functions.
 """
@@ -42,6 +43,11 @@ if TYPE_CHECKING:
     from worlds.grid import OccupancyGrid
 
 IMAGE_SUFFIXES = (".png", ".pgm", ".jpg", ".jpeg", ".bmp", ".tif", ".tiff")
+# map_server thresholds (free, occupied) of a bare image: the ROS defaults, except for
+# images whose grey levels are known not to be map_server levels. intel_map.png (the data
+# README): >= 250 free, 216-249 unknown, <= 215 occupied.
+ROS_THRESHOLDS = (0.196, 0.65)
+IMAGE_THRESHOLDS = {"intel_map.png": (0.02, 0.155)}
 # Display values of the map panels (gray colormap): free white, unknown grey, occupied black.
 SHOW_FREE, SHOW_UNKNOWN, SHOW_OCCUPIED = 1.0, 0.7, 0.0
 FLAG_RGB = (30, 90, 255)
@@ -60,9 +66,21 @@ MapArg = Annotated[
 ResolutionOpt = Annotated[
     float, typer.Option(help="Cell size (m) of a bare map image or a rasterised world.")
 ]
-FreeThreshOpt = Annotated[float, typer.Option(help="map_server free_thresh for a bare map image.")]
+FreeThreshOpt = Annotated[
+    float | None,
+    typer.Option(
+        help="map_server free_thresh for a bare map image [0.196; 0.02 for intel_map.png]."
+    ),
+]
 OccupiedThreshOpt = Annotated[
-    float, typer.Option(help="map_server occupied_thresh for a bare map image.")
+    float | None,
+    typer.Option(
+        help="map_server occupied_thresh for a bare map image [0.65; 0.155 for intel_map.png]."
+    ),
+]
+SolidWorldsOpt = Annotated[
+    bool,
+    typer.Option("--solid-worlds", help="Rasterise world specs with solid obstacles (no unknown)."),
 ]
 EpochsOpt = Annotated[
     int | None, typer.Option(help="Most training epochs, early stopping may end sooner [50].")
@@ -109,14 +127,15 @@ def map_quality(
     device: DeviceOpt = "cpu",
     threads: ThreadsOpt = 1,
     resolution: ResolutionOpt = 0.05,
-    free_thresh: FreeThreshOpt = 0.196,
-    occupied_thresh: OccupiedThreshOpt = 0.65,
+    free_thresh: FreeThreshOpt = None,
+    occupied_thresh: OccupiedThreshOpt = None,
+    solid_worlds: SolidWorldsOpt = False,
 ) -> None:
     """Flag suspicious cells of a map with a patch VAE; write the figure, loss and flags."""
     from quality.map_quality import load_model
     from worlds.errors import InputError
 
-    name, grid = load_grid(map_path, resolution, free_thresh, occupied_thresh)
+    name, grid = load_grid(map_path, resolution, free_thresh, occupied_thresh, solid_worlds)
     out = out if out is not None else Path("results/map-quality") / name
     if train:
         config = _vae_config(patch_size, epochs, latent, seed, threads)
@@ -181,16 +200,17 @@ def map_quality_bench(
     device: DeviceOpt = "cpu",
     threads: ThreadsOpt = 1,
     resolution: ResolutionOpt = 0.05,
-    free_thresh: FreeThreshOpt = 0.196,
-    occupied_thresh: OccupiedThreshOpt = 0.65,
+    free_thresh: FreeThreshOpt = None,
+    occupied_thresh: OccupiedThreshOpt = None,
+    solid_worlds: SolidWorldsOpt = False,
 ) -> None:
     """Inject defects into the training and held-out maps; score the VAE and the baselines."""
     from quality.map_quality import load_model
 
-    train_map = load_grid(train, resolution, free_thresh, occupied_thresh)
+    train_map = load_grid(train, resolution, free_thresh, occupied_thresh, solid_worlds)
     tests = _unique_names(
         [train_map[0]],
-        [load_grid(t, resolution, free_thresh, occupied_thresh) for t in test or ()],
+        [load_grid(t, resolution, free_thresh, occupied_thresh, solid_worlds) for t in test or ()],
     )
     out.mkdir(parents=True, exist_ok=True)
     if model is None:
@@ -259,9 +279,23 @@ def write_bench(
 
 
 def load_grid(
-    spec: str, resolution_m: float, free_thresh: float, occupied_thresh: float
+    spec: str,
+    resolution_m: float,
+    free_thresh: float | None = None,
+    occupied_thresh: float | None = None,
+    solid_worlds: bool = False,
 ) -> tuple[str, OccupancyGrid]:
-    """``(name, grid)`` of a ROS map YAML, a bare map image or a world spec (rasterised)."""
+    """``(name, grid)`` of a ROS map YAML, a bare map image or a world spec (rasterised).
+
+    Args:
+        spec: The YAML or image path, or a world name / spec file.
+        resolution_m: Cell size of a bare image or a rasterised world.
+        free_thresh, occupied_thresh: Thresholds of a bare image; ``None`` takes the
+            image's entry of :data:`IMAGE_THRESHOLDS`, else the ROS defaults.
+        solid_worlds: Keep a rasterised world's obstacles solid; by default their interiors
+            are unknown (:func:`quality.map_defects.surface_view`), as in a real map.
+    """
+    from quality.map_defects import surface_view
     from worlds.catalog import resolve_world
     from worlds.grid import OccupancyGrid, load_image, load_map
     from worlds.world import read_yaml
@@ -273,13 +307,18 @@ def load_grid(
         if isinstance(doc, dict) and "image" in doc:
             return path.stem, load_map(path)
     elif suffix in IMAGE_SUFFIXES:
+        free, occupied = IMAGE_THRESHOLDS.get(path.name, ROS_THRESHOLDS)
         grid = load_image(
-            path, resolution_m, free_thresh=free_thresh, occupied_thresh=occupied_thresh
+            path,
+            resolution_m,
+            free_thresh=free if free_thresh is None else free_thresh,
+            occupied_thresh=occupied if occupied_thresh is None else occupied_thresh,
         )
         return path.stem, grid
     world = resolve_world(spec)
     name = path.stem if suffix in (".yaml", ".yml") else world.name
-    return name, OccupancyGrid.from_world(world, resolution_m)
+    grid = OccupancyGrid.from_world(world, resolution_m)
+    return name, grid if solid_worlds else surface_view(grid)
 
 
 def _vae_config(

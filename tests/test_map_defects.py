@@ -21,6 +21,7 @@ from quality.map_defects import (
     percentile_threshold,
     pick_regions,
     score_cells,
+    surface_view,
     window_sums,
 )
 from worlds.errors import InputError
@@ -242,3 +243,17 @@ def test_doubled_walls_raise_the_global_metrics(clean):
     before, after = filatov_metrics(clean), filatov_metrics(d.grid)
     assert after.occupied_proportion > before.occupied_proportion
     assert after.corner_count >= before.corner_count
+
+
+def test_surface_view_keeps_the_surfaces_and_hides_the_interiors():
+    cells = np.zeros((20, 20), np.int8)
+    cells[5:15, 5:15] = OCCUPIED  # a solid 10 x 10 block in free space
+    grid = OccupancyGrid(cells, 0.05)
+    seen = surface_view(grid)
+    np.testing.assert_array_equal(seen.free, grid.free)
+    ring = np.zeros((20, 20), bool)
+    ring[5:15, 5:15] = True
+    ring[6:14, 6:14] = False
+    np.testing.assert_array_equal(seen.occupied, ring)
+    np.testing.assert_array_equal(seen.unknown, grid.occupied & ~ring)
+    assert surface_view(seen) == seen

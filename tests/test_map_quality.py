@@ -22,14 +22,16 @@ from quality.map_quality import (
     coverage,
     gather_patches,
     load_model,
+    patch_classes,
     patch_origins,
     remap_cells,
     scored_origins,
+    symmetry,
     torch_session,
     train_vae,
     training_origins,
 )
-from testbed.cli_map_quality import load_grid, register
+from testbed.cli_map_quality import IMAGE_THRESHOLDS, load_grid, register
 from worlds.errors import InputError
 from worlds.grid import FREE, OCCUPIED, UNKNOWN, OccupancyGrid
 
@@ -104,11 +106,38 @@ def test_scored_patches_are_the_non_uniform_ones(room):
         assert np.unique(room.cells[r : r + 16, c : c + 16]).size > 1
 
 
-def test_cell_loss_is_zero_only_for_a_perfect_reconstruction():
-    target = torch.tensor([0.0, 0.25, 1.0])
-    assert torch.allclose(cell_losses(target, target), torch.zeros(3), atol=1e-4)
-    worse = cell_losses(torch.tensor([0.5, 0.0, 0.5]), target)
-    assert (worse > 0.1).all()
+def test_patch_classes_invert_the_remap():
+    x = torch.tensor([[0.0, 0.25, 1.0, 0.25]])
+    assert patch_classes(x).tolist() == [[0, 1, 2, 1]]
+
+
+def test_cell_loss_is_near_zero_only_for_a_confident_right_class():
+    x = torch.tensor([0.0, 0.25, 1.0]).reshape(1, 1, 1, 3)
+    right = 20.0 * torch.eye(3).T.reshape(1, 3, 1, 3)  # cell j gets a large logit for class j
+    assert cell_losses(right, x).shape == (1, 1, 1, 3)
+    assert (cell_losses(right, x) < 1e-6).all()
+    wrong = right.roll(1, dims=1)
+    assert (cell_losses(wrong, x) > 10.0).all()
+    unsure = torch.zeros(1, 3, 1, 3)
+    np.testing.assert_allclose(cell_losses(unsure, x).numpy(), np.log(3.0), rtol=1e-6)
+
+
+def test_symmetries_are_the_eight_distinct_maps_of_the_square():
+    x = torch.arange(16.0).reshape(1, 1, 4, 4)
+    images = [symmetry(x, k) for k in range(8)]
+    assert len({tuple(im.flatten().tolist()) for im in images}) == 8
+    for im in images:  # each is a permutation of the cells, so patch statistics survive
+        assert sorted(im.flatten().tolist()) == list(range(16))
+    np.testing.assert_array_equal(symmetry(symmetry(x, 1), 3), x)
+    np.testing.assert_array_equal(symmetry(symmetry(x, 5), 5), x)
+
+
+def test_augmentation_changes_the_model_not_the_training_patches(room):
+    """TINY augments (the default), so the seeded-repeat test above covers it too."""
+    augmented = train_vae(room, TINY)
+    plain = train_vae(room, dataclasses.replace(TINY, augment=False))
+    assert not np.array_equal(augmented.loss_map(room), plain.loss_map(room))
+    assert augmented.history.patches == plain.history.patches
 
 
 def test_loss_map_is_the_mean_over_covering_patches(model, room):
@@ -321,8 +350,26 @@ def test_load_grid_reads_map_yamls_images_and_worlds(room, map_yaml):
     name, grid = load_grid(str(image), 0.1, 0.196, 0.65)
     assert name == "room"
     np.testing.assert_array_equal(grid.cells, room.cells)
+    np.testing.assert_array_equal(load_grid(str(image), 0.1)[1].cells, room.cells)
     name, grid = load_grid("corridor", 0.1, 0.196, 0.65)
     assert name == "corridor" and grid.resolution_m == 0.1
+    _, solid = load_grid("corridor", 0.1, solid_worlds=True)
+    assert not solid.unknown.any()
+    # Scanned: the surfaces stay, the interiors of the thick blocks are unknown.
+    assert grid.unknown.any() and (grid.unknown <= solid.occupied).all()
+    np.testing.assert_array_equal(grid.free, solid.free)
+
+
+def test_load_grid_reads_intel_with_the_data_readme_thresholds(shared_data):
+    path = shared_data / "maps/ipa_coverage_planning/intel_map.png"
+    assert IMAGE_THRESHOLDS[path.name] == (0.02, 0.155)
+    _, grid = load_grid(str(path), 0.05)
+    # The data README's class fractions for these thresholds: 0.56 / 0.08 / 0.36.
+    assert grid.free.mean() == pytest.approx(0.56, abs=0.01)
+    assert grid.occupied.mean() == pytest.approx(0.08, abs=0.01)
+    assert grid.unknown.mean() == pytest.approx(0.36, abs=0.01)
+    _, ros = load_grid(str(path), 0.05, 0.196, 0.65)
+    assert ros.occupied.mean() < 0.5 * grid.occupied.mean()
 
 
 def test_cli_bench_writes_scores_and_figures(cli, map_yaml, tmp_path):
@@ -354,21 +401,20 @@ def test_cli_bench_writes_scores_and_figures(cli, map_yaml, tmp_path):
 
 # --- Real maps --------------------------------------------------------------------------
 
-# The real maps and how to read them (the data README: the IPA images have no YAML; Intel's
-# greys are not map_server levels, >= 250 free, 216-249 unknown, <= 215 occupied).
-REAL_MAPS = {
-    "intel_map": ("maps/ipa_coverage_planning/intel_map.png", 0.02, 0.155),
-    "Freiburg79_scan": ("maps/ipa_coverage_planning/Freiburg79_scan.png", 0.196, 0.65),
-    "Freiburg101_scan": ("maps/ipa_coverage_planning/Freiburg101_scan.png", 0.196, 0.65),
-    "DIAG_floor1": ("maps/patrolling_sim/DIAG_floor1/DIAG_floor1.yaml", None, None),
-    "DIAG_labs": ("maps/patrolling_sim/DIAG_labs/DIAG_labs.yaml", None, None),
-}
+# The real maps (the IPA images have no YAML; load_grid reads Intel with the data README's
+# thresholds, >= 250 free, 216-249 unknown, <= 215 occupied).
+REAL_MAPS = (
+    "maps/ipa_coverage_planning/intel_map.png",
+    "maps/ipa_coverage_planning/Freiburg79_scan.png",
+    "maps/ipa_coverage_planning/Freiburg101_scan.png",
+    "maps/patrolling_sim/DIAG_floor1/DIAG_floor1.yaml",
+    "maps/patrolling_sim/DIAG_labs/DIAG_labs.yaml",
+)
 
 
-@pytest.mark.parametrize("name", REAL_MAPS)
-def test_every_real_map_has_training_patches_and_a_loss_map(name, shared_data, model):
-    path, free, occupied = REAL_MAPS[name]
-    _, grid = load_grid(str(shared_data / path), 0.05, free or 0.196, occupied or 0.65)
+@pytest.mark.parametrize("path", REAL_MAPS)
+def test_every_real_map_has_training_patches_and_a_loss_map(path, shared_data, model):
+    _, grid = load_grid(str(shared_data / path), 0.05)
     assert len(training_origins(grid, VAEConfig())) > 100
     coarse = dataclasses.replace(model, config=dataclasses.replace(model.config, stride=16))
     result = coarse.assess(grid)
