@@ -17,6 +17,7 @@ ROC-AUC of the metric for "the error exceeds a threshold within the next steps".
 from __future__ import annotations
 
 import math
+from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -341,19 +342,36 @@ def plot_series(
     error_event_m: float = 0.6,
     metric_event: float | None = None,
     higher_is_better: bool = True,
+    p_values: Mapping[str, tuple[float, float]] | None = None,
 ) -> Path:
     """The error and a metric along a run, with their events marked; writes a PNG.
 
     Error events (error above ``error_event_m``) are shaded red; metric events (below
     ``metric_event`` where higher is better, above it otherwise) are shaded blue.
+    ``p_values`` (``{metric: (p metric -> error, p error -> metric)}``) adds a table of
+    Granger p-values beside the series.
     """
     from matplotlib.figure import Figure
 
     s = np.asarray(distance_m, dtype=float)
     e = np.asarray(error_m, dtype=float)
     m = np.asarray(metric, dtype=float)
-    fig = Figure(figsize=(13, 5), layout="constrained")
-    ax_e, ax_m = fig.subplots(2, 1, sharex=True)
+    fig = Figure(figsize=(13 if p_values is None else 17, 5), layout="constrained")
+    if p_values is None:
+        ax_e, ax_m = fig.subplots(2, 1, sharex=True)
+    else:
+        series, side = fig.subfigures(1, 2, width_ratios=(3.2, 1))
+        ax_e, ax_m = series.subplots(2, 1, sharex=True)
+        ax_t = side.subplots()
+        ax_t.axis("off")
+        rows = [[name, f"{f:.1e}", f"{r:.1e}"] for name, (f, r) in p_values.items()]
+        table = ax_t.table(
+            rows, colLabels=["metric", "p metric->error", "p error->metric"], loc="upper center"
+        )
+        table.auto_set_font_size(False)
+        table.set_fontsize(8)
+        table.scale(1.0, 1.4)
+        ax_t.set_title("Granger tests (chi-square SSR)", fontsize=9)
     ax_e.plot(s, e, color="tab:red", lw=0.8)
     band = {"alpha": 0.15, "transform": ax_e.get_xaxis_transform()}
     ax_e.fill_between(

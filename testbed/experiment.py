@@ -46,6 +46,8 @@ CORAL_FLAG = 0.5
 
 # Progress callback: ``progress(t_s, time_limit_s)`` after every control step.
 Progress = Callable[[float, float], None]
+# Called with each step's scan and the estimate after the filter saw it.
+Observer = Callable[[Scan, NDArray[np.float64]], None]
 
 
 @dataclass(frozen=True)
@@ -271,18 +273,22 @@ class _Setup:
     route_poses: NDArray[np.float64]
 
 
-def run_experiment(config: ExperimentConfig, progress: Progress | None = None) -> RunResult:
+def run_experiment(
+    config: ExperimentConfig, progress: Progress | None = None, observe: Observer | None = None
+) -> RunResult:
     """Build the world, drive its route on the MCL estimate, and evaluate the run.
 
     Args:
         config: The experiment.
         progress: Called as ``progress(t_s, time_limit_s)`` after every control step.
+        observe: Called as ``observe(scan, pose_est)`` for every row of the result (the
+            start included), e.g. to evaluate metrics on the scans the robot really saw.
 
     Raises:
         InputError: Unknown world or route, or a bad parameter.
     """
     setup = _build_world(config)
-    return _drive(config, setup, progress)
+    return _drive(config, setup, progress, observe)
 
 
 def _build_world(config: ExperimentConfig) -> _Setup:
@@ -322,7 +328,9 @@ def _path_poses(path_xy: NDArray[np.float64]) -> NDArray[np.float64]:
     return np.column_stack([path_xy, np.append(yaw, yaw[-1])])
 
 
-def _drive(config: ExperimentConfig, setup: _Setup, progress: Progress | None) -> RunResult:
+def _drive(
+    config: ExperimentConfig, setup: _Setup, progress: Progress | None, observe: Observer | None
+) -> RunResult:
     """Steps 2-4: build simulator, filter and follower; drive; evaluate."""
     from testbed.sim import Simulator  # pybullet: imported only when driving
 
@@ -370,6 +378,8 @@ def _drive(config: ExperimentConfig, setup: _Setup, progress: Progress | None) -
         covs.append(cov)
         counts.append(mcl.n_particles)
         coral.append(math.nan if monitor is None else monitor.update(scan, current).p_aligned)
+        if observe is not None:
+            observe(scan, current)
         return current
 
     wall0 = time.perf_counter()
