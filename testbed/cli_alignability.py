@@ -170,19 +170,19 @@ def alignability_vs_error(
         "metric",
         "spearman rho",
         "AUROC",
-        "p metric->error per run (lag)",
+        "runs rejecting",
         "Fisher p metric->error",
         "Fisher p error->metric",
     ):
-        table.add_column(col, justify="left" if col == "metric" else "right")
+        table.add_column(
+            col, justify="left" if col == "metric" else "right", no_wrap=col == "metric"
+        )
     alpha = GrangerConfig().alpha
     for name in METRICS:
         rho = np.nanmean([r.correlation[name].spearman_rho for r in study.runs])
         auc = np.nanmean([r.correlation[name].auroc for r in study.runs])
-        per_run = ", ".join(
-            f"{r.granger[name].p_value:.1e} ({r.granger[name].lag})" if name in r.granger else "-"
-            for r in study.runs
-        )
+        tested = [r.granger[name] for r in study.runs if name in r.granger]
+        per_run = f"{sum(g.causes for g in tested)}/{len(tested)}"
         forward, reverse = study.combined_p.get(name, (float("nan"), float("nan")))
         mark = " *" if forward < alpha else ""
         table.add_row(
@@ -191,11 +191,14 @@ def alignability_vs_error(
     console.print(f"runs: {drives}")
     console.print(table)
     console.print(
-        f"* rejects 'no Granger causality' at {alpha} (chi-square SSR test, Fisher over runs)"
+        f"* rejects 'no Granger causality' at {alpha} (chi-square SSR test on the log scale, "
+        "Fisher over runs); per-run p-values and lags in granger.csv"
     )
     if study.crb is not None:
+        c = study.crb
         console.print(
             f"Cramér-Rao check: MCL error std over runs >= the bound in "
-            f"{study.crb.fraction_at_or_above:.0%} of {len(study.crb.progress_m)} route bins"
+            f"{c.fraction_at_or_above:.0%} of {len(c.progress_m)} route bins, "
+            f"{c.fraction_constrained:.0%} of those where one scan constrains every direction"
         )
     console.print(f"wrote {', '.join(str(p) for p in paths.values())}")
