@@ -1,8 +1,9 @@
 """CorAl cost for one pair of 720-point scans: batched moments against a per-point loop.
 
 Same two scans, one process. The reference is the formula point by point: a KD-tree
-ball query per point, the neighbourhood's covariance, its entropy. The baselines and
-the whole ``p_aligned`` call are shown too. Run with ``make bench``.
+ball query per point, the neighbourhood's covariance, its entropy. The classifier's
+features (CorAl at two radii from one KD-tree query, plus the median) and the baselines
+are shown too. Run with ``make bench``.
 """
 
 import numpy as np
@@ -11,7 +12,7 @@ from rich.table import Table
 from scipy.spatial import cKDTree
 from timing import best_seconds
 
-from quality.coral import ENTROPY_CONST_2D, coral, point_to_line, point_to_point
+from quality.coral import ENTROPY_CONST_2D, Coral, coral, point_to_line, point_to_point
 from quality.coral_eval import SimScans, simulate_scans
 from worlds import LidarSpec
 from worlds.catalog import resolve_world
@@ -61,6 +62,10 @@ def main():
         (
             "coral() batched (bincount)",
             best_seconds(lambda: coral(a, b, RADIUS_M, MIN_POINTS), REPEATS),
+        ),
+        (
+            f"Coral().features ({Coral.radius_m} + {Coral.wide_radius_m} m)",
+            best_seconds(lambda: Coral().features(a, b), REPEATS),
         ),
         ("point_to_point baseline", best_seconds(lambda: point_to_point(a, b), REPEATS)),
         ("point_to_line baseline", best_seconds(lambda: point_to_line(a, b), REPEATS)),

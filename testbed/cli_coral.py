@@ -41,7 +41,10 @@ def register(app: typer.Typer) -> None:
             Path | None,
             typer.Option(help="Results folder (default results/coral/<train>-to-<test>)."),
         ] = None,
-        radius: Annotated[float | None, typer.Option(help="CorAl radius (m); default 0.3.")] = None,
+        radius: Annotated[
+            float | None,
+            typer.Option(help="CorAl's small radius (m); default 0.3 (the wide one is 0.5)."),
+        ] = None,
         gate: Annotated[
             float | None,
             typer.Option(

@@ -14,6 +14,7 @@ Typical use in the drive loop (one call per step, after the filter update)::
 from __future__ import annotations
 
 import math
+from collections import deque
 from dataclasses import dataclass
 
 import numpy as np
@@ -34,9 +35,9 @@ class CoralCheck:
         p_aligned: P(aligned) from the classifier; NaN on the first scan (nothing to
             compare with); 0 when the scans do not overlap.
         flagged: ``p_aligned < threshold`` (never on the first scan).
-        joint: Mean joint entropy (nats); NaN when not scored.
-        separate: Mean separate entropy (nats); NaN when not scored.
-        overlap: Fraction of points in the overlap; NaN on the first scan.
+        joint: Mean joint entropy at the scorer's ``radius_m`` (nats); NaN when not scored.
+        separate: Mean separate entropy at ``radius_m`` (nats); NaN when not scored.
+        overlap: Fraction of points in the overlap at ``radius_m``; NaN on the first scan.
     """
 
     p_aligned: float
@@ -51,15 +52,19 @@ FIRST_CHECK = CoralCheck(math.nan, False, math.nan, math.nan, math.nan)
 
 
 class CoralMonitor:
-    """Scores each new scan against the previous one at the localiser's estimates.
+    """Scores each new scan against an earlier one at the localiser's estimates.
 
     Args:
         classifier: A classifier trained on CorAl features (``scorer`` a :class:`Coral`),
-            ideally on consecutive pairs spaced like the run's scans.
+            ideally on pairs spaced like the run's scans ``lag`` steps apart.
         threshold: Steps with ``p_aligned`` below this are flagged.
+        lag: Compare with the scan this many updates back (1: the previous one). A
+            longer lag sees the estimate's drift accumulated over ``lag`` steps.
     """
 
-    def __init__(self, classifier: AlignmentClassifier, threshold: float = 0.5) -> None:
+    def __init__(
+        self, classifier: AlignmentClassifier, threshold: float = 0.5, lag: int = 1
+    ) -> None:
         if not isinstance(classifier.scorer, Coral):
             raise InputError(
                 f"the monitor needs a CorAl classifier, got {classifier.scorer.name!r}",
@@ -68,17 +73,20 @@ class CoralMonitor:
             )
         if not 0.0 < threshold < 1.0:
             raise InputError(f"must be in (0, 1), got {threshold!r}", field="coral.threshold")
+        if lag < 1:
+            raise InputError(f"must be at least 1, got {lag!r}", field="coral.lag")
         self._classifier = classifier
         self._scorer: Coral = classifier.scorer
         self._threshold = threshold
-        self._previous: NDArray[np.float64] | None = None
+        self._history: deque[NDArray[np.float64]] = deque(maxlen=lag + 1)
 
     def reset(self) -> None:
-        """Forget the previous scan (start of a new run)."""
-        self._previous = None
+        """Forget the earlier scans (start of a new run)."""
+        self._history.clear()
 
     def update(self, scan: Scan, pose_est: ArrayLike) -> CoralCheck:
-        """Score ``scan`` at ``pose_est`` against the previous scan at its estimate.
+        """Score ``scan`` at ``pose_est`` against the scan ``lag`` updates back at its
+        estimate (early in a run, the oldest one seen).
 
         Args:
             scan: The newest scan (its sensor-frame points are used, not its pose).
@@ -93,11 +101,12 @@ class CoralMonitor:
         except ValueError as exc:
             raise InputError(str(exc), field="pose_est") from None
         current = transform_points(pose, scan.points())
-        previous, self._previous = self._previous, current
-        if previous is None:
+        self._history.append(current)
+        if len(self._history) < 2:
             return FIRST_CHECK
-        result = self._scorer.score(previous, current)
-        p = float(self._classifier.p_aligned_features(Coral.features_of(result))[0])
+        previous = self._history[0]
+        result, wide = self._scorer.scores(previous, current)
+        p = float(self._classifier.p_aligned_features(Coral.features_of(result, wide))[0])
         return CoralCheck(
             p_aligned=p,
             flagged=p < self._threshold,

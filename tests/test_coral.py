@@ -12,6 +12,7 @@ from quality.coral import (
     PointToLine,
     PointToPoint,
     coral,
+    coral_radii,
     point_to_line,
     point_to_point,
 )
@@ -141,7 +142,7 @@ def test_degenerate_input_gives_invalid_result(a, b):
     assert not r.valid
     assert r.overlap == 0.0
     assert np.isnan(r.joint) and np.isnan(r.separate)
-    assert Coral().features(a, b).shape == (3,)
+    assert Coral().features(a, b).shape == (len(Coral.feature_names),)
     assert np.all(np.isnan(Coral().features(a, b)))
 
 
@@ -166,11 +167,47 @@ def test_nan_points_are_ignored_and_reported_unscored():
     assert r.joint == pytest.approx(clean.joint) and r.separate == pytest.approx(clean.separate)
 
 
+def test_radii_from_one_query_equal_single_radius_calls():
+    rng = np.random.default_rng(11)
+    a, b = room_cloud(rng), room_cloud(rng) + np.array([0.04, -0.03])
+    radii = (0.5, 0.2, 0.3)
+    for radius, r in zip(radii, coral_radii(a, b, radii), strict=True):
+        one = coral(a, b, radius_m=radius)
+        # The same sums in another order: equal to rounding.
+        np.testing.assert_allclose(r.point_joint, one.point_joint, rtol=1e-12)
+        np.testing.assert_allclose(r.point_separate, one.point_separate, rtol=1e-12)
+        assert r.overlap == one.overlap
+        assert (r.joint, r.separate) == pytest.approx((one.joint, one.separate), rel=1e-12)
+    # A wider radius sees more of each surface: more points pass the overlap rule.
+    small, wide = Coral().scores(a, b)
+    assert wide.overlap >= small.overlap
+    f = dict(zip(Coral.feature_names, Coral().features(a, b), strict=True))
+    assert (f["joint"], f["separate"], f["overlap"]) == (small.joint, small.separate, small.overlap)
+    assert (f["joint_wide"], f["separate_wide"]) == (wide.joint, wide.separate)
+    assert f["median_diff"] == np.median(small.point_diff[small.point_scored])
+
+
+def test_low_overlap_pair_keeps_its_features():
+    # Two clouds that share one short stretch of wall: below min_overlap, yet scored.
+    rng = np.random.default_rng(12)
+    a = room_cloud(rng)
+    wall = np.column_stack([np.arange(0.0, 0.4, 0.04), np.zeros(10)])
+    far = np.column_stack([np.full(200, 50.0), np.arange(200) * 0.04])
+    b = np.concatenate([wall, far])
+    r = coral(a, b)
+    assert 0.0 < r.overlap < 0.1 and not r.valid
+    f = Coral().features(a, b)
+    assert np.all(np.isfinite(f))
+    assert f[Coral.feature_names.index("overlap")] == pytest.approx(r.overlap)
+
+
 def test_bad_shapes_and_parameters_raise():
     with pytest.raises(InputError, match="points_a"):
         coral(np.zeros((4, 3)), np.zeros((4, 2)))
     with pytest.raises(InputError):
         coral(np.zeros((4, 2)), np.zeros((4, 2)), radius_m=0.0)
+    with pytest.raises(InputError):
+        coral_radii(np.zeros((4, 2)), np.zeros((4, 2)), ())
 
 
 def test_residual_baselines_zero_when_identical_and_grow_with_offset():

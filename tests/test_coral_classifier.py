@@ -22,7 +22,7 @@ from testbed.localisation import MCLConfig
 from worlds import LidarSpec, OccupancyGrid, Scan
 from worlds.errors import InputError
 from worlds.raycast import raycast
-from worlds.se2 import compose
+from worlds.se2 import compose, relative
 
 SPEC = LidarSpec(beams=360, max_range_m=12.0, range_noise_std_m=0.01)
 # Consecutive scans: 0.2 m ahead and a little turn.
@@ -87,11 +87,16 @@ def test_training_set_labels_one_aligned_per_pair():
     x, y = training_set(
         pairs, Coral(radius_m=0.3), Perturbations(per_pair=3), np.random.default_rng(0)
     )
-    assert x.shape == (16, 3) and np.all(np.isfinite(x))
+    assert x.shape == (16, len(Coral.feature_names)) and np.all(np.isfinite(x))
     np.testing.assert_array_equal(y, np.tile([1, 0, 0, 0], 4))
-    # Misaligned pairs have the larger joint - separate entropy.
-    diff = (x[:, 0] - x[:, 1]).reshape(4, 4)
-    assert np.all(diff[:, :1] < diff[:, 1:])
+    # Misaligned pairs have the larger joint - separate entropy (mean at both radii and
+    # the median per point).
+    names = Coral.feature_names
+    for joint, sep in (("joint", "separate"), ("joint_wide", "separate_wide")):
+        diff = (x[:, names.index(joint)] - x[:, names.index(sep)]).reshape(4, 4)
+        assert np.all(diff[:, :1] < diff[:, 1:])
+    median = x[:, names.index("median_diff")].reshape(4, 4)
+    assert np.all(median[:, :1] < median[:, 1:])
 
 
 def test_classifier_generalises_to_another_world(trained):
@@ -122,7 +127,9 @@ def test_save_load_round_trip(tmp_path, trained):
 
 def test_unscorable_features_mean_not_aligned(trained):
     clf, _ = trained
-    np.testing.assert_array_equal(clf.p_aligned_features(np.full((2, 3), np.nan)), [0.0, 0.0])
+    np.testing.assert_array_equal(
+        clf.p_aligned_features(np.full((2, len(Coral.feature_names)), np.nan)), [0.0, 0.0]
+    )
 
 
 def test_fit_needs_both_classes():
@@ -172,6 +179,25 @@ def test_monitor_flags_a_jump_in_the_estimate(trained):
     assert jump.joint - jump.separate > good.joint - good.separate
 
 
+def test_monitor_with_a_lag_compares_with_the_scan_that_far_back(trained):
+    clf, pairs = trained
+    a, b = pairs[0]
+    monitor = CoralMonitor(clf, lag=2)
+    assert monitor.update(a, a.pose_world) is FIRST_CHECK
+    # Early in a run the oldest scan is the reference: a, then b against a.
+    first = monitor.update(b, b.pose_world)
+    assert not first.flagged
+    # Two steps on, b is compared with a again, now at a wrong estimate of a's pose:
+    # unlike a one-step monitor, which compares b with b.
+    far = CoralMonitor(clf, lag=2)
+    near = CoralMonitor(clf)
+    for m in (far, near):
+        m.update(a, compose(a.pose_world, [0.0, 0.4, 0.0]))
+        m.update(b, b.pose_world)
+    assert far.update(b, b.pose_world).flagged
+    assert not near.update(b, b.pose_world).flagged
+
+
 def test_monitor_needs_a_coral_classifier(trained):
     clf, _ = trained
     x = np.array([[0.01, 0.9], [0.2, 0.5], [0.02, 0.95], [0.3, 0.4]])
@@ -180,6 +206,8 @@ def test_monitor_needs_a_coral_classifier(trained):
         CoralMonitor(baseline)
     with pytest.raises(InputError, match="threshold"):
         CoralMonitor(clf, threshold=1.5)
+    with pytest.raises(InputError, match="lag"):
+        CoralMonitor(clf, lag=0)
 
 
 def test_monitor_in_the_closed_loop_scores_every_step(trained, tmp_path):
@@ -198,7 +226,14 @@ def test_monitor_in_the_closed_loop_scores_every_step(trained, tmp_path):
     # A well-localised run: consecutive scans at the estimates agree almost everywhere.
     assert result.outcome == "reached" and result.summary()["ape_rmse_m"] < 0.15
     summary = result.summary()
-    assert summary["coral_flagged_steps"] <= 0.05 * len(p)
+    assert summary["coral_flagged_steps"] <= 0.1 * len(p)
+    # The few flags mark the steps where the estimate jumped: its motion between the two
+    # scans differs from the true motion far more than on the other steps.
+    flagged = p[1:] < 0.5
+    d_est = relative(result.pose_est[:-1], result.pose_est[1:])
+    d_true = relative(result.pose_true[:-1], result.pose_true[1:])
+    jump = np.hypot(*(d_est - d_true)[:, :2].T)
+    assert flagged.any() and np.median(jump[flagged]) > 3.0 * np.median(jump[~flagged])
     assert summary["coral_p_aligned_min"] == pytest.approx(np.nanmin(p))
     # Without a classifier nothing is scored.
     plain = run_experiment(dataclasses.replace(config, coral_classifier=None))
