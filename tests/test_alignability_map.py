@@ -286,8 +286,9 @@ def test_cli_writes_npz_layers_and_figure_and_reports_the_cache(tmp_path):
     app = typer.Typer()
     register(app)
     world_file = box_world().save(tmp_path / "box.yaml")
-    args = ["--world", str(world_file), "--resolution", "0.5", "--lidar-range", "6",
-            "--out", str(tmp_path / "out"), "--cache-dir", str(tmp_path / "cache")]  # fmt: skip
+    args = ["alignability", "--world", str(world_file), "--resolution", "0.5",
+            "--lidar-range", "6", "--out", str(tmp_path / "out"),
+            "--cache-dir", str(tmp_path / "cache")]  # fmt: skip
     runner = CliRunner()
     first = runner.invoke(app, args)
     assert first.exit_code == 0, first.output
@@ -309,7 +310,7 @@ def test_cli_writes_npz_layers_and_figure_and_reports_the_cache(tmp_path):
 def test_cli_bad_world_is_one_clear_line(tmp_path):
     app = typer.Typer()
     register(app)
-    result = CliRunner().invoke(app, ["--world", "nowhere", "--out", str(tmp_path)])
+    result = CliRunner().invoke(app, ["alignability", "--world", "nowhere", "--out", str(tmp_path)])
     assert result.exit_code == 2
     assert "unknown world 'nowhere'" in result.output
     assert "Traceback" not in result.output
