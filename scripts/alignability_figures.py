@@ -1,4 +1,4 @@
-"""Alignability maps of both shipped worlds, with the robot's lidar at 12 m and cropped to 6 m.
+"""Alignability maps of both shipped worlds, with a 12 m lidar and cropped to 6 m.
 
 Writes ``results/alignability/<world>-<range>m/`` (``alignability.npz``, per-layer ROS map
 PGM + YAML, ``alignability.png``) and prints each layer's range. Maps come from the cache

@@ -28,7 +28,7 @@ def alignability(
         float, typer.Option(help="Cell size of the robot's map the rays are cast on (m).")
     ] = 0.05,
     lidar_range: Annotated[
-        float | None, typer.Option(help="Lidar maximum range (m); default the robot's 12.")
+        float | None, typer.Option(help="Lidar maximum range (m); default the experiment's 30 m.")
     ] = None,
     out: Annotated[
         Path | None, typer.Option(help="Folder to write (default results/alignability/<world>).")

@@ -115,7 +115,8 @@ _SECTIONS = {"lidar": LidarSpec, "robot": RobotSpec, "odometry": OdometryNoise, 
 
 
 def _default_lidar() -> LidarSpec:
-    """The experiment's lidar (12 m, 2 cm noise) with 60 beams, nav2 AMCL's ``max_beams``."""
+    """A 12 m lidar with 2 cm noise and 60 beams (nav2 AMCL's ``max_beams``): shorter and
+    sparser than the experiment's 30 m, 360-beam scanner, so steps stay cheap."""
     return LidarSpec(beams=60, max_range_m=12.0, range_noise_std_m=0.02)
 
 
