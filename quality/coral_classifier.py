@@ -45,24 +45,39 @@ class Perturbations:
     0.5 m in 4 directions, yaw 0, 0.5 or 1.7 degrees). Each pair gets ``per_pair`` offsets
     drawn from the grid magnitude x direction x yaw:
     ``directions`` evenly spaced headings (turned by a random phase per pair, so all
-    headings are covered over many pairs) and yaw errors of random sign.
+    headings are covered over many pairs) and yaw errors of random sign. A grid cell is
+    drawn with probability proportional to its magnitude's weight. The default weights
+    (3, 2, 1, 1, 1) draw the hard 5 and 10 cm errors more often, so the classifier's
+    boundary is set by them rather than by the easy large errors; they were chosen by
+    2-fold cross-validation on the Intel lab's pairs (equal, (2, 2, 1, 1, 1) and these;
+    mean balanced accuracy at 0.05 to 0.3 m over CorAl, point-to-point and point-to-line,
+    consecutive and distant pairs: 85.4, 86.4 and 86.7 %), not on the test buildings.
 
     Args:
         magnitudes_m: Translation error magnitudes (m).
         directions: Number of evenly spaced translation directions.
         yaws_rad: Yaw error magnitudes (rad), combined with every translation.
         per_pair: Misaligned samples per pair (drawn without replacement from the grid).
+        magnitude_weights: Positive draw weight of each magnitude; ``None`` is equal
+            weights.
     """
 
     magnitudes_m: tuple[float, ...] = (0.05, 0.1, 0.2, 0.3, 0.5)
     directions: int = 4
     yaws_rad: tuple[float, ...] = (0.0, math.radians(0.5), math.radians(1.7))
     per_pair: int = 8
+    magnitude_weights: tuple[float, ...] | None = (3.0, 2.0, 1.0, 1.0, 1.0)
 
     def __post_init__(self) -> None:
         grid = len(self.magnitudes_m) * self.directions * len(self.yaws_rad)
         if not self.magnitudes_m or min(self.magnitudes_m) <= 0.0:
             raise InputError("need positive magnitudes", field="perturbations.magnitudes_m")
+        weights = self.magnitude_weights
+        if weights is not None and (len(weights) != len(self.magnitudes_m) or min(weights) <= 0.0):
+            raise InputError(
+                f"need one positive weight per magnitude ({len(self.magnitudes_m)})",
+                field="perturbations.magnitude_weights",
+            )
         if self.directions < 1 or not 1 <= self.per_pair <= grid:
             raise InputError(
                 f"need directions >= 1 and 1 <= per_pair <= {grid} (the grid size)",
@@ -77,7 +92,12 @@ class Perturbations:
             np.asarray(self.yaws_rad),
             indexing="ij",
         )
-        pick = rng.choice(mag.size, size=self.per_pair, replace=False)
+        # The grid is raveled magnitude-major: each magnitude's cells are contiguous.
+        weight = np.repeat(
+            np.asarray(self.magnitude_weights or np.ones(len(self.magnitudes_m)), dtype=float),
+            self.directions * len(self.yaws_rad),
+        )
+        pick = rng.choice(mag.size, size=self.per_pair, replace=False, p=weight / weight.sum())
         heading = heading.ravel()[pick] + rng.uniform(0.0, 2.0 * np.pi)
         sign = rng.choice([-1.0, 1.0], size=self.per_pair)
         m = mag.ravel()[pick]

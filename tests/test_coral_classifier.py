@@ -59,7 +59,13 @@ def trained():
 
 
 def test_perturbation_offsets_follow_the_grid():
-    p = Perturbations(magnitudes_m=(0.1, 0.3), directions=4, yaws_rad=(0.0, 0.02), per_pair=16)
+    p = Perturbations(
+        magnitudes_m=(0.1, 0.3),
+        directions=4,
+        yaws_rad=(0.0, 0.02),
+        per_pair=16,
+        magnitude_weights=None,
+    )
     off = p.offsets(np.random.default_rng(0))
     assert off.shape == (16, 3)
     # The whole grid: every magnitude with every direction and yaw size, once.
@@ -80,6 +86,31 @@ def test_bad_perturbations_raise():
         Perturbations(per_pair=0)
     with pytest.raises(InputError):
         Perturbations(magnitudes_m=(0.0,))
+    with pytest.raises(InputError):
+        Perturbations(magnitudes_m=(0.1, 0.3))  # the default weights are for 5 magnitudes
+    with pytest.raises(InputError):
+        Perturbations(magnitudes_m=(0.1, 0.3), magnitude_weights=(1.0, 0.0))
+
+
+def test_magnitude_weights_draw_the_heavier_magnitudes_more_often():
+    p = Perturbations(
+        magnitudes_m=(0.05, 0.5),
+        directions=4,
+        yaws_rad=(0.0,),
+        per_pair=2,
+        magnitude_weights=(4.0, 1.0),
+    )
+    rng = np.random.default_rng(0)
+    mags = np.round(np.hypot(*np.concatenate([p.offsets(rng) for _ in range(500)])[:, :2].T), 9)
+    small = np.count_nonzero(mags == 0.05)
+    assert small + np.count_nonzero(mags == 0.5) == len(mags)
+    # Equal weights would give half; 4:1 weights give well over two thirds.
+    assert small > 0.65 * len(mags)
+    equal = Perturbations(
+        magnitudes_m=(0.05, 0.5), directions=4, yaws_rad=(0.0,), per_pair=2, magnitude_weights=None
+    )
+    mags = np.round(np.hypot(*np.concatenate([equal.offsets(rng) for _ in range(500)])[:, :2].T), 9)
+    assert 0.4 < np.count_nonzero(mags == 0.05) / len(mags) < 0.6
 
 
 def test_training_set_labels_one_aligned_per_pair():
