@@ -106,7 +106,7 @@ def alignability_vs_error(
     ] = 6.0,
     runs: Annotated[
         int, typer.Option(help="Runs (seeds 0..N-1); three or more add the Cramér-Rao check.")
-    ] = 3,
+    ] = 5,
     metrics_from: Annotated[
         str,
         typer.Option(
