@@ -26,7 +26,7 @@ from scipy.ndimage import label
 
 from worlds.errors import InputError
 from worlds.grid import FREE, OccupancyGrid
-from worlds.se2 import inverse, transform_points
+from worlds.se2 import inverse, segment_lengths, transform_points
 
 # Sentinel of :func:`walk_segment` for a segment that touches a blocked cell.
 BLOCKED = -1.0
@@ -281,7 +281,7 @@ class CostGrid:
         metres); ``objective = length + weight * risk_integral``.
         """
         p = np.asarray(points_grid, dtype=float).reshape(-1, 2)
-        length = float(np.hypot(*np.diff(p, axis=0).T).sum())
+        length = float(segment_lengths(p).sum())
         risk = float(self._walks(self.risk, p, check=False).sum())
         return length, risk, length + self.weight * risk
 

@@ -46,6 +46,7 @@ from testbed.experiment import ExperimentConfig, RunResult, run_experiment
 from worlds import Scan
 from worlds.catalog import resolve_world
 from worlds.errors import InputError
+from worlds.se2 import segment_lengths
 
 METRICS = (
     "alpha_nobili",
@@ -239,8 +240,7 @@ def metric_series(
 
 def travelled(pose_true: NDArray[np.float64]) -> NDArray[np.float64]:
     """``(T,)`` ground-truth distance travelled up to each row (m)."""
-    steps = np.diff(pose_true[:, :2], axis=0)
-    return np.r_[0.0, np.cumsum(np.hypot(steps[:, 0], steps[:, 1]))]
+    return np.r_[0.0, np.cumsum(segment_lengths(pose_true))]
 
 
 def log_scale(name: str, values: NDArray[np.float64], beams: int) -> NDArray[np.float64]:

@@ -32,6 +32,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from worlds.errors import InputError
+from worlds.se2 import segment_lengths
 
 if TYPE_CHECKING:
     from testbed.sim import Simulator, StepResult
@@ -389,7 +390,7 @@ def _as_path(path_xy: ArrayLike) -> NDArray[np.float64]:
     if not np.all(np.isfinite(pts)):
         raise InputError("path contains NaN or infinite values", field="path_xy")
     if len(pts) > 0:
-        step = np.hypot(*np.diff(pts, axis=0).T)
+        step = segment_lengths(pts)
         pts = pts[np.concatenate([[True], step > DUPLICATE_POINT_M])]
     if len(pts) < 2:
         raise InputError(

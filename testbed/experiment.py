@@ -29,7 +29,7 @@ from worlds import LidarSpec, OccupancyGrid, Scan, World
 from worlds.catalog import resolve_world
 from worlds.errors import InputError
 from worlds.generators import route_clearance
-from worlds.se2 import compose, relative
+from worlds.se2 import compose, relative, segment_lengths
 
 # Spawn key of the filter's random stream. The simulator draws its lidar and odometry
 # streams from ``SeedSequence(seed).spawn(2)`` (keys 0 and 1); key 2 keeps the filter's
@@ -428,7 +428,6 @@ def _evaluate(
     pose_true = np.array(true).reshape(-1, 3)
     pose_est = np.array(est).reshape(-1, 3)
     err = ape(pose_true, pose_est)
-    steps = np.diff(pose_true[:, :2], axis=0)
     return RunResult(
         t_s=frozen_array(ts),
         pose_true=frozen_array(pose_true),
@@ -439,7 +438,7 @@ def _evaluate(
         heading_error_rad=frozen_array(err.heading_rad),
         coral_p_aligned=frozen_array(coral),
         outcome=outcome,
-        distance_m=float(np.hypot(steps[:, 0], steps[:, 1]).sum()),
+        distance_m=float(segment_lengths(pose_true).sum()),
         duration_s=float(ts[-1]),
         wall_s=wall_s,
         world=setup.world,

@@ -28,7 +28,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from testbed.config import frozen_array
 from worlds.errors import InputError
-from worlds.se2 import relative, wrap_angle
+from worlds.se2 import relative, segment_lengths, wrap_angle
 
 # Field names used in errors about the two trajectories.
 GROUNDTRUTH = "groundtruth"
@@ -218,7 +218,7 @@ def path_pairs(positions_m: NDArray[np.float64], delta_m: float) -> tuple[NDArra
     Returns:
         ``(M, 2)`` int pairs and ``(M,)`` path lengths in metres (M may be 0).
     """
-    steps = np.hypot(*np.diff(positions_m, axis=0).T).tolist()
+    steps = segment_lengths(positions_m).tolist()
     ids = [0]
     lengths = []
     current = 0.0

@@ -14,6 +14,7 @@ from worlds.se2 import (
     compose,
     inverse,
     relative,
+    segment_lengths,
     transform_points,
     wrap_angle,
     wrap_scalar,
@@ -415,3 +416,11 @@ def test_wrap_scalar_matches_wrap_angle(a: float) -> None:
     w = wrap_scalar(a)
     assert -np.pi < w <= np.pi
     assert abs(float(wrap_angle(w - wrap_angle(a)))) < 1e-9
+
+
+def test_segment_lengths_of_points_and_poses():
+    np.testing.assert_allclose(segment_lengths([[0, 0], [3, 4], [3, 5]]), [5.0, 1.0])
+    # Poses: the heading does not count.
+    np.testing.assert_allclose(segment_lengths([[0, 0, 1.0], [1, 0, 2.0]]), [1.0])
+    assert segment_lengths(np.zeros((1, 2))).shape == (0,)
+    assert segment_lengths(np.zeros((0, 2))).shape == (0,)

@@ -67,6 +67,15 @@ def relative(a: ArrayLike, b: ArrayLike) -> NDArray[np.float64]:
     return compose(inverse(a), b)
 
 
+def segment_lengths(points: ArrayLike) -> NDArray[np.float64]:
+    """``(K - 1,)`` lengths of the segments of a polyline of ``(K, 2)`` points (or of the
+    ``x, y`` of ``(K, 3)`` poses); empty for fewer than two points."""
+    p = np.asarray(points, dtype=float)
+    if len(p) < 2:
+        return np.zeros(0)
+    return np.hypot(*np.diff(p[:, :2], axis=0).T)
+
+
 def transform_points(pose: ArrayLike, points: ArrayLike) -> NDArray[np.float64]:
     """Map points from a pose's local frame to the frame the pose is expressed in.
 
