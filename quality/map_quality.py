@@ -94,7 +94,10 @@ class VAEConfig:
         batch_size: Patches per optimiser step and per inference batch.
         learning_rate: Adam step size.
         val_fraction: Fraction of training patches held out for early stopping.
-        patience: Epochs without a better validation loss before training stops.
+        patience: Epochs without a better validation loss before training stops. On
+            small maps (about 1000 patches, 20 batches an epoch) the validation loss
+            wanders for the first few epochs: with 4, Freiburg 79 stopped at epoch 6 with
+            a validation loss of 487, where 50 epochs reach 158.
         augment: Train on a random rotation / reflection of each batch (the validation
             patches are held out in all 8 of them).
         seed: Seeds weights, split, shuffling, augmentation and the sampling noise.
@@ -118,7 +121,7 @@ class VAEConfig:
     batch_size: int = 256
     learning_rate: float = 3e-3
     val_fraction: float = 0.1
-    patience: int = 4
+    patience: int = 10
     augment: bool = True
     seed: int = 0
     threads: int = 1
