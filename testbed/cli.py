@@ -12,7 +12,7 @@ import typer
 from rich.table import Table
 
 from testbed import cli_alignability, cli_coral, cli_map_quality, cli_plan
-from testbed.cli_common import WorldArg, console, err_console, friendly_errors
+from testbed.cli_common import WorldArg, console, err_console, friendly_errors, safe_name
 from worlds.errors import InputError
 
 app = typer.Typer(
@@ -194,8 +194,7 @@ def drive(
         route_name = config.route if config.route is not None else "default"
         spec = config.world
         world_name = Path(spec).stem if spec.endswith((".yaml", ".yml")) else spec
-        safe = "".join(ch if ch.isalnum() or ch in "-_." else "_" for ch in world_name)
-        out = Path("results/drive") / f"{safe}-{route_name}-seed{config.seed}"
+        out = Path("results/drive") / f"{safe_name(world_name)}-{route_name}-seed{config.seed}"
     folder = save_results(result, config, out)
     s = result.summary()
     table = Table(title=f"drive {config.world} ({s['outcome']})", show_header=False)

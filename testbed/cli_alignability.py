@@ -10,7 +10,7 @@ from typing import Annotated
 import typer
 from rich.table import Table
 
-from testbed.cli_common import WorldArg, console, err_console, friendly_errors
+from testbed.cli_common import WorldArg, console, err_console, friendly_errors, safe_name
 from worlds.errors import InputError
 
 
@@ -73,8 +73,7 @@ def alignability(
         )
     amap = built.map
     if out is None:
-        safe = "".join(ch if ch.isalnum() or ch in "-_." else "_" for ch in w.name)
-        out = Path("results/alignability") / safe
+        out = Path("results/alignability") / safe_name(w.name)
     title = f"{w.name}: lidar {lidar.beams} beams, {lidar.max_range_m:g} m"
     paths = save_outputs(amap, grid, out, title=title)
 
@@ -154,8 +153,7 @@ def alignability_vs_error(
         tasks = [bar.add_task(f"run {k + 1}/{runs}", total=limit) for k in range(runs)]
         study = run_study(config, progress=lambda i, t, _: bar.update(tasks[i], completed=t))
     if out is None:
-        safe = "".join(ch if ch.isalnum() or ch in "-_." else "_" for ch in world)
-        out = Path("results/alignability-vs-error") / safe
+        out = Path("results/alignability-vs-error") / safe_name(world)
     paths = write_study(study, out)
 
     drives = ", ".join(

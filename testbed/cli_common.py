@@ -23,6 +23,11 @@ WorldArg = Annotated[
 ]
 
 
+def safe_name(name: str) -> str:
+    """``name`` as a folder name: characters other than letters, digits and ``-_.`` become ``_``."""
+    return "".join(ch if ch.isalnum() or ch in "-_." else "_" for ch in name)
+
+
 def friendly_errors(command: Callable[..., Any]) -> Callable[..., Any]:
     """Turn library input errors into one red line and exit status 2."""
 

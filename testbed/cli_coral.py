@@ -9,7 +9,7 @@ import typer
 from rich import box
 from rich.table import Table
 
-from testbed.cli_common import console, err_console, friendly_errors
+from testbed.cli_common import console, err_console, friendly_errors, safe_name
 
 SourcesOpt = Annotated[
     list[str],
@@ -26,7 +26,7 @@ def _split(values: list[str]) -> list[str]:
 
 def _source_name(spec: str) -> str:
     name = Path(spec).name.removesuffix(".gz").removesuffix(".log").removesuffix("-corrected")
-    return "".join(ch if ch.isalnum() or ch in "-_." else "_" for ch in name)
+    return safe_name(name)
 
 
 def register(app: typer.Typer) -> None:
