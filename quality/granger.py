@@ -276,6 +276,16 @@ def granger_test(
     )
 
 
+def auroc(positive: ArrayLike, score: ArrayLike) -> float:
+    """ROC-AUC of ``score`` for the boolean labels ``positive``; NaN unless both occur."""
+    from sklearn.metrics import roc_auc_score
+
+    y = np.asarray(positive, dtype=bool).reshape(-1)
+    if y.all() or not y.any():
+        return math.nan
+    return float(roc_auc_score(y, np.asarray(score, dtype=float).reshape(-1)))
+
+
 @dataclass(frozen=True)
 class PredictiveScores:
     """How well a metric ranks poses by their localisation error.
@@ -313,7 +323,6 @@ def predictive_scores(
             at any step ``k .. k + horizon``: the metric predicts ahead of time.
     """
     from scipy.stats import spearmanr
-    from sklearn.metrics import roc_auc_score
 
     m = np.asarray(metric, dtype=float).reshape(-1)
     e = np.asarray(error_m, dtype=float).reshape(-1)
@@ -329,8 +338,7 @@ def predictive_scores(
         over = windows.any(axis=1)
     constant = np.ptp(badness) == 0.0 or np.ptp(e) == 0.0
     rho, p = (math.nan, math.nan) if constant else spearmanr(badness, e)
-    auroc = float(roc_auc_score(over, badness)) if 0 < over.sum() < len(over) else math.nan
-    return PredictiveScores(float(rho), float(p), auroc, int(over.sum()))
+    return PredictiveScores(float(rho), float(p), auroc(over, badness), int(over.sum()))
 
 
 def plot_series(

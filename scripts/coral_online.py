@@ -29,7 +29,6 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
-import math
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -39,6 +38,7 @@ from numpy.typing import NDArray
 
 from quality.coral_classifier import fit_classifier, load_classifier, training_set
 from quality.coral_eval import EvalConfig, SimScans, load_scan_set, sample_pairs
+from quality.granger import auroc
 from testbed.coral_monitor import CoralMonitor
 from testbed.experiment import CORAL_FLAG, ExperimentConfig, RunResult, run_experiment
 from worlds import LidarSpec, Scan
@@ -123,15 +123,6 @@ def drive(
 
     run = run_experiment(dataclasses.replace(base, lidar=lidar, seed=seed), observe=observe)
     return run, np.array(p)
-
-
-def auroc(positive: NDArray[np.bool_], score: NDArray[np.float64]) -> float:
-    """ROC-AUC of ``score`` for ``positive`` (NaN unless both classes occur)."""
-    from sklearn.metrics import roc_auc_score
-
-    if positive.all() or not positive.any():
-        return math.nan
-    return float(roc_auc_score(positive, score))
 
 
 def main() -> None:
