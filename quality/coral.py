@@ -214,7 +214,7 @@ def coral_radii(
     count, sums = _pair_sums(i, j, dx, dy, 2 * shell + other, len(pts), 2 * len(radii))
     count = np.cumsum(count.reshape(len(pts), len(radii), 2), axis=1)
     sums = np.cumsum(sums.reshape(len(pts), len(radii), 2, 5), axis=1)
-    by_radius: dict[int, CoralResult] = {}
+    results: list[CoralResult] = [None] * len(radii)  # type: ignore[list-item]
     for k, r in enumerate(order):
         n_sep, n_other = count[:, k, 0], count[:, k, 1]
         h_joint = _entropies(n_sep + n_other, sums[:, k, 0] + sums[:, k, 1], noise_std_m**2)
@@ -229,8 +229,8 @@ def coral_radii(
         point_sep = np.full(len(union), np.nan)
         point_joint[finite] = np.where(scored, h_joint, np.nan)
         point_sep[finite] = np.where(scored, h_sep, np.nan)
-        by_radius[int(r)] = _result(point_joint, point_sep, min_overlap)
-    return tuple(by_radius[k] for k in range(len(radii)))
+        results[r] = _result(point_joint, point_sep, min_overlap)
+    return tuple(results)
 
 
 def _result(

@@ -128,7 +128,6 @@ class StudyRun:
     Args:
         seed: The run's seed.
         result: The closed-loop run.
-        distance_m: ``(T,)`` travelled distance per step (m).
         metrics: ``{metric: (T,) values}`` per step.
         correlation: ``{metric: scores}`` per metric.
         granger: ``{metric: GrangerResult}``; a metric the test cannot use (constant
@@ -137,10 +136,14 @@ class StudyRun:
 
     seed: int
     result: RunResult
-    distance_m: NDArray[np.float64]
     metrics: dict[str, NDArray[np.float64]]
     correlation: dict[str, PredictiveScores]
     granger: dict[str, GrangerResult]
+
+    @property
+    def distance_m(self) -> NDArray[np.float64]:
+        """``(T,)`` travelled distance per step (m)."""
+        return travelled(self.result.pose_true)
 
 
 @dataclass(frozen=True)
@@ -282,7 +285,7 @@ def analyse_run(
             )
         except InputError:
             continue
-    return StudyRun(seed, result, distance, metrics, correlation, granger)
+    return StudyRun(seed, result, metrics, correlation, granger)
 
 
 def combine_granger(runs: tuple[StudyRun, ...]) -> dict[str, tuple[float, float]]:
