@@ -21,8 +21,8 @@ from quality.alignability_map import (
     layer_cells,
     pose_metrics,
 )
-from testbed.experiment import ExperimentConfig
-from testbed.sim import Simulator
+from testbed.experiments.runner import ExperimentConfig
+from testbed.sim.simulator import Simulator
 from worlds import OccupancyGrid
 from worlds.catalog import resolve_world
 

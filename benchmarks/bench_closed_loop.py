@@ -13,9 +13,9 @@ from bench_mcl import textbook_loop
 from rich.console import Console
 from rich.table import Table
 
-import testbed.localisation
-from testbed.experiment import ExperimentConfig, run_experiment
-from testbed.localisation import MCLConfig
+import testbed.localisation.mcl
+from testbed.experiments.runner import ExperimentConfig, run_experiment
+from testbed.localisation.mcl import MCLConfig
 from worlds import OccupancyGrid
 
 PARTICLES = 2000
@@ -46,12 +46,12 @@ def run(simulated_s):
 def main():
     run(5.0)  # compile the kernels, warm the caches
     rtf, rmse = run(SIMULATED_S)
-    fast_kernel = testbed.localisation.scan_log_likelihoods
-    testbed.localisation.scan_log_likelihoods = textbook_kernel
+    fast_kernel = testbed.localisation.mcl.scan_log_likelihoods
+    testbed.localisation.mcl.scan_log_likelihoods = textbook_kernel
     try:
         base_rtf, _ = run(BASELINE_SIMULATED_S)
     finally:
-        testbed.localisation.scan_log_likelihoods = fast_kernel
+        testbed.localisation.mcl.scan_log_likelihoods = fast_kernel
     out = Table(title=f"closed loop, warehouse, 360 beams at 10 Hz, {PARTICLES} particles")
     for col in ("loop", "simulated s", "real-time factor", "vs textbook sensor model"):
         out.add_column(col, justify="left" if col == "loop" else "right")

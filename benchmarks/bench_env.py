@@ -15,8 +15,8 @@ from rich.table import Table
 from timing import best_seconds
 
 import testbed  # noqa: F401  (registers the environment ids)
-from testbed.env import NavEnvConfig
-from testbed.sim import Simulator
+from testbed.gym.env import NavEnvConfig
+from testbed.sim.simulator import Simulator
 from worlds.catalog import resolve_world
 
 ENV_ID = "testbed/Warehouse-v0"

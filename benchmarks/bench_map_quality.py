@@ -28,7 +28,7 @@ from quality.map_quality import (
     torch_session,
     train_vae,
 )
-from testbed.cli_map_quality import load_grid
+from testbed.cli.map_quality import load_grid
 from worlds.grid import OccupancyGrid
 
 # Read with the data README's thresholds (load_grid's table): >= 250 free, <= 215 occupied.

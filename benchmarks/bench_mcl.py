@@ -10,8 +10,8 @@ from rich.console import Console
 from rich.table import Table
 from timing import best_seconds
 
-from testbed.localisation import MCLConfig, MonteCarloLocalizer
-from testbed.sim import Simulator
+from testbed.localisation.mcl import MCLConfig, MonteCarloLocalizer
+from testbed.sim.simulator import Simulator
 from worlds import LidarSpec, OccupancyGrid
 from worlds.catalog import resolve_world
 

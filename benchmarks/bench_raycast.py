@@ -10,7 +10,7 @@ from rich.console import Console
 from rich.table import Table
 from timing import best_seconds
 
-from testbed.sim import Simulator
+from testbed.sim.simulator import Simulator
 from worlds import LidarSpec, OccupancyGrid
 from worlds.catalog import resolve_world
 from worlds.raycast import raycast

@@ -18,7 +18,7 @@ as many iterations as the machine managed and is not.
 
 The waypoints are the polyline's vertices in the world frame. Every straight segment
 between them is collision-free exactly (for the inflated grid), so a path follower such as
-:class:`testbed.control.PurePursuit` can follow the segments directly.
+:class:`testbed.control.pure_pursuit.PurePursuit` can follow the segments directly.
 """
 
 from __future__ import annotations
@@ -40,7 +40,7 @@ from planners.objectives import BLOCKED, CostGrid, GridMotionValidator, RiskObje
 from worlds.errors import InputError
 from worlds.grid import OccupancyGrid
 
-# The disc radius of testbed.sim's default robot plus a margin for the rasterised map
+# The disc radius of testbed.sim.simulator's default robot plus a margin for the rasterised map
 # (a box edge lies up to one cell beyond its outermost occupied cell centre) and for
 # tracking errors of the path follower (m).
 ROBOT_RADIUS_M = 0.35

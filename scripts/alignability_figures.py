@@ -15,7 +15,7 @@ from pathlib import Path
 import numpy as np
 
 from quality.alignability_map import load_or_build, save_outputs
-from testbed.experiment import ExperimentConfig
+from testbed.experiments.runner import ExperimentConfig
 from worlds import OccupancyGrid
 from worlds.catalog import resolve_world
 

@@ -10,7 +10,7 @@ map's expected scan at the true pose. Writes under ``results/alignability-vs-err
 
 from pathlib import Path
 
-from testbed.cli_alignability import alignability_vs_error
+from testbed.cli.alignability import alignability_vs_error
 
 OUT = Path("results/alignability-vs-error")
 

@@ -4,7 +4,7 @@ Drives the shipped warehouse with the lidar cropped to 6 m (the robot then gets 
 of error inside the aisles) for several seeds, with ``ExperimentConfig.coral_classifier``
 set: every step scores the new scan against the previous one, both placed at the MCL
 estimates, and flags ``p_aligned < 0.5``. With ``--lag L`` the script instead runs its own
-:class:`~testbed.coral_monitor.CoralMonitor` that compares each scan with the one ``L``
+:class:`~testbed.localisation.coral_monitor.CoralMonitor` that compares each scan with the one ``L``
 steps back. The classifier is trained first on scans simulated along the training world's
 route (default: the warehouse itself) with the same lidar, spaced like ``L`` control steps
 at cruise speed, or on CARMEN logs.
@@ -39,8 +39,8 @@ from numpy.typing import NDArray
 from quality.coral_classifier import fit_classifier, load_classifier, training_set
 from quality.coral_eval import EvalConfig, SimScans, load_scan_set, sample_pairs
 from quality.granger import auroc
-from testbed.coral_monitor import CoralMonitor
-from testbed.experiment import CORAL_FLAG, ExperimentConfig, RunResult, run_experiment
+from testbed.experiments.runner import CORAL_FLAG, ExperimentConfig, RunResult, run_experiment
+from testbed.localisation.coral_monitor import CoralMonitor
 from worlds import LidarSpec, Scan
 from worlds.se2 import relative
 

@@ -25,7 +25,7 @@ import numpy as np
 
 from quality.map_defects import DEFECTS
 from quality.map_quality import VAEConfig, train_vae
-from testbed.cli_map_quality import load_grid, save_assessment, write_bench, write_csv
+from testbed.cli.map_quality import load_grid, save_assessment, write_bench, write_csv
 from worlds.grid import OccupancyGrid
 
 MAPS_DIR = Path(__file__).resolve().parents[2] / "shared" / "data" / "maps"

@@ -20,8 +20,8 @@ import typer
 from rich.table import Table
 
 import testbed  # noqa: F401  (registers the environment ids)
-from testbed.cli_common import console, friendly_errors
-from testbed.env import run_episode
+from testbed.cli.common import console, friendly_errors
+from testbed.gym.env import run_episode
 
 
 @friendly_errors

@@ -26,7 +26,7 @@ for _env_id, _kwargs in ENV_IDS.items():
     if _env_id not in registry:
         register(
             id=_env_id,
-            entry_point="testbed.env:NavigationEnv",
+            entry_point="testbed.gym.env:NavigationEnv",
             max_episode_steps=MAX_EPISODE_STEPS,
             kwargs=_kwargs,
         )

@@ -25,7 +25,7 @@ from quality.alignability_map import (
     layer_cells,
     load_or_build,
 )
-from testbed.cli_alignability import register
+from testbed.cli.alignability import register
 from worlds import OCCUPIED, InputError, LidarSpec, OccupancyGrid
 from worlds.catalog import resolve_world
 from worlds.generators import MOUTH_OFFSET_M

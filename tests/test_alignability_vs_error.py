@@ -6,7 +6,7 @@ import csv
 import numpy as np
 import pytest
 
-from testbed.alignability_vs_error import (
+from testbed.experiments.alignability_study import (
     METRICS,
     StudyConfig,
     crb_check,
@@ -150,7 +150,7 @@ def test_low_alignability_predicts_and_precedes_error_in_a_small_warehouse(tmp_p
 def test_bad_cli_arguments_fail_with_one_clear_line(args, message, tmp_path):
     from typer.testing import CliRunner
 
-    from testbed.cli import app
+    from testbed.cli.main import app
 
     result = CliRunner().invoke(
         app, ["alignability-vs-error", "--world", TINY, *args, "--out", str(tmp_path)]

@@ -7,7 +7,7 @@ import pytest
 from PIL import Image
 from typer.testing import CliRunner
 
-from testbed.cli import app
+from testbed.cli.main import app
 
 runner = CliRunner()
 
@@ -77,14 +77,14 @@ def test_bad_world_files_name_the_file_and_field(text, field, tmp_path):
 
 def test_help_and_worlds_import_stay_light():
     code = (
-        "import sys, worlds, testbed.cli; "
+        "import sys, worlds, testbed.cli.main; "
         "heavy = {'pybullet', 'torch', 'ompl', 'numba', 'matplotlib'} & set(sys.modules); "
         "sys.exit(sorted(heavy) or 0)"
     )
     done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
     assert done.returncode == 0, done.stderr
     help_run = subprocess.run(
-        [sys.executable, "-m", "testbed.cli", "--help"], capture_output=True, text=True
+        [sys.executable, "-m", "testbed.cli.main", "--help"], capture_output=True, text=True
     )
     assert help_run.returncode == 0
     assert "world" in help_run.stdout

@@ -11,16 +11,16 @@ import pytest
 from helpers import box_world
 from typer.testing import CliRunner
 
-from testbed.cli import app
-from testbed.compare import (
+from testbed.cli.main import app
+from testbed.experiments.compare import (
     SUMMARY_COLUMNS,
     CompareConfig,
     comparison_stats,
     run_comparison,
     save_comparison,
 )
-from testbed.experiment import ExperimentConfig
-from testbed.localisation import MCLConfig
+from testbed.experiments.runner import ExperimentConfig
+from testbed.localisation.mcl import MCLConfig
 from worlds.errors import InputError
 
 FAST_EXPERIMENT = ExperimentConfig(mcl=MCLConfig(min_particles=200, max_particles=300))

@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 from helpers import box_world, open_world
 
-from testbed.control import Command, PurePursuit, PursuitConfig, follow
-from testbed.sim import Simulator
+from testbed.control.pure_pursuit import Command, PurePursuit, PursuitConfig, follow
+from testbed.sim.simulator import Simulator
 from worlds import InputError
 
 CFG = PursuitConfig()

@@ -16,9 +16,9 @@ from quality.coral_classifier import (
     pair_features,
     training_set,
 )
-from testbed.coral_monitor import FIRST_CHECK, CoralMonitor
-from testbed.experiment import ExperimentConfig, run_experiment
-from testbed.localisation import MCLConfig
+from testbed.experiments.runner import ExperimentConfig, run_experiment
+from testbed.localisation.coral_monitor import FIRST_CHECK, CoralMonitor
+from testbed.localisation.mcl import MCLConfig
 from worlds import LidarSpec, OccupancyGrid, Scan
 from worlds.errors import InputError
 from worlds.raycast import raycast

@@ -28,7 +28,7 @@ from quality.coral_eval import (
     simulate_scans,
     write_accuracy_csv,
 )
-from testbed.cli_coral import register
+from testbed.cli.coral import register
 from worlds.catalog import resolve_world
 from worlds.errors import InputError
 from worlds.se2 import compose, relative

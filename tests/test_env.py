@@ -20,7 +20,7 @@ from helpers import box_world
 from typer.testing import CliRunner
 
 import testbed
-from testbed.env import (
+from testbed.gym.env import (
     OBS_EXTRA,
     CostLayer,
     CostTuple,
@@ -31,7 +31,7 @@ from testbed.env import (
     sample_start_goal,
     world_assets,
 )
-from testbed.render import (
+from testbed.gym.render import (
     GOAL_RGB,
     ROBOT_RGB,
     make_canvas,
@@ -71,7 +71,7 @@ def rollout(env: gym.Env, seed: int, n: int, options=None):
 def test_import_registers_ids_without_pybullet():
     code = (
         "import sys, gymnasium, testbed\n"
-        "assert 'pybullet' not in sys.modules and 'testbed.env' not in sys.modules\n"
+        "assert 'pybullet' not in sys.modules and 'testbed.gym.env' not in sys.modules\n"
         "print(sorted(i for i in gymnasium.registry if i.startswith('testbed/')))\n"
     )
     out = subprocess.run(

@@ -12,16 +12,16 @@ import yaml
 from helpers import box_world
 from typer.testing import CliRunner
 
-from testbed.cli import app
-from testbed.experiment import (
+from testbed.cli.main import app
+from testbed.experiments.metrics import ape, read_tum, statistics
+from testbed.experiments.runner import (
     RESULT_FILES,
     ExperimentConfig,
     RunResult,
     run_experiment,
     save_results,
 )
-from testbed.localisation import MCLConfig
-from testbed.metrics import ape, read_tum, statistics
+from testbed.localisation.mcl import MCLConfig
 from worlds import LidarSpec
 from worlds.errors import InputError
 from worlds.se2 import Pose2

@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from testbed.sim import Simulator
+from testbed.sim.simulator import Simulator
 from worlds import LidarSpec, OccupancyGrid
 from worlds.catalog import resolve_world, shipped_worlds
 from worlds.raycast import raycast

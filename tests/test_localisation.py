@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 from helpers import box_world
 
-from testbed.localisation import MCLConfig, MonteCarloLocalizer, particle_clusters
-from testbed.sim import Simulator
+from testbed.localisation.mcl import MCLConfig, MonteCarloLocalizer, particle_clusters
+from testbed.sim.simulator import Simulator
 from worlds import InputError, LidarSpec, OccupancyGrid, Scan
 from worlds.se2 import wrap_angle
 

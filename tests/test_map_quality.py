@@ -31,7 +31,7 @@ from quality.map_quality import (
     train_vae,
     training_origins,
 )
-from testbed.cli_map_quality import IMAGE_THRESHOLDS, load_grid, register
+from testbed.cli.map_quality import IMAGE_THRESHOLDS, load_grid, register
 from worlds.errors import InputError
 from worlds.grid import FREE, OCCUPIED, UNKNOWN, OccupancyGrid
 

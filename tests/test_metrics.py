@@ -1,4 +1,4 @@
-"""Tests for testbed.metrics: known answers, TUM round trips, input errors, and evo."""
+"""Tests for testbed.experiments.metrics: known answers, TUM round trips, input errors, and evo."""
 
 from __future__ import annotations
 
@@ -10,7 +10,7 @@ import pytest
 from numpy.typing import NDArray
 from scipy.spatial.transform import Rotation
 
-from testbed.metrics import (
+from testbed.experiments.metrics import (
     ape,
     path_pairs,
     read_tum,

@@ -5,7 +5,7 @@ import math
 import numpy as np
 import pytest
 
-from testbed.motion import (
+from testbed.sim.motion import (
     MIN_CHORD_FOR_HEADING_M,
     OdometryNoise,
     apply_increment,

@@ -17,7 +17,7 @@ from planners.benchmark import (
     summarise,
     write_database,
 )
-from testbed.cli_plan import register
+from testbed.cli.plan import register
 from worlds import OccupancyGrid
 from worlds.errors import InputError
 

@@ -11,7 +11,7 @@ from typer.testing import CliRunner
 from planners import PLANNERS, ROBOT_RADIUS_M, CostGrid, grid_plan, open_space_risk, plan
 from planners.objectives import BLOCKED, walk_segment
 from planners.planning import refine_path
-from testbed.cli_plan import register
+from testbed.cli.plan import register
 from worlds import Box, OccupancyGrid, World
 from worlds.catalog import resolve_world
 from worlds.errors import InputError

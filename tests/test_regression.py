@@ -10,8 +10,8 @@ import yaml
 from helpers import box_world
 from typer.testing import CliRunner
 
-from testbed.cli import app
-from testbed.regression import (
+from testbed.cli.main import app
+from testbed.experiments.regression import (
     Check,
     check_scenario,
     load_bounds,

@@ -7,7 +7,7 @@ import pybullet as p
 import pytest
 from helpers import box_world, disc_clearance, exact_ranges, free_poses, open_world
 
-from testbed.sim import (
+from testbed.sim.simulator import (
     OdometryNoise,
     RobotSpec,
     Simulator,

@@ -9,10 +9,10 @@ import dataclasses
 import numpy as np
 import pytest
 
-from testbed.control import PurePursuit, PursuitConfig
-from testbed.experiment import ExperimentConfig, run_experiment
-from testbed.localisation import GLOBAL_LOCALISATION, MonteCarloLocalizer
-from testbed.sim import Simulator
+from testbed.control.pure_pursuit import PurePursuit, PursuitConfig
+from testbed.experiments.runner import ExperimentConfig, run_experiment
+from testbed.localisation.mcl import GLOBAL_LOCALISATION, MonteCarloLocalizer
+from testbed.sim.simulator import Simulator
 from worlds import LidarSpec, OccupancyGrid
 from worlds.catalog import resolve_world
 

@@ -13,6 +13,13 @@ if TYPE_CHECKING:
     from pydantic import ValidationError
 
 
+# Pydantic's messages for an unknown key, in the words of our other input errors.
+_FRIENDLY = {
+    "unexpected_keyword_argument": "unknown key",
+    "extra_forbidden": "unknown key",
+}
+
+
 class InputError(ValueError):
     """Bad input: a file, a field or a value that cannot be used.
 
@@ -54,10 +61,23 @@ class InputError(ValueError):
 
     @classmethod
     def from_validation(
-        cls, exc: ValidationError, source: str | Path | None = None, show_input: bool = True
+        cls,
+        exc: ValidationError,
+        source: str | Path | None = None,
+        show_input: bool = True,
+        prefix: str = "",
     ) -> InputError:
-        """The first error of a pydantic validation, with its dotted location as the field."""
+        """The first error of a pydantic validation, with its dotted location as the field.
+
+        Args:
+            exc: The validation error.
+            source: The file validated, if any.
+            show_input: Quote the offending value in the problem.
+            prefix: Dotted path of the validated object inside its document (``lidar``).
+        """
         err = exc.errors()[0]
-        loc = ".".join(str(p) for p in err["loc"]) or "(document)"
-        problem = f"{err['msg']} (got {err.get('input')!r})"[:300] if show_input else err["msg"]
+        loc = ".".join(str(p) for p in (*filter(None, prefix.split(".")), *err["loc"]))
+        loc = loc or "(document)"
+        msg = _FRIENDLY.get(err["type"], err["msg"])
+        problem = f"{msg} (got {err.get('input')!r})"[:300] if show_input else msg
         return cls(problem, source=source, field=loc)

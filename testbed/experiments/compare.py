@@ -24,7 +24,7 @@ from numpy.typing import NDArray
 
 from planners import DEFAULT_PLANNER, DEFAULT_WEIGHT, PlanResult, plan
 from quality.alignability_map import LAYERS, costmap_for_grid, load_or_build
-from testbed.experiment import ExperimentConfig, RunResult, run_experiment, save_results
+from testbed.experiments.runner import ExperimentConfig, RunResult, run_experiment, save_results
 from worlds import LidarSpec, OccupancyGrid, World
 from worlds.catalog import resolve_world
 from worlds.errors import InputError
@@ -335,7 +335,7 @@ def save_comparison(comparison: Comparison, out_dir: str | Path) -> Path:
     """Write ``summary.csv``, ``stats.json``, ``config.yaml``, the figures and ``runs/``."""
     import yaml
 
-    from testbed.plots import plot_comparison_errors, plot_comparison_paths
+    from testbed.figures.plots import plot_comparison_errors, plot_comparison_paths
 
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)

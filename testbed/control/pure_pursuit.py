@@ -14,7 +14,7 @@ Pure Pursuit Path Tracking Algorithm*, CMU-RI-TR-92-01, 1992):
 A point far off the heading makes the robot turn on the spot first; the speed ramps down
 over the last ``slowdown_m`` of the path. The follower keeps only its projection and the
 stuck timer. :func:`follow` is a small driver that closes the loop with a
-:class:`~testbed.sim.Simulator`.
+:class:`~testbed.sim.simulator.Simulator`.
 
 Frames: poses ``(x, y, yaw)`` and path points are in the world frame (m, rad); ``v`` is
 forward speed (m/s), ``w`` counter-clockwise turn rate (rad/s).
@@ -35,7 +35,7 @@ from worlds.errors import InputError
 from worlds.se2 import segment_lengths
 
 if TYPE_CHECKING:
-    from testbed.sim import Simulator, StepResult
+    from testbed.sim.simulator import Simulator, StepResult
 
 # Consecutive path points closer than this are one point (m).
 DUPLICATE_POINT_M = 1e-9

@@ -9,7 +9,7 @@ import typer
 from rich import box
 from rich.table import Table
 
-from testbed.cli_common import console, err_console, friendly_errors, safe_name
+from testbed.cli.common import console, err_console, friendly_errors, safe_name
 
 SourcesOpt = Annotated[
     list[str],

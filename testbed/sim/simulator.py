@@ -33,8 +33,8 @@ import numpy as np
 import pybullet as p
 from numpy.typing import ArrayLike, NDArray
 
-from testbed.config import frozen_array
-from testbed.motion import OdometryNoise, apply_increment, arc_increment
+from testbed.records import frozen_array
+from testbed.sim.motion import OdometryNoise, apply_increment, arc_increment
 from worlds.errors import InputError
 from worlds.lidar import LidarSpec, Scan
 from worlds.se2 import wrap_scalar

@@ -42,7 +42,7 @@ from quality.granger import (
     plot_series,
     predictive_scores,
 )
-from testbed.experiment import ExperimentConfig, RunResult, run_experiment
+from testbed.experiments.runner import ExperimentConfig, RunResult, run_experiment
 from worlds import Scan
 from worlds.catalog import resolve_world
 from worlds.errors import InputError

@@ -10,7 +10,7 @@ from typing import Annotated
 import typer
 from rich.table import Table
 
-from testbed.cli_common import WorldArg, console, err_console, friendly_errors, safe_name
+from testbed.cli.common import WorldArg, console, err_console, friendly_errors, safe_name
 from worlds.errors import InputError
 
 
@@ -45,7 +45,7 @@ def alignability(
     from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn
 
     from quality.alignability_map import AlignabilityConfig, load_or_build, save_outputs
-    from testbed.experiment import ExperimentConfig
+    from testbed.experiments.runner import ExperimentConfig
     from worlds import OccupancyGrid
     from worlds.catalog import resolve_world
 
@@ -123,7 +123,7 @@ def alignability_vs_error(
     from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
 
     from quality.granger import GrangerConfig
-    from testbed.alignability_vs_error import (
+    from testbed.experiments.alignability_study import (
         METRICS,
         StudyConfig,
         lapped_config,

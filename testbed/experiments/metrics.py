@@ -26,7 +26,7 @@ from pathlib import Path
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from testbed.config import frozen_array
+from testbed.records import frozen_array
 from worlds.errors import InputError
 from worlds.se2 import relative, segment_lengths, wrap_angle
 

@@ -11,8 +11,8 @@ from typing import Annotated, Any
 import typer
 from rich.table import Table
 
-from testbed import cli_alignability, cli_coral, cli_map_quality, cli_plan
-from testbed.cli_common import WorldArg, console, err_console, friendly_errors, safe_name
+from testbed.cli import alignability, coral, map_quality, plan
+from testbed.cli.common import WorldArg, console, err_console, friendly_errors, safe_name
 from worlds.errors import InputError
 
 app = typer.Typer(
@@ -22,10 +22,10 @@ app = typer.Typer(
 )
 world_app = typer.Typer(help="List and inspect worlds.", no_args_is_help=True)
 app.add_typer(world_app, name="world")
-cli_plan.register(app)
-cli_alignability.register(app)
-cli_map_quality.register(app)
-cli_coral.register(app)
+plan.register(app)
+alignability.register(app)
+map_quality.register(app)
+coral.register(app)
 
 
 @world_app.command("list")
@@ -75,8 +75,8 @@ def world_show(
     """Render a world, its occupancy grid and one simulated scan from a waypoint."""
     import numpy as np
 
-    from testbed.plots import plot_world_overview
-    from testbed.sim import Simulator
+    from testbed.figures.plots import plot_world_overview
+    from testbed.sim.simulator import Simulator
     from worlds import LidarSpec, OccupancyGrid
     from worlds.catalog import resolve_world
     from worlds.raycast import raycast
@@ -156,8 +156,8 @@ def drive(
 
     from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
 
-    from testbed.experiment import ExperimentConfig, run_experiment, save_results
-    from testbed.localisation import MCLConfig
+    from testbed.experiments.runner import ExperimentConfig, run_experiment, save_results
+    from testbed.localisation.mcl import MCLConfig
     from worlds.world import read_yaml
 
     config = ExperimentConfig()
@@ -246,7 +246,7 @@ def compare(
 
     from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn
 
-    from testbed.compare import CompareConfig, run_comparison, save_comparison
+    from testbed.experiments.compare import CompareConfig, run_comparison, save_comparison
 
     config = CompareConfig(
         world=world,
@@ -325,7 +325,12 @@ def regress(
     ] = False,
 ) -> None:
     """Run the localisation-error regression scenarios; print measured vs bound."""
-    from testbed.regression import DEFAULT_BOUNDS, load_bounds, run_regression, write_bounds
+    from testbed.experiments.regression import (
+        DEFAULT_BOUNDS,
+        load_bounds,
+        run_regression,
+        write_bounds,
+    )
 
     loaded = load_bounds(DEFAULT_BOUNDS if bounds is None else bounds)
     with err_console.status("") as status:

@@ -29,7 +29,7 @@ import typer
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 from rich.table import Table
 
-from testbed.cli_common import console, err_console, friendly_errors
+from testbed.cli.common import console, err_console, friendly_errors
 
 if TYPE_CHECKING:
     from quality.map_defects import FilatovMetrics

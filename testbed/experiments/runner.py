@@ -20,11 +20,11 @@ import numpy as np
 import yaml
 from numpy.typing import NDArray
 
-from testbed.config import config_from_dict, frozen_array
-from testbed.control import TIME_ROUNDING_STEPS, PurePursuit, PursuitConfig
-from testbed.localisation import MCLConfig, MonteCarloLocalizer
-from testbed.metrics import ape, rpe_per_metre, statistics, write_tum
-from testbed.motion import OdometryNoise
+from testbed.control.pure_pursuit import TIME_ROUNDING_STEPS, PurePursuit, PursuitConfig
+from testbed.experiments.metrics import ape, rpe_per_metre, statistics, write_tum
+from testbed.localisation.mcl import MCLConfig, MonteCarloLocalizer
+from testbed.records import config_from_dict, frozen_array
+from testbed.sim.motion import OdometryNoise
 from worlds import LidarSpec, OccupancyGrid, Scan, World
 from worlds.catalog import resolve_world
 from worlds.errors import InputError
@@ -293,7 +293,7 @@ def run_experiment(
 
 def _build_world(config: ExperimentConfig) -> _Setup:
     """Step 1: the world, the robot's map, and the route's waypoint poses."""
-    from testbed.sim import RobotSpec
+    from testbed.sim.simulator import RobotSpec
 
     world = resolve_world(config.world)
     grid = OccupancyGrid.from_world(world, config.grid_resolution_m)
@@ -332,7 +332,7 @@ def _drive(
     config: ExperimentConfig, setup: _Setup, progress: Progress | None, observe: Observer | None
 ) -> RunResult:
     """Steps 2-4: build simulator, filter and follower; drive; evaluate."""
-    from testbed.sim import Simulator  # pybullet: imported only when driving
+    from testbed.sim.simulator import Simulator  # pybullet: imported only when driving
 
     start = setup.route_poses[0]
     mcl_rng = np.random.default_rng(
@@ -346,7 +346,7 @@ def _drive(
     monitor = None
     if config.coral_classifier is not None:
         from quality.coral_classifier import load_classifier
-        from testbed.coral_monitor import CoralMonitor
+        from testbed.localisation.coral_monitor import CoralMonitor
 
         monitor = CoralMonitor(load_classifier(config.coral_classifier), CORAL_FLAG)
     coral: list[float] = []
@@ -482,7 +482,7 @@ def save_results(result: RunResult, config: ExperimentConfig, out_dir: str | Pat
         config: The configuration it ran with (written resolved, as ``config.yaml``).
         out_dir: Folder to write into; created if missing, files in it overwritten.
     """
-    from testbed.plots import plot_run  # matplotlib: imported only when plotting
+    from testbed.figures.plots import plot_run  # matplotlib: imported only when plotting
 
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)

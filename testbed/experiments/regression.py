@@ -1,7 +1,7 @@
 """Regression tests on localisation error: fixed scenarios with recorded error bounds.
 
 A bounds file (YAML, versioned with the code) lists scenarios, each a partial
-:class:`~testbed.experiment.ExperimentConfig` (world, route, seed, noise...) with the APE
+:class:`~testbed.experiments.runner.ExperimentConfig` (world, route, seed, noise...) with the APE
 rmse and max it gave when it was recorded. A scenario passes while each metric stays
 within ``recorded * (1 + relative) + absolute_m``; runs are deterministic, so the
 tolerance only absorbs differences between platforms and library versions, and a real
@@ -27,7 +27,7 @@ from typing import Any
 import yaml
 from pydantic import BaseModel, ConfigDict, Field, ValidationError
 
-from testbed.experiment import ExperimentConfig, run_experiment
+from testbed.experiments.runner import ExperimentConfig, run_experiment
 from worlds.errors import InputError
 from worlds.world import read_yaml
 
@@ -35,7 +35,7 @@ from worlds.world import read_yaml
 METRICS = ("ape_rmse_m", "ape_max_m")
 
 # The bounds file shipped with the tests.
-DEFAULT_BOUNDS = Path(__file__).resolve().parent.parent / "tests" / "regression" / "bounds.yaml"
+DEFAULT_BOUNDS = Path(__file__).resolve().parents[2] / "tests" / "regression" / "bounds.yaml"
 
 
 class _Tolerance(BaseModel):

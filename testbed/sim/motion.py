@@ -1,8 +1,8 @@
 """The odometry motion model of Thrun, Burgard and Fox, *Probabilistic Robotics*, 5.4.
 
 One model, two users: the simulator corrupts its true increments with it
-(:mod:`testbed.sim`) and the localiser samples particle motion from it
-(:mod:`testbed.localisation`). This module has no PyBullet dependency.
+(:mod:`testbed.sim.simulator`) and the localiser samples particle motion from it
+(:mod:`testbed.localisation.mcl`). This module has no PyBullet dependency.
 
 An increment is ``(rot1, trans, rot2)``: turn ``rot1`` towards the chord of the motion,
 drive ``trans`` metres along it (``trans >= 0``), turn ``rot2`` to the final heading. A

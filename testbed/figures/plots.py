@@ -13,7 +13,7 @@ from matplotlib.figure import Figure
 from worlds import OccupancyGrid, Scan, World
 
 if TYPE_CHECKING:
-    from testbed.compare import Comparison
+    from testbed.experiments.compare import Comparison
 
 KIND_COLOURS = {
     "wall": "#404040",

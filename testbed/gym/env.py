@@ -1,8 +1,9 @@
 """A Gymnasium environment for goal reaching on lidar, with localisation risk as a cost.
 
 :class:`NavigationEnv` is thin over the simulator: an action becomes a velocity command
-for :class:`~testbed.sim.Simulator`, the simulator's PyBullet lidar becomes the
-observation, and a localiser (ground truth, or :class:`~testbed.localisation.MonteCarloLocalizer`
+for :class:`~testbed.sim.simulator.Simulator`, the simulator's PyBullet lidar becomes the
+observation, and a localiser (ground truth, or
+:class:`~testbed.localisation.mcl.MonteCarloLocalizer`
 in the loop) supplies the pose the observation is expressed in. Registered ids (after
 ``import testbed``): ``testbed/Warehouse-v0``, ``testbed/Corridor-v0`` and
 ``testbed/World-v0`` (``world=`` a name, generator spec, YAML path or
@@ -29,7 +30,7 @@ outside are clipped. Each step holds the command for ``dt_s``.
 **Reward**: ``progress_reward * (d_before - d_after)`` (true distance to the goal, m)
 ``- time_penalty`` every step, ``+ goal_reward`` on reaching the goal (true position
 within ``goal_radius_m``), ``- collision_penalty`` on a collision (the motion is blocked,
-see :meth:`Simulator.step <testbed.sim.Simulator.step>`) or on leaving the world's bounds.
+see :meth:`Simulator.step <testbed.sim.simulator.Simulator.step>`) or on leaving the world's bounds.
 **terminated** on goal, collision or leaving the bounds; **truncated** by the registered
 ``max_episode_steps`` (the :class:`~gymnasium.wrappers.TimeLimit` wrapper).
 
@@ -76,12 +77,12 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from scipy import ndimage
 
-from testbed.config import config_from_dict, frozen_array
-from testbed.experiment import MCL_STREAM_KEY
-from testbed.localisation import MCLConfig, MonteCarloLocalizer
-from testbed.motion import OdometryNoise
-from testbed.render import Canvas, make_canvas, render_frame
-from testbed.sim import RobotSpec, Simulator
+from testbed.experiments.runner import MCL_STREAM_KEY
+from testbed.gym.render import Canvas, make_canvas, render_frame
+from testbed.localisation.mcl import MCLConfig, MonteCarloLocalizer
+from testbed.records import config_from_dict, frozen_array
+from testbed.sim.motion import OdometryNoise
+from testbed.sim.simulator import RobotSpec, Simulator
 from worlds.catalog import resolve_world
 from worlds.errors import InputError
 from worlds.grid import OccupancyGrid
@@ -704,7 +705,7 @@ class NavigationEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]):
 
     def _info(self, collided: bool) -> dict[str, Any]:
         pose = self._pose.copy()
-        # APE with evo's definitions (testbed.metrics.ape), for one pose without its
+        # APE with evo's definitions (testbed.experiments.metrics.ape), for one pose without its
         # array checks, which would cost a fifth of a ground-truth step.
         error_m = math.hypot(*(self._estimate[:2] - pose[:2]))
         info: dict[str, Any] = {

@@ -28,8 +28,8 @@ from numpy.typing import ArrayLike, NDArray
 from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import connected_components
 
-from testbed.config import config_from_dict
-from testbed.motion import OdometryNoise, odometry_increment, sample_odometry_motion
+from testbed.records import config_from_dict
+from testbed.sim.motion import OdometryNoise, odometry_increment, sample_odometry_motion
 from worlds.errors import InputError
 from worlds.grid import OccupancyGrid
 from worlds.lidar import LidarSpec, Scan
@@ -87,7 +87,7 @@ class MCLConfig:
         alpha3: Translation noise from translation, m^2 / m^2 (``alpha3``).
         alpha4: Translation noise from rotation, m^2 / rad^2 (``alpha4``). nav2's 0.2
             each is kept although our simulator's odometry is less noisy
-            (:class:`~testbed.motion.OdometryNoise`): a filter tuned on the simulator's
+            (:class:`~testbed.sim.motion.OdometryNoise`): a filter tuned on the simulator's
             exact noise would be over-confident on a real base.
         update_min_d: Odometry travel (m, Euclidean) before the filter updates
             (``update_min_d``). nav2 compares ``|dx|`` and ``|dy|`` separately, so a
