@@ -6,9 +6,6 @@ from collections.abc import Mapping
 from dataclasses import fields
 from typing import Any, TypeVar
 
-import numpy as np
-from numpy.typing import ArrayLike, NDArray
-
 from worlds.errors import InputError
 
 T = TypeVar("T")
@@ -36,10 +33,3 @@ def config_from_dict(cls: type[T], values: Any, section: str) -> T:
                 hint=f"known parameters: {', '.join(sorted(known))}",
             )
     return cls(**dict(values))
-
-
-def frozen_array(values: ArrayLike, dtype: Any = float) -> NDArray:
-    """A read-only copy of ``values``, for arrays held by frozen records."""
-    out = np.array(values, dtype=dtype)
-    out.setflags(write=False)
-    return out

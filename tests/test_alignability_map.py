@@ -5,7 +5,6 @@ import math
 
 import numpy as np
 import pytest
-import typer
 import yaml
 from helpers import box_world
 from PIL import Image
@@ -25,7 +24,7 @@ from quality.alignability_map import (
     layer_cells,
     load_or_build,
 )
-from testbed.cli.alignability import register
+from testbed.cli.main import app
 from worlds import OCCUPIED, InputError, LidarSpec, OccupancyGrid
 from worlds.catalog import resolve_world
 from worlds.generators import MOUTH_OFFSET_M
@@ -283,8 +282,6 @@ def test_bad_map_config_names_the_field(kwargs, name):
 
 
 def test_cli_writes_npz_layers_and_figure_and_reports_the_cache(tmp_path):
-    app = typer.Typer()
-    register(app)
     world_file = box_world().save(tmp_path / "box.yaml")
     args = ["alignability", "--world", str(world_file), "--resolution", "0.5",
             "--lidar-range", "6", "--out", str(tmp_path / "out"),
@@ -308,8 +305,6 @@ def test_cli_writes_npz_layers_and_figure_and_reports_the_cache(tmp_path):
 
 
 def test_cli_bad_world_is_one_clear_line(tmp_path):
-    app = typer.Typer()
-    register(app)
     result = CliRunner().invoke(app, ["alignability", "--world", "nowhere", "--out", str(tmp_path)])
     assert result.exit_code == 2
     assert "unknown world 'nowhere'" in result.output

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import functools
+import sys
 from collections.abc import Callable
 from typing import Annotated, Any
 
@@ -11,8 +12,18 @@ from rich.console import Console
 
 from worlds.errors import InputError
 
-console = Console()
-err_console = Console(stderr=True, soft_wrap=True)
+# Piped output (a file, another program) is not cut at 80 columns: tables keep their width.
+PIPED_WIDTH = 250
+
+
+def _console(stderr: bool) -> Console:
+    stream = sys.stderr if stderr else sys.stdout
+    width = None if stream.isatty() else PIPED_WIDTH
+    return Console(stderr=stderr, width=width, soft_wrap=stderr)
+
+
+console = _console(stderr=False)
+err_console = _console(stderr=True)
 
 WorldArg = Annotated[
     str,

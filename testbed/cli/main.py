@@ -11,7 +11,7 @@ from typing import Annotated, Any
 import typer
 from rich.table import Table
 
-from testbed.cli import alignability, coral, map_quality, plan
+from testbed.cli import alignability, coral, map_quality, plan, study
 from testbed.cli.common import WorldArg, console, err_console, friendly_errors, safe_name
 from worlds.errors import InputError
 
@@ -24,6 +24,7 @@ world_app = typer.Typer(help="List and inspect worlds.", no_args_is_help=True)
 app.add_typer(world_app, name="world")
 plan.register(app)
 alignability.register(app)
+study.register(app)
 map_quality.register(app)
 coral.register(app)
 
@@ -75,7 +76,7 @@ def world_show(
     """Render a world, its occupancy grid and one simulated scan from a waypoint."""
     import numpy as np
 
-    from testbed.figures.plots import plot_world_overview
+    from testbed.figures.runs import plot_world_overview
     from testbed.sim.simulator import Simulator
     from worlds import LidarSpec, OccupancyGrid
     from worlds.catalog import resolve_world

@@ -250,7 +250,7 @@ def plot_plans(
     """The risk layer over the map with each plan drawn on it; writes ``out`` (PNG)."""
     from matplotlib.figure import Figure
 
-    from testbed.figures.plots import LEGEND_BELOW, draw_cost, draw_grid, save_figure
+    from testbed.figures.common import LEGEND_BELOW, draw_cost, draw_grid, save_figure
 
     width_m, height_m = world.size_m
     fig = Figure(figsize=(10, 1.5 + 8.0 * height_m / width_m), layout="constrained")

@@ -335,7 +335,7 @@ def save_comparison(comparison: Comparison, out_dir: str | Path) -> Path:
     """Write ``summary.csv``, ``stats.json``, ``config.yaml``, the figures and ``runs/``."""
     import yaml
 
-    from testbed.figures.plots import plot_comparison_errors, plot_comparison_paths
+    from testbed.figures.compare import plot_comparison_errors, plot_comparison_paths
 
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)

@@ -26,8 +26,8 @@ from pathlib import Path
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from testbed.records import frozen_array
 from worlds.errors import InputError
+from worlds.records import frozen_array
 from worlds.se2 import relative, segment_lengths, wrap_angle
 
 # Field names used in errors about the two trajectories.

@@ -23,12 +23,13 @@ from numpy.typing import NDArray
 from testbed.control.pure_pursuit import TIME_ROUNDING_STEPS, PurePursuit, PursuitConfig
 from testbed.experiments.metrics import ape, rpe_per_metre, statistics, write_tum
 from testbed.localisation.mcl import MCLConfig, MonteCarloLocalizer
-from testbed.records import config_from_dict, frozen_array
+from testbed.records import config_from_dict
 from testbed.sim.motion import OdometryNoise
 from worlds import LidarSpec, OccupancyGrid, Scan, World
 from worlds.catalog import resolve_world
 from worlds.errors import InputError
 from worlds.generators import route_clearance
+from worlds.records import frozen_array
 from worlds.se2 import compose, relative, segment_lengths
 
 # Spawn key of the filter's random stream. The simulator draws its lidar and odometry
@@ -482,7 +483,7 @@ def save_results(result: RunResult, config: ExperimentConfig, out_dir: str | Pat
         config: The configuration it ran with (written resolved, as ``config.yaml``).
         out_dir: Folder to write into; created if missing, files in it overwritten.
     """
-    from testbed.figures.plots import plot_run  # matplotlib: imported only when plotting
+    from testbed.figures.runs import plot_run  # matplotlib: imported only when plotting
 
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)

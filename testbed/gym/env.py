@@ -80,13 +80,14 @@ from scipy import ndimage
 from testbed.experiments.runner import MCL_STREAM_KEY
 from testbed.gym.render import Canvas, make_canvas, render_frame
 from testbed.localisation.mcl import MCLConfig, MonteCarloLocalizer
-from testbed.records import config_from_dict, frozen_array
+from testbed.records import config_from_dict
 from testbed.sim.motion import OdometryNoise
 from testbed.sim.simulator import RobotSpec, Simulator
 from worlds.catalog import resolve_world
 from worlds.errors import InputError
 from worlds.grid import OccupancyGrid
 from worlds.lidar import LidarSpec, Scan
+from worlds.records import frozen_array
 from worlds.se2 import compose, relative, wrap_scalar
 from worlds.world import World
 

@@ -33,10 +33,10 @@ import numpy as np
 import pybullet as p
 from numpy.typing import ArrayLike, NDArray
 
-from testbed.records import frozen_array
 from testbed.sim.motion import OdometryNoise, apply_increment, arc_increment
 from worlds.errors import InputError
 from worlds.lidar import LidarSpec, Scan
+from worlds.records import frozen_array
 from worlds.se2 import wrap_scalar
 from worlds.world import World, boxes_contain
 

@@ -1,0 +1,127 @@
+"""``testbed alignability-vs-error``: does low alignability predict and precede
+localisation error on a multi-lap drive?"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Annotated
+
+import typer
+from rich.table import Table
+
+from testbed.cli.common import WorldArg, console, err_console, friendly_errors, safe_name
+from worlds.errors import InputError
+
+
+def register(app: typer.Typer) -> None:
+    """Add the ``alignability-vs-error`` command to ``app``."""
+    app.command("alignability-vs-error")(alignability_vs_error)
+
+
+@friendly_errors
+def alignability_vs_error(
+    world: Annotated[str, typer.Option(help=WorldArg.__metadata__[0].help)] = "warehouse",
+    route: Annotated[
+        str | None, typer.Option(help="Route to lap (default: the world's default route).")
+    ] = None,
+    laps: Annotated[int, typer.Option(help="Traversals of the route, forth and back.")] = 4,
+    lidar_range: Annotated[
+        float, typer.Option(help="Lidar range (m), cropped to provoke errors.")
+    ] = 6.0,
+    runs: Annotated[
+        int, typer.Option(help="Runs (seeds 0..N-1); three or more add the Cramér-Rao check.")
+    ] = 5,
+    metrics_from: Annotated[
+        str,
+        typer.Option(
+            help="'scan': each step's actual scan at the MCL estimate; "
+            "'map': the expected scan at the true pose."
+        ),
+    ] = "scan",
+    out: Annotated[
+        Path | None,
+        typer.Option(help="Folder to write (default results/alignability-vs-error/<world>)."),
+    ] = None,
+) -> None:
+    """Correlation, ahead-of-time ROC-AUC and Granger tests of every metric against the error."""
+    import numpy as np
+    from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
+
+    from quality.granger import GrangerConfig
+    from testbed.experiments.alignability_study import (
+        METRICS,
+        StudyConfig,
+        lapped_config,
+        run_study,
+        write_study,
+    )
+
+    if runs < 1:
+        raise InputError(f"must be at least 1, got {runs}", field="runs")
+    config = StudyConfig(
+        world=world,
+        route=route,
+        laps=laps,
+        lidar_range_m=lidar_range,
+        seeds=tuple(range(runs)),
+        metrics_from=metrics_from,
+    )
+    limit = lapped_config(config, config.seeds[0]).time_limit_s  # checks the route, too
+    with Progress(
+        TextColumn("[bold]{task.description}[/]"),
+        BarColumn(),
+        TextColumn("{task.completed:.0f}/{task.total:.0f} s simulated"),
+        TimeElapsedColumn(),
+        console=err_console,
+        transient=True,
+    ) as bar:
+        tasks = [bar.add_task(f"run {k + 1}/{runs}", total=limit) for k in range(runs)]
+        study = run_study(config, progress=lambda i, t, _: bar.update(tasks[i], completed=t))
+    if out is None:
+        out = Path("results/alignability-vs-error") / safe_name(world)
+    paths = write_study(study, out)
+
+    drives = ", ".join(
+        f"{r.result.distance_m:.0f} m {r.result.outcome} "
+        f"(APE rmse {r.result.summary()['ape_rmse_m']:.2f} m)"
+        for r in study.runs
+    )
+    table = Table(
+        title=f"{world}, {laps} laps, lidar {lidar_range:g} m, metrics from {metrics_from}"
+    )
+    for col in (
+        "metric",
+        "spearman rho",
+        "AUROC",
+        "runs rejecting",
+        "Fisher p metric->error",
+        "Fisher p error->metric",
+    ):
+        table.add_column(
+            col, justify="left" if col == "metric" else "right", no_wrap=col == "metric"
+        )
+    alpha = GrangerConfig().alpha
+    for name in METRICS:
+        rho = np.nanmean([r.correlation[name].spearman_rho for r in study.runs])
+        auc = np.nanmean([r.correlation[name].auroc for r in study.runs])
+        tested = [r.granger[name] for r in study.runs if name in r.granger]
+        per_run = f"{sum(g.causes for g in tested)}/{len(tested)}"
+        forward, reverse = study.combined_p.get(name, (float("nan"), float("nan")))
+        mark = " *" if forward < alpha else ""
+        table.add_row(
+            name, f"{rho:.3f}", f"{auc:.3f}", per_run, f"{forward:.1e}{mark}", f"{reverse:.1e}"
+        )
+    console.print(f"runs: {drives}")
+    console.print(table)
+    console.print(
+        f"* rejects 'no Granger causality' at {alpha} (chi-square SSR test on the log scale, "
+        "Fisher over runs); per-run p-values and lags in granger.csv"
+    )
+    if study.crb is not None:
+        c = study.crb
+        console.print(
+            f"Cramér-Rao check: MCL error std over runs >= the bound in "
+            f"{c.fraction_at_or_above:.0%} of {len(c.progress_m)} route bins, "
+            f"{c.fraction_constrained:.0%} of those where one scan constrains every direction"
+        )
+    console.print(f"wrote {', '.join(str(p) for p in paths.values())}")
