@@ -21,7 +21,7 @@ from quality.alignability_map import (
     layer_cells,
     pose_metrics,
 )
-from testbed.experiments.runner import ExperimentConfig
+from testbed.experiments.spec import ExperimentConfig
 from testbed.sim.simulator import Simulator
 from worlds import OccupancyGrid
 from worlds.catalog import resolve_world

@@ -14,8 +14,9 @@ from rich.console import Console
 from rich.table import Table
 
 import testbed.localisation.mcl
-from testbed.experiments.runner import ExperimentConfig, run_experiment
-from testbed.localisation.mcl import MCLConfig
+from testbed.experiments.runner import run_experiment
+from testbed.experiments.spec import ExperimentConfig
+from testbed.localisation.config import MCLConfig
 from worlds import OccupancyGrid
 
 PARTICLES = 2000

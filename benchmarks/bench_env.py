@@ -15,7 +15,7 @@ from rich.table import Table
 from timing import best_seconds
 
 import testbed  # noqa: F401  (registers the environment ids)
-from testbed.gym.env import NavEnvConfig
+from testbed.gym.config import NavEnvConfig
 from testbed.sim.simulator import Simulator
 from worlds.catalog import resolve_world
 

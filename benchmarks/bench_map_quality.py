@@ -20,18 +20,12 @@ from rich.console import Console
 from rich.table import Table
 from timing import best_seconds
 
-from quality.map_quality import (
-    VAEConfig,
-    cell_losses,
-    remap_cells,
-    scored_origins,
-    torch_session,
-    train_vae,
-)
-from testbed.cli.map_quality import load_grid
+from quality.map_quality import train_vae
+from quality.map_vae import VAEConfig, cell_losses, remap_cells, scored_origins, torch_session
+from worlds.catalog import resolve_grid
 from worlds.grid import OccupancyGrid
 
-# Read with the data README's thresholds (load_grid's table): >= 250 free, <= 215 occupied.
+# Read with the data README's thresholds (resolve_grid's table): >= 250 free, <= 215 occupied.
 INTEL = Path(__file__).resolve().parents[2] / "shared/data/maps/ipa_coverage_planning/intel_map.png"
 SIDE_CELLS = 1000
 EPOCHS = 2
@@ -41,7 +35,7 @@ BATCH = VAEConfig().batch_size
 
 
 def tiled_intel() -> OccupancyGrid:
-    _, grid = load_grid(str(INTEL), 0.05)
+    _, grid = resolve_grid(str(INTEL), 0.05)
     cells = np.tile(grid.cells, (2, 2))[:SIDE_CELLS, :SIDE_CELLS]
     return OccupancyGrid(cells, grid.resolution_m)
 

@@ -10,7 +10,8 @@ from rich.console import Console
 from rich.table import Table
 from timing import best_seconds
 
-from testbed.localisation.mcl import MCLConfig, MonteCarloLocalizer
+from testbed.localisation.config import MCLConfig
+from testbed.localisation.mcl import MonteCarloLocalizer
 from testbed.sim.simulator import Simulator
 from worlds import LidarSpec, OccupancyGrid
 from worlds.catalog import resolve_world

@@ -3,9 +3,10 @@
 :func:`build_alignability_map` ray casts the robot's lidar (``worlds.raycast``) from the
 centre of every free layer cell, at several headings where the lidar does not see all
 around, and evaluates the metrics of :mod:`quality.alignability` and :mod:`quality.ndt`
-on those expected scans. :func:`load_or_build` adds an on-disk cache keyed by a hash of
-everything the layers depend on. An :class:`AlignabilityMap` samples its layers at world
-points (:meth:`AlignabilityMap.value_at`), turns a layer into a planner cost in [0, 1]
+on those expected scans (``testbed.experiments.alignability_layers`` caches them on disk,
+keyed by a hash of everything the layers depend on). An :class:`AlignabilityMap` samples
+its layers at world points (:meth:`AlignabilityMap.value_at`), turns a layer into a
+planner cost in [0, 1] with the ramps of :mod:`quality.cost_ramps`
 (:meth:`AlignabilityMap.to_costmap`, :func:`costmap_for_grid`) and saves itself as NPZ and
 as ROS map PGM + YAML files.
 
@@ -17,21 +18,15 @@ a cost map treats walls as the worst places to localise, never as unknown.
 
 from __future__ import annotations
 
-import hashlib
-import json
 import math
-import os
-import time
 import zipfile
 from collections.abc import Callable, Mapping
-from dataclasses import asdict, dataclass, field
+from dataclasses import dataclass, field
 from pathlib import Path
 from types import MappingProxyType
 
 import numpy as np
-import yaml
 from numpy.typing import ArrayLike, NDArray
-from PIL import Image
 
 from quality.alignability import (
     MetricConfig,
@@ -43,9 +38,10 @@ from quality.alignability import (
     resolve_range_std,
     scan_geometry,
 )
+from quality.cost_ramps import CostmapConfig
 from quality.ndt import MapNDT, NDTConfig, covariance_at
 from worlds.errors import InputError
-from worlds.grid import FREE, OccupancyGrid
+from worlds.grid import FREE, OccupancyGrid, write_map
 from worlds.lidar import LidarSpec
 from worlds.raycast import raycast
 from worlds.se2 import as_poses, inverse, transform_points
@@ -66,9 +62,6 @@ DEFAULT_HEADINGS = 8
 # Cells evaluated per batch: bounds the memory of the (poses, beams) arrays and sets how
 # often ``progress`` is called. Results do not depend on it.
 CHUNK_CELLS = 256
-# Bump when the metrics change, so that cached maps of older code are not reused.
-CACHE_VERSION = 1
-CACHE_APP_DIR = "risk-aware-testbed"
 
 # ``progress(cells_done, cells_total)`` after every batch of cells.
 Progress = Callable[[int, int], None]
@@ -217,72 +210,6 @@ def pose_metrics(
         "ndt_yaw_std_rad": ndt.yaw_std_rad,
         "ndt_logdet": ndt.logdet,
     }
-
-
-@dataclass(frozen=True)
-class CostRamp:
-    """A monotone map from a layer's values to a cost in [0, 1].
-
-    ``cost = clip((f(v) - f(good)) / (f(bad) - f(good)), 0, 1)`` with ``f = log10`` when
-    ``log`` (for stds, which span decades) and the identity otherwise: 0 at and beyond
-    ``good``, 1 at and beyond ``bad``, linear in between. ``good > bad`` for layers
-    where higher is better (alpha), so low alignability always means high cost.
-    """
-
-    good: float
-    bad: float
-    log: bool = False
-
-    def __post_init__(self) -> None:
-        ok = math.isfinite(self.good) and math.isfinite(self.bad) and self.good != self.bad
-        if ok and self.log:
-            ok = self.good > 0.0 and self.bad > 0.0
-        if not ok:
-            raise InputError(
-                f"need finite good != bad (positive for a log ramp), got {self.good}, {self.bad}",
-                field="costmap.ramps",
-            )
-
-    def __call__(self, values: ArrayLike) -> NDArray[np.float64]:
-        v = np.asarray(values, dtype=float)
-        if self.log:
-            v = np.log10(np.maximum(v, np.finfo(float).tiny))
-            lo, hi = math.log10(self.good), math.log10(self.bad)
-        else:
-            lo, hi = self.good, self.bad
-        return np.clip((v - lo) / (hi - lo), 0.0, 1.0)
-
-
-# Ramps for the default 360-beam lidar with 1-2 cm range noise: "good" is what open areas
-# with structure all around give, "bad" what the middle of a long aisle gives.
-DEFAULT_RAMPS: Mapping[str, CostRamp] = MappingProxyType(
-    {
-        "overlap": CostRamp(good=0.6, bad=0.1),
-        "alpha_nobili": CostRamp(good=0.3, bad=0.02),
-        "crb_pos_std_m": CostRamp(good=0.005, bad=0.1, log=True),
-        "crb_yaw_std_rad": CostRamp(good=5e-4, bad=5e-3, log=True),
-        "ndt_trace_m2": CostRamp(good=2e-4, bad=5e-3, log=True),
-        "ndt_pos_std_m": CostRamp(good=0.01, bad=0.06, log=True),
-        "ndt_yaw_std_rad": CostRamp(good=0.002, bad=0.01, log=True),
-        "ndt_logdet": CostRamp(good=-31.0, bad=-25.0),
-    }
-)
-
-
-@dataclass(frozen=True)
-class CostmapConfig:
-    """Cost ramps by layer name (defaults: :data:`DEFAULT_RAMPS`)."""
-
-    ramps: Mapping[str, CostRamp] = field(default_factory=lambda: DEFAULT_RAMPS)
-
-    def ramp(self, layer: str) -> CostRamp:
-        if layer not in self.ramps:
-            raise InputError(
-                f"no cost ramp for layer {layer!r}",
-                field="costmap.ramps",
-                hint=f"ramps exist for {', '.join(self.ramps)}",
-            )
-        return self.ramps[layer]
 
 
 @dataclass(frozen=True, eq=False)
@@ -438,23 +365,16 @@ class AlignabilityMap:
         ``occupied_thresh`` 1 its occupancy value is ``99 p``, which RViz and nav2
         costmap tools overlay on the robot's map.
         """
-        yaml_path = Path(yaml_path)
-        yaml_path.parent.mkdir(parents=True, exist_ok=True)
-        image_path = yaml_path.with_suffix(".pgm")
-        cost = self.to_costmap(name, config)
-        pixels = np.round(255.0 * (1.0 - cost)).astype(np.uint8)
-        Image.fromarray(pixels[::-1]).save(image_path)
-        doc = {
-            "image": image_path.name,
-            "mode": "scale",
-            "resolution": self.resolution_m,
-            "origin": [float(v) for v in self.origin],
-            "negate": 0,
-            "occupied_thresh": 1.0,
-            "free_thresh": 0.0,
-        }
-        yaml_path.write_text(yaml.safe_dump(doc, sort_keys=False, default_flow_style=None))
-        return yaml_path
+        pixels = np.round(255.0 * (1.0 - self.to_costmap(name, config))).astype(np.uint8)
+        return write_map(
+            yaml_path,
+            pixels,
+            self.resolution_m,
+            self.origin,
+            mode="scale",
+            occupied_thresh=1.0,
+            free_thresh=0.0,
+        )
 
 
 def costmap_for_grid(
@@ -538,149 +458,3 @@ def build_alignability_map(
         layer[free] = np.concatenate(per_cell[name])
         layers[name] = layer
     return AlignabilityMap(layers, config.resolution_m, grid.origin, free, fill)
-
-
-def cache_key(grid: OccupancyGrid, lidar: LidarSpec, config: AlignabilityConfig) -> str:
-    """SHA-256 of everything a map depends on: grid cells and geometry, lidar, config."""
-    h = hashlib.sha256()
-    h.update(f"alignability-v{CACHE_VERSION}".encode())
-    h.update(np.ascontiguousarray(grid.cells).tobytes())
-    h.update(np.array(grid.shape, np.int64).tobytes())
-    h.update(np.array([grid.resolution_m, *grid.origin], np.float64).tobytes())
-    h.update(json.dumps(asdict(lidar), sort_keys=True).encode())
-    h.update(json.dumps(asdict(config), sort_keys=True).encode())
-    return h.hexdigest()
-
-
-def default_cache_dir() -> Path:
-    """``$XDG_CACHE_HOME/risk-aware-testbed/alignability`` (``~/.cache`` without it)."""
-    base = os.environ.get("XDG_CACHE_HOME") or str(Path.home() / ".cache")
-    return Path(base) / CACHE_APP_DIR / "alignability"
-
-
-@dataclass(frozen=True)
-class CachedBuild:
-    """A map from :func:`load_or_build` and where it came from.
-
-    Args:
-        map: The alignability map.
-        cache_hit: Whether it was read from the cache instead of built.
-        path: The cache file.
-        seconds: Wall time of the load or the build (s).
-    """
-
-    map: AlignabilityMap
-    cache_hit: bool
-    path: Path
-    seconds: float
-
-
-def load_or_build(
-    grid: OccupancyGrid,
-    lidar: LidarSpec,
-    config: AlignabilityConfig | None = None,
-    cache_dir: str | Path | None = None,
-    progress: Progress | None = None,
-) -> CachedBuild:
-    """The map from the cache when its inputs are unchanged, else built and cached.
-
-    Args:
-        grid, lidar, config, progress: As :func:`build_alignability_map`.
-        cache_dir: Folder of the cache (default :func:`default_cache_dir`). A cache file
-            that cannot be read is rebuilt and overwritten.
-    """
-    config = config or AlignabilityConfig()
-    folder = Path(cache_dir) if cache_dir is not None else default_cache_dir()
-    path = folder / f"{cache_key(grid, lidar, config)}.npz"
-    t0 = time.perf_counter()
-    if path.is_file():
-        try:
-            amap = AlignabilityMap.load(path)
-        except InputError:
-            pass
-        else:
-            return CachedBuild(amap, True, path, time.perf_counter() - t0)
-    amap = build_alignability_map(grid, lidar, config, progress)
-    folder.mkdir(parents=True, exist_ok=True)
-    # Write beside the target and rename, so a reader never sees half a file.
-    partial = path.with_name(f"{path.stem}.{os.getpid()}.partial.npz")
-    amap.save(partial)
-    partial.replace(path)
-    return CachedBuild(amap, False, path, time.perf_counter() - t0)
-
-
-def plot_layers(
-    amap: AlignabilityMap,
-    grid: OccupancyGrid,
-    out: str | Path,
-    title: str = "",
-    config: CostmapConfig | None = None,
-) -> Path:
-    """One panel per layer: the map in grey, low-alignability cells in red shades.
-
-    The shade is the layer's cost (:meth:`AlignabilityMap.to_costmap`): white-ish where
-    localisation is well constrained, deep red where it is not. Writes a PNG.
-    """
-    from matplotlib.figure import Figure
-
-    names = amap.names
-    width_m, height_m = grid.size_m
-    # Four panels a row for squarish maps, two for long thin ones.
-    cols = 4 if height_m > 0.5 * width_m else 2
-    rows = math.ceil(len(names) / cols)
-    fig = Figure(figsize=(16, 1.2 + rows * (16 / cols) * height_m / width_m), layout="constrained")
-    axes = fig.subplots(rows, cols, sharex=True, sharey=True, squeeze=False).ravel()
-    ox, oy = grid.origin[:2]
-    grid_extent = (ox, ox + width_m, oy, oy + height_m)
-    h, w = amap.shape
-    lx, ly = amap.origin[:2]
-    layer_extent = (lx, lx + w * amap.resolution_m, ly, ly + h * amap.resolution_m)
-    shade = np.where(grid.occupied, 0.0, np.where(grid.free, 1.0, 0.6))
-    image = None
-    for ax, name in zip(axes, names, strict=False):
-        ax.imshow(shade, origin="lower", cmap="gray", vmin=0, vmax=1, extent=grid_extent)
-        cost = np.ma.masked_where(~amap.evaluated, amap.to_costmap(name, config))
-        image = ax.imshow(
-            cost,
-            origin="lower",
-            cmap="Reds",
-            vmin=0.0,
-            vmax=1.0,
-            alpha=0.85,
-            extent=layer_extent,
-            interpolation="nearest",
-        )
-        v = amap.layer(name)[amap.evaluated]
-        ax.set_title(f"{name}: {v.min():.3g} .. {v.max():.3g}", fontsize=10)
-        ax.set_aspect("equal")
-    for ax in axes[len(names) :]:
-        ax.set_visible(False)
-    if image is not None:
-        fig.colorbar(image, ax=axes.tolist(), shrink=0.6, label="cost (1 = poorly alignable)")
-    if title:
-        fig.suptitle(title)
-    out = Path(out)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(out, dpi=100)
-    return out
-
-
-def save_outputs(
-    amap: AlignabilityMap,
-    grid: OccupancyGrid,
-    out_dir: str | Path,
-    title: str = "",
-    config: CostmapConfig | None = None,
-) -> dict[str, Path]:
-    """Write a map's results folder.
-
-    Files: ``alignability.npz`` (:meth:`AlignabilityMap.save`), ``layers/<name>.pgm`` and
-    ``.yaml`` per layer (:meth:`AlignabilityMap.save_layer_pgm`) and ``alignability.png``
-    (:func:`plot_layers`). Returns the paths by name (``npz``, ``figure``, each layer).
-    """
-    out = Path(out_dir)
-    paths = {"npz": amap.save(out / "alignability.npz")}
-    for name in amap.names:
-        paths[name] = amap.save_layer_pgm(name, out / "layers" / f"{name}.yaml", config)
-    paths["figure"] = plot_layers(amap, grid, out / "alignability.png", title, config)
-    return paths

@@ -23,9 +23,10 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from quality.coral import SCORERS, Scorer
+from quality.scorers import SCORERS, Scorer
 from worlds.errors import InputError
 from worlds.lidar import Scan
+from worlds.records import write_json
 from worlds.se2 import as_poses, compose, transform_points
 
 # Below this total |offset| a perturbation counts as aligned (the authors' rule).
@@ -110,7 +111,7 @@ def pair_features(
     """A scorer's features of scan ``a`` against scan ``b`` at one or many poses of ``b``.
 
     Args:
-        scorer: The score (``quality.coral`` scorers).
+        scorer: The score (``quality.scorers``).
         scan_a: Reference scan; its sensor-frame points are placed at ``pose_a``.
         pose_a: ``(3,)`` world pose of ``scan_a``.
         scan_b: Source scan.
@@ -225,8 +226,7 @@ class AlignmentClassifier:
         """Write the model as JSON (a few hundred bytes); returns the path."""
         path = Path(path)
         path.parent.mkdir(parents=True, exist_ok=True)
-        path.write_text(json.dumps(self.to_dict(), indent=2) + "\n")
-        return path
+        return write_json(path, self.to_dict())
 
 
 def load_classifier(path: str | Path) -> AlignmentClassifier:

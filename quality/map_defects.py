@@ -335,19 +335,6 @@ _INJECTORS: dict[str, Callable[..., NDArray[np.int8]]] = {
 }
 
 
-def surface_view(grid: OccupancyGrid) -> OccupancyGrid:
-    """The map a range sensor would build of ``grid``: obstacle interiors turned unknown.
-
-    A rasterised world has solid obstacles, but a laser only ever sees their surfaces:
-    occupied cells that touch a free cell (8-neighbourhood) stay occupied, the others
-    become unknown, as behind the walls of a real map.
-    """
-    seen = ndimage.binary_dilation(grid.free, structure=np.ones((3, 3), bool))
-    cells = grid.cells.copy()
-    cells[grid.occupied & ~seen] = UNKNOWN
-    return OccupancyGrid(cells, grid.resolution_m, grid.origin)
-
-
 def evaluation_domain(clean: OccupancyGrid, damaged: OccupancyGrid) -> NDArray[np.bool_]:
     """``(H, W)`` bool: cells known (free or occupied) in the clean or the damaged map."""
     return ~(clean.unknown & damaged.unknown)

@@ -19,7 +19,8 @@ from pathlib import Path
 
 import numpy as np
 
-from quality.coral_eval import EvalConfig, load_scan_set, plot_disagreement, run_coral_eval
+from testbed.experiments.coral_eval import EvalConfig, load_scan_set, run_coral_eval
+from testbed.figures.coral import plot_disagreement
 from worlds.se2 import compose, transform_points
 
 LASER = Path(__file__).resolve().parents[2] / "shared" / "data" / "laser"

@@ -37,9 +37,11 @@ import numpy as np
 from numpy.typing import NDArray
 
 from quality.coral_classifier import fit_classifier, load_classifier, training_set
-from quality.coral_eval import EvalConfig, SimScans, load_scan_set, sample_pairs
 from quality.granger import auroc
-from testbed.experiments.runner import CORAL_FLAG, ExperimentConfig, RunResult, run_experiment
+from testbed.experiments.coral_eval import EvalConfig, SimScans, load_scan_set, sample_pairs
+from testbed.experiments.records import CORAL_FLAG, RunResult
+from testbed.experiments.runner import run_experiment
+from testbed.experiments.spec import ExperimentConfig
 from testbed.localisation.coral_monitor import CoralMonitor
 from worlds import LidarSpec, Scan
 from worlds.se2 import relative

@@ -17,19 +17,15 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-import matplotlib
-
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt
-import numpy as np
-
-from quality.map_defects import DEFECTS
-from quality.map_quality import VAEConfig, train_vae
-from testbed.cli.map_quality import load_grid, save_assessment, write_bench, write_csv
+from quality.map_quality import train_vae
+from quality.map_vae import VAEConfig
+from testbed.experiments.map_quality_bench import transfer_rows, write_bench, write_csv
+from testbed.figures.map_quality import plot_transfer, save_assessment
+from worlds.catalog import resolve_grid
 from worlds.grid import OccupancyGrid
 
 MAPS_DIR = Path(__file__).resolve().parents[2] / "shared" / "data" / "maps"
-# The IPA images have no YAML: 0.05 m per cell is the data README's value, and load_grid
+# The IPA images have no YAML: 0.05 m per cell is the data README's value, and resolve_grid
 # reads Intel with the README's thresholds (its greys are not map_server levels).
 REAL_MAPS = (
     MAPS_DIR / "ipa_coverage_planning/intel_map.png",
@@ -43,7 +39,7 @@ RESOLUTION_M = 0.05
 
 
 def real_maps() -> dict[str, OccupancyGrid]:
-    return dict(load_grid(str(path), RESOLUTION_M) for path in REAL_MAPS)
+    return dict(resolve_grid(str(path), RESOLUTION_M) for path in REAL_MAPS)
 
 
 def main() -> None:
@@ -52,7 +48,7 @@ def main() -> None:
     parser.add_argument("--seed", type=int, default=0)
     args = parser.parse_args()
     real = real_maps()
-    worlds = dict(load_grid(w, RESOLUTION_M) for w in WORLDS)
+    worlds = dict(resolve_grid(w, RESOLUTION_M) for w in WORLDS)
     summary = []
     for train_name, grid in real.items():
         out = args.out / f"train-{train_name}"
@@ -65,36 +61,9 @@ def main() -> None:
         print(
             f"trained on {train_name}: {h.patches} patches, {len(h.val_loss)} epochs; wrote {out}"
         )
-        for defect in DEFECTS:
-            for method in dict.fromkeys(r.method for r in rows):
-                sel = [r for r in rows if r.held_out and r.defect == defect and r.method == method]
-                real_sel = [r for r in sel if r.map in real]
-                summary.append(
-                    {
-                        "train": train_name,
-                        "defect": defect,
-                        "method": method,
-                        "auroc_real": np.mean([r.auroc for r in real_sel]),
-                        "auroc_min_real": np.min([r.auroc for r in real_sel]),
-                        "auroc_all": np.mean([r.auroc for r in sel]),
-                        "average_precision_all": np.mean([r.average_precision for r in sel]),
-                        "iou_all": np.nanmean([r.iou for r in sel]),
-                    }
-                )
+        summary += transfer_rows(rows, train_name, real)
     print(f"wrote {write_csv(args.out / 'transfer.csv', summary)}")
-    vae = [r for r in summary if r["method"] == "vae_loss"]
-    table = np.array([[r["auroc_real"] for r in vae if r["train"] == t] for t in real])
-    fig, ax = plt.subplots(figsize=(8, 3.8))
-    im = ax.imshow(table, cmap="viridis", vmin=0.5, vmax=1.0)
-    for (i, j), v in np.ndenumerate(table):
-        ax.text(j, i, f"{v:.3f}", ha="center", va="center", color="w" if v < 0.8 else "k")
-    ax.set_xticks(range(len(DEFECTS)), DEFECTS, rotation=20)
-    ax.set_yticks(range(len(real)), [f"train {t}" for t in real])
-    ax.set_title("VAE per-cell ROC-AUC, mean over the other real maps")
-    fig.colorbar(im, ax=ax)
-    fig.tight_layout()
-    fig.savefig(args.out / "transfer.png", dpi=110)
-    print(f"wrote {args.out / 'transfer.png'}")
+    print(f"wrote {plot_transfer(summary, list(real), args.out / 'transfer.png')}")
 
 
 if __name__ == "__main__":

@@ -20,8 +20,8 @@ import typer
 from rich.table import Table
 
 import testbed  # noqa: F401  (registers the environment ids)
-from testbed.cli.common import console, friendly_errors
-from testbed.gym.env import run_episode
+from testbed.gym.rollout import run_episode
+from testbed.terminal import console, friendly_errors
 
 
 @friendly_errors

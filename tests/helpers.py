@@ -7,10 +7,14 @@ that the simulator and ray casters are checked against.
 
 from __future__ import annotations
 
+import dataclasses
+from pathlib import Path
+
 import numpy as np
+import yaml
 from numpy.typing import ArrayLike, NDArray
 
-from worlds.se2 import Pose2
+from worlds.se2 import Pose2, wrap_angle
 from worlds.world import Box, World
 
 # Wall thickness of the synthetic rooms (m).
@@ -171,3 +175,52 @@ def disc_clearance(world: World, points_xy: ArrayLike, radius_m: float) -> NDArr
         inside = np.minimum(np.maximum(u, v), 0.0)
         best = np.minimum(best, outside + inside)
     return best - radius_m
+
+
+def random_track(rng: np.random.Generator, n: int) -> NDArray[np.float64]:
+    """A smooth random 2D drive: forward steps of 5-15 cm, small turns."""
+    yaw = np.cumsum(rng.normal(0.0, 0.1, n))
+    step = rng.uniform(0.05, 0.15, n)
+    x = np.cumsum(step * np.cos(yaw))
+    y = np.cumsum(step * np.sin(yaw))
+    return np.column_stack([x, y, wrap_angle(yaw)])
+
+
+def noisy_estimate(rng: np.random.Generator, gt: NDArray[np.float64]) -> NDArray[np.float64]:
+    """Ground truth plus a slow bias and per-pose noise, heading wrapped."""
+    n = len(gt)
+    drift = np.linspace(0.0, 1.0, n)[:, None] * np.array([0.3, -0.2, 0.15])
+    est = gt + drift + rng.normal(0.0, [0.03, 0.03, 0.02], (n, 3))
+    est[:, 2] = wrap_angle(est[:, 2])
+    return est
+
+
+def ell_world() -> World:
+    """box_world with an L-shaped route ``ell``: east along y = 4, then south-east to (9, 1)."""
+    w = box_world()
+    return dataclasses.replace(
+        w,
+        waypoints={**w.waypoints, "east": Pose2(9.0, 1.0, -np.pi / 2.0)},
+        routes={"ell": ("start", "mid", "goal", "east")},
+    )
+
+
+def write_tiny_bounds(folder: Path) -> Path:
+    """A regression bounds file with one fast, unrecorded scenario on :func:`ell_world`."""
+    world_file = ell_world().save(folder / "room.yaml")
+    doc = {
+        "tolerance": {"relative": 0.1, "absolute_m": 0.0},
+        "scenarios": {
+            "room": {
+                "config": {
+                    "world": str(world_file),
+                    "seed": 2,
+                    "lidar": {"beams": 90},
+                    "mcl": {"min_particles": 200, "max_particles": 300},
+                }
+            }
+        },
+    }
+    path = folder / "bounds.yaml"
+    path.write_text(yaml.safe_dump(doc))
+    return path

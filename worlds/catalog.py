@@ -6,6 +6,9 @@ Everywhere a command takes a world, it accepts:
 * a generator with parameters (``warehouse:aisles=8,aisle_width=2.5,seed=3``);
 * a world YAML file;
 * a ROS ``map_server`` YAML file, whose occupied cells become box obstacles.
+
+and everywhere a command takes a map (an :class:`OccupancyGrid`), :func:`resolve_grid`
+accepts a ROS map YAML, a bare map image or any of the world specs above (rasterised).
 """
 
 from __future__ import annotations
@@ -16,10 +19,24 @@ import yaml
 
 from worlds.errors import InputError
 from worlds.generators import GENERATORS, generate
-from worlds.grid import load_map
+from worlds.grid import (
+    SAVE_FREE_THRESH,
+    SAVE_OCCUPIED_THRESH,
+    OccupancyGrid,
+    load_image,
+    load_map,
+    surface_view,
+)
 from worlds.world import World, load_world, read_yaml, world_from_dict
 
 DATA_DIR = Path(__file__).parent / "data"
+# Bare map images :func:`resolve_grid` reads with the map_server rule.
+IMAGE_SUFFIXES = (".png", ".pgm", ".jpg", ".jpeg", ".bmp", ".tif", ".tiff")
+# map_server thresholds (free, occupied) of a bare image: the ROS defaults, except for
+# images whose grey levels are known not to be map_server levels. intel_map.png (the data
+# README): >= 250 free, 216-249 unknown, <= 215 occupied.
+ROS_THRESHOLDS = (SAVE_FREE_THRESH, SAVE_OCCUPIED_THRESH)
+IMAGE_THRESHOLDS = {"intel_map.png": (0.02, 0.155)}
 
 
 def shipped_worlds() -> dict[str, Path]:
@@ -75,3 +92,41 @@ def resolve_world(spec: str | Path) -> World:
         field="world",
         hint=f"use one of {known}, or a path to a world or ROS map YAML",
     )
+
+
+def resolve_grid(
+    spec: str | Path,
+    resolution_m: float,
+    free_thresh: float | None = None,
+    occupied_thresh: float | None = None,
+    solid_worlds: bool = False,
+) -> tuple[str, OccupancyGrid]:
+    """``(name, grid)`` of a ROS map YAML, a bare map image or a world spec (rasterised).
+
+    Args:
+        spec: The YAML or image path, or anything :func:`resolve_world` takes.
+        resolution_m: Cell size of a bare image or a rasterised world (m).
+        free_thresh, occupied_thresh: Thresholds of a bare image; ``None`` takes the
+            image's entry of :data:`IMAGE_THRESHOLDS`, else :data:`ROS_THRESHOLDS`.
+        solid_worlds: Keep a rasterised world's obstacles solid; by default their interiors
+            are unknown (:func:`worlds.grid.surface_view`), as in a real map.
+    """
+    path = Path(spec)
+    suffix = path.suffix.lower()
+    if suffix in (".yaml", ".yml"):
+        doc = read_yaml(path)
+        if isinstance(doc, dict) and "image" in doc:
+            return path.stem, load_map(path)
+    elif suffix in IMAGE_SUFFIXES:
+        free, occupied = IMAGE_THRESHOLDS.get(path.name, ROS_THRESHOLDS)
+        grid = load_image(
+            path,
+            resolution_m,
+            free_thresh=free if free_thresh is None else free_thresh,
+            occupied_thresh=occupied if occupied_thresh is None else occupied_thresh,
+        )
+        return path.stem, grid
+    world = resolve_world(spec)
+    name = path.stem if suffix in (".yaml", ".yml") else world.name
+    grid = OccupancyGrid.from_world(world, resolution_m)
+    return name, grid if solid_worlds else surface_view(grid)

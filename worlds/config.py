@@ -29,8 +29,9 @@ from worlds.errors import InputError
 
 T = TypeVar("T")
 
-# Unknown keys are errors (a typo is reported, not ignored); NaN and infinity are refused.
-STAGE_CONFIG = ConfigDict(extra="forbid", allow_inf_nan=False)
+# Unknown keys are errors (a typo is reported, not ignored); NaN and infinity are refused;
+# defaults are validated too, so a rule between two fields holds whichever one was given.
+STAGE_CONFIG = ConfigDict(extra="forbid", allow_inf_nan=False, validate_default=True)
 
 # A real number (ints accepted, bools and strings refused).
 Real = Annotated[float, Strict()]

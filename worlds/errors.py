@@ -79,5 +79,7 @@ class InputError(ValueError):
         loc = ".".join(str(p) for p in (*filter(None, prefix.split(".")), *err["loc"]))
         loc = loc or "(document)"
         msg = _FRIENDLY.get(err["type"], err["msg"])
+        if err["type"] == "value_error":  # a validator's own message, without "Value error, "
+            msg = str(err["ctx"]["error"])
         problem = f"{msg} (got {err.get('input')!r})"[:300] if show_input else msg
         return cls(problem, source=source, field=loc)

@@ -8,83 +8,58 @@ parameters are recorded in ``World.meta``::
     world = generate("warehouse", aisles=8, seed=3)
     again = generate(world.meta["generator"], **world.meta["params"])  # == world
 
-Every generated world keeps its waypoints at least :data:`MIN_CLEARANCE_M` from any
-obstacle, and so does every straight segment between consecutive waypoints of every
-route; :func:`waypoint_clearance` and :func:`route_clearance` measure this.
-
-Coordinates are rounded to :data:`COORD_DECIMALS` decimals as they are made, so the
-shipped YAML files read ``1.570796`` rather than ``1.5707963267948966`` and a saved and
-reloaded world equals the generated one, whether or not the writer rounds to 1e-6.
+Every generated world keeps its waypoints at least :data:`worlds.layout.MIN_CLEARANCE_M`
+from any obstacle, and so does every straight segment between consecutive waypoints of
+every route; :func:`waypoint_clearance` and :func:`route_clearance` measure this. The
+building blocks (walls, boxes on a 1e-6 grid, clutter scattering) are in
+:mod:`worlds.layout`, the distances in :mod:`worlds.distances`.
 """
 
 from __future__ import annotations
 
 import itertools
 from collections.abc import Callable, Sequence
-from typing import Any, TypeVar
+from typing import Any
 
 import numpy as np
-from numpy.typing import ArrayLike, NDArray
-from pydantic import BaseModel, ConfigDict, Field, ValidationError
+from numpy.typing import NDArray
+from pydantic import Field
 
+from worlds.distances import box_distance, segment_box_distance
 from worlds.errors import InputError
-from worlds.se2 import Pose2, transform_points, wrap_angle
-from worlds.world import Box, World
-
-# --- constants ---------------------------------------------------------------------------
-
-# The robot the worlds are made for: a disc of this radius (m).
-ROBOT_RADIUS_M = 0.25
-# Waypoints and route segments keep this far from every obstacle (m): the robot radius
-# plus 0.35 m for path following and localisation error.
-MIN_CLEARANCE_M = 0.6
-# Aisles, corridors, passages and doors are at least this wide (m), so a robot on their
-# centre line has MIN_CLEARANCE_M on both sides.
-MIN_PASSAGE_WIDTH_M = 2.0 * MIN_CLEARANCE_M
-# Thickness of the outer walls, drawn inside the bounds (m).
-WALL_THICKNESS_M = 0.2
-# Waypoints at the ends of an aisle or corridor stand this far outside its mouth (m).
-MOUTH_OFFSET_M = 1.0
-# Open areas at the ends of aisles must hold the mouth waypoints with MIN_CLEARANCE_M (m).
-MIN_END_AREA_M = 2.0 * MOUTH_OFFSET_M
-# Rooms at corridor ends must hold a mouth waypoint and a room waypoint (m).
-MIN_ROOM_LENGTH_M = 3.0
-# Wall left between parallel corridors and between side passages (m).
-MIN_INNER_WALL_M = 0.2
-# Larger worlds make rasterised maps and ray casting slow; nothing we run needs them (m).
-MAX_WORLD_SIDE_M = 200.0
-# Clutter keeps this far from every route segment (m): routes stay open with room to spare.
-LANE_CLEARANCE_M = 1.0
-# Clutter keeps this far from walls, shelves and other clutter (m), so boxes never overlap.
-STRUCTURE_GAP_M = 0.2
-ITEM_GAP_M = 0.3
-# Spacing of the candidate spots clutter is drawn from (m); finer only costs time.
-CANDIDATE_PITCH_M = 0.1
-# A EUR pallet, length x width (m).
-PALLET_SIZE_M = (1.2, 0.8)
-# Side lengths of loose clutter in the warehouse and of boxes in rooms (m).
-CLUTTER_SIZE_RANGE_M = (0.3, 0.8)
-ROOM_BOX_SIZE_RANGE_M = (0.5, 1.5)
-# Coordinates are generated on a 1e-6 m / 1e-6 rad grid: readable files, exact round
-# trips even through a writer that rounds to six decimals. Random sizes use whole cm.
-COORD_DECIMALS = 6
-SIZE_DECIMALS = 2
-# Rounding to that grid can shave this much off a clearance (m); checks allow for it.
-CLEARANCE_TOLERANCE_M = 1e-5
-
-_EAST, _NORTH, _WEST, _SOUTH = 0.0, np.pi / 2.0, np.pi, -np.pi / 2.0
-_UNIT_SQUARE = np.array([[-1.0, -1.0], [1.0, -1.0], [1.0, 1.0], [-1.0, 1.0]])
-
+from worlds.layout import (
+    CLEARANCE_TOLERANCE_M,
+    CLUTTER_SIZE_RANGE_M,
+    EAST,
+    MIN_CLEARANCE_M,
+    MIN_END_AREA_M,
+    MIN_INNER_WALL_M,
+    MIN_PASSAGE_WIDTH_M,
+    MIN_ROOM_LENGTH_M,
+    MOUTH_OFFSET_M,
+    NORTH,
+    PALLET_SIZE_M,
+    ROOM_BOX_SIZE_RANGE_M,
+    SOUTH,
+    WALL_THICKNESS_M,
+    WEST,
+    GeneratorParams,
+    check_side,
+    make_pose,
+    outer_walls,
+    random_sizes,
+    rect,
+    resolve_params,
+    round_coord,
+    route_segments,
+    scatter,
+)
+from worlds.world import World
 
 # --- parameters ----------------------------------------------------------------------------
 
 
-class _Params(BaseModel):
-    # Strict: ints are accepted for floats, but bools, strings and 6.0 for an int are not.
-    model_config = ConfigDict(extra="forbid", frozen=True, strict=True, allow_inf_nan=False)
-
-
-class WarehouseParams(_Params):
+class WarehouseParams(GeneratorParams):
     """Parameters of :func:`warehouse`; the defaults build a 40.4 m x 33.8 m hall.
 
     Attributes:
@@ -111,7 +86,7 @@ class WarehouseParams(_Params):
     seed: int = Field(0, ge=0)
 
 
-class CorridorParams(_Params):
+class CorridorParams(GeneratorParams):
     """Parameters of :func:`corridor`; the defaults build a 40.4 m x 14.4 m building.
 
     Attributes:
@@ -140,112 +115,7 @@ class CorridorParams(_Params):
     seed: int = Field(0, ge=0)
 
 
-P = TypeVar("P", bound=_Params)
-
-
-def _resolve(model: type[P], generator: str, params: dict[str, Any]) -> P:
-    """Validate keyword parameters, naming the bad one as ``<generator>.<parameter>``."""
-    plain = {k: v.item() if isinstance(v, np.generic) else v for k, v in params.items()}
-    try:
-        return model(**plain)
-    except ValidationError as exc:
-        err = exc.errors()[0]
-        key = ".".join(str(part) for part in err["loc"])
-        hint: str | None = None
-        if err["type"] == "extra_forbidden":
-            hint = f"known parameters: {', '.join(model.model_fields)}"
-        elif key in model.model_fields:
-            hint = f"default: {model.model_fields[key].default!r}"
-        raise InputError(
-            f"{err['msg']} (got {err.get('input')!r})"[:300],
-            field=f"{generator}.{key}",
-            hint=hint,
-        ) from None
-
-
-# --- geometry helpers ----------------------------------------------------------------------
-
-
-def box_distance(boxes: ArrayLike, points_xy: ArrayLike) -> NDArray[np.float64]:
-    """Euclidean distance from points to oriented boxes (zero inside a box).
-
-    Args:
-        boxes: ``(K, 5)`` rows ``[x, y, yaw, length, width]`` (m, rad).
-        points_xy: ``(M, 2)`` world points (m).
-
-    Returns:
-        ``(K, M)`` distances (m).
-    """
-    b = np.asarray(boxes, dtype=float).reshape(-1, 5)
-    p = np.asarray(points_xy, dtype=float).reshape(-1, 2)
-    dx = p[None, :, 0] - b[:, None, 0]
-    dy = p[None, :, 1] - b[:, None, 1]
-    c, s = np.cos(b[:, 2])[:, None], np.sin(b[:, 2])[:, None]
-    du = np.maximum(np.abs(c * dx + s * dy) - b[:, None, 3] / 2.0, 0.0)
-    dv = np.maximum(np.abs(-s * dx + c * dy) - b[:, None, 4] / 2.0, 0.0)
-    return np.hypot(du, dv)
-
-
-def segment_distance(segments: ArrayLike, points_xy: ArrayLike) -> NDArray[np.float64]:
-    """Euclidean distance from points to line segments.
-
-    Args:
-        segments: ``(S, 2, 2)`` end points ``[[x0, y0], [x1, y1]]`` (m).
-        points_xy: ``(M, 2)`` world points (m).
-
-    Returns:
-        ``(S, M)`` distances (m).
-    """
-    seg = np.asarray(segments, dtype=float).reshape(-1, 2, 2)
-    p = np.asarray(points_xy, dtype=float).reshape(-1, 2)
-    ax, ay = seg[:, 0, 0, None], seg[:, 0, 1, None]
-    abx, aby = seg[:, 1, 0, None] - ax, seg[:, 1, 1, None] - ay
-    apx, apy = p[None, :, 0] - ax, p[None, :, 1] - ay
-    length_sq = abx * abx + aby * aby
-    t = np.clip((apx * abx + apy * aby) / np.where(length_sq > 0.0, length_sq, 1.0), 0.0, 1.0)
-    return np.hypot(apx - t * abx, apy - t * aby)
-
-
-def segment_box_distance(segments: ArrayLike, boxes: ArrayLike) -> NDArray[np.float64]:
-    """Exact distance between line segments and oriented boxes (zero where they meet).
-
-    Disjoint convex sets are closest at a vertex of one of them, so the distance is the
-    smallest of end point-to-box and corner-to-segment distances, unless the segment
-    enters the box (a Liang-Barsky clip in the box frame), when it is zero.
-
-    Args:
-        segments: ``(S, 2, 2)`` end points (m).
-        boxes: ``(K, 5)`` rows ``[x, y, yaw, length, width]`` (m, rad).
-
-    Returns:
-        ``(S, K)`` distances (m).
-    """
-    seg = np.asarray(segments, dtype=float).reshape(-1, 2, 2)
-    b = np.asarray(boxes, dtype=float).reshape(-1, 5)
-    ends = box_distance(b, seg.reshape(-1, 2)).reshape(len(b), len(seg), 2).min(axis=2).T
-    half = np.stack([b[:, 3], b[:, 4]], axis=-1)[:, None, :] / 2.0
-    corners = transform_points(b[:, :3], half * _UNIT_SQUARE)  # (K, 4, 2)
-    to_corners = segment_distance(seg, corners.reshape(-1, 2)).reshape(len(seg), len(b), 4)
-    dist = np.minimum(ends, to_corners.min(axis=2))
-    # Segment end points and direction in each box's frame, (S, K).
-    c, s = np.cos(b[:, 2])[None, :], np.sin(b[:, 2])[None, :]
-    dx0 = seg[:, 0, 0, None] - b[None, :, 0]
-    dy0 = seg[:, 0, 1, None] - b[None, :, 1]
-    ddx = (seg[:, 1, 0] - seg[:, 0, 0])[:, None]
-    ddy = (seg[:, 1, 1] - seg[:, 0, 1])[:, None]
-    t_in, t_out = np.zeros(dist.shape), np.ones(dist.shape)
-    for start, step, half in (
-        (c * dx0 + s * dy0, c * ddx + s * ddy, b[None, :, 3] / 2.0),
-        (-s * dx0 + c * dy0, -s * ddx + c * ddy, b[None, :, 4] / 2.0),
-    ):
-        moving = step != 0.0
-        safe = np.where(moving, step, 1.0)
-        t1, t2 = (-half - start) / safe, (half - start) / safe
-        t_in = np.where(moving, np.maximum(t_in, np.minimum(t1, t2)), t_in)
-        t_out = np.where(moving, np.minimum(t_out, np.maximum(t1, t2)), t_out)
-        # A segment parallel to this axis stays outside if it starts outside.
-        t_out = np.where(~moving & (np.abs(start) > half), -1.0, t_out)
-    return np.where(t_in <= t_out, 0.0, dist)
+# --- clearance --------------------------------------------------------------------------
 
 
 def _bounds_distance(bounds: Sequence[float], points_xy: NDArray[np.float64]) -> NDArray:
@@ -285,143 +155,6 @@ def route_clearance(world: World, route: str | None = None) -> NDArray[np.float6
     if not world.obstacles:
         return ends
     return np.minimum(ends, segment_box_distance(segments, world.box_array()).min(axis=1))
-
-
-# --- building blocks -----------------------------------------------------------------------
-
-
-def _q(value: float) -> float:
-    """Round a coordinate to the COORD_DECIMALS grid."""
-    return round(float(value), COORD_DECIMALS)
-
-
-def _q_yaw(yaw: float) -> float:
-    """Round an angle to the grid, staying inside (-pi, pi] so loading keeps it as is."""
-    step = 10.0**-COORD_DECIMALS
-    q = _q(wrap_angle(yaw))
-    if q > np.pi:
-        q = _q(q - step)
-    elif q <= -np.pi:
-        q = _q(q + step)
-    return q
-
-
-def _pose(x: float, y: float, yaw: float) -> Pose2:
-    return Pose2(_q(x), _q(y), _q_yaw(yaw))
-
-
-def _rect(x0: float, y0: float, x1: float, y1: float, kind: str) -> Box:
-    """An axis-aligned box from its extents (m)."""
-    return Box(_q((x0 + x1) / 2.0), _q((y0 + y1) / 2.0), 0.0, _q(x1 - x0), _q(y1 - y0), kind)
-
-
-def _outer_walls(width: float, height: float) -> list[Box]:
-    """Four walls of WALL_THICKNESS_M just inside the bounds ``[0, width] x [0, height]``."""
-    t = WALL_THICKNESS_M
-    return [
-        _rect(0.0, 0.0, width, t, "wall"),
-        _rect(0.0, height - t, width, height, "wall"),
-        _rect(0.0, t, t, height - t, "wall"),
-        _rect(width - t, t, width, height - t, "wall"),
-    ]
-
-
-def _check_side(size_m: float, field: str) -> None:
-    if size_m > MAX_WORLD_SIDE_M:
-        raise InputError(
-            f"the world would be {size_m:.1f} m across, more than {MAX_WORLD_SIDE_M:g} m",
-            field=field,
-            hint="use fewer or smaller aisles, corridors or open areas",
-        )
-
-
-def _route_segments(
-    waypoints: dict[str, Pose2], routes: dict[str, tuple[str, ...]]
-) -> NDArray[np.float64]:
-    """All consecutive-waypoint segments of all routes, ``(S, 2, 2)`` (m)."""
-    segments = [
-        [[waypoints[a].x, waypoints[a].y], [waypoints[b].x, waypoints[b].y]]
-        for names in routes.values()
-        for a, b in itertools.pairwise(names)
-    ]
-    return np.array(segments, dtype=float).reshape(-1, 2, 2)
-
-
-def _candidates(regions: Sequence[tuple[float, float, float, float]]) -> NDArray[np.float64]:
-    """Candidate spots on a CANDIDATE_PITCH_M lattice over rectangles, ``(M, 2)`` (m)."""
-    spots = []
-    for x0, y0, x1, y1 in regions:
-        xs = np.arange(x0 + CANDIDATE_PITCH_M / 2.0, x1, CANDIDATE_PITCH_M)
-        ys = np.arange(y0 + CANDIDATE_PITCH_M / 2.0, y1, CANDIDATE_PITCH_M)
-        gx, gy = np.meshgrid(xs, ys)
-        spots.append(np.column_stack([gx.ravel(), gy.ravel()]))
-    return np.concatenate(spots) if spots else np.zeros((0, 2))
-
-
-def _scatter(
-    rng: np.random.Generator,
-    sizes_m: NDArray[np.float64],
-    kind: str,
-    regions: Sequence[tuple[float, float, float, float]],
-    structures: Sequence[Box],
-    lanes: NDArray[np.float64],
-    field: str,
-) -> list[Box]:
-    """Place boxes at random spots where they block nothing.
-
-    Each box's circumscribed circle keeps STRUCTURE_GAP_M from the structures,
-    LANE_CLEARANCE_M from the lanes and ITEM_GAP_M from the boxes placed before it.
-    Boxes are placed one at a time (there are a handful), each drawn uniformly from the
-    candidate spots still free for it; yaws are uniform.
-
-    Args:
-        rng: The generator's random source.
-        sizes_m: ``(N, 2)`` length and width of each box (m).
-        kind: Obstacle kind of the boxes.
-        regions: ``(x0, y0, x1, y1)`` rectangles the box centres are drawn from (m).
-        structures: Boxes already in the world.
-        lanes: ``(S, 2, 2)`` segments to keep clear (m).
-        field: The parameter to blame when the boxes do not fit.
-
-    Returns:
-        The new boxes.
-    """
-    if len(sizes_m) == 0:
-        return []
-    radii = np.hypot(sizes_m[:, 0], sizes_m[:, 1]) / 2.0
-    spots = _candidates(regions)
-    rows = np.stack([b.as_row() for b in structures])
-    free = box_distance(rows, spots).min(axis=0) - STRUCTURE_GAP_M
-    # Drop spots no box fits at before the (costlier) lane distances.
-    keep = free >= radii.min()
-    spots, free = spots[keep], free[keep]
-    if len(lanes):
-        free = np.minimum(free, segment_distance(lanes, spots).min(axis=0) - LANE_CLEARANCE_M)
-    free_item = np.full(len(spots), np.inf)
-    centres = np.zeros((len(sizes_m), 2))
-    for i, r in enumerate(radii):
-        ok = np.flatnonzero((free >= r) & (free_item >= r + ITEM_GAP_M))
-        if ok.size == 0:
-            raise InputError(
-                f"no free spot left for {kind} {i + 1} of {len(sizes_m)}",
-                field=field,
-                hint="ask for fewer, or make the open areas larger",
-            )
-        centres[i] = spots[ok[rng.integers(ok.size)]]
-        gap = np.hypot(spots[:, 0] - centres[i, 0], spots[:, 1] - centres[i, 1]) - r
-        free_item = np.minimum(free_item, gap)
-    yaws = rng.uniform(0.0, np.pi, len(sizes_m))
-    return [
-        Box(_q(x), _q(y), _q_yaw(yaw), _q(length), _q(width), kind)
-        for (x, y), yaw, (length, width) in zip(centres, yaws, sizes_m, strict=True)
-    ]
-
-
-def _random_sizes(
-    rng: np.random.Generator, count: int, size_range_m: tuple[float, float]
-) -> NDArray[np.float64]:
-    """``(count, 2)`` side lengths drawn uniformly, in whole centimetres (m)."""
-    return np.round(rng.uniform(*size_range_m, size=(count, 2)), SIZE_DECIMALS)
 
 
 def _checked(world: World, generator: str) -> World:
@@ -486,15 +219,15 @@ def warehouse(**params: Any) -> World:
     Raises:
         InputError: An unknown parameter or bad value (field ``warehouse.<name>``).
     """
-    p = _resolve(WarehouseParams, "warehouse", params)
+    p = resolve_params(WarehouseParams, "warehouse", params)
     t = WALL_THICKNESS_M
     rows = p.aisles + 1
     pitch = p.shelf_depth + p.aisle_width
     block_height = rows * p.shelf_depth + p.aisles * p.aisle_width
-    width = _q(2.0 * (t + p.end_area_length) + p.shelf_length)
-    height = _q(2.0 * (t + p.side_passage_width) + block_height)
-    _check_side(width, "warehouse.shelf_length")
-    _check_side(height, "warehouse.aisles")
+    width = round_coord(2.0 * (t + p.end_area_length) + p.shelf_length)
+    height = round_coord(2.0 * (t + p.side_passage_width) + block_height)
+    check_side(width, "warehouse.shelf_length")
+    check_side(height, "warehouse.aisles")
 
     x_in0, y_in0, x_in1, y_in1 = t, t, width - t, height - t
     shelf_x0 = x_in0 + p.end_area_length
@@ -502,8 +235,8 @@ def warehouse(**params: Any) -> World:
     block_y0 = y_in0 + p.side_passage_width
     block_y1 = block_y0 + block_height
     row_y0 = block_y0 + pitch * np.arange(rows)
-    shelves = [_rect(shelf_x0, y, shelf_x1, y + p.shelf_depth, "shelf") for y in row_y0.tolist()]
-    structures = _outer_walls(width, height) + shelves
+    shelves = [rect(shelf_x0, y, shelf_x1, y + p.shelf_depth, "shelf") for y in row_y0.tolist()]
+    structures = outer_walls(width, height) + shelves
 
     # The ring around the shelves runs along the side passages' centre lines and as far
     # from the end walls.
@@ -512,20 +245,20 @@ def warehouse(**params: Any) -> World:
     ys, yn = y_in0 + p.side_passage_width / 2.0, y_in1 - p.side_passage_width / 2.0
     ym = (y_in0 + y_in1) / 2.0
     waypoints = {
-        "sw_corner": _pose(xw, ys, _EAST),
-        "south_mid": _pose(xm, ys, _EAST),
-        "se_corner": _pose(xe, ys, _NORTH),
-        "east_mid": _pose(xe, ym, _NORTH),
-        "ne_corner": _pose(xe, yn, _WEST),
-        "north_mid": _pose(xm, yn, _WEST),
-        "nw_corner": _pose(xw, yn, _SOUTH),
-        "west_mid": _pose(xw, ym, _SOUTH),
+        "sw_corner": make_pose(xw, ys, EAST),
+        "south_mid": make_pose(xm, ys, EAST),
+        "se_corner": make_pose(xe, ys, NORTH),
+        "east_mid": make_pose(xe, ym, NORTH),
+        "ne_corner": make_pose(xe, yn, WEST),
+        "north_mid": make_pose(xm, yn, WEST),
+        "nw_corner": make_pose(xw, yn, SOUTH),
+        "west_mid": make_pose(xw, ym, SOUTH),
     }
     aisle_y = row_y0[:-1] + p.shelf_depth + p.aisle_width / 2.0
     for i, y in enumerate(aisle_y.tolist(), start=1):
         # Each mouth waypoint faces into its aisle.
-        waypoints[f"aisle_{i}_w"] = _pose(shelf_x0 - MOUTH_OFFSET_M, y, _EAST)
-        waypoints[f"aisle_{i}_e"] = _pose(shelf_x1 + MOUTH_OFFSET_M, y, _WEST)
+        waypoints[f"aisle_{i}_w"] = make_pose(shelf_x0 - MOUTH_OFFSET_M, y, EAST)
+        waypoints[f"aisle_{i}_e"] = make_pose(shelf_x1 + MOUTH_OFFSET_M, y, WEST)
 
     # The tour snakes through every aisle, turning in the end areas.
     tour = ["sw_corner"]
@@ -543,9 +276,9 @@ def warehouse(**params: Any) -> World:
     # inside the shelf block, so no aisle is ever blocked.
     end_areas = [(x_in0, y_in0, shelf_x0, y_in1), (shelf_x1, y_in0, x_in1, y_in1)]
     side_passages = [(shelf_x0, y_in0, shelf_x1, block_y0), (shelf_x0, block_y1, shelf_x1, y_in1)]
-    lanes = _route_segments(waypoints, routes)
+    lanes = route_segments(waypoints, routes)
     rng = np.random.default_rng(p.seed)
-    pallets = _scatter(
+    pallets = scatter(
         rng,
         np.tile(PALLET_SIZE_M, (p.pallets, 1)),
         "pallet",
@@ -554,9 +287,9 @@ def warehouse(**params: Any) -> World:
         lanes,
         "warehouse.pallets",
     )
-    clutter = _scatter(
+    clutter = scatter(
         rng,
-        _random_sizes(rng, p.clutter, CLUTTER_SIZE_RANGE_M),
+        random_sizes(rng, p.clutter, CLUTTER_SIZE_RANGE_M),
         "clutter",
         side_passages,
         structures + pallets,
@@ -615,7 +348,7 @@ def corridor(**params: Any) -> World:
     Raises:
         InputError: An unknown parameter or bad value (field ``corridor.<name>``).
     """
-    p = _resolve(CorridorParams, "corridor", params)
+    p = resolve_params(CorridorParams, "corridor", params)
     n, half = p.corridors, p.corridor_width / 2.0
     if n > 1 and p.corridor_spacing < p.corridor_width + MIN_INNER_WALL_M:
         raise InputError(
@@ -634,10 +367,10 @@ def corridor(**params: Any) -> World:
         )
     t = WALL_THICKNESS_M
     span = (n - 1) * p.corridor_spacing + p.corridor_width
-    width = _q(2.0 * (t + p.room_length) + p.corridor_length)
-    height = _q(2.0 * (t + p.room_margin) + span)
-    _check_side(width, "corridor.corridor_length")
-    _check_side(height, "corridor.corridors")
+    width = round_coord(2.0 * (t + p.room_length) + p.corridor_length)
+    height = round_coord(2.0 * (t + p.room_margin) + span)
+    check_side(width, "corridor.corridor_length")
+    check_side(height, "corridor.corridors")
 
     x_in0, y_in0, x_in1, y_in1 = t, t, width - t, height - t
     cx0, cx1 = x_in0 + p.room_length, x_in0 + p.room_length + p.corridor_length
@@ -649,29 +382,29 @@ def corridor(**params: Any) -> World:
     # cut the blocks between neighbouring corridors.
     fill = []
     if p.room_margin > 0.0:
-        fill += [_rect(cx0, y_in0, cx1, cy[0] - half, "wall")]
-        fill += [_rect(cx0, cy[-1] + half, cx1, y_in1, "wall")]
+        fill += [rect(cx0, y_in0, cx1, cy[0] - half, "wall")]
+        fill += [rect(cx0, cy[-1] + half, cx1, y_in1, "wall")]
     cuts_x0 = [cx0] + [x + hp for x in px]
     cuts_x1 = [x - hp for x in px] + [cx1]
     for y_lo, y_hi in itertools.pairwise(cy):
         fill += [
-            _rect(a, y_lo + half, b, y_hi - half, "wall")
+            rect(a, y_lo + half, b, y_hi - half, "wall")
             for a, b in zip(cuts_x0, cuts_x1, strict=True)
         ]
-    structures = _outer_walls(width, height) + fill
+    structures = outer_walls(width, height) + fill
 
     ym = (y_in0 + y_in1) / 2.0
     waypoints = {
-        "west_room": _pose(x_in0 + p.room_length / 2.0, ym, _EAST),
-        "east_room": _pose(x_in1 - p.room_length / 2.0, ym, _WEST),
+        "west_room": make_pose(x_in0 + p.room_length / 2.0, ym, EAST),
+        "east_room": make_pose(x_in1 - p.room_length / 2.0, ym, WEST),
     }
     for j, y in enumerate(cy, start=1):
-        waypoints[f"corridor_{j}_w"] = _pose(cx0 - MOUTH_OFFSET_M, y, _EAST)
-        waypoints[f"corridor_{j}_e"] = _pose(cx1 + MOUTH_OFFSET_M, y, _WEST)
+        waypoints[f"corridor_{j}_w"] = make_pose(cx0 - MOUTH_OFFSET_M, y, EAST)
+        waypoints[f"corridor_{j}_e"] = make_pose(cx1 + MOUTH_OFFSET_M, y, WEST)
     for j, y in enumerate(cy, start=1):
         for k, x in enumerate(px, start=1):
             # Junction waypoints face into their passage.
-            waypoints[f"junction_{j}_{k}"] = _pose(x, y, _SOUTH if j == n else _NORTH)
+            waypoints[f"junction_{j}_{k}"] = make_pose(x, y, SOUTH if j == n else NORTH)
 
     # The tour runs every corridor, alternating direction, room to room.
     tour = ["west_room"]
@@ -695,13 +428,13 @@ def corridor(**params: Any) -> World:
     if n > 1:
         pairs.append(("corridor_1_w", f"corridor_{n}_e"))
 
-    lanes = _route_segments(waypoints, routes)
+    lanes = route_segments(waypoints, routes)
     rng = np.random.default_rng(p.seed)
     boxes = []
     for x0, x1 in ((x_in0, cx0), (cx1, x_in1)):
-        sizes = _random_sizes(rng, p.room_boxes, ROOM_BOX_SIZE_RANGE_M)
+        sizes = random_sizes(rng, p.room_boxes, ROOM_BOX_SIZE_RANGE_M)
         room = [(x0, y_in0, x1, y_in1)]
-        boxes += _scatter(
+        boxes += scatter(
             rng, sizes, "clutter", room, structures + boxes, lanes, "corridor.room_boxes"
         )
     world = World(
@@ -723,7 +456,7 @@ def corridor(**params: Any) -> World:
 
 GENERATORS: dict[str, Callable[..., World]] = {"warehouse": warehouse, "corridor": corridor}
 # Each generator's validated parameters, with their defaults.
-GENERATOR_PARAMS: dict[str, type[_Params]] = {
+GENERATOR_PARAMS: dict[str, type[GeneratorParams]] = {
     "warehouse": WarehouseParams,
     "corridor": CorridorParams,
 }

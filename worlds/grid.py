@@ -253,24 +253,10 @@ class OccupancyGrid:
         Free cells are written as 254, occupied as 0 and unknown as 205, with the thresholds
         of ``map_saver`` so that ``map_server`` reads the same cells back.
         """
-        yaml_path = Path(yaml_path)
-        yaml_path.parent.mkdir(parents=True, exist_ok=True)
-        image_path = yaml_path.with_suffix(".pgm")
         pixels = np.full(self.shape, PGM_UNKNOWN, np.uint8)
         pixels[self.free] = PGM_FREE
         pixels[self.occupied] = PGM_OCCUPIED
-        Image.fromarray(pixels[::-1]).save(image_path)
-        doc = {
-            "image": image_path.name,
-            "mode": "trinary",
-            "resolution": self.resolution_m,
-            "origin": [float(v) for v in self.origin],
-            "negate": 0,
-            "occupied_thresh": SAVE_OCCUPIED_THRESH,
-            "free_thresh": SAVE_FREE_THRESH,
-        }
-        yaml_path.write_text(yaml.safe_dump(doc, sort_keys=False, default_flow_style=None))
-        return yaml_path
+        return write_map(yaml_path, pixels, self.resolution_m, self.origin)
 
 
 # map_saver's trinary levels and thresholds: p = (255 - v) / 255 puts 205 between them.
@@ -279,6 +265,59 @@ PGM_OCCUPIED = 0
 PGM_UNKNOWN = 205
 SAVE_OCCUPIED_THRESH = 0.65
 SAVE_FREE_THRESH = 0.196
+
+
+# The map_server modes this module reads and writes.
+MAP_MODES = ("trinary", "scale")
+
+
+def write_map(
+    yaml_path: str | Path,
+    pixels: ArrayLike,
+    resolution_m: float,
+    origin: ArrayLike,
+    mode: str = "trinary",
+    occupied_thresh: float = SAVE_OCCUPIED_THRESH,
+    free_thresh: float = SAVE_FREE_THRESH,
+) -> Path:
+    """Write a ROS ``map_server`` map: ``NAME.pgm`` and the ``NAME.yaml`` that points to it.
+
+    The one writer of map files: :meth:`OccupancyGrid.save` and the alignability cost
+    layers go through it.
+
+    Args:
+        yaml_path: The YAML to write; the image goes beside it with suffix ``.pgm``.
+        pixels: ``(H, W)`` uint8 grey levels, row 0 at the bottom (flipped on writing,
+            as image files store rows top-down). ``map_server`` reads a pixel ``v`` as
+            the occupancy probability ``p = (255 - v) / 255`` (``negate`` 0).
+        resolution_m: Cell side (m).
+        origin: ``(3,)`` world pose of the lower-left corner of cell ``(0, 0)``.
+        mode: ``trinary`` or ``scale`` (see :data:`MAP_MODES`).
+        occupied_thresh: ``p`` above which ``map_server`` calls a cell occupied.
+        free_thresh: ``p`` below which it calls a cell free.
+
+    Returns:
+        The YAML path.
+    """
+    if mode not in MAP_MODES:
+        raise InputError(
+            f"map mode {mode!r} is not supported", field="mode", hint="use trinary or scale"
+        )
+    yaml_path = Path(yaml_path)
+    yaml_path.parent.mkdir(parents=True, exist_ok=True)
+    image_path = yaml_path.with_suffix(".pgm")
+    Image.fromarray(np.asarray(pixels, np.uint8)[::-1]).save(image_path)
+    doc = {
+        "image": image_path.name,
+        "mode": mode,
+        "resolution": float(resolution_m),
+        "origin": [float(v) for v in np.asarray(origin, dtype=float).reshape(3)],
+        "negate": 0,
+        "occupied_thresh": occupied_thresh,
+        "free_thresh": free_thresh,
+    }
+    yaml_path.write_text(yaml.safe_dump(doc, sort_keys=False, default_flow_style=None))
+    return yaml_path
 
 
 class _MapYaml(BaseModel):
@@ -300,7 +339,7 @@ def load_map(yaml_path: str | Path) -> OccupancyGrid:
         m = _MapYaml.model_validate(doc)
     except ValidationError as exc:
         raise InputError.from_validation(exc, yaml_path, show_input=False) from None
-    if m.mode not in ("trinary", "scale"):
+    if m.mode not in MAP_MODES:
         raise InputError(
             f"map mode {m.mode!r} is not supported",
             source=yaml_path,
@@ -355,3 +394,18 @@ def load_image(
     cells[p > occupied_thresh] = OCCUPIED
     cells[p < free_thresh] = FREE
     return OccupancyGrid(cells[::-1], resolution_m, np.asarray(origin, dtype=float))
+
+
+def surface_view(grid: OccupancyGrid) -> OccupancyGrid:
+    """The map a range sensor would build of ``grid``: obstacle interiors turned unknown.
+
+    A rasterised world has solid obstacles, but a laser only ever sees their surfaces:
+    occupied cells that touch a free cell (8-neighbourhood) stay occupied, the others
+    become unknown, as behind the walls of a real map.
+    """
+    from scipy import ndimage
+
+    seen = ndimage.binary_dilation(grid.free, structure=np.ones((3, 3), bool))
+    cells = grid.cells.copy()
+    cells[grid.occupied & ~seen] = UNKNOWN
+    return OccupancyGrid(cells, grid.resolution_m, grid.origin)

@@ -8,17 +8,20 @@ always has angle ``angles_rad[i]``: ``inf`` means no return within the maximum r
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Annotated
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
+from pydantic import Field, ValidationInfo, field_validator
 
+from worlds.config import Count, NonNegativeFloat, PositiveFloat, Probability, stage
 from worlds.errors import InputError
 from worlds.se2 import as_poses, transform_points
 
 FULL_CIRCLE_RAD = 2.0 * np.pi
 
 
-@dataclass(frozen=True)
+@stage("lidar")
 class LidarSpec:
     """A planar lidar mounted at the robot's centre, facing its heading.
 
@@ -31,35 +34,32 @@ class LidarSpec:
         beams: Number of beams.
         fov_rad: Field of view, centred on the heading. A full circle does not repeat
             the first beam at the end.
-        max_range_m: Ranges beyond this are no-returns (``inf``).
+        max_range_m: Ranges beyond this are no-returns (``inf``); may be infinite.
         min_range_m: Ranges below this are no-returns too (hits on the robot itself).
         range_noise_std_m: Standard deviation of additive Gaussian range noise.
         dropout_prob: Probability that a beam returns nothing (``nan``).
     """
 
-    beams: int = 360
-    fov_rad: float = FULL_CIRCLE_RAD
-    max_range_m: float = 30.0
-    min_range_m: float = 0.05
-    range_noise_std_m: float = 0.02
-    dropout_prob: float = 0.0
+    beams: Count = 360
+    fov_rad: PositiveFloat = FULL_CIRCLE_RAD
+    max_range_m: Annotated[PositiveFloat, Field(allow_inf_nan=True)] = 30.0
+    min_range_m: NonNegativeFloat = 0.05
+    range_noise_std_m: NonNegativeFloat = 0.02
+    dropout_prob: Probability = 0.0
 
-    def __post_init__(self) -> None:
-        checks = {
-            "beams": self.beams >= 1,
-            "fov_rad": 0.0 < self.fov_rad <= FULL_CIRCLE_RAD + 1e-9,
-            "max_range_m": self.max_range_m > 0.0,
-            "min_range_m": 0.0 <= self.min_range_m < self.max_range_m,
-            "range_noise_std_m": self.range_noise_std_m >= 0.0,
-            "dropout_prob": 0.0 <= self.dropout_prob <= 1.0,
-        }
-        for name, ok in checks.items():
-            if not ok:
-                raise InputError(
-                    f"invalid value {getattr(self, name)!r}",
-                    field=f"lidar.{name}",
-                    hint="see LidarSpec for the allowed range",
-                )
+    @field_validator("fov_rad")
+    @classmethod
+    def _fov_at_most_a_circle(cls, value: float) -> float:
+        if not value <= FULL_CIRCLE_RAD + 1e-9:
+            raise ValueError("must be at most 2 pi")
+        return value
+
+    @field_validator("min_range_m")
+    @classmethod
+    def _min_below_max(cls, value: float, info: ValidationInfo) -> float:
+        if "max_range_m" in info.data and not value < info.data["max_range_m"]:
+            raise ValueError("must be below max_range_m")
+        return value
 
     @property
     def full_circle(self) -> bool:

@@ -8,7 +8,8 @@ from typing import Annotated
 import typer
 from rich.table import Table
 
-from testbed.cli.common import WorldArg, console, err_console, friendly_errors, safe_name
+from testbed.cli.common import WorldArg, safe_name
+from testbed.terminal import console, err_console, friendly_errors
 
 
 def register(app: typer.Typer) -> None:
@@ -33,24 +34,32 @@ def alignability(
         Path | None,
         typer.Option(help="Cache folder (default $XDG_CACHE_HOME/risk-aware-testbed)."),
     ] = None,
+    as_json: Annotated[
+        bool,
+        typer.Option(
+            "--json",
+            help="Print a strict-JSON summary (layer statistics, cells, cache, files) "
+            "instead of the tables.",
+        ),
+    ] = False,
 ) -> None:
     """Alignability layers of a world: NPZ, per-layer ROS map PGM + YAML, and a figure."""
     import dataclasses
 
-    import numpy as np
     from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn
 
-    from quality.alignability_map import AlignabilityConfig, load_or_build, save_outputs
-    from testbed.experiments.runner import ExperimentConfig
-    from worlds import OccupancyGrid
+    from quality.alignability_map import AlignabilityConfig
+    from testbed.experiments.alignability_layers import alignability_layers
+    from testbed.experiments.spec import ExperimentConfig
     from worlds.catalog import resolve_world
+    from worlds.records import dumps
 
     w = resolve_world(world)
-    grid = OccupancyGrid.from_world(w, grid_resolution)
     lidar = ExperimentConfig().lidar
     if lidar_range is not None:
         lidar = dataclasses.replace(lidar, max_range_m=lidar_range)
-    config = AlignabilityConfig(resolution_m=resolution)
+    if out is None:
+        out = Path("results/alignability") / safe_name(w.name)
     with Progress(
         TextColumn("[bold]alignability[/]"),
         BarColumn(),
@@ -60,30 +69,30 @@ def alignability(
         transient=True,
     ) as bar:
         task = bar.add_task("cells", total=None)
-        built = load_or_build(
-            grid,
+        report = alignability_layers(
+            w,
             lidar,
-            config,
+            out,
+            AlignabilityConfig(resolution_m=resolution),
+            grid_resolution_m=grid_resolution,
             cache_dir=cache_dir,
             progress=lambda done, total: bar.update(task, completed=done, total=total),
         )
-    amap = built.map
-    if out is None:
-        out = Path("results/alignability") / safe_name(w.name)
-    title = f"{w.name}: lidar {lidar.beams} beams, {lidar.max_range_m:g} m"
-    paths = save_outputs(amap, grid, out, title=title)
-
-    table = Table(title=f"alignability {w.name} ({amap.shape[1]} x {amap.shape[0]} cells)")
+    if as_json:
+        typer.echo(dumps(report))
+        return
+    h, w_cells = report.shape
+    table = Table(title=f"alignability {report.world} ({w_cells} x {h} cells)")
     for col in ("layer", "min", "median", "max"):
         table.add_column(col, justify="left" if col == "layer" else "right")
-    for name in amap.names:
-        v = amap.layer(name)[amap.evaluated]
-        table.add_row(name, f"{v.min():.4g}", f"{np.median(v):.4g}", f"{v.max():.4g}")
+    for name, v in report.layers.items():
+        table.add_row(name, f"{v.min:.4g}", f"{v.median:.4g}", f"{v.max:.4g}")
     console.print(table)
+    paths = report.outputs
     summary = Table(show_header=False)
-    summary.add_row("cells evaluated", f"{int(amap.evaluated.sum())} at {resolution:g} m")
-    summary.add_row("cache", "hit" if built.cache_hit else "miss (built and stored)")
-    summary.add_row("time", f"{built.seconds:.2f} s")
-    summary.add_row("cache file", str(built.path))
+    summary.add_row("cells evaluated", f"{report.cells_evaluated} at {resolution:g} m")
+    summary.add_row("cache", "hit" if report.cache_hit else "miss (built and stored)")
+    summary.add_row("time", f"{report.seconds:.2f} s")
+    summary.add_row("cache file", str(report.cache_file))
     summary.add_row("results", f"{paths['npz']}, {out / 'layers'}, {paths['figure']}")
     console.print(summary)

@@ -1,29 +1,30 @@
-"""What every ``testbed`` subcommand shares: consoles, the world argument, error handling."""
+"""What every ``testbed`` subcommand shares: options, the world argument, specs, JSON."""
 
 from __future__ import annotations
 
-import functools
 import sys
-from collections.abc import Callable
-from typing import Annotated, Any
+from collections.abc import Mapping
+from pathlib import Path
+from typing import Annotated, Any, TypeVar
 
 import typer
-from rich.console import Console
 
-from worlds.errors import InputError
+S = TypeVar("S")
 
-# Piped output (a file, another program) is not cut at 80 columns: tables keep their width.
-PIPED_WIDTH = 250
-
-
-def _console(stderr: bool) -> Console:
-    stream = sys.stderr if stderr else sys.stdout
-    width = None if stream.isatty() else PIPED_WIDTH
-    return Console(stderr=stderr, width=width, soft_wrap=stderr)
-
-
-console = _console(stderr=False)
-err_console = _console(stderr=True)
+JsonOption = Annotated[
+    bool,
+    typer.Option(
+        "--json", help="Print the summary as strict JSON on stdout (no tables); for scripts."
+    ),
+]
+ConfigOption = Annotated[
+    Path | None,
+    typer.Option(
+        "--config",
+        help="Experiment spec YAML (the layout of config.yaml in any results folder); "
+        "the options below override it.",
+    ),
+]
 
 WorldArg = Annotated[
     str,
@@ -39,15 +40,26 @@ def safe_name(name: str) -> str:
     return "".join(ch if ch.isalnum() or ch in "-_." else "_" for ch in name)
 
 
-def friendly_errors(command: Callable[..., Any]) -> Callable[..., Any]:
-    """Turn library input errors into one red line and exit status 2."""
+def build_spec(cls: type[S], config_file: Path | None, overrides: Mapping[str, Any]) -> S:
+    """A spec from an optional YAML file with the given options on top.
 
-    @functools.wraps(command)
-    def wrapper(*args: Any, **kwargs: Any) -> Any:
-        try:
-            return command(*args, **kwargs)
-        except InputError as exc:
-            err_console.print(f"[bold red]error:[/] {exc}", highlight=False)
-            raise typer.Exit(2) from None
+    Args:
+        cls: The spec class (a :func:`worlds.config.stage` class).
+        config_file: The YAML file, or ``None`` for the defaults.
+        overrides: ``{dotted.field: value}``; ``None`` values (options not given) are
+            left out.
+    """
+    from testbed.experiments.spec import load_spec
+    from worlds.config import from_mapping
 
-    return wrapper
+    given = {k: v for k, v in overrides.items() if v is not None}
+    if config_file is None:
+        return from_mapping(cls, given)
+    return load_spec(cls, config_file, given)
+
+
+def print_json(value: Any) -> None:
+    """``value`` as strict JSON on stdout (records, tuples and arrays included)."""
+    from worlds.records import dumps
+
+    sys.stdout.write(dumps(value) + "\n")

@@ -9,7 +9,8 @@ import typer
 from rich import box
 from rich.table import Table
 
-from testbed.cli.common import console, err_console, friendly_errors, safe_name
+from testbed.cli.common import safe_name
+from testbed.terminal import console, err_console, friendly_errors
 
 SourcesOpt = Annotated[
     list[str],
@@ -63,7 +64,7 @@ def register(app: typer.Typer) -> None:
 
         from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn
 
-        from quality.coral_eval import EvalConfig, run_coral_eval
+        from testbed.experiments.coral_eval import EvalConfig, run_coral_eval
 
         train_specs, test_specs = _split(train), _split(test)
         config = EvalConfig(max_pairs=max_pairs, seed=seed)

@@ -1,7 +1,9 @@
 """``testbed plan`` (one query: shortest, risk-aware and grid-optimal paths with a figure) and
 ``testbed plan-bench`` (OMPL benchmark logs and a Planner Arena database).
 
-Heavy imports (ompl, numba, matplotlib) happen inside the commands.
+The query is :mod:`testbed.experiments.plan_query`, its figure
+:mod:`testbed.figures.plans`. Heavy imports (ompl, numba, matplotlib) happen inside the
+commands.
 """
 
 from __future__ import annotations
@@ -13,14 +15,14 @@ import numpy as np
 import typer
 from rich.table import Table
 
-from testbed.cli.common import WorldArg, console, err_console, friendly_errors
+from testbed.cli.common import WorldArg
+from testbed.terminal import console, err_console, friendly_errors
 from worlds.errors import InputError
 
 if TYPE_CHECKING:
     from numpy.typing import NDArray
 
-    from planners.planning import PlanResult
-    from worlds import OccupancyGrid, World
+    from worlds import World
 
 COST_HELP = (
     "Risk layer: 'open-space' (stand-in from the map's distance field), 'none' (shortest "
@@ -29,8 +31,6 @@ COST_HELP = (
 PLANNER_NAMES = "rrt_star, informed_rrt_star, bit_star, fmt_star"
 WEIGHT_HELP = "Weight of the risk integral (metres of path per metre of risk 1); default 4."
 RADIUS_HELP = "Radius the obstacles are grown by (m): the robot's 0.25 plus a margin; 0.35."
-# Colours of the figure: shortest red and risk-aware blue, as in the source study.
-PATH_COLOURS = {"shortest": "tab:red", "risk-aware": "tab:blue", "grid optimum": "black"}
 
 
 def register(app: typer.Typer) -> None:
@@ -64,25 +64,18 @@ def plan_command(
     """Plan one query shortest and risk-aware with OMPL, against the exact grid optimum."""
     from rich.progress import Progress, SpinnerColumn, TextColumn, TimeElapsedColumn
 
-    from planners import cost_ratio, grid_plan, plan
-    from worlds import OccupancyGrid
+    from planners import cost_ratio
+    from testbed.experiments.plan_query import RISK_AWARE, SHORTEST, plan_query, query_poses
     from worlds.catalog import resolve_world
 
     w = resolve_world(world)
-    grid = OccupancyGrid.from_world(w, resolution)
-    s, g, label = _query(w, pair, start, goal)
-    risk = cost_layer(cost, grid)
-    common = _given(robot_radius_m=robot_radius)
-    ompl = _given(planner=planner, time_limit_s=time_limit, max_iterations=iterations)
-    weighted = _given(weight=weight)
-    steps = {
-        "shortest": lambda: plan(grid, s, g, risk, weight=0.0, seed=seed, **ompl, **common),
-        "risk-aware": lambda: plan(grid, s, g, risk, seed=seed, **weighted, **ompl, **common),
-        "grid optimum": lambda: grid_plan(grid, s, g, risk, **weighted, **common),
-    }
-    if risk is None:
-        del steps["risk-aware"]
-    results: dict[str, PlanResult] = {}
+    s, g, label = query_poses(
+        w,
+        pair,
+        None if start is None else _point(start, "start"),
+        None if goal is None else _point(goal, "goal"),
+    )
+    out = Path("results/plan") / f"{_safe(w.name)}-{label}.png" if out is None else out
     with Progress(
         SpinnerColumn(),
         TextColumn("[bold]plan[/] {task.description}"),
@@ -90,15 +83,29 @@ def plan_command(
         console=err_console,
         transient=True,
     ) as bar:
-        task = bar.add_task("", total=len(steps))
-        for name, step in steps.items():
-            bar.update(task, description=name)
-            results[name] = step()
-            bar.advance(task)
-    reference = results["grid optimum"]
-    out = Path("results/plan") / f"{_safe(w.name)}-{label}.png" if out is None else out
-    path = plot_plans(w, grid, risk, results, out)
-    planner_name = results["shortest"].planner
+        task = bar.add_task("", total=None)
+        query = plan_query(
+            w,
+            s,
+            g,
+            label,
+            cost=cost,
+            resolution_m=resolution,
+            seed=seed,
+            out=out,
+            progress=lambda step, done, total: bar.update(
+                task, description=step, completed=done, total=total
+            ),
+            **_given(
+                planner=planner,
+                weight=weight,
+                time_limit_s=time_limit,
+                max_iterations=iterations,
+                robot_radius_m=robot_radius,
+            ),
+        )
+    results, reference = query.plans, query.reference
+    planner_name = results[SHORTEST].planner
     table = Table(title=f"plan {w.name} {label} ({planner_name}, weight {reference.weight:g})")
     for col in (
         "path",
@@ -124,11 +131,11 @@ def plan_command(
             str(r.motion_cost_calls),
         )
     console.print(table)
-    if "risk-aware" in results and results["risk-aware"].solved:
-        ratio = cost_ratio(results["risk-aware"], reference)
-        console.print(f"risk-aware OMPL / grid optimum: {ratio:.3f}; figure: {path}")
+    if RISK_AWARE in results and results[RISK_AWARE].solved:
+        ratio = cost_ratio(results[RISK_AWARE], reference)
+        console.print(f"risk-aware OMPL / grid optimum: {ratio:.3f}; figure: {query.figure}")
     else:
-        console.print(f"figure: {path}")
+        console.print(f"figure: {query.figure}")
 
 
 @friendly_errors
@@ -157,6 +164,7 @@ def plan_bench_command(
 
     from planners import PLANNERS
     from planners.benchmark import BenchmarkConfig, make_query, run_benchmark
+    from testbed.experiments.plan_query import cost_layer
     from worlds import OccupancyGrid
     from worlds.catalog import resolve_world
 
@@ -220,91 +228,6 @@ def plan_bench_command(
         f"logs: {', '.join(str(p) for p in report.log_paths)}\n"
         f"Planner Arena database: {report.database} (open it at plannerarena.org)"
     )
-
-
-def cost_layer(spec: str, grid: OccupancyGrid) -> NDArray[np.float64] | None:
-    """The risk layer a ``--cost`` option names: ``none``, ``open-space`` or an ``.npy`` file."""
-    from planners import open_space_risk
-
-    if spec == "none":
-        return None
-    if spec == "open-space":
-        return open_space_risk(grid)
-    path = Path(spec)
-    if path.suffix != ".npy" or not path.is_file():
-        raise InputError(
-            f"no cost layer {spec!r}",
-            field="cost",
-            hint="use 'open-space', 'none' or an existing .npy file",
-        )
-    return np.load(path)
-
-
-def plot_plans(
-    world: World,
-    grid: OccupancyGrid,
-    risk: NDArray[np.float64] | None,
-    results: dict[str, PlanResult],
-    out: Path,
-) -> Path:
-    """The risk layer over the map with each plan drawn on it; writes ``out`` (PNG)."""
-    from matplotlib.figure import Figure
-
-    from testbed.figures.common import LEGEND_BELOW, draw_cost, draw_grid, save_figure
-
-    width_m, height_m = world.size_m
-    fig = Figure(figsize=(10, 1.5 + 8.0 * height_m / width_m), layout="constrained")
-    ax = fig.add_subplot()
-    draw_grid(ax, grid)
-    if risk is not None:
-        draw_cost(ax, grid, risk, "risk")
-    for name, r in results.items():
-        if len(r.waypoints_xy):
-            xy = r.waypoints_xy
-            style = "--" if name == "grid optimum" else "-"
-            ax.plot(
-                xy[:, 0],
-                xy[:, 1],
-                style,
-                color=PATH_COLOURS.get(name, "tab:green"),
-                lw=1.6,
-                label=f"{name} ({r.length_m:.1f} m)",
-            )
-    first = next(iter(results.values())).waypoints_xy
-    if len(first):
-        ax.plot(*first[0], "go", ms=7, label="start")
-        ax.plot(*first[-1], "k*", ms=10, label="goal")
-    ax.set_xlim(world.bounds[0], world.bounds[2])
-    ax.set_ylim(world.bounds[1], world.bounds[3])
-    ax.set_ylabel("y (m)")
-    ax.legend(**LEGEND_BELOW)
-    return save_figure(fig, out)
-
-
-def _query(
-    world: World, pair: int, start: str | None, goal: str | None
-) -> tuple[NDArray[np.float64], NDArray[np.float64], str]:
-    """Start, goal and a label: from ``--start/--goal`` if given, else the world's pair."""
-    if (start is None) != (goal is None):
-        raise InputError("give both --start and --goal, or neither", field="start")
-    if start is not None and goal is not None:
-        s, g = _point(start, "start"), _point(goal, "goal")
-        return s, g, "query"
-    if not world.pairs:
-        raise InputError(
-            f"world {world.name!r} has no start/goal pairs",
-            field="pair",
-            hint="give --start x,y and --goal x,y",
-        )
-    if not 0 <= pair < len(world.pairs):
-        raise InputError(
-            f"pair {pair} does not exist",
-            field="pair",
-            hint=f"use 0..{len(world.pairs) - 1}",
-        )
-    a, b = world.pairs[pair]
-    s, g = world.poses([a, b])
-    return s, g, f"{a}-{b}"
 
 
 def _pairs(world: World, spec: str) -> list[tuple[str, str]]:

@@ -9,7 +9,8 @@ from typing import Annotated
 import typer
 from rich.table import Table
 
-from testbed.cli.common import WorldArg, console, err_console, friendly_errors, safe_name
+from testbed.cli.common import ConfigOption, WorldArg, build_spec, safe_name
+from testbed.terminal import console, err_console, friendly_errors
 from worlds.errors import InputError
 
 
@@ -20,24 +21,29 @@ def register(app: typer.Typer) -> None:
 
 @friendly_errors
 def alignability_vs_error(
-    world: Annotated[str, typer.Option(help=WorldArg.__metadata__[0].help)] = "warehouse",
+    config_file: ConfigOption = None,
+    world: Annotated[
+        str | None, typer.Option(help=WorldArg.__metadata__[0].help + " Default: warehouse.")
+    ] = None,
     route: Annotated[
         str | None, typer.Option(help="Route to lap (default: the world's default route).")
     ] = None,
-    laps: Annotated[int, typer.Option(help="Traversals of the route, forth and back.")] = 4,
+    laps: Annotated[
+        int | None, typer.Option(help="Traversals of the route, forth and back; default 4.")
+    ] = None,
     lidar_range: Annotated[
-        float, typer.Option(help="Lidar range (m), cropped to provoke errors.")
-    ] = 6.0,
+        float | None, typer.Option(help="Lidar range (m), cropped to provoke errors; default 6.")
+    ] = None,
     runs: Annotated[
         int, typer.Option(help="Runs (seeds 0..N-1); three or more add the Cramér-Rao check.")
     ] = 5,
     metrics_from: Annotated[
-        str,
+        str | None,
         typer.Option(
-            help="'scan': each step's actual scan at the MCL estimate; "
+            help="'scan' (default): each step's actual scan at the MCL estimate; "
             "'map': the expected scan at the true pose."
         ),
-    ] = "scan",
+    ] = None,
     out: Annotated[
         Path | None,
         typer.Option(help="Folder to write (default results/alignability-vs-error/<world>)."),
@@ -58,14 +64,15 @@ def alignability_vs_error(
 
     if runs < 1:
         raise InputError(f"must be at least 1, got {runs}", field="runs")
-    config = StudyConfig(
-        world=world,
-        route=route,
-        laps=laps,
-        lidar_range_m=lidar_range,
-        seeds=tuple(range(runs)),
-        metrics_from=metrics_from,
-    )
+    overrides = {
+        "world": world,
+        "route": route,
+        "laps": laps,
+        "lidar.max_range_m": lidar_range,
+        "seeds": tuple(range(runs)),
+        "metrics_from": metrics_from,
+    }
+    config = build_spec(StudyConfig, config_file, overrides)
     limit = lapped_config(config, config.seeds[0]).time_limit_s  # checks the route, too
     with Progress(
         TextColumn("[bold]{task.description}[/]"),
@@ -78,16 +85,17 @@ def alignability_vs_error(
         tasks = [bar.add_task(f"run {k + 1}/{runs}", total=limit) for k in range(runs)]
         study = run_study(config, progress=lambda i, t, _: bar.update(tasks[i], completed=t))
     if out is None:
-        out = Path("results/alignability-vs-error") / safe_name(world)
+        out = Path("results/alignability-vs-error") / safe_name(config.world)
     paths = write_study(study, out)
 
     drives = ", ".join(
         f"{r.result.distance_m:.0f} m {r.result.outcome} "
-        f"(APE rmse {r.result.summary()['ape_rmse_m']:.2f} m)"
+        f"(APE rmse {r.result.summary().ape_rmse_m:.2f} m)"
         for r in study.runs
     )
     table = Table(
-        title=f"{world}, {laps} laps, lidar {lidar_range:g} m, metrics from {metrics_from}"
+        title=f"{config.world}, {config.laps} laps, lidar {config.lidar.max_range_m:g} m, "
+        f"metrics from {config.metrics_from}"
     )
     for col in (
         "metric",

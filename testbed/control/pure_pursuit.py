@@ -23,19 +23,16 @@ forward speed (m/s), ``w`` counter-clockwise turn rate (rad/s).
 from __future__ import annotations
 
 import math
-import numbers
-from collections.abc import Callable
-from dataclasses import dataclass, fields
-from typing import TYPE_CHECKING
+from dataclasses import dataclass
+from typing import Annotated
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
+from pydantic import Field, ValidationInfo, field_validator
 
+from worlds.config import PositiveFloat, stage
 from worlds.errors import InputError
 from worlds.se2 import segment_lengths
-
-if TYPE_CHECKING:
-    from testbed.sim.simulator import Simulator, StepResult
 
 # Consecutive path points closer than this are one point (m).
 DUPLICATE_POINT_M = 1e-9
@@ -47,14 +44,10 @@ MIN_LOOKAHEAD_DISTANCE_M = 1e-6
 # Rounding allowance when turning max_time_s / dt_s into a whole number of steps.
 TIME_ROUNDING_STEPS = 1e-9
 
-# An estimator maps the simulator and the last step (``None`` before the first step) to
-# a ``(3,)`` world pose estimate.
-Estimator = Callable[["Simulator", "StepResult | None"], ArrayLike]
 
-
-@dataclass(frozen=True)
+@stage("control")
 class PursuitConfig:
-    """Tuning of the pure-pursuit follower and of :func:`follow`'s stop rules.
+    """Tuning of the pure-pursuit follower and the time limit of a drive.
 
     Args:
         lookahead_m: Arc length from the projection to the pursued point (m). Longer is
@@ -77,39 +70,27 @@ class PursuitConfig:
         projection_window_m: How far beyond the current progress the projection may move
             in one command (m). It keeps a path that passes close to itself (a hairpin)
             from being short-cut; it must exceed one step's travel.
-        max_time_s: :func:`follow` stops with ``timed_out`` after this long (s).
+        max_time_s: A drive stops with ``timed_out`` after this long (s).
     """
 
-    lookahead_m: float = 0.8
-    max_speed_mps: float = 0.5
-    max_turn_radps: float = 1.0
-    min_speed_mps: float = 0.1
-    slowdown_m: float = 1.0
-    goal_tolerance_m: float = 0.2
-    rotate_in_place_rad: float = math.pi / 3.0
-    stuck_distance_m: float = 0.1
-    stuck_time_s: float = 10.0
-    projection_window_m: float = 2.0
-    max_time_s: float = 600.0
+    lookahead_m: PositiveFloat = 0.8
+    max_speed_mps: PositiveFloat = 0.5
+    max_turn_radps: PositiveFloat = 1.0
+    min_speed_mps: PositiveFloat = 0.1
+    slowdown_m: PositiveFloat = 1.0
+    goal_tolerance_m: PositiveFloat = 0.2
+    rotate_in_place_rad: Annotated[PositiveFloat, Field(le=math.pi)] = math.pi / 3.0
+    stuck_distance_m: PositiveFloat = 0.1
+    stuck_time_s: PositiveFloat = 10.0
+    projection_window_m: PositiveFloat = 2.0
+    max_time_s: PositiveFloat = 600.0
 
-    def __post_init__(self) -> None:
-        for f in fields(self):
-            value = getattr(self, f.name)
-            real = isinstance(value, numbers.Real) and not isinstance(value, bool)
-            if not (real and math.isfinite(value) and value > 0.0):
-                raise InputError(
-                    f"must be a positive finite number, got {value!r}", field=f"control.{f.name}"
-                )
-        if self.min_speed_mps > self.max_speed_mps:
-            raise InputError(
-                f"{self.min_speed_mps} m/s exceeds max_speed_mps {self.max_speed_mps} m/s",
-                field="control.min_speed_mps",
-            )
-        if self.rotate_in_place_rad > math.pi:
-            raise InputError(
-                f"must be at most pi, got {self.rotate_in_place_rad!r}",
-                field="control.rotate_in_place_rad",
-            )
+    @field_validator("min_speed_mps")
+    @classmethod
+    def _min_at_most_max(cls, value: float, info: ValidationInfo) -> float:
+        if "max_speed_mps" in info.data and value > info.data["max_speed_mps"]:
+            raise ValueError(f"exceeds max_speed_mps {info.data['max_speed_mps']} m/s")
+        return value
 
 
 @dataclass(frozen=True)
@@ -265,118 +246,6 @@ class PurePursuit:
         if self._anchor_t_s is None or progress_m - self._anchor_progress_m > cfg.stuck_distance_m:
             self._anchor_progress_m, self._anchor_t_s = progress_m, t_s
         return t_s - self._anchor_t_s >= cfg.stuck_time_s
-
-
-@dataclass(frozen=True)
-class FollowResult:
-    """A followed path: the time series and how it ended.
-
-    Row ``k`` of the series is the state when command ``k`` was computed: the pose was
-    then moved by ``commands[k]`` for ``dt_s`` (unless that command ended the run).
-
-    Args:
-        t_s: ``(N,)`` times (s) from the start of :func:`follow`.
-        poses_true: ``(N, 3)`` true world poses.
-        poses_est: ``(N, 3)`` estimated world poses the commands were computed from.
-        commands: ``(N, 2)`` commands ``(v_mps, w_radps)``.
-        progress_m: ``(N,)`` the follower's progress along the path (m).
-        final_pose_true: ``(3,)`` true world pose at the end.
-        reached: The last command reported the goal reached (by the estimate).
-        collisions: Number of blocked steps.
-        stuck: The follower reported stuck.
-        timed_out: ``max_time_s`` ran out first.
-    """
-
-    t_s: NDArray[np.float64]
-    poses_true: NDArray[np.float64]
-    poses_est: NDArray[np.float64]
-    commands: NDArray[np.float64]
-    progress_m: NDArray[np.float64]
-    final_pose_true: NDArray[np.float64]
-    reached: bool
-    collisions: int
-    stuck: bool
-    timed_out: bool
-
-    @property
-    def collided(self) -> bool:
-        """At least one step was blocked by an obstacle."""
-        return self.collisions > 0
-
-    @property
-    def outcome(self) -> str:
-        """``reached``, ``collided``, ``stuck`` or ``timed_out`` (in that precedence)."""
-        for name in ("reached", "collided", "stuck", "timed_out"):
-            if getattr(self, name):
-                return name
-        return "running"
-
-
-def follow(
-    sim: Simulator,
-    path_xy: ArrayLike,
-    config: PursuitConfig | None = None,
-    dt_s: float = 0.1,
-    estimator: Estimator | None = None,
-    stop_on_collision: bool = True,
-) -> FollowResult:
-    """Drive ``sim`` along ``path_xy`` with pure pursuit until done, blocked, stuck or late.
-
-    Each step: get the estimate, compute the command, step the simulator. The robot is
-    not moved to the path's start: reset the simulator there first.
-
-    Args:
-        sim: A simulator that has been reset.
-        path_xy: ``(K, 2)`` world waypoints (m).
-        config: Follower tuning and ``max_time_s``.
-        dt_s: Control period (s).
-        estimator: ``estimator(sim, step_result)`` returns the ``(3,)`` world pose to
-            steer on; ``step_result`` is ``None`` before the first step. ``None`` steers
-            on the true pose.
-        stop_on_collision: End at the first blocked step; otherwise keep counting them
-            (a robot pressed against a wall then ends stuck).
-
-    Returns:
-        The time series and the outcome.
-    """
-    if not (math.isfinite(dt_s) and dt_s > 0.0):
-        raise InputError(f"must be positive, got {dt_s!r}", field="dt_s")
-    pursuit = PurePursuit(path_xy, config)
-    # Integer step count, so the time limit does not depend on float accumulation.
-    max_steps = math.ceil(pursuit.config.max_time_s / dt_s - TIME_ROUNDING_STEPS)
-    ts, true, est, cmds, prog = [], [], [], [], []
-    collisions, step, ended = 0, None, False
-    command: Command | None = None
-    for k in range(max_steps):
-        t = k * dt_s
-        estimate = sim.pose if estimator is None else _as_pose(estimator(sim, step))
-        command = pursuit.command(estimate, t)
-        ts.append(t)
-        true.append(sim.pose)
-        est.append(estimate)
-        cmds.append((command.v_mps, command.w_radps))
-        prog.append(command.progress_m)
-        if command.done or command.stuck:
-            ended = True
-            break
-        step = sim.step(command.v_mps, command.w_radps, dt_s)
-        if step.collided:
-            collisions += 1
-            if stop_on_collision:
-                ended = True
-                break
-    return FollowResult(
-        t_s=np.array(ts, dtype=float),
-        poses_true=np.array(true, dtype=float).reshape(-1, 3),
-        poses_est=np.array(est, dtype=float).reshape(-1, 3),
-        commands=np.array(cmds, dtype=float).reshape(-1, 2),
-        progress_m=np.array(prog, dtype=float),
-        final_pose_true=sim.pose,
-        reached=command is not None and command.done,
-        collisions=collisions,
-        stuck=command is not None and command.stuck,
-        timed_out=not ended,
-    )
 
 
 def _as_path(path_xy: ArrayLike) -> NDArray[np.float64]:

@@ -23,15 +23,16 @@ import math
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Literal
 
 import numpy as np
 from numpy.typing import NDArray
+from pydantic import field_validator
 
 from quality.alignability_map import (
     LAYERS,
     AlignabilityConfig,
     MapContext,
-    load_or_build,
     pose_metrics,
 )
 from quality.granger import (
@@ -39,12 +40,17 @@ from quality.granger import (
     GrangerResult,
     PredictiveScores,
     granger_test,
-    plot_series,
     predictive_scores,
 )
-from testbed.experiments.runner import ExperimentConfig, RunResult, run_experiment
-from worlds import Scan
+from testbed.experiments.alignability_layers import load_or_build
+from testbed.experiments.compare import STUDY_LIDAR_RANGE_M
+from testbed.experiments.records import RunResult
+from testbed.experiments.runner import run_experiment
+from testbed.experiments.spec import ExperimentConfig, experiment_part
+from testbed.figures.study import plot_series
+from worlds import LidarSpec, Scan
 from worlds.catalog import resolve_world
+from worlds.config import Count, NonNegativeFloat, NonNegativeInt, PositiveFloat, stage
 from worlds.errors import InputError
 from worlds.se2 import segment_lengths
 
@@ -68,15 +74,20 @@ BEAM_FRACTIONS = ("alpha_nobili", "overlap")
 LOG_METRICS = ("ndt_logdet",)
 
 
-@dataclass(frozen=True)
-class StudyConfig:
-    """One study: a route driven for several laps, once per seed.
+def _study_lidar() -> LidarSpec:
+    return LidarSpec(max_range_m=STUDY_LIDAR_RANGE_M)
+
+
+@stage("study")
+class StudyConfig(ExperimentConfig):
+    """One study: the experiment spec's route driven for several laps, once per seed.
+
+    ``route`` names the route to lap (the world's default route if ``None``); ``seed`` and
+    ``path_xy`` are set per run, and ``control.max_time_s`` is the time limit per lap.
+    The lidar defaults to the source study's 6 m, cropped to provoke errors.
 
     Args:
-        world: World spec (shipped name, generator spec or YAML path).
-        route: Route to lap; ``None`` is the world's default route.
         laps: Traversals of the route, alternately forth and back.
-        lidar_range_m: Lidar range (m); cropped (e.g. 6 m) to provoke errors.
         seeds: One run per seed.
         metrics_from: ``scan`` (each step's actual scan at the MCL estimate) or ``map``
             (the expected scan ray cast at the true pose).
@@ -85,40 +96,24 @@ class StudyConfig:
         crb_bin_m: Route-progress bin of the Cramér-Rao check (m of travel).
         granger: Resampling, filtering and levels of the Granger tests.
         alignability: Metric and NDT parameters.
-        experiment: The base run (lidar range, route and seed are overridden).
     """
 
-    world: str = "warehouse"
-    route: str | None = None
-    laps: int = 4
-    lidar_range_m: float = 6.0
-    seeds: tuple[int, ...] = (0,)
-    metrics_from: str = "scan"
-    failure_m: float = 0.3
-    horizon_s: float = 5.0
-    crb_bin_m: float = 1.0
+    lidar: LidarSpec = field(default_factory=_study_lidar)
+    laps: Count = 4
+    seeds: tuple[NonNegativeInt, ...] = (0,)
+    metrics_from: Literal["scan", "map"] = "scan"
+    failure_m: PositiveFloat = 0.3
+    horizon_s: NonNegativeFloat = 5.0
+    crb_bin_m: PositiveFloat = 1.0
     granger: GrangerConfig = field(default_factory=GrangerConfig)
     alignability: AlignabilityConfig = field(default_factory=AlignabilityConfig)
-    experiment: ExperimentConfig = field(default_factory=ExperimentConfig)
 
-    def __post_init__(self) -> None:
-        checks = {
-            "laps": self.laps >= 1,
-            "lidar_range_m": math.isfinite(self.lidar_range_m) and self.lidar_range_m > 0.0,
-            "seeds": len(self.seeds) >= 1 and len(set(self.seeds)) == len(self.seeds),
-            "metrics_from": self.metrics_from in ("scan", "map"),
-            "failure_m": math.isfinite(self.failure_m) and self.failure_m > 0.0,
-            "horizon_s": math.isfinite(self.horizon_s) and self.horizon_s >= 0.0,
-            "crb_bin_m": math.isfinite(self.crb_bin_m) and self.crb_bin_m > 0.0,
-        }
-        hints = {"seeds": "give at least one seed, each once", "metrics_from": "scan or map"}
-        for name, ok in checks.items():
-            if not ok:
-                raise InputError(
-                    f"invalid value {getattr(self, name)!r}",
-                    field=f"study.{name}",
-                    hint=hints.get(name, "must be positive"),
-                )
+    @field_validator("seeds")
+    @classmethod
+    def _distinct_seeds(cls, value: tuple[int, ...]) -> tuple[int, ...]:
+        if not value or len(set(value)) != len(value):
+            raise ValueError("give at least one seed, each once")
+        return value
 
 
 @dataclass(frozen=True, eq=False)
@@ -190,7 +185,7 @@ def laps_route(tour: tuple[str, ...], laps: int) -> tuple[str, ...]:
 
 
 def lapped_config(config: StudyConfig, seed: int) -> ExperimentConfig:
-    """The base experiment driving the lapped route, with the study's lidar range and seed."""
+    """The experiment driving the lapped route with one seed."""
     world = resolve_world(config.world)
     name = config.route or world.default_route
     if name not in world.routes:
@@ -200,14 +195,12 @@ def lapped_config(config: StudyConfig, seed: int) -> ExperimentConfig:
             hint=f"the world has {', '.join(sorted(world.routes)) or 'no routes'}",
         )
     path = world.poses(laps_route(world.routes[name], config.laps))[:, :2]
-    base = config.experiment
+    base = experiment_part(config)
     return dataclasses.replace(
         base,
-        world=config.world,
         route=None,
         path_xy=tuple(map(tuple, path.tolist())),
         seed=seed,
-        lidar=dataclasses.replace(base.lidar, max_range_m=config.lidar_range_m),
         control=dataclasses.replace(base.control, max_time_s=base.time_limit_s * config.laps),
     )
 
@@ -273,7 +266,7 @@ def analyse_run(
     """Correlation, ahead-of-time ROC-AUC (on the metric) and Granger tests (on its log
     scale, :func:`log_scale`) of one run, per metric."""
     distance = travelled(result.pose_true)
-    horizon = round(config.horizon_s / config.experiment.dt_s)
+    horizon = round(config.horizon_s / config.dt_s)
     correlation, granger = {}, {}
     for name, values in metrics.items():
         correlation[name] = predictive_scores(

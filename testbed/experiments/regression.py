@@ -1,7 +1,7 @@
 """Regression tests on localisation error: fixed scenarios with recorded error bounds.
 
 A bounds file (YAML, versioned with the code) lists scenarios, each a partial
-:class:`~testbed.experiments.runner.ExperimentConfig` (world, route, seed, noise...) with the APE
+:class:`~testbed.experiments.spec.ExperimentConfig` (world, route, seed, noise...) with the APE
 rmse and max it gave when it was recorded. A scenario passes while each metric stays
 within ``recorded * (1 + relative) + absolute_m``; runs are deterministic, so the
 tolerance only absorbs differences between platforms and library versions, and a real
@@ -27,11 +27,13 @@ from typing import Any
 import yaml
 from pydantic import BaseModel, ConfigDict, Field, ValidationError
 
-from testbed.experiments.runner import ExperimentConfig, run_experiment
+from testbed.experiments.runner import run_experiment
+from testbed.experiments.spec import ExperimentConfig
+from worlds.config import from_mapping
 from worlds.errors import InputError
 from worlds.world import read_yaml
 
-# The metrics a scenario records, all from RunResult.summary().
+# The metrics a scenario records, fields of RunSummary.
 METRICS = ("ape_rmse_m", "ape_max_m")
 
 # The bounds file shipped with the tests.
@@ -103,7 +105,7 @@ def load_bounds(path: str | Path = DEFAULT_BOUNDS) -> Bounds:
 
     Raises:
         InputError: Missing file, bad YAML, unknown keys, or a scenario config that
-            :meth:`ExperimentConfig.from_dict` rejects.
+            the experiment spec rejects.
     """
     path = Path(path)
     try:
@@ -113,7 +115,7 @@ def load_bounds(path: str | Path = DEFAULT_BOUNDS) -> Bounds:
     scenarios = []
     for name, s in doc.scenarios.items():
         try:
-            config = ExperimentConfig.from_dict(s.config)
+            config = from_mapping(ExperimentConfig, s.config)
         except InputError as exc:
             field = f"scenarios.{name}.config" + (f".{exc.field}" if exc.field else "")
             raise InputError(exc.problem, source=path, field=field, hint=exc.hint) from None
@@ -125,9 +127,9 @@ def load_bounds(path: str | Path = DEFAULT_BOUNDS) -> Bounds:
 def check_scenario(bounds: Bounds, scenario: Scenario) -> Check:
     """Run one scenario and compare its metrics with the recorded bounds."""
     summary = run_experiment(scenario.config).summary()
-    measured = {m: float(summary[m]) for m in METRICS}
+    measured = {m: float(getattr(summary, m)) for m in METRICS}
     limits = {m: None if (r := scenario.recorded[m]) is None else bounds.limit(r) for m in METRICS}
-    return Check(scenario, measured, limits, summary["outcome"])
+    return Check(scenario, measured, limits, summary.outcome)
 
 
 def run_regression(

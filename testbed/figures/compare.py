@@ -2,56 +2,65 @@
 
 from __future__ import annotations
 
+from collections.abc import Mapping, Sequence
 from pathlib import Path
-from typing import TYPE_CHECKING
 
 import numpy as np
 from matplotlib.figure import Figure
+from numpy.typing import NDArray
 
 from testbed.figures.common import LEGEND_BELOW, PLANNER_COLOURS, draw_cost, draw_grid, save_figure
+from worlds import OccupancyGrid, World
 
-if TYPE_CHECKING:
-    from testbed.experiments.compare import Comparison
+# One pair's planned paths: start pose, goal pose and ``{kind: (K, 2) path}``.
+PairPaths = tuple[NDArray[np.float64], NDArray[np.float64], Mapping[str, NDArray[np.float64]]]
 
 
-def plot_comparison_paths(comparison: Comparison, out: str | Path) -> Path:
-    """The alignability cost map with every pair's shortest and risk-aware paths."""
-    world, grid = comparison.world, comparison.grid
+def plot_comparison_paths(
+    world: World,
+    grid: OccupancyGrid,
+    cost: NDArray[np.float64],
+    layer: str,
+    pairs: Sequence[PairPaths],
+    lidar_range_m: float,
+    out: str | Path,
+) -> Path:
+    """The cost map (from alignability ``layer``) with every pair's paths by kind."""
     width_m, height_m = world.size_m
     fig = Figure(figsize=(10, 1.5 + 8.0 * height_m / width_m), layout="constrained")
     ax = fig.add_subplot()
     draw_grid(ax, grid)
-    draw_cost(ax, grid, comparison.cost, f"cost from {comparison.config.layer} (1 = poor)")
-    for i, p in enumerate(comparison.pairs):
-        for kind, result in p.plans.items():
-            xy = result.waypoints_xy
+    draw_cost(ax, grid, cost, f"cost from {layer} (1 = poor)")
+    for i, (start, goal, paths) in enumerate(pairs):
+        for kind, xy in paths.items():
             label = f"{kind.replace('_', '-')} paths" if i == 0 else None
             ax.plot(xy[:, 0], xy[:, 1], "-", color=PLANNER_COLOURS[kind], lw=1.4, label=label)
-        ax.plot(*p.start[:2], "go", ms=5, label="starts" if i == 0 else None)
-        ax.plot(*p.goal[:2], "k*", ms=8, label="goals" if i == 0 else None)
-        ax.annotate(str(i), p.start[:2], xytext=(3, 3), textcoords="offset points", fontsize=7)
+        ax.plot(*start[:2], "go", ms=5, label="starts" if i == 0 else None)
+        ax.plot(*goal[:2], "k*", ms=8, label="goals" if i == 0 else None)
+        ax.annotate(str(i), start[:2], xytext=(3, 3), textcoords="offset points", fontsize=7)
     ax.set_xlim(world.bounds[0], world.bounds[2])
     ax.set_ylim(world.bounds[1], world.bounds[3])
     ax.set_ylabel("y (m)")
-    ax.set_title(
-        f"{world.name}: shortest vs risk-aware (lidar {comparison.config.lidar_range_m:g} m)"
-    )
+    ax.set_title(f"{world.name}: shortest vs risk-aware (lidar {lidar_range_m:g} m)")
     ax.legend(**LEGEND_BELOW)
     return save_figure(fig, out)
 
 
-def plot_comparison_errors(comparison: Comparison, out: str | Path) -> Path:
-    """Box plot of the per-step localisation error, per pair and planner, over all seeds."""
-    names = [p.name for p in comparison.pairs]
+def plot_comparison_errors(
+    errors: Mapping[str, Mapping[str, NDArray[np.float64]]], seeds: int, out: str | Path
+) -> Path:
+    """Box plot of the per-step localisation error per pair and planner, over all seeds.
+
+    Args:
+        errors: ``{pair: {kind: (N,) errors of every step of every seed (m)}}``.
+        seeds: Runs per pair and planner (for the title).
+        out: PNG to write.
+    """
+    names = list(errors)
     fig = Figure(figsize=(max(6.0, 1.2 * len(names) + 2.0), 4.5), layout="constrained")
     ax = fig.add_subplot()
     for k, kind in enumerate(("shortest", "risk_aware")):
-        data = [
-            np.concatenate(
-                [d.result.error_m for d in comparison.drives if d.pair == n and d.planner == kind]
-            )
-            for n in names
-        ]
+        data = [errors[n][kind] for n in names]
         positions = np.arange(len(names)) * 3.0 + k
         parts = ax.boxplot(
             data, positions=positions, widths=0.8, patch_artist=True, showfliers=False
@@ -62,6 +71,6 @@ def plot_comparison_errors(comparison: Comparison, out: str | Path) -> Path:
         ax.plot([], [], "s", color=PLANNER_COLOURS[kind], label=kind.replace("_", "-"))
     ax.set_xticks(np.arange(len(names)) * 3.0 + 0.5, names, rotation=30, ha="right", fontsize=7)
     ax.set_ylabel("localisation error (m)")
-    ax.set_title(f"localisation error per pair ({comparison.config.seeds} seeds, whiskers 1.5 IQR)")
+    ax.set_title(f"localisation error per pair ({seeds} seeds, whiskers 1.5 IQR)")
     ax.legend()
     return save_figure(fig, out)

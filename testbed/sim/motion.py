@@ -12,12 +12,11 @@ reversing robot has ``rot1`` near pi: its chord points behind it.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from worlds.errors import InputError
+from worlds.config import NonNegativeFloat, stage
 from worlds.se2 import wrap_angle, wrap_scalar
 
 # Below this half turn |w dt / 2| the chord factor sin(x)/x uses its Taylor series (no 0/0).
@@ -31,7 +30,7 @@ _SMALL_ANGLE_RAD = 1e-8
 MIN_CHORD_FOR_HEADING_M = 0.01
 
 
-@dataclass(frozen=True)
+@stage("odometry")
 class OdometryNoise:
     """Noise of the odometry motion model (Probabilistic Robotics, table 5.6).
 
@@ -58,18 +57,10 @@ class OdometryNoise:
         alpha4: Translation noise from rotation (m^2 / rad^2).
     """
 
-    alpha1: float = 0.05
-    alpha2: float = 0.01
-    alpha3: float = 0.05
-    alpha4: float = 0.01
-
-    def __post_init__(self) -> None:
-        for name in ("alpha1", "alpha2", "alpha3", "alpha4"):
-            value = getattr(self, name)
-            if not (math.isfinite(value) and value >= 0.0):
-                raise InputError(
-                    f"must be a non-negative number, got {value!r}", field=f"odometry.{name}"
-                )
+    alpha1: NonNegativeFloat = 0.05
+    alpha2: NonNegativeFloat = 0.01
+    alpha3: NonNegativeFloat = 0.05
+    alpha4: NonNegativeFloat = 0.01
 
     @classmethod
     def zero(cls) -> OdometryNoise:

@@ -37,6 +37,7 @@ from testbed.sim.motion import OdometryNoise, apply_increment, arc_increment
 from worlds.errors import InputError
 from worlds.lidar import LidarSpec, Scan
 from worlds.records import frozen_array
+from worlds.robot import RobotSpec
 from worlds.se2 import wrap_scalar
 from worlds.world import World, boxes_contain
 
@@ -71,30 +72,6 @@ _PARKED_Z_M = -100.0
 
 class SimulatorClosedError(RuntimeError):
     """A :class:`Simulator` was used after :meth:`Simulator.close`."""
-
-
-@dataclass(frozen=True)
-class RobotSpec:
-    """The robot's footprint and sensor mount.
-
-    Args:
-        radius_m: Radius of the disc footprint (m).
-        height_m: Height of the cylinder body (m); it only matters for display.
-        lidar_height_m: Height of the lidar's scan plane above the floor (m); must be
-            below the world's wall height or every beam flies over the obstacles.
-    """
-
-    radius_m: float = 0.25
-    height_m: float = 0.4
-    lidar_height_m: float = 0.3
-
-    def __post_init__(self) -> None:
-        for name in ("radius_m", "height_m", "lidar_height_m"):
-            value = getattr(self, name)
-            if not (math.isfinite(value) and value > 0.0):
-                raise InputError(
-                    f"must be a positive number of metres, got {value!r}", field=f"robot.{name}"
-                )
 
 
 @dataclass(frozen=True)

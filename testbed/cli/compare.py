@@ -1,0 +1,124 @@
+"""``testbed compare``: the main job, risk-aware against shortest paths driven closed loop."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Annotated, Any
+
+import typer
+from rich.table import Table
+
+from testbed.cli.common import ConfigOption, JsonOption, WorldArg, build_spec, print_json
+from testbed.terminal import console, err_console, friendly_errors
+from worlds.errors import InputError
+
+
+def register(app: typer.Typer) -> None:
+    """Add the ``compare`` command to ``app``."""
+    app.command("compare")(compare)
+
+
+@friendly_errors
+def compare(
+    config_file: ConfigOption = None,
+    world: Annotated[
+        str | None, typer.Option(help=WorldArg.__metadata__[0].help + " Default: warehouse.")
+    ] = None,
+    seeds: Annotated[
+        int | None, typer.Option(help="Runs per pair and planner (seeds 0..N-1); default 3.")
+    ] = None,
+    pairs: Annotated[
+        str | None,
+        typer.Option(help="Comma-separated indices of the world's pairs (default: all)."),
+    ] = None,
+    lidar_range: Annotated[
+        float | None,
+        typer.Option(help="The robot's lidar range (m); default 6, as the source study."),
+    ] = None,
+    layer: Annotated[
+        str | None, typer.Option(help="Alignability layer of the cost map (alpha_nobili).")
+    ] = None,
+    weight: Annotated[
+        float | None, typer.Option(help="Risk weight: length + weight * integral of cost.")
+    ] = None,
+    planner: Annotated[str | None, typer.Option(help="OMPL planner (testbed plan --help).")] = None,
+    time_limit: Annotated[
+        float | None, typer.Option(help="Planning time limit per path (s); default 2.")
+    ] = None,
+    out: Annotated[Path, typer.Option(help="Results folder.")] = Path("results/compare"),
+    json_out: JsonOption = False,
+) -> None:
+    """Risk-aware vs shortest paths, each driven closed loop on MCL: the main experiment."""
+    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn
+
+    from testbed.experiments.compare import CompareConfig, run_comparison, save_comparison
+
+    overrides = {
+        "world": world,
+        "seeds": seeds,
+        "pairs": None if pairs is None else _int_list(pairs, "pairs"),
+        "lidar.max_range_m": lidar_range,
+        "costmap.layer": layer,
+        "planner.weight": weight,
+        "planner.name": planner,
+        "planner.time_limit_s": time_limit,
+    }
+    config = build_spec(CompareConfig, config_file, overrides)
+    with Progress(
+        TextColumn("[bold]{task.description}[/]"),
+        BarColumn(),
+        MofNCompleteColumn(),
+        console=err_console,
+        transient=True,
+    ) as bar:
+        tasks: dict[str, Any] = {}
+
+        def report(stage: str, done: int, total: int) -> None:
+            if stage not in tasks:
+                tasks[stage] = bar.add_task(stage, total=total)
+            bar.update(tasks[stage], completed=done)
+
+        comparison = run_comparison(config, progress=report)
+    folder = save_comparison(comparison, out)
+    stats = comparison.stats()
+    if json_out:
+        print_json(
+            {"stats": stats, "cost_map_cache_hit": comparison.cost_map_cache_hit, "results": folder}
+        )
+        return
+    table = Table(
+        title=f"{config.world}: shortest vs risk-aware, lidar {config.lidar.max_range_m:g} m, "
+        f"{config.seeds} seeds"
+    )
+    table.add_column("pair", overflow="fold")
+    for col in ("planner", "length (m)", "success", "APE rmse (m)", "APE max (m)"):
+        table.add_column(col)
+    for name, entry in stats.pairs.items():
+        for kind in ("shortest", "risk_aware"):
+            e = getattr(entry, kind)
+            table.add_row(
+                name if kind == "shortest" else "",
+                kind,
+                f"{e.path_length_m:.1f}",
+                f"{e.success_rate:.0%}",
+                f"{e.ape_rmse_m:.3f}",
+                f"{e.ape_max_m:.3f}",
+            )
+    console.print(table)
+    test = stats.paired_tests_shortest_minus_risk_aware["ape_rmse_m"]
+    p_value = test.wilcoxon_p
+    console.print(
+        f"risk-aware paths had lower mean APE rmse in {stats.risk_aware_lower_error_pairs} "
+        f"of {stats.n_pairs} pairs; paired Wilcoxon (shortest > risk-aware) over "
+        f"{test.n} runs: p = {'-' if p_value is None else f'{p_value:.3g}'}"
+    )
+    cache = "cached" if comparison.cost_map_cache_hit else "built"
+    console.print(f"cost map {cache}; results in {folder} (summary.csv, stats.json, paths.png)")
+
+
+def _int_list(text: str, field: str) -> tuple[int, ...]:
+    """``"0,2,5"`` -> ``(0, 2, 5)``, or an InputError naming the option."""
+    try:
+        return tuple(int(v) for v in text.split(","))
+    except ValueError:
+        raise InputError(f"expected comma-separated integers, got {text!r}", field=field) from None

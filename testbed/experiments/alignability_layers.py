@@ -1,0 +1,213 @@
+"""Alignability layers of a map, cached on disk, and their results folder.
+
+:func:`load_or_build` returns a map's :class:`~quality.alignability_map.AlignabilityMap`
+from the cache when everything the layers depend on (grid cells and geometry, lidar,
+configuration: :func:`cache_key`) is unchanged, and builds and stores it otherwise.
+:func:`save_outputs` writes the NPZ, one ROS map per layer's cost and the figure;
+:func:`alignability_layers` does both for a world and reports what it did.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+import time
+from collections.abc import Mapping
+from dataclasses import asdict, dataclass
+from pathlib import Path
+from types import MappingProxyType
+
+import numpy as np
+
+from quality.alignability_map import (
+    AlignabilityConfig,
+    AlignabilityMap,
+    Progress,
+    build_alignability_map,
+)
+from quality.cost_ramps import CostmapConfig
+from worlds.errors import InputError
+from worlds.grid import OccupancyGrid
+from worlds.lidar import LidarSpec
+from worlds.world import World
+
+# Bump when the metrics change, so that cached maps of older code are not reused.
+CACHE_VERSION = 1
+CACHE_APP_DIR = "risk-aware-testbed"
+
+
+def cache_key(grid: OccupancyGrid, lidar: LidarSpec, config: AlignabilityConfig) -> str:
+    """SHA-256 of everything a map depends on: grid cells and geometry, lidar, config."""
+    h = hashlib.sha256()
+    h.update(f"alignability-v{CACHE_VERSION}".encode())
+    h.update(np.ascontiguousarray(grid.cells).tobytes())
+    h.update(np.array(grid.shape, np.int64).tobytes())
+    h.update(np.array([grid.resolution_m, *grid.origin], np.float64).tobytes())
+    h.update(json.dumps(asdict(lidar), sort_keys=True).encode())
+    h.update(json.dumps(asdict(config), sort_keys=True).encode())
+    return h.hexdigest()
+
+
+def default_cache_dir() -> Path:
+    """``$XDG_CACHE_HOME/risk-aware-testbed/alignability`` (``~/.cache`` without it)."""
+    base = os.environ.get("XDG_CACHE_HOME") or str(Path.home() / ".cache")
+    return Path(base) / CACHE_APP_DIR / "alignability"
+
+
+@dataclass(frozen=True)
+class CachedBuild:
+    """A map from :func:`load_or_build` and where it came from.
+
+    Args:
+        map: The alignability map.
+        cache_hit: Whether it was read from the cache instead of built.
+        path: The cache file.
+        seconds: Wall time of the load or the build (s).
+    """
+
+    map: AlignabilityMap
+    cache_hit: bool
+    path: Path
+    seconds: float
+
+
+def load_or_build(
+    grid: OccupancyGrid,
+    lidar: LidarSpec,
+    config: AlignabilityConfig | None = None,
+    cache_dir: str | Path | None = None,
+    progress: Progress | None = None,
+) -> CachedBuild:
+    """The map from the cache when its inputs are unchanged, else built and cached.
+
+    Args:
+        grid, lidar, config, progress: As :func:`build_alignability_map`.
+        cache_dir: Folder of the cache (default :func:`default_cache_dir`). A cache file
+            that cannot be read is rebuilt and overwritten.
+    """
+    config = config or AlignabilityConfig()
+    folder = Path(cache_dir) if cache_dir is not None else default_cache_dir()
+    path = folder / f"{cache_key(grid, lidar, config)}.npz"
+    t0 = time.perf_counter()
+    if path.is_file():
+        try:
+            amap = AlignabilityMap.load(path)
+        except InputError:
+            pass
+        else:
+            return CachedBuild(amap, True, path, time.perf_counter() - t0)
+    amap = build_alignability_map(grid, lidar, config, progress)
+    folder.mkdir(parents=True, exist_ok=True)
+    # Write beside the target and rename, so a reader never sees half a file.
+    partial = path.with_name(f"{path.stem}.{os.getpid()}.partial.npz")
+    amap.save(partial)
+    partial.replace(path)
+    return CachedBuild(amap, False, path, time.perf_counter() - t0)
+
+
+def save_outputs(
+    amap: AlignabilityMap,
+    grid: OccupancyGrid,
+    out_dir: str | Path,
+    title: str = "",
+    config: CostmapConfig | None = None,
+) -> dict[str, Path]:
+    """Write a map's results folder.
+
+    Files: ``alignability.npz`` (:meth:`AlignabilityMap.save`), ``layers/<name>.pgm`` and
+    ``.yaml`` per layer (:meth:`AlignabilityMap.save_layer_pgm`) and ``alignability.png``
+    (:func:`testbed.figures.alignability.plot_layers`). Returns the paths by name (``npz``,
+    ``figure``, each layer).
+    """
+    from testbed.figures.alignability import plot_layers  # matplotlib: only when writing
+
+    out = Path(out_dir)
+    paths = {"npz": amap.save(out / "alignability.npz")}
+    for name in amap.names:
+        paths[name] = amap.save_layer_pgm(name, out / "layers" / f"{name}.yaml", config)
+    paths["figure"] = plot_layers(amap, grid, out / "alignability.png", title, config)
+    return paths
+
+
+@dataclass(frozen=True)
+class LayerStats:
+    """One layer's values over the evaluated cells."""
+
+    min: float
+    median: float
+    max: float
+
+
+@dataclass(frozen=True)
+class LayersReport:
+    """What :func:`alignability_layers` built and wrote.
+
+    Args:
+        world: The world's name.
+        shape: ``(h, w)`` layer cells.
+        resolution_m: Layer cell side (m).
+        cells_evaluated: Cells whose centre is free, where the metrics were computed.
+        cache_hit: Whether the map was read from the cache.
+        cache_file: The cache file.
+        seconds: Wall time of the load or the build (s).
+        layers: Each layer's statistics, in layer order.
+        outputs: The files written (:func:`save_outputs`), by name.
+    """
+
+    world: str
+    shape: tuple[int, int]
+    resolution_m: float
+    cells_evaluated: int
+    cache_hit: bool
+    cache_file: Path
+    seconds: float
+    layers: Mapping[str, LayerStats]
+    outputs: Mapping[str, Path]
+
+
+def layer_stats(amap: AlignabilityMap) -> dict[str, LayerStats]:
+    """Minimum, median and maximum of every layer over the evaluated cells."""
+    out = {}
+    for name in amap.names:
+        v = amap.layer(name)[amap.evaluated]
+        out[name] = LayerStats(float(v.min()), float(np.median(v)), float(v.max()))
+    return out
+
+
+def alignability_layers(
+    world: World,
+    lidar: LidarSpec,
+    out_dir: str | Path,
+    config: AlignabilityConfig | None = None,
+    grid_resolution_m: float = 0.05,
+    cache_dir: str | Path | None = None,
+    progress: Progress | None = None,
+) -> LayersReport:
+    """A world's alignability layers, from the cache or built, and its results folder.
+
+    Args:
+        world: The world; rasterised at ``grid_resolution_m`` as the robot's map.
+        lidar: The robot's lidar.
+        out_dir: Results folder (:func:`save_outputs`).
+        config: Layer resolution, headings and metrics.
+        grid_resolution_m: Cell size of the map the rays are cast on (m).
+        cache_dir, progress: As :func:`load_or_build`.
+    """
+    config = config or AlignabilityConfig()
+    grid = OccupancyGrid.from_world(world, grid_resolution_m)
+    built = load_or_build(grid, lidar, config, cache_dir=cache_dir, progress=progress)
+    amap = built.map
+    title = f"{world.name}: lidar {lidar.beams} beams, {lidar.max_range_m:g} m"
+    paths = save_outputs(amap, grid, out_dir, title=title)
+    return LayersReport(
+        world=world.name,
+        shape=amap.shape,
+        resolution_m=amap.resolution_m,
+        cells_evaluated=int(amap.evaluated.sum()),
+        cache_hit=built.cache_hit,
+        cache_file=built.path,
+        seconds=built.seconds,
+        layers=MappingProxyType(layer_stats(amap)),
+        outputs=MappingProxyType(paths),
+    )

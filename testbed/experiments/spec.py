@@ -1,0 +1,164 @@
+"""The experiment spec: one typed, frozen configuration tree for every job.
+
+:class:`ExperimentConfig` composes one section per stage: ``robot``
+(:class:`~worlds.robot.RobotSpec`, the only place a radius lives), ``lidar``
+(:class:`~worlds.lidar.LidarSpec`), ``odometry`` (:class:`~testbed.sim.motion.OdometryNoise`),
+``mcl`` (the localiser, :class:`~testbed.localisation.config.MCLConfig`), ``control``
+(:class:`~testbed.control.pure_pursuit.PursuitConfig`), ``planner``
+(:class:`PlannerSpec`) and ``costmap`` (:class:`CostMapSpec`), beside the world, the
+route or path, the seed and the timing. ``testbed drive`` and ``testbed regress`` read it
+as it is; the comparison (:class:`~testbed.experiments.compare.CompareConfig`), the
+alignability study and the gym env (:class:`~testbed.gym.config.NavEnvConfig`) extend it
+with their own fields. :func:`load_spec` reads a YAML file into any of them (errors name
+the file and the dotted field); :func:`~worlds.config.to_plain` gives it back as YAML
+types, which every results folder holds as ``config.yaml``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from collections.abc import Mapping
+from pathlib import Path
+from typing import Any, TypeVar
+
+import numpy as np
+from numpy.typing import NDArray
+from pydantic import ValidationInfo, field_validator
+
+from planners import DEFAULT_PLANNER, DEFAULT_WEIGHT
+from quality.alignability_map import LAYERS
+from testbed.control.pure_pursuit import PursuitConfig
+from testbed.localisation.config import MCLConfig
+from testbed.sim.motion import OdometryNoise
+from worlds.config import NonNegativeFloat, NonNegativeInt, PositiveFloat, Real, from_mapping, stage
+from worlds.lidar import LidarSpec
+from worlds.robot import RobotSpec
+from worlds.world import read_yaml
+
+S = TypeVar("S")
+
+# The source study cropped its lidar to this range to provoke localisation errors (m);
+# the comparison and the alignability study default to it.
+STUDY_LIDAR_RANGE_M = 6.0
+
+
+@stage("planner")
+class PlannerSpec:
+    """How paths are planned (:func:`planners.plan`).
+
+    Args:
+        name: OMPL planner (:data:`planners.PLANNERS`), checked when planning starts.
+        weight: The risk-aware objective is ``length + weight * integral of cost ds``.
+        time_limit_s: Planning time limit per path (s).
+        seed: OMPL's seed; each path is planned once and driven with every run seed.
+    """
+
+    name: str = DEFAULT_PLANNER
+    weight: NonNegativeFloat = DEFAULT_WEIGHT
+    time_limit_s: PositiveFloat = 2.0
+    seed: NonNegativeInt = 0
+
+
+@stage("costmap")
+class CostMapSpec:
+    """The cost map risk-aware paths avoid.
+
+    Args:
+        layer: The alignability layer it comes from
+            (:data:`quality.alignability_map.LAYERS`).
+    """
+
+    layer: str = "alpha_nobili"
+
+    @field_validator("layer")
+    @classmethod
+    def _known_layer(cls, value: str) -> str:
+        if value not in LAYERS:
+            raise ValueError(f"unknown alignability layer; use one of {', '.join(LAYERS)}")
+        return value
+
+
+@stage("")
+class ExperimentConfig:
+    """Everything one run depends on; the same config and seed give the same run.
+
+    Args:
+        world: World spec for :func:`worlds.catalog.resolve_world` (shipped name,
+            ``generator:key=value,...`` or a YAML path).
+        route: Route of the world to drive; ``None`` is the world's default route.
+        path_xy: A polyline ``((x, y), ...)`` (world frame, m) to drive instead of a route,
+            e.g. a planned path; the robot starts on its first point facing the second.
+        seed: Seeds the simulator (lidar and odometry noise) and the localiser.
+        grid_resolution_m: Cell size of the robot's map (m).
+        dt_s: Control, lidar and localiser period (s).
+        init_std: Standard deviations ``(x_m, y_m, yaw_rad)`` of the initial particle
+            cloud around the start pose (a diagonal covariance).
+        coral_classifier: A CorAl classifier file (``testbed coral-eval`` writes
+            ``classifier-coral-consecutive.json``); when given, every step scores the new
+            scan against the previous one at the estimates (online introspection).
+        robot: The robot's body and planning clearance.
+        lidar: The simulated lidar (also the localiser's sensor model).
+        odometry: The simulator's odometry noise.
+        mcl: The localiser's parameters.
+        control: Pure-pursuit tuning; ``control.max_time_s`` is the run's time limit.
+        planner: How paths are planned (comparisons).
+        costmap: The cost map risk-aware paths avoid (comparisons).
+    """
+
+    world: str = "warehouse"
+    route: str | None = None
+    path_xy: tuple[tuple[Real, Real], ...] | None = None
+    seed: NonNegativeInt = 0
+    grid_resolution_m: PositiveFloat = 0.05
+    dt_s: PositiveFloat = 0.1
+    init_std: tuple[NonNegativeFloat, NonNegativeFloat, NonNegativeFloat] = (0.1, 0.1, 0.05)
+    coral_classifier: str | None = None
+    robot: RobotSpec = dataclasses.field(default_factory=RobotSpec)
+    lidar: LidarSpec = dataclasses.field(default_factory=LidarSpec)
+    odometry: OdometryNoise = dataclasses.field(default_factory=OdometryNoise)
+    mcl: MCLConfig = dataclasses.field(default_factory=MCLConfig)
+    control: PursuitConfig = dataclasses.field(default_factory=PursuitConfig)
+    planner: PlannerSpec = dataclasses.field(default_factory=PlannerSpec)
+    costmap: CostMapSpec = dataclasses.field(default_factory=CostMapSpec)
+
+    @field_validator("path_xy")
+    @classmethod
+    def _path_or_route(
+        cls, value: tuple[tuple[float, float], ...] | None, info: ValidationInfo
+    ) -> tuple[tuple[float, float], ...] | None:
+        if value is None:
+            return value
+        if len(value) < 2:
+            raise ValueError("need at least two (x, y) points")
+        if info.data.get("route") is not None:
+            raise ValueError("give a route or a path, not both")
+        return value
+
+    @property
+    def init_cov(self) -> NDArray[np.float64]:
+        """``(3, 3)`` initial covariance (m^2, m^2, rad^2)."""
+        return np.diag(np.square(self.init_std))
+
+    @property
+    def time_limit_s(self) -> float:
+        return self.control.max_time_s
+
+
+def experiment_part(config: ExperimentConfig) -> ExperimentConfig:
+    """The :class:`ExperimentConfig` fields of a config that extends it, as one."""
+    names = [f.name for f in dataclasses.fields(ExperimentConfig)]
+    return ExperimentConfig(**{name: getattr(config, name) for name in names})
+
+
+def load_spec(cls: type[S], path: str | Path, overrides: dict[str, Any] | None = None) -> S:
+    """A spec from a YAML file, with dotted-key ``overrides`` applied on top.
+
+    Raises:
+        InputError: A missing or unreadable file, or a value the spec rejects, naming the
+            file and the dotted field.
+    """
+    values = read_yaml(path)
+    values = {} if values is None else values
+    if overrides and isinstance(values, Mapping):
+        values = {**values, **overrides}
+    return from_mapping(cls, values, source=path)

@@ -1,0 +1,161 @@
+"""The one closed loop: simulator step -> odometry -> localiser -> estimate.
+
+:class:`ClosedLoop` is what the experiment runner and the Gymnasium environment both
+step. Each :meth:`ClosedLoop.step` holds a velocity command for one control period,
+takes the new scan, hands the odometry and the scan to the localiser, and returns a
+:class:`LoopStep` with the true pose, the estimate and its covariance. Between localiser
+updates (gated by distance and turn, as nav2 AMCL's ``update_min_d`` / ``update_min_a``)
+the estimate is the last update's mean carried forward by the odometry since then, as
+nav2 publishes it through the map -> odom transform; the covariance is the localiser's,
+not propagated. Without a localiser the estimate is the true pose (ground truth).
+
+:func:`follow_path` drives a loop along a path with a :class:`PurePursuit` follower on
+the estimate until the goal, a collision, being stuck or the step limit.
+
+Frames: true poses and estimates are world (= map) frame; odometry poses are in the
+odometry frame, which starts at the reset pose. Units: m, rad, s.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import TYPE_CHECKING, Protocol
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from worlds.lidar import Scan
+from worlds.se2 import compose, relative
+
+if TYPE_CHECKING:
+    from testbed.control.pure_pursuit import PurePursuit
+    from testbed.sim.simulator import Simulator
+
+# How a drive along a path ended.
+OUTCOMES = ("reached", "collided", "stuck", "timed_out")
+
+
+class Localiser(Protocol):
+    """What the loop needs of a localiser (MCL implements it)."""
+
+    def init_pose(self, pose: ArrayLike, cov: ArrayLike) -> None:
+        """Start from a ``(3,)`` pose with a ``(3, 3)`` covariance."""
+
+    def update(self, odom_pose: ArrayLike, scan: Scan) -> bool:
+        """Take one odometry pose and its scan; return whether the estimate changed."""
+
+    def estimate(self) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """``(3,)`` mean and ``(3, 3)`` covariance, world frame."""
+
+
+@dataclass(frozen=True, eq=False)
+class LoopStep:
+    """The loop's state after one control period (or after the reset).
+
+    Args:
+        t_s: Simulated time (s): ``steps * dt_s``.
+        pose_true: ``(3,)`` true pose, world frame.
+        odom_pose: ``(3,)`` odometry pose, odometry frame.
+        scan: The scan taken at ``pose_true``.
+        estimate: ``(3,)`` the localiser's estimate carried forward by odometry.
+        cov: ``(3, 3)`` the localiser's covariance (zeros for ground truth).
+        collided: The command was blocked by an obstacle (the robot did not move).
+    """
+
+    t_s: float
+    pose_true: NDArray[np.float64]
+    odom_pose: NDArray[np.float64]
+    scan: Scan
+    estimate: NDArray[np.float64]
+    cov: NDArray[np.float64]
+    collided: bool
+
+
+class ClosedLoop:
+    """A simulator and a localiser stepped together.
+
+    Args:
+        sim: The simulator (it owns the lidar, odometry and collision models).
+        dt_s: Control period (s); each step holds its command this long.
+        localiser: Any :class:`Localiser`; ``None`` reports the true pose.
+    """
+
+    def __init__(self, sim: Simulator, dt_s: float, localiser: Localiser | None = None) -> None:
+        self.sim = sim
+        self.dt_s = dt_s
+        self.localiser = localiser
+        self._steps = 0
+        self._anchor_mean = np.zeros(3)
+        self._anchor_odom = np.zeros(3)
+        self._cov = np.zeros((3, 3))
+
+    def reset(self, start: ArrayLike, init_cov: ArrayLike, seed: int | None = None) -> LoopStep:
+        """Place the robot at ``start``, start the localiser there, take the first scan.
+
+        Args:
+            start: ``(3,)`` world pose.
+            init_cov: ``(3, 3)`` the localiser's initial covariance around ``start``.
+            seed: When given, restart the simulator's noise streams from it.
+        """
+        self._steps = 0
+        self.sim.reset(start, seed=seed)
+        if self.localiser is not None:
+            self.localiser.init_pose(start, init_cov)
+        # The localiser's first update only stores the odometry origin.
+        return self._localise(collided=False, first=True)
+
+    def step(self, v_mps: float, w_radps: float) -> LoopStep:
+        """Hold ``(v, w)`` for one period, scan, localise."""
+        result = self.sim.step(v_mps, w_radps, self.dt_s)
+        self._steps += 1
+        return self._localise(collided=result.collided, first=False)
+
+    def _localise(self, collided: bool, first: bool) -> LoopStep:
+        sim = self.sim
+        scan = sim.scan(self._steps * self.dt_s)
+        pose, odom = sim.pose, sim.odom_pose
+        if self.localiser is None:
+            estimate, cov = pose, np.zeros((3, 3))
+        else:
+            if self.localiser.update(odom, scan) or first:
+                self._anchor_mean, self._cov = self.localiser.estimate()
+                self._anchor_odom = odom
+            estimate = compose(self._anchor_mean, relative(self._anchor_odom, odom)).reshape(3)
+            cov = self._cov
+        return LoopStep(self._steps * self.dt_s, pose, odom, scan, estimate, cov, collided)
+
+
+def follow_path(
+    loop: ClosedLoop,
+    follower: PurePursuit,
+    first: LoopStep,
+    max_steps: int,
+    on_step: Callable[[LoopStep], None] | None = None,
+    stop_on_collision: bool = True,
+) -> str:
+    """Drive ``loop`` with ``follower`` steering on the estimate, from step ``first``.
+
+    Args:
+        loop: A loop that has been reset (``first`` is what the reset returned).
+        follower: Follows its path; it never sees the true pose.
+        first: The state to start from.
+        max_steps: Control steps before the drive times out.
+        on_step: Called with every new step (not with ``first``).
+        stop_on_collision: End at the first blocked step; otherwise keep driving (a
+            robot pressed against a wall then ends stuck).
+
+    Returns:
+        The outcome, one of :data:`OUTCOMES`.
+    """
+    state = first
+    for _ in range(max_steps):
+        cmd = follower.command(state.estimate, state.t_s)
+        if cmd.done or cmd.stuck:
+            return "reached" if cmd.done else "stuck"
+        state = loop.step(cmd.v_mps, cmd.w_radps)
+        if on_step is not None:
+            on_step(state)
+        if state.collided and stop_on_collision:
+            return "collided"
+    return "timed_out"

@@ -1,0 +1,83 @@
+"""testbed drive: the results folder, a spec file with options on top, JSON, bad input."""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+import yaml
+from helpers import ell_world
+from typer.testing import CliRunner
+
+from testbed.cli.main import app
+from testbed.experiments.results import RESULT_FILES
+
+# See tests/experiments/test_runner.py: MCL on the 10 m room tracks to a few cm.
+APE_RMSE_BOUND_M = 0.15
+
+runner = CliRunner()
+
+
+def _refuse(token: str) -> None:
+    raise ValueError(f"non-standard JSON constant {token}")
+
+
+@pytest.fixture(scope="module")
+def world_file(tmp_path_factory):
+    return ell_world().save(tmp_path_factory.mktemp("world") / "ell.yaml")
+
+
+def test_cli_drive_writes_the_results_folder(world_file, tmp_path):
+    out = tmp_path / "drive"
+    args = ["drive", "--world", str(world_file), "--seed", "1", "--particles", "300"]
+    result = runner.invoke(app, [*args, "--out", str(out)])
+    assert result.exit_code == 0, result.output
+    for name in RESULT_FILES:
+        assert (out / name).exists(), name
+    assert "APE rmse" in result.output and "reached" in result.output
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["ape_rmse_m"] < APE_RMSE_BOUND_M
+
+
+def test_cli_drive_reads_a_config_file_and_options_override_it(world_file, tmp_path):
+    doc = {
+        "world": "warehouse",
+        "seed": 5,
+        "lidar": {"beams": 90, "max_range_m": 12.0},
+        "mcl": {"min_particles": 200, "max_particles": 300},
+    }
+    cfg = tmp_path / "exp.yaml"
+    cfg.write_text(yaml.safe_dump(doc))
+    out = tmp_path / "run"
+    cmd = ["drive", "--config", str(cfg), "--world", str(world_file), "--out", str(out)]
+    result = runner.invoke(app, cmd)
+    assert result.exit_code == 0, result.output
+    resolved = yaml.safe_load((out / "config.yaml").read_text())
+    assert resolved["world"] == str(world_file)  # the option wins
+    assert resolved["seed"] == 5 and resolved["lidar"]["beams"] == 90  # the file's
+
+
+@pytest.mark.parametrize(
+    ("args", "message"),
+    [
+        (["--route", "nope"], "unknown route 'nope'"),
+        (["--particles", "0"], "particles"),
+        (["--config", "missing.yaml"], "file not found"),
+    ],
+)
+def test_cli_drive_bad_input_exits_2(world_file, tmp_path, args, message):
+    cmd = ["drive", "--world", str(world_file), *args, "--out", str(tmp_path / "x")]
+    result = runner.invoke(app, cmd)
+    assert result.exit_code == 2, result.output
+    assert message in result.output
+    assert "Traceback" not in result.output
+
+
+def test_cli_drive_json_prints_the_summary_alone(world_file, tmp_path):
+    out = tmp_path / "run"
+    args = ["drive", "--world", str(world_file), "--particles", "300", "--json"]
+    result = runner.invoke(app, [*args, "--out", str(out)])
+    assert result.exit_code == 0, result.output
+    doc = json.loads(result.stdout, parse_constant=_refuse)  # nothing but the JSON on stdout
+    assert doc["summary"]["outcome"] == "reached" and doc["results"] == str(out)
+    assert doc["summary"] == json.loads((out / "summary.json").read_text(), parse_constant=_refuse)

@@ -1,0 +1,117 @@
+"""``testbed map-quality`` and ``map-quality-bench``: files written, reloads, clear errors."""
+
+from __future__ import annotations
+
+import csv
+
+import numpy as np
+import pytest
+import typer
+from helpers import box_world, scattered_world
+from typer.testing import CliRunner
+
+from quality.map_defects import DEFECTS
+from testbed.cli.map_quality import register
+from testbed.experiments.map_quality_bench import METHODS
+from worlds.grid import OccupancyGrid
+
+
+@pytest.fixture(scope="module")
+def room() -> OccupancyGrid:
+    """The box world at 0.1 m: 100 x 80 cells, 2-cell walls, four obstacles."""
+    return OccupancyGrid.from_world(box_world(), 0.1)
+
+
+@pytest.fixture(scope="module")
+def cli() -> typer.Typer:
+    app = typer.Typer()
+    register(app)
+    return app
+
+
+@pytest.fixture(scope="module")
+def map_yaml(room, tmp_path_factory):
+    return room.save(tmp_path_factory.mktemp("maps") / "room.yaml")
+
+
+TINY_FLAGS = ["--epochs", "1", "--latent", "4"]
+
+
+def test_cli_trains_assesses_and_reloads(cli, map_yaml, tmp_path):
+    runner = CliRunner()
+    out = tmp_path / "first"
+    res = runner.invoke(
+        cli, ["map-quality", str(map_yaml), "--train", "--out", str(out), *TINY_FLAGS]
+    )
+    assert res.exit_code == 0, res.output
+    for name in ("map_quality.png", "loss.npy", "flags.npy", "flags.png", "model.pt"):
+        assert (out / name).is_file(), name
+    loss = np.load(out / "loss.npy")
+    assert loss.shape == (80, 100)
+    again = tmp_path / "again"
+    res = runner.invoke(
+        cli, ["map-quality", str(map_yaml), "--model", str(out / "model.pt"), "--out", str(again)]
+    )
+    assert res.exit_code == 0, res.output
+    np.testing.assert_array_equal(np.load(again / "loss.npy"), loss)
+    np.testing.assert_array_equal(np.load(again / "flags.npy"), np.load(out / "flags.npy"))
+
+
+def test_cli_errors_are_one_line_and_exit_2(cli, map_yaml, tmp_path):
+    runner = CliRunner()
+    res = runner.invoke(cli, ["map-quality", str(map_yaml), "--out", str(tmp_path)])
+    assert res.exit_code == 2 and "--model" in res.output
+    bad = tmp_path / "bad.pt"
+    bad.write_text("garbage")
+    res = runner.invoke(cli, ["map-quality", str(map_yaml), "--model", str(bad)])
+    assert res.exit_code == 2 and "cannot read the model file" in res.output
+    model_path = tmp_path / "m28.pt"
+    res = runner.invoke(
+        cli,
+        [
+            "map-quality",
+            str(map_yaml),
+            "--train",
+            "--model",
+            str(model_path),
+            "--out",
+            str(tmp_path / "o"),
+            *TINY_FLAGS,
+        ],
+    )
+    assert res.exit_code == 0, res.output
+    res = runner.invoke(
+        cli, ["map-quality", str(map_yaml), "--model", str(model_path), "--patch-size", "32"]
+    )
+    assert res.exit_code == 2 and "trained on 28 x 28 patches, not 32 x 32" in res.output
+    tiny = tmp_path / "tiny.yaml"
+    OccupancyGrid(np.zeros((20, 20), np.int8), 0.05).save(tiny)
+    res = runner.invoke(cli, ["map-quality", str(tiny), "--model", str(model_path)])
+    assert res.exit_code == 2 and "smaller than one 28 x 28 patch" in res.output
+
+
+def test_cli_bench_writes_scores_and_figures(cli, map_yaml, tmp_path):
+    other = OccupancyGrid.from_world(scattered_world(15, (12.0, 9.0), seed=2), 0.1)
+    other_yaml = other.save(tmp_path / "other.yaml")
+    out = tmp_path / "bench"
+    res = CliRunner().invoke(
+        cli,
+        [
+            "map-quality-bench",
+            "--train",
+            str(map_yaml),
+            "--test",
+            str(other_yaml),
+            "--out",
+            str(out),
+            *TINY_FLAGS,
+        ],
+    )
+    assert res.exit_code == 0, res.output
+    with (out / "scores.csv").open() as fh:
+        rows = list(csv.DictReader(fh))
+    assert {"map", "defect", "method", "auroc", "average_precision", "iou"} <= set(rows[0])
+    assert len(rows) == 2 * len(DEFECTS) * len(METHODS)
+    assert {r["map"] for r in rows} == {"room", "other"}
+    for name in ("room_defects.png", "other_defects.png", "auroc.png", "global_metrics.csv"):
+        assert (out / name).is_file(), name

@@ -1,0 +1,74 @@
+"""Alignability layers on disk: cache hits and misses, the cache folder, the results folder
+and the report."""
+
+import numpy as np
+import pytest
+import yaml
+from helpers import box_world
+
+from quality.alignability_map import LAYERS, AlignabilityConfig, build_alignability_map
+from testbed.experiments.alignability_layers import (
+    alignability_layers,
+    cache_key,
+    default_cache_dir,
+    layer_stats,
+    load_or_build,
+)
+from worlds import LidarSpec, OccupancyGrid
+
+
+@pytest.fixture(scope="module")
+def small():
+    grid = OccupancyGrid.from_world(box_world(), 0.05)
+    spec = LidarSpec(beams=180, max_range_m=8.0, range_noise_std_m=0.02)
+    return grid, spec, build_alignability_map(grid, spec)
+
+
+def test_unchanged_rebuild_hits_the_cache_and_changes_miss(small, tmp_path):
+    grid, spec, amap = small
+    first = load_or_build(grid, spec, cache_dir=tmp_path)
+    second = load_or_build(grid, spec, cache_dir=tmp_path)
+    assert not first.cache_hit and second.cache_hit and second.path == first.path
+    for name in amap.names:
+        np.testing.assert_array_equal(second.map.layer(name), amap.layer(name))
+    assert second.seconds < first.seconds
+    cropped = LidarSpec(beams=180, max_range_m=6.0, range_noise_std_m=0.02)
+    assert cache_key(grid, cropped, AlignabilityConfig()) != cache_key(
+        grid, spec, AlignabilityConfig()
+    )
+    moved = OccupancyGrid(grid.cells, grid.resolution_m, [0.1, 0.0, 0.0])
+    assert cache_key(moved, spec, AlignabilityConfig()) != cache_key(
+        grid, spec, AlignabilityConfig()
+    )
+    # A corrupt cache file is rebuilt, not trusted.
+    first.path.write_bytes(b"garbage")
+    assert not load_or_build(grid, spec, cache_dir=tmp_path).cache_hit
+
+
+def test_default_cache_dir_follows_xdg(monkeypatch, tmp_path):
+    monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path))
+    assert default_cache_dir() == tmp_path / "risk-aware-testbed" / "alignability"
+    monkeypatch.delenv("XDG_CACHE_HOME")
+    assert default_cache_dir().parts[-3:] == (".cache", "risk-aware-testbed", "alignability")
+
+
+def test_report_holds_the_stats_the_cache_and_the_files(small, tmp_path):
+    _, spec, amap = small
+    stats = layer_stats(amap)
+    assert list(stats) == list(LAYERS)
+    for name, s in stats.items():
+        v = amap.layer(name)[amap.evaluated]
+        assert (s.min, s.median, s.max) == (v.min(), np.median(v), v.max())
+    first = alignability_layers(box_world(), spec, tmp_path / "out", grid_resolution_m=0.05,
+                                cache_dir=tmp_path / "cache")  # fmt: skip
+    assert not first.cache_hit and first.layers == stats
+    assert first.world == "box_world" and first.shape == amap.shape
+    assert first.cells_evaluated == int(amap.evaluated.sum())
+    assert first.cache_file.parent == tmp_path / "cache"
+    assert set(first.outputs) == {"npz", "figure", *LAYERS}
+    assert all(p.is_file() for p in first.outputs.values())
+    doc = yaml.safe_load(first.outputs["alpha_nobili"].read_text())
+    assert doc["mode"] == "scale" and doc["occupied_thresh"] == 1.0 and doc["free_thresh"] == 0.0
+    again = alignability_layers(box_world(), spec, tmp_path / "out", grid_resolution_m=0.05,
+                                cache_dir=tmp_path / "cache")  # fmt: skip
+    assert again.cache_hit and again.cache_file == first.cache_file

@@ -1,0 +1,96 @@
+"""The map-quality benchmark: every defect and method scored, names made unique, the
+transfer summary."""
+
+from __future__ import annotations
+
+import pytest
+from helpers import box_world, scattered_world
+
+from quality.map_defects import DEFECTS
+from quality.map_quality import MapQualityModel, train_vae
+from quality.map_vae import VAEConfig
+from testbed.experiments.map_quality_bench import (
+    METHODS,
+    ScoreRow,
+    bench_cases,
+    transfer_rows,
+    unique_names,
+    write_csv,
+)
+from worlds.errors import InputError
+from worlds.grid import OccupancyGrid
+
+# A tiny model, calibrated on the room; the scores need not be good, only well formed.
+TINY = VAEConfig(
+    patch_size=16,
+    stride=4,
+    train_stride=4,
+    latent_dim=4,
+    channels=(4, 8),
+    epochs=2,
+    batch_size=64,
+    learning_rate=1e-2,
+    threads=1,
+)
+
+
+@pytest.fixture(scope="module")
+def room() -> OccupancyGrid:
+    """The box world at 0.1 m: 100 x 80 cells."""
+    return OccupancyGrid.from_world(box_world(), 0.1)
+
+
+@pytest.fixture(scope="module")
+def model(room) -> MapQualityModel:
+    return train_vae(room, TINY).calibrated(room)
+
+
+def test_bench_scores_every_defect_and_method(model, room):
+    other = OccupancyGrid.from_world(scattered_world(15, (12.0, 9.0), seed=2), 0.1)
+    cases = list(bench_cases(model, ("room", room), [("other", other)], defects=DEFECTS[:2]))
+    assert [(c.map, c.damaged.defect) for c in cases] == [
+        ("room", "doubled_walls"),
+        ("room", "thickened_walls"),
+        ("other", "doubled_walls"),
+        ("other", "thickened_walls"),
+    ]
+    for case in cases:
+        assert [r.method for r in case.rows] == list(METHODS)
+        assert all(0.0 <= r.auroc <= 1.0 and 0.0 <= r.average_precision <= 1.0 for r in case.rows)
+        assert case.held_out == (case.map == "other")
+
+
+def test_bench_refuses_an_uncalibrated_model_and_unknown_defects(model, room):
+    with pytest.raises(InputError, match="no threshold"):
+        next(bench_cases(train_vae(room, TINY), ("room", room), []))
+    with pytest.raises(InputError, match="unknown defect"):
+        next(bench_cases(model, ("room", room), [], defects=("melted",)))
+
+
+def test_unique_names_number_repeats_and_leave_the_input_alone(room):
+    taken = ["room"]
+    maps = unique_names(taken, [("room", room), ("other", room), ("room", room)])
+    assert [name for name, _ in maps] == ["room-2", "other", "room-3"]
+    assert taken == ["room"]
+
+
+def test_transfer_rows_average_held_out_maps_and_the_real_ones(tmp_path):
+    def row(name, defect, method, auroc, held_out=True):
+        return ScoreRow(name, defect, method, auroc, 0.5 * auroc, 0.25 * auroc, held_out)
+
+    rows = [
+        row("train", DEFECTS[0], "vae_loss", 0.1, held_out=False),
+        row("real", DEFECTS[0], "vae_loss", 0.9),
+        row("world", DEFECTS[0], "vae_loss", 0.7),
+    ] + [row(name, d, "vae_loss", 0.6) for d in DEFECTS[1:] for name in ("real", "world")]
+    summary = transfer_rows(rows, "train", {"real"})
+    assert [(r["defect"], r["method"]) for r in summary] == [(d, "vae_loss") for d in DEFECTS]
+    first = summary[0]
+    assert first["train"] == "train"
+    assert first["auroc_real"] == pytest.approx(0.9)
+    assert first["auroc_min_real"] == pytest.approx(0.9)
+    assert first["auroc_all"] == pytest.approx(0.8)
+    assert first["average_precision_all"] == pytest.approx(0.4)
+    assert first["iou_all"] == pytest.approx(0.2)
+    path = write_csv(tmp_path / "transfer.csv", summary)
+    assert path.read_text().splitlines()[0].startswith("train,defect,method,auroc_real")

@@ -1,0 +1,436 @@
+"""The Gymnasium environment: API contract, determinism, vector envs, rewards, costs, render."""
+
+from __future__ import annotations
+
+import gc
+import importlib.util
+import math
+import subprocess
+import sys
+import warnings
+from dataclasses import replace
+from pathlib import Path
+
+import gymnasium as gym
+import numpy as np
+import pytest
+import typer
+from gymnasium.utils.env_checker import check_env
+from helpers import box_world
+from typer.testing import CliRunner
+
+import testbed
+from testbed.gym.config import NavEnvConfig
+from testbed.gym.cost_layer import CostLayer
+from testbed.gym.env import OBS_EXTRA, NavigationEnv, observation
+from testbed.gym.render import (
+    GOAL_RGB,
+    ROBOT_RGB,
+    make_canvas,
+    render_frame,
+)
+from testbed.gym.rollout import run_episode
+from testbed.gym.spawn import sample_start_goal, world_assets
+from testbed.gym.wrappers import CostTuple
+from worlds.errors import InputError
+from worlds.grid import OccupancyGrid
+
+REPO = Path(__file__).resolve().parents[2]
+
+# box_world: the line y = 4 is clear from wall to wall (inner faces at x = 0.2 and 9.8).
+START = (1.0, 4.0, 0.0)
+GOAL = (3.0, 4.0)
+
+
+def small_env(**kwargs) -> NavigationEnv:
+    return NavigationEnv(box_world(), **kwargs)
+
+
+def rollout(env: gym.Env, seed: int, n: int, options=None):
+    """Observations, rewards and infos of ``n`` seeded random steps (reset when done)."""
+    env.action_space.seed(seed)
+    obs, info = env.reset(seed=seed, options=options)
+    out = [(obs, 0.0, info)]
+    for _ in range(n):
+        obs, reward, terminated, truncated, info = env.step(env.action_space.sample())
+        out.append((obs, reward, info))
+        if terminated or truncated:
+            obs, info = env.reset()
+            out.append((obs, 0.0, info))
+    return out
+
+
+# ------------------------------------------------------------------- registration
+
+
+def test_import_registers_ids_without_pybullet():
+    code = (
+        "import sys, gymnasium, testbed\n"
+        "assert 'pybullet' not in sys.modules and 'testbed.gym.env' not in sys.modules\n"
+        "print(sorted(i for i in gymnasium.registry if i.startswith('testbed/')))\n"
+    )
+    out = subprocess.run(
+        [sys.executable, "-c", code], cwd=REPO, capture_output=True, text=True, check=True
+    )
+    assert out.stdout.split() == str(sorted(testbed.ENV_IDS)).split()
+
+
+@pytest.mark.parametrize("env_id", sorted(testbed.ENV_IDS))
+def test_check_env_passes_on_every_registered_id(env_id):
+    env = gym.make(env_id, render_mode="rgb_array")
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        check_env(env.unwrapped)
+    env.close()
+    assert [str(w.message) for w in caught] == []
+    assert env.spec.max_episode_steps == testbed.MAX_EPISODE_STEPS
+
+
+def test_check_env_passes_with_mcl_and_a_cost_layer():
+    grid = world_assets(box_world(), 0.05, 0.5).grid
+    layer = np.linspace(0.0, 1.0, grid.shape[1])[None, :].repeat(grid.shape[0], axis=0)
+    env = gym.make(
+        "testbed/World-v0",
+        world=box_world(),
+        localisation="mcl",
+        mcl={"min_particles": 100, "max_particles": 200},
+        cost="layer",
+        cost_layer=layer,
+        render_mode="rgb_array",
+    )
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        check_env(env.unwrapped)
+    env.close()
+    assert [str(w.message) for w in caught] == []
+
+
+def test_generic_id_defaults_to_the_warehouse():
+    env = gym.make("testbed/World-v0")
+    assert env.unwrapped.world.name == "warehouse"
+    env.close()
+
+
+# ------------------------------------------------------------------- determinism
+
+
+@pytest.mark.parametrize("localisation", ["ground_truth", "mcl"])
+def test_same_seed_same_episode_and_fresh_arrays(localisation):
+    kwargs = {"localisation": localisation, "mcl": {"min_particles": 100, "max_particles": 200}}
+    a, b = small_env(**kwargs), small_env(**kwargs)
+    run_a, run_b = rollout(a, 7, 40), rollout(b, 7, 40)
+    for (obs_a, r_a, info_a), (obs_b, r_b, info_b) in zip(run_a, run_b, strict=True):
+        np.testing.assert_array_equal(obs_a, obs_b)
+        assert r_a == r_b
+        assert info_a["cost"] == info_b["cost"]
+        np.testing.assert_array_equal(info_a["pose_estimate"], info_b["pose_estimate"])
+    # Every observation and info array is its own object.
+    arrays = [x for obs, _, info in run_a for x in (obs, info["pose_true"], info["pose_estimate"])]
+    for i, x in enumerate(arrays):
+        assert not any(np.shares_memory(x, y) for y in arrays[i + 1 :])
+    other = rollout(small_env(**kwargs), 8, 0)
+    assert not np.array_equal(run_a[0][2]["pose_true"], other[0][2]["pose_true"])
+    a.close()
+    b.close()
+
+
+def test_random_starts_and_goals_are_clear_far_apart_and_seeded():
+    assets = world_assets(box_world(), 0.05, 0.5)
+    clearance = assets.grid.distance_field[
+        tuple(assets.grid.world_to_cell(assets.spawn_xy).T[::-1])
+    ]
+    assert clearance.min() >= 0.5
+    starts, goals = [], []
+    for seed in range(50):
+        start, goal = sample_start_goal(assets.spawn_xy, 3.0, np.random.default_rng(seed))
+        assert math.hypot(*(start[:2] - goal)) >= 3.0
+        starts.append(start)
+        goals.append(goal)
+    again = sample_start_goal(assets.spawn_xy, 3.0, np.random.default_rng(0))
+    np.testing.assert_array_equal(again[0], starts[0])
+    assert len({tuple(s[:2]) for s in starts}) > 40
+    # A start given in the options keeps its pose; the goal is drawn far enough from it.
+    env = small_env()
+    for seed in range(10):
+        _, info = env.reset(seed=seed, options={"start": START})
+        np.testing.assert_array_equal(info["pose_true"], START)
+        assert info["distance_to_goal_m"] >= env.config.min_goal_distance_m
+    env.close()
+
+
+def test_a_world_given_by_name_is_built_once_per_process():
+    assert world_assets("corridor", 0.05, 0.5) is world_assets("corridor", 0.05, 0.5)
+
+
+# ------------------------------------------------------------------- vector envs
+
+
+@pytest.mark.parametrize("mode", ["sync", "async"])
+def test_make_vec_runs_two_envs(mode):
+    envs = gym.make_vec("testbed/Corridor-v0", num_envs=2, vectorization_mode=mode)
+    obs, info = envs.reset(seed=3)
+    assert obs.shape == (2, envs.single_observation_space.shape[0])
+    assert not np.array_equal(obs[0], obs[1])  # the two sub-envs draw their own episodes
+    for _ in range(5):
+        obs, reward, _, _, info = envs.step(envs.action_space.sample())
+    assert obs.shape[0] == reward.shape[0] == 2
+    assert info["cost"].shape == (2,)
+    envs.close()
+
+
+def _rss_bytes() -> int:
+    with open("/proc/self/statm") as f:
+        return int(f.read().split()[1]) * 4096
+
+
+@pytest.mark.skipif(not Path("/proc/self/statm").exists(), reason="needs Linux /proc")
+def test_creating_and_closing_200_envs_does_not_leak():
+    world = box_world()
+    for _ in range(20):  # warm-up: allocator pools, numba dispatch, PyBullet's first client
+        gym.make("testbed/World-v0", world=world).close()
+    gc.collect()
+    before = _rss_bytes()
+    for k in range(200):
+        env = gym.make("testbed/World-v0", world=world)
+        env.reset(seed=k)
+        env.step(env.action_space.sample())
+        env.close()
+    gc.collect()
+    grown_mb = (_rss_bytes() - before) / 2**20
+    assert grown_mb < 30.0, f"RSS grew by {grown_mb:.1f} MB over 200 envs"
+
+
+# ------------------------------------------------------------------- bad input
+
+
+def test_bad_options_fail_with_clear_errors():
+    with pytest.raises(InputError, match="unknown world"):
+        gym.make("testbed/World-v0", world="no_such_world")
+    env = small_env()
+    with pytest.raises(InputError, match=r"options\.goal"):
+        env.reset(options={"goal": (3.0, 2.0)})  # inside the shelf at (3, 2)
+    with pytest.raises(InputError, match=r"options\.start"):
+        env.reset(options={"start": (0.1, 4.0, 0.0)})  # inside the west wall
+    with pytest.raises(InputError, match=r"options\.goal"):
+        env.reset(options={"goal": (30.0, 4.0)})  # outside the bounds
+    with pytest.raises(InputError, match="unknown waypoint"):
+        env.reset(options={"goal": "nowhere"})
+    with pytest.raises(InputError, match=r"options\.colour"):
+        env.reset(options={"colour": "red"})
+    env.close()
+    with pytest.raises(InputError, match=r"env\.speed"):
+        small_env(speed=2.0)
+    with pytest.raises(InputError, match=r"env\.localisation"):
+        small_env(localisation="gps")
+    with pytest.raises(InputError, match=r"env\.cost"):
+        small_env(cost="layer")  # no layer given
+    with pytest.raises(InputError, match=r"mcl\.max_particles"):
+        small_env(mcl={"max_particles": 0})
+    with pytest.raises(InputError, match="cost_layer"):
+        small_env(cost_layer=np.zeros((3, 3)))  # not the grid's shape
+    with pytest.raises(InputError, match="cost_layer"):
+        CostLayer(np.full((4, 4), 1.5), 0.5)
+    with pytest.raises(InputError, match="render_mode"):
+        small_env(render_mode="human")
+    cramped = small_env(spawn_clearance_m=5.0)  # no cell of the room is 5 m from a wall
+    with pytest.raises(InputError, match=r"env\.spawn_clearance_m"):
+        cramped.reset(seed=0)
+    _, info = cramped.reset(seed=0, options={"start": START, "goal": GOAL})  # given: fine
+    assert info["distance_to_goal_m"] == pytest.approx(2.0)
+    cramped.close()
+
+
+def test_a_cost_function_out_of_range_fails_at_the_step():
+    env = small_env(cost="layer", cost_layer=lambda xy: np.full(len(xy), 2.0))
+    with pytest.raises(InputError, match="cost_layer"):
+        env.reset(seed=0)
+    env.close()
+
+
+# ------------------------------------------------------------------ the task itself
+
+
+def test_observation_known_answer_in_the_box_world():
+    env = small_env(lidar={"beams": 4, "range_noise_std_m": 0.0})  # beams at -pi, -pi/2, 0, pi/2
+    obs, info = env.reset(seed=0, options={"start": (1.0, 4.0, math.pi / 2), "goal": (9.0, 4.0)})
+    diagonal = math.hypot(10.0, 8.0)
+    # Facing north: behind (south) 3.8 m to the wall, right (east) 8.8 m, ahead (north)
+    # 3.8 m, left (west) 0.8 m.
+    max_range = env.config.lidar.max_range_m
+    np.testing.assert_allclose(obs[:4], np.array([3.8, 8.8, 3.8, 0.8]) / max_range, atol=1e-6)
+    np.testing.assert_allclose(
+        obs[4:7], [8.0 / diagonal, 0.0, -1.0], atol=1e-6
+    )  # goal to the right
+    np.testing.assert_array_equal(obs[7:], [0.0, 0.0])  # ground truth: no uncertainty
+    assert obs.shape == (4 + OBS_EXTRA,) and obs.dtype == np.float32
+    # A section given as a mapping replaces only the parameters it names.
+    assert env.config.lidar == replace(NavEnvConfig().lidar, beams=4, range_noise_std_m=0.0)
+    assert info["localisation_error_m"] == 0.0 and info["cost"] == 0.0
+    env.close()
+
+
+def test_observation_uncertainty_is_the_worst_direction_std():
+    cov = np.diag([0.5**2, 0.1**2, 0.2**2])
+    obs = observation(np.full(3, np.inf), 10.0, np.zeros(3), cov, np.array([1.0, 0.0]), 10.0)
+    np.testing.assert_allclose(obs, [1, 1, 1, 0.1, 1, 0, 0.5 / 2.0, 0.2 / math.pi], atol=1e-6)
+
+
+def test_driving_to_the_goal_earns_progress_and_the_goal_reward():
+    env = small_env()
+    cfg = env.config
+    _, info = env.reset(seed=0, options={"start": START, "goal": GOAL})
+    d0, total, steps = info["distance_to_goal_m"], 0.0, 0
+    terminated = False
+    while not terminated:
+        _, reward, terminated, truncated, info = env.step(np.array([1.0, 0.0], np.float32))
+        total += reward
+        steps += 1
+        assert not truncated and steps < 50
+    assert info["is_success"] and not info["collided"]
+    assert info["distance_to_goal_m"] <= cfg.goal_radius_m
+    progress = d0 - info["distance_to_goal_m"]
+    expected = cfg.progress_reward * progress - steps * cfg.time_penalty + cfg.goal_reward
+    assert total == pytest.approx(expected, abs=1e-9)
+    assert steps == math.ceil((d0 - cfg.goal_radius_m) / (cfg.max_speed_mps * cfg.dt_s) - 1e-9)
+    env.close()
+
+
+def test_hitting_a_wall_terminates_with_the_collision_penalty():
+    env = small_env()
+    env.reset(seed=0, options={"start": (1.0, 4.0, math.pi), "goal": (9.0, 4.0)})
+    for _ in range(20):
+        _, reward, terminated, _, info = env.step(np.array([1.0, 0.0], np.float32))
+        if terminated:
+            break
+    assert terminated and info["collided"] and not info["is_success"]
+    assert reward <= -env.config.collision_penalty
+    # The blocked robot stayed clear of the wall (inner face at x = 0.2).
+    assert info["pose_true"][0] - env.config.robot.radius_m >= 0.2
+    env.close()
+
+
+def test_error_cost_indicates_localisation_error_above_the_threshold():
+    env = small_env(localisation="mcl", mcl={"min_particles": 200, "max_particles": 300})
+    costs, errors = [], []
+    for obs, _, info in rollout(env, 0, 60, options={"start": START, "goal": (8.0, 4.0)}):
+        costs.append(info["cost"])
+        errors.append(info["localisation_error_m"])
+        assert info["n_particles"] > 0
+        assert obs[-2] > 0.0  # MCL reports an uncertainty
+    assert costs == [float(e > env.config.error_threshold_m) for e in errors]
+    assert max(errors) < 0.5  # MCL keeps track in the box world
+    env.close()
+
+
+def test_layer_cost_is_the_layer_at_the_true_position():
+    def east_is_risky(xy):
+        return (xy[:, 0] > 2.0).astype(float)
+
+    env = small_env(cost="layer", cost_layer=east_is_risky)
+    _, info = env.reset(seed=0, options={"start": START, "goal": (9.0, 4.0)})
+    assert info["cost"] == info["layer_cost"] == 0.0
+    for _ in range(15):  # 1.5 m east, past x = 2
+        _, _, _, _, info = env.step(np.array([1.0, 0.0], np.float32))
+    assert info["pose_true"][0] > 2.0
+    assert info["cost"] == info["layer_cost"] == 1.0
+    assert info["localisation_error_m"] == 0.0  # ground truth; the cost came from the layer
+    env.close()
+
+
+def test_cost_layer_reads_the_cell_under_each_point():
+    values = np.arange(12, dtype=float).reshape(3, 4) / 11.0
+    layer = CostLayer(values, 0.5, np.array([1.0, 2.0, 0.0]), outside=0.25)
+    pts = np.array([[1.1, 2.1], [2.9, 2.1], [1.6, 3.4], [0.0, 0.0], [3.1, 2.5]])
+    np.testing.assert_allclose(layer(pts), [values[0, 0], values[0, 3], values[2, 1], 0.25, 0.25])
+    grid = OccupancyGrid(np.zeros((3, 4), np.int8), 0.5, np.array([1.0, 2.0, 0.0]))
+    np.testing.assert_array_equal(CostLayer.on(grid, values)(pts)[:3], layer(pts)[:3])
+
+
+def test_cost_tuple_wrapper_gives_safety_gymnasiums_six_tuple():
+    env = CostTuple(
+        gym.make(
+            "testbed/World-v0",
+            world=box_world(),
+            cost="layer",
+            cost_layer=lambda xy: np.full(len(xy), 0.5),
+        )
+    )
+    env.reset(seed=0)
+    *_, cost, _, _, info = env.step(env.action_space.sample())
+    assert cost == info["cost"] == 0.5
+    env.close()
+
+
+def test_run_episode_totals_match_the_steps():
+    env = gym.make("testbed/World-v0", world=box_world(), max_episode_steps=25)
+    result = run_episode(env, lambda obs: np.array([0.3, 0.5], np.float32), seed=1)
+    assert 1 <= result.steps <= 25
+    assert result.truncated == (result.steps == 25 and not (result.success or result.collided))
+    assert result.episode_cost == 0.0 and result.max_error_m == 0.0
+    assert result.episode_return < 0.3 * 0.1 * 25  # progress can not exceed the distance driven
+    env.close()
+
+
+# ------------------------------------------------------------------- rendering
+
+
+def test_frames_show_the_robot_and_goal_and_leave_the_canvas_alone():
+    env = small_env(render_mode="rgb_array", localisation="mcl")
+    env.reset(seed=0, options={"start": START, "goal": (8.0, 4.0)})
+    first = env.render()
+    for _ in range(5):
+        env.step(np.array([1.0, 0.0], np.float32))
+    frame = env.render()
+    canvas = env.unwrapped._canvas
+    h, w = canvas.shape
+    assert frame.shape == (h, w, 3) and frame.dtype == np.uint8
+    assert (w, h) == (160, 128)  # 10 x 8 m at 16 px/m
+    col, row = np.floor(canvas.to_pixels(env.unwrapped._sim.pose[:2])[0]).astype(int)
+    assert (frame[row, col - 2] == ROBOT_RGB).all()
+    gcol, grow = np.floor(canvas.to_pixels([8.0, 4.0])[0]).astype(int)
+    assert (frame[grow, gcol] == GOAL_RGB).all()
+    assert not np.array_equal(first, frame)
+    assert not np.shares_memory(first, frame)
+    assert not canvas.background.flags.writeable
+    env.close()
+
+
+def test_render_frame_draws_particles_beams_and_a_cost_tint():
+    grid = OccupancyGrid(np.zeros((40, 40), np.int8), 0.1)  # 4 x 4 m, free
+    canvas = make_canvas(grid, 10.0, cost=lambda xy: (xy[:, 0] > 2.0).astype(float))
+    assert (canvas.background[:, :20] == 255).all() and (canvas.background[:, 25:, 1] < 255).all()
+    frame = render_frame(
+        canvas,
+        [1.0, 1.0, 0.0],
+        0.2,
+        hits_xy=[[1.0, 3.5]],
+        particles_xy=[[3.0, 3.0], [0.5, 3.0], [9.0, 9.0]],  # the last is off the frame
+    )
+    assert (frame[10, 30] == [255, 150, 0]).all() and (frame[10, 5] == [255, 150, 0]).all()
+    assert (frame[20, 10] == [190, 235, 190]).all()  # on the beam from (1, 1) to (1, 3.5)
+
+
+# ------------------------------------------------------------------- the random agent
+
+
+def _random_agent_app() -> typer.Typer:
+    spec = importlib.util.spec_from_file_location(
+        "random_agent", REPO / "scripts" / "random_agent.py"
+    )
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    app = typer.Typer()
+    app.command()(module.main)
+    return app
+
+
+def test_random_agent_prints_return_cost_and_success(tmp_path):
+    app = _random_agent_app()
+    frame = tmp_path / "last.png"
+    args = ["--env", "testbed/Corridor-v0", "--episodes", "2", "--max-steps", "5"]
+    result = CliRunner().invoke(app, [*args, "--frame", str(frame)])
+    assert result.exit_code == 0, result.output
+    assert "mean return" in result.output and "success rate" in result.output
+    assert frame.stat().st_size > 0
+    bad = CliRunner().invoke(app, ["--env", "testbed/World-v0", "--world", "atlantis"])
+    assert bad.exit_code == 2 and "unknown world" in bad.output

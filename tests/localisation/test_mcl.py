@@ -1,0 +1,256 @@
+"""Monte Carlo localisation: config, sensor model, tracking, global, kidnapping, KLD."""
+
+import math
+
+import numpy as np
+import pytest
+from helpers import box_world
+
+from testbed.localisation.clustering import particle_clusters
+from testbed.localisation.config import MCLConfig
+from testbed.localisation.mcl import MonteCarloLocalizer
+from testbed.sim.simulator import Simulator
+from worlds import InputError, LidarSpec, OccupancyGrid, Scan
+from worlds.config import from_mapping
+from worlds.se2 import wrap_angle
+
+LIDAR = LidarSpec()  # 360 beams, 30 m, 2 cm noise: the simulator's default
+START = np.array([1.0, 4.0, 0.0])
+SMALL_COV = np.diag([0.1**2, 0.1**2, 0.1**2])
+# Few particles keep the file fast; KLD may drop to 300.
+FAST = MCLConfig(min_particles=300, max_particles=500)
+# The brief's bounds (m).
+TRACKING_TOL_M = 0.15
+RELOCALISED_TOL_M = 0.3
+
+
+@pytest.fixture(scope="module")
+def world():
+    return box_world()
+
+
+@pytest.fixture(scope="module")
+def grid(world):
+    return OccupancyGrid.from_world(world, 0.05)
+
+
+def _error(mcl: MonteCarloLocalizer, pose) -> float:
+    return float(np.hypot(*(mcl.estimate()[0][:2] - np.asarray(pose)[:2])))
+
+
+def _track(world, grid, config, seed, commands, start=START):
+    """Drive with 10 Hz steps; return the position errors at every filter update."""
+    mcl = MonteCarloLocalizer(grid, LIDAR, config, rng=np.random.default_rng(seed))
+    errors = []
+    with Simulator(world, lidar=LIDAR, seed=seed) as sim:
+        sim.reset(start)
+        mcl.init_pose(start, SMALL_COV)
+        assert not mcl.update(sim.odom_pose, sim.scan())  # the first call only stores odom
+        for v, w in commands:
+            assert not sim.step(v, w, 0.1).collided
+            if mcl.update(sim.odom_pose, sim.scan()):
+                errors.append(_error(mcl, sim.pose))
+    return mcl, np.array(errors)
+
+
+# Along y = 4 (clear wall to wall), a left arc, then straight on.
+PATH = [(0.5, 0.0)] * 60 + [(0.4, 0.5)] * 20 + [(0.5, 0.0)] * 20
+
+
+# ---------------------------------------------------------------------------- config
+
+
+@pytest.mark.parametrize(
+    ("values", "field"),
+    [
+        ({"min_particles": 0}, "mcl.min_particles"),
+        ({"max_particles": -5}, "mcl.max_particles"),
+        ({"min_particles": 600, "max_particles": 500}, "mcl.max_particles"),
+        ({"alpha3": -0.1}, "mcl.alpha3"),
+        ({"z_hit": 0.0, "z_rand": 0.0}, "mcl.z_rand"),
+        ({"sigma_hit": 0.0}, "mcl.sigma_hit"),
+        ({"pf_err": 1.5}, "mcl.pf_err"),
+        ({"recovery_alpha_slow": 0.1, "recovery_alpha_fast": 0.001}, "mcl.recovery_alpha_fast"),
+        ({"resampler": "roulette"}, "mcl.resampler"),
+        ({"estimate": "mode"}, "mcl.estimate"),
+        ({"squash_factor": 0.0}, "mcl.squash_factor"),
+        ({"max_beams": 2.5}, "mcl.max_beams"),
+        ({"selective_resampling": "yes"}, "mcl.selective_resampling"),
+        ({"laser_max_dist": 2.0}, "mcl.laser_max_dist"),  # unknown key
+    ],
+)
+def test_bad_config_names_the_field(values, field):
+    with pytest.raises(InputError) as err:
+        from_mapping(MCLConfig, values)
+    assert err.value.field == field
+
+
+def test_from_dict_sets_parameters_and_keeps_defaults():
+    cfg = from_mapping(MCLConfig, {"max_particles": 3000, "pf_z": 3.0, "resampler": "residual"})
+    assert (cfg.max_particles, cfg.pf_z, cfg.resampler) == (3000, 3.0, "residual")
+    assert cfg.min_particles == 500 and cfg.alpha1 == 0.2 and cfg.z_hit == 0.5
+
+
+# ---------------------------------------------------------------------- sensor model
+
+
+def test_beam_on_a_wall_scores_higher_than_half_a_metre_off(grid):
+    mcl = MonteCarloLocalizer(grid, LIDAR, FAST, rng=np.random.default_rng(0))
+    pose = np.array([[5.0, 4.0, 0.0]])
+    # One beam straight ahead. The east wall fills x in [9.8, 10]: an end point at 9.83
+    # lies in an occupied cell (d = 0); one at 9.32 lies in the cell centred at 9.325,
+    # 0.5 m from the nearest occupied cell centre (9.825).
+    on_wall = Scan([4.83], [0.0])
+    off_wall = Scan([4.32], [0.0])
+    no_return = Scan([np.inf, np.nan], [0.0, 1.0])
+    l_on = mcl.log_likelihoods(pose, on_wall)[0]
+    l_off = mcl.log_likelihoods(pose, off_wall)[0]
+    assert l_on > l_off + 1.0
+    # Known answers: log(z_hit N(d; 0, sigma_hit) + z_rand / max_range).
+    for value, d in ((l_on, 0.0), (l_off, 0.5)):
+        gauss = math.exp(-0.5 * (d / 0.2) ** 2) / (math.sqrt(2 * math.pi) * 0.2)
+        assert value == pytest.approx(math.log(0.5 * gauss + 0.5 / LIDAR.max_range_m), abs=1e-9)
+    assert mcl.log_likelihoods(pose, no_return)[0] == 0.0  # invalid beams are skipped
+
+
+# -------------------------------------------------------------------------- tracking
+
+
+def test_tracking_error_stays_small(world, grid):
+    mcl, errors = _track(world, grid, FAST, seed=0, commands=PATH)
+    assert len(errors) >= 15
+    assert errors[-1] < TRACKING_TOL_M
+    assert np.sqrt(np.mean(errors**2)) < TRACKING_TOL_M
+    # KLD-sampling: a concentrated cloud needs fewer than the maximum.
+    assert FAST.min_particles <= mcl.n_particles < FAST.max_particles
+
+
+def test_kld_shrinks_the_default_set_after_convergence(world, grid):
+    cfg = MCLConfig()
+    mcl, errors = _track(world, grid, cfg, seed=1, commands=PATH[:40])
+    assert errors[-1] < TRACKING_TOL_M
+    assert cfg.min_particles <= mcl.n_particles < cfg.max_particles
+
+
+def test_global_localisation_converges(world, grid):
+    # 5000 particles over the ~70 m^2 room; with this seed the cloud settles on the
+    # true pose (9 of 10 seeds do).
+    cfg = MCLConfig(max_particles=5000)
+    mcl = MonteCarloLocalizer(grid, LIDAR, cfg, rng=np.random.default_rng(0))
+    commands = ([(0.0, 1.0)] * 4 + [(0.5, 0.0)] * 10 + [(0.4, 0.6)] * 10) * 8
+    updates = 0
+    with Simulator(world, lidar=LIDAR, seed=0) as sim:
+        sim.reset([2.0, 4.0, 0.3])
+        mcl.init_global()
+        assert mcl.n_particles == cfg.max_particles
+        mcl.update(sim.odom_pose, sim.scan())
+        for v, w in commands:
+            sim.step(v, w, 0.1)
+            updates += mcl.update(sim.odom_pose, sim.scan())
+            if updates == 30:
+                break
+        assert updates == 30
+        assert _error(mcl, sim.pose) < RELOCALISED_TOL_M
+
+
+@pytest.mark.parametrize(("alphas", "recovers"), [((0.001, 0.1), True), ((0.0, 0.0), False)])
+def test_kidnapped_robot_recovers_only_with_recovery(world, grid, alphas, recovers):
+    cfg = MCLConfig(recovery_alpha_slow=alphas[0], recovery_alpha_fast=alphas[1])
+    mcl = MonteCarloLocalizer(grid, LIDAR, cfg, rng=np.random.default_rng(0))
+    with Simulator(world, lidar=LIDAR, seed=0) as sim:
+        sim.reset(START)
+        mcl.init_pose(START, SMALL_COV)
+        mcl.update(sim.odom_pose, sim.scan())
+        for _ in range(30):
+            sim.step(0.5, 0.0, 0.1)
+            mcl.update(sim.odom_pose, sim.scan())
+        # Carry the robot away; its wheels did not turn, so odometry continues smoothly.
+        sim.teleport([7.0, 5.0, 2.5])
+        assert _error(mcl, sim.pose) > 4.0
+        for _ in range(80):  # turn in place: ~30 filter updates
+            sim.step(0.0, 1.0, 0.1)
+            mcl.update(sim.odom_pose, sim.scan())
+        error = _error(mcl, sim.pose)
+    assert (error < RELOCALISED_TOL_M) == recovers, error
+
+
+# ------------------------------------------------------------------- gating, RNG
+
+
+def test_no_update_below_the_motion_thresholds(grid):
+    mcl = MonteCarloLocalizer(grid, LIDAR, FAST, rng=np.random.default_rng(0))
+    mcl.init_pose(START, SMALL_COV)
+    scan = Scan(np.full(360, 3.0), LIDAR.angles())
+    assert not mcl.update(START, scan)
+    before, weights = mcl.particles.copy(), mcl.weights
+    small = START + np.array([0.1, 0.1, 0.1])  # 0.14 m < 0.25 m, 0.1 rad < 0.2 rad
+    assert not mcl.update(small, scan)
+    np.testing.assert_array_equal(mcl.particles, before)
+    np.testing.assert_array_equal(mcl.weights, weights)
+    assert mcl.update(START + np.array([0.0, 0.0, 0.25]), scan)  # a turn beyond update_min_a
+    assert not np.array_equal(mcl.particles, before)
+
+
+def test_update_before_initialisation_fails(grid):
+    mcl = MonteCarloLocalizer(grid, LIDAR, FAST, rng=np.random.default_rng(0))
+    with pytest.raises(RuntimeError, match="init_pose"):
+        mcl.update(START, Scan([1.0], [0.0]))
+
+
+@pytest.mark.parametrize("resampler", ["systematic", "stratified", "residual", "multinomial"])
+def test_same_seed_same_particles_and_global_state_untouched(world, grid, resampler):
+    cfg = MCLConfig(min_particles=300, max_particles=500, resampler=resampler)
+    np.random.seed(123)  # noqa: NPY002 (the legacy global state the filter must not touch)
+    state = np.random.get_state()  # noqa: NPY002
+    runs = [_track(world, grid, cfg, seed=4, commands=PATH[:30]) for _ in range(2)]
+    after = np.random.get_state()  # noqa: NPY002
+    assert state[0] == after[0] and np.array_equal(state[1], after[1]) and state[2:] == after[2:]
+    (a, err_a), (b, err_b) = runs
+    np.testing.assert_array_equal(a.particles, b.particles)
+    np.testing.assert_array_equal(a.weights, b.weights)
+    np.testing.assert_array_equal(a.estimate()[0], b.estimate()[0])
+    np.testing.assert_array_equal(a.estimate()[1], b.estimate()[1])
+    np.testing.assert_array_equal(err_a, err_b)
+    assert err_a[-1] < TRACKING_TOL_M
+
+
+# -------------------------------------------------------------------------- estimate
+
+
+def test_circular_mean_across_pi(grid):
+    mcl = MonteCarloLocalizer(grid, LIDAR, FAST, rng=np.random.default_rng(0))
+    mcl.init_pose([5.0, 4.0, math.pi], np.diag([0.01, 0.01, 0.05**2]))
+    yaw = mcl.particles[:, 2]
+    assert (yaw > 0).any() and (yaw < 0).any()  # the cloud straddles +-pi
+    mean, cov = mcl.estimate()
+    assert abs(math.remainder(mean[2] - math.pi, 2 * math.pi)) < 0.01
+    assert math.sqrt(cov[2, 2]) == pytest.approx(0.05, rel=0.1)
+    np.testing.assert_allclose(mean[:2], [5.0, 4.0], atol=0.03)  # 6 sigma of the mean
+    assert cov.shape == (3, 3) and np.allclose(cov, cov.T)
+
+
+# ------------------------------------------------------------------ estimate, clusters
+
+
+def test_clusters_join_touching_bins_and_wrap_in_yaw():
+    rng = np.random.default_rng(0)
+    a = np.column_stack([rng.normal(2.0, 0.1, 50), rng.normal(2.0, 0.1, 50), np.zeros(50)])
+    # A blob straddling yaw = +-pi is one cluster, not two.
+    yaw = wrap_angle(math.pi + rng.normal(0.0, 0.05, 50))
+    b = np.column_stack([rng.normal(8.0, 0.1, 50), rng.normal(5.0, 0.1, 50), yaw])
+    labels = particle_clusters(np.vstack([a, b]), 0.5, math.radians(10.0))
+    assert len(set(labels[:50])) == 1 and len(set(labels[50:])) == 1
+    assert labels[0] != labels[50]
+
+
+def test_cluster_estimate_picks_the_heavier_mode(grid):
+    two_modes = np.array([[2.0, 2.0, 0.0]] * 60 + [[8.0, 6.0, 1.0]] * 40)
+    means = {}
+    for kind in ("mean", "cluster"):
+        mcl = MonteCarloLocalizer(
+            grid, LIDAR, MCLConfig(estimate=kind), rng=np.random.default_rng(0)
+        )
+        mcl._reset_particles(two_modes.copy())
+        means[kind] = mcl.estimate()[0]
+    np.testing.assert_allclose(means["cluster"], [2.0, 2.0, 0.0])
+    np.testing.assert_allclose(means["mean"][:2], [4.4, 3.6])  # between the modes

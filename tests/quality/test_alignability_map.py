@@ -1,0 +1,224 @@
+"""Alignability maps: acceptance on the shipped worlds, sampling, cost maps, files, building."""
+
+import itertools
+import math
+
+import numpy as np
+import pytest
+import yaml
+from helpers import box_world
+from PIL import Image
+
+from quality.alignability_map import (
+    LAYERS,
+    AlignabilityConfig,
+    AlignabilityMap,
+    build_alignability_map,
+    costmap_for_grid,
+    fill_values,
+    layer_cells,
+)
+from worlds import OCCUPIED, InputError, LidarSpec, OccupancyGrid
+from worlds.catalog import resolve_world
+from worlds.layout import MOUTH_OFFSET_M
+
+LIDAR_12 = LidarSpec(beams=360, max_range_m=12.0, range_noise_std_m=0.02)
+
+
+LIDAR_6 = LidarSpec(beams=360, max_range_m=6.0, range_noise_std_m=0.02)
+
+
+RANGES = {"12m": LIDAR_12, "6m": LIDAR_6}
+
+
+@pytest.fixture(scope="module")
+def warehouse_maps():
+    world = resolve_world("warehouse")
+    grid = OccupancyGrid.from_world(world, 0.05)
+    return world, grid, {k: build_alignability_map(grid, s) for k, s in RANGES.items()}
+
+
+@pytest.fixture(scope="module")
+def corridor_maps():
+    world = resolve_world("corridor")
+    grid = OccupancyGrid.from_world(world, 0.05)
+    return world, grid, {k: build_alignability_map(grid, s) for k, s in RANGES.items()}
+
+
+@pytest.fixture(scope="module")
+def small():
+    grid = OccupancyGrid.from_world(box_world(), 0.05)
+    spec = LidarSpec(beams=180, max_range_m=8.0, range_noise_std_m=0.02)
+    return grid, spec, build_alignability_map(grid, spec)
+
+
+def _warehouse_regions(world, amap):
+    """Masks of aisle-centre cells and of open-area cells, from the shelves' geometry."""
+    shelves = np.array([b.corners() for b in world.obstacles if b.kind == "shelf"])
+    x0, x1 = shelves[..., 0].min(), shelves[..., 0].max()
+    y0, y1 = shelves[..., 1].min(), shelves[..., 1].max()
+    aisle_y = np.array([p.y for n, p in world.waypoints.items() if n.endswith("_w")])
+    centres, _ = layer_cells(OccupancyGrid.from_world(world, 0.05), amap.resolution_m)
+    x, y = centres[..., 0], centres[..., 1]
+    near_centre = np.abs(y[..., None] - aisle_y).min(axis=-1) <= amap.resolution_m / 2
+    aisle = near_centre & (x > x0) & (x < x1) & amap.evaluated
+    open_area = ((x < x0) | (x > x1) | (y < y0) | (y > y1)) & amap.evaluated
+    return aisle, open_area
+
+
+@pytest.mark.parametrize("lidar", list(RANGES))
+def test_warehouse_aisle_centres_are_at_most_half_as_alignable_as_open_areas(warehouse_maps, lidar):
+    world, _, maps = warehouse_maps
+    amap = maps[lidar]
+    aisle, open_area = _warehouse_regions(world, amap)
+    assert aisle.sum() > 200 and open_area.sum() > 1000
+    alpha = amap.layer("alpha_nobili")
+    assert alpha[aisle].mean() <= 0.5 * alpha[open_area].mean()
+    # The covariance layers agree that aisles are where position is worst known.
+    for name in ("crb_pos_std_m", "ndt_pos_std_m", "ndt_trace_m2"):
+        layer = amap.layer(name)
+        assert np.median(layer[aisle]) > 1.3 * np.median(layer[open_area]), name
+
+
+@pytest.mark.parametrize("lidar", list(RANGES))
+def test_corridor_middles_score_lower_than_junctions_and_ends(corridor_maps, lidar):
+    world, _, maps = corridor_maps
+    amap = maps[lidar]
+    wp = world.waypoints
+    n = sum(1 for name in wp if name.startswith("corridor_") and name.endswith("_w"))
+    for j in range(1, n + 1):
+        y = wp[f"corridor_{j}_w"].y
+        x_start = wp[f"corridor_{j}_w"].x + MOUTH_OFFSET_M
+        x_end = wp[f"corridor_{j}_e"].x - MOUTH_OFFSET_M
+        x_junction = [p.x for name, p in wp.items() if name.startswith(f"junction_{j}_")]
+        stops = [x_start, *sorted(x_junction), x_end]
+        middles = [(a + b) / 2.0 for a, b in itertools.pairwise(stops)]
+        ends = [x_start + 0.5, x_end - 0.5]
+        places = (("middle", middles), ("junction", x_junction), ("end", ends))
+        alpha = {k: amap.value_at("alpha_nobili", [[x, y] for x in xs]) for k, xs in places}
+        crb = {k: amap.value_at("crb_pos_std_m", [[x, y] for x in xs]) for k, xs in places}
+        for better in ("junction", "end"):
+            assert alpha["middle"].max() < alpha[better].min()
+            assert crb["middle"].min() > crb[better].max()
+
+
+def test_layers_are_finite_everywhere_with_fill_values_off_free_cells(warehouse_maps):
+    _, grid, maps = warehouse_maps
+    amap = maps["12m"]
+    assert set(amap.names) == set(LAYERS)
+    fill = fill_values(AlignabilityConfig().metrics)
+    for name in amap.names:
+        layer = amap.layer(name)
+        assert np.isfinite(layer).all()
+        assert np.all(layer[~amap.evaluated] == fill[name])
+    centres, free = layer_cells(grid, amap.resolution_m)
+    assert np.array_equal(free, amap.evaluated)
+    assert not np.any(grid.values_at(centres[amap.evaluated]) == OCCUPIED)
+
+
+def test_value_at_reproduces_cell_centres_and_ignores_walls(small):
+    grid, _, amap = small
+    centres, free = layer_cells(grid, amap.resolution_m)
+    for name in ("alpha_nobili", "crb_pos_std_m"):
+        layer = amap.layer(name)
+        for method in ("bilinear", "nearest"):
+            got = amap.value_at(name, centres[free], method)
+            np.testing.assert_allclose(got, layer[free], rtol=1e-12)
+    # Between a free cell and a wall cell, bilinear keeps to the free cell's value.
+    iy, ix = np.argwhere(free & ~np.roll(free, -1, axis=1))[0]
+    between = centres[iy, ix] + [0.5 * amap.resolution_m, 0.0]
+    assert amap.value_at("alpha_nobili", between) == pytest.approx(
+        amap.layer("alpha_nobili")[iy, ix]
+    )
+    outside = amap.value_at("overlap", [[-5.0, 3.0], [3.0, 100.0]])
+    assert np.array_equal(outside, [amap.fill["overlap"]] * 2)
+    with pytest.raises(InputError, match="method"):
+        amap.value_at("overlap", [[1.0, 1.0]], "cubic")
+    with pytest.raises(InputError, match="unknown layer"):
+        amap.value_at("colour", [[1.0, 1.0]])
+
+
+def test_cost_is_monotone_in_alignability_and_within_unit_interval(small):
+    grid, _, amap = small
+    for name, higher_better in LAYERS.items():
+        values = amap.layer(name)
+        cost = amap.to_costmap(name)
+        assert cost.min() >= 0.0 and cost.max() <= 1.0
+        order = np.argsort(values, axis=None)
+        c = cost.reshape(-1)[order]
+        assert np.all(np.diff(c) <= 1e-12) if higher_better else np.all(np.diff(c) >= -1e-12)
+    planner_cost = costmap_for_grid(amap, grid, "alpha_nobili")
+    assert planner_cost.shape == grid.shape
+    assert planner_cost.min() >= 0.0 and planner_cost.max() <= 1.0
+
+
+def test_npz_round_trip_and_ros_map_files(small, tmp_path):
+    _, _, amap = small
+    path = amap.save(tmp_path / "a.npz")
+    with np.load(path) as data:
+        assert list(data["layers"]) == list(amap.names)
+        assert data["resolution"] == amap.resolution_m
+        np.testing.assert_array_equal(data["origin"], amap.origin)
+        for name in amap.names:
+            np.testing.assert_array_equal(data[name], amap.layer(name))
+    back = AlignabilityMap.load(path)
+    assert back.names == amap.names and back.fill == amap.fill
+    np.testing.assert_array_equal(back.evaluated, amap.evaluated)
+
+    yaml_path = amap.save_layer_pgm("alpha_nobili", tmp_path / "alpha.yaml")
+    doc = yaml.safe_load(yaml_path.read_text())
+    assert doc["mode"] == "scale" and doc["resolution"] == amap.resolution_m
+    with Image.open(tmp_path / doc["image"]) as img:
+        pixels = np.asarray(img)[::-1]
+    cost_read = (255.0 - pixels) / 255.0  # map_server's occupancy probability
+    np.testing.assert_allclose(cost_read, amap.to_costmap("alpha_nobili"), atol=0.5 / 255)
+
+
+def test_loading_a_bad_file_is_a_clear_error(tmp_path):
+    with pytest.raises(InputError, match="not found"):
+        AlignabilityMap.load(tmp_path / "missing.npz")
+    bad = tmp_path / "bad.npz"
+    bad.write_bytes(b"not a zip file")
+    with pytest.raises(InputError, match="not an alignability map"):
+        AlignabilityMap.load(bad)
+
+
+def test_narrow_lidar_uses_several_headings_and_worst_is_no_better_than_mean():
+    grid = OccupancyGrid.from_world(box_world(), 0.1)
+    narrow = LidarSpec(beams=90, fov_rad=math.radians(180), max_range_m=8.0)
+    assert AlignabilityConfig().heading_count(narrow) == 8
+    assert AlignabilityConfig().heading_count(LidarSpec()) == 1
+    calls = []
+    mean = build_alignability_map(
+        grid, narrow, AlignabilityConfig(resolution_m=1.0), lambda d, t: calls.append((d, t))
+    )
+    worst = build_alignability_map(
+        grid, narrow, AlignabilityConfig(resolution_m=1.0, heading_aggregate="worst")
+    )
+    free = mean.evaluated
+    assert calls[-1][0] == calls[-1][1] == free.sum()
+    assert np.all(worst.layer("alpha_nobili")[free] <= mean.layer("alpha_nobili")[free] + 1e-12)
+    assert np.all(worst.layer("ndt_pos_std_m")[free] >= mean.layer("ndt_pos_std_m")[free] - 1e-12)
+
+
+def test_same_inputs_give_the_same_map(small):
+    grid, spec, amap = small
+    again = build_alignability_map(grid, spec)
+    for name in amap.names:
+        np.testing.assert_array_equal(again.layer(name), amap.layer(name))
+
+
+def test_grid_without_free_cells_is_a_clear_error():
+    grid = OccupancyGrid(np.full((20, 20), OCCUPIED, np.int8), 0.05)
+    with pytest.raises(InputError, match="no free cell"):
+        build_alignability_map(grid, LIDAR_12)
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "name"),
+    [({"resolution_m": 0.0}, "resolution_m"), ({"headings": 0}, "headings"),
+     ({"heading_aggregate": "median"}, "heading_aggregate")],
+)  # fmt: skip
+def test_bad_map_config_names_the_field(kwargs, name):
+    with pytest.raises(InputError, match=f"alignability.{name}"):
+        AlignabilityConfig(**kwargs)
