@@ -39,11 +39,13 @@ from ompl import util as ou
 from planners.objectives import BLOCKED, CostGrid, GridMotionValidator, RiskObjective, walk_segment
 from worlds.errors import InputError
 from worlds.grid import OccupancyGrid
+from worlds.robot import RobotSpec
 
-# The disc radius of testbed.sim.simulator's default robot plus a margin for the rasterised map
-# (a box edge lies up to one cell beyond its outermost occupied cell centre) and for
-# tracking errors of the path follower (m).
-ROBOT_RADIUS_M = 0.35
+# The disc planners keep free of obstacles by default: the robot's radius plus its planning
+# margin (worlds.robot.RobotSpec, the one source of both): room for the rasterised map (a
+# box edge lies up to one cell beyond its outermost occupied cell centre), for tracking
+# errors of the path follower and for localisation errors (m).
+ROBOT_RADIUS_M = RobotSpec().planning_radius_m
 # Weight of the risk integral: one metre of risk 1 costs as much as this many metres of
 # path (for a cost layer in [0, 1]).
 DEFAULT_WEIGHT = 4.0

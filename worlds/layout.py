@@ -23,10 +23,8 @@ from worlds.world import Box
 
 # --- constants ---------------------------------------------------------------------------
 
-# The robot the worlds are made for: a disc of this radius (m).
-ROBOT_RADIUS_M = 0.25
-# Waypoints and route segments keep this far from every obstacle (m): the robot radius
-# plus 0.35 m for path following and localisation error.
+# Waypoints and route segments keep this far from every obstacle (m): the robot's radius
+# (worlds.robot.RobotSpec, 0.25 m) plus 0.35 m for path following and localisation error.
 MIN_CLEARANCE_M = 0.6
 # Aisles, corridors, passages and doors are at least this wide (m), so a robot on their
 # centre line has MIN_CLEARANCE_M on both sides.

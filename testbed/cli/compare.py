@@ -43,7 +43,10 @@ def compare(
     ] = None,
     planner: Annotated[str | None, typer.Option(help="OMPL planner (testbed plan --help).")] = None,
     time_limit: Annotated[
-        float | None, typer.Option(help="Planning time limit per path (s); default 2.")
+        float | None,
+        typer.Option(
+            help="Planning time cap per path (s); default 30 (the iteration budget ends it)."
+        ),
     ] = None,
     out: Annotated[Path, typer.Option(help="Results folder.")] = Path("results/compare"),
     json_out: JsonOption = False,

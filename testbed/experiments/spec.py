@@ -49,13 +49,16 @@ class PlannerSpec:
     Args:
         name: OMPL planner (:data:`planners.PLANNERS`), checked when planning starts.
         weight: The risk-aware objective is ``length + weight * integral of cost ds``.
-        time_limit_s: Planning time limit per path (s).
+        time_limit_s: Wall-clock cap per path (s). The planner's iteration budget ends the
+            search long before it on the shipped worlds (under a second), so the same seed
+            gives the same path on any machine and under any load (with parallel runs
+            beside it); a search the clock stops is not reproducible.
         seed: OMPL's seed; each path is planned once and driven with every run seed.
     """
 
     name: str = DEFAULT_PLANNER
     weight: NonNegativeFloat = DEFAULT_WEIGHT
-    time_limit_s: PositiveFloat = 2.0
+    time_limit_s: PositiveFloat = 30.0
     seed: NonNegativeInt = 0
 
 

@@ -103,3 +103,23 @@ def save_figure(fig: Figure, out: str | Path) -> Path:
     path.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(path, dpi=110)
     return path
+
+
+def map_axes(
+    world: World, grid: OccupancyGrid, cost: np.ndarray | None = None, cost_label: str = ""
+) -> tuple[Figure, Axes]:
+    """A figure with one map panel: the grid, optionally a cost over it, the world's bounds.
+
+    The figure is 10 inches wide and as tall as the world's aspect asks, for paths drawn
+    on top.
+    """
+    width_m, height_m = world.size_m
+    fig = Figure(figsize=(10, 1.5 + 8.0 * height_m / width_m), layout="constrained")
+    ax = fig.add_subplot()
+    draw_grid(ax, grid)
+    if cost is not None:
+        draw_cost(ax, grid, cost, cost_label)
+    ax.set_xlim(world.bounds[0], world.bounds[2])
+    ax.set_ylim(world.bounds[1], world.bounds[3])
+    ax.set_ylabel("y (m)")
+    return fig, ax

@@ -9,7 +9,7 @@ import numpy as np
 from matplotlib.figure import Figure
 from numpy.typing import NDArray
 
-from testbed.figures.common import LEGEND_BELOW, PLANNER_COLOURS, draw_cost, draw_grid, save_figure
+from testbed.figures.common import LEGEND_BELOW, PLANNER_COLOURS, map_axes, save_figure
 from worlds import OccupancyGrid, World
 
 # One pair's planned paths: start pose, goal pose and ``{kind: (K, 2) path}``.
@@ -26,11 +26,7 @@ def plot_comparison_paths(
     out: str | Path,
 ) -> Path:
     """The cost map (from alignability ``layer``) with every pair's paths by kind."""
-    width_m, height_m = world.size_m
-    fig = Figure(figsize=(10, 1.5 + 8.0 * height_m / width_m), layout="constrained")
-    ax = fig.add_subplot()
-    draw_grid(ax, grid)
-    draw_cost(ax, grid, cost, f"cost from {layer} (1 = poor)")
+    fig, ax = map_axes(world, grid, cost, f"cost from {layer} (1 = poor)")
     for i, (start, goal, paths) in enumerate(pairs):
         for kind, xy in paths.items():
             label = f"{kind.replace('_', '-')} paths" if i == 0 else None
@@ -38,9 +34,6 @@ def plot_comparison_paths(
         ax.plot(*start[:2], "go", ms=5, label="starts" if i == 0 else None)
         ax.plot(*goal[:2], "k*", ms=8, label="goals" if i == 0 else None)
         ax.annotate(str(i), start[:2], xytext=(3, 3), textcoords="offset points", fontsize=7)
-    ax.set_xlim(world.bounds[0], world.bounds[2])
-    ax.set_ylim(world.bounds[1], world.bounds[3])
-    ax.set_ylabel("y (m)")
     ax.set_title(f"{world.name}: shortest vs risk-aware (lidar {lidar_range_m:g} m)")
     ax.legend(**LEGEND_BELOW)
     return save_figure(fig, out)

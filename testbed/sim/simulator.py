@@ -33,6 +33,13 @@ import numpy as np
 import pybullet as p
 from numpy.typing import ArrayLike, NDArray
 
+from testbed.sim.bodies import (
+    RAY_TARGET_GROUP,
+    ROBOT_GROUP,
+    SOLID_GROUP,
+    add_box_mesh,
+    yaw_quaternion,
+)
 from testbed.sim.motion import OdometryNoise, apply_increment, arc_increment
 from worlds.errors import InputError
 from worlds.lidar import LidarSpec, Scan
@@ -45,14 +52,6 @@ from worlds.world import World, boxes_contain
 # a numpy batch of exactly 16,384 and 16,383 results for such a list. Batches of 8,192
 # are as fast per ray (measured) and well clear of that edge.
 RAY_BATCH_SIZE = 8192
-
-# Collision groups. Rays are cast with a mask that sees only the ray-target mesh; the
-# solids and the robot are in groups no ray mask names. A ray's own group is Bullet's
-# DefaultFilter (1), so the mesh's mask must contain it for rays to hit the mesh.
-_RAY_TARGET_GROUP = 0b001
-_SOLID_GROUP = 0b010
-_ROBOT_GROUP = 0b100
-_RAY_OWN_GROUP = 0b001
 
 # Touching is not a collision; 1 nm absorbs rounding in Bullet's distance queries.
 CONTACT_TOLERANCE_M = 1e-9
@@ -89,10 +88,6 @@ class StepResult:
     pose_true: NDArray[np.float64]
     odom_pose: NDArray[np.float64]
     collided: bool
-
-
-def _yaw_quaternion(yaw_rad: float) -> tuple[float, float, float, float]:
-    return (0.0, 0.0, math.sin(0.5 * yaw_rad), math.cos(0.5 * yaw_rad))
 
 
 class Simulator:
@@ -164,7 +159,7 @@ class Simulator:
         if len(self._boxes) == 0:
             return
         corners = np.stack([b.corners() for b in self.world.obstacles])  # (K, 4, 2)
-        self._mesh_id = _add_box_mesh(cid, corners, height)
+        self._mesh_id = add_box_mesh(cid, corners, height)
 
         solids = []
         for box in self.world.obstacles:
@@ -177,12 +172,12 @@ class Simulator:
                 baseMass=0.0,
                 baseCollisionShapeIndex=shape,
                 basePosition=[box.x, box.y, height / 2.0],
-                baseOrientation=_yaw_quaternion(box.yaw),
+                baseOrientation=yaw_quaternion(box.yaw),
                 physicsClientId=cid,
             )
             # Bullet's default margin rounds box corners by 4 cm; zero makes them exact.
             p.changeDynamics(body, -1, collisionMargin=0.0, physicsClientId=cid)
-            p.setCollisionFilterGroupMask(body, -1, _SOLID_GROUP, 0, physicsClientId=cid)
+            p.setCollisionFilterGroupMask(body, -1, SOLID_GROUP, 0, physicsClientId=cid)
             solids.append(body)
         self._solid_ids = np.array(solids, dtype=np.int64)
         r = self.robot.radius_m
@@ -204,7 +199,7 @@ class Simulator:
             physicsClientId=cid,
         )
         p.changeDynamics(self._robot_id, -1, collisionMargin=0.0, physicsClientId=cid)
-        p.setCollisionFilterGroupMask(self._robot_id, -1, _ROBOT_GROUP, 0, physicsClientId=cid)
+        p.setCollisionFilterGroupMask(self._robot_id, -1, ROBOT_GROUP, 0, physicsClientId=cid)
 
     # ------------------------------------------------------------------- life cycle
 
@@ -348,7 +343,7 @@ class Simulator:
         p.resetBasePositionAndOrientation(
             self._robot_id,
             [pose[0], pose[1], self.robot.height_m / 2.0],
-            _yaw_quaternion(pose[2]),
+            yaw_quaternion(pose[2]),
             physicsClientId=self._cid,
         )
 
@@ -471,7 +466,7 @@ class Simulator:
                 origin,
                 end,
                 numThreads=num_threads,
-                collisionFilterMask=_RAY_TARGET_GROUP,
+                collisionFilterMask=RAY_TARGET_GROUP,
                 physicsClientId=cid,
             )
             if len(results) != len(k):
@@ -508,32 +503,3 @@ def _as_pose_array(poses: ArrayLike, field: str) -> NDArray[np.float64]:
     if not np.all(np.isfinite(q)):
         raise InputError("poses contain NaN or infinite values", field=field)
     return q
-
-
-def _add_box_mesh(cid: int, corners: NDArray[np.float64], height_m: float) -> int:
-    """One static triangle mesh with the side faces and caps of every box; returns its id.
-
-    Args:
-        cid: PyBullet client.
-        corners: ``(K, 4, 2)`` box corners, counter-clockwise, world metres.
-        height_m: Extrusion height from the floor (m).
-    """
-    k = len(corners)
-    bottom = np.concatenate([corners, np.zeros((k, 4, 1))], axis=2)
-    top = np.concatenate([corners, np.full((k, 4, 1), height_m)], axis=2)
-    vertices = np.concatenate([bottom, top], axis=1)  # (K, 8, 3): 0-3 bottom, 4-7 top
-    sides = [(i, (i + 1) % 4, 4 + (i + 1) % 4, i, 4 + (i + 1) % 4, 4 + i) for i in range(4)]
-    caps = [(0, 2, 1, 0, 3, 2), (4, 5, 6, 4, 6, 7)]
-    local = np.array(sides + caps).reshape(-1)  # (36,): 12 triangles per box
-    indices = (local[None, :] + 8 * np.arange(k)[:, None]).reshape(-1)
-    shape = p.createCollisionShape(
-        p.GEOM_MESH,
-        vertices=vertices.reshape(-1, 3).tolist(),
-        indices=indices.tolist(),
-        physicsClientId=cid,
-    )
-    if shape < 0:
-        raise RuntimeError("PyBullet could not build the obstacle mesh")
-    body = p.createMultiBody(baseMass=0.0, baseCollisionShapeIndex=shape, physicsClientId=cid)
-    p.setCollisionFilterGroupMask(body, -1, _RAY_TARGET_GROUP, _RAY_OWN_GROUP, physicsClientId=cid)
-    return body

@@ -14,7 +14,8 @@ import worlds
 from worlds.distances import box_distance, segment_box_distance
 from worlds.errors import InputError
 from worlds.generators import GENERATORS, generate, route_clearance, waypoint_clearance
-from worlds.layout import CLEARANCE_TOLERANCE_M, MIN_CLEARANCE_M, ROBOT_RADIUS_M
+from worlds.layout import CLEARANCE_TOLERANCE_M, MIN_CLEARANCE_M
+from worlds.robot import RobotSpec
 from worlds.se2 import Pose2
 from worlds.world import Box, World, load_world
 
@@ -101,7 +102,7 @@ def walled_length(world: World, start: str, goal: str, kind: str, offset_m: floa
 
 
 def components(world: World, blocked: tuple[float, ...] = ()) -> dict[str, int]:
-    """Connected free region of each waypoint for a disc of ROBOT_RADIUS_M, on a fine grid.
+    """Connected free region of each waypoint for the robot's disc, on a fine grid.
 
     Args:
         world: The world.
@@ -117,7 +118,7 @@ def components(world: World, blocked: tuple[float, ...] = ()) -> dict[str, int]:
     gx, gy = np.meshgrid(xs, ys)
     pts = np.column_stack([gx.ravel(), gy.ravel()])
     # A cell counts as free when the robot fits anywhere in it.
-    free = box_distance(world.box_array(), pts).min(axis=0) > ROBOT_RADIUS_M + REACH_CELL_M
+    free = box_distance(world.box_array(), pts).min(axis=0) > RobotSpec().radius_m + REACH_CELL_M
     if blocked:
         bx0, by0, bx1, by1 = blocked
         inside = (pts[:, 0] >= bx0) & (pts[:, 0] <= bx1) & (pts[:, 1] >= by0) & (pts[:, 1] <= by1)
