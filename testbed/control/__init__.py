@@ -1,1 +1,1 @@
-"""control"""
+"""Path following on the pose estimate: the pure-pursuit follower (``pure_pursuit``)."""

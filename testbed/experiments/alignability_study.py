@@ -45,6 +45,7 @@ from quality.granger import (
 from testbed.experiments.alignability_layers import load_or_build
 from testbed.experiments.compare import STUDY_LIDAR_RANGE_M
 from testbed.experiments.records import RunResult
+from testbed.experiments.results import write_spec
 from testbed.experiments.runner import run_experiment
 from testbed.experiments.spec import ExperimentConfig, experiment_part
 from testbed.figures.study import plot_series
@@ -396,10 +397,11 @@ def run_study(
 
 
 def write_study(study: Study, out: str | Path) -> dict[str, Path]:
-    """Write the study's CSVs and the first run's figure (with the Granger p-values,
-    combined over runs when there are several) under ``out``."""
+    """Write the resolved spec, the study's CSVs and the first run's figure (with the
+    Granger p-values, combined over runs when there are several) under ``out``."""
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
+    paths = {"config": write_spec(study.config, out / "config.yaml")}
     corr_rows, granger_rows, series_rows = [], [], []
     for r in study.runs:
         for name in METRICS:
@@ -417,11 +419,11 @@ def write_study(study: Study, out: str | Path) -> dict[str, Path]:
     for name, (forward, reverse) in study.combined_p.items():
         granger_rows.append(["fisher", name, "metric->error", "", forward])
         granger_rows.append(["fisher", name, "error->metric", "", reverse])
-    paths = {
-        "correlation": out / "correlation.csv",
-        "granger": out / "granger.csv",
-        "timeseries": out / "timeseries.csv",
-    }
+    paths.update(
+        correlation=out / "correlation.csv",
+        granger=out / "granger.csv",
+        timeseries=out / "timeseries.csv",
+    )
     _write_csv(
         paths["correlation"], ["seed", "metric", "spearman_rho", "p_value", "auroc"], corr_rows
     )

@@ -1,5 +1,6 @@
 """The command line: every command runs, bad input gives one clear line and exit 2."""
 
+import os
 import subprocess
 import sys
 
@@ -88,3 +89,26 @@ def test_help_and_worlds_import_stay_light():
     )
     assert help_run.returncode == 0
     assert "world" in help_run.stdout
+
+
+def test_version_prints_the_package_version():
+    from importlib.metadata import version
+
+    result = runner.invoke(app, ["--version"])
+    assert (
+        result.exit_code == 0
+        and result.output.strip() == f"testbed {version('risk-aware-testbed')}"
+    )
+
+
+def test_piped_tables_keep_their_width():
+    # Not a terminal: the table is as wide as its rows, not cut at 80 columns.
+    out = subprocess.run(
+        [sys.executable, "-m", "testbed.cli.main", "world", "list"],
+        capture_output=True,
+        text=True,
+        check=True,
+        env={**os.environ, "COLUMNS": ""},
+    ).stdout
+    widest = max(len(line) for line in out.splitlines())
+    assert widest > 80 and "corridor_length" in out

@@ -16,6 +16,7 @@ from testbed.experiments.alignability_study import (
     run_study,
     write_study,
 )
+from testbed.experiments.spec import load_spec
 from worlds import InputError, LidarSpec
 from worlds.catalog import resolve_world
 
@@ -137,6 +138,7 @@ def test_low_alignability_predicts_and_precedes_error_in_a_small_warehouse(tmp_p
         series = list(csv.DictReader(f))
     assert len(series) == sum(len(r.result.t_s) for r in study.runs)
     assert paths["figure"].stat().st_size > 0 and paths["crb"].is_file()
+    assert load_spec(StudyConfig, paths["config"]) == study.config  # the resolved spec
 
 
 @pytest.mark.parametrize(

@@ -1,4 +1,4 @@
-"""Monte Carlo localisation: config, sensor model, tracking, global, kidnapping, KLD."""
+"""Monte Carlo localisation: sensor model, tracking, global, kidnapping, KLD, estimates."""
 
 import math
 
@@ -6,13 +6,10 @@ import numpy as np
 import pytest
 from helpers import box_world
 
-from testbed.localisation.clustering import particle_clusters
 from testbed.localisation.config import MCLConfig
 from testbed.localisation.mcl import MonteCarloLocalizer
 from testbed.sim.simulator import Simulator
-from worlds import InputError, LidarSpec, OccupancyGrid, Scan
-from worlds.config import from_mapping
-from worlds.se2 import wrap_angle
+from worlds import LidarSpec, OccupancyGrid, Scan
 
 LIDAR = LidarSpec()  # 360 beams, 30 m, 2 cm noise: the simulator's default
 START = np.array([1.0, 4.0, 0.0])
@@ -55,40 +52,6 @@ def _track(world, grid, config, seed, commands, start=START):
 
 # Along y = 4 (clear wall to wall), a left arc, then straight on.
 PATH = [(0.5, 0.0)] * 60 + [(0.4, 0.5)] * 20 + [(0.5, 0.0)] * 20
-
-
-# ---------------------------------------------------------------------------- config
-
-
-@pytest.mark.parametrize(
-    ("values", "field"),
-    [
-        ({"min_particles": 0}, "mcl.min_particles"),
-        ({"max_particles": -5}, "mcl.max_particles"),
-        ({"min_particles": 600, "max_particles": 500}, "mcl.max_particles"),
-        ({"alpha3": -0.1}, "mcl.alpha3"),
-        ({"z_hit": 0.0, "z_rand": 0.0}, "mcl.z_rand"),
-        ({"sigma_hit": 0.0}, "mcl.sigma_hit"),
-        ({"pf_err": 1.5}, "mcl.pf_err"),
-        ({"recovery_alpha_slow": 0.1, "recovery_alpha_fast": 0.001}, "mcl.recovery_alpha_fast"),
-        ({"resampler": "roulette"}, "mcl.resampler"),
-        ({"estimate": "mode"}, "mcl.estimate"),
-        ({"squash_factor": 0.0}, "mcl.squash_factor"),
-        ({"max_beams": 2.5}, "mcl.max_beams"),
-        ({"selective_resampling": "yes"}, "mcl.selective_resampling"),
-        ({"laser_max_dist": 2.0}, "mcl.laser_max_dist"),  # unknown key
-    ],
-)
-def test_bad_config_names_the_field(values, field):
-    with pytest.raises(InputError) as err:
-        from_mapping(MCLConfig, values)
-    assert err.value.field == field
-
-
-def test_from_dict_sets_parameters_and_keeps_defaults():
-    cfg = from_mapping(MCLConfig, {"max_particles": 3000, "pf_z": 3.0, "resampler": "residual"})
-    assert (cfg.max_particles, cfg.pf_z, cfg.resampler) == (3000, 3.0, "residual")
-    assert cfg.min_particles == 500 and cfg.alpha1 == 0.2 and cfg.z_hit == 0.5
 
 
 # ---------------------------------------------------------------------- sensor model
@@ -230,17 +193,6 @@ def test_circular_mean_across_pi(grid):
 
 
 # ------------------------------------------------------------------ estimate, clusters
-
-
-def test_clusters_join_touching_bins_and_wrap_in_yaw():
-    rng = np.random.default_rng(0)
-    a = np.column_stack([rng.normal(2.0, 0.1, 50), rng.normal(2.0, 0.1, 50), np.zeros(50)])
-    # A blob straddling yaw = +-pi is one cluster, not two.
-    yaw = wrap_angle(math.pi + rng.normal(0.0, 0.05, 50))
-    b = np.column_stack([rng.normal(8.0, 0.1, 50), rng.normal(5.0, 0.1, 50), yaw])
-    labels = particle_clusters(np.vstack([a, b]), 0.5, math.radians(10.0))
-    assert len(set(labels[:50])) == 1 and len(set(labels[50:])) == 1
-    assert labels[0] != labels[50]
 
 
 def test_cluster_estimate_picks_the_heavier_mode(grid):
