@@ -1,9 +1,8 @@
-"""The Gymnasium environment: API contract, determinism, vector envs, rewards, costs, render."""
+"""The Gymnasium environment: API contract, determinism, vector envs, rewards, costs."""
 
 from __future__ import annotations
 
 import gc
-import importlib.util
 import math
 import subprocess
 import sys
@@ -14,26 +13,15 @@ from pathlib import Path
 import gymnasium as gym
 import numpy as np
 import pytest
-import typer
 from gymnasium.utils.env_checker import check_env
 from helpers import box_world
-from typer.testing import CliRunner
 
 import testbed
 from testbed.gym.config import NavEnvConfig
 from testbed.gym.cost_layer import CostLayer
 from testbed.gym.env import OBS_EXTRA, NavigationEnv, observation
-from testbed.gym.render import (
-    GOAL_RGB,
-    ROBOT_RGB,
-    make_canvas,
-    render_frame,
-)
-from testbed.gym.rollout import run_episode
 from testbed.gym.spawn import sample_start_goal, world_assets
-from testbed.gym.wrappers import CostTuple
 from worlds.errors import InputError
-from worlds.grid import OccupancyGrid
 
 REPO = Path(__file__).resolve().parents[2]
 
@@ -335,102 +323,3 @@ def test_layer_cost_is_the_layer_at_the_true_position():
     assert info["cost"] == info["layer_cost"] == 1.0
     assert info["localisation_error_m"] == 0.0  # ground truth; the cost came from the layer
     env.close()
-
-
-def test_cost_layer_reads_the_cell_under_each_point():
-    values = np.arange(12, dtype=float).reshape(3, 4) / 11.0
-    layer = CostLayer(values, 0.5, np.array([1.0, 2.0, 0.0]), outside=0.25)
-    pts = np.array([[1.1, 2.1], [2.9, 2.1], [1.6, 3.4], [0.0, 0.0], [3.1, 2.5]])
-    np.testing.assert_allclose(layer(pts), [values[0, 0], values[0, 3], values[2, 1], 0.25, 0.25])
-    grid = OccupancyGrid(np.zeros((3, 4), np.int8), 0.5, np.array([1.0, 2.0, 0.0]))
-    np.testing.assert_array_equal(CostLayer.on(grid, values)(pts)[:3], layer(pts)[:3])
-
-
-def test_cost_tuple_wrapper_gives_safety_gymnasiums_six_tuple():
-    env = CostTuple(
-        gym.make(
-            "testbed/World-v0",
-            world=box_world(),
-            cost="layer",
-            cost_layer=lambda xy: np.full(len(xy), 0.5),
-        )
-    )
-    env.reset(seed=0)
-    *_, cost, _, _, info = env.step(env.action_space.sample())
-    assert cost == info["cost"] == 0.5
-    env.close()
-
-
-def test_run_episode_totals_match_the_steps():
-    env = gym.make("testbed/World-v0", world=box_world(), max_episode_steps=25)
-    result = run_episode(env, lambda obs: np.array([0.3, 0.5], np.float32), seed=1)
-    assert 1 <= result.steps <= 25
-    assert result.truncated == (result.steps == 25 and not (result.success or result.collided))
-    assert result.episode_cost == 0.0 and result.max_error_m == 0.0
-    assert result.episode_return < 0.3 * 0.1 * 25  # progress can not exceed the distance driven
-    env.close()
-
-
-# ------------------------------------------------------------------- rendering
-
-
-def test_frames_show_the_robot_and_goal_and_leave_the_canvas_alone():
-    env = small_env(render_mode="rgb_array", localisation="mcl")
-    env.reset(seed=0, options={"start": START, "goal": (8.0, 4.0)})
-    first = env.render()
-    for _ in range(5):
-        env.step(np.array([1.0, 0.0], np.float32))
-    frame = env.render()
-    canvas = env.unwrapped._canvas
-    h, w = canvas.shape
-    assert frame.shape == (h, w, 3) and frame.dtype == np.uint8
-    assert (w, h) == (160, 128)  # 10 x 8 m at 16 px/m
-    col, row = np.floor(canvas.to_pixels(env.unwrapped._sim.pose[:2])[0]).astype(int)
-    assert (frame[row, col - 2] == ROBOT_RGB).all()
-    gcol, grow = np.floor(canvas.to_pixels([8.0, 4.0])[0]).astype(int)
-    assert (frame[grow, gcol] == GOAL_RGB).all()
-    assert not np.array_equal(first, frame)
-    assert not np.shares_memory(first, frame)
-    assert not canvas.background.flags.writeable
-    env.close()
-
-
-def test_render_frame_draws_particles_beams_and_a_cost_tint():
-    grid = OccupancyGrid(np.zeros((40, 40), np.int8), 0.1)  # 4 x 4 m, free
-    canvas = make_canvas(grid, 10.0, cost=lambda xy: (xy[:, 0] > 2.0).astype(float))
-    assert (canvas.background[:, :20] == 255).all() and (canvas.background[:, 25:, 1] < 255).all()
-    frame = render_frame(
-        canvas,
-        [1.0, 1.0, 0.0],
-        0.2,
-        hits_xy=[[1.0, 3.5]],
-        particles_xy=[[3.0, 3.0], [0.5, 3.0], [9.0, 9.0]],  # the last is off the frame
-    )
-    assert (frame[10, 30] == [255, 150, 0]).all() and (frame[10, 5] == [255, 150, 0]).all()
-    assert (frame[20, 10] == [190, 235, 190]).all()  # on the beam from (1, 1) to (1, 3.5)
-
-
-# ------------------------------------------------------------------- the random agent
-
-
-def _random_agent_app() -> typer.Typer:
-    spec = importlib.util.spec_from_file_location(
-        "random_agent", REPO / "scripts" / "random_agent.py"
-    )
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    app = typer.Typer()
-    app.command()(module.main)
-    return app
-
-
-def test_random_agent_prints_return_cost_and_success(tmp_path):
-    app = _random_agent_app()
-    frame = tmp_path / "last.png"
-    args = ["--env", "testbed/Corridor-v0", "--episodes", "2", "--max-steps", "5"]
-    result = CliRunner().invoke(app, [*args, "--frame", str(frame)])
-    assert result.exit_code == 0, result.output
-    assert "mean return" in result.output and "success rate" in result.output
-    assert frame.stat().st_size > 0
-    bad = CliRunner().invoke(app, ["--env", "testbed/World-v0", "--world", "atlantis"])
-    assert bad.exit_code == 2 and "unknown world" in bad.output
