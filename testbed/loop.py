@@ -26,6 +26,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from worlds.lidar import Scan
+from worlds.records import frozen_array
 from worlds.se2 import compose, relative
 
 if TYPE_CHECKING:
@@ -34,6 +35,9 @@ if TYPE_CHECKING:
 
 # How a drive along a path ended.
 OUTCOMES = ("reached", "collided", "stuck", "timed_out")
+
+# The covariance of ground truth.
+_NO_COVARIANCE = frozen_array(np.zeros((3, 3)))
 
 
 class Localiser(Protocol):
@@ -99,24 +103,28 @@ class ClosedLoop:
             seed: When given, restart the simulator's noise streams from it.
         """
         self._steps = 0
-        self.sim.reset(start, seed=seed)
+        pose = frozen_array(self.sim.reset(start, seed=seed))
         if self.localiser is not None:
             self.localiser.init_pose(start, init_cov)
         # The localiser's first update only stores the odometry origin.
-        return self._localise(collided=False, first=True)
+        return self._localise(pose, frozen_array(self.sim.odom_pose), collided=False, first=True)
 
     def step(self, v_mps: float, w_radps: float) -> LoopStep:
         """Hold ``(v, w)`` for one period, scan, localise."""
         result = self.sim.step(v_mps, w_radps, self.dt_s)
         self._steps += 1
-        return self._localise(collided=result.collided, first=False)
+        return self._localise(result.pose_true, result.odom_pose, result.collided, first=False)
 
-    def _localise(self, collided: bool, first: bool) -> LoopStep:
-        sim = self.sim
-        scan = sim.scan(self._steps * self.dt_s)
-        pose, odom = sim.pose, sim.odom_pose
+    def _localise(
+        self,
+        pose: NDArray[np.float64],
+        odom: NDArray[np.float64],
+        collided: bool,
+        first: bool,
+    ) -> LoopStep:
+        scan = self.sim.scan(self._steps * self.dt_s)
         if self.localiser is None:
-            estimate, cov = pose, np.zeros((3, 3))
+            estimate, cov = pose, _NO_COVARIANCE
         else:
             if self.localiser.update(odom, scan) or first:
                 self._anchor_mean, self._cov = self.localiser.estimate()

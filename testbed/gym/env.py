@@ -203,7 +203,7 @@ class NavigationEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]):
         self._sim = Simulator(self.world, cfg.lidar, cfg.robot, cfg.odometry)
         self._canvas: Canvas | None = None
         self._mcl: MonteCarloLocalizer | None = None
-        self._loop = ClosedLoop(self._sim, cfg.dt_s)
+        self._loop: ClosedLoop | None = None
         self._state: LoopStep | None = None
         self._goal = np.zeros(2)
         self._path: NDArray[np.float64] | None = None
