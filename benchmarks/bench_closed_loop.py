@@ -41,7 +41,7 @@ def run(simulated_s):
     )
     result = run_experiment(config)
     assert result.outcome in ("timed_out", "reached"), result.outcome
-    return result.duration_s / result.wall_s, result.summary()["ape_rmse_m"]
+    return result.duration_s / result.wall_s, result.summary().ape_rmse_m
 
 
 def main():
