@@ -99,6 +99,8 @@ class StudyConfig(ExperimentConfig):
         alignability: Metric and NDT parameters.
     """
 
+    # The study laps a route: no path.
+    path_xy: None = None
     lidar: LidarSpec = field(default_factory=_study_lidar)
     laps: Count = 4
     seeds: tuple[NonNegativeInt, ...] = (0,)

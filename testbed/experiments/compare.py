@@ -55,13 +55,17 @@ class CompareConfig(ExperimentConfig):
     Defaults reproduce the source study's setup: a lidar cropped to 6 m, the cost map
     from ``costmap.layer``, paths planned with ``planner`` keeping ``robot``'s planning
     clearance. Each path is planned once (``planner.seed``) and driven with seeds
-    ``0 .. seeds - 1``; ``route``, ``path_xy`` and ``seed`` are set per drive.
+    ``0 .. seeds - 1``; ``seed`` is set per drive, and ``route`` and ``path_xy`` must stay
+    empty (the planned paths are driven).
 
     Args:
         pairs: Indices into the world's pairs; ``None`` is all of them.
         seeds: Runs per (pair, planner).
     """
 
+    # A comparison plans its own paths between the world's pairs: no route, no path.
+    route: None = None
+    path_xy: None = None
     lidar: LidarSpec = dataclasses.field(default_factory=_study_lidar)
     pairs: tuple[int, ...] | None = None
     seeds: Count = 3

@@ -98,6 +98,8 @@ def test_a_yaml_that_is_not_a_mapping_is_named(tmp_path):
         (CompareConfig, {"seeds": 0}, "seeds"),
         (StudyConfig, {"metrics_from": "truth"}, "study.metrics_from"),
         (StudyConfig, {"seeds": [1, 1]}, "study.seeds"),
+        (StudyConfig, {"path_xy": [[0, 0], [1, 0]]}, "study.path_xy"),
+        (CompareConfig, {"route": "tour"}, "route"),
         (NavEnvConfig, {"localisation": "slam"}, "env.localisation"),
         (NavEnvConfig, {"mcl": {"max_particles": 0}}, "env.mcl.max_particles"),
     ],
