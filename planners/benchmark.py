@@ -25,12 +25,14 @@ import sqlite3
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Annotated
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from ompl import base as ob
 from ompl import tools as ot
 from ompl import util as ou
+from pydantic import Field, field_validator
 
 from planners.grid_reference import grid_plan
 from planners.objectives import CostGrid
@@ -42,6 +44,7 @@ from planners.planning import (
     resolve_planner,
     simple_setup,
 )
+from worlds.config import Count, Integer, NonNegativeFloat, PositiveFloat, stage
 from worlds.errors import InputError
 from worlds.grid import OccupancyGrid
 
@@ -69,7 +72,7 @@ class Query:
     goal: NDArray[np.float64]
 
 
-@dataclass(frozen=True)
+@stage("benchmark")
 class BenchmarkConfig:
     """What to benchmark and how long.
 
@@ -85,27 +88,23 @@ class BenchmarkConfig:
     """
 
     planners: tuple[str, ...] = tuple(PLANNERS)
-    runs: int = 5
-    time_limit_s: float = 1.0
-    weight: float = DEFAULT_WEIGHT
-    robot_radius_m: float = ROBOT_RADIUS_M
-    memory_limit_mb: float = 4096.0
-    update_interval_s: float = 0.05
-    seed: int = 0
+    runs: Count = 5
+    time_limit_s: PositiveFloat = 1.0
+    weight: NonNegativeFloat = DEFAULT_WEIGHT
+    robot_radius_m: NonNegativeFloat = ROBOT_RADIUS_M
+    memory_limit_mb: PositiveFloat = 4096.0
+    update_interval_s: PositiveFloat = 0.05
+    seed: Annotated[Integer, Field(ge=0, lt=MAX_SEED)] = 0
 
-    def __post_init__(self) -> None:
-        if not self.planners:
-            raise InputError("name at least one planner", field="planners")
-        for name in self.planners:
-            resolve_planner(name)
-        if not self.runs >= 1:
-            raise InputError(f"must be at least 1, got {self.runs!r}", field="runs")
-        for name in ("time_limit_s", "memory_limit_mb", "update_interval_s"):
-            value = getattr(self, name)
-            if not (math.isfinite(value) and value > 0.0):
-                raise InputError(f"must be a positive number, got {value!r}", field=name)
-        if not 0 <= self.seed < MAX_SEED:
-            raise InputError(f"must be in [0, {MAX_SEED}), got {self.seed!r}", field="seed")
+    @field_validator("planners")
+    @classmethod
+    def _known_planners(cls, value: tuple[str, ...]) -> tuple[str, ...]:
+        if not value:
+            raise ValueError("name at least one planner")
+        for name in value:
+            if name not in PLANNERS:
+                raise ValueError(f"unknown planner {name!r}; use one of {', '.join(PLANNERS)}")
+        return value
 
 
 @dataclass(frozen=True)

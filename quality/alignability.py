@@ -22,11 +22,14 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import Annotated
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
+from pydantic import Field
 from scipy.ndimage import distance_transform_edt, gaussian_filter, map_coordinates
 
+from worlds.config import Integer, NonNegativeFloat, PositiveFloat, Real, stage
 from worlds.errors import InputError
 from worlds.grid import OccupancyGrid
 from worlds.se2 import as_poses
@@ -41,7 +44,7 @@ YAW_STD_CAP_RAD = math.pi
 MIN_NORMAL_GRADIENT = 0.2
 
 
-@dataclass(frozen=True)
+@stage("alignability.metrics")
 class MetricConfig:
     """Parameters of the per-pose metrics.
 
@@ -61,31 +64,13 @@ class MetricConfig:
         yaw_std_cap_rad: Heading std reported when no beam constrains the heading (rad).
     """
 
-    overlap_tolerance_m: float = 0.2
-    min_normals: int = 10
-    max_incidence_rad: float = math.radians(80.0)
-    range_std_m: float | None = None
-    normal_smoothing_cells: float = 2.0
-    std_cap_m: float = STD_CAP_M
-    yaw_std_cap_rad: float = YAW_STD_CAP_RAD
-
-    def __post_init__(self) -> None:
-        checks = {
-            "overlap_tolerance_m": self.overlap_tolerance_m > 0.0,
-            "min_normals": self.min_normals >= 2,
-            "max_incidence_rad": 0.0 < self.max_incidence_rad < math.pi / 2.0,
-            "range_std_m": self.range_std_m is None or self.range_std_m > 0.0,
-            "normal_smoothing_cells": self.normal_smoothing_cells >= 0.0,
-            "std_cap_m": self.std_cap_m > 0.0,
-            "yaw_std_cap_rad": self.yaw_std_cap_rad > 0.0,
-        }
-        for name, ok in checks.items():
-            if not ok:
-                raise InputError(
-                    f"invalid value {getattr(self, name)!r}",
-                    field=f"alignability.{name}",
-                    hint="see MetricConfig for the allowed range",
-                )
+    overlap_tolerance_m: PositiveFloat = 0.2
+    min_normals: Annotated[Integer, Field(ge=2)] = 10
+    max_incidence_rad: Annotated[Real, Field(gt=0.0, lt=math.pi / 2.0)] = math.radians(80.0)
+    range_std_m: PositiveFloat | None = None
+    normal_smoothing_cells: NonNegativeFloat = 2.0
+    std_cap_m: PositiveFloat = STD_CAP_M
+    yaw_std_cap_rad: PositiveFloat = YAW_STD_CAP_RAD
 
     def prior_information(self) -> NDArray[np.float64]:
         """``(3, 3)`` information of a weak prior whose stds are the caps.

@@ -24,6 +24,7 @@ from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 from types import MappingProxyType
+from typing import Literal
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -40,6 +41,7 @@ from quality.alignability import (
 )
 from quality.cost_ramps import CostmapConfig
 from quality.ndt import MapNDT, NDTConfig, covariance_at
+from worlds.config import Count, PositiveFloat, stage
 from worlds.errors import InputError
 from worlds.grid import FREE, OccupancyGrid, write_map
 from worlds.lidar import LidarSpec
@@ -67,7 +69,7 @@ CHUNK_CELLS = 256
 Progress = Callable[[int, int], None]
 
 
-@dataclass(frozen=True)
+@stage("alignability")
 class AlignabilityConfig:
     """How an alignability map is built.
 
@@ -81,28 +83,11 @@ class AlignabilityConfig:
         ndt: NDT parameters (the covariance uses the finest resolution).
     """
 
-    resolution_m: float = 0.5
-    headings: int | None = None
-    heading_aggregate: str = "mean"
+    resolution_m: PositiveFloat = 0.5
+    headings: Count | None = None
+    heading_aggregate: Literal["mean", "worst"] = "mean"
     metrics: MetricConfig = field(default_factory=MetricConfig)
     ndt: NDTConfig = field(default_factory=NDTConfig)
-
-    def __post_init__(self) -> None:
-        if not (math.isfinite(self.resolution_m) and self.resolution_m > 0.0):
-            raise InputError(
-                f"must be a positive number of metres, got {self.resolution_m!r}",
-                field="alignability.resolution_m",
-            )
-        if self.headings is not None and self.headings < 1:
-            raise InputError(
-                f"need at least one heading, got {self.headings!r}", field="alignability.headings"
-            )
-        if self.heading_aggregate not in ("mean", "worst"):
-            raise InputError(
-                f"unknown aggregate {self.heading_aggregate!r}",
-                field="alignability.heading_aggregate",
-                hint="use mean or worst",
-            )
 
     def heading_count(self, lidar: LidarSpec) -> int:
         if self.headings is not None:

@@ -18,12 +18,14 @@ import math
 from collections.abc import Callable, Sequence
 from dataclasses import asdict, dataclass
 from pathlib import Path
-from typing import Any
+from typing import Annotated, Any, TypeVar
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
+from pydantic import Field, ValidationInfo, field_validator
 
 from quality.scorers import SCORERS, Scorer
+from worlds.config import Count, PositiveFloat, Real, stage
 from worlds.errors import InputError
 from worlds.lidar import Scan
 from worlds.records import write_json
@@ -37,8 +39,12 @@ FILE_FORMAT = 1
 # Progress callback: ``progress(done, total)`` after each scan pair.
 Progress = Callable[[int, int], None]
 
+T = TypeVar("T")
+# A tuple of at least one value.
+NonEmpty = Annotated[tuple[T, ...], Field(min_length=1)]
 
-@dataclass(frozen=True)
+
+@stage("perturbations")
 class Perturbations:
     """The misalignments the classifier is trained to detect.
 
@@ -63,27 +69,31 @@ class Perturbations:
             weights.
     """
 
-    magnitudes_m: tuple[float, ...] = (0.05, 0.1, 0.2, 0.3, 0.5)
-    directions: int = 4
-    yaws_rad: tuple[float, ...] = (0.0, math.radians(0.5), math.radians(1.7))
-    per_pair: int = 8
-    magnitude_weights: tuple[float, ...] | None = (3.0, 2.0, 1.0, 1.0, 1.0)
+    magnitudes_m: NonEmpty[PositiveFloat] = (0.05, 0.1, 0.2, 0.3, 0.5)
+    directions: Count = 4
+    yaws_rad: tuple[Real, ...] = (0.0, math.radians(0.5), math.radians(1.7))
+    per_pair: Count = 8
+    magnitude_weights: tuple[PositiveFloat, ...] | None = (3.0, 2.0, 1.0, 1.0, 1.0)
 
-    def __post_init__(self) -> None:
-        grid = len(self.magnitudes_m) * self.directions * len(self.yaws_rad)
-        if not self.magnitudes_m or min(self.magnitudes_m) <= 0.0:
-            raise InputError("need positive magnitudes", field="perturbations.magnitudes_m")
-        weights = self.magnitude_weights
-        if weights is not None and (len(weights) != len(self.magnitudes_m) or min(weights) <= 0.0):
-            raise InputError(
-                f"need one positive weight per magnitude ({len(self.magnitudes_m)})",
-                field="perturbations.magnitude_weights",
-            )
-        if self.directions < 1 or not 1 <= self.per_pair <= grid:
-            raise InputError(
-                f"need directions >= 1 and 1 <= per_pair <= {grid} (the grid size)",
-                field="perturbations.per_pair",
-            )
+    @field_validator("per_pair")
+    @classmethod
+    def _within_the_grid(cls, value: int, info: ValidationInfo) -> int:
+        data = info.data
+        if {"magnitudes_m", "directions", "yaws_rad"} <= data.keys():
+            grid = len(data["magnitudes_m"]) * data["directions"] * len(data["yaws_rad"])
+            if value > grid:
+                raise ValueError(f"must be at most {grid} (the grid size)")
+        return value
+
+    @field_validator("magnitude_weights")
+    @classmethod
+    def _one_per_magnitude(
+        cls, value: tuple[float, ...] | None, info: ValidationInfo
+    ) -> tuple[float, ...] | None:
+        magnitudes = info.data.get("magnitudes_m")
+        if value is not None and magnitudes is not None and len(value) != len(magnitudes):
+            raise ValueError(f"need one positive weight per magnitude ({len(magnitudes)})")
+        return value
 
     def offsets(self, rng: np.random.Generator) -> NDArray[np.float64]:
         """``(per_pair, 3)`` sensor-frame offsets ``(dx_m, dy_m, dyaw_rad)`` for one pair."""

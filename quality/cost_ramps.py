@@ -8,16 +8,18 @@ from __future__ import annotations
 
 import math
 from collections.abc import Mapping
-from dataclasses import dataclass, field
+from dataclasses import field
 from types import MappingProxyType
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
+from pydantic import ValidationInfo, field_serializer, field_validator
 
+from worlds.config import Flag, Real, stage
 from worlds.errors import InputError
 
 
-@dataclass(frozen=True)
+@stage("costmap.ramps")
 class CostRamp:
     """A monotone map from a layer's values to a cost in [0, 1].
 
@@ -27,19 +29,24 @@ class CostRamp:
     where higher is better (alpha), so low alignability always means high cost.
     """
 
-    good: float
-    bad: float
-    log: bool = False
+    good: Real
+    bad: Real
+    log: Flag = False
 
-    def __post_init__(self) -> None:
-        ok = math.isfinite(self.good) and math.isfinite(self.bad) and self.good != self.bad
-        if ok and self.log:
-            ok = self.good > 0.0 and self.bad > 0.0
-        if not ok:
-            raise InputError(
-                f"need finite good != bad (positive for a log ramp), got {self.good}, {self.bad}",
-                field="costmap.ramps",
-            )
+    @field_validator("bad")
+    @classmethod
+    def _a_ramp(cls, value: float, info: ValidationInfo) -> float:
+        if "good" in info.data and value == info.data["good"]:
+            raise ValueError("must differ from good")
+        return value
+
+    @field_validator("log")
+    @classmethod
+    def _positive_for_log(cls, value: bool, info: ValidationInfo) -> bool:
+        ends = [info.data[k] for k in ("good", "bad") if k in info.data]
+        if value and min(ends, default=1.0) <= 0.0:
+            raise ValueError("a log ramp needs positive good and bad")
+        return value
 
     def __call__(self, values: ArrayLike) -> NDArray[np.float64]:
         v = np.asarray(values, dtype=float)
@@ -67,11 +74,20 @@ DEFAULT_RAMPS: Mapping[str, CostRamp] = MappingProxyType(
 )
 
 
-@dataclass(frozen=True)
+@stage("costmap")
 class CostmapConfig:
     """Cost ramps by layer name (defaults: :data:`DEFAULT_RAMPS`)."""
 
     ramps: Mapping[str, CostRamp] = field(default_factory=lambda: DEFAULT_RAMPS)
+
+    @field_validator("ramps")
+    @classmethod
+    def _read_only(cls, value: Mapping[str, CostRamp]) -> Mapping[str, CostRamp]:
+        return MappingProxyType(dict(value))
+
+    @field_serializer("ramps")
+    def _as_dict(self, value: Mapping[str, CostRamp]) -> dict[str, CostRamp]:
+        return dict(value)
 
     def ramp(self, layer: str) -> CostRamp:
         if layer not in self.ramps:

@@ -18,20 +18,25 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import Annotated, Literal
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
+from pydantic import Field
 from scipy.ndimage import median_filter
 
+from worlds.config import Count, NonNegativeFloat, NonNegativeInt, PositiveFloat, Real, stage
 from worlds.errors import InputError
 
 # The statsmodels test whose p-values are reported (chi-square form of the SSR test).
 GRANGER_TEST = "ssr_chi2test"
 # Fewest resampled points per estimated VAR coefficient before a lag is considered.
 MIN_POINTS_PER_COEFFICIENT = 10
+# A significance level: strictly between 0 and 1.
+SignificanceLevel = Annotated[Real, Field(gt=0.0, lt=1.0)]
 
 
-@dataclass(frozen=True)
+@stage("granger")
 class GrangerConfig:
     """Parameters of :func:`granger_test`.
 
@@ -49,33 +54,14 @@ class GrangerConfig:
         alpha: Significance level of the causality test.
     """
 
-    resample: str = "distance"
-    step: float = 0.25
-    median_window_s: float = 6.0
-    max_lag: int = 20
-    lag_criterion: str = "aic"
-    adf_alpha: float = 0.05
-    max_differences: int = 2
-    alpha: float = 0.05
-
-    def __post_init__(self) -> None:
-        checks = {
-            "resample": self.resample in ("distance", "time"),
-            "step": math.isfinite(self.step) and self.step > 0.0,
-            "median_window_s": math.isfinite(self.median_window_s) and self.median_window_s >= 0,
-            "max_lag": self.max_lag >= 1,
-            "lag_criterion": self.lag_criterion in ("aic", "bic", "hqic", "fpe"),
-            "adf_alpha": 0.0 < self.adf_alpha < 1.0,
-            "max_differences": self.max_differences >= 0,
-            "alpha": 0.0 < self.alpha < 1.0,
-        }
-        for name, ok in checks.items():
-            if not ok:
-                raise InputError(
-                    f"invalid value {getattr(self, name)!r}",
-                    field=f"granger.{name}",
-                    hint="see GrangerConfig for the allowed values",
-                )
+    resample: Literal["distance", "time"] = "distance"
+    step: PositiveFloat = 0.25
+    median_window_s: NonNegativeFloat = 6.0
+    max_lag: Count = 20
+    lag_criterion: Literal["aic", "bic", "hqic", "fpe"] = "aic"
+    adf_alpha: SignificanceLevel = 0.05
+    max_differences: NonNegativeInt = 2
+    alpha: SignificanceLevel = 0.05
 
 
 @dataclass(frozen=True)

@@ -28,11 +28,14 @@ from __future__ import annotations
 import math
 from collections.abc import Callable
 from dataclasses import dataclass
+from typing import Annotated
 
 import numpy as np
 from numpy.typing import NDArray
+from pydantic import Field, field_validator
 from scipy import ndimage
 
+from worlds.config import Count, PositiveFloat, Probability, Real, stage
 from worlds.errors import InputError
 from worlds.grid import FREE, OCCUPIED, UNKNOWN, OccupancyGrid
 
@@ -45,7 +48,7 @@ HARRIS_SIGMA_CELLS = 1.0
 HARRIS_RELATIVE_THRESHOLD = 0.1
 
 
-@dataclass(frozen=True)
+@stage("defects")
 class DefectConfig:
     """How many defects to inject, where and how strong. Sizes are in cells.
 
@@ -63,40 +66,23 @@ class DefectConfig:
         blob_radius_cells: Range of the semi-axes of an unexplored blob.
     """
 
-    regions: int = 6
-    region_cells: int = 48
-    min_occupied: float = 0.03
-    max_unknown: float = 0.5
-    shift_cells: tuple[float, float] = (5.0, 10.0)
-    rotation_deg: float = 3.0
-    thicken_cells: int = 2
-    gap_cells: int = 20
-    speckle_density: float = 0.04
-    blob_radius_cells: tuple[float, float] = (8.0, 16.0)
+    regions: Count = 6
+    region_cells: Count = 48
+    min_occupied: Probability = 0.03
+    max_unknown: Probability = 0.5
+    shift_cells: tuple[PositiveFloat, PositiveFloat] = (5.0, 10.0)
+    rotation_deg: Real = 3.0
+    thicken_cells: Count = 2
+    gap_cells: Count = 20
+    speckle_density: Annotated[Real, Field(gt=0.0, le=1.0)] = 0.04
+    blob_radius_cells: tuple[PositiveFloat, PositiveFloat] = (8.0, 16.0)
 
-    def __post_init__(self) -> None:
-        positive = {
-            "regions": self.regions,
-            "region_cells": self.region_cells,
-            "thicken_cells": self.thicken_cells,
-            "gap_cells": self.gap_cells,
-        }
-        for name, value in positive.items():
-            if not value >= 1:
-                raise InputError(f"must be >= 1, got {value!r}", field=name)
-        for name, value in (("min_occupied", self.min_occupied), ("max_unknown", self.max_unknown)):
-            if not 0.0 <= value <= 1.0:
-                raise InputError(f"must be a fraction in [0, 1], got {value!r}", field=name)
-        if not 0.0 < self.speckle_density <= 1.0:
-            raise InputError(
-                f"must be in (0, 1], got {self.speckle_density!r}", field="speckle_density"
-            )
-        for name, (lo, hi) in (
-            ("shift_cells", self.shift_cells),
-            ("blob_radius_cells", self.blob_radius_cells),
-        ):
-            if not 0.0 < lo <= hi:
-                raise InputError(f"need 0 < low <= high, got ({lo!r}, {hi!r})", field=name)
+    @field_validator("shift_cells", "blob_radius_cells")
+    @classmethod
+    def _low_to_high(cls, value: tuple[float, float]) -> tuple[float, float]:
+        if not value[0] <= value[1]:
+            raise ValueError("need low <= high")
+        return value
 
 
 @dataclass(frozen=True, eq=False)

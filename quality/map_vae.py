@@ -11,17 +11,26 @@ deterministic kernels, then restores all three.
 from __future__ import annotations
 
 import contextlib
-import math
 import os
 from collections.abc import Iterator
-from dataclasses import dataclass
+from typing import Annotated
 
 import numpy as np
 import torch
 from numpy.typing import NDArray
+from pydantic import Field, field_validator
 from torch import nn
 
 from quality.map_defects import window_sums
+from worlds.config import (
+    Count,
+    Flag,
+    Integer,
+    PositiveFloat,
+    Probability,
+    Real,
+    stage,
+)
 from worlds.errors import InputError
 from worlds.grid import OccupancyGrid
 
@@ -38,7 +47,7 @@ CLASSES = ("free", "occupied", "unknown")
 SYMMETRIES = 8
 
 
-@dataclass(frozen=True)
+@stage("vae")
 class VAEConfig:
     """Patches, network and training of the map-quality VAE.
 
@@ -70,61 +79,32 @@ class VAEConfig:
             calibrates tau_L.
     """
 
-    patch_size: int = 28
-    stride: int = 4
-    train_stride: int = 7
-    min_occupied: float = 0.05
-    max_unknown: float = 0.45
-    latent_dim: int = 16
-    channels: tuple[int, int] = (16, 32)
-    beta: float = 1.0
-    epochs: int = 50
-    batch_size: int = 256
-    learning_rate: float = 3e-3
-    val_fraction: float = 0.1
-    patience: int = 10
-    augment: bool = True
-    seed: int = 0
-    threads: int = 1
-    threshold_percentile: float = 99.0
+    patch_size: Count = 28
+    stride: Count = 4
+    train_stride: Count = 7
+    min_occupied: Probability = 0.05
+    max_unknown: Probability = 0.45
+    latent_dim: Count = 16
+    channels: tuple[Count, Count] = (16, 32)
+    beta: PositiveFloat = 1.0
+    epochs: Count = 50
+    batch_size: Count = 256
+    learning_rate: PositiveFloat = 3e-3
+    val_fraction: Annotated[Real, Field(gt=0.0, lt=1.0)] = 0.1
+    patience: Count = 10
+    augment: Flag = True
+    seed: Integer = 0
+    threads: Count = 1
+    threshold_percentile: Annotated[Real, Field(ge=0.0, le=100.0)] = 99.0
 
-    def __post_init__(self) -> None:
-        object.__setattr__(self, "channels", tuple(int(c) for c in self.channels))
-        if self.patch_size < PATCH_MULTIPLE or self.patch_size % PATCH_MULTIPLE:
-            raise InputError(
-                f"must be a positive multiple of {PATCH_MULTIPLE}, got {self.patch_size!r}",
-                field="patch_size",
-                hint="the source study uses 28",
+    @field_validator("patch_size")
+    @classmethod
+    def _patch_multiple(cls, value: int) -> int:
+        if value % PATCH_MULTIPLE:
+            raise ValueError(
+                f"must be a positive multiple of {PATCH_MULTIPLE} (the source study uses 28)"
             )
-        counts = {
-            "stride": self.stride,
-            "train_stride": self.train_stride,
-            "latent_dim": self.latent_dim,
-            "epochs": self.epochs,
-            "batch_size": self.batch_size,
-            "patience": self.patience,
-            "threads": self.threads,
-        }
-        if len(self.channels) != 2:
-            raise InputError(f"need two channel counts, got {self.channels!r}", field="channels")
-        counts.update({"channels": min(self.channels)})
-        for name, value in counts.items():
-            if not value >= 1:
-                raise InputError(f"must be >= 1, got {value!r}", field=name)
-        fractions = {"min_occupied": self.min_occupied, "max_unknown": self.max_unknown}
-        for name, value in fractions.items():
-            if not 0.0 <= value <= 1.0:
-                raise InputError(f"must be a fraction in [0, 1], got {value!r}", field=name)
-        if not 0.0 < self.val_fraction < 1.0:
-            raise InputError(f"must be in (0, 1), got {self.val_fraction!r}", field="val_fraction")
-        for name, value in (("beta", self.beta), ("learning_rate", self.learning_rate)):
-            if not (math.isfinite(value) and value > 0.0):
-                raise InputError(f"must be positive, got {value!r}", field=name)
-        if not 0.0 <= self.threshold_percentile <= 100.0:
-            raise InputError(
-                f"must be in [0, 100], got {self.threshold_percentile!r}",
-                field="threshold_percentile",
-            )
+        return value
 
 
 def remap_cells(grid: OccupancyGrid) -> NDArray[np.float32]:

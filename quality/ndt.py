@@ -37,11 +37,12 @@ corner); poses in and out are world poses; covariances are over the grid frame's
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
+from typing import Annotated
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
+from pydantic import Field, ValidationInfo, field_validator
 
 from quality.alignability import MetricConfig
 from quality.ndt_kernels import (
@@ -49,6 +50,14 @@ from quality.ndt_kernels import (
     covariance_kernel,
     objective_kernel,
     register_kernel,
+)
+from worlds.config import (
+    Integer,
+    NonNegativeFloat,
+    NonNegativeInt,
+    PositiveFloat,
+    Probability,
+    stage,
 )
 from worlds.errors import InputError
 from worlds.grid import OccupancyGrid
@@ -59,7 +68,7 @@ from worlds.se2 import as_poses, compose, inverse
 PRIOR_CURVATURE_FRACTION = 1e-6
 
 
-@dataclass(frozen=True)
+@stage("ndt")
 class NDTConfig:
     """D2D-NDT parameters; defaults follow perception_oru's ``NDTMatcherD2D``.
 
@@ -81,47 +90,27 @@ class NDTConfig:
             (0 reproduces perception_oru).
     """
 
-    resolutions_m: tuple[float, ...] = (2.0, 1.0, 0.5)
-    d1: float = 1.0
-    d2: float = 0.05
-    n_neighbours: int = 2
-    max_iterations: int = 30
-    step_tolerance: float = 0.01
-    min_points: int = 3
-    min_eigen_ratio: float = 0.01
-    min_std_m: float = 0.005
-    mean_std_m: float = 0.03
-    cell_spread_weight: float = 1.0
+    resolutions_m: Annotated[tuple[PositiveFloat, ...], Field(min_length=1)] = (2.0, 1.0, 0.5)
+    d1: PositiveFloat = 1.0
+    d2: PositiveFloat = 0.05
+    n_neighbours: Annotated[Integer, Field(ge=1, le=MAX_NEIGHBOURS)] = 2
+    max_iterations: NonNegativeInt = 30
+    step_tolerance: PositiveFloat = 0.01
+    min_points: Annotated[Integer, Field(ge=2)] = 3
+    min_eigen_ratio: Probability = 0.01
+    min_std_m: PositiveFloat = 0.005
+    mean_std_m: NonNegativeFloat = 0.03
+    cell_spread_weight: NonNegativeFloat = 1.0
 
-    def __post_init__(self) -> None:
-        res = tuple(float(r) for r in self.resolutions_m)
-        object.__setattr__(self, "resolutions_m", res)
-        checks = {
-            "resolutions_m": len(res) >= 1 and all(math.isfinite(r) and r > 0.0 for r in res),
-            "d1": self.d1 > 0.0,
-            "d2": self.d2 > 0.0,
-            "n_neighbours": 1 <= self.n_neighbours <= MAX_NEIGHBOURS,
-            "max_iterations": self.max_iterations >= 0,
-            "step_tolerance": self.step_tolerance > 0.0,
-            "min_points": self.min_points >= 2,
-            "min_eigen_ratio": 0.0 <= self.min_eigen_ratio <= 1.0,
-            "min_std_m": self.min_std_m > 0.0,
-            "mean_std_m": self.mean_std_m >= 0.0,
-            "cell_spread_weight": self.cell_spread_weight >= 0.0,
-        }
-        for name, ok in checks.items():
-            if not ok:
-                raise InputError(
-                    f"invalid value {getattr(self, name)!r}",
-                    field=f"ndt.{name}",
-                    hint="see NDTConfig for the allowed range",
-                )
-        if self.mean_std_m == 0.0 and self.cell_spread_weight == 0.0:
-            raise InputError(
-                "cell means without noise give a zero covariance",
-                field="ndt.mean_std_m",
-                hint="make mean_std_m or cell_spread_weight positive",
+    @field_validator("cell_spread_weight")
+    @classmethod
+    def _some_mean_noise(cls, value: float, info: ValidationInfo) -> float:
+        if value == 0.0 and info.data.get("mean_std_m") == 0.0:
+            raise ValueError(
+                "cell means without noise give a zero covariance: make mean_std_m or "
+                "cell_spread_weight positive"
             )
+        return value
 
 
 @dataclass(frozen=True, eq=False)

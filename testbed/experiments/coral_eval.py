@@ -30,9 +30,11 @@ import math
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field, replace
 from pathlib import Path
+from typing import Annotated, Literal
 
 import numpy as np
 from numpy.typing import NDArray
+from pydantic import Field, field_validator
 
 from quality.coral import Coral
 from quality.coral_classifier import (
@@ -53,6 +55,7 @@ from quality.scan_pairs import (
 from quality.scorers import NDTScore, PointToLine, PointToPoint, Scorer
 from worlds.carmen import read_carmen
 from worlds.catalog import resolve_world
+from worlds.config import Count, NonNegativeFloat, NonNegativeInt, PositiveFloat, Probability, stage
 from worlds.errors import InputError
 from worlds.grid import OccupancyGrid
 from worlds.lidar import LidarSpec, Scan
@@ -76,6 +79,10 @@ ACCURACY_COLUMNS = (
 
 # Progress callback: ``progress(stage, done, total)`` after each scan pair of a stage.
 Progress = Callable[[str, int, int], None]
+# The scorers :class:`EvalConfig` evaluates, by name: CorAl and its baselines.
+SCORER_NAMES = (Coral.name, PointToPoint.name, PointToLine.name, NDTScore.name)
+# A pair kind of :data:`quality.scan_pairs.PAIR_KINDS`.
+PairKind = Literal["consecutive", "distant"]
 
 
 @dataclass(frozen=True)
@@ -90,7 +97,7 @@ class ScanSet:
         return np.array([s.pose_world for s in self.scans]).reshape(-1, 3)
 
 
-@dataclass(frozen=True)
+@stage("coral_eval.sim")
 class SimScans:
     """How scans are simulated along a world's route.
 
@@ -106,9 +113,9 @@ class SimScans:
     lidar: LidarSpec = field(
         default_factory=lambda: LidarSpec(beams=360, max_range_m=12.0, range_noise_std_m=0.02)
     )
-    spacing_m: float = 0.3
-    grid_resolution_m: float = 0.02
-    yaw_wobble_rad: float = 0.02
+    spacing_m: PositiveFloat = 0.3
+    grid_resolution_m: PositiveFloat = 0.02
+    yaw_wobble_rad: NonNegativeFloat = 0.02
     route: str | None = None
 
 
@@ -157,7 +164,7 @@ def load_scan_set(spec: str, sim: SimScans, rng: np.random.Generator) -> ScanSet
     return simulate_scans(resolve_world(spec), sim, rng)
 
 
-@dataclass(frozen=True)
+@stage("coral_eval")
 class EvalConfig:
     """The accuracy-vs-error evaluation.
 
@@ -187,35 +194,27 @@ class EvalConfig:
     p2l: PointToLine = field(default_factory=PointToLine)
     ndt: NDTScore = field(default_factory=NDTScore)
     perturbations: Perturbations = field(default_factory=Perturbations)
-    methods: tuple[str, ...] = (Coral.name, PointToPoint.name, PointToLine.name, NDTScore.name)
-    errors_m: tuple[float, ...] = ERRORS_M
-    pair_kinds: tuple[str, ...] = PAIR_KINDS
-    max_pairs: int = 300
-    distant_min_m: float = 3.0
-    min_shared: float = 0.3
-    shared_gate_m: float = 0.2
-    refine_gate_m: float | None = 0.3
-    refine_max_m: float = 0.2
-    refine_max_rad: float = math.radians(3.0)
+    methods: tuple[str, ...] = SCORER_NAMES
+    errors_m: Annotated[tuple[PositiveFloat, ...], Field(min_length=1)] = ERRORS_M
+    pair_kinds: Annotated[tuple[PairKind, ...], Field(min_length=1)] = PAIR_KINDS
+    max_pairs: Count = 300
+    distant_min_m: NonNegativeFloat = 3.0
+    min_shared: Probability = 0.3
+    shared_gate_m: PositiveFloat = 0.2
+    refine_gate_m: PositiveFloat | None = 0.3
+    refine_max_m: NonNegativeFloat = 0.2
+    refine_max_rad: NonNegativeFloat = math.radians(3.0)
     sim: SimScans = field(default_factory=SimScans)
-    seed: int = 0
+    seed: NonNegativeInt = 0
 
-    def __post_init__(self) -> None:
-        scorers = {s.name for s in self._all_scorers}
-        bad = [m for m in self.methods if m not in scorers]
-        if bad or not self.methods:
-            raise InputError(
-                f"unknown methods {bad}", field="methods", hint=f"use {sorted(scorers)}"
-            )
-        unknown = [k for k in self.pair_kinds if k not in PAIR_KINDS]
-        if unknown or not self.pair_kinds:
-            raise InputError(
-                f"unknown pair kinds {unknown}", field="pair_kinds", hint=f"use {PAIR_KINDS}"
-            )
-        if not self.errors_m or min(self.errors_m) <= 0.0:
-            raise InputError("need positive errors", field="errors_m")
-        if self.max_pairs < 1:
-            raise InputError("need at least one pair", field="max_pairs")
+    @field_validator("methods")
+    @classmethod
+    def _known_methods(cls, value: tuple[str, ...]) -> tuple[str, ...]:
+        bad = [m for m in value if m not in SCORER_NAMES]
+        if bad or not value:
+            problem = f"unknown methods {bad}" if bad else "name at least one method"
+            raise ValueError(f"{problem}; use {sorted(SCORER_NAMES)}")
+        return value
 
     @property
     def scorers(self) -> tuple[Scorer, ...]:

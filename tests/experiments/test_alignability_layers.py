@@ -1,6 +1,9 @@
 """Alignability layers on disk: cache hits and misses, the cache folder, the results folder
 and the report."""
 
+import json
+from dataclasses import asdict
+
 import numpy as np
 import pytest
 import yaml
@@ -72,3 +75,22 @@ def test_report_holds_the_stats_the_cache_and_the_files(small, tmp_path):
     again = alignability_layers(box_world(), spec, tmp_path / "out", grid_resolution_m=0.05,
                                 cache_dir=tmp_path / "cache")  # fmt: skip
     assert again.cache_hit and again.cache_file == first.cache_file
+
+
+def test_default_config_hashes_as_before():
+    # The cache key hashes this JSON: a change of a default or of a type (an int default
+    # read as float, a tuple as a list) would silently invalidate every cached map.
+    text = json.dumps(asdict(AlignabilityConfig()), sort_keys=True)
+    assert text == (
+        '{"heading_aggregate": "mean", "headings": null, "metrics": {"max_incidence_rad": '
+        '1.3962634015954636, "min_normals": 10, "normal_smoothing_cells": 2.0, '
+        '"overlap_tolerance_m": 0.2, "range_std_m": null, "std_cap_m": 10.0, '
+        '"yaw_std_cap_rad": 3.141592653589793}, "ndt": {"cell_spread_weight": 1.0, "d1": 1.0, '
+        '"d2": 0.05, "max_iterations": 30, "mean_std_m": 0.03, "min_eigen_ratio": 0.01, '
+        '"min_points": 3, "min_std_m": 0.005, "n_neighbours": 2, "resolutions_m": [2.0, 1.0, '
+        '0.5], "step_tolerance": 0.01}, "resolution_m": 0.5}'
+    )
+    assert json.dumps(asdict(LidarSpec()), sort_keys=True) == (
+        '{"beams": 360, "dropout_prob": 0.0, "fov_rad": 6.283185307179586, "max_range_m": 30.0, '
+        '"min_range_m": 0.05, "range_noise_std_m": 0.02}'
+    )

@@ -2,6 +2,7 @@
 the curves on small simulated worlds and one small real log pair, and the CSV."""
 
 import csv
+import typing
 
 import numpy as np
 import pytest
@@ -11,6 +12,7 @@ from quality.scan_pairs import PAIR_KINDS
 from testbed.experiments.coral_eval import (
     ACCURACY_COLUMNS,
     EvalConfig,
+    PairKind,
     SimScans,
     evaluate,
     load_scan_set,
@@ -21,6 +23,7 @@ from testbed.experiments.coral_eval import (
     write_accuracy_csv,
 )
 from worlds.catalog import resolve_world
+from worlds.config import from_mapping
 from worlds.errors import InputError
 from worlds.se2 import relative
 
@@ -104,7 +107,7 @@ def test_csv_round_trip(tmp_path, box_scans):
 
 
 def test_bad_config_and_sources():
-    with pytest.raises(InputError, match="pair kinds"):
+    with pytest.raises(InputError, match="pair_kinds"):
         EvalConfig(pair_kinds=("sideways",))
     with pytest.raises(InputError, match="methods"):
         EvalConfig(methods=("icp",))
@@ -112,3 +115,16 @@ def test_bad_config_and_sources():
         load_scan_set("no/such/log.gz", SIM, np.random.default_rng(0))
     with pytest.raises(InputError, match="unknown world"):
         load_scan_set("atlantis", SIM, np.random.default_rng(0))
+
+
+def test_config_from_a_mapping_names_the_nested_field():
+    assert typing.get_args(PairKind) == PAIR_KINDS
+    config = from_mapping(EvalConfig, {"sim.spacing_m": 0.5, "perturbations": {"per_pair": 4}})
+    assert config.sim.spacing_m == 0.5 and config.perturbations.per_pair == 4
+    assert config.sim.lidar == SimScans().lidar
+    with pytest.raises(InputError, match=r"coral_eval\.sim\.lidar\.beams"):
+        from_mapping(EvalConfig, {"sim": {"lidar": {"beams": 0}}})
+    with pytest.raises(InputError, match=r"coral_eval\.max_pairs"):
+        EvalConfig(max_pairs=0)
+    with pytest.raises(InputError, match=r"coral_eval\.methods"):
+        EvalConfig(methods=())

@@ -90,11 +90,12 @@ def test_summaries_compare_against_the_grid_optimum(report):
 
 def test_bad_config_and_inputs(tmp_path):
     for kwargs, field in [
-        ({"planners": ("nope",)}, "planner"),
-        ({"planners": ()}, "planners"),
-        ({"runs": 0}, "runs"),
-        ({"time_limit_s": -1.0}, "time_limit_s"),
-        ({"seed": -2}, "seed"),
+        ({"planners": ("nope",)}, "benchmark.planners"),
+        ({"planners": ()}, "benchmark.planners"),
+        ({"runs": 0}, "benchmark.runs"),
+        ({"time_limit_s": -1.0}, "benchmark.time_limit_s"),
+        ({"seed": -2}, "benchmark.seed"),
+        ({"runs": 2.0}, "benchmark.runs"),
     ]:
         with pytest.raises(InputError) as err:
             BenchmarkConfig(**kwargs)

@@ -127,7 +127,7 @@ def test_noise_free_lidar_needs_an_explicit_sigma():
      ({"std_cap_m": 0.0}, "std_cap_m"), ({"range_std_m": -1.0}, "range_std_m")],
 )  # fmt: skip
 def test_bad_metric_config_names_the_field(kwargs, name):
-    with pytest.raises(InputError, match=f"alignability.{name}"):
+    with pytest.raises(InputError, match=rf"alignability\.metrics\.{name}"):
         MetricConfig(**kwargs)
 
 

@@ -20,6 +20,7 @@ from quality.alignability_map import (
 )
 from worlds import OCCUPIED, InputError, LidarSpec, OccupancyGrid
 from worlds.catalog import resolve_world
+from worlds.config import from_mapping
 from worlds.layout import MOUTH_OFFSET_M
 
 LIDAR_12 = LidarSpec(beams=360, max_range_m=12.0, range_noise_std_m=0.02)
@@ -222,3 +223,15 @@ def test_grid_without_free_cells_is_a_clear_error():
 def test_bad_map_config_names_the_field(kwargs, name):
     with pytest.raises(InputError, match=f"alignability.{name}"):
         AlignabilityConfig(**kwargs)
+
+
+def test_map_config_from_a_mapping_names_the_nested_field():
+    config = from_mapping(AlignabilityConfig, {"metrics.min_normals": 12, "ndt": {"d2": 0.1}})
+    assert config.metrics.min_normals == 12 and config.ndt.d2 == 0.1
+    assert config.ndt.d1 == 1.0 and config.resolution_m == 0.5
+    with pytest.raises(InputError, match=r"alignability\.metrics\.min_normals"):
+        from_mapping(AlignabilityConfig, {"metrics": {"min_normals": 1}})
+    with pytest.raises(InputError, match=r"alignability\.ndt\.resolution"):
+        from_mapping(AlignabilityConfig, {"ndt": {"resolution": [1.0]}})  # unknown key
+    with pytest.raises(InputError, match=r"alignability\.headings"):
+        AlignabilityConfig(headings=2.0)  # a count is an int

@@ -271,3 +271,15 @@ def test_monitor_in_the_closed_loop_scores_every_step(trained, tmp_path):
     # Without a classifier nothing is scored.
     plain = run_experiment(dataclasses.replace(config, coral_classifier=None))
     assert np.all(np.isnan(plain.coral_p_aligned)) and plain.summary().coral_flagged_steps is None
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "name"),
+    [({"per_pair": 61}, "per_pair"), ({"directions": 0}, "directions"),
+     ({"magnitudes_m": ()}, "magnitudes_m"),
+     ({"magnitudes_m": (0.1, 0.3)}, "magnitude_weights")],
+)  # fmt: skip
+def test_bad_perturbations_name_the_field(kwargs, name):
+    with pytest.raises(InputError, match=rf"perturbations\.{name}"):
+        Perturbations(**kwargs)
+    assert Perturbations(per_pair=60).per_pair == 60  # 5 magnitudes x 4 directions x 3 yaws

@@ -5,6 +5,7 @@ import pytest
 
 from quality.cost_ramps import CostmapConfig, CostRamp
 from worlds import InputError
+from worlds.config import from_mapping, to_plain
 
 
 def test_cost_ramp_known_values_and_config():
@@ -16,3 +17,14 @@ def test_cost_ramp_known_values_and_config():
         CostRamp(good=1.0, bad=1.0)
     with pytest.raises(InputError, match="no cost ramp"):
         CostmapConfig(ramps={}).ramp("alpha_nobili")
+
+
+def test_costmap_config_from_a_mapping_keeps_the_other_ramps():
+    config = from_mapping(CostmapConfig, {"ramps": {"overlap": {"good": 0.5}}})
+    assert config.ramps["overlap"] == CostRamp(good=0.5, bad=0.1)
+    assert config.ramps["alpha_nobili"] == CostmapConfig().ramps["alpha_nobili"]
+    assert to_plain(config)["ramps"]["overlap"] == {"good": 0.5, "bad": 0.1, "log": False}
+    with pytest.raises(InputError, match=r"costmap\.ramps\.overlap\.bad"):
+        from_mapping(CostmapConfig, {"ramps": {"overlap": {"bad": 0.6}}})
+    with pytest.raises(InputError, match=r"costmap\.ramps\.log"):
+        CostRamp(good=0.0, bad=1.0, log=True)

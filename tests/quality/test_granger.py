@@ -140,3 +140,14 @@ def test_bad_granger_config_names_the_field():
         GrangerConfig(resample="space")
     with pytest.raises(InputError, match=r"granger\.max_lag"):
         GrangerConfig(max_lag=0)
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "name"),
+    [({"lag_criterion": "aicc"}, "lag_criterion"), ({"alpha": 1.0}, "alpha"),
+     ({"adf_alpha": 0.0}, "adf_alpha"), ({"step": float("nan")}, "step"),
+     ({"max_lag": 2.5}, "max_lag"), ({"max_differences": -1}, "max_differences")],
+)  # fmt: skip
+def test_granger_config_rules_name_the_field(kwargs, name):
+    with pytest.raises(InputError, match=rf"granger\.{name}"):
+        GrangerConfig(**kwargs)

@@ -242,3 +242,13 @@ def test_doubled_walls_raise_the_global_metrics(clean):
     before, after = filatov_metrics(clean), filatov_metrics(d.grid)
     assert after.occupied_proportion > before.occupied_proportion
     assert after.corner_count >= before.corner_count
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "name"),
+    [({"shift_cells": (10.0, 5.0)}, "shift_cells"), ({"blob_radius_cells": (0.0, 4.0)},
+     "blob_radius_cells"), ({"regions": 0}, "regions"), ({"max_unknown": 1.5}, "max_unknown")],
+)  # fmt: skip
+def test_bad_defect_config_names_the_field(kwargs, name):
+    with pytest.raises(InputError, match=rf"defects\.{name}"):
+        DefectConfig(**kwargs)

@@ -20,6 +20,7 @@ from quality.map_vae import (
     torch_session,
     training_origins,
 )
+from worlds.errors import InputError
 from worlds.grid import FREE, OCCUPIED, UNKNOWN, OccupancyGrid
 
 # 16-cell patches every 4 cells, as the tiny model of the VAE tests.
@@ -110,3 +111,16 @@ def test_torch_session_restores_global_state():
         assert torch.are_deterministic_algorithms_enabled()
     assert torch.get_num_threads() == threads
     assert torch.are_deterministic_algorithms_enabled() == deterministic
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "name"),
+    [({"patch_size": 30}, "patch_size"), ({"channels": (16,)}, "channels"),
+     ({"channels": (16, 0)}, "channels"), ({"val_fraction": 1.0}, "val_fraction"),
+     ({"learning_rate": 0.0}, "learning_rate"), ({"threshold_percentile": 101.0},
+     "threshold_percentile"), ({"augment": 1}, "augment")],
+)  # fmt: skip
+def test_bad_vae_config_names_the_field(kwargs, name):
+    with pytest.raises(InputError, match=rf"vae\.{name}"):
+        VAEConfig(**kwargs)
+    assert VAEConfig(channels=[8, 16]).channels == (8, 16)

@@ -178,8 +178,16 @@ def test_mismatched_inputs_are_rejected(room):
 @pytest.mark.parametrize(
     ("kwargs", "name"),
     [({"resolutions_m": ()}, "resolutions_m"), ({"n_neighbours": 0}, "n_neighbours"),
-     ({"d2": 0.0}, "d2"), ({"mean_std_m": 0.0, "cell_spread_weight": 0.0}, "mean_std_m")],
+     ({"d2": 0.0}, "d2"), ({"mean_std_m": 0.0, "cell_spread_weight": 0.0}, "cell_spread_weight")],
 )  # fmt: skip
 def test_bad_ndt_config_names_the_field(kwargs, name):
     with pytest.raises(InputError, match=f"ndt.{name}"):
         NDTConfig(**kwargs)
+
+
+def test_ndt_config_takes_a_list_of_resolutions_as_floats():
+    config = NDTConfig(resolutions_m=[1, 0.5])
+    assert config.resolutions_m == (1.0, 0.5)
+    assert all(isinstance(r, float) for r in config.resolutions_m)
+    with pytest.raises(InputError, match=r"ndt\.resolutions_m\.1"):
+        NDTConfig(resolutions_m=(1.0, -0.5))
