@@ -9,13 +9,18 @@ from __future__ import annotations
 
 import dataclasses
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 import yaml
 from numpy.typing import ArrayLike, NDArray
 
+from worlds.grid import OccupancyGrid
 from worlds.se2 import Pose2, wrap_angle
 from worlds.world import Box, World
+
+if TYPE_CHECKING:
+    from quality.map_vae import VAEConfig
 
 # Wall thickness of the synthetic rooms (m).
 WALL_M = 0.2
@@ -224,3 +229,29 @@ def write_tiny_bounds(folder: Path) -> Path:
     path = folder / "bounds.yaml"
     path.write_text(yaml.safe_dump(doc))
     return path
+
+
+def room_grid() -> OccupancyGrid:
+    """:func:`box_world` at 0.1 m: 100 x 80 cells, 2-cell walls, four obstacles."""
+    return OccupancyGrid.from_world(box_world(), 0.1)
+
+
+def tiny_vae_config(**changes: object) -> VAEConfig:
+    """A map VAE that trains in a fraction of a second per epoch on :func:`room_grid`.
+
+    One thread: the test machine is shared, and oversubscribed torch threads crawl.
+    """
+    from quality.map_vae import VAEConfig  # torch: imported only by the tests that train
+
+    params: dict[str, object] = {
+        "patch_size": 16,
+        "stride": 4,
+        "train_stride": 4,
+        "latent_dim": 4,
+        "channels": (4, 8),
+        "epochs": 2,
+        "batch_size": 64,
+        "learning_rate": 1e-2,
+        "threads": 1,
+    }
+    return VAEConfig(**{**params, **changes})

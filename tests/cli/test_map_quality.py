@@ -7,7 +7,7 @@ import csv
 import numpy as np
 import pytest
 import typer
-from helpers import box_world, scattered_world
+from helpers import room_grid, scattered_world
 from typer.testing import CliRunner
 
 from quality.map_defects import DEFECTS
@@ -18,8 +18,7 @@ from worlds.grid import OccupancyGrid
 
 @pytest.fixture(scope="module")
 def room() -> OccupancyGrid:
-    """The box world at 0.1 m: 100 x 80 cells, 2-cell walls, four obstacles."""
-    return OccupancyGrid.from_world(box_world(), 0.1)
+    return room_grid()
 
 
 @pytest.fixture(scope="module")

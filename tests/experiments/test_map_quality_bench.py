@@ -4,11 +4,10 @@ transfer summary."""
 from __future__ import annotations
 
 import pytest
-from helpers import box_world, scattered_world
+from helpers import room_grid, scattered_world, tiny_vae_config
 
 from quality.map_defects import DEFECTS
 from quality.map_quality import MapQualityModel, train_vae
-from quality.map_vae import VAEConfig
 from testbed.experiments.map_quality_bench import (
     METHODS,
     ScoreRow,
@@ -20,24 +19,12 @@ from testbed.experiments.map_quality_bench import (
 from worlds.errors import InputError
 from worlds.grid import OccupancyGrid
 
-# A tiny model, calibrated on the room; the scores need not be good, only well formed.
-TINY = VAEConfig(
-    patch_size=16,
-    stride=4,
-    train_stride=4,
-    latent_dim=4,
-    channels=(4, 8),
-    epochs=2,
-    batch_size=64,
-    learning_rate=1e-2,
-    threads=1,
-)
+TINY = tiny_vae_config()
 
 
 @pytest.fixture(scope="module")
 def room() -> OccupancyGrid:
-    """The box world at 0.1 m: 100 x 80 cells."""
-    return OccupancyGrid.from_world(box_world(), 0.1)
+    return room_grid()
 
 
 @pytest.fixture(scope="module")

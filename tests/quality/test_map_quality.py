@@ -7,7 +7,7 @@ import dataclasses
 import numpy as np
 import pytest
 import torch
-from helpers import box_world
+from helpers import box_world, room_grid, tiny_vae_config
 
 from quality.map_defects import evaluation_domain, inject_defect, score_cells
 from quality.map_quality import MapQualityModel, load_model, train_vae
@@ -23,25 +23,12 @@ from worlds.catalog import resolve_grid
 from worlds.errors import InputError
 from worlds.grid import UNKNOWN, OccupancyGrid
 
-# A tiny model that trains in a fraction of a second per epoch on a 100 x 80 map. One
-# thread: the test machine is shared, and oversubscribed torch threads crawl.
-TINY = VAEConfig(
-    patch_size=16,
-    stride=4,
-    train_stride=4,
-    latent_dim=4,
-    channels=(4, 8),
-    epochs=2,
-    batch_size=64,
-    learning_rate=1e-2,
-    threads=1,
-)
+TINY = tiny_vae_config()
 
 
 @pytest.fixture(scope="module")
 def room() -> OccupancyGrid:
-    """The box world at 0.1 m: 100 x 80 cells, 2-cell walls, four obstacles."""
-    return OccupancyGrid.from_world(box_world(), 0.1)
+    return room_grid()
 
 
 @pytest.fixture(scope="module")

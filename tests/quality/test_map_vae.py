@@ -6,7 +6,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 import torch
-from helpers import box_world, scattered_world
+from helpers import room_grid, scattered_world
 
 from quality.map_vae import (
     VAEConfig,
@@ -29,8 +29,7 @@ PATCHES = VAEConfig(patch_size=16, stride=4)
 
 @pytest.fixture(scope="module")
 def room() -> OccupancyGrid:
-    """The box world at 0.1 m: 100 x 80 cells, 2-cell walls, four obstacles."""
-    return OccupancyGrid.from_world(box_world(), 0.1)
+    return room_grid()
 
 
 def test_remap_values():
