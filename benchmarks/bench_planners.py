@@ -17,7 +17,7 @@ from rich.console import Console
 from rich.table import Table
 from timing import best_seconds
 
-from planners import PLANNERS, grid_plan, open_space_risk, plan
+from planners import DEFAULT_WEIGHT, PLANNERS, ROBOT_RADIUS_M, grid_plan, open_space_risk, plan
 from planners.benchmark import BenchmarkConfig, make_query, run_benchmark
 from planners.objectives import CostGrid, walk_segment
 from planners.planning import simple_setup
@@ -47,7 +47,7 @@ def motion_cost_rates(grid, risk, start, goal):
     """Calls per second of the segment integral: from a Python loop, and as OMPL's
     ``motionCost`` dispatched from C++ (``PathGeometric.cost``), over the same random walk
     of 0.5-5 m steps."""
-    cost_grid = CostGrid.build(grid, risk, 4.0, 0.35)
+    cost_grid = CostGrid.build(grid, risk, DEFAULT_WEIGHT, ROBOT_RADIUS_M)
     rng = np.random.default_rng(0)
     step = rng.normal(size=(KERNEL_CALLS, 2))
     step *= (rng.uniform(0.5, 5.0, KERNEL_CALLS) / np.hypot(*step.T))[:, None]

@@ -132,11 +132,6 @@ def expand_dotted(values: Mapping[str, Any]) -> dict[str, Any]:
     return out
 
 
-def field_names(cls: type) -> tuple[str, ...]:
-    """The fields of a stage class, in declaration order."""
-    return tuple(f.name for f in dataclasses.fields(cls))
-
-
 @functools.cache
 def _adapter(cls: type) -> TypeAdapter[Any]:
     return TypeAdapter(cls)

@@ -4,7 +4,7 @@ A record is a frozen dataclass around read-only arrays (:func:`frozen_array`). J
 out through :func:`write_json` / :func:`dumps`: dataclasses, tuples, numpy scalars and
 arrays become plain JSON types, and a non-finite float (NaN, infinity) becomes ``null``,
 so strict parsers (``JSON.parse``, ``jq``, Python's ``json.loads`` with a
-``parse_constant`` that raises) read every file. Writing NaN is an error, not a token.
+``parse_constant`` that raises) read every file: the ``NaN`` token is never written.
 """
 
 from __future__ import annotations

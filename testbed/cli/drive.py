@@ -33,7 +33,7 @@ def drive(
         int | None,
         typer.Option(
             help="MCL max_particles (and the initial cloud); min_particles becomes "
-            "min(its default 500, this)."
+            "min(its value, 500 by default, and this)."
         ),
     ] = None,
     lidar_range: Annotated[
@@ -52,13 +52,16 @@ def drive(
     from testbed.experiments.results import save_results
     from testbed.experiments.runner import run_experiment
     from testbed.experiments.spec import ExperimentConfig
-    from testbed.localisation.config import MCLConfig
+    from worlds.config import from_mapping
 
     overrides = {"world": world, "route": route, "seed": seed, "lidar.max_range_m": lidar_range}
-    if particles is not None:
-        overrides["mcl.max_particles"] = particles
-        overrides["mcl.min_particles"] = min(MCLConfig().min_particles, particles)
     config = build_spec(ExperimentConfig, config_file, overrides)
+    if particles is not None:
+        mcl = {
+            "max_particles": particles,
+            "min_particles": min(config.mcl.min_particles, particles),
+        }
+        config = from_mapping(ExperimentConfig, {"mcl": mcl}, config)
     with Progress(
         TextColumn("[bold]drive[/]"),
         BarColumn(),

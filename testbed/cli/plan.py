@@ -18,6 +18,7 @@ from rich.table import Table
 from testbed.cli.common import WorldArg
 from testbed.terminal import console, err_console, friendly_errors
 from worlds.errors import InputError
+from worlds.robot import RobotSpec
 
 if TYPE_CHECKING:
     from numpy.typing import NDArray
@@ -30,7 +31,10 @@ COST_HELP = (
 )
 PLANNER_NAMES = "rrt_star, informed_rrt_star, bit_star, fmt_star"
 WEIGHT_HELP = "Weight of the risk integral (metres of path per metre of risk 1); default 4."
-RADIUS_HELP = "Radius the obstacles are grown by (m): the robot's 0.25 plus a margin; 0.35."
+RADIUS_HELP = (
+    "Radius the obstacles are grown by (m): the robot's radius plus its planning margin "
+    f"(worlds.robot.RobotSpec); {RobotSpec().planning_radius_m:g}."
+)
 
 
 def register(app: typer.Typer) -> None:

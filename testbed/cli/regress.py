@@ -33,7 +33,7 @@ def regress(
 ) -> None:
     """Run the localisation-error regression scenarios; print measured vs bound.
 
-    Exit status 1 when a scenario fails (unless ``--update``).
+    Exit status 1 when a scenario fails (unless --update).
     """
     from testbed.experiments.regression import (
         DEFAULT_BOUNDS,

@@ -35,8 +35,11 @@ def alignability_vs_error(
         float | None, typer.Option(help="Lidar range (m), cropped to provoke errors; default 6.")
     ] = None,
     runs: Annotated[
-        int, typer.Option(help="Runs (seeds 0..N-1); three or more add the Cramér-Rao check.")
-    ] = 5,
+        int | None,
+        typer.Option(
+            help="Runs (seeds 0..N-1; default 5); three or more add the Cramér-Rao check."
+        ),
+    ] = None,
     metrics_from: Annotated[
         str | None,
         typer.Option(
@@ -53,7 +56,6 @@ def alignability_vs_error(
     import numpy as np
     from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
 
-    from quality.granger import GrangerConfig
     from testbed.experiments.alignability_study import (
         METRICS,
         StudyConfig,
@@ -62,14 +64,14 @@ def alignability_vs_error(
         write_study,
     )
 
-    if runs < 1:
+    if runs is not None and runs < 1:
         raise InputError(f"must be at least 1, got {runs}", field="runs")
     overrides = {
         "world": world,
         "route": route,
         "laps": laps,
         "lidar.max_range_m": lidar_range,
-        "seeds": tuple(range(runs)),
+        "seeds": None if runs is None else tuple(range(runs)),
         "metrics_from": metrics_from,
     }
     config = build_spec(StudyConfig, config_file, overrides)
@@ -82,7 +84,8 @@ def alignability_vs_error(
         console=err_console,
         transient=True,
     ) as bar:
-        tasks = [bar.add_task(f"run {k + 1}/{runs}", total=limit) for k in range(runs)]
+        n = len(config.seeds)
+        tasks = [bar.add_task(f"run {k + 1}/{n}", total=limit) for k in range(n)]
         study = run_study(config, progress=lambda i, t, _: bar.update(tasks[i], completed=t))
     if out is None:
         out = Path("results/alignability-vs-error") / safe_name(config.world)
@@ -108,7 +111,7 @@ def alignability_vs_error(
         table.add_column(
             col, justify="left" if col == "metric" else "right", no_wrap=col == "metric"
         )
-    alpha = GrangerConfig().alpha
+    alpha = config.granger.alpha
     for name in METRICS:
         rho = np.nanmean([r.correlation[name].spearman_rho for r in study.runs])
         auc = np.nanmean([r.correlation[name].auroc for r in study.runs])

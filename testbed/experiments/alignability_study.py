@@ -43,11 +43,10 @@ from quality.granger import (
     predictive_scores,
 )
 from testbed.experiments.alignability_layers import load_or_build
-from testbed.experiments.compare import STUDY_LIDAR_RANGE_M
 from testbed.experiments.records import RunResult
 from testbed.experiments.results import write_spec
 from testbed.experiments.runner import run_experiment
-from testbed.experiments.spec import ExperimentConfig, experiment_part
+from testbed.experiments.spec import ExperimentConfig, experiment_part, study_lidar
 from testbed.figures.study import plot_series
 from worlds import LidarSpec, Scan
 from worlds.catalog import resolve_world
@@ -75,21 +74,18 @@ BEAM_FRACTIONS = ("alpha_nobili", "overlap")
 LOG_METRICS = ("ndt_logdet",)
 
 
-def _study_lidar() -> LidarSpec:
-    return LidarSpec(max_range_m=STUDY_LIDAR_RANGE_M)
-
-
-@stage("study")
+@stage("")
 class StudyConfig(ExperimentConfig):
     """One study: the experiment spec's route driven for several laps, once per seed.
 
     ``route`` names the route to lap (the world's default route if ``None``); ``seed`` and
-    ``path_xy`` are set per run, and ``control.max_time_s`` is the time limit per lap.
+    ``path_xy`` must stay empty (set per run), and ``control.max_time_s`` is the time
+    limit per lap.
     The lidar defaults to the source study's 6 m, cropped to provoke errors.
 
     Args:
         laps: Traversals of the route, alternately forth and back.
-        seeds: One run per seed.
+        seeds: One run per seed; the reported study's five by default.
         metrics_from: ``scan`` (each step's actual scan at the MCL estimate) or ``map``
             (the expected scan ray cast at the true pose).
         failure_m: Error above which a step is a failure (m), for the ROC-AUC.
@@ -99,11 +95,12 @@ class StudyConfig(ExperimentConfig):
         alignability: Metric and NDT parameters.
     """
 
-    # The study laps a route: no path.
+    # The study laps a route (no path) once per seed of ``seeds`` (no single seed).
     path_xy: None = None
-    lidar: LidarSpec = field(default_factory=_study_lidar)
+    seed: None = None
+    lidar: LidarSpec = field(default_factory=study_lidar)
     laps: Count = 4
-    seeds: tuple[NonNegativeInt, ...] = (0,)
+    seeds: tuple[NonNegativeInt, ...] = (0, 1, 2, 3, 4)
     metrics_from: Literal["scan", "map"] = "scan"
     failure_m: PositiveFloat = 0.3
     horizon_s: NonNegativeFloat = 5.0
@@ -198,13 +195,9 @@ def lapped_config(config: StudyConfig, seed: int) -> ExperimentConfig:
             hint=f"the world has {', '.join(sorted(world.routes)) or 'no routes'}",
         )
     path = world.poses(laps_route(world.routes[name], config.laps))[:, :2]
-    base = experiment_part(config)
-    return dataclasses.replace(
-        base,
-        route=None,
-        path_xy=tuple(map(tuple, path.tolist())),
-        seed=seed,
-        control=dataclasses.replace(base.control, max_time_s=base.time_limit_s * config.laps),
+    control = dataclasses.replace(config.control, max_time_s=config.time_limit_s * config.laps)
+    return experiment_part(
+        config, route=None, path_xy=tuple(map(tuple, path.tolist())), seed=seed, control=control
     )
 
 

@@ -20,7 +20,7 @@ from pathlib import Path
 import numpy as np
 from numpy.typing import NDArray
 
-from planners import PLANNERS, PlanResult, plan
+from planners import PlanResult, plan
 from quality.alignability_map import costmap_for_grid
 from testbed.experiments.alignability_layers import load_or_build
 from testbed.experiments.compare_stats import (
@@ -33,7 +33,7 @@ from testbed.experiments.compare_stats import (
 from testbed.experiments.records import RunResult
 from testbed.experiments.results import save_results, write_spec
 from testbed.experiments.runner import run_experiment
-from testbed.experiments.spec import STUDY_LIDAR_RANGE_M, ExperimentConfig, experiment_part
+from testbed.experiments.spec import ExperimentConfig, experiment_part, study_lidar
 from worlds import LidarSpec, OccupancyGrid, World
 from worlds.catalog import resolve_world
 from worlds.config import Count, stage
@@ -44,10 +44,6 @@ from worlds.records import write_json
 Progress = Callable[[str, int, int], None]
 
 
-def _study_lidar() -> LidarSpec:
-    return LidarSpec(max_range_m=STUDY_LIDAR_RANGE_M)
-
-
 @stage("")
 class CompareConfig(ExperimentConfig):
     """The comparison: the experiment spec plus the pairs and seeds to drive.
@@ -55,18 +51,20 @@ class CompareConfig(ExperimentConfig):
     Defaults reproduce the source study's setup: a lidar cropped to 6 m, the cost map
     from ``costmap.layer``, paths planned with ``planner`` keeping ``robot``'s planning
     clearance. Each path is planned once (``planner.seed``) and driven with seeds
-    ``0 .. seeds - 1``; ``seed`` is set per drive, and ``route`` and ``path_xy`` must stay
-    empty (the planned paths are driven).
+    ``0 .. seeds - 1``; ``seed``, ``route`` and ``path_xy`` must stay empty (the planned
+    paths are driven, with every seed).
 
     Args:
         pairs: Indices into the world's pairs; ``None`` is all of them.
         seeds: Runs per (pair, planner).
     """
 
-    # A comparison plans its own paths between the world's pairs: no route, no path.
+    # A comparison plans its own paths between the world's pairs (no route, no path) and
+    # drives each with seeds 0 .. seeds - 1 (no single seed).
     route: None = None
     path_xy: None = None
-    lidar: LidarSpec = dataclasses.field(default_factory=_study_lidar)
+    seed: None = None
+    lidar: LidarSpec = dataclasses.field(default_factory=study_lidar)
     pairs: tuple[int, ...] | None = None
     seeds: Count = 3
 
@@ -144,17 +142,11 @@ def run_comparison(
         cache_dir: Alignability-map cache folder (``None``: the user cache).
 
     Raises:
-        InputError: Unknown world or planner, a world without pairs, a pair index out of
-            range, or a planning failure (start or goal in collision, unreachable goal).
+        InputError: Unknown world, a world without pairs, a pair index out of range, or a
+            planning failure (start or goal in collision, unreachable goal).
     """
     world = resolve_world(config.world)
     _pair_indices(config, world)  # fail before the cost map is built
-    if config.planner.name not in PLANNERS:
-        raise InputError(
-            f"unknown planner {config.planner.name!r}",
-            field="planner.name",
-            hint=f"use one of {', '.join(PLANNERS)}",
-        )
     grid = OccupancyGrid.from_world(world, config.grid_resolution_m)
     cost, cache_hit = _cost_map(config, grid, progress, cache_dir)
     pairs = _plan_pairs(config, world, grid, cost, progress)
@@ -232,18 +224,13 @@ def _drive_all(
     config: CompareConfig, pairs: tuple[PairPlans, ...], progress: Progress | None
 ) -> tuple[Drive, ...]:
     """Step 3: drive every planned path with every seed."""
-    base = experiment_part(config)
     jobs = [
         (p, kind, seed) for p in pairs for kind in PLANNER_KINDS for seed in range(config.seeds)
     ]
     drives = []
     for n, (p, kind, seed) in enumerate(jobs):
-        run_config = dataclasses.replace(
-            base,
-            route=None,
-            path_xy=tuple(map(tuple, p.plans[kind].waypoints_xy.tolist())),
-            seed=seed,
-        )
+        path = tuple(map(tuple, p.plans[kind].waypoints_xy.tolist()))
+        run_config = experiment_part(config, path_xy=path, seed=seed)
         drives.append(Drive(p.name, kind, seed, run_config, run_experiment(run_config)))
         if progress is not None:
             progress("drive", n + 1, len(jobs))

@@ -25,7 +25,7 @@ import numpy as np
 from numpy.typing import NDArray
 from pydantic import ValidationInfo, field_validator
 
-from planners import DEFAULT_PLANNER, DEFAULT_WEIGHT
+from planners import DEFAULT_PLANNER, DEFAULT_WEIGHT, PLANNERS
 from quality.alignability_map import LAYERS
 from testbed.control.pure_pursuit import PursuitConfig
 from testbed.localisation.config import MCLConfig
@@ -42,12 +42,17 @@ S = TypeVar("S")
 STUDY_LIDAR_RANGE_M = 6.0
 
 
+def study_lidar() -> LidarSpec:
+    """The default lidar of the source study's experiments: cropped to 6 m."""
+    return LidarSpec(max_range_m=STUDY_LIDAR_RANGE_M)
+
+
 @stage("planner")
 class PlannerSpec:
     """How paths are planned (:func:`planners.plan`).
 
     Args:
-        name: OMPL planner (:data:`planners.PLANNERS`), checked when planning starts.
+        name: OMPL planner (:data:`planners.PLANNERS`).
         weight: The risk-aware objective is ``length + weight * integral of cost ds``.
         time_limit_s: Wall-clock cap per path (s). The planner's iteration budget ends the
             search long before it on the shipped worlds (under a second), so the same seed
@@ -60,6 +65,13 @@ class PlannerSpec:
     weight: NonNegativeFloat = DEFAULT_WEIGHT
     time_limit_s: PositiveFloat = 30.0
     seed: NonNegativeInt = 0
+
+    @field_validator("name")
+    @classmethod
+    def _known_planner(cls, value: str) -> str:
+        if value not in PLANNERS:
+            raise ValueError(f"unknown planner; use one of {', '.join(PLANNERS)}")
+        return value
 
 
 @stage("costmap")
@@ -147,10 +159,11 @@ class ExperimentConfig:
         return self.control.max_time_s
 
 
-def experiment_part(config: ExperimentConfig) -> ExperimentConfig:
-    """The :class:`ExperimentConfig` fields of a config that extends it, as one."""
+def experiment_part(config: ExperimentConfig, **changes: Any) -> ExperimentConfig:
+    """The :class:`ExperimentConfig` fields of a config that extends it, as one, with
+    ``changes`` (e.g. the run's seed and path) applied."""
     names = [f.name for f in dataclasses.fields(ExperimentConfig)]
-    return ExperimentConfig(**{name: getattr(config, name) for name in names})
+    return ExperimentConfig(**{**{name: getattr(config, name) for name in names}, **changes})
 
 
 def load_spec(cls: type[S], path: str | Path, overrides: dict[str, Any] | None = None) -> S:

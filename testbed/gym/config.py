@@ -11,9 +11,6 @@ from testbed.experiments.spec import ExperimentConfig
 from worlds.config import NonNegativeFloat, PositiveFloat, stage
 from worlds.lidar import LidarSpec
 
-LOCALISATION_MODES = ("ground_truth", "mcl")
-COST_MODES = ("error", "layer")
-
 
 def _default_lidar() -> LidarSpec:
     """A 12 m lidar with 2 cm noise and 60 beams (nav2 AMCL's ``max_beams``): shorter and
@@ -27,9 +24,11 @@ class NavEnvConfig(ExperimentConfig):
 
     The experiment spec's sections (``robot``, ``lidar``, ``odometry``, ``mcl``,
     ``grid_resolution_m``, ``dt_s``, ``init_std``, and ``world`` when the env is made
-    without one) mean here what they mean for a drive; ``route``, ``path_xy``, ``seed``
-    and ``control`` are not used (episodes are seeded by ``reset``). The lidar defaults to
-    a 60-beam, 12 m scanner: its beams are the observation's ranges.
+    without one) mean here what they mean for a drive; ``route``, ``path_xy`` and ``seed``
+    must stay empty (episodes draw their start and goal and are seeded by ``reset``), and
+    ``control``, ``planner`` and ``costmap`` are there for agents that plan and follow
+    paths through the env. The lidar defaults to a 60-beam, 12 m scanner: its beams are
+    the observation's ranges.
 
     Args:
         localisation: ``ground_truth`` (the estimate is the true pose: fast, for RL) or
@@ -51,6 +50,10 @@ class NavEnvConfig(ExperimentConfig):
         render_pixels_per_m: Scale of ``render()`` frames (px / m).
     """
 
+    # Episodes have their own start and goal (no route, no path) and are seeded by reset.
+    route: None = None
+    path_xy: None = None
+    seed: None = None
     lidar: LidarSpec = dataclasses.field(default_factory=_default_lidar)
     localisation: Literal["ground_truth", "mcl"] = "ground_truth"
     max_speed_mps: PositiveFloat = 1.0

@@ -10,13 +10,6 @@ from pydantic import Field, ValidationInfo, field_validator
 from testbed.sim.motion import OdometryNoise
 from worlds.config import Count, Flag, NonNegativeFloat, PositiveFloat, Probability, stage
 
-# The resamplers :class:`MCLConfig` accepts.
-RESAMPLERS = ("systematic", "stratified", "residual", "multinomial")
-
-# What :meth:`MonteCarloLocalizer.estimate` reports: the weighted mean of all particles, or
-# that of the heaviest cluster (nav2's published pose).
-ESTIMATES = ("mean", "cluster")
-
 
 @stage("mcl")
 class MCLConfig:
@@ -146,20 +139,6 @@ class MCLConfig:
     def recovery(self) -> bool:
         """Whether augmented MCL injects random particles."""
         return self.recovery_alpha_fast > 0.0
-
-
-# Global localisation and kidnap recovery in a building the size of the shipped warehouse
-# (~900 m^2 free): a cloud dense enough to put particles near the truth (KLD-sampling
-# shrinks it to min_particles once it has converged), weights squashed so the first updates
-# do not collapse it onto a look-alike pose, and augmented-MCL recovery on (the nav2 docs'
-# alphas). Measured: 4 of 5 seeds converge within 30 updates from a uniform start.
-GLOBAL_LOCALISATION = MCLConfig(
-    max_particles=100_000,
-    squash_factor=10.0,
-    recovery_alpha_slow=0.001,
-    recovery_alpha_fast=0.1,
-    estimate="cluster",
-)
 
 
 # Global localisation and kidnap recovery in a building the size of the shipped warehouse

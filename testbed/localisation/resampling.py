@@ -1,6 +1,6 @@
 """Resampling: the four resamplers, KLD-sampling's sample count, and the seeding of filterpy.
 
-:func:`draw_indices` draws particle indices with any of :data:`RESAMPLERS`;
+:func:`draw_indices` draws particle indices with any of ``MCLConfig.resampler``'s four;
 :func:`kld_count` is the shortest prefix of a candidate set that KLD-sampling (Fox 2003)
 accepts. filterpy's resamplers draw from numpy's global RNG: they are called through
 :func:`_with_legacy_seed`, which seeds it from our generator and restores it afterwards.

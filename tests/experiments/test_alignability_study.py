@@ -19,6 +19,7 @@ from testbed.experiments.alignability_study import (
 from testbed.experiments.spec import load_spec
 from worlds import InputError, LidarSpec
 from worlds.catalog import resolve_world
+from worlds.config import from_mapping
 
 # Two short aisles without clutter: a 6 m lidar loses the aisle ends in their middle.
 TINY = "warehouse:aisles=2,shelf_length=8,pallets=0,clutter=0"
@@ -50,16 +51,18 @@ def test_an_unknown_route_names_the_field_and_the_known_routes():
 @pytest.mark.parametrize(
     ("kwargs", "field"),
     [
-        ({"laps": 0}, "study.laps"),
-        ({"seeds": ()}, "study.seeds"),
-        ({"seeds": (1, 1)}, "study.seeds"),
-        ({"metrics_from": "truth"}, "study.metrics_from"),
-        ({"lidar_range_m": float("nan")}, "study.lidar_range_m"),
+        ({"laps": 0}, "laps"),
+        ({"seeds": ()}, "seeds"),
+        ({"seeds": (1, 1)}, "seeds"),
+        ({"metrics_from": "truth"}, "metrics_from"),
+        ({"lidar": {"max_range_m": float("nan")}}, "lidar.max_range_m"),
+        ({"seed": 3}, "seed"),
     ],
 )
 def test_bad_study_parameters_name_their_field(kwargs, field):
-    with pytest.raises(InputError, match=field):
-        StudyConfig(**kwargs)
+    with pytest.raises(InputError) as info:
+        from_mapping(StudyConfig, kwargs)
+    assert info.value.field == field
 
 
 def test_log_scale_keeps_decades_apart_and_floors_beam_fractions_at_one_beam():
@@ -146,7 +149,7 @@ def test_low_alignability_predicts_and_precedes_error_in_a_small_warehouse(tmp_p
     [
         (["--runs", "0"], "runs"),
         (["--route", "nowhere"], "unknown route 'nowhere'"),
-        (["--metrics-from", "truth"], "study.metrics_from"),
+        (["--metrics-from", "truth"], "field 'metrics_from'"),
     ],
 )
 def test_bad_cli_arguments_fail_with_one_clear_line(args, message, tmp_path):

@@ -22,7 +22,7 @@ SPECS = (ExperimentConfig, CompareConfig, StudyConfig, NavEnvConfig)
 
 @pytest.mark.parametrize("cls", SPECS)
 def test_every_spec_round_trips_through_yaml(cls, tmp_path):
-    config = from_mapping(cls, {"seed": 4, "lidar": {"beams": 90}, "mcl.max_particles": 900})
+    config = from_mapping(cls, {"dt_s": 0.2, "lidar": {"beams": 90}, "mcl.max_particles": 900})
     path = tmp_path / "spec.yaml"
     path.write_text(yaml.safe_dump(to_plain(config), sort_keys=False))
     again = load_spec(cls, path)
@@ -48,7 +48,7 @@ def test_one_robot_radius_for_the_simulator_the_route_check_and_the_planner():
     robot = RobotSpec(radius_m=0.3, planning_margin_m=0.1)
     config = CompareConfig(robot=robot)
     assert config.robot.planning_radius_m == pytest.approx(0.4)
-    assert experiment_part(config).robot == robot
+    assert experiment_part(config, seed=0).robot == robot
 
 
 @pytest.mark.parametrize(
@@ -96,9 +96,11 @@ def test_a_yaml_that_is_not_a_mapping_is_named(tmp_path):
     ("cls", "values", "field"),
     [
         (CompareConfig, {"seeds": 0}, "seeds"),
-        (StudyConfig, {"metrics_from": "truth"}, "study.metrics_from"),
-        (StudyConfig, {"seeds": [1, 1]}, "study.seeds"),
-        (StudyConfig, {"path_xy": [[0, 0], [1, 0]]}, "study.path_xy"),
+        (StudyConfig, {"metrics_from": "truth"}, "metrics_from"),
+        (StudyConfig, {"seeds": [1, 1]}, "seeds"),
+        (StudyConfig, {"path_xy": [[0, 0], [1, 0]]}, "path_xy"),
+        (CompareConfig, {"seed": 2}, "seed"),
+        (CompareConfig, {"planner": {"name": "dijkstra"}}, "planner.name"),
         (CompareConfig, {"route": "tour"}, "route"),
         (NavEnvConfig, {"localisation": "slam"}, "env.localisation"),
         (NavEnvConfig, {"mcl": {"max_particles": 0}}, "env.mcl.max_particles"),

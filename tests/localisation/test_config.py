@@ -32,7 +32,7 @@ def test_bad_config_names_the_field(values, field):
     assert err.value.field == field
 
 
-def test_from_dict_sets_parameters_and_keeps_defaults():
+def test_from_mapping_sets_parameters_and_keeps_defaults():
     cfg = from_mapping(MCLConfig, {"max_particles": 3000, "pf_z": 3.0, "resampler": "residual"})
     assert (cfg.max_particles, cfg.pf_z, cfg.resampler) == (3000, 3.0, "residual")
     assert cfg.min_particles == 500 and cfg.alpha1 == 0.2 and cfg.z_hit == 0.5
