@@ -16,7 +16,6 @@ its ranges in its annotations instead of in hand-written checks.
 
 from __future__ import annotations
 
-import dataclasses
 import functools
 from collections.abc import Callable, Mapping
 from pathlib import Path
