@@ -2,12 +2,15 @@
 
 from __future__ import annotations
 
+import contextlib
 import sys
-from collections.abc import Mapping
+from collections.abc import Iterator, Mapping
 from pathlib import Path
 from typing import Annotated, Any, TypeVar
 
 import typer
+
+from worlds.errors import InputError
 
 S = TypeVar("S")
 
@@ -63,3 +66,20 @@ def print_json(value: Any) -> None:
     from worlds.records import dumps
 
     sys.stdout.write(dumps(value) + "\n")
+
+
+@contextlib.contextmanager
+def attributed_to(config_file: Path | None, options: Mapping[str, Any]) -> Iterator[None]:
+    """Name ``config_file`` in input errors raised inside about a field the file set.
+
+    A spec is validated when it is read; some of its values (the world, a route, a pair
+    index) can only be checked by the job that uses them. Their errors then point at the
+    spec file, unless the value came from a command-line option (a key of ``options``
+    whose value is not ``None``).
+    """
+    given = {k for k, v in options.items() if v is not None}
+    try:
+        yield
+    except InputError as exc:
+        from_file = config_file is not None and exc.field is not None and exc.field not in given
+        raise (exc.within(config_file) if from_file else exc) from None

@@ -8,7 +8,14 @@ from typing import Annotated, Any
 import typer
 from rich.table import Table
 
-from testbed.cli.common import ConfigOption, JsonOption, WorldArg, build_spec, print_json
+from testbed.cli.common import (
+    ConfigOption,
+    JsonOption,
+    WorldArg,
+    attributed_to,
+    build_spec,
+    print_json,
+)
 from testbed.terminal import console, err_console, friendly_errors
 from worlds.errors import InputError
 
@@ -67,13 +74,16 @@ def compare(
         "planner.time_limit_s": time_limit,
     }
     config = build_spec(CompareConfig, config_file, overrides)
-    with Progress(
-        TextColumn("[bold]{task.description}[/]"),
-        BarColumn(),
-        MofNCompleteColumn(),
-        console=err_console,
-        transient=True,
-    ) as bar:
+    with (
+        attributed_to(config_file, overrides),
+        Progress(
+            TextColumn("[bold]{task.description}[/]"),
+            BarColumn(),
+            MofNCompleteColumn(),
+            console=err_console,
+            transient=True,
+        ) as bar,
+    ):
         tasks: dict[str, Any] = {}
 
         def report(stage: str, done: int, total: int) -> None:

@@ -8,7 +8,15 @@ from typing import Annotated
 import typer
 from rich.table import Table
 
-from testbed.cli.common import ConfigOption, JsonOption, WorldArg, build_spec, print_json, safe_name
+from testbed.cli.common import (
+    ConfigOption,
+    JsonOption,
+    WorldArg,
+    attributed_to,
+    build_spec,
+    print_json,
+    safe_name,
+)
 from testbed.terminal import console, err_console, friendly_errors
 
 
@@ -62,14 +70,17 @@ def drive(
             "min_particles": min(config.mcl.min_particles, particles),
         }
         config = from_mapping(ExperimentConfig, {"mcl": mcl}, config)
-    with Progress(
-        TextColumn("[bold]drive[/]"),
-        BarColumn(),
-        TextColumn("{task.completed:.1f} / {task.total:.0f} s simulated"),
-        TimeElapsedColumn(),
-        console=err_console,
-        transient=True,
-    ) as bar:
+    with (
+        attributed_to(config_file, overrides),
+        Progress(
+            TextColumn("[bold]drive[/]"),
+            BarColumn(),
+            TextColumn("{task.completed:.1f} / {task.total:.0f} s simulated"),
+            TimeElapsedColumn(),
+            console=err_console,
+            transient=True,
+        ) as bar,
+    ):
         task = bar.add_task("drive", total=config.time_limit_s)
         result = run_experiment(config, progress=lambda t, _limit: bar.update(task, completed=t))
     if out is None:

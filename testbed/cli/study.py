@@ -9,7 +9,7 @@ from typing import Annotated
 import typer
 from rich.table import Table
 
-from testbed.cli.common import ConfigOption, WorldArg, build_spec, safe_name
+from testbed.cli.common import ConfigOption, WorldArg, attributed_to, build_spec, safe_name
 from testbed.terminal import console, err_console, friendly_errors
 from worlds.errors import InputError
 
@@ -75,15 +75,19 @@ def alignability_vs_error(
         "metrics_from": metrics_from,
     }
     config = build_spec(StudyConfig, config_file, overrides)
-    limit = lapped_config(config, config.seeds[0]).time_limit_s  # checks the route, too
-    with Progress(
-        TextColumn("[bold]{task.description}[/]"),
-        BarColumn(),
-        TextColumn("{task.completed:.0f}/{task.total:.0f} s simulated"),
-        TimeElapsedColumn(),
-        console=err_console,
-        transient=True,
-    ) as bar:
+    with attributed_to(config_file, overrides):
+        limit = lapped_config(config, config.seeds[0]).time_limit_s  # checks the route too
+    with (
+        attributed_to(config_file, overrides),
+        Progress(
+            TextColumn("[bold]{task.description}[/]"),
+            BarColumn(),
+            TextColumn("{task.completed:.0f}/{task.total:.0f} s simulated"),
+            TimeElapsedColumn(),
+            console=err_console,
+            transient=True,
+        ) as bar,
+    ):
         n = len(config.seeds)
         tasks = [bar.add_task(f"run {k + 1}/{n}", total=limit) for k in range(n)]
         study = run_study(config, progress=lambda i, t, _: bar.update(tasks[i], completed=t))

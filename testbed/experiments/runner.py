@@ -77,7 +77,10 @@ def _build_world(config: ExperimentConfig) -> _Setup:
     grid = OccupancyGrid.from_world(world, config.grid_resolution_m)
     if config.path_xy is not None:
         return _Setup(world, grid, _path_poses(np.array(config.path_xy)))
-    route = world.route_poses(config.route)
+    try:
+        route = world.route_poses(config.route)
+    except InputError as exc:  # the world's error, about the spec's field
+        raise InputError(exc.problem, source=exc.source, field="route", hint=exc.hint) from None
     if len(route) < 2:
         raise InputError("a route needs at least two waypoints", field="route")
     # Pure pursuit drives the straight segments between waypoints: each must leave room

@@ -81,3 +81,16 @@ def test_cli_drive_json_prints_the_summary_alone(world_file, tmp_path):
     doc = json.loads(result.stdout, parse_constant=_refuse)  # nothing but the JSON on stdout
     assert doc["summary"]["outcome"] == "reached" and doc["results"] == str(out)
     assert doc["summary"] == json.loads((out / "summary.json").read_text(), parse_constant=_refuse)
+
+
+def test_a_value_the_run_rejects_names_the_spec_file_it_came_from(world_file, tmp_path):
+    spec = tmp_path / "exp.yaml"
+    spec.write_text(yaml.safe_dump({"world": str(world_file), "route": "nowhere"}))
+    from_file = runner.invoke(app, ["drive", "--config", str(spec), "--out", str(tmp_path)])
+    assert from_file.exit_code == 2
+    assert f"{spec}: field 'route': unknown route 'nowhere'" in from_file.output
+    # The same error from an option is not the file's.
+    args = ["drive", "--config", str(spec), "--route", "nope", "--out", str(tmp_path)]
+    from_option = runner.invoke(app, args)
+    assert from_option.exit_code == 2 and str(spec) not in from_option.output
+    assert "field 'route': unknown route 'nope'" in from_option.output
