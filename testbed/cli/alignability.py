@@ -8,7 +8,7 @@ from typing import Annotated
 import typer
 from rich.table import Table
 
-from testbed.cli.common import WorldArg, safe_name
+from testbed.cli.common import WORLD_HELP, safe_name
 from testbed.terminal import console, err_console, friendly_errors
 
 
@@ -19,7 +19,7 @@ def register(app: typer.Typer) -> None:
 
 @friendly_errors
 def alignability(
-    world: Annotated[str, typer.Option(help=WorldArg.__metadata__[0].help)] = "warehouse",
+    world: Annotated[str, typer.Option(help=WORLD_HELP)] = "warehouse",
     resolution: Annotated[float, typer.Option(help="Layer cell size (m).")] = 0.5,
     grid_resolution: Annotated[
         float, typer.Option(help="Cell size of the robot's map the rays are cast on (m).")

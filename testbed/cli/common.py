@@ -29,13 +29,14 @@ ConfigOption = Annotated[
     ),
 ]
 
-WorldArg = Annotated[
-    str,
-    typer.Argument(
-        help="A shipped world name, a generator with parameters "
-        "('warehouse:aisles=8,aisle_width=2.5,seed=3'), a world YAML or a ROS map YAML."
-    ),
-]
+# What a world argument may be, in every command that takes one.
+WORLD_HELP = (
+    "A shipped world name, a generator with parameters "
+    "('warehouse:aisles=8,aisle_width=2.5,seed=3'), a world YAML or a ROS map YAML."
+)
+WorldArg = Annotated[str, typer.Argument(help=WORLD_HELP)]
+# ``--world`` of the commands that read an experiment spec: unset keeps the spec's world.
+WorldOption = Annotated[str | None, typer.Option(help=WORLD_HELP + " Default: warehouse.")]
 
 
 def safe_name(name: str) -> str:

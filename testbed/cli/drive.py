@@ -11,7 +11,7 @@ from rich.table import Table
 from testbed.cli.common import (
     ConfigOption,
     JsonOption,
-    WorldArg,
+    WorldOption,
     attributed_to,
     build_spec,
     print_json,
@@ -28,9 +28,7 @@ def register(app: typer.Typer) -> None:
 @friendly_errors
 def drive(
     config_file: ConfigOption = None,
-    world: Annotated[
-        str | None, typer.Option(help=WorldArg.__metadata__[0].help + " Default: warehouse.")
-    ] = None,
+    world: WorldOption = None,
     route: Annotated[
         str | None, typer.Option(help="Route to drive (default: the world's first route).")
     ] = None,

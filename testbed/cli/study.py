@@ -9,7 +9,7 @@ from typing import Annotated
 import typer
 from rich.table import Table
 
-from testbed.cli.common import ConfigOption, WorldArg, attributed_to, build_spec, safe_name
+from testbed.cli.common import ConfigOption, WorldOption, attributed_to, build_spec, safe_name
 from testbed.terminal import console, err_console, friendly_errors
 from worlds.errors import InputError
 
@@ -22,9 +22,7 @@ def register(app: typer.Typer) -> None:
 @friendly_errors
 def alignability_vs_error(
     config_file: ConfigOption = None,
-    world: Annotated[
-        str | None, typer.Option(help=WorldArg.__metadata__[0].help + " Default: warehouse.")
-    ] = None,
+    world: WorldOption = None,
     route: Annotated[
         str | None, typer.Option(help="Route to lap (default: the world's default route).")
     ] = None,
