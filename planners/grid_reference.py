@@ -40,11 +40,13 @@ def grid_plan(
     weight: float = DEFAULT_WEIGHT,
     robot_radius_m: float = ROBOT_RADIUS_M,
     connectivity: int = 16,
+    allow_unknown: bool = False,
 ) -> PlanResult:
     """The optimal lattice path for the objective :func:`planners.planning.plan` uses.
 
     Args:
-        grid, start, goal, cost, weight, robot_radius_m: As for :func:`~planners.plan`.
+        grid, start, goal, cost, weight, robot_radius_m, allow_unknown: As for
+            :func:`~planners.plan`.
         connectivity: 8 or 16 moves per cell.
 
     Returns:
@@ -58,7 +60,7 @@ def grid_plan(
         raise InputError(
             f"connectivity must be 8 or 16, got {connectivity!r}", field="connectivity"
         )
-    cost_grid = CostGrid.build(grid, cost, weight, robot_radius_m)
+    cost_grid = CostGrid.build(grid, cost, weight, robot_radius_m, allow_unknown)
     endpoints = cost_grid.check_endpoints(start, goal)
     t0 = time.perf_counter()
     (sx, sy), (gx, gy) = cost_grid.cell_of(endpoints)

@@ -25,7 +25,7 @@ from ompl import base as ob
 from scipy.ndimage import label
 
 from worlds.errors import InputError
-from worlds.grid import FREE, OccupancyGrid
+from worlds.grid import OccupancyGrid
 from worlds.se2 import inverse, segment_lengths, transform_points
 
 # Sentinel of :func:`walk_segment` for a segment that touches a blocked cell.
@@ -139,15 +139,19 @@ class CostGrid:
         cost: ArrayLike | None,
         weight: float,
         robot_radius_m: float,
+        allow_unknown: bool = False,
     ) -> CostGrid:
         """Check the inputs and inflate the grid by the robot radius.
 
         Args:
-            grid: The map; unknown cells are not traversable.
+            grid: The map.
             cost: ``(H, W)`` risk per cell with the grid's shape, finite and ``>= 0``
                 (an alignability cost in ``[0, 1]``), or ``None`` for no risk.
             weight: Weight of the risk integral, finite and ``>= 0`` (0 without a layer).
             robot_radius_m: Radius of the disc footprint (m), ``>= 0``.
+            allow_unknown: Let paths cross unknown cells (nav2's ``allow_unknown``); by
+                default they are blocked and kept at ``robot_radius_m`` like obstacles
+                (:meth:`~worlds.grid.OccupancyGrid.traversable`).
 
         Raises:
             InputError: Naming the bad argument (``cost``, ``weight``, ``robot_radius_m``).
@@ -182,7 +186,7 @@ class CostGrid:
                     hint="costs must be >= 0; shift or clip the layer",
                 )
         weight = float(weight) if cost is not None else 0.0
-        blocked = grid.inflate(robot_radius_m).cells != FREE
+        blocked = ~grid.traversable(robot_radius_m, allow_unknown)
         values = 1.0 + weight * risk
         for a in (blocked, risk, values):
             a.setflags(write=False)

@@ -191,11 +191,12 @@ def plan(
     seed: int = 0,
     robot_radius_m: float = ROBOT_RADIUS_M,
     refine: bool = True,
+    allow_unknown: bool = False,
 ) -> PlanResult:
     """Plan a path from ``start`` to ``goal`` with an OMPL planner.
 
     Args:
-        grid: The map; unknown cells are not traversable.
+        grid: The map; unknown cells are blocked unless ``allow_unknown``.
         start, goal: World ``(x, y)`` or ``(x, y, yaw)`` (m); yaws are ignored.
         cost: ``(H, W)`` risk layer on the grid's cells (finite, ``>= 0``; e.g. an
             alignability cost in ``[0, 1]``), or ``None``.
@@ -208,6 +209,8 @@ def plan(
         seed: Seeds OMPL's random number generator.
         robot_radius_m: Disc footprint radius the grid is inflated by (m).
         refine: Post-process with the cost-aware :func:`refine_path`.
+        allow_unknown: Let paths cross unknown cells, as nav2's ``allow_unknown``; by
+            default they are invalid and kept at ``robot_radius_m`` like obstacles.
 
     Raises:
         InputError: Bad cost layer, weight, radius, planner or budget; start or goal
@@ -224,7 +227,7 @@ def plan(
         raise InputError(
             f"must be a positive integer, got {max_iterations!r}", field="max_iterations"
         )
-    cost_grid = CostGrid.build(grid, cost, weight, robot_radius_m)
+    cost_grid = CostGrid.build(grid, cost, weight, robot_radius_m, allow_unknown)
     endpoints = cost_grid.check_endpoints(start, goal)
     t0 = time.perf_counter()
     budget = spec.iterations if max_iterations is None else max_iterations

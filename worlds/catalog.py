@@ -5,7 +5,12 @@ Everywhere a command takes a world, it accepts:
 * a shipped world by name (``warehouse``, ``corridor``: the YAML files in ``worlds/data``);
 * a generator with parameters (``warehouse:aisles=8,aisle_width=2.5,seed=3``);
 * a world YAML file;
-* a ROS ``map_server`` YAML file, whose occupied cells become box obstacles.
+* a ROS ``map_server`` YAML file or a bare map image (read at :data:`IMAGE_RESOLUTION_M`),
+  whose occupied cells become box obstacles and whose unknown space becomes solid boxes
+  the lidar sees through (:meth:`~worlds.grid.OccupancyGrid.to_world`); free islands the
+  main free space does not reach count as unknown (:func:`~worlds.grid.known_free_space`),
+  and a places file beside the map (:mod:`worlds.places`) gives its waypoints, routes and
+  pairs.
 
 and everywhere a command takes a map (an :class:`OccupancyGrid`), :func:`resolve_grid`
 accepts a ROS map YAML, a bare map image or any of the world specs above (rasterised).
@@ -13,6 +18,7 @@ accepts a ROS map YAML, a bare map image or any of the world specs above (raster
 
 from __future__ import annotations
 
+from functools import lru_cache
 from pathlib import Path
 
 import yaml
@@ -23,10 +29,12 @@ from worlds.grid import (
     SAVE_FREE_THRESH,
     SAVE_OCCUPIED_THRESH,
     OccupancyGrid,
+    known_free_space,
     load_image,
     load_map,
     surface_view,
 )
+from worlds.places import load_places, places_path
 from worlds.world import World, load_world, read_yaml, world_from_dict
 
 DATA_DIR = Path(__file__).parent / "data"
@@ -37,6 +45,9 @@ IMAGE_SUFFIXES = (".png", ".pgm", ".jpg", ".jpeg", ".bmp", ".tif", ".tiff")
 # README): >= 250 free, 216-249 unknown, <= 215 occupied.
 ROS_THRESHOLDS = (SAVE_FREE_THRESH, SAVE_OCCUPIED_THRESH)
 IMAGE_THRESHOLDS = {"intel_map.png": (0.02, 0.155)}
+# Cell size of a bare map image given as a world (m): the data README's value for the
+# shared real maps, which have no YAML.
+IMAGE_RESOLUTION_M = 0.05
 
 
 def shipped_worlds() -> dict[str, Path]:
@@ -81,10 +92,12 @@ def resolve_world(spec: str | Path) -> World:
     if text in shipped:
         return load_world(shipped[text])
     path = Path(text)
+    if path.suffix.lower() in IMAGE_SUFFIXES:
+        return map_world(path)
     if path.suffix in (".yaml", ".yml") or path.exists():
         doc = read_yaml(path)
         if isinstance(doc, dict) and "image" in doc:
-            return load_map(path).to_world(name=path.stem)
+            return map_world(path)
         return world_from_dict(doc, source=path)
     known = ", ".join([*shipped, *(f"{g}:key=value,..." for g in GENERATORS)])
     raise InputError(
@@ -92,6 +105,32 @@ def resolve_world(spec: str | Path) -> World:
         field="world",
         hint=f"use one of {known}, or a path to a world or ROS map YAML",
     )
+
+
+def map_world(path: str | Path) -> World:
+    """The world of a ROS map YAML or a bare map image, with the places file beside it.
+
+    Cached by path and modification times: every run of a comparison resolves its world.
+    """
+    p = Path(path)
+    if not p.is_file():
+        raise InputError("file not found", source=p, hint="check the path")
+    places = places_path(p)
+    stamp = places.stat().st_mtime_ns if places.is_file() else None
+    return _map_world(str(p.resolve()), p.stat().st_mtime_ns, stamp)
+
+
+@lru_cache(maxsize=8)
+def _map_world(path: str, _mtime_ns: int, _places_mtime_ns: int | None) -> World:
+    p = Path(path)
+    if p.suffix.lower() in IMAGE_SUFFIXES:
+        _, grid = resolve_grid(p, IMAGE_RESOLUTION_M)
+    else:
+        grid = load_map(p)
+    grid = known_free_space(grid)
+    world = grid.to_world(name=p.stem)
+    places = places_path(p)
+    return load_places(places, grid).apply(world) if places.is_file() else world
 
 
 def resolve_grid(

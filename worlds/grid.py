@@ -20,7 +20,7 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError
 
 from worlds.errors import InputError
 from worlds.se2 import as_poses, compose, inverse, transform_points
-from worlds.world import Box, World, boxes_contain, read_yaml
+from worlds.world import UNKNOWN_KIND, Box, World, boxes_contain, read_yaml
 
 FREE = 0
 OCCUPIED = 100
@@ -169,6 +169,25 @@ class OccupancyGrid:
         clearance.setflags(write=False)
         return clearance
 
+    def traversable(self, radius_m: float, allow_unknown: bool = False) -> NDArray[np.bool_]:
+        """``(H, W)`` cells where the centre of a disc of ``radius_m`` may be.
+
+        A cell is traversable when it is free (or unknown, with ``allow_unknown``) and its
+        centre lies farther than ``radius_m`` from every occupied cell centre (and every
+        unknown one, without ``allow_unknown``): nav2's ``allow_unknown``, with unknown
+        space kept at the robot's clearance like an obstacle when it is not allowed.
+        """
+        if not radius_m >= 0.0:
+            raise InputError(f"radius must be >= 0, got {radius_m!r}", field="radius_m")
+        if allow_unknown or not self.unknown.any():
+            return (self.distance_field > radius_m) & (self.free | (allow_unknown & self.unknown))
+        solid = OccupancyGrid(
+            np.where(self.unknown, OCCUPIED, self.cells).astype(np.int8),
+            self.resolution_m,
+            self.origin,
+        )
+        return (solid.distance_field > radius_m) & self.free
+
     def inflate(self, radius_m: float) -> OccupancyGrid:
         """A new grid with every cell within ``radius_m`` of an occupied cell marked occupied."""
         if not radius_m >= 0.0:
@@ -180,9 +199,10 @@ class OccupancyGrid:
     def from_world(cls, world: World, resolution_m: float = 0.05) -> OccupancyGrid:
         """Rasterise a world over its bounds.
 
-        A cell is occupied when its centre lies inside an obstacle; boxes thinner than a
-        cell are widened to one cell so that no wall vanishes. Everything else inside the
-        bounds is free.
+        A cell is occupied when its centre lies inside an obstacle, and unknown when it
+        lies only inside boxes of kind :data:`~worlds.world.UNKNOWN_KIND` (the unknown space
+        of a map, see :meth:`to_world`); boxes thinner than a cell are widened to one cell
+        so that no wall vanishes. Everything else inside the bounds is free.
         """
         if not (np.isfinite(resolution_m) and resolution_m > 0.0):
             raise InputError(
@@ -195,57 +215,54 @@ class OccupancyGrid:
         grid = cls(np.zeros((h, w), np.int8), resolution_m, np.array([x0, y0, 0.0]))
         boxes = world.box_array()
         boxes[:, 3:5] = np.maximum(boxes[:, 3:5], resolution_m)
+        unknown_box = np.array([b.kind == UNKNOWN_KIND for b in world.obstacles], bool)
         centres = grid.cell_centers()
-        occupied = np.zeros((h, w), bool)
-        for box in boxes:
-            # Test only the cells under the box's bounding square: a loop over boxes, not cells.
-            reach = 0.5 * np.hypot(box[3], box[4])
-            lo = np.floor((box[:2] - reach - (x0, y0)) / resolution_m).astype(int)
-            hi = np.ceil((box[:2] + reach - (x0, y0)) / resolution_m).astype(int)
+        marks = {False: np.zeros((h, w), bool), True: np.zeros((h, w), bool)}
+        # Unrotated boxes cover a block of cells each: filled at once (a map's thousands).
+        aligned = (np.cos(boxes[:, 2]) == 1.0) & (np.sin(boxes[:, 2]) == 0.0)
+        for kind in (False, True):
+            pick = aligned & (unknown_box == kind)
+            marks[kind] |= _aligned_cover(boxes[pick], centres[0, :, 0], centres[:, 0, 1], (h, w))
+        for box, is_unknown in zip(boxes[~aligned], unknown_box[~aligned], strict=True):
+            # Test only the cells under the box's axis-aligned bounds: a loop over boxes,
+            # not cells.
+            c, s = abs(np.cos(box[2])), abs(np.sin(box[2]))
+            reach = 0.5 * np.array([c * box[3] + s * box[4], s * box[3] + c * box[4]])
+            lo = np.floor((box[:2] - reach - (x0, y0)) / resolution_m).astype(int) - 1
+            hi = np.ceil((box[:2] + reach - (x0, y0)) / resolution_m).astype(int) + 1
             ix0, iy0 = np.maximum(lo, 0)
             ix1, iy1 = np.minimum(hi, (w, h))
+            if ix1 <= ix0 or iy1 <= iy0:
+                continue
             window = centres[iy0:iy1, ix0:ix1].reshape(-1, 2)
             inside = boxes_contain(box[None, :], window)[0]
-            occupied[iy0:iy1, ix0:ix1] |= inside.reshape(iy1 - iy0, ix1 - ix0)
-        cells = np.where(occupied, OCCUPIED, FREE).astype(np.int8)
+            marks[bool(is_unknown)][iy0:iy1, ix0:ix1] |= inside.reshape(iy1 - iy0, ix1 - ix0)
+        occupied, unknown = marks[False], marks[True]
+        cells = np.where(occupied, OCCUPIED, np.where(unknown, UNKNOWN, FREE)).astype(np.int8)
         return cls(cells, resolution_m, grid.origin)
 
-    def to_world(self, name: str, unknown_as_occupied: bool = False) -> World:
-        """Turn the grid into a :class:`World` whose boxes cover the occupied cells.
+    def to_world(self, name: str) -> World:
+        """Turn the grid into a :class:`World` whose boxes cover its occupied and unknown cells.
 
-        Horizontal runs of occupied cells are found per row and runs with the same column
-        span in consecutive rows merge into one rectangle, so a straight wall becomes one
-        box. Free cells become free space; unknown cells too unless ``unknown_as_occupied``.
+        Occupied cells become boxes of kind ``map``. Unknown cells become boxes of kind
+        :data:`~worlds.world.UNKNOWN_KIND`: solid for the simulated robot (it cannot drive
+        into space the map does not know) but no ray target (the lidar sees only what the
+        map knows), and rasterised back as UNKNOWN by :meth:`from_world`, so
+        ``from_world(to_world(g))`` gives ``g``'s cells back for an unrotated grid.
+
+        Horizontal runs of cells are found per row and runs with the same column span in
+        consecutive rows merge into one rectangle, so a straight wall becomes one box.
         """
-        solid = self.occupied | (self.unknown if unknown_as_occupied else False)
-        h, w = self.shape
-        padded = np.zeros((h, w + 2), np.int8)
-        padded[:, 1:-1] = solid
-        edges = np.diff(padded, axis=1)
-        start_rows, start_cols = np.nonzero(edges == 1)
-        _, end_cols = np.nonzero(edges == -1)  # same row order as the starts
-        # Group runs by column span, then by consecutive rows: each group is one rectangle.
-        order = np.lexsort((start_rows, end_cols, start_cols))
-        rows, c0, c1 = start_rows[order], start_cols[order], end_cols[order]
-        new_rect = np.ones(len(rows), bool)
-        new_rect[1:] = (c0[1:] != c0[:-1]) | (c1[1:] != c1[:-1]) | (rows[1:] != rows[:-1] + 1)
-        rect_id = np.cumsum(new_rect) - 1
-        first = np.nonzero(new_rect)[0]
-        n_rows = np.bincount(rect_id)
-        r0, col0, col1 = rows[first], c0[first], c1[first]
-        res = self.resolution_m
-        centres_grid = np.stack([(col0 + col1) / 2.0 * res, (r0 + n_rows / 2.0) * res], axis=-1)
-        centres = transform_points(self.origin, centres_grid)
-        yaw = float(self.origin[2])
-        obstacles = tuple(
-            Box(float(cx), float(cy), yaw, float(lx), float(ly), "map")
-            for (cx, cy), lx, ly in zip(centres, (col1 - col0) * res, n_rows * res, strict=True)
+        boxes = _merged_boxes(self, self.occupied, "map") + _merged_boxes(
+            self, self.unknown, UNKNOWN_KIND
         )
+        h, w = self.shape
+        res = self.resolution_m
         corners = transform_points(
             self.origin, [[0, 0], [w * res, 0], [w * res, h * res], [0, h * res]]
         )
         bounds = (*corners.min(axis=0), *corners.max(axis=0))
-        return World(name=name, bounds=tuple(float(b) for b in bounds), obstacles=obstacles)
+        return World(name=name, bounds=tuple(float(b) for b in bounds), obstacles=boxes)
 
     def save(self, yaml_path: str | Path) -> Path:
         """Write a ROS ``map_server`` map: ``NAME.yaml`` beside ``NAME.pgm`` (trinary levels).
@@ -259,6 +276,80 @@ class OccupancyGrid:
         return write_map(yaml_path, pixels, self.resolution_m, self.origin)
 
 
+def _aligned_cover(
+    boxes: NDArray[np.float64],
+    xs: NDArray[np.float64],
+    ys: NDArray[np.float64],
+    shape: tuple[int, int],
+) -> NDArray[np.bool_]:
+    """``(H, W)`` cells whose centre lies in one of the unrotated ``boxes``.
+
+    The same test as :func:`~worlds.world.boxes_contain` (``|centre - box centre| <= half
+    side`` per axis, exact in floating point), for all boxes at once: per axis the cells
+    inside form one run, found by a sorted search and settled on the exact test, and the
+    runs are painted with a 2-D difference array.
+
+    Args:
+        boxes: ``(K, 5)`` rows with yaw 0.
+        xs, ys: The cell centres' world x per column and y per row (increasing).
+        shape: ``(H, W)``.
+    """
+    h, w = shape
+    if len(boxes) == 0:
+        return np.zeros(shape, bool)
+
+    def run(centres: NDArray[np.float64], mid: NDArray, half: NDArray) -> tuple[NDArray, NDArray]:
+        n = len(centres)
+        inside = lambda i: np.abs(centres[np.clip(i, 0, n - 1)] - mid) <= half  # noqa: E731
+        lo = np.searchsorted(centres, mid - half) - 1
+        hi = np.searchsorted(centres, mid + half, side="right")
+        for _ in range(3):  # the search is off by at most a cell either way
+            lo = np.where((lo < 0) | ~inside(lo), lo + 1, lo)
+            hi = np.where((hi >= n) | ~inside(hi), hi - 1, hi)
+        for _ in range(2):
+            lo = np.where((lo > 0) & inside(lo - 1), lo - 1, lo)
+            hi = np.where((hi < n - 1) & inside(hi + 1), hi + 1, hi)
+        return np.clip(lo, 0, n), np.clip(hi + 1, 0, n)  # half-open [lo, hi)
+
+    ix0, ix1 = run(xs, boxes[:, 0], boxes[:, 3] / 2.0)
+    iy0, iy1 = run(ys, boxes[:, 1], boxes[:, 4] / 2.0)
+    ok = (ix1 > ix0) & (iy1 > iy0)
+    ix0, ix1, iy0, iy1 = ix0[ok], ix1[ok], iy0[ok], iy1[ok]
+    diff = np.zeros((h + 1, w + 1), np.int64)
+    np.add.at(diff, (iy0, ix0), 1)
+    np.add.at(diff, (iy0, ix1), -1)
+    np.add.at(diff, (iy1, ix0), -1)
+    np.add.at(diff, (iy1, ix1), 1)
+    return diff.cumsum(axis=0).cumsum(axis=1)[:h, :w] > 0
+
+
+def _merged_boxes(grid: OccupancyGrid, solid: NDArray[np.bool_], kind: str) -> tuple[Box, ...]:
+    """Boxes of ``kind`` covering the true cells of ``solid``: row runs merged across rows."""
+    h, w = grid.shape
+    padded = np.zeros((h, w + 2), np.int8)
+    padded[:, 1:-1] = solid
+    edges = np.diff(padded, axis=1)
+    start_rows, start_cols = np.nonzero(edges == 1)
+    _, end_cols = np.nonzero(edges == -1)  # same row order as the starts
+    # Group runs by column span, then by consecutive rows: each group is one rectangle.
+    order = np.lexsort((start_rows, end_cols, start_cols))
+    rows, c0, c1 = start_rows[order], start_cols[order], end_cols[order]
+    new_rect = np.ones(len(rows), bool)
+    new_rect[1:] = (c0[1:] != c0[:-1]) | (c1[1:] != c1[:-1]) | (rows[1:] != rows[:-1] + 1)
+    rect_id = np.cumsum(new_rect) - 1
+    first = np.nonzero(new_rect)[0]
+    n_rows = np.bincount(rect_id) if len(rect_id) else np.zeros(0, np.int64)
+    r0, col0, col1 = rows[first], c0[first], c1[first]
+    res = grid.resolution_m
+    centres_grid = np.stack([(col0 + col1) / 2.0 * res, (r0 + n_rows / 2.0) * res], axis=-1)
+    centres = transform_points(grid.origin, centres_grid.reshape(-1, 2))
+    yaw = float(grid.origin[2])
+    return tuple(
+        Box(float(cx), float(cy), yaw, float(lx), float(ly), kind)
+        for (cx, cy), lx, ly in zip(centres, (col1 - col0) * res, n_rows * res, strict=True)
+    )
+
+
 # map_saver's trinary levels and thresholds: p = (255 - v) / 255 puts 205 between them.
 PGM_FREE = 254
 PGM_OCCUPIED = 0
@@ -267,8 +358,15 @@ SAVE_OCCUPIED_THRESH = 0.65
 SAVE_FREE_THRESH = 0.196
 
 
-# The map_server modes this module reads and writes.
-MAP_MODES = ("trinary", "scale")
+# The map_server modes this module reads and writes, with nav2's rules (nav2_map_server
+# map_io): with ``p = (255 - v) / 255`` (``v / 255`` when negated) of the grey level ``v``,
+# ``trinary`` gives OCCUPIED for ``p > occupied_thresh``, FREE for ``p < free_thresh`` and
+# UNKNOWN otherwise; ``scale`` gives UNKNOWN for a pixel that is not opaque, OCCUPIED and
+# FREE by the same thresholds and ``rint(100 (p - free) / (occupied - free))`` in between;
+# ``raw`` takes the grey level itself as the value, UNKNOWN above 100.
+MAP_MODES = ("trinary", "scale", "raw")
+# Largest cell value of nav_msgs/OccupancyGrid; raw pixels above it read as unknown.
+MAX_OCCUPANCY = 100
 
 
 def write_map(
@@ -288,21 +386,19 @@ def write_map(
     Args:
         yaml_path: The YAML to write; the image goes beside it with suffix ``.pgm``.
         pixels: ``(H, W)`` uint8 grey levels, row 0 at the bottom (flipped on writing,
-            as image files store rows top-down). ``map_server`` reads a pixel ``v`` as
-            the occupancy probability ``p = (255 - v) / 255`` (``negate`` 0).
+            as image files store rows top-down). In ``trinary`` and ``scale`` mode
+            ``map_server`` reads a pixel ``v`` as the occupancy probability
+            ``p = (255 - v) / 255`` (``negate`` 0); in ``raw`` mode ``v`` is the cell value.
         resolution_m: Cell side (m).
         origin: ``(3,)`` world pose of the lower-left corner of cell ``(0, 0)``.
-        mode: ``trinary`` or ``scale`` (see :data:`MAP_MODES`).
+        mode: One of :data:`MAP_MODES`.
         occupied_thresh: ``p`` above which ``map_server`` calls a cell occupied.
         free_thresh: ``p`` below which it calls a cell free.
 
     Returns:
         The YAML path.
     """
-    if mode not in MAP_MODES:
-        raise InputError(
-            f"map mode {mode!r} is not supported", field="mode", hint="use trinary or scale"
-        )
+    _check_mode(mode, None)
     yaml_path = Path(yaml_path)
     yaml_path.parent.mkdir(parents=True, exist_ok=True)
     image_path = yaml_path.with_suffix(".pgm")
@@ -320,6 +416,16 @@ def write_map(
     return yaml_path
 
 
+def _check_mode(mode: str, source: Path | None) -> None:
+    if mode not in MAP_MODES:
+        raise InputError(
+            f"map mode {mode!r} is not supported",
+            source=source,
+            field="mode",
+            hint=f"use one of {', '.join(MAP_MODES)}",
+        )
+
+
 class _MapYaml(BaseModel):
     model_config = ConfigDict(extra="ignore", allow_inf_nan=False)
     image: str
@@ -331,32 +437,73 @@ class _MapYaml(BaseModel):
     mode: str = "trinary"
 
 
-def load_map(yaml_path: str | Path) -> OccupancyGrid:
-    """Load a ROS ``map_server`` map (YAML + PGM/PNG), honouring negate, thresholds and origin."""
+@dataclass(frozen=True, eq=False)
+class MapValues:
+    """A map file's cells as ``nav_msgs/OccupancyGrid`` values, what ``map_server`` serves.
+
+    Args:
+        values: ``(H, W)`` int8, ``-1`` (unknown) or ``0 .. 100``; row 0 at the bottom.
+        resolution_m: Cell side (m).
+        origin: ``(3,)`` world pose of the lower-left corner of cell ``(0, 0)``.
+        mode: The file's ``map_server`` mode.
+    """
+
+    values: NDArray[np.int8]
+    resolution_m: float
+    origin: NDArray[np.float64]
+    mode: str
+
+
+def load_map_values(yaml_path: str | Path) -> MapValues:
+    """Read a ROS ``map_server`` map (YAML + image) into the cell values ``map_server`` serves.
+
+    Every mode of :data:`MAP_MODES` with nav2's rules, ``negate``, thresholds and origin;
+    what a cost layer written by :meth:`quality.alignability_map.AlignabilityMap.save_layer`
+    reads back with.
+
+    Raises:
+        InputError: Naming the file and the field (missing image, bad mode or thresholds).
+    """
     yaml_path = Path(yaml_path)
     doc = read_yaml(yaml_path)
     try:
         m = _MapYaml.model_validate(doc)
     except ValidationError as exc:
         raise InputError.from_validation(exc, yaml_path, show_input=False) from None
-    if m.mode not in MAP_MODES:
-        raise InputError(
-            f"map mode {m.mode!r} is not supported",
-            source=yaml_path,
-            field="mode",
-            hint="use trinary or scale",
-        )
+    _check_mode(m.mode, yaml_path)
     try:
-        return load_image(
-            yaml_path.parent / m.image,
-            resolution_m=m.resolution,
-            origin=m.origin,
-            negate=bool(m.negate),
-            occupied_thresh=m.occupied_thresh,
-            free_thresh=m.free_thresh,
+        values = _image_values(
+            yaml_path.parent / m.image, m.mode, bool(m.negate), m.occupied_thresh, m.free_thresh
         )
     except InputError as exc:
         raise InputError(exc.problem, source=yaml_path, field=exc.field, hint=exc.hint) from None
+    values.setflags(write=False)
+    return MapValues(values, m.resolution, np.asarray(m.origin, dtype=float), m.mode)
+
+
+def load_map(yaml_path: str | Path) -> OccupancyGrid:
+    """Load a ROS ``map_server`` map (YAML + PGM/PNG) as an occupancy grid.
+
+    Honours the mode (:data:`MAP_MODES`), negate, thresholds and origin. A ``scale`` or
+    ``raw`` map whose cells are all free, occupied or unknown loads as they are; one with
+    cells in between (a cost layer) is refused, never read as trinary: read it with
+    :func:`load_map_values`.
+
+    Raises:
+        InputError: Naming the file and the field.
+    """
+    m = load_map_values(yaml_path)
+    between = (m.values > FREE) & (m.values < OCCUPIED)
+    if between.any():
+        raise InputError(
+            f"{m.mode} map has {int(between.sum())} cells between free and occupied "
+            f"(values 1..99), which an occupancy grid cannot hold",
+            source=Path(yaml_path),
+            field="mode",
+            hint="it is a cost layer: read it with worlds.grid.load_map_values, or pass the "
+            "robot's map instead",
+        )
+    return OccupancyGrid(m.values, m.resolution_m, m.origin)
 
 
 def load_image(
@@ -367,12 +514,21 @@ def load_image(
     occupied_thresh: float = SAVE_OCCUPIED_THRESH,
     free_thresh: float = SAVE_FREE_THRESH,
 ) -> OccupancyGrid:
-    """Load a map image with the ``map_server`` rule.
+    """Load a map image with the ``map_server`` trinary rule.
 
     With ``p = (255 - v) / 255`` (or ``v / 255`` when ``negate``), a pixel is occupied if
     ``p > occupied_thresh``, free if ``p < free_thresh``, unknown otherwise. Colour images
     are averaged over their channels, as ``map_server`` does; alpha is ignored.
     """
+    values = _image_values(image_path, "trinary", negate, occupied_thresh, free_thresh)
+    return OccupancyGrid(values, resolution_m, np.asarray(origin, dtype=float))
+
+
+def _image_values(
+    image_path: str | Path, mode: str, negate: bool, occupied_thresh: float, free_thresh: float
+) -> NDArray[np.int8]:
+    """``(H, W)`` cell values of an image by a mode's rule (see :data:`MAP_MODES`), row 0 at
+    the bottom."""
     image_path = Path(image_path)
     if not image_path.is_file():
         raise InputError(
@@ -385,15 +541,44 @@ def load_image(
         )
     try:
         with Image.open(image_path) as img:
-            pixels = np.asarray(img.convert("RGBA" if img.mode in ("RGB", "RGBA", "P") else "L"))
+            colour = img.mode in ("RGB", "RGBA", "P", "LA", "PA")
+            pixels = np.asarray(img.convert("RGBA" if colour else "L"))
     except OSError as exc:
         raise InputError(f"cannot read image: {exc}", field="image") from None
     value = pixels[..., :3].mean(axis=-1) if pixels.ndim == 3 else pixels.astype(float)
+    if mode == "raw":
+        grey = np.rint(value)
+        cells = np.where(grey <= MAX_OCCUPANCY, grey, UNKNOWN).astype(np.int8)
+        return cells[::-1]
     p = value / 255.0 if negate else (255.0 - value) / 255.0
     cells = np.full(p.shape, UNKNOWN, np.int8)
+    if mode == "scale":
+        span = max(occupied_thresh - free_thresh, np.finfo(float).tiny)
+        between = np.rint(MAX_OCCUPANCY * (p - free_thresh) / span)
+        cells = np.clip(between, 0, MAX_OCCUPANCY).astype(np.int8)
     cells[p > occupied_thresh] = OCCUPIED
     cells[p < free_thresh] = FREE
-    return OccupancyGrid(cells[::-1], resolution_m, np.asarray(origin, dtype=float))
+    if mode == "scale" and pixels.ndim == 3:
+        cells[pixels[..., 3] != 255] = UNKNOWN
+    return cells[::-1]
+
+
+def known_free_space(grid: OccupancyGrid) -> OccupancyGrid:
+    """The grid with free cells outside its largest 4-connected free region made UNKNOWN.
+
+    A map's free space is where the robot can be: islands of free cells that the main
+    region does not reach (free speckles in unknown space, a room seen through a window)
+    are as unreachable as unknown space, so they are marked unknown too.
+    """
+    from scipy import ndimage
+
+    labels, count = ndimage.label(grid.free)
+    if count <= 1:
+        return grid
+    sizes = np.bincount(labels.reshape(-1))[1:]
+    main = labels == 1 + int(np.argmax(sizes))
+    cells = np.where(grid.free & ~main, UNKNOWN, grid.cells).astype(np.int8)
+    return OccupancyGrid(cells, grid.resolution_m, grid.origin)
 
 
 def surface_view(grid: OccupancyGrid) -> OccupancyGrid:

@@ -31,6 +31,9 @@ from worlds.se2 import Pose2, transform_points, wrap_angle
 
 # Obstacles may touch the bounds; this absorbs rounding in generated coordinates.
 BOUNDS_TOLERANCE_M = 1e-6
+# Kind of the boxes that stand for a map's unknown space: the robot cannot drive into them,
+# the lidar sees through them, and a rasterised world holds them as UNKNOWN cells.
+UNKNOWN_KIND = "unknown"
 
 
 @dataclass(frozen=True)

@@ -4,7 +4,8 @@ Each :class:`Simulator` owns one PyBullet client in ``DIRECT`` mode and nothing 
 between instances, so several simulators can live in one process. The world is built
 twice, once per job:
 
-- **ray targets**: the side faces (and caps) of every box as one static triangle mesh.
+- **ray targets**: the side faces (and caps) of every box as one static triangle mesh,
+  except the boxes of a map's unknown space (kind ``unknown``), which are solids only.
   Bullet ray-casts triangles exactly; ray casts against ``GEOM_BOX`` bodies go through a
   GJK convex cast whose range error reaches several millimetres.
 - **solids**: one static ``GEOM_BOX`` body per box with zero collision margin, so the
@@ -46,7 +47,7 @@ from worlds.lidar import LidarSpec, Scan
 from worlds.records import frozen_array
 from worlds.robot import RobotSpec
 from worlds.se2 import wrap_scalar
-from worlds.world import World, boxes_contain
+from worlds.world import UNKNOWN_KIND, World, boxes_contain
 
 # rayTestBatch accepts at most 16,384 rays, but pybullet 3.2.7 returns an empty tuple for
 # a numpy batch of exactly 16,384 and 16,383 results for such a list. Batches of 8,192
@@ -159,7 +160,10 @@ class Simulator:
         if len(self._boxes) == 0:
             return
         corners = np.stack([b.corners() for b in self.world.obstacles])  # (K, 4, 2)
-        self._mesh_id = add_box_mesh(cid, corners, height)
+        # A map's unknown space is solid but no ray target: the lidar sees what the map knows.
+        seen = np.array([b.kind != UNKNOWN_KIND for b in self.world.obstacles])
+        if seen.any():
+            self._mesh_id = add_box_mesh(cid, corners[seen], height)
 
         solids = []
         for box in self.world.obstacles:

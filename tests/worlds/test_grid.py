@@ -8,8 +8,8 @@ from PIL import Image
 
 from worlds import FREE, OCCUPIED, UNKNOWN, Box, InputError, OccupancyGrid, World
 from worlds.catalog import shipped_worlds
-from worlds.grid import load_image, load_map, surface_view, write_map
-from worlds.world import load_world
+from worlds.grid import load_image, load_map, load_map_values, surface_view, write_map
+from worlds.world import UNKNOWN_KIND, load_world
 
 # Thresholds the data README recommends for intel_map.png (not map_server grey levels):
 # >= 250 free, 216..249 unknown, <= 215 occupied, in p = (255 - v) / 255 terms.
@@ -113,12 +113,15 @@ def test_distance_field_and_inflation_known_answers():
     assert np.isinf(OccupancyGrid(np.zeros((3, 3), np.int8), 0.1).distance_field).all()
 
 
-def test_grid_becomes_world_with_the_same_occupied_cells(shared_data):
+def test_grid_becomes_world_with_the_same_cells(shared_data):
     grid = _load_real(shared_data, "ipa_coverage_planning/intel_map.png")
     world = grid.to_world("intel")
-    assert len(world.obstacles) < grid.occupied.sum() / 3  # runs merge into rectangles
+    walls = [b for b in world.obstacles if b.kind == "map"]
+    assert len(walls) < grid.occupied.sum() / 3  # runs merge into rectangles
+    assert {b.kind for b in world.obstacles} == {"map", UNKNOWN_KIND}
     back = OccupancyGrid.from_world(world, grid.resolution_m)
-    np.testing.assert_array_equal(back.occupied, grid.occupied)
+    # Occupied, free and unknown cells all come back: unknown space is blocked, not free.
+    assert back == grid
 
 
 def test_thin_boxes_do_not_vanish_when_rasterised():
@@ -133,7 +136,7 @@ def test_thin_boxes_do_not_vanish_when_rasterised():
         ("image: nope.pgm\nresolution: 0.05\n", "image"),
         ("image: m.pgm\nresolution: -0.05\n", "resolution"),
         ("image: m.pgm\nresolution: 0.0\n", "resolution"),
-        ("image: m.pgm\nresolution: 0.05\nmode: raw\n", "mode"),
+        ("image: m.pgm\nresolution: 0.05\nmode: bogus\n", "mode"),
         ("resolution: 0.05\n", "image"),
         ("image: m.pgm\nresolution: 0.05\norigin: [0, 0]\n", "origin"),
     ],
@@ -182,7 +185,7 @@ def test_surface_view_keeps_the_surfaces_and_hides_the_interiors():
     assert surface_view(seen) == seen
 
 
-def test_write_map_writes_what_load_map_reads_in_both_modes(tmp_path):
+def test_write_map_writes_what_load_map_reads_in_every_mode(tmp_path):
     pixels = np.array([[0, 100, 254], [205, 255, 30]], np.uint8)  # row 0 at the bottom
     origin = (1.5, -2.0, 0.25)
     path = write_map(tmp_path / "t.yaml", pixels, 0.1, origin)
@@ -201,6 +204,30 @@ def test_write_map_writes_what_load_map_reads_in_both_modes(tmp_path):
         tmp_path / "s.yaml", pixels, 0.1, origin, mode="scale", occupied_thresh=1.0, free_thresh=0.0
     )
     assert "mode: scale" in scaled.read_text()
-    assert load_map(scaled).shape == (2, 3)
-    with pytest.raises(InputError, match="raw"):
-        write_map(tmp_path / "r.yaml", pixels, 0.1, origin, mode="raw")
+    # nav2's scale rule: rint(100 (p - free) / (occupied - free)) between the thresholds.
+    np.testing.assert_array_equal(load_map_values(scaled).values, [[100, 61, 0], [20, 0, 88]])
+    # ... which an occupancy grid cannot hold: refused, never read as trinary.
+    with pytest.raises(InputError, match="scale map has 3 cells between free and occupied"):
+        load_map(scaled)
+    raw = write_map(tmp_path / "r.yaml", pixels, 0.1, origin, mode="raw")
+    # nav2's raw rule: the grey level is the value, unknown above 100.
+    np.testing.assert_array_equal(
+        load_map_values(raw).values, [[0, 100, UNKNOWN], [UNKNOWN, UNKNOWN, 30]]
+    )
+    trinary_levels = write_map(tmp_path / "t2.yaml", np.array([[0, 100, 255]]), 0.1, origin, "raw")
+    assert load_map(trinary_levels).cells.tolist() == [[FREE, OCCUPIED, UNKNOWN]]
+    with pytest.raises(InputError, match="not supported"):
+        write_map(tmp_path / "b.yaml", pixels, 0.1, origin, mode="bogus")
+
+
+def test_scale_mode_reads_transparent_pixels_as_unknown(tmp_path):
+    rgba = np.zeros((1, 3, 4), np.uint8)
+    rgba[..., :3] = [[[254, 254, 254], [0, 0, 0], [254, 254, 254]]]
+    rgba[..., 3] = [[255, 255, 0]]
+    Image.fromarray(rgba, "RGBA").save(tmp_path / "a.png")
+    doc = "image: a.png\nresolution: 0.1\nmode: {}\noccupied_thresh: 0.65\nfree_thresh: 0.196\n"
+    (tmp_path / "s.yaml").write_text(doc.format("scale"))
+    (tmp_path / "t.yaml").write_text(doc.format("trinary"))
+    assert load_map(tmp_path / "s.yaml").cells.tolist() == [[FREE, OCCUPIED, UNKNOWN]]
+    # trinary ignores alpha, as nav2 does: the transparent white pixel is free.
+    assert load_map(tmp_path / "t.yaml").cells.tolist() == [[FREE, OCCUPIED, FREE]]
