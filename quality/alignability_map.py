@@ -8,12 +8,17 @@ keyed by a hash of everything the layers depend on). An :class:`AlignabilityMap`
 its layers at world points (:meth:`AlignabilityMap.value_at`), turns a layer into a
 planner cost in [0, 1] with the ramps of :mod:`quality.cost_ramps`
 (:meth:`AlignabilityMap.to_costmap`, :func:`costmap_for_grid`) and saves itself as NPZ and
-as ROS map PGM + YAML files.
+as nav2 ``map_server`` files whose never-evaluated cells are unknown
+(:meth:`AlignabilityMap.save_layer`, :func:`nav2_parameters`).
 
-Cells that are not evaluated (occupied, unknown or outside the map) hold the value of a
-pose that sees nothing: overlap 0, alpha 0, every std at its cap, the NDT trace at twice
-the squared cap and the log-determinant at that of the caps. So no layer holds NaN, and
-a cost map treats walls as the worst places to localise, never as unknown.
+Only known free cells are evaluated: a map's unknown space, and free islands the robot
+cannot reach, are UNKNOWN cells of the world's grid (``worlds.catalog``). Cells that are
+not evaluated (occupied, unknown or outside the map) hold the value of a pose that sees
+nothing in memory: overlap 0, alpha 0, every std at its cap, the NDT trace at twice the
+squared cap and the log-determinant at that of the caps. So no layer holds NaN and a
+planner's cost treats walls as the worst places to localise; :attr:`AlignabilityMap.
+evaluated` tells them apart, figures leave them uncoloured and exported layers mark
+them unknown.
 """
 
 from __future__ import annotations
@@ -43,7 +48,7 @@ from quality.cost_ramps import CostmapConfig
 from quality.ndt import MapNDT, NDTConfig, covariance_at
 from worlds.config import Count, PositiveFloat, stage
 from worlds.errors import InputError
-from worlds.grid import FREE, OccupancyGrid, write_map
+from worlds.grid import FREE, UNKNOWN, OccupancyGrid, write_map
 from worlds.lidar import LidarSpec
 from worlds.raycast import raycast
 from worlds.se2 import as_poses, inverse, transform_points
@@ -340,26 +345,88 @@ class AlignabilityMap:
                 f"not an alignability map: {exc}", source=path, hint="rebuild it"
             ) from None
 
-    def save_layer_pgm(
+    def layer_values(self, name: str, config: CostmapConfig | None = None) -> NDArray[np.int8]:
+        """A layer's cost as ``nav_msgs/OccupancyGrid`` values ``(h, w)`` int8.
+
+        Evaluated cells hold ``rint(NAV2_COST_SCALE * cost)`` in ``0 .. 99`` (see
+        :data:`NAV2_COST_SCALE`); cells never evaluated (walls, unknown space, outside the
+        robot's free space) hold ``-1``, unknown.
+        """
+        values = np.rint(NAV2_COST_SCALE * self.to_costmap(name, config)).astype(np.int8)
+        return np.where(self.evaluated, values, UNKNOWN).astype(np.int8)
+
+    def save_layer(
         self, name: str, yaml_path: str | Path, config: CostmapConfig | None = None
     ) -> Path:
-        """Write one layer's cost as a ROS ``map_server`` map in ``scale`` mode.
+        """Write one layer's cost as a nav2 ``map_server`` map in ``raw`` mode.
 
-        The pixel is ``255 (1 - cost)``, so ``map_server`` reads the occupancy
-        probability ``p = (255 - v) / 255`` back as the cost; with ``free_thresh`` 0 and
-        ``occupied_thresh`` 1 its occupancy value is ``99 p``, which RViz and nav2
-        costmap tools overlay on the robot's map.
+        The PGM's grey level is the cell's value (:meth:`layer_values`), and 255 where the
+        layer was never evaluated: ``map_server`` in ``raw`` mode serves the grey level
+        as the occupancy value, unknown above 100. A costmap static layer with
+        ``trinary_costmap: false`` turns value ``v`` into cost ``254 v / 100``, so the
+        least alignable cell (99) costs 251, below nav2's inscribed (253) and lethal (254)
+        costs, and the never-evaluated cells are NO_INFORMATION, not lethal
+        (:func:`nav2_parameters` sets such a layer up). ``worlds.grid.load_map_values``
+        reads the values back exactly; :func:`costs_from_values` turns them into costs.
         """
-        pixels = np.round(255.0 * (1.0 - self.to_costmap(name, config))).astype(np.uint8)
-        return write_map(
-            yaml_path,
-            pixels,
-            self.resolution_m,
-            self.origin,
-            mode="scale",
-            occupied_thresh=1.0,
-            free_thresh=0.0,
-        )
+        values = self.layer_values(name, config)
+        pixels = np.where(values == UNKNOWN, RAW_UNKNOWN_PIXEL, values).astype(np.uint8)
+        return write_map(yaml_path, pixels, self.resolution_m, self.origin, mode="raw")
+
+
+# Evaluated cells' cost in [0, 1] goes to nav2 occupancy values rint(99 cost): 99 is one
+# below nav2's lethal threshold (a static layer's lethal_cost_threshold defaults to 100),
+# so low alignability is expensive but never an obstacle.
+NAV2_COST_SCALE = 99
+# The grey level of a never-evaluated cell in a raw-mode layer image: above 100, unknown.
+RAW_UNKNOWN_PIXEL = 255
+
+
+def costs_from_values(values: ArrayLike) -> NDArray[np.float64]:
+    """Costs in [0, 1] of nav2 values written by :meth:`AlignabilityMap.save_layer`; NaN
+    where the value is unknown (the layer was not evaluated there)."""
+    v = np.asarray(values)
+    return np.where(v == UNKNOWN, np.nan, v / NAV2_COST_SCALE)
+
+
+def nav2_parameters(layers: Mapping[str, Path]) -> dict:
+    """nav2 parameters that serve exported layers and read them into a costmap.
+
+    One ``map_server`` per layer (``alignability_map_server_<layer>``) publishing it on
+    ``/alignability/<layer>``, and for each a costmap ``StaticLayer`` plugin
+    (``alignability_<layer>``) subscribed to that topic: ``trinary_costmap: false`` keeps
+    the scaled cost, ``lethal_cost_threshold: 100`` keeps every layer value below lethal,
+    ``track_unknown_space: true`` keeps never-evaluated cells NO_INFORMATION and
+    ``use_maximum: true`` adds the layer over the robot's map without clearing walls.
+
+    Args:
+        layers: Layer name -> its YAML (:meth:`AlignabilityMap.save_layer`).
+
+    Returns:
+        The parameter document (plain YAML types), nav2's ``ros__parameters`` layout.
+    """
+    doc: dict = {}
+    plugins = {}
+    for name, path in layers.items():
+        doc[f"alignability_map_server_{name}"] = {
+            "ros__parameters": {
+                "yaml_filename": Path(path).name,
+                "topic_name": f"/alignability/{name}",
+                "frame_id": "map",
+            }
+        }
+        plugins[f"alignability_{name}"] = {
+            "plugin": "nav2_costmap_2d::StaticLayer",
+            "map_topic": f"/alignability/{name}",
+            "map_subscribe_transient_local": True,
+            "trinary_costmap": False,
+            "lethal_cost_threshold": 100,
+            "track_unknown_space": True,
+            "use_maximum": True,
+            "enabled": True,
+        }
+    doc["global_costmap"] = {"global_costmap": {"ros__parameters": plugins}}
+    return doc
 
 
 def costmap_for_grid(

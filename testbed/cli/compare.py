@@ -34,8 +34,15 @@ def compare(
     ] = None,
     pairs: Annotated[
         str | None,
-        typer.Option(help="Comma-separated indices of the world's pairs (default: all)."),
+        typer.Option(
+            help="Comma-separated indices of the world's pairs (default: all), or random:N "
+            "for N pairs sampled in the robot's free space (places.seed)."
+        ),
     ] = None,
+    start: Annotated[
+        str | None, typer.Option(help="Start x,y[,yaw] (m, rad); give --goal too.")
+    ] = None,
+    goal: Annotated[str | None, typer.Option(help="Goal x,y[,yaw] (m, rad).")] = None,
     lidar_range: Annotated[
         float | None,
         typer.Option(help="The robot's lidar range (m); default 6, as the source study."),
@@ -64,7 +71,7 @@ def compare(
     overrides = {
         "world": world,
         "seeds": seeds,
-        "pairs": None if pairs is None else _int_list(pairs, "pairs"),
+        "pairs": _pairs(pairs, start, goal),
         "lidar.max_range_m": lidar_range,
         "costmap.layer": layer,
         "planner.weight": weight,
@@ -125,6 +132,21 @@ def compare(
     )
     cache = "cached" if comparison.cost_map_cache_hit else "built"
     console.print(f"cost map {cache}; results in {folder} (summary.csv, stats.json, paths.png)")
+
+
+def _pairs(pairs: str | None, start: str | None, goal: str | None) -> Any:
+    """The ``pairs`` override of ``--pairs`` or ``--start``/``--goal`` (``None``: neither)."""
+    from worlds.places import parse_point
+
+    if (start is None) != (goal is None):
+        raise InputError("give --start and --goal together", field="start" if goal else "goal")
+    if start is not None:
+        if pairs is not None:
+            raise InputError("give --pairs or --start/--goal, not both", field="pairs")
+        return ((parse_point(start, "start"), parse_point(goal, "goal")),)
+    if pairs is None or pairs.startswith("random:"):
+        return pairs
+    return _int_list(pairs, "pairs")
 
 
 def _int_list(text: str, field: str) -> tuple[int, ...]:

@@ -19,12 +19,14 @@ from pathlib import Path
 from types import MappingProxyType
 
 import numpy as np
+import yaml
 
 from quality.alignability_map import (
     AlignabilityConfig,
     AlignabilityMap,
     Progress,
     build_alignability_map,
+    nav2_parameters,
 )
 from quality.cost_ramps import CostmapConfig
 from worlds.errors import InputError
@@ -116,16 +118,23 @@ def save_outputs(
     """Write a map's results folder.
 
     Files: ``alignability.npz`` (:meth:`AlignabilityMap.save`), ``layers/<name>.pgm`` and
-    ``.yaml`` per layer (:meth:`AlignabilityMap.save_layer_pgm`) and ``alignability.png``
-    (:func:`testbed.figures.alignability.plot_layers`). Returns the paths by name (``npz``,
-    ``figure``, each layer).
+    ``.yaml`` per layer, nav2 ``map_server`` files in ``raw`` mode
+    (:meth:`AlignabilityMap.save_layer`), ``layers/nav2_params.yaml`` to serve them and
+    read them into a costmap (:func:`~quality.alignability_map.nav2_parameters`) and
+    ``alignability.png`` (:func:`testbed.figures.alignability.plot_layers`). Returns the
+    paths by name (``npz``, ``figure``, ``nav2_params``, each layer).
     """
     from testbed.figures.alignability import plot_layers  # matplotlib: only when writing
 
     out = Path(out_dir)
     paths = {"npz": amap.save(out / "alignability.npz")}
-    for name in amap.names:
-        paths[name] = amap.save_layer_pgm(name, out / "layers" / f"{name}.yaml", config)
+    layers = {
+        name: amap.save_layer(name, out / "layers" / f"{name}.yaml", config) for name in amap.names
+    }
+    paths.update(layers)
+    params = out / "layers" / "nav2_params.yaml"
+    params.write_text(yaml.safe_dump(nav2_parameters(layers), sort_keys=False))
+    paths["nav2_params"] = params
     paths["figure"] = plot_layers(amap, grid, out / "alignability.png", title, config)
     return paths
 

@@ -43,12 +43,13 @@ from quality.granger import (
     predictive_scores,
 )
 from testbed.experiments.alignability_layers import load_or_build
+from testbed.experiments.places import tour_path
 from testbed.experiments.records import RunResult
 from testbed.experiments.results import write_spec
 from testbed.experiments.runner import run_experiment
 from testbed.experiments.spec import ExperimentConfig, experiment_part, study_lidar
 from testbed.figures.study import plot_series
-from worlds import LidarSpec, Scan
+from worlds import LidarSpec, OccupancyGrid, Scan
 from worlds.catalog import resolve_world
 from worlds.config import Count, NonNegativeFloat, NonNegativeInt, PositiveFloat, stage
 from worlds.errors import InputError
@@ -187,6 +188,17 @@ def laps_route(tour: tuple[str, ...], laps: int) -> tuple[str, ...]:
 def lapped_config(config: StudyConfig, seed: int) -> ExperimentConfig:
     """The experiment driving the lapped route with one seed."""
     world = resolve_world(config.world)
+    control = dataclasses.replace(config.control, max_time_s=config.time_limit_s * config.laps)
+    if config.route is None and not world.routes:
+        # A map without routes laps its automatic tour.
+        grid = OccupancyGrid.from_world(world, config.grid_resolution_m)
+        tour = tour_path(grid, config.robot.planning_radius_m, config.places)
+        path = np.vstack(
+            [tour] + [(tour[::-1] if k % 2 else tour)[1:] for k in range(1, config.laps)]
+        )
+        return experiment_part(
+            config, path_xy=tuple(map(tuple, path.tolist())), seed=seed, control=control
+        )
     name = config.route or world.default_route
     if name not in world.routes:
         raise InputError(
@@ -195,7 +207,6 @@ def lapped_config(config: StudyConfig, seed: int) -> ExperimentConfig:
             hint=f"the world has {', '.join(sorted(world.routes)) or 'no routes'}",
         )
     path = world.poses(laps_route(world.routes[name], config.laps))[:, :2]
-    control = dataclasses.replace(config.control, max_time_s=config.time_limit_s * config.laps)
     return experiment_part(
         config, route=None, path_xy=tuple(map(tuple, path.tolist())), seed=seed, control=control
     )

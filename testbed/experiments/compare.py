@@ -19,8 +19,9 @@ from pathlib import Path
 
 import numpy as np
 from numpy.typing import NDArray
+from pydantic import field_validator
 
-from planners import PlanResult, plan
+from planners import PLANNERS, PlanResult, plan
 from quality.alignability_map import costmap_for_grid
 from testbed.experiments.alignability_layers import load_or_build
 from testbed.experiments.compare_stats import (
@@ -30,6 +31,7 @@ from testbed.experiments.compare_stats import (
     SummaryRow,
     comparison_stats,
 )
+from testbed.experiments.places import PairsField, StartGoal, check_pairs_text, resolve_pairs
 from testbed.experiments.records import RunResult
 from testbed.experiments.results import save_results, write_spec
 from testbed.experiments.runner import run_experiment
@@ -40,6 +42,9 @@ from worlds.config import Count, stage
 from worlds.errors import InputError
 from worlds.records import write_json
 
+# An anytime plan that misses the goal retries with its iteration budget doubled up to
+# this many times (a large building's corridors outgrow the budgets of the shipped worlds).
+BUDGET_DOUBLINGS = 4
 # Progress callback: ``progress(stage, done, total)``.
 Progress = Callable[[str, int, int], None]
 
@@ -55,7 +60,8 @@ class CompareConfig(ExperimentConfig):
     paths are driven, with every seed).
 
     Args:
-        pairs: Indices into the world's pairs; ``None`` is all of them.
+        pairs: The start/goal pairs: ``None`` (all the world's), indices into them,
+            ``random:N`` or explicit poses (:mod:`testbed.experiments.places`).
         seeds: Runs per (pair, planner).
     """
 
@@ -65,8 +71,13 @@ class CompareConfig(ExperimentConfig):
     path_xy: None = None
     seed: None = None
     lidar: LidarSpec = dataclasses.field(default_factory=study_lidar)
-    pairs: tuple[int, ...] | None = None
+    pairs: PairsField = None
     seeds: Count = 3
+
+    @field_validator("pairs")
+    @classmethod
+    def _random_pairs(cls, value: PairsField) -> PairsField:
+        return check_pairs_text(value) if isinstance(value, str) else value
 
 
 @dataclass(frozen=True)
@@ -146,10 +157,11 @@ def run_comparison(
             planning failure (start or goal in collision, unreachable goal).
     """
     world = resolve_world(config.world)
-    _pair_indices(config, world)  # fail before the cost map is built
     grid = OccupancyGrid.from_world(world, config.grid_resolution_m)
+    # Resolved before the cost map is built, so a bad pair fails fast.
+    ends = resolve_pairs(config.pairs, world, grid, config.robot.planning_radius_m, config.places)
     cost, cache_hit = _cost_map(config, grid, progress, cache_dir)
-    pairs = _plan_pairs(config, world, grid, cost, progress)
+    pairs = _plan_pairs(config, ends, grid, cost, progress)
     drives = _drive_all(config, pairs, progress)
     return Comparison(config, world, grid, cost, pairs, drives, cache_hit)
 
@@ -168,56 +180,59 @@ def _cost_map(
 
 def _plan_pairs(
     config: CompareConfig,
-    world: World,
+    pairs: tuple[StartGoal, ...],
     grid: OccupancyGrid,
     cost: NDArray[np.float64],
     progress: Progress | None,
 ) -> tuple[PairPlans, ...]:
     """Step 2: a shortest and a risk-aware path per pair (the shortest scored on the cost)."""
-    indices = _pair_indices(config, world)
     spec = config.planner
     out = []
-    for n, i in enumerate(indices):
-        a, b = world.pairs[i]
-        start, goal = world.poses([a, b])
-        plans = {
-            kind: plan(
-                grid,
-                start,
-                goal,
-                cost,
-                weight=0.0 if kind == "shortest" else spec.weight,
-                planner=spec.name,
-                time_limit_s=spec.time_limit_s,
-                seed=spec.seed,
-                robot_radius_m=config.robot.planning_radius_m,
-            )
-            for kind in PLANNER_KINDS
-        }
+    for n, pair in enumerate(pairs):
+        plans = {kind: _plan_exact(config, pair, grid, cost, kind) for kind in PLANNER_KINDS}
         for kind, p in plans.items():
             if not p.solved:
                 raise InputError(
-                    f"the {kind} planner found no path from {a} to {b} ({p.status})",
+                    f"the {kind} planner found no path for {pair.name} ({p.status})",
                     field="planner.time_limit_s",
                     hint="raise the planning time limit",
                 )
-        out.append(PairPlans(f"{a}->{b}", start, goal, plans))
+        out.append(PairPlans(pair.name, pair.start, pair.goal, plans))
         if progress is not None:
-            progress("plan", n + 1, len(indices))
+            progress("plan", n + 1, len(pairs))
     return tuple(out)
 
 
-def _pair_indices(config: CompareConfig, world: World) -> tuple[int, ...]:
-    """The pairs to compare, checked against the world's."""
-    if not world.pairs:
-        raise InputError(f"world {world.name!r} has no start/goal pairs", field="pairs")
-    indices = tuple(range(len(world.pairs))) if config.pairs is None else config.pairs
-    for i in indices:
-        if not 0 <= i < len(world.pairs):
-            raise InputError(
-                f"pair index {i} out of range", field="pairs", hint=f"0 .. {len(world.pairs) - 1}"
-            )
-    return indices
+def _plan_exact(
+    config: CompareConfig,
+    pair: StartGoal,
+    grid: OccupancyGrid,
+    cost: NDArray[np.float64],
+    kind: str,
+) -> PlanResult:
+    """One pair's plan; an anytime planner that stops short of the goal within its
+    iteration budget (long corridors of a large building) retries with the budget doubled,
+    up to :data:`BUDGET_DOUBLINGS` times. Budgets, not the clock, end each try, so the
+    plan stays reproducible; a plan found on the first try is the planner's default."""
+    spec = config.planner
+    registered = PLANNERS[spec.name]
+    for doubling in range(BUDGET_DOUBLINGS + 1):
+        result = plan(
+            grid,
+            pair.start,
+            pair.goal,
+            cost,
+            weight=0.0 if kind == "shortest" else spec.weight,
+            planner=spec.name,
+            time_limit_s=spec.time_limit_s,
+            max_iterations=registered.iterations * 2**doubling if doubling else None,
+            seed=spec.seed,
+            robot_radius_m=config.robot.planning_radius_m,
+            allow_unknown=spec.allow_unknown,
+        )
+        if result.status == "exact" or not registered.anytime:
+            break
+    return result
 
 
 def _drive_all(

@@ -19,6 +19,7 @@ from numpy.typing import NDArray
 
 from testbed.control.pure_pursuit import TIME_ROUNDING_STEPS, PurePursuit
 from testbed.experiments.metrics import ape
+from testbed.experiments.places import tour_path
 from testbed.experiments.records import CORAL_FLAG, RunResult
 from testbed.experiments.spec import ExperimentConfig
 from testbed.localisation.mcl import MonteCarloLocalizer
@@ -72,11 +73,16 @@ def run_experiment(
 
 
 def _build_world(config: ExperimentConfig) -> _Setup:
-    """Step 1: the world, the robot's map, and the route's waypoint poses."""
+    """Step 1: the world, the robot's map, and the route's waypoint poses (a map without
+    routes drives its automatic tour, :func:`~testbed.experiments.places.tour_path`)."""
     world = resolve_world(config.world)
     grid = OccupancyGrid.from_world(world, config.grid_resolution_m)
     if config.path_xy is not None:
         return _Setup(world, grid, _path_poses(np.array(config.path_xy)))
+    if config.route is None and not world.routes:
+        # A map without routes: its automatic tour.
+        tour = tour_path(grid, config.robot.planning_radius_m, config.places)
+        return _Setup(world, grid, _path_poses(tour))
     try:
         route = world.route_poses(config.route)
     except InputError as exc:  # the world's error, about the spec's field

@@ -30,7 +30,16 @@ from quality.alignability_map import LAYERS
 from testbed.control.pure_pursuit import PursuitConfig
 from testbed.localisation.config import MCLConfig
 from testbed.sim.motion import OdometryNoise
-from worlds.config import NonNegativeFloat, NonNegativeInt, PositiveFloat, Real, from_mapping, stage
+from worlds.config import (
+    Count,
+    Flag,
+    NonNegativeFloat,
+    NonNegativeInt,
+    PositiveFloat,
+    Real,
+    from_mapping,
+    stage,
+)
 from worlds.lidar import LidarSpec
 from worlds.robot import RobotSpec
 from worlds.world import read_yaml
@@ -59,12 +68,17 @@ class PlannerSpec:
             gives the same path on any machine and under any load (with parallel runs
             beside it); a search the clock stops is not reproducible.
         seed: OMPL's seed; each path is planned once and driven with every run seed.
+        allow_unknown: Let paths cross a map's unknown cells (nav2's ``allow_unknown``).
+            The simulated robot cannot drive into unknown space, so this is for maps
+            whose unknown cells are known to be open; by default they are invalid and
+            kept at the planning clearance like walls.
     """
 
     name: str = DEFAULT_PLANNER
     weight: NonNegativeFloat = DEFAULT_WEIGHT
     time_limit_s: PositiveFloat = 30.0
     seed: NonNegativeInt = 0
+    allow_unknown: Flag = False
 
     @field_validator("name")
     @classmethod
@@ -93,6 +107,25 @@ class CostMapSpec:
         return value
 
 
+@stage("places")
+class PlacesSpec:
+    """Start/goal pairs and tours on maps without their own (:mod:`testbed.experiments.places`).
+
+    Args:
+        seed: Seeds ``pairs: random:N``; the same seed draws the same pairs.
+        min_separation_m: Straight-line distance a sampled pair's ends keep at least (m).
+        tour_points: Places the automatic tour of a map without routes visits.
+        tour_radius_m: The tour's places lie within this distance of its start, the
+            map's most open spot (m), which keeps a tour on a large building drivable
+            within ``control.max_time_s``.
+    """
+
+    seed: NonNegativeInt = 0
+    min_separation_m: PositiveFloat = 8.0
+    tour_points: Count = 4
+    tour_radius_m: PositiveFloat = 12.0
+
+
 @stage("")
 class ExperimentConfig:
     """Everything one run depends on; the same config and seed give the same run.
@@ -118,6 +151,7 @@ class ExperimentConfig:
         control: Pure-pursuit tuning; ``control.max_time_s`` is the run's time limit.
         planner: How paths are planned (comparisons).
         costmap: The cost map risk-aware paths avoid (comparisons).
+        places: Sampled pairs and the automatic tour of a map without routes.
     """
 
     world: str = "warehouse"
@@ -135,6 +169,7 @@ class ExperimentConfig:
     control: PursuitConfig = dataclasses.field(default_factory=PursuitConfig)
     planner: PlannerSpec = dataclasses.field(default_factory=PlannerSpec)
     costmap: CostMapSpec = dataclasses.field(default_factory=CostMapSpec)
+    places: PlacesSpec = dataclasses.field(default_factory=PlacesSpec)
 
     @field_validator("path_xy")
     @classmethod

@@ -68,10 +68,12 @@ def test_report_holds_the_stats_the_cache_and_the_files(small, tmp_path):
     assert first.world == "box_world" and first.shape == amap.shape
     assert first.cells_evaluated == int(amap.evaluated.sum())
     assert first.cache_file.parent == tmp_path / "cache"
-    assert set(first.outputs) == {"npz", "figure", *LAYERS}
+    assert set(first.outputs) == {"npz", "figure", "nav2_params", *LAYERS}
     assert all(p.is_file() for p in first.outputs.values())
     doc = yaml.safe_load(first.outputs["alpha_nobili"].read_text())
-    assert doc["mode"] == "scale" and doc["occupied_thresh"] == 1.0 and doc["free_thresh"] == 0.0
+    assert doc["mode"] == "raw"
+    params = yaml.safe_load(first.outputs["nav2_params"].read_text())
+    assert set(params) == {"global_costmap", *(f"alignability_map_server_{n}" for n in LAYERS)}
     again = alignability_layers(box_world(), spec, tmp_path / "out", grid_resolution_m=0.05,
                                 cache_dir=tmp_path / "cache")  # fmt: skip
     assert again.cache_hit and again.cache_file == first.cache_file

@@ -7,20 +7,23 @@ import numpy as np
 import pytest
 import yaml
 from helpers import box_world
-from PIL import Image
 
 from quality.alignability_map import (
     LAYERS,
+    NAV2_COST_SCALE,
     AlignabilityConfig,
     AlignabilityMap,
     build_alignability_map,
     costmap_for_grid,
+    costs_from_values,
     fill_values,
     layer_cells,
+    nav2_parameters,
 )
-from worlds import OCCUPIED, InputError, LidarSpec, OccupancyGrid
+from worlds import OCCUPIED, UNKNOWN, InputError, LidarSpec, OccupancyGrid
 from worlds.catalog import resolve_world
 from worlds.config import from_mapping
+from worlds.grid import load_map, load_map_values
 from worlds.layout import MOUTH_OFFSET_M
 
 LIDAR_12 = LidarSpec(beams=360, max_range_m=12.0, range_noise_std_m=0.02)
@@ -166,13 +169,47 @@ def test_npz_round_trip_and_ros_map_files(small, tmp_path):
     assert back.names == amap.names and back.fill == amap.fill
     np.testing.assert_array_equal(back.evaluated, amap.evaluated)
 
-    yaml_path = amap.save_layer_pgm("alpha_nobili", tmp_path / "alpha.yaml")
+    yaml_path = amap.save_layer("alpha_nobili", tmp_path / "alpha.yaml")
     doc = yaml.safe_load(yaml_path.read_text())
-    assert doc["mode"] == "scale" and doc["resolution"] == amap.resolution_m
-    with Image.open(tmp_path / doc["image"]) as img:
-        pixels = np.asarray(img)[::-1]
-    cost_read = (255.0 - pixels) / 255.0  # map_server's occupancy probability
-    np.testing.assert_allclose(cost_read, amap.to_costmap("alpha_nobili"), atol=0.5 / 255)
+    assert doc["mode"] == "raw" and doc["resolution"] == amap.resolution_m
+
+
+def test_nav2_layer_round_trip_is_exact_and_never_evaluated_is_unknown(small, tmp_path):
+    _, _, amap = small
+    evaluated = amap.evaluated
+    assert evaluated.any() and not evaluated.all()
+    for name in amap.names:
+        path = amap.save_layer(name, tmp_path / f"{name}.yaml")
+        back = load_map_values(path)
+        np.testing.assert_array_equal(back.values, amap.layer_values(name))
+        np.testing.assert_array_equal(back.values == UNKNOWN, ~evaluated)
+        assert back.values.max() <= NAV2_COST_SCALE < 100  # never lethal in nav2
+        assert back.resolution_m == amap.resolution_m
+        np.testing.assert_array_equal(back.origin, amap.origin)
+        cost = costs_from_values(back.values)
+        assert np.isnan(cost[~evaluated]).all()
+        np.testing.assert_allclose(
+            cost[evaluated], amap.to_costmap(name)[evaluated], atol=0.5 / NAV2_COST_SCALE
+        )
+    # A cost layer is never read as a trinary map.
+    between = (amap.layer_values("alpha_nobili") > 0) & (amap.layer_values("alpha_nobili") < 99)
+    assert between.any()
+    with pytest.raises(InputError, match="cost layer"):
+        load_map(tmp_path / "alpha_nobili.yaml")
+
+
+def test_nav2_parameters_read_every_layer_below_lethal(small, tmp_path):
+    _, _, amap = small
+    paths = {n: amap.save_layer(n, tmp_path / f"{n}.yaml") for n in amap.names[:2]}
+    doc = nav2_parameters(paths)
+    plugins = doc["global_costmap"]["global_costmap"]["ros__parameters"]
+    for name, path in paths.items():
+        server = doc[f"alignability_map_server_{name}"]["ros__parameters"]
+        assert server["yaml_filename"] == path.name
+        plugin = plugins[f"alignability_{name}"]
+        assert plugin["map_topic"] == server["topic_name"]
+        assert plugin["trinary_costmap"] is False and plugin["track_unknown_space"] is True
+        assert plugin["lethal_cost_threshold"] > NAV2_COST_SCALE
 
 
 def test_loading_a_bad_file_is_a_clear_error(tmp_path):
