@@ -186,7 +186,6 @@ def _plan_pairs(
     progress: Progress | None,
 ) -> tuple[PairPlans, ...]:
     """Step 2: a shortest and a risk-aware path per pair (the shortest scored on the cost)."""
-    spec = config.planner
     out = []
     for n, pair in enumerate(pairs):
         plans = {kind: _plan_exact(config, pair, grid, cost, kind) for kind in PLANNER_KINDS}
