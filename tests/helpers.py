@@ -255,3 +255,26 @@ def tiny_vae_config(**changes: object) -> VAEConfig:
         "threads": 1,
     }
     return VAEConfig(**{**params, **changes})
+
+
+def building_grid() -> OccupancyGrid:
+    """A small real-map-like grid at 0.1 m (14 x 8 m): mostly unknown space, two free rooms
+    joined by a 1.6 m corridor, walls of occupied cells except an open frontier on the
+    right room's top side (free meets unknown directly, as along a map's laser fan), and a
+    free island (4 x 0.6 m) in the unknown space that nothing reaches."""
+    from scipy import ndimage
+
+    from worlds.grid import FREE, OCCUPIED, UNKNOWN
+
+    free = np.zeros((80, 140), bool)
+    free[10:40, 10:60] = True  # room A: x 1..6 m, y 1..4 m
+    free[17:33, 60:100] = True  # corridor: x 6..10 m, y 1.7..3.3 m
+    free[10:60, 100:130] = True  # room B: x 10..13 m, y 1..6 m
+    island = np.zeros_like(free)
+    island[70:76, 20:60] = True
+    walls = ndimage.binary_dilation(free, np.ones((3, 3), bool)) & ~free
+    walls[60, 100:130] = False  # room B's top: a frontier to unknown space
+    cells = np.full(free.shape, UNKNOWN, np.int8)
+    cells[free | island] = FREE
+    cells[walls] = OCCUPIED
+    return OccupancyGrid(cells, 0.1)

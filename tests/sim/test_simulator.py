@@ -5,7 +5,7 @@ import math
 import numpy as np
 import pybullet as p
 import pytest
-from helpers import box_world, disc_clearance, exact_ranges, free_poses, open_world
+from helpers import box_world, building_grid, disc_clearance, exact_ranges, free_poses, open_world
 
 from testbed.sim.simulator import (
     OdometryNoise,
@@ -16,6 +16,7 @@ from testbed.sim.simulator import (
     arc_increment,
 )
 from worlds import InputError, LidarSpec
+from worlds.catalog import resolve_world
 
 # Exact lidar with no noise, for known answers.
 EXACT_LIDAR = LidarSpec(beams=360, max_range_m=12.0, range_noise_std_m=0.0)
@@ -341,3 +342,14 @@ def test_bad_commands_and_configs_raise(sim):
         RobotSpec(radius_m=0.0)
     with pytest.raises(InputError, match="poses"):
         sim.expected_ranges(np.zeros((4, 2)))
+
+
+def test_the_simulated_robot_cannot_enter_unknown_space_but_the_lidar_sees_through_it(tmp_path):
+    world = resolve_world(building_grid().save(tmp_path / "building.yaml"))
+    with Simulator(world) as sim:
+        # Room B's top is a frontier to unknown space at y = 6 m: no wall there.
+        assert sim.in_collision(np.array([[11.5, 6.1, 0.0]]))[0]
+        assert not sim.in_collision(np.array([[11.5, 5.0, 0.0]]))[0]
+        ranges = sim.expected_ranges(np.array([11.5, 5.0, np.pi / 2]))[0]
+        ahead = int(np.argmin(np.abs(sim.lidar.angles())))
+    assert np.isinf(ranges[ahead])  # up through the frontier: nothing the map knows
