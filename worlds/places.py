@@ -204,6 +204,31 @@ def robot_region(grid: OccupancyGrid, clearance_m: float) -> NDArray[np.bool_]:
     return labels == 1 + int(np.argmax(sizes))
 
 
+def free_clearance(grid: OccupancyGrid) -> NDArray[np.float64]:
+    """``(H, W)`` metres from each cell centre to the nearest cell that is not free
+    (occupied or unknown); zero on those cells."""
+    from scipy.ndimage import distance_transform_edt
+
+    return distance_transform_edt(grid.free) * grid.resolution_m
+
+
+def open_spot(grid: OccupancyGrid, within: NDArray[np.bool_] | None = None) -> NDArray[np.float64]:
+    """``(2,)`` world centre of the free cell (of ``within``, if given) farthest from any
+    occupied or unknown cell: a map's most open spot, inside the building.
+
+    Raises:
+        InputError: No free cell.
+    """
+    clearance = free_clearance(grid)
+    if within is not None:
+        clearance = np.where(within, clearance, 0.0)
+    k = int(np.argmax(clearance))
+    if clearance.reshape(-1)[k] <= 0.0:
+        raise InputError("the map has no free cell", field="cells", hint="check its thresholds")
+    iy, ix = np.unravel_index(k, grid.shape)
+    return grid.cell_to_world([ix, iy])
+
+
 def sample_pairs(
     grid: OccupancyGrid, n: int, clearance_m: float, min_separation_m: float, seed: int
 ) -> NDArray[np.float64]:

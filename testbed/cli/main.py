@@ -142,16 +142,17 @@ def world_show(
 
 
 def _scan_pose(w: Any, grid: Any, waypoint: str | None) -> Any:
-    """The pose to scan from: a named waypoint, the default route's start, or the freest cell."""
+    """The pose to scan from: a named waypoint, the default route's start, or the map's most
+    open spot."""
     import numpy as np
+
+    from worlds.places import open_spot
 
     if waypoint is not None:
         return w.poses([waypoint])[0]
     if w.routes:
         return w.route_poses()[0]
-    iy, ix = np.unravel_index(np.argmax(grid.distance_field), grid.shape)
-    x, y = grid.cell_to_world([ix, iy])
-    return np.array([x, y, 0.0])
+    return np.array([*open_spot(grid), 0.0])
 
 
 def main() -> None:

@@ -34,7 +34,7 @@ from testbed.experiments.spec import PlacesSpec
 from worlds.config import Real
 from worlds.errors import InputError
 from worlds.grid import OccupancyGrid
-from worlds.places import check_point, robot_region, sample_pairs
+from worlds.places import check_point, open_spot, robot_region, sample_pairs
 from worlds.world import World
 
 # An explicit point: (x, y) or (x, y, yaw), world frame (m, rad).
@@ -118,17 +118,15 @@ def _pose(point: Point) -> NDArray[np.float64]:
 def tour_places(grid: OccupancyGrid, clearance_m: float, places: PlacesSpec) -> NDArray[np.float64]:
     """``(K, 2)`` the places of the automatic tour, in visiting order (world frame).
 
-    The first is the cell of the robot's region farthest from any obstacle or unknown
-    cell; each next one the candidate (every :data:`TOUR_STRIDE_CELLS`-th region cell
+    The first is the robot's region's most open spot (:func:`~worlds.places.open_spot`);
+    each next one the candidate (every :data:`TOUR_STRIDE_CELLS`-th region cell
     within ``places.tour_radius_m`` of the first) farthest from those already chosen.
     """
     region = robot_region(grid, clearance_m)
-    clearance = np.where(region, grid.distance_field, -1.0)
-    first = np.unravel_index(int(np.argmax(clearance)), grid.shape)
+    origin = open_spot(grid, region)
     iy, ix = np.nonzero(region)
     keep = (iy % TOUR_STRIDE_CELLS == 0) & (ix % TOUR_STRIDE_CELLS == 0)
     xy = grid.cell_to_world(np.column_stack([ix[keep], iy[keep]]))
-    origin = grid.cell_to_world([first[1], first[0]])
     xy = xy[np.hypot(*(xy - origin).T) <= places.tour_radius_m]
     chosen = [origin]
     nearest = np.hypot(*(xy - origin).T)

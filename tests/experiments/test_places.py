@@ -10,7 +10,7 @@ from testbed.experiments.places import resolve_pairs, tour_path, tour_places
 from testbed.experiments.spec import PlacesSpec
 from worlds import InputError, OccupancyGrid
 from worlds.catalog import resolve_world
-from worlds.places import robot_region
+from worlds.places import free_clearance, robot_region
 
 CLEARANCE_M = 0.45
 
@@ -60,7 +60,8 @@ def test_the_tour_starts_at_the_most_open_spot_and_every_leg_is_collision_free(b
     assert len(stops) == 3
     region = robot_region(grid, CLEARANCE_M)
     first = grid.world_to_cell(stops[0])
-    assert grid.distance_field[first[1], first[0]] == grid.distance_field[region].max()
+    clearance = free_clearance(grid)
+    assert clearance[first[1], first[0]] == clearance[region].max()
     # Farthest-point order: the second stop is the farthest candidate from the first.
     assert np.hypot(*(stops[1] - stops[0])) > 6.0
     path = tour_path(grid, CLEARANCE_M, places)
