@@ -6,7 +6,7 @@ import json
 
 import pytest
 import yaml
-from helpers import ell_world
+from helpers import building_grid, ell_world
 from typer.testing import CliRunner
 
 from testbed.cli.main import app
@@ -94,3 +94,16 @@ def test_a_value_the_run_rejects_names_the_spec_file_it_came_from(world_file, tm
     from_option = runner.invoke(app, args)
     assert from_option.exit_code == 2 and str(spec) not in from_option.output
     assert "field 'route': unknown route 'nope'" in from_option.output
+
+
+def test_cli_drive_follows_the_automatic_tour_of_a_map_without_routes(tmp_path):
+    world = building_grid().save(tmp_path / "building.yaml")
+    spec = tmp_path / "spec.yaml"
+    spec.write_text(yaml.safe_dump({"places": {"tour_points": 2, "tour_radius_m": 4.0}}))
+    out = tmp_path / "drive"
+    args = ["drive", "--config", str(spec), "--world", str(world), "--particles", "300"]
+    result = runner.invoke(app, [*args, "--out", str(out)])
+    assert result.exit_code == 0, result.output
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["outcome"] == "reached" and summary["distance_m"] > 2.0
+    assert summary["ape_rmse_m"] < APE_RMSE_BOUND_M
