@@ -24,7 +24,9 @@ def plot_layers(
     """One panel per layer: the map in grey, low-alignability cells in red shades.
 
     The shade is the layer's cost (:meth:`AlignabilityMap.to_costmap`): white-ish where
-    localisation is well constrained, deep red where it is not. Writes a PNG.
+    localisation is well constrained, deep red where it is not. Cells never evaluated
+    (walls, a map's unknown space) are left uncoloured, so the map shows through: walls
+    black, unknown space grey. Writes a PNG.
     """
     names = amap.names
     width_m, height_m = grid.size_m

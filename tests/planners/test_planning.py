@@ -9,7 +9,7 @@ from helpers import box_world, disc_clearance, open_world, room_walls
 from planners import PLANNERS, ROBOT_RADIUS_M, CostGrid, grid_plan, open_space_risk, plan
 from planners.objectives import BLOCKED, walk_segment
 from planners.planning import refine_path
-from worlds import Box, OccupancyGrid, World
+from worlds import UNKNOWN, Box, OccupancyGrid, World
 from worlds.catalog import resolve_world
 from worlds.errors import InputError
 
@@ -323,3 +323,17 @@ def test_the_time_limit_stops_the_search(box_grid):
     )
     assert result.solved and result.iterations < 10**9
     assert limit <= result.planning_time_s < limit + 2.0
+
+
+def test_unknown_space_is_invalid_and_kept_at_the_clearance_unless_allowed():
+    cells = np.zeros((20, 60), np.int8)
+    cells[:, 28:32] = UNKNOWN  # a band of unknown space splits the map
+    grid = OccupancyGrid(cells, 0.1)
+    with pytest.raises(InputError, match="cannot be reached"):
+        plan(grid, (1.0, 1.0), (5.0, 1.0), robot_radius_m=0.3)
+    # 0.2 m from the band: fine for an obstacle-free cell, too close to unknown space.
+    with pytest.raises(InputError, match="in collision"):
+        plan(grid, (2.6, 1.0), (1.0, 1.0), robot_radius_m=0.3)
+    crossing = plan(grid, (1.0, 1.0), (5.0, 1.0), robot_radius_m=0.3, allow_unknown=True)
+    assert crossing.solved
+    assert crossing.length_m == pytest.approx(4.0, rel=0.02)
