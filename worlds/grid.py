@@ -19,8 +19,9 @@ from PIL import Image
 from pydantic import BaseModel, ConfigDict, Field, ValidationError
 
 from worlds.errors import InputError
+from worlds.rasterise import box_cover, merged_boxes
 from worlds.se2 import as_poses, compose, inverse, transform_points
-from worlds.world import UNKNOWN_KIND, Box, World, boxes_contain, read_yaml
+from worlds.world import UNKNOWN_KIND, World, read_yaml
 
 FREE = 0
 OCCUPIED = 100
@@ -213,31 +214,7 @@ class OccupancyGrid:
         w = max(1, int(np.ceil((x1 - x0) / resolution_m - 1e-9)))
         h = max(1, int(np.ceil((y1 - y0) / resolution_m - 1e-9)))
         grid = cls(np.zeros((h, w), np.int8), resolution_m, np.array([x0, y0, 0.0]))
-        boxes = world.box_array()
-        boxes[:, 3:5] = np.maximum(boxes[:, 3:5], resolution_m)
-        unknown_box = np.array([b.kind == UNKNOWN_KIND for b in world.obstacles], bool)
-        centres = grid.cell_centers()
-        marks = {False: np.zeros((h, w), bool), True: np.zeros((h, w), bool)}
-        # Unrotated boxes cover a block of cells each: filled at once (a map's thousands).
-        aligned = (np.cos(boxes[:, 2]) == 1.0) & (np.sin(boxes[:, 2]) == 0.0)
-        for kind in (False, True):
-            pick = aligned & (unknown_box == kind)
-            marks[kind] |= _aligned_cover(boxes[pick], centres[0, :, 0], centres[:, 0, 1], (h, w))
-        for box, is_unknown in zip(boxes[~aligned], unknown_box[~aligned], strict=True):
-            # Test only the cells under the box's axis-aligned bounds: a loop over boxes,
-            # not cells.
-            c, s = abs(np.cos(box[2])), abs(np.sin(box[2]))
-            reach = 0.5 * np.array([c * box[3] + s * box[4], s * box[3] + c * box[4]])
-            lo = np.floor((box[:2] - reach - (x0, y0)) / resolution_m).astype(int) - 1
-            hi = np.ceil((box[:2] + reach - (x0, y0)) / resolution_m).astype(int) + 1
-            ix0, iy0 = np.maximum(lo, 0)
-            ix1, iy1 = np.minimum(hi, (w, h))
-            if ix1 <= ix0 or iy1 <= iy0:
-                continue
-            window = centres[iy0:iy1, ix0:ix1].reshape(-1, 2)
-            inside = boxes_contain(box[None, :], window)[0]
-            marks[bool(is_unknown)][iy0:iy1, ix0:ix1] |= inside.reshape(iy1 - iy0, ix1 - ix0)
-        occupied, unknown = marks[False], marks[True]
+        occupied, unknown = box_cover(world, grid.cell_centers(), resolution_m)
         cells = np.where(occupied, OCCUPIED, np.where(unknown, UNKNOWN, FREE)).astype(np.int8)
         return cls(cells, resolution_m, grid.origin)
 
@@ -253,7 +230,7 @@ class OccupancyGrid:
         Horizontal runs of cells are found per row and runs with the same column span in
         consecutive rows merge into one rectangle, so a straight wall becomes one box.
         """
-        boxes = _merged_boxes(self, self.occupied, "map") + _merged_boxes(
+        boxes = merged_boxes(self, self.occupied, "map") + merged_boxes(
             self, self.unknown, UNKNOWN_KIND
         )
         h, w = self.shape
@@ -274,80 +251,6 @@ class OccupancyGrid:
         pixels[self.free] = PGM_FREE
         pixels[self.occupied] = PGM_OCCUPIED
         return write_map(yaml_path, pixels, self.resolution_m, self.origin)
-
-
-def _aligned_cover(
-    boxes: NDArray[np.float64],
-    xs: NDArray[np.float64],
-    ys: NDArray[np.float64],
-    shape: tuple[int, int],
-) -> NDArray[np.bool_]:
-    """``(H, W)`` cells whose centre lies in one of the unrotated ``boxes``.
-
-    The same test as :func:`~worlds.world.boxes_contain` (``|centre - box centre| <= half
-    side`` per axis, exact in floating point), for all boxes at once: per axis the cells
-    inside form one run, found by a sorted search and settled on the exact test, and the
-    runs are painted with a 2-D difference array.
-
-    Args:
-        boxes: ``(K, 5)`` rows with yaw 0.
-        xs, ys: The cell centres' world x per column and y per row (increasing).
-        shape: ``(H, W)``.
-    """
-    h, w = shape
-    if len(boxes) == 0:
-        return np.zeros(shape, bool)
-
-    def run(centres: NDArray[np.float64], mid: NDArray, half: NDArray) -> tuple[NDArray, NDArray]:
-        n = len(centres)
-        inside = lambda i: np.abs(centres[np.clip(i, 0, n - 1)] - mid) <= half  # noqa: E731
-        lo = np.searchsorted(centres, mid - half) - 1
-        hi = np.searchsorted(centres, mid + half, side="right")
-        for _ in range(3):  # the search is off by at most a cell either way
-            lo = np.where((lo < 0) | ~inside(lo), lo + 1, lo)
-            hi = np.where((hi >= n) | ~inside(hi), hi - 1, hi)
-        for _ in range(2):
-            lo = np.where((lo > 0) & inside(lo - 1), lo - 1, lo)
-            hi = np.where((hi < n - 1) & inside(hi + 1), hi + 1, hi)
-        return np.clip(lo, 0, n), np.clip(hi + 1, 0, n)  # half-open [lo, hi)
-
-    ix0, ix1 = run(xs, boxes[:, 0], boxes[:, 3] / 2.0)
-    iy0, iy1 = run(ys, boxes[:, 1], boxes[:, 4] / 2.0)
-    ok = (ix1 > ix0) & (iy1 > iy0)
-    ix0, ix1, iy0, iy1 = ix0[ok], ix1[ok], iy0[ok], iy1[ok]
-    diff = np.zeros((h + 1, w + 1), np.int64)
-    np.add.at(diff, (iy0, ix0), 1)
-    np.add.at(diff, (iy0, ix1), -1)
-    np.add.at(diff, (iy1, ix0), -1)
-    np.add.at(diff, (iy1, ix1), 1)
-    return diff.cumsum(axis=0).cumsum(axis=1)[:h, :w] > 0
-
-
-def _merged_boxes(grid: OccupancyGrid, solid: NDArray[np.bool_], kind: str) -> tuple[Box, ...]:
-    """Boxes of ``kind`` covering the true cells of ``solid``: row runs merged across rows."""
-    h, w = grid.shape
-    padded = np.zeros((h, w + 2), np.int8)
-    padded[:, 1:-1] = solid
-    edges = np.diff(padded, axis=1)
-    start_rows, start_cols = np.nonzero(edges == 1)
-    _, end_cols = np.nonzero(edges == -1)  # same row order as the starts
-    # Group runs by column span, then by consecutive rows: each group is one rectangle.
-    order = np.lexsort((start_rows, end_cols, start_cols))
-    rows, c0, c1 = start_rows[order], start_cols[order], end_cols[order]
-    new_rect = np.ones(len(rows), bool)
-    new_rect[1:] = (c0[1:] != c0[:-1]) | (c1[1:] != c1[:-1]) | (rows[1:] != rows[:-1] + 1)
-    rect_id = np.cumsum(new_rect) - 1
-    first = np.nonzero(new_rect)[0]
-    n_rows = np.bincount(rect_id) if len(rect_id) else np.zeros(0, np.int64)
-    r0, col0, col1 = rows[first], c0[first], c1[first]
-    res = grid.resolution_m
-    centres_grid = np.stack([(col0 + col1) / 2.0 * res, (r0 + n_rows / 2.0) * res], axis=-1)
-    centres = transform_points(grid.origin, centres_grid.reshape(-1, 2))
-    yaw = float(grid.origin[2])
-    return tuple(
-        Box(float(cx), float(cy), yaw, float(lx), float(ly), kind)
-        for (cx, cy), lx, ly in zip(centres, (col1 - col0) * res, n_rows * res, strict=True)
-    )
 
 
 # map_saver's trinary levels and thresholds: p = (255 - v) / 255 puts 205 between them.
