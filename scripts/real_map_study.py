@@ -95,21 +95,21 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--out", type=Path, default=Path("results/real_maps"))
     parser.add_argument("--maps", nargs="*", default=list(REAL_MAPS), choices=list(REAL_MAPS))
-    parser.add_argument("--pairs", type=int, default=4, help="sampled pairs per map")
+    parser.add_argument("--pairs", type=int, default=3, help="sampled pairs per map")
     parser.add_argument("--seeds", type=int, default=2, help="runs per pair and planner")
     parser.add_argument("--separation", type=float, default=10.0, help="pair ends apart (m)")
-    parser.add_argument("--laps", type=int, default=2, help="alignability-vs-error laps")
+    parser.add_argument("--laps", type=int, default=1, help="alignability-vs-error laps")
     parser.add_argument("--runs", type=int, default=2, help="alignability-vs-error runs")
     args = parser.parse_args()
     lines = ["| " + " | ".join(COLUMNS) + " |", "|" + "---|" * len(COLUMNS)]
+    args.out.mkdir(parents=True, exist_ok=True)
     for name in args.maps:
         world = REAL_MAPS[name]
         cells = [name, *compare_row(name, world, args), study_cell(name, world, args)]
         lines.append("| " + " | ".join(cells) + " |")
         print(lines[-1], flush=True)
-    args.out.mkdir(parents=True, exist_ok=True)
-    (args.out / "table.md").write_text("\n".join(lines) + "\n")
-    print("\n".join(lines))
+        # Written after every map, so a long study can be read while it runs.
+        (args.out / "table.md").write_text("\n".join(lines) + "\n")
 
 
 if __name__ == "__main__":
