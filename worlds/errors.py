@@ -20,6 +20,14 @@ _FRIENDLY = {
 }
 
 
+# Location parts pydantic gives the branches of a union of plain types.
+_BRANCH_NAMES = frozenset({"str", "int", "float", "bool", "none", "list", "tuple", "dict"})
+
+
+def _is_union_branch(part: str) -> bool:
+    return "[" in part or part in _BRANCH_NAMES
+
+
 class InputError(ValueError):
     """Bad input: a file, a field or a value that cannot be used.
 
@@ -76,7 +84,10 @@ class InputError(ValueError):
             prefix: Dotted path of the validated object inside its document (``lidar``).
         """
         err = exc.errors()[0]
-        loc = ".".join(str(p) for p in (*filter(None, prefix.split(".")), *err["loc"]))
+        # A union's errors name the branch tried (``tuple[int, ...]``, ``str``) in the
+        # location: not a field, so left out.
+        parts = [p for p in err["loc"] if not (isinstance(p, str) and _is_union_branch(p))]
+        loc = ".".join(str(p) for p in (*filter(None, prefix.split(".")), *parts))
         loc = loc or "(document)"
         msg = _FRIENDLY.get(err["type"], err["msg"])
         if err["type"] == "value_error":  # a validator's own message, without "Value error, "
