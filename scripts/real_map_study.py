@@ -4,11 +4,11 @@ the shared ROS maps (``../shared/data/maps``) with the study's 6 m lidar.
 Per map: ``testbed compare`` with sampled pairs (``random:N``, ``places.seed`` 0) and
 ``testbed alignability-vs-error`` on the map's automatic tour, both through the library
 (:func:`~testbed.experiments.compare.run_comparison`,
-:func:`~testbed.experiments.alignability_study.run_study`). The robot keeps a planning
-margin of 0.1 m (radius 0.35 m) instead of 0.2 m: Freiburg 79's doors are narrower than
-the 0.9 m disc of the default, which would leave one room to sample in. Writes one
-results folder per map and job under ``--out`` and ``--out/table.md``, the README's
-table.
+:func:`~testbed.experiments.alignability_study.run_study`), with the default robot
+(planning radius 0.45 m; a 0.1 m margin made pure pursuit clip door frames). Freiburg 79's
+doors are narrower than that 0.9 m disc, so its robot region is one room: its pairs keep
+only :data:`SEPARATION_M` apart. Writes one results folder per map and job under
+``--out`` and ``--out/table.md``, the README's table.
 
     python scripts/real_map_study.py --out results/real_maps
 """
@@ -32,7 +32,8 @@ REAL_MAPS = {
     "Freiburg101": MAPS / "ipa_coverage_planning/Freiburg101_scan.png",
     "intel": MAPS / "ipa_coverage_planning/intel_map.png",
 }
-ROBOT = {"planning_margin_m": 0.1}
+# Pair separation where the robot's region is too small for --separation (m).
+SEPARATION_M = {"Freiburg79": 3.0}
 COLUMNS = (
     "map",
     "pairs",
@@ -54,8 +55,7 @@ def compare_row(name: str, world: Path, args: argparse.Namespace) -> list[str]:
             "world": str(world),
             "pairs": f"random:{args.pairs}",
             "seeds": args.seeds,
-            "robot": ROBOT,
-            "places": {"min_separation_m": args.separation},
+            "places": {"min_separation_m": SEPARATION_M.get(name, args.separation)},
         },
     )
     comparison = run_comparison(config)
@@ -81,7 +81,7 @@ def compare_row(name: str, world: Path, args: argparse.Namespace) -> list[str]:
 def study_cell(name: str, world: Path, args: argparse.Namespace) -> str:
     config = from_mapping(
         StudyConfig,
-        {"world": str(world), "laps": args.laps, "seeds": list(range(args.runs)), "robot": ROBOT},
+        {"world": str(world), "laps": args.laps, "seeds": list(range(args.runs))},
     )
     study = run_study(config)
     write_study(study, args.out / name / "alignability-vs-error")
