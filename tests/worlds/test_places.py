@@ -16,7 +16,7 @@ from worlds.robot import RobotSpec
 from worlds.world import UNKNOWN_KIND
 
 CLEARANCE_M = RobotSpec().planning_radius_m
-STUDY_CLEARANCE_M = RobotSpec(planning_margin_m=0.1).planning_radius_m
+NARROW_CLEARANCE_M = RobotSpec(planning_margin_m=0.1).planning_radius_m
 SHARED_MAPS = (
     "patrolling_sim/DIAG_floor1/DIAG_floor1.yaml",
     "patrolling_sim/DIAG_labs/DIAG_labs.yaml",
@@ -65,11 +65,11 @@ def test_alignability_cells_of_every_shared_map_lie_in_known_free_space(shared_d
 
 
 def test_sampled_pairs_of_every_shared_map_lie_in_free_space_with_clearance(shared_data):
-    # The default clearance (0.45 m) and the study's (0.35 m: Freiburg 79's doors are
-    # narrower than 0.9 m, so at 0.45 m its largest region is one room).
+    # The default clearance (0.45 m) and a smaller one (0.35 m: Freiburg 79's doors are
+    # narrower than 0.9 m, so at 0.45 m its largest region is one room, too small for 8 m).
     for name in SHARED_MAPS:
         grid = OccupancyGrid.from_world(resolve_world(shared_data / "maps" / name), 0.05)
-        for clearance, separation in ((CLEARANCE_M, 3.0), (STUDY_CLEARANCE_M, 8.0)):
+        for clearance, separation in ((CLEARANCE_M, 3.0), (NARROW_CLEARANCE_M, 8.0)):
             pairs = sample_pairs(grid, 8, clearance, separation, seed=0)
             ends = pairs[:, :, :2].reshape(-1, 2)
             assert (grid.values_at(ends) == FREE).all(), name
