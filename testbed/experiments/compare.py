@@ -21,7 +21,7 @@ import numpy as np
 from numpy.typing import NDArray
 from pydantic import field_validator
 
-from planners import PLANNERS, PlanResult, plan
+from planners import PLANNERS, PlanResult, grid_plan, plan
 from quality.alignability_map import costmap_for_grid
 from testbed.experiments.alignability_layers import load_or_build
 from testbed.experiments.compare_stats import (
@@ -39,7 +39,6 @@ from testbed.experiments.spec import ExperimentConfig, experiment_part, study_li
 from worlds import LidarSpec, OccupancyGrid, World
 from worlds.catalog import resolve_world
 from worlds.config import Count, stage
-from worlds.errors import InputError
 from worlds.records import write_json
 
 # An anytime plan that misses the goal retries with its iteration budget doubled up to
@@ -189,13 +188,6 @@ def _plan_pairs(
     out = []
     for n, pair in enumerate(pairs):
         plans = {kind: _plan_exact(config, pair, grid, cost, kind) for kind in PLANNER_KINDS}
-        for kind, p in plans.items():
-            if not p.solved:
-                raise InputError(
-                    f"the {kind} planner found no path for {pair.name} ({p.status})",
-                    field="planner.time_limit_s",
-                    hint="raise the planning time limit",
-                )
         out.append(PairPlans(pair.name, pair.start, pair.goal, plans))
         if progress is not None:
             progress("plan", n + 1, len(pairs))
@@ -209,28 +201,39 @@ def _plan_exact(
     cost: NDArray[np.float64],
     kind: str,
 ) -> PlanResult:
-    """One pair's plan; an anytime planner that stops short of the goal within its
-    iteration budget (long corridors of a large building) retries with the budget doubled,
-    up to :data:`BUDGET_DOUBLINGS` times. Budgets, not the clock, end each try, so the
-    plan stays reproducible; a plan found on the first try is the planner's default."""
+    """One pair's plan, reproducible on any map.
+
+    An anytime planner that stops short of the goal within its iteration budget (long
+    corridors of a large building) retries with the budget doubled, up to
+    :data:`BUDGET_DOUBLINGS` times; budgets, not the clock, end each try. Should it still
+    miss, the exact grid A* on the same objective plans the path
+    (:func:`planners.grid_plan`, its ``planner`` field says so). A plan found on the first
+    try is the planner's default.
+    """
     spec = config.planner
     registered = PLANNERS[spec.name]
+    weight = 0.0 if kind == "shortest" else spec.weight
+    common = {
+        "weight": weight,
+        "robot_radius_m": config.robot.planning_radius_m,
+        "allow_unknown": spec.allow_unknown,
+    }
     for doubling in range(BUDGET_DOUBLINGS + 1):
         result = plan(
             grid,
             pair.start,
             pair.goal,
             cost,
-            weight=0.0 if kind == "shortest" else spec.weight,
             planner=spec.name,
             time_limit_s=spec.time_limit_s,
             max_iterations=registered.iterations * 2**doubling if doubling else None,
             seed=spec.seed,
-            robot_radius_m=config.robot.planning_radius_m,
-            allow_unknown=spec.allow_unknown,
+            **common,
         )
         if result.status == "exact" or not registered.anytime:
             break
+    if result.status != "exact":
+        result = grid_plan(grid, pair.start, pair.goal, cost, **common)
     return result
 
 
