@@ -77,9 +77,60 @@ ThreadsOpt = Annotated[
 
 
 def register(app: typer.Typer) -> None:
-    """Add ``map-quality`` and ``map-quality-bench`` to the ``testbed`` app."""
+    """Add ``map-quality``, ``map-quality-bench`` and ``map-build`` to the ``testbed`` app."""
     app.command("map-quality")(map_quality)
     app.command("map-quality-bench")(map_quality_bench)
+    app.command("map-build")(map_build)
+
+
+@friendly_errors
+def map_build(
+    log: Annotated[
+        Path, typer.Argument(metavar="LOG", help="A CARMEN corrected log (.log or .log.gz).")
+    ],
+    out: Annotated[Path, typer.Option(help="Output folder.")] = Path("results/map-build"),
+    defect: Annotated[
+        str | None,
+        typer.Option(
+            help="Also build the map with a mapping defect: registration or loop_closure."
+        ),
+    ] = None,
+    seed: Annotated[int, typer.Option(help="Seed of the defect (place, direction, size).")] = 0,
+    resolution: Annotated[float, typer.Option(help="Cell size (m).")] = 0.05,
+) -> None:
+    """Build an occupancy grid from a laser log (ROS map YAML + PGM), optionally with a defect."""
+    from quality.map_build import MapBuildConfig
+    from testbed.experiments.map_build import MapBuildRun, write_log_maps
+
+    run = MapBuildRun(build=MapBuildConfig(resolution_m=resolution), seed=seed)
+    with _bar("cast scans") as bar:
+        task = bar.add_task("cast", total=None)
+        maps, files = write_log_maps(
+            log,
+            out,
+            defect,
+            run,
+            lambda done, total: bar.update(task, completed=done, total=total),
+        )
+    grid = maps.clean
+    table = Table(title=f"map-build {maps.name}", show_header=False)
+    table.add_row("map", f"{grid.shape[1]} x {grid.shape[0]} cells at {grid.resolution_m:g} m")
+    table.add_row(
+        "cells",
+        f"{grid.occupied.mean():.1%} occupied, {grid.free.mean():.1%} free, "
+        f"{grid.unknown.mean():.1%} unknown",
+    )
+    if maps.corruption is not None and maps.mask is not None:
+        c = maps.corruption
+        dx, dy, dyaw = c.error
+        table.add_row(
+            "defect",
+            f"{c.defect}: scans {c.first_scan}-{c.last_scan}, error {np.hypot(dx, dy):.2f} m "
+            f"{np.rad2deg(dyaw):+.1f} deg, {int(maps.mask.sum())} cells differ",
+        )
+    for f in files:
+        table.add_row("wrote", str(f))
+    console.print(table)
 
 
 @friendly_errors

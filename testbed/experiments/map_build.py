@@ -1,0 +1,167 @@
+"""Maps of CARMEN laser logs, clean and with a mapping defect whose cells are known.
+
+:func:`log_maps` reads a corrected log (:mod:`worlds.carmen`), builds the occupancy grid
+of its scans at the logged poses (:func:`quality.map_build.build_grid`) and, for a
+defect, rebuilds it on the same frame from corrupted poses
+(:func:`quality.map_build.corrupt_poses`); the ground truth is the cells whose state
+differs (:func:`quality.map_build.defect_mask`). :func:`write_log_maps` is
+``testbed map-build``: it writes the map(s) as ROS ``map_server`` YAML + PGM, the defect
+mask as a PNG (white = defect, top row first as in map images), ``defect.json`` (what
+was corrupted) and the resolved ``config.yaml``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+from numpy.typing import NDArray
+from PIL import Image
+
+from quality.map_build import (
+    MapBuildConfig,
+    PoseCorruption,
+    PoseDefectConfig,
+    build_grid,
+    corrupt_poses,
+    defect_mask,
+    grid_frame,
+)
+from testbed.experiments.results import write_spec
+from worlds.carmen import read_carmen
+from worlds.config import stage
+from worlds.grid import OccupancyGrid
+
+# Suffixes of the files ``map-build`` and the benchmark take for CARMEN logs.
+LOG_SUFFIXES = (".log", ".log.gz", ".clf", ".clf.gz")
+
+
+@stage("map_build_run")
+class MapBuildRun:
+    """One ``map-build`` run: how the map is built and how its poses are corrupted.
+
+    Args:
+        build: Log-odds mapping parameters.
+        defect: Size and place of the pose corruption.
+        seed: Seeds the corruption (place, direction, size).
+    """
+
+    build: MapBuildConfig = dataclasses.field(default_factory=MapBuildConfig)
+    defect: PoseDefectConfig = dataclasses.field(default_factory=PoseDefectConfig)
+    seed: int = 0
+
+
+@dataclass(frozen=True, eq=False)
+class LogMaps:
+    """The clean map of a log and, if asked for, one with a mapping defect.
+
+    Args:
+        name: The log's name.
+        clean: The map at the logged poses.
+        damaged: The map at the corrupted poses (same frame), or ``None``.
+        mask: ``(H, W)`` bool cells that differ, or ``None``.
+        corruption: What was corrupted, or ``None``.
+    """
+
+    name: str
+    clean: OccupancyGrid
+    damaged: OccupancyGrid | None = None
+    mask: NDArray[np.bool_] | None = None
+    corruption: PoseCorruption | None = None
+
+
+def is_log(path: str | Path) -> bool:
+    """Whether a path names a CARMEN log (by its suffix, see :data:`LOG_SUFFIXES`)."""
+    return str(path).lower().endswith(LOG_SUFFIXES)
+
+
+def log_maps(
+    path: str | Path,
+    defects: tuple[str, ...] = (),
+    run: MapBuildRun | None = None,
+    progress: Callable[[int, int], None] | None = None,
+) -> list[LogMaps]:
+    """Build a log's clean map and one damaged map per defect.
+
+    Args:
+        path: A CARMEN log (plain or ``.gz``).
+        defects: Mapping defects (:data:`quality.map_build.POSE_DEFECTS`); each gets its own
+            random stream from ``(run.seed, its position)``.
+        run: Mapping and corruption parameters.
+        progress: ``progress(done, total)`` scans over all the builds.
+
+    Returns:
+        ``[clean]`` without defects, else one :class:`LogMaps` per defect (all with the
+        same clean map).
+
+    Raises:
+        InputError: An unreadable, empty or truncated log, one without laser lines, an
+            unknown defect, or a log too short for a defect.
+    """
+    run = run or MapBuildRun()
+    log = read_carmen(path)
+    poses = log.poses()
+    # Corrupt first: an unknown defect fails before any casting.
+    corrupted = [
+        corrupt_poses(poses, d, np.random.default_rng([run.seed, i]), run.defect)
+        for i, d in enumerate(defects)
+    ]
+    total = len(log) * (1 + len(defects))
+    done = 0
+
+    def step(n: int, _total: int) -> None:
+        if progress is not None:
+            progress(done + n, total)
+
+    frame = grid_frame(log.scans, poses, run.build)
+    clean = build_grid(log.scans, poses, run.build, frame, step)
+    if not defects:
+        return [LogMaps(log.name, clean)]
+    out = []
+    for bad_poses, corruption in corrupted:  # a loop over the one or two defects
+        done += len(log)
+        damaged = build_grid(log.scans, bad_poses, run.build, frame, step)
+        out.append(LogMaps(log.name, clean, damaged, defect_mask(clean, damaged), corruption))
+    return out
+
+
+def write_log_maps(
+    path: str | Path,
+    out: Path,
+    defect: str | None = None,
+    run: MapBuildRun | None = None,
+    progress: Callable[[int, int], None] | None = None,
+) -> tuple[LogMaps, list[Path]]:
+    """``testbed map-build``: build a log's map (and a damaged one) and write them.
+
+    Writes ``<log>.yaml`` + ``.pgm`` (the clean map) and ``config.yaml``; with a defect
+    also ``<log>-<defect>.yaml`` + ``.pgm``, ``<log>-<defect>-mask.png`` and
+    ``<log>-<defect>.json`` (the corruption and the mask's cell count). Nothing is
+    written if the log or the defect is refused.
+
+    Returns:
+        The maps and the files written.
+    """
+    run = run or MapBuildRun()
+    maps = log_maps(path, (defect,) if defect else (), run, progress)[0]
+    out.mkdir(parents=True, exist_ok=True)
+    files = [maps.clean.save(out / f"{maps.name}.yaml")]
+    if maps.damaged is not None and maps.mask is not None and maps.corruption is not None:
+        stem = f"{maps.name}-{maps.corruption.defect}"
+        files.append(maps.damaged.save(out / f"{stem}.yaml"))
+        mask_path = out / f"{stem}-mask.png"
+        Image.fromarray((maps.mask[::-1] * 255).astype(np.uint8)).save(mask_path)
+        info = {
+            **dataclasses.asdict(maps.corruption),
+            "defect_cells": int(maps.mask.sum()),
+            "seed": run.seed,
+        }
+        info_path = out / f"{stem}.json"
+        info_path.write_text(json.dumps(info, indent=2) + "\n")
+        files += [mask_path, info_path]
+    files.append(write_spec(run, out / "config.yaml"))
+    return maps, files
