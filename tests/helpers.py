@@ -8,6 +8,7 @@ that the simulator and ray casters are checked against.
 from __future__ import annotations
 
 import dataclasses
+import gzip
 from pathlib import Path
 from typing import TYPE_CHECKING
 
@@ -255,3 +256,48 @@ def tiny_vae_config(**changes: object) -> VAEConfig:
         "threads": 1,
     }
     return VAEConfig(**{**params, **changes})
+
+
+NO_RETURN_M = 81.83
+
+
+def square_room_log(
+    path: Path, scans: int = 40, side_m: float = 6.0, beams: int = 91, lines: int | None = None
+) -> Path:
+    """A CARMEN log of a robot circling inside an empty square room ``[0, side_m]^2``.
+
+    Ranges are exact distances to the walls (but for a few no-returns) along beams spread
+    evenly over 180 degrees
+    (right to left, as in the shared logs); poses go round a circle of radius
+    ``side_m / 4`` about the centre, facing it. ``lines`` keeps only the first
+    lines (a truncated file); a ``.gz`` suffix writes it gzipped.
+    """
+    k = np.arange(scans)
+    phase = 2.0 * np.pi * k / scans
+    centre, radius = side_m / 2.0, side_m / 4.0
+    poses = np.stack(
+        [centre + radius * np.cos(phase), centre + radius * np.sin(phase), phase + np.pi],
+        axis=1,
+    )
+    heading = poses[:, 2, None] + np.linspace(-np.pi / 2, np.pi / 2, beams)[None, :]
+    c, s = np.cos(heading), np.sin(heading)
+    with np.errstate(divide="ignore"):
+        tx = np.where(c > 0, (side_m - poses[:, 0, None]) / c, -poses[:, 0, None] / c)
+        ty = np.where(s > 0, (side_m - poses[:, 1, None]) / s, -poses[:, 1, None] / s)
+    ranges = np.minimum(np.abs(tx), np.abs(ty))
+    # Every 30th beam is a no-return, coded as the SICK's 81.83 m like the real logs (the
+    # reader takes the log's largest reading as the no-return code).
+    ranges[:, ::30] = NO_RETURN_M
+    text = ["PARAM robot_frontlaser_offset 0.0 nohost 0"]
+    for i, (r, p) in enumerate(zip(ranges, poses, strict=True)):
+        pose = " ".join(f"{v:.6f}" for v in p)
+        values = " ".join(f"{v:.4f}" for v in r)
+        text.append(f"FLASER {beams} {values} {pose} {pose} {i:.1f} host {i:.1f}")
+        text.append(f"ODOM {pose} 0 0 0 0 host 0")
+    body = "\n".join(text[:lines] if lines is not None else text) + "\n"
+    if path.suffix == ".gz":
+        with gzip.open(path, "wt") as fh:
+            fh.write(body)
+    else:
+        path.write_text(body)
+    return path

@@ -7,7 +7,7 @@ import csv
 import numpy as np
 import pytest
 import typer
-from helpers import room_grid, scattered_world
+from helpers import room_grid, scattered_world, square_room_log
 from typer.testing import CliRunner
 
 from quality.map_defects import DEFECTS
@@ -114,3 +114,26 @@ def test_cli_bench_writes_scores_and_figures(cli, map_yaml, tmp_path):
     assert {r["map"] for r in rows} == {"room", "other"}
     for name in ("room_defects.png", "other_defects.png", "auroc.png", "global_metrics.csv"):
         assert (out / name).is_file(), name
+
+
+def test_cli_map_build_writes_maps_and_refuses_bad_logs_in_one_line(cli, tmp_path):
+    log = square_room_log(tmp_path / "room.log")
+    runner = CliRunner()
+    out = tmp_path / "built"
+    res = runner.invoke(
+        cli, ["map-build", str(log), "--out", str(out), "--defect", "registration", "--seed", "3"]
+    )
+    assert res.exit_code == 0, res.output
+    assert (out / "room.yaml").is_file() and (out / "room-registration-mask.png").is_file()
+    empty = tmp_path / "empty.log"
+    empty.write_text("")
+    for args, message in [
+        ([str(empty)], "no FLASER lines"),
+        ([str(log), "--defect", "melt"], "unknown defect 'melt'"),
+        ([str(tmp_path / "missing.log")], "file not found"),
+    ]:
+        res = runner.invoke(cli, ["map-build", *args, "--out", str(tmp_path / "bad")])
+        assert res.exit_code == 2, res.output
+        lines = res.output.strip().splitlines()
+        assert len(lines) == 1 and message in lines[0]
+    assert not (tmp_path / "bad").exists()
