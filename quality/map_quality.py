@@ -11,7 +11,14 @@ The method (see ``../shared/research/planning-mapquality.md``, section 3):
 4. Reconstruct every non-uniform patch of a map, and average each cell's reconstruction
    loss over the patches that cover it: the loss map L.
 5. Flag the cells with L above a threshold tau_L, given or calibrated as a percentile of L
-   over the known cells of a clean map.
+   over the known cells of a clean map, or set per map by a rule that needs no labels
+   (:func:`~quality.map_context.robust_threshold`, ``median + k MAD`` of the map's
+   occupied cells).
+6. Group the flagged cells into regions ranked by score (:mod:`quality.map_regions`).
+
+The scene-normalised score (:meth:`MapQualityModel.normalised_map`) is the log likelihood
+ratio of a 3 x 3 context model fitted on the training map against the VAE
+(:mod:`quality.map_context`): ordinary wall edges, which both find hard, score about zero.
 
 The decoder gives each cell a distribution over its three classes (free, occupied,
 unknown) and the per-cell loss is the negative log-likelihood of the cell's class. A
@@ -40,7 +47,9 @@ import numpy as np
 import torch
 from numpy.typing import NDArray
 
+from quality.map_context import ContextModel, fit_context_model, robust_threshold
 from quality.map_defects import percentile_threshold
+from quality.map_regions import Region, RegionConfig, flag_regions
 from quality.map_vae import (
     SYMMETRIES,
     MapVAE,
@@ -83,12 +92,15 @@ class MapAssessment:
         flags: ``(H, W)`` bool, ``loss > threshold``.
         threshold: tau_L.
         patches: Number of patches reconstructed.
+        regions: The flagged cells grouped into regions, best first
+            (:func:`quality.map_regions.flag_regions` of the loss).
     """
 
     loss: NDArray[np.float32]
     flags: NDArray[np.bool_]
     threshold: float
     patches: int
+    regions: tuple[Region, ...] = ()
 
 
 @dataclass(frozen=True, eq=False)
@@ -101,6 +113,8 @@ class MapQualityModel:
         threshold: tau_L, or ``None`` before calibration.
         history: Training losses, if it was trained in this process or saved with them.
         device: Where inference runs.
+        reference: The 3 x 3 context model of the clean map it was calibrated on (the
+            reference of :meth:`normalised_map`), or ``None`` before calibration.
     """
 
     config: VAEConfig
@@ -108,6 +122,7 @@ class MapQualityModel:
     threshold: float | None = None
     history: TrainingHistory | None = None
     device: str = "cpu"
+    reference: ContextModel | None = None
 
     def loss_map(self, grid: OccupancyGrid, progress: Progress | None = None) -> NDArray:
         """``(H, W)`` float32 per-cell loss averaged over the scored patches covering it.
@@ -141,11 +156,37 @@ class MapQualityModel:
         loss = np.where(cover > 0, total.numpy().reshape(h, w) / np.maximum(cover, 1), 0.0)
         return loss.astype(np.float32)
 
+    def normalised_map(
+        self, grid: OccupancyGrid, loss: NDArray[np.float32] | None = None
+    ) -> NDArray[np.float32]:
+        """``(H, W)`` float32 scene-normalised score ``L - L_ref`` (:mod:`quality.map_context`).
+
+        Args:
+            grid: The map.
+            loss: Its :meth:`loss_map`, if already computed.
+
+        Raises:
+            InputError: The model has no reference (calibrate it on a clean map).
+        """
+        if self.reference is None:
+            raise InputError(
+                "the model has no reference context model",
+                field="reference",
+                hint="calibrate it on a clean map (the training map)",
+            )
+        loss = self.loss_map(grid) if loss is None else loss
+        return (np.asarray(loss, np.float64) - self.reference.loss(grid)).astype(np.float32)
+
     def calibrated(self, clean: OccupancyGrid, percentile: float | None = None) -> MapQualityModel:
-        """A copy whose tau_L is the ``percentile`` of the loss over a clean map's known cells."""
+        """A copy whose tau_L is the ``percentile`` of the loss over a clean map's known
+        cells, with the context model of that map as its reference."""
         pct = self.config.threshold_percentile if percentile is None else percentile
         loss = self.loss_map(clean)
-        return dataclasses.replace(self, threshold=percentile_threshold(loss, ~clean.unknown, pct))
+        return dataclasses.replace(
+            self,
+            threshold=percentile_threshold(loss, ~clean.unknown, pct),
+            reference=fit_context_model(clean),
+        )
 
     def with_threshold(self, threshold: float) -> MapQualityModel:
         """A copy with a given tau_L."""
@@ -153,17 +194,41 @@ class MapQualityModel:
             raise InputError(f"must be a loss >= 0, got {threshold!r}", field="threshold")
         return dataclasses.replace(self, threshold=float(threshold))
 
-    def assess(self, grid: OccupancyGrid, progress: Progress | None = None) -> MapAssessment:
-        """Loss map and flagged cells of ``grid`` (the model must have a threshold)."""
-        if self.threshold is None:
+    def assess(
+        self,
+        grid: OccupancyGrid,
+        progress: Progress | None = None,
+        per_map_k: float | None = None,
+        regions: RegionConfig | None = None,
+    ) -> MapAssessment:
+        """Loss map, flagged cells and their regions of ``grid``.
+
+        Args:
+            grid: The map.
+            progress: ``progress(done, total)`` patches.
+            per_map_k: Set tau_L on this map by :func:`~quality.map_context.robust_threshold`
+                (``median + k MAD`` of the loss of its occupied cells) instead of using the
+                model's threshold.
+            regions: How flagged cells are grouped.
+
+        Raises:
+            InputError: No threshold (neither the model's nor ``per_map_k``), or a map
+                without occupied cells for the per-map rule.
+        """
+        if self.threshold is None and per_map_k is None:
             raise InputError(
                 "the model has no threshold tau_L",
                 field="threshold",
-                hint="calibrate it on a clean map or give one",
+                hint="calibrate it on a clean map, give one, or use the per-map rule",
             )
         loss = self.loss_map(grid, progress)
+        threshold = (
+            self.threshold if per_map_k is None else per_map_threshold(loss, grid, per_map_k)
+        )
         n_patches = len(scored_origins(grid, self.config))
-        return MapAssessment(loss, loss > self.threshold, self.threshold, n_patches)
+        flags = loss > threshold
+        found, _ = flag_regions(loss, flags, threshold, regions)
+        return MapAssessment(loss, flags, float(threshold), n_patches, tuple(found))
 
     def save(self, path: str | Path) -> Path:
         """Write the weights, configuration, threshold and history to one checkpoint."""
@@ -178,6 +243,9 @@ class MapQualityModel:
                 "config": dataclasses.asdict(self.config),
                 "threshold": self.threshold,
                 "history": history,
+                "reference": None
+                if self.reference is None
+                else torch.from_numpy(self.reference.log_prob),
                 "state_dict": state,
             },
             path,
@@ -351,9 +419,33 @@ def load_model(
     network.to(torch.device(device)).eval()
     history = None if doc.get("history") is None else _history_from_dict(doc["history"])
     threshold = doc.get("threshold")
+    reference = doc.get("reference")
     return MapQualityModel(
-        config, network, None if threshold is None else float(threshold), history, device
+        config,
+        network,
+        None if threshold is None else float(threshold),
+        history,
+        device,
+        None if reference is None else ContextModel(reference.double().numpy()),
     )
+
+
+def per_map_threshold(score: NDArray[np.floating], grid: OccupancyGrid, k: float) -> float:
+    """The per-map rule: ``median + k * 1.4826 * MAD`` of ``score`` over the occupied cells.
+
+    Ordinary walls are most of a map's occupied cells and set the bulk; a defect is a tail
+    that does not move the median. Needs no labels and no clean map.
+
+    Raises:
+        InputError: The map has no occupied cell.
+    """
+    if not grid.occupied.any():
+        raise InputError(
+            "the map has no occupied cell to set a per-map threshold on",
+            field="map",
+            hint="give a map with walls, or a fixed threshold",
+        )
+    return robust_threshold(score, grid.occupied, k)
 
 
 def _history_from_dict(values: dict[str, Any]) -> TrainingHistory:

@@ -34,7 +34,15 @@ if TYPE_CHECKING:
     from testbed.experiments.map_quality_bench import ScoreRow
     from worlds.grid import OccupancyGrid
 
-SCORE_FIELDS = ("auroc", "average_precision", "iou")
+SCORE_FIELDS = (
+    "auroc",
+    "average_precision",
+    "iou",
+    "region_precision",
+    "region_recall",
+    "precision_at_recall",
+)
+SCORE_COLUMNS = ("ROC-AUC", "AP", "IoU", "region P", "region R", "P@R0.8")
 
 MapArg = Annotated[
     str,
@@ -151,6 +159,15 @@ def map_quality(
     threshold: Annotated[
         float | None, typer.Option(help="tau_L to use instead of the model's calibrated one.")
     ] = None,
+    per_map: Annotated[
+        float | None,
+        typer.Option(
+            "--per-map",
+            metavar="K",
+            help="Set tau_L on this map: median + K MAD of the loss of its occupied cells "
+            "(no labels, no clean map; the benchmark uses 2).",
+        ),
+    ] = None,
     patch_size: PatchOpt = None,
     epochs: EpochsOpt = None,
     latent: LatentOpt = None,
@@ -188,7 +205,9 @@ def map_quality(
     with _bar("reconstruct") as bar:
         task = bar.add_task("reconstruct", total=None)
         result = trained.assess(
-            grid, lambda done, total: bar.update(task, completed=done, total=total)
+            grid,
+            lambda done, total: bar.update(task, completed=done, total=total),
+            per_map_k=per_map,
         )
     files = save_assessment(grid, result, out, title=name)
     table = Table(title=f"map quality {name}", show_header=False)
@@ -209,6 +228,11 @@ def map_quality(
         f"{flagged_known} known ({flagged_known / max(known.sum(), 1):.2%} of known cells), "
         f"{np.count_nonzero(result.flags & ~known)} unknown (frontiers)",
     )
+    top = ", ".join(
+        f"#{r.rank} {r.area_cells} cells at rows {r.box[0]}-{r.box[2]} cols {r.box[1]}-{r.box[3]}"
+        for r in result.regions[:3]
+    )
+    table.add_row("regions", f"{len(result.regions)}" + (f"; top: {top}" if top else ""))
     table.add_row("model", str(model_path))
     for f in files:
         table.add_row("wrote", str(f))
@@ -217,10 +241,16 @@ def map_quality(
 
 @friendly_errors
 def map_quality_bench(
-    train: Annotated[str, typer.Option(help="Map to train the VAE on (see MAP of map-quality).")],
+    train: Annotated[
+        str,
+        typer.Option(help="Map to train the VAE on (see MAP of map-quality), or a CARMEN log."),
+    ],
     test: Annotated[
         list[str] | None,
-        typer.Option(help="Held-out map to evaluate on; repeat for several."),
+        typer.Option(
+            help="Held-out map to evaluate on, or a CARMEN log (its map and its registration "
+            "and loop-closure defects); repeat for several."
+        ),
     ] = None,
     out: Annotated[Path, typer.Option(help="Output folder.")] = Path("results/map-quality-bench"),
     model: Annotated[
@@ -237,19 +267,25 @@ def map_quality_bench(
     occupied_thresh: OccupiedThreshOpt = None,
     solid_worlds: SolidWorldsOpt = False,
 ) -> None:
-    """Inject defects into the training and held-out maps; score the VAE and the baselines."""
+    """Inject defects into the training and held-out maps (and build the mapping defects of
+    held-out laser logs); score the VAE, the scene-normalised score and the baselines."""
     from quality.map_quality import load_model
-    from testbed.experiments.map_quality_bench import unique_names, write_bench
+    from testbed.experiments.map_build import MapBuildRun, is_log, log_maps
+    from testbed.experiments.map_quality_bench import bench_map, unique_names, write_bench
     from worlds.catalog import resolve_grid
 
-    train_map = resolve_grid(train, resolution, free_thresh, occupied_thresh, solid_worlds)
-    tests = unique_names(
-        [train_map[0]],
-        [
-            resolve_grid(t, resolution, free_thresh, occupied_thresh, solid_worlds)
-            for t in test or ()
-        ],
-    )
+    def load_grid(spec: str) -> tuple[str, OccupancyGrid]:
+        return resolve_grid(spec, resolution, free_thresh, occupied_thresh, solid_worlds)
+
+    run = MapBuildRun(seed=seed)
+    if is_log(train):
+        built = log_maps(train, (), run)[0]
+        train_map = (built.name, built.clean)
+    else:
+        train_map = load_grid(train)
+    with _bar("build maps") as bar:
+        bar.add_task("maps", total=None)
+        tests = unique_names([train_map[0]], [bench_map(t, load_grid, run) for t in test or ()])
     out.mkdir(parents=True, exist_ok=True)
     if model is None:
         config = _vae_config(patch_size, epochs, latent, seed, threads)
@@ -257,7 +293,7 @@ def map_quality_bench(
         trained.save(out / "model.pt")
     else:
         trained = load_model(model, patch_size=patch_size, device=device, threads=threads)
-        if trained.threshold is None:
+        if trained.threshold is None or trained.reference is None:
             trained = trained.calibrated(train_map[1])
     with _bar("defects") as bar:
         task = bar.add_task("defects", total=None)
@@ -308,17 +344,23 @@ def _train_with_bar(grid: OccupancyGrid, config: VAEConfig, device: str) -> MapQ
 
 
 def _summary_table(rows: Iterable[ScoreRow], train_name: str) -> Table:
-    """Mean AUROC, AP and IoU per defect and method over the held-out maps."""
+    """Mean per-cell and region scores per defect and method over the held-out maps."""
     held = [r for r in rows if r.held_out]
     table = Table(title=f"held-out maps, trained on {train_name}: means over maps")
-    for col in ("defect", "method", "ROC-AUC", "AP", "IoU"):
+    for col in ("defect", "method", *SCORE_COLUMNS):
         table.add_column(col, justify="left" if col in ("defect", "method") else "right")
     methods = list(dict.fromkeys(r.method for r in held))
     for defect in dict.fromkeys(r.defect for r in held):
         for method in methods:
             sel = [r for r in held if r.defect == defect and r.method == method]
-            means = (np.nanmean([getattr(r, k) for r in sel]) for k in SCORE_FIELDS)
+            means = (_mean([getattr(r, k) for r in sel]) for k in SCORE_FIELDS)
             first = method == methods[0]
             table.add_row(defect if first else "", method, *(f"{m:.3f}" for m in means))
         table.add_section()
     return table
+
+
+def _mean(values: list[float]) -> float:
+    """Mean of the non-NaN values; NaN if there are none (a score undefined everywhere)."""
+    finite = [v for v in values if not np.isnan(v)]
+    return float(np.mean(finite)) if finite else float("nan")

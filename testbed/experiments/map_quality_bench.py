@@ -1,10 +1,21 @@
-"""The map-quality benchmark: injected defects, per-cell scores, baselines, results files.
+"""The map-quality benchmark: injected and mapping defects, per-cell and region scores.
 
 :func:`bench_cases` injects every defect of :mod:`quality.map_defects` into a training map
-and held-out maps and scores the VAE (:mod:`quality.map_quality`) and the two local
-baselines on each; :func:`write_bench` writes ``scores.csv``, ``global_metrics.csv`` and
-the figures (:mod:`testbed.figures.map_quality`). :func:`transfer_rows` summarises one
+and held-out maps, adds the mapping defects of held-out laser logs (a registration
+mistake and a missed loop closure, :mod:`testbed.experiments.map_build`), and scores on
+each the VAE loss, the scene-normalised score (:mod:`quality.map_quality`) and the two
+local baselines; :func:`write_bench` writes ``scores.csv``, ``global_metrics.csv`` and the
+figures (:mod:`testbed.figures.map_quality`). :func:`transfer_rows` summarises one
 training map's held-out scores for the transfer table of ``scripts/map_quality_figures.py``.
+
+Scores per method and case: per-cell ROC-AUC and average precision of the score map, IoU
+of the flagged cells, and region precision and recall (:mod:`quality.map_regions`): a
+flagged region counts if it overlaps a defect cell, a defect region is found if a flagged
+region overlaps it; ``precision_at_recall`` is the best precision of a top-k list of the
+ranked regions that reaches :data:`REQUIRED_RECALL`. Every method is thresholded by the
+same per-map rule, ``median + k MAD`` of its score over the damaged map's occupied cells
+(:func:`quality.map_quality.per_map_threshold`, k = :data:`PER_MAP_K`), so the IoUs and
+region scores compare like with like and need no labels.
 """
 
 from __future__ import annotations
@@ -12,6 +23,7 @@ from __future__ import annotations
 import csv
 import dataclasses
 import itertools
+import math
 from collections.abc import Callable, Collection, Iterator, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -19,6 +31,7 @@ from pathlib import Path
 import numpy as np
 from numpy.typing import NDArray
 
+from quality.map_build import POSE_DEFECTS
 from quality.map_defects import (
     DEFECTS,
     DefectConfig,
@@ -29,14 +42,25 @@ from quality.map_defects import (
     inject_defect,
     local_corner_density,
     local_occupied_proportion,
-    percentile_threshold,
     score_cells,
 )
-from quality.map_quality import MapQualityModel
+from quality.map_quality import MapQualityModel, per_map_threshold
+from quality.map_regions import (
+    RegionConfig,
+    flag_regions,
+    precision_at_recall,
+    ranked_precision_recall,
+)
+from testbed.experiments.map_build import LogMaps, MapBuildRun, is_log, log_maps
 from worlds.errors import InputError
 from worlds.grid import OccupancyGrid
 
-METHODS = ("vae_loss", "local_occupied", "local_corners")
+METHODS = ("vae_loss", "vae_normalised", "local_occupied", "local_corners")
+# k of the per-map threshold rule, median + k MAD over the occupied cells: picked on the
+# mapping defects of the ACES log with a model trained on Intel (README), not on a test map.
+PER_MAP_K = 2.0
+# The recall a ranked list of regions must reach for ``precision_at_recall``.
+REQUIRED_RECALL = 0.8
 
 
 @dataclass(frozen=True)
@@ -50,6 +74,26 @@ class ScoreRow:
     average_precision: float
     iou: float
     held_out: bool
+    region_precision: float = math.nan
+    region_recall: float = math.nan
+    regions: int = 0
+    defect_regions: int = 0
+    precision_at_recall: float = math.nan
+
+
+@dataclass(frozen=True, eq=False)
+class BenchMap:
+    """A clean map of the benchmark and the mapping defects built from its log, if any.
+
+    Args:
+        name: Names its results files.
+        grid: The clean map (synthetic defects are injected into it).
+        mapping: Maps rebuilt from corrupted poses with their masks (held-out logs only).
+    """
+
+    name: str
+    grid: OccupancyGrid
+    mapping: tuple[DefectedMap, ...] = ()
 
 
 @dataclass(frozen=True, eq=False)
@@ -88,30 +132,33 @@ def baseline_scores(grid: OccupancyGrid, window_cells: int) -> dict[str, NDArray
 def bench_cases(
     model: MapQualityModel,
     train: tuple[str, OccupancyGrid],
-    tests: Sequence[tuple[str, OccupancyGrid]],
+    tests: Sequence[BenchMap | tuple[str, OccupancyGrid]],
     defect_config: DefectConfig | None = None,
     seed: int = 0,
     defects: Sequence[str] = DEFECTS,
+    regions: RegionConfig | None = None,
+    per_map_k: float = PER_MAP_K,
 ) -> Iterator[BenchCase]:
-    """Score the VAE and the baselines on every defect of every map, one case at a time.
+    """Score every method on every defect of every map, one case at a time.
 
-    A generator, so that a caller can write each case's figure and drop its arrays.
-    Thresholds: tau_L is the model's (calibrate it on the clean training map); each
-    baseline gets its own threshold at the same percentile of its score on the clean
-    training map, so the IoUs compare like with like.
+    A generator, so that a caller can write each case's figure and drop its arrays. Every
+    method's flags are its score above the per-map threshold (the module doc).
 
     Args:
-        model: A calibrated model.
+        model: A calibrated model (with a threshold and a reference).
         train: ``(name, grid)`` of the training map; it is scored too (``held_out`` false).
-        tests: ``(name, grid)`` of the held-out maps.
-        defect_config: Sizes and strengths of the defects.
+        tests: The held-out maps, ``(name, grid)`` or :class:`BenchMap` with mapping defects.
+        defect_config: Sizes and strengths of the injected defects.
         seed: Seeds the injections; each map (by position) and defect gets its own stream.
         defects: Which defects to inject.
+        regions: How flagged cells and defect cells are grouped into regions.
+        per_map_k: k of the per-map threshold rule.
 
     Yields:
-        One :class:`BenchCase` per map and defect, maps in order (training map first).
+        One :class:`BenchCase` per map and defect, maps in order (training map first), the
+        injected defects of a map before its mapping defects.
     """
-    if model.threshold is None:
+    if model.threshold is None or model.reference is None:
         raise InputError(
             "the model has no threshold tau_L", field="threshold", hint="calibrate it first"
         )
@@ -122,34 +169,52 @@ def bench_cases(
                 field="defects",
                 hint=f"use some of {', '.join(DEFECTS)}",
             )
-    n = model.config.patch_size
-    pct = model.config.threshold_percentile
-    train_grid = train[1]
-    thresholds = {
-        "vae_loss": model.threshold,
-        **{
-            name: percentile_threshold(score, ~train_grid.unknown, pct)
-            for name, score in baseline_scores(train_grid, n).items()
-        },
-    }
-    maps = [(train[0], train_grid, False), *((name, g, True) for name, g in tests)]
-    for i, (name, clean, held_out) in enumerate(maps):
+    regions = regions or RegionConfig()
+    maps = [
+        (BenchMap(*train), False),
+        *((t if isinstance(t, BenchMap) else BenchMap(*t), True) for t in tests),
+    ]
+    for i, (bench_map, held_out) in enumerate(maps):
+        clean = bench_map.grid
         clean_metrics = filatov_metrics(clean)
-        for defect in defects:
+        injected = (
             # One stream per (seed, map, defect): a case does not depend on the others run.
-            rng = np.random.default_rng([seed, i, DEFECTS.index(defect)])
-            damaged = inject_defect(clean, defect, rng, defect_config)
-            scores = {"vae_loss": model.loss_map(damaged.grid), **baseline_scores(damaged.grid, n)}
-            flags = {k: s > thresholds[k] for k, s in scores.items()}
+            inject_defect(
+                clean, d, np.random.default_rng([seed, i, DEFECTS.index(d)]), defect_config
+            )
+            for d in defects
+        )
+        for damaged in itertools.chain(injected, bench_map.mapping):
+            scores = method_scores(model, damaged.grid)
             domain = evaluation_domain(clean, damaged.grid)
+            flags = {}
             rows = []
-            for method, score in scores.items():  # a loop over the three methods
+            for method, score in scores.items():  # a loop over the four methods
+                threshold = per_map_threshold(score, damaged.grid, per_map_k)
+                flags[method] = (score > threshold) & domain
+                _, ranks = flag_regions(score, flags[method], threshold, regions)
+                precision, recall, n_regions, n_truth = ranked_precision_recall(
+                    ranks, damaged.mask, regions
+                )
                 c = score_cells(score, damaged.mask, domain, flags[method])
                 rows.append(
-                    ScoreRow(name, defect, method, c.auroc, c.average_precision, c.iou, held_out)
+                    ScoreRow(
+                        bench_map.name,
+                        damaged.defect,
+                        method,
+                        c.auroc,
+                        c.average_precision,
+                        c.iou,
+                        held_out,
+                        float(precision[-1]) if n_regions else math.nan,
+                        float(recall[-1]) if n_regions else (0.0 if n_truth else math.nan),
+                        n_regions,
+                        n_truth,
+                        precision_at_recall(precision, recall, REQUIRED_RECALL),
+                    )
                 )
             yield BenchCase(
-                name,
+                bench_map.name,
                 held_out,
                 damaged,
                 scores,
@@ -160,17 +225,58 @@ def bench_cases(
             )
 
 
+def method_scores(model: MapQualityModel, grid: OccupancyGrid) -> dict[str, NDArray[np.float32]]:
+    """``(H, W)`` score map of every method of :data:`METHODS` on one map."""
+    loss = model.loss_map(grid)
+    return {
+        "vae_loss": loss,
+        "vae_normalised": model.normalised_map(grid, loss),
+        **baseline_scores(grid, model.config.patch_size),
+    }
+
+
+def mapping_defects(maps: Sequence[LogMaps]) -> tuple[DefectedMap, ...]:
+    """The damaged maps of :func:`~testbed.experiments.map_build.log_maps` as bench defects.
+
+    The region of each is the bounding box of its mask (what the bench figure crops to).
+    """
+    out = []
+    for m in maps:  # a loop over the one or two defects of a log
+        if m.damaged is None or m.mask is None or m.corruption is None:
+            continue
+        rows, cols = np.nonzero(m.mask)
+        box = np.array([[rows.min(), cols.min(), rows.max() + 1, cols.max() + 1]])
+        out.append(DefectedMap(m.corruption.defect, m.damaged, m.mask, box))
+    return tuple(out)
+
+
+def bench_map(
+    spec: str, load_grid: Callable[[str], tuple[str, OccupancyGrid]], run: MapBuildRun | None = None
+) -> BenchMap:
+    """A held-out map: a CARMEN log (its clean map and both mapping defects) or any map.
+
+    Args:
+        spec: A log (:func:`~testbed.experiments.map_build.is_log`) or what ``load_grid`` reads.
+        load_grid: Reads a map that is not a log, as ``(name, grid)``.
+        run: How logs are mapped and their poses corrupted.
+    """
+    if not is_log(spec):
+        return BenchMap(*load_grid(spec))
+    maps = log_maps(spec, POSE_DEFECTS, run)
+    return BenchMap(maps[0].name, maps[0].clean, mapping_defects(maps))
+
+
 def write_bench(
     model: MapQualityModel,
     train: tuple[str, OccupancyGrid],
-    tests: Sequence[tuple[str, OccupancyGrid]],
+    tests: Sequence[BenchMap | tuple[str, OccupancyGrid]],
     out: Path,
     seed: int = 0,
     progress: Callable[[int, int], None] | None = None,
 ) -> tuple[list[ScoreRow], list[Path]]:
     """Run :func:`bench_cases` and write its results under ``out``.
 
-    Writes ``scores.csv`` (map, defect, method, auroc, average_precision, iou, held_out),
+    Writes ``scores.csv`` (the fields of :class:`ScoreRow`),
     ``global_metrics.csv`` (Filatov metrics of every clean and damaged map), one
     ``<map>_defects.png`` per map and ``auroc.png``.
 
@@ -182,7 +288,9 @@ def write_bench(
     rows: list[ScoreRow] = []
     metrics: list[dict[str, object]] = []
     files: list[Path] = []
-    total = (1 + len(tests)) * len(DEFECTS)
+    total = (1 + len(tests)) * len(DEFECTS) + sum(
+        len(t.mapping) for t in tests if isinstance(t, BenchMap)
+    )
     cases = bench_cases(model, train, tests, seed=seed)
     for name, group in itertools.groupby(cases, key=lambda case: case.map):
         per_map = []
@@ -216,20 +324,18 @@ def write_csv(path: Path, rows: Sequence[dict[str, object]]) -> Path:
     return path
 
 
-def unique_names(
-    taken: Collection[str], maps: Sequence[tuple[str, OccupancyGrid]]
-) -> list[tuple[str, OccupancyGrid]]:
+def unique_names(taken: Collection[str], maps: Sequence[BenchMap]) -> list[BenchMap]:
     """The maps with ``-2``, ``-3``... appended to names in ``taken`` or used before them
     (the results files are named after the maps)."""
     used = list(taken)
     out = []
-    for name, grid in maps:
-        unique, k = name, 1
+    for m in maps:
+        unique, k = m.name, 1
         while unique in used:
             k += 1
-            unique = f"{name}-{k}"
+            unique = f"{m.name}-{k}"
         used.append(unique)
-        out.append((unique, grid))
+        out.append(dataclasses.replace(m, name=unique))
     return out
 
 
@@ -244,7 +350,7 @@ def transfer_rows(
         real_names: The held-out maps that are real (``*_real`` columns average those).
     """
     out: list[dict[str, object]] = []
-    for defect in DEFECTS:
+    for defect in dict.fromkeys(r.defect for r in rows):
         for method in dict.fromkeys(r.method for r in rows):
             sel = [r for r in rows if r.held_out and r.defect == defect and r.method == method]
             real_sel = [r for r in sel if r.map in real_names]

@@ -1,11 +1,15 @@
 """Map-quality figures: the three-panel assessment, the benchmark's crops and bars, transfer.
 
 The assessment (input map, reconstruction loss, flagged cells in blue) is the figure of
-the source study; :func:`save_assessment` writes it with the loss and flags beside it.
+the source study; :func:`save_assessment` writes it with the loss, the flags and the
+ranked regions beside it, and marks the top regions on it.
 """
 
 from __future__ import annotations
 
+import csv
+import dataclasses
+import json
 import math
 from collections.abc import Sequence
 from pathlib import Path
@@ -13,6 +17,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 from matplotlib.figure import Figure
+from matplotlib.patches import Rectangle
 from PIL import Image
 
 from quality.map_defects import DEFECTS
@@ -21,6 +26,7 @@ from worlds.grid import OccupancyGrid
 
 if TYPE_CHECKING:
     from quality.map_quality import MapAssessment
+    from quality.map_regions import Region
     from testbed.experiments.map_quality_bench import BenchCase, ScoreRow
 
 # Display values of the map panels (gray colormap): free white, unknown grey, occupied black.
@@ -29,6 +35,9 @@ FLAG_RGB = (30, 90, 255)
 TRUTH_RGB = (230, 30, 30)
 # Crop margin (cells) around a defect region in the bench figures.
 CROP_MARGIN_CELLS = 24
+# Regions outlined and numbered on the assessment figure.
+TOP_REGIONS = 10
+REGION_FIELDS = ("rank", "mass", "peak", "area_cells", "row0", "col0", "row1", "col1")
 
 
 def map_image(grid: OccupancyGrid) -> np.ndarray:
@@ -47,13 +56,44 @@ def _overlay(grid: OccupancyGrid, mask: np.ndarray, rgb: tuple[int, int, int]) -
     return image
 
 
+def write_regions(regions: Sequence[Region], out: Path) -> list[Path]:
+    """Write ``regions.csv`` and ``regions.json``: one region per row, best first.
+
+    Fields :data:`REGION_FIELDS`: rank, mass, peak score, area (cells) and the half-open
+    bounding box in grid cells (row 0 at the bottom).
+    """
+    rows = [
+        dict(zip(REGION_FIELDS, (r.rank, r.mass, r.peak, r.area_cells, *r.box), strict=True))
+        for r in regions
+    ]
+    csv_path, json_path = out / "regions.csv", out / "regions.json"
+    with csv_path.open("w", newline="") as fh:
+        writer = csv.DictWriter(fh, fieldnames=list(REGION_FIELDS))
+        writer.writeheader()
+        writer.writerows(rows)
+    json_path.write_text(json.dumps([dataclasses.asdict(r) for r in regions], indent=1) + "\n")
+    return [csv_path, json_path]
+
+
+def mark_regions(ax, regions: Sequence[Region], top: int = TOP_REGIONS) -> None:
+    """Outline and number the ``top`` regions on an image axis (origin lower)."""
+    for r in regions[:top]:
+        r0, c0, r1, c1 = r.box
+        ax.add_patch(
+            Rectangle((c0 - 0.5, r0 - 0.5), c1 - c0, r1 - r0, fill=False, ec="orange", lw=1.2)
+        )
+        ax.text(c1, r1, str(r.rank), color="orange", fontsize=7, ha="left", va="bottom")
+
+
 def save_assessment(
     grid: OccupancyGrid, result: MapAssessment, out: Path, title: str = ""
 ) -> list[Path]:
-    """Write ``map_quality.png`` (three panels), ``loss.npy``, ``flags.npy`` and ``flags.png``.
+    """Write ``map_quality.png`` (three panels), ``loss.npy``, ``flags.npy``, ``flags.png``
+    and the ranked regions (``regions.csv``, ``regions.json``).
 
     ``loss.npy`` and ``flags.npy`` are map-shaped with row 0 at the bottom (the grid's
-    convention); ``flags.png`` is one pixel per cell, top row first as in map images.
+    convention); ``flags.png`` is one pixel per cell, top row first as in map images. The
+    figure outlines and numbers the top :data:`TOP_REGIONS` regions.
     """
     out.mkdir(parents=True, exist_ok=True)
     loss_path, flags_path = out / "loss.npy", out / "flags.npy"
@@ -73,14 +113,18 @@ def save_assessment(
     axes[1].set_title("reconstruction loss L")
     fig.colorbar(im, ax=axes[1], shrink=0.8)
     axes[2].imshow(overlay, origin="lower")
-    axes[2].set_title(f"flagged cells (L > {result.threshold:.3f}) in blue")
+    mark_regions(axes[2], result.regions)
+    axes[2].set_title(
+        f"flagged cells (L > {result.threshold:.3f}) in blue, "
+        f"top {min(TOP_REGIONS, len(result.regions))} of {len(result.regions)} regions"
+    )
     for ax in axes:
         ax.set_xticks([])
         ax.set_yticks([])
     if title:
         fig.suptitle(title)
     fig_path = save_figure(fig, out / "map_quality.png")
-    return [fig_path, loss_path, flags_path, png_path]
+    return [fig_path, loss_path, flags_path, png_path, *write_regions(result.regions, out)]
 
 
 def plot_bench_map(cases: Sequence[BenchCase], path: Path) -> Path:

@@ -3,15 +3,20 @@ transfer summary."""
 
 from __future__ import annotations
 
+import numpy as np
 import pytest
-from helpers import room_grid, scattered_world, tiny_vae_config
+from helpers import room_grid, scattered_world, square_room_log, tiny_vae_config
 
-from quality.map_defects import DEFECTS
+from quality.map_build import POSE_DEFECTS, MapBuildConfig
+from quality.map_defects import DEFECTS, evaluation_domain
 from quality.map_quality import MapQualityModel, train_vae
+from testbed.experiments.map_build import MapBuildRun
 from testbed.experiments.map_quality_bench import (
     METHODS,
+    BenchMap,
     ScoreRow,
     bench_cases,
+    bench_map,
     transfer_rows,
     unique_names,
     write_csv,
@@ -35,6 +40,7 @@ def model(room) -> MapQualityModel:
 def test_bench_scores_every_defect_and_method(model, room):
     other = OccupancyGrid.from_world(scattered_world(15, (12.0, 9.0), seed=2), 0.1)
     cases = list(bench_cases(model, ("room", room), [("other", other)], defects=DEFECTS[:2]))
+    clean = {"room": room, "other": other}
     assert [(c.map, c.damaged.defect) for c in cases] == [
         ("room", "doubled_walls"),
         ("room", "thickened_walls"),
@@ -45,6 +51,30 @@ def test_bench_scores_every_defect_and_method(model, room):
         assert [r.method for r in case.rows] == list(METHODS)
         assert all(0.0 <= r.auroc <= 1.0 and 0.0 <= r.average_precision <= 1.0 for r in case.rows)
         assert case.held_out == (case.map == "other")
+        for row in case.rows:
+            assert row.defect_regions >= 1
+            assert 0.0 <= row.region_recall <= 1.0
+            assert row.regions == 0 or 0.0 <= row.region_precision <= 1.0
+            assert not (
+                case.flags[row.method] & ~evaluation_domain(clean[case.map], case.damaged.grid)
+            ).any()
+
+
+def test_bench_scores_the_mapping_defects_of_a_log(model, room, tmp_path):
+    log = square_room_log(tmp_path / "square.log", scans=60, side_m=8.0)
+    run = MapBuildRun(build=MapBuildConfig(resolution_m=0.1, margin_m=0.5))
+    held = bench_map(str(log), lambda spec: ("unused", room), run)
+    assert held.name == "square" and [d.defect for d in held.mapping] == list(POSE_DEFECTS)
+    for d in held.mapping:
+        np.testing.assert_array_equal(d.mask, d.grid.cells != held.grid.cells)
+    cases = list(bench_cases(model, ("room", room), [held], defects=DEFECTS[:1]))
+    assert [(c.map, c.damaged.defect) for c in cases] == [
+        ("room", DEFECTS[0]),
+        ("square", DEFECTS[0]),
+        ("square", "registration"),
+        ("square", "loop_closure"),
+    ]
+    assert all(len(c.rows) == len(METHODS) for c in cases)
 
 
 def test_bench_refuses_an_uncalibrated_model_and_unknown_defects(model, room):
@@ -56,8 +86,8 @@ def test_bench_refuses_an_uncalibrated_model_and_unknown_defects(model, room):
 
 def test_unique_names_number_repeats_and_leave_the_input_alone(room):
     taken = ["room"]
-    maps = unique_names(taken, [("room", room), ("other", room), ("room", room)])
-    assert [name for name, _ in maps] == ["room-2", "other", "room-3"]
+    maps = unique_names(taken, [BenchMap(n, room) for n in ("room", "other", "room")])
+    assert [m.name for m in maps] == ["room-2", "other", "room-3"]
     assert taken == ["room"]
 
 

@@ -2,12 +2,16 @@
 
 from __future__ import annotations
 
+import csv
+import json
+
 import numpy as np
 from helpers import box_world
 from PIL import Image
 
 from quality.map_defects import DEFECTS
 from quality.map_quality import MapAssessment
+from quality.map_regions import flag_regions
 from testbed.figures.map_quality import (
     FLAG_RGB,
     SHOW_FREE,
@@ -28,9 +32,23 @@ def test_map_image_shows_free_unknown_and_occupied():
 def test_save_assessment_writes_the_loss_the_flags_and_the_figure(tmp_path):
     grid = OccupancyGrid.from_world(box_world(), 0.1)
     loss = np.linspace(0.0, 1.0, grid.cells.size, dtype=np.float32).reshape(grid.shape)
-    result = MapAssessment(loss, loss > 0.9, 0.9, 12)
+    flags = loss > 0.9
+    regions, _ = flag_regions(loss, flags, 0.9)
+    result = MapAssessment(loss, flags, 0.9, 12, tuple(regions))
     files = save_assessment(grid, result, tmp_path / "out", title="box")
-    assert [f.name for f in files] == ["map_quality.png", "loss.npy", "flags.npy", "flags.png"]
+    assert [f.name for f in files] == [
+        "map_quality.png",
+        "loss.npy",
+        "flags.npy",
+        "flags.png",
+        "regions.csv",
+        "regions.json",
+    ]
+    with files[4].open() as fh:
+        rows = list(csv.DictReader(fh))
+    assert [int(r["rank"]) for r in rows] == [r.rank for r in regions] and rows
+    assert int(rows[0]["area_cells"]) == regions[0].area_cells
+    assert json.loads(files[5].read_text())[0]["box"] == list(regions[0].box)
     np.testing.assert_array_equal(np.load(files[1]), loss)
     np.testing.assert_array_equal(np.load(files[2]), result.flags)
     with Image.open(files[3]) as img:

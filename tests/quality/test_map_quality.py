@@ -172,3 +172,43 @@ def test_every_real_map_has_training_patches_and_a_loss_map(path, shared_data, m
     assert result.loss.shape == grid.shape
     assert np.isfinite(result.loss).all() and result.loss.max() > 0.0
     assert result.flags.any() and not result.flags.all()
+
+
+def test_normalised_score_needs_a_reference_and_round_trips(model, room, tmp_path):
+    with pytest.raises(InputError, match="no reference"):
+        train_vae(room, TINY).normalised_map(room)
+    loss = model.loss_map(room)
+    score = model.normalised_map(room, loss)
+    np.testing.assert_allclose(score, loss - model.reference.loss(room), rtol=1e-6, atol=1e-6)
+    back = load_model(model.save(tmp_path / "m.pt"))
+    np.testing.assert_array_equal(back.reference.log_prob, model.reference.log_prob)
+    np.testing.assert_array_equal(back.normalised_map(room), score)
+
+
+def test_normalised_score_leaves_speckle_to_the_raw_loss(model, room):
+    """A speckle cell (an occupied cell alone in free space) is even less likely for the
+    3 x 3 reference than for the VAE, so the ratio is negative there while the raw loss
+    is high: the known price of this reference (the bench scores both)."""
+    from quality.map_defects import DefectConfig
+
+    damaged = inject_defect(
+        room, "speckle", np.random.default_rng(0), DefectConfig(region_cells=30, regions=2)
+    )
+    loss = model.loss_map(damaged.grid)
+    score = model.normalised_map(damaged.grid, loss)
+    assert np.median(score[damaged.mask]) < 0.0 < np.median(loss[damaged.mask])
+
+
+def test_per_map_rule_sets_the_threshold_on_the_map_itself(model, room):
+    result = model.assess(room, per_map_k=2.0)
+    from quality.map_quality import per_map_threshold
+
+    assert result.threshold == pytest.approx(per_map_threshold(result.loss, room, 2.0))
+    np.testing.assert_array_equal(result.flags, result.loss > result.threshold)
+    assert sum(r.area_cells for r in result.regions) <= result.flags.sum()
+    assert [r.rank for r in result.regions] == list(range(1, len(result.regions) + 1))
+    with pytest.raises(InputError, match="no threshold"):
+        train_vae(room, TINY).assess(room)
+    empty = OccupancyGrid(np.zeros((40, 40), np.int8), 0.1)
+    with pytest.raises(InputError, match="no occupied cell"):
+        per_map_threshold(np.zeros((40, 40)), empty, 2.0)
