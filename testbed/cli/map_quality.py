@@ -1,11 +1,14 @@
-"""``testbed map-quality`` and ``testbed map-quality-bench``: the map-quality VAE from the shell.
+"""``testbed map-quality``, ``map-quality-bench`` and ``map-build``: map quality from the shell.
 
 ``map-quality`` trains (``--train``) or loads (``--model``) the patch VAE of
 :mod:`quality.map_quality` and writes the three-panel figure of the source study (input
-map, reconstruction loss, flagged cells in blue), ``loss.npy``, ``flags.npy`` and
-``flags.png``. ``map-quality-bench`` trains on one map, injects defects into it and into
-held-out maps (:mod:`quality.map_defects`) and writes ``scores.csv``,
-``global_metrics.csv`` and figures.
+map, reconstruction loss, flagged cells in blue, top regions outlined), ``loss.npy``,
+``flags.npy``, ``flags.png`` and the ranked regions (``regions.csv``, ``regions.json``).
+``map-quality-bench`` trains on one map, injects defects into it and into held-out maps
+(:mod:`quality.map_defects`), builds the mapping defects of held-out CARMEN logs, and
+writes ``scores.csv``, ``global_metrics.csv`` and figures. ``map-build`` builds the
+occupancy grid of a CARMEN log, optionally with a registration or loop-closure defect
+and its ground-truth mask (:mod:`testbed.experiments.map_build`).
 
 A map is a ROS ``map_server`` YAML, a bare map image (PNG/PGM, read with the
 ``--resolution`` and threshold options) or any world spec (rasterised as a laser-built map
