@@ -130,7 +130,7 @@ def grid_frame(
     if not len(scans):
         raise InputError("no scans to build a map from", field="scans")
     points = [poses[:, :2]]
-    for chunk in _chunks(scans):
+    for chunk in _chunks(scans, config):
         points.append(_beams(scans, poses, chunk, config.max_range_m)[1])
     xy = np.concatenate(points)
     low = xy.min(axis=0) - config.margin_m
@@ -170,7 +170,7 @@ def build_grid(
     h, w = shape
     hits = np.zeros(h * w, np.int64)
     misses = np.zeros(h * w, np.int64)
-    for chunk in _chunks(scans):
+    for chunk in _chunks(scans, config):
         chunk_hits, chunk_misses = _cast(scans, poses, chunk, config, origin, shape)
         hits += np.bincount(chunk_hits, minlength=h * w)
         misses += np.bincount(chunk_misses, minlength=h * w)
@@ -276,12 +276,22 @@ def _scan_poses(scans: Sequence[Scan], poses: NDArray[np.float64] | None) -> NDA
     return poses
 
 
-def _chunks(scans: Sequence[Scan]) -> list[NDArray[np.int64]]:
-    """Scan indices in consecutive chunks of about :data:`CHUNK_SAMPLES` beam samples."""
-    beams = np.array([len(s.ranges_m) for s in scans])
-    # A rough bound of the samples of a scan: its beams times a typical 200 samples.
-    per_chunk = max(1, CHUNK_SAMPLES // max(int(beams.max()) * 200, 1))
-    return np.array_split(np.arange(len(scans)), max(1, -(-len(scans) // per_chunk)))
+def _chunks(scans: Sequence[Scan], config: MapBuildConfig) -> list[NDArray[np.int64]]:
+    """Scan indices in consecutive chunks of at most about :data:`CHUNK_SAMPLES` samples.
+
+    A scan's samples are counted from its ranges (cut at ``max_range_m``) and the step;
+    a chunk holds at least one scan.
+    """
+    step = config.resolution_m / SAMPLES_PER_CELL
+    per_scan = np.array(
+        [
+            np.sum(np.minimum(r[np.isfinite(r)], config.max_range_m) // step + 1)
+            for r in (s.ranges_m for s in scans)
+        ]
+    )
+    chunk_of = (np.cumsum(per_scan) - per_scan) // CHUNK_SAMPLES
+    edges = np.flatnonzero(np.diff(chunk_of)) + 1
+    return np.split(np.arange(len(scans)), edges)
 
 
 def _beams(

@@ -33,7 +33,7 @@ from quality.map_build import (
 )
 from testbed.experiments.results import write_spec
 from worlds.carmen import read_carmen
-from worlds.config import stage
+from worlds.config import Integer, stage
 from worlds.grid import OccupancyGrid
 
 # Suffixes of the files ``map-build`` and the benchmark take for CARMEN logs.
@@ -52,7 +52,7 @@ class MapBuildRun:
 
     build: MapBuildConfig = dataclasses.field(default_factory=MapBuildConfig)
     defect: PoseDefectConfig = dataclasses.field(default_factory=PoseDefectConfig)
-    seed: int = 0
+    seed: Integer = 0
 
 
 @dataclass(frozen=True, eq=False)
