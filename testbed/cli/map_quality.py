@@ -1,11 +1,14 @@
-"""``testbed map-quality`` and ``testbed map-quality-bench``: the map-quality VAE from the shell.
+"""``testbed map-quality``, ``map-quality-bench`` and ``map-build``: map quality from the shell.
 
 ``map-quality`` trains (``--train``) or loads (``--model``) the patch VAE of
 :mod:`quality.map_quality` and writes the three-panel figure of the source study (input
-map, reconstruction loss, flagged cells in blue), ``loss.npy``, ``flags.npy`` and
-``flags.png``. ``map-quality-bench`` trains on one map, injects defects into it and into
-held-out maps (:mod:`quality.map_defects`) and writes ``scores.csv``,
-``global_metrics.csv`` and figures.
+map, reconstruction loss, flagged cells in blue, top regions outlined), ``loss.npy``,
+``flags.npy``, ``flags.png`` and the ranked regions (``regions.csv``, ``regions.json``).
+``map-quality-bench`` trains on one map, injects defects into it and into held-out maps
+(:mod:`quality.map_defects`), builds the mapping defects of held-out CARMEN logs, and
+writes ``scores.csv``, ``global_metrics.csv`` and figures. ``map-build`` builds the
+occupancy grid of a CARMEN log, optionally with a registration or loop-closure defect
+and its ground-truth mask (:mod:`testbed.experiments.map_build`).
 
 A map is a ROS ``map_server`` YAML, a bare map image (PNG/PGM, read with the
 ``--resolution`` and threshold options) or any world spec (rasterised as a laser-built map
@@ -34,7 +37,15 @@ if TYPE_CHECKING:
     from testbed.experiments.map_quality_bench import ScoreRow
     from worlds.grid import OccupancyGrid
 
-SCORE_FIELDS = ("auroc", "average_precision", "iou")
+SCORE_FIELDS = (
+    "auroc",
+    "average_precision",
+    "iou",
+    "region_precision",
+    "region_recall",
+    "precision_at_recall",
+)
+SCORE_COLUMNS = ("ROC-AUC", "AP", "IoU", "region P", "region R", "P@R0.8")
 
 MapArg = Annotated[
     str,
@@ -77,9 +88,60 @@ ThreadsOpt = Annotated[
 
 
 def register(app: typer.Typer) -> None:
-    """Add ``map-quality`` and ``map-quality-bench`` to the ``testbed`` app."""
+    """Add ``map-quality``, ``map-quality-bench`` and ``map-build`` to the ``testbed`` app."""
     app.command("map-quality")(map_quality)
     app.command("map-quality-bench")(map_quality_bench)
+    app.command("map-build")(map_build)
+
+
+@friendly_errors
+def map_build(
+    log: Annotated[
+        Path, typer.Argument(metavar="LOG", help="A CARMEN corrected log (.log or .log.gz).")
+    ],
+    out: Annotated[Path, typer.Option(help="Output folder.")] = Path("results/map-build"),
+    defect: Annotated[
+        str | None,
+        typer.Option(
+            help="Also build the map with a mapping defect: registration or loop_closure."
+        ),
+    ] = None,
+    seed: Annotated[int, typer.Option(help="Seed of the defect (place, direction, size).")] = 0,
+    resolution: Annotated[float, typer.Option(help="Cell size (m).")] = 0.05,
+) -> None:
+    """Build an occupancy grid from a laser log (ROS map YAML + PGM), optionally with a defect."""
+    from quality.map_build import MapBuildConfig
+    from testbed.experiments.map_build import MapBuildRun, write_log_maps
+
+    run = MapBuildRun(build=MapBuildConfig(resolution_m=resolution), seed=seed)
+    with _bar("cast scans") as bar:
+        task = bar.add_task("cast", total=None)
+        maps, files = write_log_maps(
+            log,
+            out,
+            defect,
+            run,
+            lambda done, total: bar.update(task, completed=done, total=total),
+        )
+    grid = maps.clean
+    table = Table(title=f"map-build {maps.name}", show_header=False)
+    table.add_row("map", f"{grid.shape[1]} x {grid.shape[0]} cells at {grid.resolution_m:g} m")
+    table.add_row(
+        "cells",
+        f"{grid.occupied.mean():.1%} occupied, {grid.free.mean():.1%} free, "
+        f"{grid.unknown.mean():.1%} unknown",
+    )
+    if maps.corruption is not None and maps.mask is not None:
+        c = maps.corruption
+        dx, dy, dyaw = c.error
+        table.add_row(
+            "defect",
+            f"{c.defect}: scans {c.first_scan}-{c.last_scan}, error {np.hypot(dx, dy):.2f} m "
+            f"{np.rad2deg(dyaw):+.1f} deg, {int(maps.mask.sum())} cells differ",
+        )
+    for f in files:
+        table.add_row("wrote", str(f))
+    console.print(table)
 
 
 @friendly_errors
@@ -99,6 +161,15 @@ def map_quality(
     ] = None,
     threshold: Annotated[
         float | None, typer.Option(help="tau_L to use instead of the model's calibrated one.")
+    ] = None,
+    per_map: Annotated[
+        float | None,
+        typer.Option(
+            "--per-map",
+            metavar="K",
+            help="Set tau_L on this map: median + K MAD of the loss of its occupied cells "
+            "(no labels, no clean map; the benchmark uses 2).",
+        ),
     ] = None,
     patch_size: PatchOpt = None,
     epochs: EpochsOpt = None,
@@ -137,7 +208,9 @@ def map_quality(
     with _bar("reconstruct") as bar:
         task = bar.add_task("reconstruct", total=None)
         result = trained.assess(
-            grid, lambda done, total: bar.update(task, completed=done, total=total)
+            grid,
+            lambda done, total: bar.update(task, completed=done, total=total),
+            per_map_k=per_map,
         )
     files = save_assessment(grid, result, out, title=name)
     table = Table(title=f"map quality {name}", show_header=False)
@@ -158,6 +231,11 @@ def map_quality(
         f"{flagged_known} known ({flagged_known / max(known.sum(), 1):.2%} of known cells), "
         f"{np.count_nonzero(result.flags & ~known)} unknown (frontiers)",
     )
+    top = ", ".join(
+        f"#{r.rank} {r.area_cells} cells at rows {r.box[0]}-{r.box[2]} cols {r.box[1]}-{r.box[3]}"
+        for r in result.regions[:3]
+    )
+    table.add_row("regions", f"{len(result.regions)}" + (f"; top: {top}" if top else ""))
     table.add_row("model", str(model_path))
     for f in files:
         table.add_row("wrote", str(f))
@@ -166,10 +244,16 @@ def map_quality(
 
 @friendly_errors
 def map_quality_bench(
-    train: Annotated[str, typer.Option(help="Map to train the VAE on (see MAP of map-quality).")],
+    train: Annotated[
+        str,
+        typer.Option(help="Map to train the VAE on (see MAP of map-quality), or a CARMEN log."),
+    ],
     test: Annotated[
         list[str] | None,
-        typer.Option(help="Held-out map to evaluate on; repeat for several."),
+        typer.Option(
+            help="Held-out map to evaluate on, or a CARMEN log (its map and its registration "
+            "and loop-closure defects); repeat for several."
+        ),
     ] = None,
     out: Annotated[Path, typer.Option(help="Output folder.")] = Path("results/map-quality-bench"),
     model: Annotated[
@@ -186,19 +270,25 @@ def map_quality_bench(
     occupied_thresh: OccupiedThreshOpt = None,
     solid_worlds: SolidWorldsOpt = False,
 ) -> None:
-    """Inject defects into the training and held-out maps; score the VAE and the baselines."""
+    """Inject defects into the training and held-out maps (and build the mapping defects of
+    held-out laser logs); score the VAE, the scene-normalised score and the baselines."""
     from quality.map_quality import load_model
-    from testbed.experiments.map_quality_bench import unique_names, write_bench
+    from testbed.experiments.map_build import MapBuildRun, is_log, log_maps
+    from testbed.experiments.map_quality_bench import bench_map, unique_names, write_bench
     from worlds.catalog import resolve_grid
 
-    train_map = resolve_grid(train, resolution, free_thresh, occupied_thresh, solid_worlds)
-    tests = unique_names(
-        [train_map[0]],
-        [
-            resolve_grid(t, resolution, free_thresh, occupied_thresh, solid_worlds)
-            for t in test or ()
-        ],
-    )
+    def load_grid(spec: str) -> tuple[str, OccupancyGrid]:
+        return resolve_grid(spec, resolution, free_thresh, occupied_thresh, solid_worlds)
+
+    run = MapBuildRun(seed=seed)
+    if is_log(train):
+        built = log_maps(train, (), run)[0]
+        train_map = (built.name, built.clean)
+    else:
+        train_map = load_grid(train)
+    with _bar("build maps") as bar:
+        bar.add_task("maps", total=None)
+        tests = unique_names([train_map[0]], [bench_map(t, load_grid, run) for t in test or ()])
     out.mkdir(parents=True, exist_ok=True)
     if model is None:
         config = _vae_config(patch_size, epochs, latent, seed, threads)
@@ -206,7 +296,7 @@ def map_quality_bench(
         trained.save(out / "model.pt")
     else:
         trained = load_model(model, patch_size=patch_size, device=device, threads=threads)
-        if trained.threshold is None:
+        if trained.threshold is None or trained.reference is None:
             trained = trained.calibrated(train_map[1])
     with _bar("defects") as bar:
         task = bar.add_task("defects", total=None)
@@ -257,17 +347,23 @@ def _train_with_bar(grid: OccupancyGrid, config: VAEConfig, device: str) -> MapQ
 
 
 def _summary_table(rows: Iterable[ScoreRow], train_name: str) -> Table:
-    """Mean AUROC, AP and IoU per defect and method over the held-out maps."""
+    """Mean per-cell and region scores per defect and method over the held-out maps."""
     held = [r for r in rows if r.held_out]
     table = Table(title=f"held-out maps, trained on {train_name}: means over maps")
-    for col in ("defect", "method", "ROC-AUC", "AP", "IoU"):
+    for col in ("defect", "method", *SCORE_COLUMNS):
         table.add_column(col, justify="left" if col in ("defect", "method") else "right")
     methods = list(dict.fromkeys(r.method for r in held))
     for defect in dict.fromkeys(r.defect for r in held):
         for method in methods:
             sel = [r for r in held if r.defect == defect and r.method == method]
-            means = (np.nanmean([getattr(r, k) for r in sel]) for k in SCORE_FIELDS)
+            means = (_mean([getattr(r, k) for r in sel]) for k in SCORE_FIELDS)
             first = method == methods[0]
             table.add_row(defect if first else "", method, *(f"{m:.3f}" for m in means))
         table.add_section()
     return table
+
+
+def _mean(values: list[float]) -> float:
+    """Mean of the non-NaN values; NaN if there are none (a score undefined everywhere)."""
+    finite = [v for v in values if not np.isnan(v)]
+    return float(np.mean(finite)) if finite else float("nan")
