@@ -1,55 +1,67 @@
-"""Resampling: the four resamplers, KLD-sampling's sample count, and the seeding of filterpy.
+"""Resampling: the four resamplers and KLD-sampling's sample count.
 
 :func:`draw_indices` draws particle indices with any of ``MCLConfig.resampler``'s four;
 :func:`kld_count` is the shortest prefix of a candidate set that KLD-sampling (Fox 2003)
-accepts. filterpy's resamplers draw from numpy's global RNG: they are called through
-:func:`_with_legacy_seed`, which seeds it from our generator and restores it afterwards.
+accepts. The systematic, stratified and multinomial resamplers are filterpy 2.0's
+(``filterpy.monte_carlo``), written here as one ``searchsorted`` each instead of its
+Python loop over particles (which cost more than the whole sensor update): they take
+their uniforms from a legacy ``RandomState`` seeded from our generator, exactly as the
+filterpy functions took them from numpy's global one seeded the same way, and so return
+the same indices for the same generator state (``tests/localisation/test_resampling.py``
+checks it against filterpy).
 """
 
 from __future__ import annotations
 
-from collections.abc import Callable
-
 import numpy as np
-from filterpy.monte_carlo import multinomial_resample, stratified_resample, systematic_resample
 from numpy.typing import NDArray
 
 from testbed.localisation.config import MCLConfig
 
-# Added to the last weight before a filterpy resampler: its loop walks the cumulative sum
-# until ``position < cumsum[j]`` and runs off the end (IndexError) when rounding leaves
-# cumsum[-1] a hair below 1 while the last position rounds to 1. 1e-12 is far above the
+# Added to the last weight before a cumulative-sum resampler: filterpy's loop walked the
+# cumulative sum until ``position < cumsum[j]`` and ran off the end when rounding left
+# cumsum[-1] a hair below 1 while the last position rounded to 1. 1e-12 is far above the
 # ~N * 1e-16 rounding of a cumulative sum and far below any weight that matters.
 _CUMSUM_GUARD = 1e-12
 
 # Legacy numpy seeds are 32-bit.
 _LEGACY_SEED_LIMIT = 2**32
 
-_FILTERPY_RESAMPLERS: dict[str, Callable[[NDArray[np.float64]], NDArray[np.intp]]] = {
-    "systematic": systematic_resample,
-    "stratified": stratified_resample,
-    "multinomial": multinomial_resample,
-}
+# The legacy generator the filterpy-equivalent resamplers draw from; reseeded from the
+# caller's generator before every draw, so it carries nothing from one call to the next
+# (making a RandomState costs 50 times more than reseeding one).
+_LEGACY = np.random.RandomState()  # noqa: NPY002
+
+# Bin indices of KLD-sampling fit one int64 key when the product of their spans does.
+_KEY_LIMIT = 2**62
 
 
-def _with_legacy_seed(
-    rng: np.random.Generator,
-    resample: Callable[[NDArray[np.float64]], NDArray[np.intp]],
-    weights: NDArray[np.float64],
-) -> NDArray[np.intp]:
-    """Call a filterpy resampler with its randomness taken from ``rng``.
+def _legacy_uniforms(rng: np.random.Generator, size: int | None) -> NDArray[np.float64] | float:
+    """filterpy's ``numpy.random.random(size)`` after ``numpy.random.seed(rng draw)``."""
+    _LEGACY.seed(int(rng.integers(_LEGACY_SEED_LIMIT)))
+    return _LEGACY.random_sample(size)
 
-    filterpy draws from numpy's legacy global RNG (``from numpy.random import random``).
-    To keep "randomness only through our Generator" and leave everyone else's global
-    stream alone, seed the global RNG from ``rng`` for the call and put the caller's
-    global state back afterwards, even if the call raises.
-    """
-    saved = np.random.get_state()  # noqa: NPY002 (restored below)
-    try:
-        np.random.seed(int(rng.integers(_LEGACY_SEED_LIMIT)))  # noqa: NPY002
-        return np.asarray(resample(weights), dtype=np.intp)
-    finally:
-        np.random.set_state(saved)  # noqa: NPY002
+
+def _systematic(weights: NDArray[np.float64], rng: np.random.Generator) -> NDArray[np.intp]:
+    """filterpy's ``systematic_resample``: one offset, ``N`` evenly spaced positions."""
+    n = len(weights)
+    positions = (_legacy_uniforms(rng, None) + np.arange(n)) / n
+    # filterpy's loop gives each position the first j with position < cumsum[j].
+    return np.searchsorted(np.cumsum(weights), positions, side="right")
+
+
+def _stratified(weights: NDArray[np.float64], rng: np.random.Generator) -> NDArray[np.intp]:
+    """filterpy's ``stratified_resample``: one uniform position in each of ``N`` strata."""
+    n = len(weights)
+    positions = (_legacy_uniforms(rng, n) + np.arange(n)) / n
+    return np.searchsorted(np.cumsum(weights), positions, side="right")
+
+
+def _multinomial(weights: NDArray[np.float64], rng: np.random.Generator) -> NDArray[np.intp]:
+    """filterpy's ``multinomial_resample``: ``N`` independent uniform positions."""
+    cumulative_sum = np.cumsum(weights)
+    cumulative_sum[-1] = 1.0
+    return np.searchsorted(cumulative_sum, _legacy_uniforms(rng, len(weights)))
 
 
 def residual_resample(
@@ -102,7 +114,14 @@ def kld_count(candidates: NDArray[np.float64], config: MCLConfig) -> int:
             np.floor(candidates[:, 2] / config.kld_bin_yaw_rad),
         ]
     ).astype(np.int64)
-    _, first = np.unique(bins, axis=0, return_index=True)
+    bins -= bins.min(axis=0)
+    span = bins.max(axis=0) + 1
+    if float(span[0]) * float(span[1]) * float(span[2]) < _KEY_LIMIT:
+        # One int64 per bin: a 1-D sort instead of np.unique's row sort (10x faster).
+        keys = (bins[:, 0] * span[1] + bins[:, 1]) * span[2] + bins[:, 2]
+        _, first = np.unique(keys, return_index=True)
+    else:
+        _, first = np.unique(bins, axis=0, return_index=True)
     is_new = np.zeros(len(candidates), dtype=bool)
     is_new[first] = True
     k = np.cumsum(is_new)  # occupied bins in each prefix
@@ -117,13 +136,16 @@ def draw_indices(
     """``m`` particle indices drawn from ``(N,)`` normalised ``weights`` (``N <= m``)."""
     if resampler == "residual":
         return residual_resample(weights, m, rng)
-    resample = _FILTERPY_RESAMPLERS[resampler]
+    resample = _RESAMPLERS[resampler]
     # filterpy draws its count from len(weights); leading zero weights make it draw m
     # from our n <= m particles (a zero weight is never picked: the cumulative sum does
-    # not rise there), and the guard keeps its loop inside the array.
+    # not rise there), and the guard keeps every position below the last cumulative sum.
     pad = m - len(weights)
     padded = np.concatenate([np.zeros(pad), weights])
     padded[-1] += _CUMSUM_GUARD
-    idx = _with_legacy_seed(rng, resample, padded) - pad
+    idx = resample(padded, rng) - pad
     # multinomial's searchsorted could return a padding slot for a draw of exactly 0.
     return np.clip(idx, 0, len(weights) - 1)
+
+
+_RESAMPLERS = {"systematic": _systematic, "stratified": _stratified, "multinomial": _multinomial}
