@@ -20,11 +20,15 @@ TWO_PI = 2.0 * np.pi
 def wrap_angle(angle_rad: ArrayLike) -> NDArray[np.float64]:
     """Wrap angles to the half-open interval (-pi, pi]."""
     a = np.asarray(angle_rad, dtype=float)
+    # Angles already in range are returned exactly, so wrapping is idempotent bit for bit;
+    # only the others are wrapped (element by element, so the same values as wrapping all).
+    outside = ~((a > -np.pi) & (a <= np.pi))
+    if not outside.any():
+        return a.copy()
     wrapped = np.pi - np.mod(np.pi - a, TWO_PI)
     # np.mod can round up to exactly 2*pi for tiny negative arguments.
     wrapped = np.where(wrapped <= -np.pi, wrapped + TWO_PI, wrapped)
-    # Angles already in range are returned exactly, so wrapping is idempotent bit for bit.
-    return np.where((a > -np.pi) & (a <= np.pi), a, wrapped)
+    return np.where(outside, wrapped, a)
 
 
 def wrap_scalar(angle_rad: float) -> float:

@@ -67,6 +67,8 @@ class MonteCarloLocalizer:
         self._rng = rng
         self._noise = self.config.odometry_noise
         self._table, _ = likelihood_field_table(grid, self.config, lidar.max_range_m)
+        self._origin_is_identity = not np.any(grid.origin)
+        self._beam_cache: tuple[NDArray[np.float64], ...] | None = None
         self._free_cells = np.flatnonzero(grid.free.reshape(-1))
         if len(self._free_cells) == 0:
             raise InputError("the map has no free cell to put particles in", field="grid.cells")
@@ -189,16 +191,20 @@ class MonteCarloLocalizer:
         # random ones would lower the average, raise the injection rate, and spiral into a
         # cloud of random particles while the robot is well localised. (nav2 instead resets
         # both averages after an injection, which then injects only once per kidnapping.)
-        tracked = ~self._injected
-        if tracked.any():
+        log_evidence = _logsumexp(log_w)
+        if not self._injected.any():  # the same sums as over the mask, without the copies
+            self._track_likelihood(log_evidence - _logsumexp(log_prior))
+        elif not self._injected.all():
+            tracked = ~self._injected
             self._track_likelihood(_logsumexp(log_w[tracked]) - _logsumexp(log_prior[tracked]))
-        self._log_w = log_w - _logsumexp(log_w)
+        self._log_w = log_w - log_evidence
         # 4. The estimate, from this weighted posterior: resampling would only add noise,
         # and the random particles recovery injects are not part of it.
-        self._estimate = self._posterior_stats()
+        weights = _normalised(self._log_w)
+        self._estimate = self._posterior_stats(weights)
         # 5. Resampling with KLD-sampling, when due.
         if self._resampling_due():
-            self._resample()
+            self._resample(weights)
         return True
 
     def log_likelihoods(self, poses: ArrayLike, scan: Scan) -> NDArray[np.float64]:
@@ -213,25 +219,53 @@ class MonteCarloLocalizer:
             ``(N,)`` sums over the used beams of the per-beam log-likelihoods.
         """
         points = self._beam_points(scan)
-        poses_grid = self.grid.poses_to_grid_frame(np.asarray(poses, dtype=float).reshape(-1, 3))
+        poses = np.asarray(poses, dtype=float).reshape(-1, 3)
         if len(points) == 0:
-            return np.zeros(len(poses_grid))
+            return np.zeros(len(poses))
         return scan_log_likelihoods(
-            self._table, self.grid.resolution_m, np.ascontiguousarray(poses_grid), points
+            self._table, self.grid.resolution_m, self._to_grid_frame(poses), points
         )
+
+    def _to_grid_frame(self, poses: NDArray[np.float64]) -> NDArray[np.float64]:
+        """``(N, 3)`` map-frame poses in the grid frame, C-contiguous.
+
+        A grid at the map origin skips the transform: composing with the identity returns
+        the (wrapped) poses bit for bit, and particles are wrapped already.
+        """
+        yaw = poses[:, 2]
+        if (
+            self._origin_is_identity
+            and np.isfinite(poses).all()
+            and np.all((yaw > -math.pi) & (yaw <= math.pi))
+        ):
+            return np.ascontiguousarray(poses)
+        return np.ascontiguousarray(self.grid.poses_to_grid_frame(poses))
 
     def _beam_points(self, scan: Scan) -> NDArray[np.float64]:
         """``(B, 2)`` sensor-frame end points of the evenly subsampled, valid beams."""
-        n = len(scan.ranges_m)
+        idx, cos_a, sin_a = self._beam_geometry(scan.angles_rad)
+        r = scan.ranges_m[idx]
+        ok = np.isfinite(r)
+        r = r[ok]
+        return np.column_stack([r * cos_a[ok], r * sin_a[ok]])
+
+    def _beam_geometry(
+        self, angles_rad: NDArray[np.float64]
+    ) -> tuple[NDArray[np.intp], NDArray[np.float64], NDArray[np.float64]]:
+        """The subsampled beams' indices and the cos and sin of their angles, kept for the
+        next scan with the same angles (every scan of one lidar)."""
+        cached = self._beam_cache
+        if cached is not None and np.array_equal(cached[0], angles_rad):
+            return cached[1:]
+        n = len(angles_rad)
         if n > self.config.max_beams:
             # nav2's step: (count - 1) / (max_beams - 1), first and last beam included.
             idx = np.unique(np.round(np.linspace(0, n - 1, self.config.max_beams)).astype(int))
         else:
             idx = np.arange(n)
-        r, a = scan.ranges_m[idx], scan.angles_rad[idx]
-        ok = np.isfinite(r)
-        r, a = r[ok], a[ok]
-        return np.column_stack([r * np.cos(a), r * np.sin(a)])
+        a = angles_rad[idx]
+        self._beam_cache = (angles_rad.copy(), idx, np.cos(a), np.sin(a))
+        return self._beam_cache[1:]
 
     def _track_likelihood(self, log_w_avg: float) -> None:
         """Augmented MCL's averages, ``w <- w + alpha (w_avg - w)``, kept as logarithms."""
@@ -269,16 +303,15 @@ class MonteCarloLocalizer:
         n_eff = 1.0 / float(np.dot(w, w))
         return n_eff < SELECTIVE_RESAMPLING_FRACTION * self.n_particles
 
-    def _resample(self) -> None:
-        """Draw the new set: resample, inject random particles, keep the KLD prefix."""
+    def _resample(self, weights: NDArray[np.float64]) -> None:
+        """Draw the new set from the normalised ``weights``: resample, inject random
+        particles, keep the KLD prefix."""
         cfg = self.config
         m = cfg.max_particles
-        candidates = self._particles[
-            draw_indices(_normalised(self._log_w), m, cfg.resampler, self._rng)
-        ]
+        drawn = draw_indices(weights, m, cfg.resampler, self._rng)
         # Systematic and stratified draws come out sorted by particle; a prefix of them
         # would cover only the first particles' share of the weight, so shuffle first.
-        candidates = candidates[self._rng.permutation(m)]
+        candidates = self._particles[drawn[self._rng.permutation(m)]]
         p_inject = self._injection_prob() if cfg.recovery else 0.0
         self.last_injection_prob = p_inject
         if p_inject > 0.0:
@@ -310,13 +343,15 @@ class MonteCarloLocalizer:
         if self.n_particles == 0:
             raise RuntimeError("call init_pose() or init_global() before estimate()")
         if self._estimate is None:
-            self._estimate = self._posterior_stats()
+            self._estimate = self._posterior_stats(_normalised(self._log_w))
         mean, cov = self._estimate
         return mean.copy(), cov.copy()
 
-    def _posterior_stats(self) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-        """Mean and covariance of the weighted particles, or of their heaviest cluster."""
-        w = _normalised(self._log_w)
+    def _posterior_stats(
+        self, w: NDArray[np.float64]
+    ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """Mean and covariance of the particles weighted by the normalised ``w``, or of
+        their heaviest cluster."""
         if self.config.estimate == "mean":
             return weighted_pose_stats(self._particles, w)
         labels = particle_clusters(

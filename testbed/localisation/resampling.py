@@ -13,6 +13,10 @@ checks it against filterpy).
 
 from __future__ import annotations
 
+import functools
+import math
+
+import numba
 import numpy as np
 from numpy.typing import NDArray
 
@@ -30,10 +34,11 @@ _LEGACY_SEED_LIMIT = 2**32
 # The legacy generator the filterpy-equivalent resamplers draw from; reseeded from the
 # caller's generator before every draw, so it carries nothing from one call to the next
 # (making a RandomState costs 50 times more than reseeding one).
-_LEGACY = np.random.RandomState()  # noqa: NPY002
+_LEGACY = np.random.RandomState()
 
-# Bin indices of KLD-sampling fit one int64 key when the product of their spans does.
-_KEY_LIMIT = 2**62
+# KLD-sampling marks occupied bins in a dense bitmap over the candidates' bounding box of
+# bins when it has at most this many (16 MB; a 40 x 34 m map at 0.5 m x 10 deg has 196k).
+_DENSE_BINS_LIMIT = 2**24
 
 
 def _legacy_uniforms(rng: np.random.Generator, size: int | None) -> NDArray[np.float64] | float:
@@ -42,26 +47,55 @@ def _legacy_uniforms(rng: np.random.Generator, size: int | None) -> NDArray[np.f
     return _LEGACY.random_sample(size)
 
 
-def _systematic(weights: NDArray[np.float64], rng: np.random.Generator) -> NDArray[np.intp]:
-    """filterpy's ``systematic_resample``: one offset, ``N`` evenly spaced positions."""
-    n = len(weights)
-    positions = (_legacy_uniforms(rng, None) + np.arange(n)) / n
-    # filterpy's loop gives each position the first j with position < cumsum[j].
-    return np.searchsorted(np.cumsum(weights), positions, side="right")
+def _systematic(weights: NDArray[np.float64], m: int, rng: np.random.Generator) -> NDArray[np.intp]:
+    """filterpy's ``systematic_resample``: one offset, ``m`` evenly spaced positions."""
+    return _walk_cumsum(weights, m, np.array([_legacy_uniforms(rng, None)]))
 
 
-def _stratified(weights: NDArray[np.float64], rng: np.random.Generator) -> NDArray[np.intp]:
-    """filterpy's ``stratified_resample``: one uniform position in each of ``N`` strata."""
-    n = len(weights)
-    positions = (_legacy_uniforms(rng, n) + np.arange(n)) / n
-    return np.searchsorted(np.cumsum(weights), positions, side="right")
+def _stratified(weights: NDArray[np.float64], m: int, rng: np.random.Generator) -> NDArray[np.intp]:
+    """filterpy's ``stratified_resample``: one uniform position in each of ``m`` strata."""
+    return _walk_cumsum(weights, m, _legacy_uniforms(rng, m))
 
 
-def _multinomial(weights: NDArray[np.float64], rng: np.random.Generator) -> NDArray[np.intp]:
-    """filterpy's ``multinomial_resample``: ``N`` independent uniform positions."""
-    cumulative_sum = np.cumsum(weights)
+@numba.njit(cache=True)
+def _walk_cumsum(weights, m, uniforms):
+    """Indices of the sorted positions ``(u_i + i) / m`` in the cumulative sum of ``weights``
+    led by ``m - N`` zeros (filterpy's count) and ended by the guard: for each position the
+    first ``j`` with ``position < cumsum[j]``, as filterpy's loop walks it, then shifted
+    back past the zeros. ``u`` is one offset for all, or one per position."""
+    n = weights.shape[0]
+    cumsum = np.empty(n)
+    total = 0.0  # the zeros add nothing: 0.0 + w is w
+    for j in range(n):
+        total += weights[j] + (_CUMSUM_GUARD if j == n - 1 else 0.0)
+        cumsum[j] = total
+    out = np.empty(m, np.intp)
+    j = 0
+    one_offset = uniforms.shape[0] == 1
+    for i in range(m):
+        position = ((uniforms[0] if one_offset else uniforms[i]) + i) / m
+        # Positions below the first weight fall on a leading zero: clipped to particle 0.
+        while j < n - 1 and cumsum[j] <= position:
+            j += 1
+        out[i] = j
+    return out
+
+
+def _multinomial(
+    weights: NDArray[np.float64], m: int, rng: np.random.Generator
+) -> NDArray[np.intp]:
+    """filterpy's ``multinomial_resample``: ``m`` independent uniform positions."""
+    # filterpy draws its count from len(weights): ``m - N`` leading zero weights make it
+    # draw m from our N <= m particles (a zero weight is never picked: the cumulative sum
+    # does not rise there), and the guard keeps every position below the last sum.
+    pad = m - len(weights)
+    padded = np.concatenate([np.zeros(pad), weights])
+    padded[-1] += _CUMSUM_GUARD
+    cumulative_sum = np.cumsum(padded)
     cumulative_sum[-1] = 1.0
-    return np.searchsorted(cumulative_sum, _legacy_uniforms(rng, len(weights)))
+    idx = np.searchsorted(cumulative_sum, _legacy_uniforms(rng, m)) - pad
+    # A draw of exactly 0 could land on a padding slot.
+    return np.clip(idx, 0, len(weights) - 1)
 
 
 def residual_resample(
@@ -106,7 +140,22 @@ def kld_limit(k: NDArray[np.int64], config: MCLConfig) -> NDArray[np.int64]:
 
 
 def kld_count(candidates: NDArray[np.float64], config: MCLConfig) -> int:
-    """The shortest prefix of ``(M, 3)`` ``candidates`` that KLD-sampling accepts (Fox 2003)."""
+    """The shortest prefix of ``(M, 3)`` ``candidates`` that KLD-sampling accepts (Fox 2003).
+
+    The prefix of length ``n`` is accepted when ``n >= kld_limit(k_n)``, ``k_n`` the number
+    of histogram bins (``kld_bin_xy_m`` by ``kld_bin_yaw_rad``) its candidates occupy; the
+    whole set when no prefix is.
+    """
+    n = _kld_prefix(
+        np.ascontiguousarray(candidates, dtype=float),
+        config.kld_bin_xy_m,
+        config.kld_bin_yaw_rad,
+        _kld_limits(config, len(candidates)),
+        _DENSE_BINS_LIMIT,
+    )
+    if n >= 0:
+        return n
+    # Bins spread over more than _DENSE_BINS_LIMIT: find each bin's first candidate by sorting.
     bins = np.column_stack(
         [
             np.floor(candidates[:, 0] / config.kld_bin_xy_m),
@@ -114,14 +163,7 @@ def kld_count(candidates: NDArray[np.float64], config: MCLConfig) -> int:
             np.floor(candidates[:, 2] / config.kld_bin_yaw_rad),
         ]
     ).astype(np.int64)
-    bins -= bins.min(axis=0)
-    span = bins.max(axis=0) + 1
-    if float(span[0]) * float(span[1]) * float(span[2]) < _KEY_LIMIT:
-        # One int64 per bin: a 1-D sort instead of np.unique's row sort (10x faster).
-        keys = (bins[:, 0] * span[1] + bins[:, 1]) * span[2] + bins[:, 2]
-        _, first = np.unique(keys, return_index=True)
-    else:
-        _, first = np.unique(bins, axis=0, return_index=True)
+    _, first = np.unique(bins, axis=0, return_index=True)
     is_new = np.zeros(len(candidates), dtype=bool)
     is_new[first] = True
     k = np.cumsum(is_new)  # occupied bins in each prefix
@@ -130,22 +172,52 @@ def kld_count(candidates: NDArray[np.float64], config: MCLConfig) -> int:
     return int(enough[0] + 1) if len(enough) else len(candidates)
 
 
+@functools.lru_cache(maxsize=16)
+def _kld_limits(config: MCLConfig, m: int) -> NDArray[np.int64]:
+    """``kld_limit(k)`` for ``k = 1 .. m`` (entry ``k - 1``): a prefix of ``m`` candidates
+    occupies at most ``m`` bins. Elementwise, so the same values as computing it per prefix."""
+    limits = kld_limit(np.arange(1, m + 1), config)
+    limits.setflags(write=False)
+    return limits
+
+
+@numba.njit(cache=True)
+def _kld_prefix(candidates, bin_xy_m, bin_yaw_rad, limits, dense_limit):
+    """:func:`kld_count` in one pass over a dense bin bitmap; -1 if it would exceed
+    ``dense_limit`` bins (the bins are ``floor(x / bin)``, as numpy computes them)."""
+    m = candidates.shape[0]
+    if m == 0:
+        return 0
+    bx = np.empty(m, np.int64)
+    by = np.empty(m, np.int64)
+    bt = np.empty(m, np.int64)
+    for i in range(m):
+        bx[i] = math.floor(candidates[i, 0] / bin_xy_m)
+        by[i] = math.floor(candidates[i, 1] / bin_xy_m)
+        bt[i] = math.floor(candidates[i, 2] / bin_yaw_rad)
+    x0, y0, t0 = bx.min(), by.min(), bt.min()
+    nx, ny, nt = bx.max() - x0 + 1, by.max() - y0 + 1, bt.max() - t0 + 1
+    if float(nx) * float(ny) * float(nt) > dense_limit:
+        return -1
+    seen = np.zeros(nx * ny * nt, np.bool_)
+    k = 0
+    for i in range(m):
+        key = ((bx[i] - x0) * ny + (by[i] - y0)) * nt + (bt[i] - t0)
+        if not seen[key]:
+            seen[key] = True
+            k += 1
+        if i + 1 >= limits[k - 1]:
+            return i + 1
+    return m
+
+
 def draw_indices(
     weights: NDArray[np.float64], m: int, resampler: str, rng: np.random.Generator
 ) -> NDArray[np.intp]:
     """``m`` particle indices drawn from ``(N,)`` normalised ``weights`` (``N <= m``)."""
     if resampler == "residual":
         return residual_resample(weights, m, rng)
-    resample = _RESAMPLERS[resampler]
-    # filterpy draws its count from len(weights); leading zero weights make it draw m
-    # from our n <= m particles (a zero weight is never picked: the cumulative sum does
-    # not rise there), and the guard keeps every position below the last cumulative sum.
-    pad = m - len(weights)
-    padded = np.concatenate([np.zeros(pad), weights])
-    padded[-1] += _CUMSUM_GUARD
-    idx = resample(padded, rng) - pad
-    # multinomial's searchsorted could return a padding slot for a draw of exactly 0.
-    return np.clip(idx, 0, len(weights) - 1)
+    return _RESAMPLERS[resampler](np.ascontiguousarray(weights, dtype=float), m, rng)
 
 
 _RESAMPLERS = {"systematic": _systematic, "stratified": _stratified, "multinomial": _multinomial}

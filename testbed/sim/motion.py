@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import math
 
+import numba
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
@@ -162,14 +163,37 @@ def sample_odometry_motion(
     Returns:
         ``(N, 3)`` moved particles, yaw wrapped to (-pi, pi].
     """
-    q = np.asarray(particles, dtype=float).reshape(-1, 3)
+    q = np.ascontiguousarray(particles, dtype=float).reshape(-1, 3)
     rot1, trans, rot2 = (float(v) for v in increment)
-    stds = np.array(noise.stds(rot1, trans, rot2))
+    s1, st, s2 = noise.stds(rot1, trans, rot2)
     e = rng.standard_normal((len(q), 3))
-    r1 = rot1 - stds[0] * e[:, 0]
-    t = trans - stds[1] * e[:, 1]
-    r2 = rot2 - stds[2] * e[:, 2]
-    heading = q[:, 2] + r1
-    return np.column_stack(
-        [q[:, 0] + t * np.cos(heading), q[:, 1] + t * np.sin(heading), wrap_angle(heading + r2)]
-    )
+    # The arithmetic in one compiled pass, the trigonometry in numpy's (so the values are
+    # those of the plain numpy expressions bit for bit).
+    heading, t = _noisy_heading_and_translation(q, e, rot1, trans, s1, st)
+    moved = _advance(q, e, heading, t, np.cos(heading), np.sin(heading), rot2, s2)
+    moved[:, 2] = wrap_angle(moved[:, 2])
+    return moved
+
+
+@numba.njit(cache=True)
+def _noisy_heading_and_translation(q, e, rot1, trans, s1, st):
+    """``q_yaw + (rot1 - s1 e1)`` and ``trans - st et`` per particle."""
+    n = q.shape[0]
+    heading = np.empty(n)
+    t = np.empty(n)
+    for i in range(n):
+        heading[i] = q[i, 2] + (rot1 - s1 * e[i, 0])
+        t[i] = trans - st * e[i, 1]
+    return heading, t
+
+
+@numba.njit(cache=True)
+def _advance(q, e, heading, t, cos_h, sin_h, rot2, s2):
+    """``(x + t cos, y + t sin, heading + rot2 - s2 e2)`` per particle, yaw not wrapped."""
+    n = q.shape[0]
+    out = np.empty((n, 3))
+    for i in range(n):
+        out[i, 0] = q[i, 0] + t[i] * cos_h[i]
+        out[i, 1] = q[i, 1] + t[i] * sin_h[i]
+        out[i, 2] = heading[i] + (rot2 - s2 * e[i, 2])
+    return out
