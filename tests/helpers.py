@@ -255,3 +255,15 @@ def tiny_vae_config(**changes: object) -> VAEConfig:
         "threads": 1,
     }
     return VAEConfig(**{**params, **changes})
+
+
+def random_free_poses(
+    grid: OccupancyGrid, n: int, rng: np.random.Generator, clearance_m: float = 0.3
+) -> NDArray[np.float64]:
+    """``n`` poses uniformly over cells at least ``clearance_m`` from the nearest obstacle
+    (0.3 m: where a 0.25 m robot fits, as a robot would stand), uniform yaw."""
+    iy, ix = np.nonzero(grid.distance_field >= clearance_m)
+    pick = rng.choice(len(ix), size=n, replace=False)
+    jitter = rng.uniform(-0.5, 0.5, size=(n, 2))
+    xy = grid.cell_to_world(np.stack([ix[pick], iy[pick]], axis=-1) + jitter)
+    return np.c_[xy, rng.uniform(-np.pi, np.pi, n)]

@@ -8,7 +8,7 @@ always has angle ``angles_rad[i]``: ``inf`` means no return within the maximum r
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Annotated
+from typing import Annotated, Literal
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -19,6 +19,10 @@ from worlds.errors import InputError
 from worlds.se2 import as_poses, transform_points
 
 FULL_CIRCLE_RAD = 2.0 * np.pi
+
+# Fields that say how a simulator produces the ranges, not what the sensor measures: the
+# alignability maps (computed on the grid whatever the simulator does) do not depend on them.
+SIMULATION_FIELDS = ("backend", "grid_resolution_m")
 
 
 @stage("lidar")
@@ -38,6 +42,13 @@ class LidarSpec:
         min_range_m: Ranges below this are no-returns too (hits on the robot itself).
         range_noise_std_m: Standard deviation of additive Gaussian range noise.
         dropout_prob: Probability that a beam returns nothing (``nan``).
+        backend: How the simulator casts the beams: ``pybullet`` (ray tests against the
+            physical boxes: exact faces and corners), ``grid`` (:func:`worlds.raycast.raycast`
+            on the world rasterised at ``grid_resolution_m``: exact for that grid, about
+            10x faster per scan). The same noise model and :class:`Scan` contract apply
+            to both.
+        grid_resolution_m: Cell size of the rasterised world the ``grid`` backend casts
+            on (m).
     """
 
     beams: Count = 360
@@ -46,6 +57,8 @@ class LidarSpec:
     min_range_m: NonNegativeFloat = 0.05
     range_noise_std_m: NonNegativeFloat = 0.02
     dropout_prob: Probability = 0.0
+    backend: Literal["pybullet", "grid"] = "pybullet"
+    grid_resolution_m: PositiveFloat = 0.05
 
     @field_validator("fov_rad")
     @classmethod

@@ -27,6 +27,42 @@ SAFE_MARGIN_CELLS = np.sqrt(2.0) + 1e-6
 JUMP_MIN_CELLS = 0.5
 # Nudge past a cell boundary so that truncation lands in the next cell.
 BOUNDARY_NUDGE_CELLS = 1e-9
+# Up to this many rays (a few scans) are cast on the calling thread: starting the thread
+# pool would cost more than the casting. Either way the ranges are the same.
+SERIAL_MAX_RAYS = 4096
+
+
+@numba.njit(inline="always")
+def _cast_ray(clearance, x0, y0, dx, dy, t_max):
+    """Range in cells of one ray from ``(x0, y0)`` along unit ``(dx, dy)``, grid frame in
+    cell units; ``inf`` for no hit within ``t_max``."""
+    h, w = clearance.shape
+    t = 0.0
+    hit = np.inf
+    while t <= t_max:
+        x = x0 + t * dx
+        y = y0 + t * dy
+        if x < 0.0 or y < 0.0:
+            break
+        # The cell the ray is about to cross: on a boundary, the one it enters, so
+        # that the step to the next boundary is never zero (a zero step and a nudge
+        # too small to move x or y would stall the march).
+        ix = int(x) if dx >= 0.0 else math.ceil(x) - 1
+        iy = int(y) if dy >= 0.0 else math.ceil(y) - 1
+        if ix < 0 or iy < 0 or ix >= w or iy >= h:
+            break
+        c = clearance[iy, ix]
+        if c == OCCUPIED_MARK:
+            hit = t
+            break
+        free_cells = c - SAFE_MARGIN_CELLS
+        if free_cells >= JUMP_MIN_CELLS:
+            t += free_cells
+            continue
+        tx = ((ix + 1.0 - x) / dx if dx > 0.0 else (ix - x) / dx) if dx != 0.0 else np.inf
+        ty = ((iy + 1.0 - y) / dy if dy > 0.0 else (iy - y) / dy) if dy != 0.0 else np.inf
+        t += min(tx, ty) + BOUNDARY_NUDGE_CELLS
+    return hit if hit <= t_max else np.inf
 
 
 @numba.njit(parallel=True, cache=True)
@@ -35,43 +71,30 @@ def _cast_kernel(clearance, px, py, cos_yaw, sin_yaw, cos_beam, sin_beam, t_max)
 
     ``clearance`` is :attr:`OccupancyGrid.ray_clearance`;
     poses are in the grid frame in cell units, given by position and heading cos / sin.
+    Runs in parallel over poses.
     """
     n_poses = px.shape[0]
     n_beams = cos_beam.shape[0]
-    h, w = clearance.shape
     out = np.empty((n_poses, n_beams))
     for i in numba.prange(n_poses):
-        x0 = px[i]
-        y0 = py[i]
         for j in range(n_beams):
             dx = cos_yaw[i] * cos_beam[j] - sin_yaw[i] * sin_beam[j]
             dy = sin_yaw[i] * cos_beam[j] + cos_yaw[i] * sin_beam[j]
-            t = 0.0
-            hit = np.inf
-            while t <= t_max:
-                x = x0 + t * dx
-                y = y0 + t * dy
-                if x < 0.0 or y < 0.0:
-                    break
-                # The cell the ray is about to cross: on a boundary, the one it enters, so
-                # that the step to the next boundary is never zero (a zero step and a nudge
-                # too small to move x or y would stall the march).
-                ix = int(x) if dx >= 0.0 else math.ceil(x) - 1
-                iy = int(y) if dy >= 0.0 else math.ceil(y) - 1
-                if ix < 0 or iy < 0 or ix >= w or iy >= h:
-                    break
-                c = clearance[iy, ix]
-                if c == OCCUPIED_MARK:
-                    hit = t
-                    break
-                free_cells = c - SAFE_MARGIN_CELLS
-                if free_cells >= JUMP_MIN_CELLS:
-                    t += free_cells
-                    continue
-                tx = ((ix + 1.0 - x) / dx if dx > 0.0 else (ix - x) / dx) if dx != 0.0 else np.inf
-                ty = ((iy + 1.0 - y) / dy if dy > 0.0 else (iy - y) / dy) if dy != 0.0 else np.inf
-                t += min(tx, ty) + BOUNDARY_NUDGE_CELLS
-            out[i, j] = hit if hit <= t_max else np.inf
+            out[i, j] = _cast_ray(clearance, px[i], py[i], dx, dy, t_max)
+    return out
+
+
+@numba.njit(cache=True)
+def _cast_kernel_serial(clearance, px, py, cos_yaw, sin_yaw, cos_beam, sin_beam, t_max):
+    """:func:`_cast_kernel` on the calling thread (a scan or two: no thread start-up)."""
+    n_poses = px.shape[0]
+    n_beams = cos_beam.shape[0]
+    out = np.empty((n_poses, n_beams))
+    for i in range(n_poses):
+        for j in range(n_beams):
+            dx = cos_yaw[i] * cos_beam[j] - sin_yaw[i] * sin_beam[j]
+            dy = sin_yaw[i] * cos_beam[j] + cos_yaw[i] * sin_beam[j]
+            out[i, j] = _cast_ray(clearance, px[i], py[i], dx, dy, t_max)
     return out
 
 
@@ -102,7 +125,10 @@ def raycast(
     p_grid = grid.poses_to_grid_frame(p.reshape(-1, 3))
     angles = spec.angles() if angles_rad is None else np.asarray(angles_rad, dtype=float)
     res = grid.resolution_m
-    ranges = _cast_kernel(
+    kernel = (
+        _cast_kernel if p_grid.shape[0] * angles.size > SERIAL_MAX_RAYS else _cast_kernel_serial
+    )
+    ranges = kernel(
         grid.ray_clearance,
         p_grid[:, 0] / res,
         p_grid[:, 1] / res,

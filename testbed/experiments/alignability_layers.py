@@ -29,7 +29,7 @@ from quality.alignability_map import (
 from quality.cost_ramps import CostmapConfig
 from worlds.errors import InputError
 from worlds.grid import OccupancyGrid
-from worlds.lidar import LidarSpec
+from worlds.lidar import SIMULATION_FIELDS, LidarSpec
 from worlds.world import World
 
 # Bump when the metrics change, so that cached maps of older code are not reused.
@@ -44,7 +44,8 @@ def cache_key(grid: OccupancyGrid, lidar: LidarSpec, config: AlignabilityConfig)
     h.update(np.ascontiguousarray(grid.cells).tobytes())
     h.update(np.array(grid.shape, np.int64).tobytes())
     h.update(np.array([grid.resolution_m, *grid.origin], np.float64).tobytes())
-    h.update(json.dumps(asdict(lidar), sort_keys=True).encode())
+    sensor = {k: v for k, v in asdict(lidar).items() if k not in SIMULATION_FIELDS}
+    h.update(json.dumps(sensor, sort_keys=True).encode())
     h.update(json.dumps(asdict(config), sort_keys=True).encode())
     return h.hexdigest()
 

@@ -40,6 +40,7 @@ from testbed.sim.bodies import (
     add_box_mesh,
     yaw_quaternion,
 )
+from testbed.sim.grid_lidar import GridLidar
 from testbed.sim.motion import OdometryNoise, apply_increment, arc_increment
 from worlds.errors import InputError
 from worlds.lidar import LidarSpec, Scan
@@ -131,6 +132,7 @@ class Simulator:
         self._lidar_rng, self._odom_rng = _spawn_rngs(seed)
         self._angles = frozen_array(self.lidar.angles())
         self._boxes = world.box_array()
+        self._grid_lidar = GridLidar(world, self.lidar) if self.lidar.backend == "grid" else None
         self._pose: tuple[float, float, float] | None = None
         self._odom: tuple[float, float, float] | None = None
 
@@ -432,12 +434,15 @@ class Simulator:
         """Exact, noise-free lidar ranges for many poses at once.
 
         Beams start at the pose's centre at the lidar height and are cast against the
-        obstacles only (never the robot's own body, wherever it is).
+        obstacles only (never the robot's own body, wherever it is): with the ``pybullet``
+        backend against the boxes, with ``grid`` against the rasterised world
+        (:class:`~testbed.sim.grid_lidar.GridLidar`).
 
         Args:
             poses: ``(N, 3)`` (or ``(3,)``) world poses of the robot.
             num_threads: ``rayTestBatch``'s ``numThreads``: 1 single core, 0 lets Bullet
-                choose, more picks a count. Results do not depend on it.
+                choose, more picks a count (the grid backend ignores it). Results do not
+                depend on it.
 
         Returns:
             ``(N, B)`` ranges in metres, ``B = lidar.beams``; ``inf`` where nothing is
@@ -447,6 +452,10 @@ class Simulator:
         """
         cid = self._client()
         q = _as_pose_array(poses, "poses").reshape(-1, 3)
+        if self._grid_lidar is not None:
+            ranges = self._grid_lidar.expected_ranges(q)
+            ranges[boxes_contain(self._boxes, q[:, :2]).any(axis=0)] = 0.0
+            return ranges
         n_poses, n_beams = len(q), len(self._angles)
         n_rays = n_poses * n_beams
         max_range = self.lidar.max_range_m

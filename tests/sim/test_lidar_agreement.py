@@ -2,6 +2,7 @@
 
 import numpy as np
 import pytest
+from helpers import random_free_poses
 
 from testbed.sim.simulator import Simulator
 from worlds import LidarSpec, OccupancyGrid
@@ -10,17 +11,6 @@ from worlds.raycast import raycast
 
 GRID_RESOLUTION_M = 0.05
 N_POSES = 200
-# Poses are drawn where a 0.25 m robot fits, as a robot would stand.
-CLEARANCE_M = 0.3
-
-
-def random_free_poses(grid: OccupancyGrid, n: int, rng: np.random.Generator) -> np.ndarray:
-    """``n`` poses uniformly over cells with at least CLEARANCE_M to the nearest obstacle."""
-    iy, ix = np.nonzero(grid.distance_field >= CLEARANCE_M)
-    pick = rng.choice(len(ix), size=n, replace=False)
-    jitter = rng.uniform(-0.5, 0.5, size=(n, 2))
-    xy = grid.cell_to_world(np.stack([ix[pick], iy[pick]], axis=-1) + jitter)
-    return np.c_[xy, rng.uniform(-np.pi, np.pi, n)]
 
 
 @pytest.mark.parametrize("name", sorted(shipped_worlds()))
