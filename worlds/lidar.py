@@ -22,7 +22,7 @@ FULL_CIRCLE_RAD = 2.0 * np.pi
 
 # Fields that say how a simulator produces the ranges, not what the sensor measures: the
 # alignability maps (computed on the grid whatever the simulator does) do not depend on them.
-SIMULATION_FIELDS = ("backend", "grid_resolution_m")
+SIMULATION_FIELDS = ("backend", "grid_resolution_m", "table_angle_bins")
 
 
 @stage("lidar")
@@ -45,10 +45,14 @@ class LidarSpec:
         backend: How the simulator casts the beams: ``pybullet`` (ray tests against the
             physical boxes: exact faces and corners), ``grid`` (:func:`worlds.raycast.raycast`
             on the world rasterised at ``grid_resolution_m``: exact for that grid, about
-            10x faster per scan). The same noise model and :class:`Scan` contract apply
-            to both.
-        grid_resolution_m: Cell size of the rasterised world the ``grid`` backend casts
-            on (m).
+            10x faster per scan) or ``table`` (a range per cell and angle bin precomputed
+            on that grid, :mod:`worlds.raycast_table`: one load per beam, directions
+            quantised to ``table_angle_bins``; for RL and screening, where exactness at a
+            degree does not matter). The same noise model and :class:`Scan` contract
+            apply to all three.
+        grid_resolution_m: Cell size of the rasterised world the ``grid`` and ``table``
+            backends cast on (m).
+        table_angle_bins: Angle bins over the full circle of the ``table`` backend.
     """
 
     beams: Count = 360
@@ -57,8 +61,9 @@ class LidarSpec:
     min_range_m: NonNegativeFloat = 0.05
     range_noise_std_m: NonNegativeFloat = 0.02
     dropout_prob: Probability = 0.0
-    backend: Literal["pybullet", "grid"] = "pybullet"
+    backend: Literal["pybullet", "grid", "table"] = "pybullet"
     grid_resolution_m: PositiveFloat = 0.05
+    table_angle_bins: Count = 360
 
     @field_validator("fov_rad")
     @classmethod

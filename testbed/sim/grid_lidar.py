@@ -1,14 +1,18 @@
-"""The simulator's grid lidar: exact ray casting on the rasterised world.
+"""The simulator's grid lidars: exact ray casting, or a lookup table, on the rasterised world.
 
 :class:`GridLidar` is what :class:`~testbed.sim.simulator.Simulator` casts its beams with
-when ``lidar.backend`` is ``grid``: the world rasterised at ``lidar.grid_resolution_m``
-(:meth:`~worlds.grid.OccupancyGrid.from_world`, a cell occupied when its centre lies in a
-box) and :func:`worlds.raycast.raycast` on it, which is exact for that grid. Against the
-PyBullet backend's exact box faces it differs by the rasterisation: up to half a cell
-(more on beams grazing a face), see ``tests/sim/test_grid_lidar.py``.
+when ``lidar.backend`` is ``grid`` or ``table``: the world rasterised at
+``lidar.grid_resolution_m`` (:meth:`~worlds.grid.OccupancyGrid.from_world`, a cell
+occupied when its centre lies in a box), and on it :func:`worlds.raycast.raycast` (exact
+for that grid) or the lookup table of :mod:`worlds.raycast_table` (directions quantised
+to ``lidar.table_angle_bins``). Against the PyBullet backend's exact box faces the grid
+differs by the rasterisation: up to half a cell (more on beams grazing a face), see
+``tests/sim/test_grid_lidar.py``.
 
-Rasterised worlds are shared: every simulator of one process on the same obstacles,
-bounds and resolution uses one grid (and so one distance field), built once.
+Assets are shared: every simulator of one process on the same obstacles, bounds and
+resolution uses one grid (and so one distance field), built once; tables come from the
+disk cache (:func:`worlds.raycast_table.load_or_build`) memory-mapped, so the processes
+of a vector env share one copy.
 """
 
 from __future__ import annotations
@@ -22,11 +26,14 @@ from numpy.typing import NDArray
 from worlds.grid import OccupancyGrid
 from worlds.lidar import LidarSpec
 from worlds.raycast import raycast
+from worlds.raycast_table import RangeTable, load_or_build
 from worlds.world import World
 
 # Rasterised worlds kept per process (a warehouse at 5 cm is a few megabytes).
 _GRID_CACHE_SIZE = 8
 _GRIDS: OrderedDict[str, OccupancyGrid] = OrderedDict()
+# Lookup tables kept per process (memory-mapped from the disk cache), by world and bins.
+_TABLES: OrderedDict[tuple[str, int], RangeTable] = OrderedDict()
 
 
 def world_grid(world: World, resolution_m: float) -> OccupancyGrid:
@@ -35,10 +42,7 @@ def world_grid(world: World, resolution_m: float) -> OccupancyGrid:
     Keyed by what the rasterisation reads (bounds, boxes, resolution), so two equal
     worlds share a grid and an edited world gets its own.
     """
-    key = hashlib.sha256(
-        np.array([*world.bounds, resolution_m], dtype=float).tobytes()
-        + np.ascontiguousarray(world.box_array()).tobytes()
-    ).hexdigest()
+    key = _world_key(world, resolution_m)
     grid = _GRIDS.get(key)
     if grid is None:
         grid = OccupancyGrid.from_world(world, resolution_m)
@@ -51,19 +55,36 @@ def world_grid(world: World, resolution_m: float) -> OccupancyGrid:
     return grid
 
 
+def _world_key(world: World, resolution_m: float) -> str:
+    return hashlib.sha256(
+        np.array([*world.bounds, resolution_m], dtype=float).tobytes()
+        + np.ascontiguousarray(world.box_array()).tobytes()
+    ).hexdigest()
+
+
 class GridLidar:
-    """Noise-free ranges of a lidar on the rasterised world.
+    """Noise-free ranges of a lidar on the rasterised world, exact or from the table.
 
     Args:
         world: The world; rasterised at ``lidar.grid_resolution_m`` (shared, see
             :func:`world_grid`).
-        lidar: The lidar: beams, maximum range.
+        lidar: The lidar: beams, maximum range, ``backend`` (``grid`` or ``table``).
     """
 
     def __init__(self, world: World, lidar: LidarSpec) -> None:
         self.lidar = lidar
         self.grid = world_grid(world, lidar.grid_resolution_m)
+        self.table: RangeTable | None = None
+        if lidar.backend == "table":
+            key = (_world_key(world, lidar.grid_resolution_m), lidar.table_angle_bins)
+            if key not in _TABLES:
+                _TABLES[key] = load_or_build(self.grid, lidar.table_angle_bins)
+                while len(_TABLES) > _GRID_CACHE_SIZE:
+                    _TABLES.popitem(last=False)
+            self.table = _TABLES[key]
 
     def expected_ranges(self, poses: NDArray[np.float64]) -> NDArray[np.float64]:
         """``(N, B)`` ranges (m) for ``(N, 3)`` world poses; ``inf`` for no hit."""
+        if self.table is not None:
+            return self.table.cast(poses, self.lidar).reshape(len(poses), -1)
         return raycast(self.grid, poses, self.lidar)

@@ -132,7 +132,8 @@ class Simulator:
         self._lidar_rng, self._odom_rng = _spawn_rngs(seed)
         self._angles = frozen_array(self.lidar.angles())
         self._boxes = world.box_array()
-        self._grid_lidar = GridLidar(world, self.lidar) if self.lidar.backend == "grid" else None
+        grid_backend = self.lidar.backend != "pybullet"
+        self._grid_lidar = GridLidar(world, self.lidar) if grid_backend else None
         self._pose: tuple[float, float, float] | None = None
         self._odom: tuple[float, float, float] | None = None
 
@@ -435,8 +436,8 @@ class Simulator:
 
         Beams start at the pose's centre at the lidar height and are cast against the
         obstacles only (never the robot's own body, wherever it is): with the ``pybullet``
-        backend against the boxes, with ``grid`` against the rasterised world
-        (:class:`~testbed.sim.grid_lidar.GridLidar`).
+        backend against the boxes, with ``grid`` and ``table`` against the rasterised
+        world (:class:`~testbed.sim.grid_lidar.GridLidar`).
 
         Args:
             poses: ``(N, 3)`` (or ``(3,)``) world poses of the robot.

@@ -81,3 +81,19 @@ def test_the_spec_selects_the_backend_and_names_a_bad_one():
     assert ExperimentConfig().lidar.backend == "pybullet"
     with pytest.raises(InputError, match=r"lidar\.backend"):
         from_mapping(ExperimentConfig, {"lidar": {"backend": "gazebo"}})
+
+
+def test_table_backend_is_close_to_the_grid_backend(tmp_path, monkeypatch):
+    monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path))
+    world = resolve_world("warehouse")
+    table = dataclasses.replace(GRID, backend="table", grid_resolution_m=0.1, max_range_m=12.0)
+    exact = dataclasses.replace(table, backend="grid")
+    poses = random_free_poses(world_grid(world, 0.1), 100, np.random.default_rng(2))
+    with Simulator(world, lidar=exact) as a, Simulator(world, lidar=table) as b:
+        hits, median, p95 = agreement(a.expected_ranges(poses), b.expected_ranges(poses))
+        b.reset(poses[0])
+        assert b.scan().ranges_m.shape == (GRID.beams,)
+    assert list((tmp_path / "risk-aware-testbed" / "range-tables").glob("*.npy"))
+    assert hits > 0.98
+    assert median <= 0.05
+    assert p95 <= 0.3  # at 0.1 m: a cell across the ray is 0.1 m
