@@ -427,7 +427,8 @@ class Simulator:
             no-returns (``inf``) and dropouts (``nan``) as ``lidar.corrupt`` makes them.
         """
         pose = self._require_reset()
-        true_ranges = self.expected_ranges(np.array(pose))[0]
+        # The robot's disc is clear of every box, so its centre lies in none: no inside test.
+        true_ranges = self._cast(np.array([pose]), num_threads=1)[0]
         ranges = self.lidar.corrupt(true_ranges, self._lidar_rng)
         return Scan(ranges, self._angles, pose_world=np.array(pose), stamp_s=stamp_s)
 
@@ -451,12 +452,16 @@ class Simulator:
             inside an obstacle (the beam starts inside a solid). Beams that graze a box
             corner by less than about 0.3 mm may count as hits (Bullet's edge tolerance).
         """
-        cid = self._client()
+        self._client()
         q = _as_pose_array(poses, "poses").reshape(-1, 3)
+        ranges = self._cast(q, num_threads)
+        ranges[boxes_contain(self._boxes, q[:, :2]).any(axis=0)] = 0.0
+        return ranges
+
+    def _cast(self, q: NDArray[np.float64], num_threads: int) -> NDArray[np.float64]:
+        """:meth:`expected_ranges` of valid ``(N, 3)`` poses, before the inside test."""
         if self._grid_lidar is not None:
-            ranges = self._grid_lidar.expected_ranges(q)
-            ranges[boxes_contain(self._boxes, q[:, :2]).any(axis=0)] = 0.0
-            return ranges
+            return self._grid_lidar.expected_ranges(q)
         n_poses, n_beams = len(q), len(self._angles)
         n_rays = n_poses * n_beams
         max_range = self.lidar.max_range_m
@@ -477,20 +482,19 @@ class Simulator:
                 end,
                 numThreads=num_threads,
                 collisionFilterMask=RAY_TARGET_GROUP,
-                physicsClientId=cid,
+                physicsClientId=self._cid,
             )
             if len(results) != len(k):
                 raise RuntimeError(
                     f"rayTestBatch returned {len(results)} results for {len(k)} rays"
                 )
-            # Result records: (objectUniqueId, linkIndex, hitFraction, hitPosition, normal).
-            hit_id = np.fromiter((r[0] for r in results), dtype=np.int64, count=len(k))
-            fraction = np.fromiter((r[2] for r in results), dtype=float, count=len(k))
+            # Result records: (objectUniqueId, linkIndex, hitFraction, hitPosition, normal),
+            # transposed in one C-level pass.
+            hit_ids, _, fractions, _, _ = zip(*results, strict=True)
+            hit_id = np.array(hit_ids, dtype=np.int64)
+            fraction = np.array(fractions, dtype=float)
             ranges[k] = np.where(hit_id >= 0, fraction * max_range, np.inf)
-        ranges = ranges.reshape(n_poses, n_beams)
-        inside = boxes_contain(self._boxes, q[:, :2]).any(axis=0)
-        ranges[inside] = 0.0
-        return ranges
+        return ranges.reshape(n_poses, n_beams)
 
 
 def _spawn_rngs(seed: int) -> tuple[np.random.Generator, np.random.Generator]:
