@@ -1,14 +1,20 @@
-"""MCL sensor-update cost: the numba likelihood-field kernel against a textbook loop.
+"""MCL update cost: the numba likelihood-field kernel against a textbook loop, and the full
+update against the kernel alone and against today's update.
 
-Same map, particles and scan, one process. The reference is the per-particle loop of
-Probabilistic Robotics (table 6.3) with numpy over the beams of each particle; a fully
-vectorised numpy gather is shown too. Run with ``make bench``.
+Same map, particles and scan, one process. The sensor reference is the per-particle loop
+of Probabilistic Robotics (table 6.3) with numpy over the beams of each particle; a fully
+vectorised numpy gather is shown too. The full ``update()`` (motion, sensor, recovery
+averages, estimate, resampling with KLD-sampling) is timed against the kernel alone
+(``log_likelihoods``; the aim is within 2x) and against the update of before issue 18
+(``reference_mcl.TodayMCL``, the same numbers bit for bit), in turns, median of 3 rounds.
+Run with ``make bench``.
 """
 
 import numpy as np
+from reference_mcl import TodayMCL
 from rich.console import Console
 from rich.table import Table
-from timing import best_seconds
+from timing import best_seconds, load_note, median_ratio, median_seconds, rounds_of
 
 from testbed.localisation.config import MCLConfig
 from testbed.localisation.mcl import MonteCarloLocalizer
@@ -20,6 +26,8 @@ WORLD = "warehouse"
 PARTICLES = 2000
 BEAMS = 60
 REPEATS = 5
+# The full update() should cost at most this many times the sensor kernel alone.
+UPDATE_TARGET = 2.0
 
 
 def textbook_loop(table, grid, poses, points):
@@ -71,23 +79,33 @@ def main():
             "numpy (N, B) gather",
             best_seconds(lambda: numpy_gather(table, grid, poses, points), REPEATS),
         ),
-        (
-            "MonteCarloLocalizer (numba)",
-            best_seconds(lambda: mcl.log_likelihoods(poses, scan), REPEATS),
-        ),
-        ("full update() incl. resampling", None),
     ]
-    odom = start.copy()
 
-    def one_update():
-        odom[0] += 0.3  # past update_min_d, so the whole filter runs every call
-        mcl.update(odom, scan)
+    def updater(cls):
+        filt = cls(grid, spec, config, rng=np.random.default_rng(0))
+        filt.init_pose(start, np.diag([0.3**2, 0.3**2, 0.1**2]))
+        odom = start.copy()
+        filt.update(odom, scan)
 
-    mcl.update(odom, scan)
-    rows[-1] = (rows[-1][0], best_seconds(one_update, REPEATS))
+        def one_update():
+            odom[0] += 0.3  # past update_min_d, so the whole filter runs every call
+            filt.update(odom, scan)
+
+        one_update()  # compile (or load the caches) before timing
+        return one_update
+
+    times = rounds_of(
+        [lambda: mcl.log_likelihoods(poses, scan), updater(TodayMCL), updater(MonteCarloLocalizer)],
+        repeats=REPEATS,
+    )
+    rows.append(("MonteCarloLocalizer.log_likelihoods (numba kernel)", median_seconds(times, 0)))
+    rows.append(("today's full update() (before issue 18)", median_seconds(times, 1)))
+    rows.append(("full update() incl. resampling, KLD, estimate", median_seconds(times, 2)))
+    kernel_ratio = median_ratio(times, 2, 0)
+    speedup = median_ratio(times, 1, 2)
     baseline = rows[0][1]
     n_beams = len(points)
-    table_out = Table(title=f"MCL sensor update, {PARTICLES} particles x {n_beams} beams, {WORLD}")
+    table_out = Table(title=f"MCL update, {PARTICLES} particles x {n_beams} beams, {WORLD}")
     for col in ("method", "us / particle", "M particle-beams/s", "speed-up vs textbook"):
         table_out.add_column(col, justify="right" if col != "method" else "left")
     for name, seconds in rows:
@@ -97,7 +115,14 @@ def main():
             f"{PARTICLES * n_beams / seconds / 1e6:.0f}",
             f"{baseline / seconds:.0f}x",
         )
-    Console(width=120).print(table_out)
+    console = Console(width=120)
+    console.print(table_out)
+    verdict = "meets" if kernel_ratio <= UPDATE_TARGET else "misses"
+    console.print(
+        f"full update() / kernel alone: {kernel_ratio:.2f}x ({verdict} the {UPDATE_TARGET:g}x "
+        f"aim); full update() vs today's: {speedup:.2f}x faster (medians of 3 rounds, "
+        f"{load_note()})"
+    )
 
 
 if __name__ == "__main__":

@@ -183,7 +183,9 @@ class MonteCarloLocalizer:
         # 1. Motion: every particle moves by its own noisy copy of the odometry increment.
         self._particles = sample_odometry_motion(self._particles, increment, self._noise, self._rng)
         # 2. Sensor: multiply each weight by p(z | x) (add, in log).
-        log_lik = self.log_likelihoods(self._particles, scan) / self.config.squash_factor
+        # (The particles are finite and wrapped already: no checks.)
+        poses_grid = self._to_grid_frame(self._particles, wrapped=True)
+        log_lik = self._scan_log_likelihoods(poses_grid, scan) / self.config.squash_factor
         log_prior = self._log_w - _logsumexp(self._log_w)
         log_w = log_prior + log_lik
         # 3. Recovery averages (augmented MCL), from the mean likelihood sum(w_prior * p)
@@ -218,26 +220,25 @@ class MonteCarloLocalizer:
         Returns:
             ``(N,)`` sums over the used beams of the per-beam log-likelihoods.
         """
-        points = self._beam_points(scan)
         poses = np.asarray(poses, dtype=float).reshape(-1, 3)
-        if len(points) == 0:
-            return np.zeros(len(poses))
-        return scan_log_likelihoods(
-            self._table, self.grid.resolution_m, self._to_grid_frame(poses), points
-        )
+        yaw = poses[:, 2]
+        wrapped = np.isfinite(poses).all() and np.all((yaw > -math.pi) & (yaw <= math.pi))
+        return self._scan_log_likelihoods(self._to_grid_frame(poses, wrapped), scan)
 
-    def _to_grid_frame(self, poses: NDArray[np.float64]) -> NDArray[np.float64]:
+    def _scan_log_likelihoods(self, poses_grid: NDArray[np.float64], scan: Scan) -> NDArray:
+        """:meth:`log_likelihoods` of ``(N, 3)`` C-contiguous grid-frame poses."""
+        points = self._beam_points(scan)
+        if len(points) == 0:
+            return np.zeros(len(poses_grid))
+        return scan_log_likelihoods(self._table, self.grid.resolution_m, poses_grid, points)
+
+    def _to_grid_frame(self, poses: NDArray[np.float64], wrapped: bool) -> NDArray[np.float64]:
         """``(N, 3)`` map-frame poses in the grid frame, C-contiguous.
 
-        A grid at the map origin skips the transform: composing with the identity returns
-        the (wrapped) poses bit for bit, and particles are wrapped already.
+        A grid at the map origin skips the transform for finite poses with yaw in
+        (-pi, pi] (``wrapped``): composing with the identity returns them bit for bit.
         """
-        yaw = poses[:, 2]
-        if (
-            self._origin_is_identity
-            and np.isfinite(poses).all()
-            and np.all((yaw > -math.pi) & (yaw <= math.pi))
-        ):
+        if self._origin_is_identity and wrapped:
             return np.ascontiguousarray(poses)
         return np.ascontiguousarray(self.grid.poses_to_grid_frame(poses))
 
