@@ -1,75 +1,83 @@
 """Closed-loop real-time factor: simulator + 360-beam lidar at 10 Hz + MCL with 2000 particles.
 
 The robot drives the shipped warehouse's default route on its MCL estimate for a fixed
-stretch of simulated time, with KLD-sampling pinned to 2000 particles. The baseline is the
-same loop with the textbook per-particle sensor model (``bench_mcl.textbook_loop``) swapped
-into the filter, over a shorter stretch. Run with ``make bench``; the aim is >= 20x.
+stretch of simulated time, with KLD-sampling pinned to 2000 particles. The baseline is
+today's loop (before issue 18): the PyBullet lidar and the MCL update of
+``reference_mcl.TodayMCL`` swapped into the runner. Against it, in the same run and in
+turns (median of 3 rounds): the loop with the PyBullet lidar, with the grid lidar and
+with the lookup-table lidar (``lidar.backend``). Each row's APE is printed beside it:
+with the PyBullet lidar the filter's numbers are those of today's loop bit for bit; the
+grid lidars see a rasterised world, so their scans, and the APE, differ a little. Aims:
+>= 2x today's with the PyBullet lidar, >= 4x with the grid lidar. Run with ``make bench``.
 """
 
 import dataclasses
+import statistics
 
-import numpy as np
-from bench_mcl import textbook_loop
+from reference_mcl import TodayMCL
 from rich.console import Console
 from rich.table import Table
+from timing import load_note
 
-import testbed.localisation.mcl
+import testbed.experiments.runner
 from testbed.experiments.runner import run_experiment
 from testbed.experiments.spec import ExperimentConfig
 from testbed.localisation.config import MCLConfig
-from worlds import OccupancyGrid
 
 PARTICLES = 2000
-SIMULATED_S = 120.0
-BASELINE_SIMULATED_S = 10.0
-TARGET_RTF = 20.0
+SIMULATED_S = 60.0
+ROUNDS = 3
+AIMS = {"pybullet": 2.0, "grid": 4.0}
 
 
-def textbook_kernel(table, resolution_m, poses_grid, points_sensor):
-    """``scan_log_likelihoods``'s contract, one particle at a time (grid frame in)."""
-    h, w = table.shape[0] - 2, table.shape[1] - 2
-    grid = OccupancyGrid(np.zeros((h, w), dtype=np.int8), resolution_m)
-    return textbook_loop(table, grid, poses_grid, points_sensor)
-
-
-def run(simulated_s):
-    config = ExperimentConfig(
-        mcl=MCLConfig(min_particles=PARTICLES, max_particles=PARTICLES),
-    )
+def run(simulated_s, backend, today=False):
+    """``(real-time factor, APE rmse)`` of one drive."""
+    config = ExperimentConfig(mcl=MCLConfig(min_particles=PARTICLES, max_particles=PARTICLES))
     config = dataclasses.replace(
-        config, control=dataclasses.replace(config.control, max_time_s=simulated_s)
+        config,
+        control=dataclasses.replace(config.control, max_time_s=simulated_s),
+        lidar=dataclasses.replace(config.lidar, backend=backend),
     )
-    result = run_experiment(config)
+    current = testbed.experiments.runner.MonteCarloLocalizer
+    if today:
+        testbed.experiments.runner.MonteCarloLocalizer = TodayMCL
+    try:
+        result = run_experiment(config)
+    finally:
+        testbed.experiments.runner.MonteCarloLocalizer = current
     assert result.outcome in ("timed_out", "reached"), result.outcome
     return result.duration_s / result.wall_s, result.summary().ape_rmse_m
 
 
 def main():
-    run(5.0)  # compile the kernels, warm the caches
-    rtf, rmse = run(SIMULATED_S)
-    fast_kernel = testbed.localisation.mcl.scan_log_likelihoods
-    testbed.localisation.mcl.scan_log_likelihoods = textbook_kernel
-    try:
-        base_rtf, _ = run(BASELINE_SIMULATED_S)
-    finally:
-        testbed.localisation.mcl.scan_log_likelihoods = fast_kernel
-    out = Table(title=f"closed loop, warehouse, 360 beams at 10 Hz, {PARTICLES} particles")
-    for col in ("loop", "simulated s", "real-time factor", "vs textbook sensor model"):
+    loops = [
+        ("today's loop: PyBullet lidar, MCL before issue 18 (baseline)", "pybullet", True),
+        ("PyBullet lidar", "pybullet", False),
+        ("grid lidar (exact ray casting on the 5 cm grid)", "grid", False),
+        ("table lidar (lookup table, 1 degree bins)", "table", False),
+    ]
+    for _, backend, today in loops:
+        run(3.0, backend, today)  # compile the kernels, build the tables, warm the caches
+    rounds = [[run(SIMULATED_S, b, t) for _, b, t in loops] for _ in range(ROUNDS)]
+    out = Table(
+        title=f"closed loop, warehouse, 360 beams at 10 Hz, {PARTICLES} particles, "
+        f"{SIMULATED_S:g} s simulated, median of {ROUNDS} rounds"
+    )
+    for col in ("loop", "real-time factor", "vs today's loop", "APE rmse (m)", "APE - today's"):
         out.add_column(col, justify="left" if col == "loop" else "right")
-    out.add_row(
-        "textbook per-particle sensor model",
-        f"{BASELINE_SIMULATED_S:g}",
-        f"{base_rtf:.1f}x",
-        "1.0x",
-    )
-    out.add_row(
-        "testbed (numba kernels)", f"{SIMULATED_S:g}", f"{rtf:.1f}x", f"{rtf / base_rtf:.1f}x"
-    )
-    Console(width=120).print(out)
-    verdict = "meets" if rtf >= TARGET_RTF else "misses"
-    Console(width=120).print(
-        f"real-time factor {rtf:.1f}x {verdict} the {TARGET_RTF:g}x aim (APE rmse {rmse:.3f} m)"
-    )
+    base_ape = rounds[0][0][1]
+    verdicts = []
+    for i, (name, backend, today) in enumerate(loops):
+        rtf = statistics.median(r[i][0] for r in rounds)
+        ratio = statistics.median(r[i][0] / r[0][0] for r in rounds)
+        ape = rounds[0][i][1]
+        out.add_row(name, f"{rtf:.1f}x", f"{ratio:.2f}x", f"{ape:.4f}", f"{ape - base_ape:+.4f}")
+        if not today and backend in AIMS:
+            verdict = "meets" if ratio >= AIMS[backend] else "misses"
+            verdicts.append(f"{backend} lidar {ratio:.2f}x {verdict} the {AIMS[backend]:g}x aim")
+    console = Console(width=130)
+    console.print(out)
+    console.print("; ".join(verdicts) + f" ({load_note()})")
 
 
 if __name__ == "__main__":

@@ -18,7 +18,7 @@ from numpy.typing import ArrayLike, NDArray
 from worlds.errors import InputError
 from worlds.grid import OCCUPIED_MARK, OccupancyGrid
 from worlds.lidar import LidarSpec
-from worlds.se2 import as_poses
+from worlds.se2 import as_poses, wrap_angle
 
 # A point in a cell is at most sqrt(2)/2 cells from that cell's centre, and so is any point
 # of an occupied cell from its own centre: a jump of (distance field - sqrt(2)) cells is safe.
@@ -98,6 +98,63 @@ def _cast_kernel_serial(clearance, px, py, cos_yaw, sin_yaw, cos_beam, sin_beam,
     return out
 
 
+class RayCaster:
+    """:func:`raycast` for one grid and one lidar, its per-call set-up done once.
+
+    What a simulator's grid lidar calls every scan: the beams' cos and sin are computed
+    here, and a grid whose origin is not rotated (every rasterised world) moves poses
+    into its frame by a subtraction, which gives the same numbers as the general
+    transform. Ranges are those of :func:`raycast` bit for bit.
+
+    Args:
+        grid: The map (its ray clearance is built here if it is not yet).
+        spec: The lidar; its ``max_range_m`` and beam angles are used.
+        angles_rad: ``(B,)`` beam angles in the sensor frame, overriding ``spec.angles()``.
+    """
+
+    def __init__(
+        self, grid: OccupancyGrid, spec: LidarSpec, angles_rad: ArrayLike | None = None
+    ) -> None:
+        angles = spec.angles() if angles_rad is None else np.asarray(angles_rad, dtype=float)
+        self.grid = grid
+        self._clearance = grid.ray_clearance
+        self._cos_beam = np.cos(angles.reshape(-1))
+        self._sin_beam = np.sin(angles.reshape(-1))
+        self._t_max = spec.max_range_m / grid.resolution_m
+        # Composing with the inverse of an unrotated origin (yaw 0, so cos 1 and sin -0)
+        # is x - x0, y - y0 and the wrapped yaw, exactly.
+        self._shift = grid.origin[:2].copy() if grid.origin[2] == 0.0 else None
+
+    def cast(self, poses: ArrayLike) -> NDArray[np.float64]:
+        """Ranges of :func:`raycast` for ``(N, 3)`` or ``(3,)`` world poses."""
+        try:
+            p = as_poses(poses)
+        except ValueError as exc:
+            raise InputError(str(exc), field="poses") from None
+        single = p.ndim == 1
+        q = p.reshape(-1, 3)
+        res = self.grid.resolution_m
+        if self._shift is not None:
+            x, y, yaw = q[:, 0] - self._shift[0], q[:, 1] - self._shift[1], wrap_angle(q[:, 2])
+        else:
+            p_grid = self.grid.poses_to_grid_frame(q)
+            x, y, yaw = p_grid[:, 0], p_grid[:, 1], p_grid[:, 2]
+        serial = len(q) * self._cos_beam.size <= SERIAL_MAX_RAYS
+        kernel = _cast_kernel_serial if serial else _cast_kernel
+        ranges = kernel(
+            self._clearance,
+            x / res,
+            y / res,
+            np.cos(yaw),
+            np.sin(yaw),
+            self._cos_beam,
+            self._sin_beam,
+            self._t_max,
+        )
+        ranges *= res
+        return ranges[0] if single else ranges
+
+
 def raycast(
     grid: OccupancyGrid,
     poses: ArrayLike,
@@ -117,26 +174,4 @@ def raycast(
         ``(N, B)`` ranges in metres (``(B,)`` for a single pose); ``inf`` for no hit and
         0 for a sensor inside an occupied cell.
     """
-    try:
-        p = as_poses(poses)
-    except ValueError as exc:
-        raise InputError(str(exc), field="poses") from None
-    single = p.ndim == 1
-    p_grid = grid.poses_to_grid_frame(p.reshape(-1, 3))
-    angles = spec.angles() if angles_rad is None else np.asarray(angles_rad, dtype=float)
-    res = grid.resolution_m
-    kernel = (
-        _cast_kernel if p_grid.shape[0] * angles.size > SERIAL_MAX_RAYS else _cast_kernel_serial
-    )
-    ranges = kernel(
-        grid.ray_clearance,
-        p_grid[:, 0] / res,
-        p_grid[:, 1] / res,
-        np.cos(p_grid[:, 2]),
-        np.sin(p_grid[:, 2]),
-        np.cos(angles.reshape(-1)),
-        np.sin(angles.reshape(-1)),
-        spec.max_range_m / res,
-    )
-    ranges *= res
-    return ranges[0] if single else ranges
+    return RayCaster(grid, spec, angles_rad).cast(poses)

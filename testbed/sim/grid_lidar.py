@@ -3,7 +3,7 @@
 :class:`GridLidar` is what :class:`~testbed.sim.simulator.Simulator` casts its beams with
 when ``lidar.backend`` is ``grid`` or ``table``: the world rasterised at
 ``lidar.grid_resolution_m`` (:meth:`~worlds.grid.OccupancyGrid.from_world`, a cell
-occupied when its centre lies in a box), and on it :func:`worlds.raycast.raycast` (exact
+occupied when its centre lies in a box), and on it :class:`worlds.raycast.RayCaster` (exact
 for that grid) or the lookup table of :mod:`worlds.raycast_table` (directions quantised
 to ``lidar.table_angle_bins``). Against the PyBullet backend's exact box faces the grid
 differs by the rasterisation: up to half a cell (more on beams grazing a face), see
@@ -25,7 +25,7 @@ from numpy.typing import NDArray
 
 from worlds.grid import OccupancyGrid
 from worlds.lidar import LidarSpec
-from worlds.raycast import raycast
+from worlds.raycast import RayCaster
 from worlds.raycast_table import RangeTable, load_or_build
 from worlds.world import World
 
@@ -75,6 +75,7 @@ class GridLidar:
         self.lidar = lidar
         self.grid = world_grid(world, lidar.grid_resolution_m)
         self.table: RangeTable | None = None
+        self._caster = RayCaster(self.grid, lidar)
         if lidar.backend == "table":
             key = (_world_key(world, lidar.grid_resolution_m), lidar.table_angle_bins)
             if key not in _TABLES:
@@ -87,4 +88,4 @@ class GridLidar:
         """``(N, B)`` ranges (m) for ``(N, 3)`` world poses; ``inf`` for no hit."""
         if self.table is not None:
             return self.table.cast(poses, self.lidar).reshape(len(poses), -1)
-        return raycast(self.grid, poses, self.lidar)
+        return self._caster.cast(poses)
