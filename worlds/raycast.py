@@ -4,7 +4,9 @@ Each ray marches through the grid frame in cell units. Far from walls it jumps a
 by a distance the Euclidean distance field proves empty (sphere tracing); near walls it
 steps exactly from cell boundary to cell boundary (a DDA). The range returned is the
 distance to the boundary of the first occupied cell the ray enters, which is exact for
-the rasterised map. The kernel is compiled with numba and runs in parallel over rays.
+the rasterised map. The kernel is compiled with numba and runs in parallel over poses;
+within a pose four rays march side by side (a step mostly waits for the clearance it
+reads, so independent rays overlap their reads), each taking exactly its own steps.
 """
 
 from __future__ import annotations
@@ -32,37 +34,91 @@ BOUNDARY_NUDGE_CELLS = 1e-9
 SERIAL_MAX_RAYS = 4096
 
 
+# States of a ray in :func:`_march_step`.
+_MARCHING, _HIT, _MISS = 0, 1, 2
+
+
 @numba.njit(inline="always")
-def _cast_ray(clearance, x0, y0, dx, dy, t_max):
-    """Range in cells of one ray from ``(x0, y0)`` along unit ``(dx, dy)``, grid frame in
-    cell units; ``inf`` for no hit within ``t_max``."""
+def _march_step(clearance, x0, y0, dx, dy, t, t_max):
+    """One step of a ray from ``(x0, y0)`` along unit ``(dx, dy)`` at ``t`` (grid frame,
+    cell units): ``(t, state)``, the next ``t`` while marching, the hit's ``t``, or a miss
+    (past ``t_max`` or out of the grid)."""
+    if not t <= t_max:
+        return t, _MISS
     h, w = clearance.shape
-    t = 0.0
-    hit = np.inf
-    while t <= t_max:
-        x = x0 + t * dx
-        y = y0 + t * dy
-        if x < 0.0 or y < 0.0:
-            break
-        # The cell the ray is about to cross: on a boundary, the one it enters, so
-        # that the step to the next boundary is never zero (a zero step and a nudge
-        # too small to move x or y would stall the march).
-        ix = int(x) if dx >= 0.0 else math.ceil(x) - 1
-        iy = int(y) if dy >= 0.0 else math.ceil(y) - 1
-        if ix < 0 or iy < 0 or ix >= w or iy >= h:
-            break
-        c = clearance[iy, ix]
-        if c == OCCUPIED_MARK:
-            hit = t
-            break
-        free_cells = c - SAFE_MARGIN_CELLS
-        if free_cells >= JUMP_MIN_CELLS:
-            t += free_cells
-            continue
-        tx = ((ix + 1.0 - x) / dx if dx > 0.0 else (ix - x) / dx) if dx != 0.0 else np.inf
-        ty = ((iy + 1.0 - y) / dy if dy > 0.0 else (iy - y) / dy) if dy != 0.0 else np.inf
-        t += min(tx, ty) + BOUNDARY_NUDGE_CELLS
-    return hit if hit <= t_max else np.inf
+    x = x0 + t * dx
+    y = y0 + t * dy
+    if x < 0.0 or y < 0.0:
+        return t, _MISS
+    # The cell the ray is about to cross: on a boundary, the one it enters, so that the
+    # step to the next boundary is never zero (a zero step and a nudge too small to move
+    # x or y would stall the march).
+    ix = int(x) if dx >= 0.0 else math.ceil(x) - 1
+    iy = int(y) if dy >= 0.0 else math.ceil(y) - 1
+    if ix < 0 or iy < 0 or ix >= w or iy >= h:
+        return t, _MISS
+    c = clearance[iy, ix]
+    if c == OCCUPIED_MARK:
+        return t, _HIT
+    free_cells = c - SAFE_MARGIN_CELLS
+    if free_cells >= JUMP_MIN_CELLS:
+        return t + free_cells, _MARCHING
+    tx = ((ix + 1.0 - x) / dx if dx > 0.0 else (ix - x) / dx) if dx != 0.0 else np.inf
+    ty = ((iy + 1.0 - y) / dy if dy > 0.0 else (iy - y) / dy) if dy != 0.0 else np.inf
+    return t + (min(tx, ty) + BOUNDARY_NUDGE_CELLS), _MARCHING
+
+
+@numba.njit(inline="always")
+def _next_ray(nxt, n, cy, sy, cos_beam, sin_beam):
+    """Beam ``nxt`` of a pose with heading cos / sin ``cy``, ``sy``: ``(index, dx, dy, t,
+    nxt + 1)``; index -1 when all ``n`` beams are taken."""
+    if nxt >= n:
+        return -1, 0.0, 0.0, 0.0, nxt
+    dx = cy * cos_beam[nxt] - sy * sin_beam[nxt]
+    dy = sy * cos_beam[nxt] + cy * sin_beam[nxt]
+    return nxt, dx, dy, 0.0, nxt + 1
+
+
+@numba.njit(inline="always")
+def _cast_pose(clearance, x0, y0, cy, sy, cos_beam, sin_beam, t_max, out):
+    """Every beam of one pose into ``out`` (cells; ``inf`` for no hit within ``t_max``).
+
+    Four rays march side by side, each lane taking the next beam when its ray ends: a
+    step's cost is mostly waiting for the clearance it reads, and four independent rays
+    keep four reads in flight. Each ray takes exactly the steps it would alone.
+    """
+    n = cos_beam.shape[0]
+    nxt = 0
+    j0, dx0, dy0, t0, nxt = _next_ray(nxt, n, cy, sy, cos_beam, sin_beam)
+    j1, dx1, dy1, t1, nxt = _next_ray(nxt, n, cy, sy, cos_beam, sin_beam)
+    j2, dx2, dy2, t2, nxt = _next_ray(nxt, n, cy, sy, cos_beam, sin_beam)
+    j3, dx3, dy3, t3, nxt = _next_ray(nxt, n, cy, sy, cos_beam, sin_beam)
+    active = (j0 >= 0) + (j1 >= 0) + (j2 >= 0) + (j3 >= 0)
+    while active > 0:
+        if j0 >= 0:
+            t0, state = _march_step(clearance, x0, y0, dx0, dy0, t0, t_max)
+            if state != _MARCHING:
+                out[j0] = t0 if state == _HIT else np.inf
+                j0, dx0, dy0, t0, nxt = _next_ray(nxt, n, cy, sy, cos_beam, sin_beam)
+                active -= j0 < 0
+        if j1 >= 0:
+            t1, state = _march_step(clearance, x0, y0, dx1, dy1, t1, t_max)
+            if state != _MARCHING:
+                out[j1] = t1 if state == _HIT else np.inf
+                j1, dx1, dy1, t1, nxt = _next_ray(nxt, n, cy, sy, cos_beam, sin_beam)
+                active -= j1 < 0
+        if j2 >= 0:
+            t2, state = _march_step(clearance, x0, y0, dx2, dy2, t2, t_max)
+            if state != _MARCHING:
+                out[j2] = t2 if state == _HIT else np.inf
+                j2, dx2, dy2, t2, nxt = _next_ray(nxt, n, cy, sy, cos_beam, sin_beam)
+                active -= j2 < 0
+        if j3 >= 0:
+            t3, state = _march_step(clearance, x0, y0, dx3, dy3, t3, t_max)
+            if state != _MARCHING:
+                out[j3] = t3 if state == _HIT else np.inf
+                j3, dx3, dy3, t3, nxt = _next_ray(nxt, n, cy, sy, cos_beam, sin_beam)
+                active -= j3 < 0
 
 
 @numba.njit(parallel=True, cache=True)
@@ -73,28 +129,22 @@ def _cast_kernel(clearance, px, py, cos_yaw, sin_yaw, cos_beam, sin_beam, t_max)
     poses are in the grid frame in cell units, given by position and heading cos / sin.
     Runs in parallel over poses.
     """
-    n_poses = px.shape[0]
-    n_beams = cos_beam.shape[0]
-    out = np.empty((n_poses, n_beams))
-    for i in numba.prange(n_poses):
-        for j in range(n_beams):
-            dx = cos_yaw[i] * cos_beam[j] - sin_yaw[i] * sin_beam[j]
-            dy = sin_yaw[i] * cos_beam[j] + cos_yaw[i] * sin_beam[j]
-            out[i, j] = _cast_ray(clearance, px[i], py[i], dx, dy, t_max)
+    out = np.empty((px.shape[0], cos_beam.shape[0]))
+    for i in numba.prange(px.shape[0]):
+        _cast_pose(
+            clearance, px[i], py[i], cos_yaw[i], sin_yaw[i], cos_beam, sin_beam, t_max, out[i]
+        )
     return out
 
 
 @numba.njit(cache=True)
 def _cast_kernel_serial(clearance, px, py, cos_yaw, sin_yaw, cos_beam, sin_beam, t_max):
     """:func:`_cast_kernel` on the calling thread (a scan or two: no thread start-up)."""
-    n_poses = px.shape[0]
-    n_beams = cos_beam.shape[0]
-    out = np.empty((n_poses, n_beams))
-    for i in range(n_poses):
-        for j in range(n_beams):
-            dx = cos_yaw[i] * cos_beam[j] - sin_yaw[i] * sin_beam[j]
-            dy = sin_yaw[i] * cos_beam[j] + cos_yaw[i] * sin_beam[j]
-            out[i, j] = _cast_ray(clearance, px[i], py[i], dx, dy, t_max)
+    out = np.empty((px.shape[0], cos_beam.shape[0]))
+    for i in range(px.shape[0]):
+        _cast_pose(
+            clearance, px[i], py[i], cos_yaw[i], sin_yaw[i], cos_beam, sin_beam, t_max, out[i]
+        )
     return out
 
 
