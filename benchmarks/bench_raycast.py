@@ -1,23 +1,34 @@
-"""Ray casting throughput: ``worlds.raycast`` against PyBullet ``rayTestBatch``.
+"""Ray casting throughput: the exact caster, today's exact caster, the lookup table, PyBullet.
 
-Same world, same poses, same beams, one process. Prints rays per second of each and the
-ratio. Run with ``make bench`` (or ``python benchmarks/bench_raycast.py``).
+Same world, poses and beams, one process. Single-thread ratios are measured in turns
+(median of 3 rounds) against today's ``worlds.raycast`` kernel (before issue 18,
+``reference_raycast.today_kernel``, which returns the same ranges bit for bit); aims:
+the exact caster >= 1.8x, the lookup table >= 30x. The lookup table's build (aim <= 5 s
+on 2 threads for the warehouse at 0.05 m and 360 bins), memory and error against the
+exact caster (aim p95 |dr| <= 0.15 m) are printed below. Run with ``make bench`` (or
+``python benchmarks/bench_raycast.py``).
 """
+
+import time
 
 import numba
 import numpy as np
+from reference_raycast import today_kernel
 from rich.console import Console
 from rich.table import Table
-from timing import best_seconds
+from timing import best_seconds, load_note, median_ratio, median_seconds, rounds_of
 
 from testbed.sim.simulator import Simulator
 from worlds import LidarSpec, OccupancyGrid
 from worlds.catalog import resolve_world
 from worlds.raycast import raycast
+from worlds.raycast_table import build_range_table
 
 WORLD = "warehouse"
 RESOLUTION_M = 0.05
 N_POSES = 2000
+BINS = 360
+AIMS = {"exact": 1.8, "table": 30.0, "build_s": 5.0, "p95_m": 0.15}
 
 
 def main():
@@ -31,36 +42,106 @@ def main():
     ]
     spec = LidarSpec(beams=360, max_range_m=12.0)
     rays = N_POSES * spec.beams
-    raycast(grid, poses[:2], spec)  # compile (or load the cached kernel) outside the timing
-
+    angles = spec.angles()
+    res = grid.resolution_m
+    today_args = (
+        grid.ray_clearance,
+        poses[:, 0] / res,
+        poses[:, 1] / res,
+        np.cos(poses[:, 2]),
+        np.sin(poses[:, 2]),
+        np.cos(angles),
+        np.sin(angles),
+        spec.max_range_m / res,
+    )
     cores = numba.config.NUMBA_NUM_THREADS
-    rows = []
+    numba.set_num_threads(min(2, cores))
+    build_s = best_seconds(lambda: build_range_table(grid, BINS), 2)
+    table = build_range_table(grid, BINS)
+    exact = raycast(grid, poses, spec)  # compiles (or loads the cached kernels) too
+    assert np.array_equal(exact * 1.0, today_kernel(*today_args) * res), "not today's ranges"
+    approx = table.cast(poses, spec)
+
+    numba.set_num_threads(1)
+    times = rounds_of(
+        [
+            lambda: today_kernel(*today_args),
+            lambda: raycast(grid, poses, spec),
+            lambda: table.cast(poses, spec),
+        ]
+    )
+    rows = [
+        (
+            "worlds.raycast before issue 18 (baseline), 1 thread",
+            1,
+            rays / median_seconds(times, 0),
+            1.0,
+        ),
+        (
+            "worlds.raycast (exact), 1 thread",
+            1,
+            rays / median_seconds(times, 1),
+            median_ratio(times, 0, 1),
+        ),
+        (
+            f"lookup table ({BINS} bins), 1 thread",
+            1,
+            rays / median_seconds(times, 2),
+            median_ratio(times, 0, 2),
+        ),
+    ]
+    today_rate = rows[0][2]
+    numba.set_num_threads(cores)
+    t = best_seconds(lambda: raycast(grid, poses, spec))
+    rows.append(
+        (f"worlds.raycast (exact), {cores} threads", cores, rays / t, rays / t / today_rate)
+    )
     with Simulator(world, lidar=spec) as sim:
         for threads in (1, cores):
             t = best_seconds(lambda n=threads: sim.expected_ranges(poses, num_threads=n))
-            rows.append((f"PyBullet rayTestBatch, {threads} thread(s)", threads, rays / t))
-    for threads in (1, cores):
-        numba.set_num_threads(threads)
-        t = best_seconds(lambda: raycast(grid, poses, spec))
-        rows.append((f"worlds.raycast (numba), {threads} thread(s)", threads, rays / t))
-    numba.set_num_threads(cores)
+            rows.append(
+                (
+                    f"PyBullet rayTestBatch, {threads} thread(s)",
+                    threads,
+                    rays / t,
+                    rays / t / today_rate,
+                )
+            )
 
-    baseline = {threads: rate for name, threads, rate in rows if name.startswith("PyBullet")}
-    table = Table(
+    out = Table(
         title=f"ray casting, {WORLD} at {RESOLUTION_M} m, {N_POSES} poses x {spec.beams} beams"
     )
-    table.add_column("method")
-    table.add_column("M rays/s", justify="right")
-    table.add_column("M rays/s per thread", justify="right")
-    table.add_column("vs PyBullet, same threads", justify="right")
-    for name, threads, rate in rows:
-        table.add_row(
-            name,
-            f"{rate / 1e6:.2f}",
-            f"{rate / threads / 1e6:.2f}",
-            f"{rate / baseline[threads]:.1f}x",
-        )
-    Console(width=120).print(table)
+    for col in ("method", "M rays/s", "M rays/s per thread", "vs today's raycast, 1 thread"):
+        out.add_column(col, justify="left" if col == "method" else "right")
+    for name, threads, rate, ratio in rows:
+        out.add_row(name, f"{rate / 1e6:.2f}", f"{rate / threads / 1e6:.2f}", f"{ratio:.2f}x")
+    console = Console(width=120)
+    console.print(out)
+
+    both = np.isfinite(exact) & np.isfinite(approx)
+    diff = np.abs(exact[both] - approx[both])
+    p95 = float(np.percentile(diff, 95))
+    hits = float(np.mean(np.isfinite(exact) == np.isfinite(approx)))
+    exact_ratio, table_ratio = rows[1][3], rows[2][3]
+    table_vs_exact = median_ratio(times, 1, 2)
+
+    def verdict(ok):
+        return "meets" if ok else "misses"
+
+    console.print(
+        f"exact caster {exact_ratio:.2f}x today's ({verdict(exact_ratio >= AIMS['exact'])} the "
+        f"{AIMS['exact']:g}x aim; same ranges bit for bit); lookup table {table_ratio:.0f}x "
+        f"today's raycast and {table_vs_exact:.0f}x the exact caster "
+        f"({verdict(table_ratio >= AIMS['table'])} the {AIMS['table']:g}x aim)"
+    )
+    console.print(
+        f"lookup table: build {build_s:.1f} s on {min(2, cores)} threads "
+        f"({verdict(build_s <= AIMS['build_s'])} the {AIMS['build_s']:g} s aim), "
+        f"{table.nbytes / 2**20:.0f} MiB, against the exact caster: hit agreement {hits:.4f}, "
+        f"|dr| median {np.median(diff):.3f} m, p95 {p95:.3f} m "
+        f"({verdict(p95 <= AIMS['p95_m'])} the {AIMS['p95_m']:g} m aim), "
+        f"p99 {np.percentile(diff, 99):.2f} m ({load_note()})"
+    )
 
 
 if __name__ == "__main__":

@@ -6,7 +6,9 @@ cell; :meth:`RangeTable.cast` then answers a ray with one load (range_libc's "gi
 table", written here in numba). The build does not cast one ray per cell and angle: for
 each angle bin it walks parallel lines of cells, one cell apart, across the map once
 (a DDA per line), carrying the cells seen since the last occupied one, so that every cell
-gets its range from the line through it nearest its centre: ``O(cells x bins)`` in total.
+gets its range from the line through it nearest its centre: ``O(cells x bins)`` in total;
+the walk for one direction fills the opposite direction too (the last occupied cell
+behind), so half the bins are walked.
 :func:`load_or_build` caches tables on disk keyed by a hash of the grid and the bin
 count, so a changed grid gets a new table.
 
@@ -198,16 +200,21 @@ def _fill_planes(occupied, bins, units):
     """``(bins, H, W)`` uint16 ranges: per bin, a DDA along every line of cells."""
     h, w = occupied.shape
     planes = np.empty((bins, h, w), np.uint16)
-    for k in numba.prange(bins):
-        _fill_one_bin(occupied, -math.pi + 2.0 * math.pi * k / bins, units, planes[k])
+    # With an even count, bin k + bins / 2 looks the opposite way along the same lines:
+    # one walk fills both.
+    half = bins // 2 if bins % 2 == 0 else 0
+    for k in numba.prange(half if half else bins):
+        theta = -math.pi + 2.0 * math.pi * k / bins
+        _fill_one_bin(occupied, theta, units, planes[k], planes[k + half], half > 0)
     return planes
 
 
 @numba.njit(cache=True)
-def _fill_one_bin(occupied, theta, units, plane):
-    """One bin's plane: lines ``p . n = L + 1/2`` (n the normal of the direction ``d``)
-    walked along ``d``; a free cell takes its range from the line nearest its centre
-    (``L = floor(centre . n)``), which crosses it, at the next occupied cell's entry."""
+def _fill_one_bin(occupied, theta, units, plane, plane_back, with_back):
+    """One bin's plane (and the opposite bin's, ``with_back``): lines ``p . n = L + 1/2``
+    (n the normal of the direction ``d``) walked along ``d``; a free cell takes its range
+    from the line nearest its centre (``L = floor(centre . n)``), which crosses it: ahead,
+    at the next occupied cell's entry; behind, at the last occupied cell's exit."""
     h, w = occupied.shape
     dx, dy = math.cos(theta), math.sin(theta)
     nx, ny = -dy, dx
@@ -219,6 +226,8 @@ def _fill_one_bin(occupied, theta, units, plane):
     for iy in range(h):
         for ix in range(w):
             plane[iy, ix] = 0 if occupied[iy, ix] else NO_HIT
+            if with_back:
+                plane_back[iy, ix] = plane[iy, ix]
     for line in range(math.floor(u_lo) - 1, math.ceil(u_hi) + 1):
         u = line + 0.5
         ox, oy = u * nx, u * ny  # the line is (ox, oy) + s (dx, dy)
@@ -248,8 +257,10 @@ def _fill_one_bin(occupied, theta, units, plane):
         next_x = ((ix + 1 - ox) / dx if dx > 0.0 else (ix - ox) / dx) if dx != 0.0 else np.inf
         next_y = ((iy + 1 - oy) / dy if dy > 0.0 else (iy - oy) / dy) if dy != 0.0 else np.inf
         n_pending = 0
+        last_exit = -np.inf
         while True:
-            if occupied[iy, ix]:
+            blocked = occupied[iy, ix]
+            if blocked:
                 for m in range(n_pending):
                     px, py = pending_x[m], pending_y[m]
                     centre_s = (px + 0.5) * dx + (py + 0.5) * dy
@@ -260,6 +271,9 @@ def _fill_one_bin(occupied, theta, units, plane):
                 pending_x[n_pending] = ix
                 pending_y[n_pending] = iy
                 n_pending += 1
+                if with_back and last_exit > -np.inf:
+                    r = ((ix + 0.5) * dx + (iy + 0.5) * dy - last_exit) * units
+                    plane_back[iy, ix] = min(max(round(r), 0), NO_HIT - 1)
             if next_x < next_y:
                 s = next_x
                 next_x += inv_dx
@@ -268,6 +282,8 @@ def _fill_one_bin(occupied, theta, units, plane):
                 s = next_y
                 next_y += inv_dy
                 iy += step_y
+            if blocked:
+                last_exit = s
             if s >= s1 or ix < 0 or iy < 0 or ix >= w or iy >= h:
                 break
 
