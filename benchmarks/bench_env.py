@@ -3,16 +3,20 @@
 Same world, lidar and random commands, one process. The baseline is the bare
 ``Simulator.step`` + ``Simulator.scan`` loop (what every env step must do anyway); the
 env is measured through ``gymnasium.make`` (its wrappers included) with ground-truth
-localisation, with MCL in the loop (500 particles), and as 2 async workers
-(``gymnasium.make_vec``, total env steps per second). Episode resets are included where
-episodes end; each loop runs ``REPEATS`` times and the best run counts. Run with ``make bench``.
+localisation, with MCL in the loop (500 particles), with the grid and the lookup-table
+lidar (``lidar.backend``), and as 2 async workers (``gymnasium.make_vec``, total env steps
+per second) against one env of the same kind. Episode resets are included where episodes
+end; each loop runs ``REPEATS`` times and the best run counts. Aims: the ground-truth env
+with the grid lidar >= 5x the ground-truth env with the PyBullet lidar; 2 async workers
+>= 1.8x one env (which needs 2 free cores: the load average is printed beside). Run with
+``make bench``.
 """
 
 import gymnasium as gym
 import numpy as np
 from rich.console import Console
 from rich.table import Table
-from timing import best_seconds
+from timing import best_seconds, load_note
 
 import testbed  # noqa: F401  (registers the environment ids)
 from testbed.gym.config import NavEnvConfig
@@ -69,9 +73,9 @@ def single_env(actions, **kwargs):
     return rate
 
 
-def async_envs(actions, n_envs):
+def async_envs(actions, n_envs, **kwargs):
     """Total env steps/s of ``n_envs`` async workers (autoreset included)."""
-    envs = gym.make_vec(ENV_ID, num_envs=n_envs, vectorization_mode="async")
+    envs = gym.make_vec(ENV_ID, num_envs=n_envs, vectorization_mode="async", **kwargs)
     envs.reset(seed=SEED)
     batch = np.repeat(actions[:, None, :], n_envs, axis=1)
 
@@ -88,21 +92,38 @@ def main():
     config = NavEnvConfig()
     actions = random_actions(STEPS, SEED)
     mcl = {"localisation": "mcl", "mcl": {"min_particles": PARTICLES, "max_particles": PARTICLES}}
-    single_env(actions[:50], **mcl)  # load the numba kernels' caches outside the timing
+    grid = {"lidar": {"backend": "grid"}}
+    table = {"lidar": {"backend": "table"}}
+    for kwargs in (mcl, grid, table):  # load the numba kernels' caches and the table
+        single_env(actions[:50], **kwargs)
     baseline = raw_simulator(actions, config)
+    pybullet_env = single_env(actions)
+    grid_env = single_env(actions, **grid)
     rows = [
         ("raw Simulator.step + scan loop (baseline)", baseline),
-        ("env, ground truth", single_env(actions)),
+        ("env, ground truth", pybullet_env),
         (f"env, MCL in the loop ({PARTICLES} particles)", single_env(actions, **mcl)),
+        ("env, ground truth, grid lidar", grid_env),
+        ("env, ground truth, table lidar", single_env(actions, **table)),
         ("env, ground truth, 2 async workers (total)", async_envs(actions, 2)),
+        ("env, ground truth, grid lidar, 2 async workers (total)", async_envs(actions, 2, **grid)),
     ]
-    table = Table(title=f"{ENV_ID}: {config.lidar.beams} beams, dt {config.dt_s} s, random actions")
-    table.add_column("loop")
-    table.add_column("steps/s", justify="right")
-    table.add_column("vs baseline", justify="right")
+    table_out = Table(
+        title=f"{ENV_ID}: {config.lidar.beams} beams, dt {config.dt_s} s, random actions"
+    )
+    table_out.add_column("loop")
+    table_out.add_column("steps/s", justify="right")
+    table_out.add_column("vs baseline", justify="right")
     for name, rate in rows:
-        table.add_row(name, f"{rate:.0f}", f"{rate / baseline:.2f}x")
-    Console(width=120).print(table)
+        table_out.add_row(name, f"{rate:.0f}", f"{rate / baseline:.2f}x")
+    console = Console(width=120)
+    console.print(table_out)
+    console.print(
+        f"ground-truth env: grid lidar {grid_env / pybullet_env:.2f}x the PyBullet lidar's "
+        f"(aim 5x); ground truth vs raw loop {pybullet_env / baseline:.2f}x (aim 0.9x); "
+        f"2 async workers vs one env: {rows[5][1] / pybullet_env:.2f}x (PyBullet lidar), "
+        f"{rows[6][1] / grid_env:.2f}x (grid lidar) (aim 1.8x; {load_note()})"
+    )
 
 
 if __name__ == "__main__":
