@@ -9,8 +9,6 @@ exact caster (aim p95 |dr| <= 0.15 m) are printed below. Run with ``make bench``
 ``python benchmarks/bench_raycast.py``).
 """
 
-import time
-
 import numba
 import numpy as np
 from reference_raycast import today_kernel
