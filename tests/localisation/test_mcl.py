@@ -206,3 +206,27 @@ def test_cluster_estimate_picks_the_heavier_mode(grid):
         means[kind] = mcl.estimate()[0]
     np.testing.assert_allclose(means["cluster"], [2.0, 2.0, 0.0])
     np.testing.assert_allclose(means["mean"][:2], [4.4, 3.6])  # between the modes
+
+
+@pytest.mark.parametrize("origin", [(0.0, 0.0, 0.0), (1.5, -2.0, 0.4)])
+def test_likelihoods_are_the_kernels_on_grid_frame_poses_for_any_origin(world, grid, origin):
+    from testbed.localisation.sensor_model import scan_log_likelihoods
+
+    moved = OccupancyGrid(grid.cells, grid.resolution_m, np.array(origin))
+    mcl = MonteCarloLocalizer(moved, LIDAR, FAST, rng=np.random.default_rng(0))
+    with Simulator(world, lidar=LIDAR, seed=1) as sim:
+        sim.reset(START)
+        scan = sim.scan()
+    rng = np.random.default_rng(2)
+    # Wrapped yaw (the identity-origin shortcut) and yaw past +-pi (the full transform).
+    for yaw_limit in (math.pi, 4.0):
+        poses = np.column_stack(
+            [rng.uniform(1, 8, (50, 2)), rng.uniform(-yaw_limit, yaw_limit, 50)]
+        )
+        want = scan_log_likelihoods(
+            mcl._table,
+            moved.resolution_m,
+            np.ascontiguousarray(moved.poses_to_grid_frame(poses)),
+            mcl._beam_points(scan),
+        )
+        np.testing.assert_array_equal(mcl.log_likelihoods(poses, scan), want)

@@ -37,3 +37,61 @@ def test_every_resampler_draws_m_valid_indices_from_fewer_particles(resampler):
     w = np.full(7, 1.0 / 7.0)
     idx = draw_indices(w, 50, resampler, np.random.default_rng(3))
     assert len(idx) == 50 and idx.min() >= 0 and idx.max() <= 6
+
+
+def _filterpy_draw(weights, m, resampler, rng):
+    """What draw_indices did with filterpy 2.0's loops and numpy's global RNG."""
+    from filterpy.monte_carlo import (
+        multinomial_resample,
+        stratified_resample,
+        systematic_resample,
+    )
+
+    resample = {
+        "systematic": systematic_resample,
+        "stratified": stratified_resample,
+        "multinomial": multinomial_resample,
+    }[resampler]
+    pad = m - len(weights)
+    padded = np.concatenate([np.zeros(pad), weights])
+    padded[-1] += 1e-12
+    np.random.seed(int(rng.integers(2**32)))  # noqa: NPY002
+    return np.clip(np.asarray(resample(padded), dtype=np.intp) - pad, 0, len(weights) - 1)
+
+
+@pytest.mark.parametrize("resampler", ["systematic", "stratified", "multinomial"])
+@pytest.mark.parametrize(("n", "m"), [(300, 300), (120, 500), (1, 40)])
+def test_resamplers_draw_filterpys_indices_from_the_same_generator(resampler, n, m):
+    rng_weights = np.random.default_rng(n + m)
+    for _ in range(5):
+        w = rng_weights.gamma(0.3, size=n)
+        w /= w.sum()
+        ours, theirs = np.random.default_rng(7), np.random.default_rng(7)
+        got = draw_indices(w, m, resampler, ours)
+        np.testing.assert_array_equal(got, _filterpy_draw(w, m, resampler, theirs))
+        assert ours.integers(1000) == theirs.integers(1000)  # the same draws were taken
+
+
+def _kld_reference(candidates, config):
+    bins = np.floor(candidates / [config.kld_bin_xy_m, config.kld_bin_xy_m, config.kld_bin_yaw_rad])
+    _, first = np.unique(bins.astype(np.int64), axis=0, return_index=True)
+    is_new = np.zeros(len(candidates), dtype=bool)
+    is_new[first] = True
+    enough = np.flatnonzero(
+        np.arange(1, len(candidates) + 1) >= kld_limit(np.cumsum(is_new), config)
+    )
+    return int(enough[0] + 1) if len(enough) else len(candidates)
+
+
+@pytest.mark.parametrize("spread_m", [0.3, 3.0, 40.0])
+def test_kld_count_is_the_shortest_accepted_prefix(spread_m, monkeypatch):
+    config = MCLConfig(min_particles=50, max_particles=3000)
+    rng = np.random.default_rng(int(spread_m * 10))
+    candidates = np.column_stack(
+        [rng.normal(0, spread_m, (3000, 2)), rng.uniform(-np.pi, np.pi, 3000)]
+    )
+    want = _kld_reference(candidates, config)
+    assert kld_count(candidates, config) == want
+    # Bins too spread for the dense bitmap take the sorting path, to the same answer.
+    monkeypatch.setattr("testbed.localisation.resampling._DENSE_BINS_LIMIT", 8)
+    assert kld_count(candidates, config) == want
