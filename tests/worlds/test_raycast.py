@@ -109,3 +109,16 @@ def test_rays_from_cell_boundaries_along_the_axes_finish_exactly():
     angles = np.array([-np.pi, 1.5 * np.pi, np.pi, -0.5 * np.pi])
     got = raycast(grid, pose, LidarSpec(max_range_m=30.0), angles)
     np.testing.assert_allclose(got[0], [0.25, 0.25, 0.25, 0.25], atol=1e-9)
+
+
+def test_batches_and_single_scans_give_the_same_ranges():
+    # Large batches run in parallel over poses, single scans on the calling thread; both
+    # march four beams side by side, so beam counts that are not a multiple of four too.
+    grid = _room(0.1)
+    rng = np.random.default_rng(5)
+    poses = np.c_[rng.uniform(0.5, 9.5, (200, 2)), rng.uniform(-3, 3, 200)]
+    for beams in (1, 3, 45):
+        spec = LidarSpec(beams=beams, max_range_m=20.0)
+        batch = raycast(grid, poses, spec)
+        singles = np.stack([raycast(grid, pose, spec) for pose in poses[:20]])
+        np.testing.assert_array_equal(batch[:20], singles)
