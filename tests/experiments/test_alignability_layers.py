@@ -1,6 +1,7 @@
 """Alignability layers on disk: cache hits and misses, the cache folder, the results folder
 and the report."""
 
+import dataclasses
 import json
 from dataclasses import asdict
 
@@ -18,6 +19,7 @@ from testbed.experiments.alignability_layers import (
     load_or_build,
 )
 from worlds import LidarSpec, OccupancyGrid
+from worlds.lidar import SIMULATION_FIELDS
 
 
 @pytest.fixture(scope="module")
@@ -37,6 +39,11 @@ def test_unchanged_rebuild_hits_the_cache_and_changes_miss(small, tmp_path):
     assert second.seconds < first.seconds
     cropped = LidarSpec(beams=180, max_range_m=6.0, range_noise_std_m=0.02)
     assert cache_key(grid, cropped, AlignabilityConfig()) != cache_key(
+        grid, spec, AlignabilityConfig()
+    )
+    # How the simulator casts is not what the map depends on: the same key.
+    grid_lidar = dataclasses.replace(spec, backend="table", table_angle_bins=90)
+    assert cache_key(grid, grid_lidar, AlignabilityConfig()) == cache_key(
         grid, spec, AlignabilityConfig()
     )
     moved = OccupancyGrid(grid.cells, grid.resolution_m, [0.1, 0.0, 0.0])
@@ -90,7 +97,9 @@ def test_default_config_hashes_as_before():
         '"min_points": 3, "min_std_m": 0.005, "n_neighbours": 2, "resolutions_m": [2.0, 1.0, '
         '0.5], "step_tolerance": 0.01}, "resolution_m": 0.5}'
     )
-    assert json.dumps(asdict(LidarSpec()), sort_keys=True) == (
+    # The simulator's backend is not part of the sensor the maps depend on.
+    sensor = {k: v for k, v in asdict(LidarSpec()).items() if k not in SIMULATION_FIELDS}
+    assert json.dumps(sensor, sort_keys=True) == (
         '{"beams": 360, "dropout_prob": 0.0, "fov_rad": 6.283185307179586, "max_range_m": 30.0, '
         '"min_range_m": 0.05, "range_noise_std_m": 0.02}'
     )
