@@ -7,17 +7,20 @@ today's loop (before issue 18): the PyBullet lidar and the MCL update of
 turns (median of 3 rounds): the loop with the PyBullet lidar, with the grid lidar and
 with the lookup-table lidar (``lidar.backend``). Each row's APE is printed beside it:
 with the PyBullet lidar the filter's numbers are those of today's loop bit for bit; the
-grid lidars see a rasterised world, so their scans, and the APE, differ a little. Aims:
+grid lidars see a rasterised world, so their scans, and the APE, differ a little. The
+real-time factor is simulated seconds per CPU second of the drive (the loop is single-
+threaded; on a shared machine wall time would mostly measure the other jobs). Aims:
 >= 2x today's with the PyBullet lidar, >= 4x with the grid lidar. Run with ``make bench``.
 """
 
 import dataclasses
 import statistics
+import types
 
 from reference_mcl import TodayMCL
 from rich.console import Console
 from rich.table import Table
-from timing import load_note
+from timing import cpu_clock, load_note
 
 import testbed.experiments.runner
 from testbed.experiments.runner import run_experiment
@@ -38,13 +41,16 @@ def run(simulated_s, backend, today=False):
         control=dataclasses.replace(config.control, max_time_s=simulated_s),
         lidar=dataclasses.replace(config.lidar, backend=backend),
     )
-    current = testbed.experiments.runner.MonteCarloLocalizer
+    runner = testbed.experiments.runner
+    current, clock = runner.MonteCarloLocalizer, runner.time
     if today:
-        testbed.experiments.runner.MonteCarloLocalizer = TodayMCL
+        runner.MonteCarloLocalizer = TodayMCL
+    # The runner times the drive on this clock: CPU seconds of the (single-threaded) loop.
+    runner.time = types.SimpleNamespace(perf_counter=cpu_clock)
     try:
         result = run_experiment(config)
     finally:
-        testbed.experiments.runner.MonteCarloLocalizer = current
+        runner.MonteCarloLocalizer, runner.time = current, clock
     assert result.outcome in ("timed_out", "reached"), result.outcome
     return result.duration_s / result.wall_s, result.summary().ape_rmse_m
 

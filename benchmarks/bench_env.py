@@ -6,17 +6,20 @@ env is measured through ``gymnasium.make`` (its wrappers included) with ground-t
 localisation, with MCL in the loop (500 particles), with the grid and the lookup-table
 lidar (``lidar.backend``), and as 2 async workers (``gymnasium.make_vec``, total env steps
 per second) against one env of the same kind. Episode resets are included where episodes
-end; each loop runs ``REPEATS`` times and the best run counts. Aims: the ground-truth env
-with the grid lidar >= 5x the ground-truth env with the PyBullet lidar; 2 async workers
->= 1.8x one env (which needs 2 free cores: the load average is printed beside). Run with
-``make bench``.
+end; each loop runs ``REPEATS`` times and the best run counts; single-process loops are
+timed in CPU seconds (the machine is shared), async workers on the wall clock. Aims: the
+ground-truth env with the grid lidar >= 5x the ground-truth env with the PyBullet lidar;
+2 async workers >= 1.8x one env (which needs 2 free cores: the load average is printed
+beside). Run with ``make bench``.
 """
+
+import time
 
 import gymnasium as gym
 import numpy as np
 from rich.console import Console
 from rich.table import Table
-from timing import best_seconds, load_note
+from timing import best_seconds, cpu_clock, load_note
 
 import testbed  # noqa: F401  (registers the environment ids)
 from testbed.gym.config import NavEnvConfig
@@ -54,11 +57,12 @@ def raw_simulator(actions, config):
                 if step.collided:
                     sim.reset(start)
 
-        return len(actions) / best_seconds(run, REPEATS)
+        return len(actions) / best_seconds(run, REPEATS, cpu_clock)
 
 
-def single_env(actions, **kwargs):
-    """Steps/s of one env made by ``gymnasium.make`` (wrappers included), resets included."""
+def single_env(actions, clock=cpu_clock, **kwargs):
+    """Steps/s of one env made by ``gymnasium.make`` (wrappers included), resets included;
+    per CPU second by default, per wall second with ``clock=time.perf_counter``."""
     env = gym.make(ENV_ID, **kwargs)
     env.reset(seed=SEED)
 
@@ -68,7 +72,7 @@ def single_env(actions, **kwargs):
             if terminated or truncated:
                 env.reset()
 
-    rate = len(actions) / best_seconds(run, REPEATS)
+    rate = len(actions) / best_seconds(run, REPEATS, clock)
     env.close()
     return rate
 
@@ -105,9 +109,13 @@ def main():
         (f"env, MCL in the loop ({PARTICLES} particles)", single_env(actions, **mcl)),
         ("env, ground truth, grid lidar", grid_env),
         ("env, ground truth, table lidar", single_env(actions, **table)),
-        ("env, ground truth, 2 async workers (total)", async_envs(actions, 2)),
-        ("env, ground truth, grid lidar, 2 async workers (total)", async_envs(actions, 2, **grid)),
     ]
+    # Async workers run in other processes: wall clock, against one env on the wall clock.
+    scaling = []
+    for name, kwargs in (("", {}), (", grid lidar", grid)):
+        one = single_env(actions, clock=time.perf_counter, **kwargs)
+        two = async_envs(actions, 2, **kwargs)
+        scaling.append((name, one, two))
     table_out = Table(
         title=f"{ENV_ID}: {config.lidar.beams} beams, dt {config.dt_s} s, random actions"
     )
@@ -118,11 +126,17 @@ def main():
         table_out.add_row(name, f"{rate:.0f}", f"{rate / baseline:.2f}x")
     console = Console(width=120)
     console.print(table_out)
+    wall = Table(title="async scaling, wall clock (needs 2 free cores)")
+    for col in ("env, ground truth", "one env steps/s", "2 async workers steps/s (total)", "ratio"):
+        wall.add_column(col, justify="left" if col.startswith("env") else "right")
+    for name, one, two in scaling:
+        wall.add_row(f"env{name}", f"{one:.0f}", f"{two:.0f}", f"{two / one:.2f}x")
+    console.print(wall)
     console.print(
         f"ground-truth env: grid lidar {grid_env / pybullet_env:.2f}x the PyBullet lidar's "
         f"(aim 5x); ground truth vs raw loop {pybullet_env / baseline:.2f}x (aim 0.9x); "
-        f"2 async workers vs one env: {rows[5][1] / pybullet_env:.2f}x (PyBullet lidar), "
-        f"{rows[6][1] / grid_env:.2f}x (grid lidar) (aim 1.8x; {load_note()})"
+        f"2 async workers vs one env: {scaling[0][2] / scaling[0][1]:.2f}x (PyBullet lidar), "
+        f"{scaling[1][2] / scaling[1][1]:.2f}x (grid lidar) (aim 1.8x; {load_note()})"
     )
 
 

@@ -6,7 +6,8 @@ of Probabilistic Robotics (table 6.3) with numpy over the beams of each particle
 vectorised numpy gather is shown too. The full ``update()`` (motion, sensor, recovery
 averages, estimate, resampling with KLD-sampling) is timed against the kernel alone
 (``log_likelihoods``; the aim is within 2x) and against the update of before issue 18
-(``reference_mcl.TodayMCL``, the same numbers bit for bit), in turns, median of 3 rounds.
+(``reference_mcl.TodayMCL``, the same numbers bit for bit), in CPU time, in turns,
+median of 3 rounds.
 Run with ``make bench``.
 """
 
@@ -14,7 +15,7 @@ import numpy as np
 from reference_mcl import TodayMCL
 from rich.console import Console
 from rich.table import Table
-from timing import best_seconds, load_note, median_ratio, median_seconds, rounds_of
+from timing import best_seconds, cpu_clock, load_note, median_ratio, median_seconds, rounds_of
 
 from testbed.localisation.config import MCLConfig
 from testbed.localisation.mcl import MonteCarloLocalizer
@@ -73,11 +74,11 @@ def main():
     rows = [
         (
             "textbook per-particle loop",
-            best_seconds(lambda: textbook_loop(table, grid, poses, points), 2),
+            best_seconds(lambda: textbook_loop(table, grid, poses, points), 2, cpu_clock),
         ),
         (
             "numpy (N, B) gather",
-            best_seconds(lambda: numpy_gather(table, grid, poses, points), REPEATS),
+            best_seconds(lambda: numpy_gather(table, grid, poses, points), REPEATS, cpu_clock),
         ),
     ]
 
@@ -97,6 +98,7 @@ def main():
     times = rounds_of(
         [lambda: mcl.log_likelihoods(poses, scan), updater(TodayMCL), updater(MonteCarloLocalizer)],
         repeats=REPEATS,
+        clock=cpu_clock,
     )
     rows.append(("MonteCarloLocalizer.log_likelihoods (numba kernel)", median_seconds(times, 0)))
     rows.append(("today's full update() (before issue 18)", median_seconds(times, 1)))
@@ -120,7 +122,7 @@ def main():
     verdict = "meets" if kernel_ratio <= UPDATE_TARGET else "misses"
     console.print(
         f"full update() / kernel alone: {kernel_ratio:.2f}x ({verdict} the {UPDATE_TARGET:g}x "
-        f"aim); full update() vs today's: {speedup:.2f}x faster (medians of 3 rounds, "
+        f"aim); full update() vs today's: {speedup:.2f}x faster (CPU time, medians of 3 rounds, "
         f"{load_note()})"
     )
 

@@ -1,20 +1,22 @@
 """Ray casting throughput: the exact caster, today's exact caster, the lookup table, PyBullet.
 
-Same world, poses and beams, one process. Single-thread ratios are measured in turns
-(median of 3 rounds) against today's ``worlds.raycast`` kernel (before issue 18,
-``reference_raycast.today_kernel``, which returns the same ranges bit for bit); aims:
-the exact caster >= 1.8x, the lookup table >= 30x. The lookup table's build (aim <= 5 s
-on 2 threads for the warehouse at 0.05 m and 360 bins), memory and error against the
-exact caster (aim p95 |dr| <= 0.15 m) are printed below. Run with ``make bench`` (or
-``python benchmarks/bench_raycast.py``).
+Same world, poses and beams, one process. Single-thread figures are measured in CPU time
+(``timing.cpu_clock``: the machine is shared), in turns (median of 3 rounds), against
+today's ``worlds.raycast`` kernel (before issue 18, ``reference_raycast.today_kernel``,
+which returns the same ranges bit for bit); aims: the exact caster >= 1.8x, the lookup
+table >= 30x. The lookup table's build (aim <= 5 s on 2 threads for the warehouse at
+0.05 m and 360 bins), memory and error against the exact caster (aim p95 |dr| <= 0.15 m)
+are printed below. Run with ``make bench`` (or ``python benchmarks/bench_raycast.py``).
 """
+
+import time
 
 import numba
 import numpy as np
 from reference_raycast import today_kernel
 from rich.console import Console
 from rich.table import Table
-from timing import best_seconds, load_note, median_ratio, median_seconds, rounds_of
+from timing import best_seconds, cpu_clock, load_note, median_ratio, median_seconds, rounds_of
 
 from testbed.sim.simulator import Simulator
 from worlds import LidarSpec, OccupancyGrid
@@ -54,8 +56,10 @@ def main():
     )
     cores = numba.config.NUMBA_NUM_THREADS
     numba.set_num_threads(min(2, cores))
-    build_s = best_seconds(lambda: build_range_table(grid, BINS), 2)
+    build_range_table(OccupancyGrid(grid.cells[:40, :40], RESOLUTION_M), 8)  # compile
+    wall0, cpu0 = time.perf_counter(), cpu_clock()
     table = build_range_table(grid, BINS)
+    build_s, build_cpu_s = time.perf_counter() - wall0, cpu_clock() - cpu0
     exact = raycast(grid, poses, spec)  # compiles (or loads the cached kernels) too
     assert np.array_equal(exact * 1.0, today_kernel(*today_args) * res), "not today's ranges"
     approx = table.cast(poses, spec)
@@ -66,7 +70,8 @@ def main():
             lambda: today_kernel(*today_args),
             lambda: raycast(grid, poses, spec),
             lambda: table.cast(poses, spec),
-        ]
+        ],
+        clock=cpu_clock,
     )
     rows = [
         (
@@ -89,22 +94,15 @@ def main():
         ),
     ]
     today_rate = rows[0][2]
-    numba.set_num_threads(cores)
-    t = best_seconds(lambda: raycast(grid, poses, spec))
-    rows.append(
-        (f"worlds.raycast (exact), {cores} threads", cores, rays / t, rays / t / today_rate)
-    )
     with Simulator(world, lidar=spec) as sim:
-        for threads in (1, cores):
-            t = best_seconds(lambda n=threads: sim.expected_ranges(poses, num_threads=n))
-            rows.append(
-                (
-                    f"PyBullet rayTestBatch, {threads} thread(s)",
-                    threads,
-                    rays / t,
-                    rays / t / today_rate,
-                )
-            )
+        t = best_seconds(lambda: sim.expected_ranges(poses, num_threads=1), clock=cpu_clock)
+        rows.append(("PyBullet rayTestBatch, 1 thread", 1, rays / t, rays / t / today_rate))
+        # Several threads: wall time, which the load on a shared machine inflates.
+        numba.set_num_threads(cores)
+        t = best_seconds(lambda: raycast(grid, poses, spec))
+        rows.append((f"worlds.raycast (exact), {cores} threads, wall clock", cores, rays / t, None))
+        t = best_seconds(lambda: sim.expected_ranges(poses, num_threads=cores))
+        rows.append((f"PyBullet rayTestBatch, {cores} threads, wall clock", cores, rays / t, None))
 
     out = Table(
         title=f"ray casting, {WORLD} at {RESOLUTION_M} m, {N_POSES} poses x {spec.beams} beams"
@@ -112,7 +110,8 @@ def main():
     for col in ("method", "M rays/s", "M rays/s per thread", "vs today's raycast, 1 thread"):
         out.add_column(col, justify="left" if col == "method" else "right")
     for name, threads, rate, ratio in rows:
-        out.add_row(name, f"{rate / 1e6:.2f}", f"{rate / threads / 1e6:.2f}", f"{ratio:.2f}x")
+        shown = "-" if ratio is None else f"{ratio:.2f}x"
+        out.add_row(name, f"{rate / 1e6:.2f}", f"{rate / threads / 1e6:.2f}", shown)
     console = Console(width=120)
     console.print(out)
 
@@ -133,8 +132,9 @@ def main():
         f"({verdict(table_ratio >= AIMS['table'])} the {AIMS['table']:g}x aim)"
     )
     console.print(
-        f"lookup table: build {build_s:.1f} s on {min(2, cores)} threads "
-        f"({verdict(build_s <= AIMS['build_s'])} the {AIMS['build_s']:g} s aim), "
+        f"lookup table: build {build_s:.1f} s wall on {min(2, cores)} threads, "
+        f"{build_cpu_s:.1f} CPU s ({verdict(build_cpu_s / min(2, cores) <= AIMS['build_s'])} the "
+        f"{AIMS['build_s']:g} s aim on {min(2, cores)} idle cores, CPU s / threads), "
         f"{table.nbytes / 2**20:.0f} MiB, against the exact caster: hit agreement {hits:.4f}, "
         f"|dr| median {np.median(diff):.3f} m, p95 {p95:.3f} m "
         f"({verdict(p95 <= AIMS['p95_m'])} the {AIMS['p95_m']:g} m aim), "
