@@ -19,7 +19,7 @@ takes world poses and returns metres. Directions are quantised to the nearest bi
 corrected along the ray, not across it. What that costs against the exact
 :func:`worlds.raycast.raycast` (measured in ``tests/worlds/test_raycast_table.py`` and
 ``benchmarks/bench_raycast.py``): on the shipped warehouse at 0.05 m with 360 bins, the
-median |dr| is about a centimetre and the 95th percentile about 0.1 m; the tail is beams
+median |dr| is 1 cm, the 95th percentile 0.13 m and the 99th 0.4 m; the tail is beams
 grazing a wall or passing a corner, where a fraction of a degree moves the hit a lot.
 Memory is ``H x W x bins`` uint16: 2 bytes per cell and bin (the warehouse at 0.05 m and
 360 bins: 676 x 808 x 360, 393 MB); ranges are stored in 1/16 cell (3 mm at 0.05 m).
