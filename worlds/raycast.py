@@ -4,7 +4,9 @@ Each ray marches through the grid frame in cell units. Far from walls it jumps a
 by a distance the Euclidean distance field proves empty (sphere tracing); near walls it
 steps exactly from cell boundary to cell boundary (a DDA). The range returned is the
 distance to the boundary of the first occupied cell the ray enters, which is exact for
-the rasterised map. The kernel is compiled with numba and runs in parallel over rays.
+the rasterised map. The kernel is compiled with numba and runs in parallel over poses;
+within a pose four rays march side by side (a step mostly waits for the clearance it
+reads, so independent rays overlap their reads), each taking exactly its own steps.
 """
 
 from __future__ import annotations
@@ -18,7 +20,7 @@ from numpy.typing import ArrayLike, NDArray
 from worlds.errors import InputError
 from worlds.grid import OCCUPIED_MARK, OccupancyGrid
 from worlds.lidar import LidarSpec
-from worlds.se2 import as_poses
+from worlds.se2 import as_poses, wrap_angle
 
 # A point in a cell is at most sqrt(2)/2 cells from that cell's centre, and so is any point
 # of an occupied cell from its own centre: a jump of (distance field - sqrt(2)) cells is safe.
@@ -27,6 +29,96 @@ SAFE_MARGIN_CELLS = np.sqrt(2.0) + 1e-6
 JUMP_MIN_CELLS = 0.5
 # Nudge past a cell boundary so that truncation lands in the next cell.
 BOUNDARY_NUDGE_CELLS = 1e-9
+# Up to this many rays (a few scans) are cast on the calling thread: starting the thread
+# pool would cost more than the casting. Either way the ranges are the same.
+SERIAL_MAX_RAYS = 4096
+
+
+# States of a ray in :func:`_march_step`.
+_MARCHING, _HIT, _MISS = 0, 1, 2
+
+
+@numba.njit(inline="always")
+def _march_step(clearance, x0, y0, dx, dy, t, t_max):
+    """One step of a ray from ``(x0, y0)`` along unit ``(dx, dy)`` at ``t`` (grid frame,
+    cell units): ``(t, state)``, the next ``t`` while marching, the hit's ``t``, or a miss
+    (past ``t_max`` or out of the grid)."""
+    if not t <= t_max:
+        return t, _MISS
+    h, w = clearance.shape
+    x = x0 + t * dx
+    y = y0 + t * dy
+    if x < 0.0 or y < 0.0:
+        return t, _MISS
+    # The cell the ray is about to cross: on a boundary, the one it enters, so that the
+    # step to the next boundary is never zero (a zero step and a nudge too small to move
+    # x or y would stall the march).
+    ix = int(x) if dx >= 0.0 else math.ceil(x) - 1
+    iy = int(y) if dy >= 0.0 else math.ceil(y) - 1
+    if ix < 0 or iy < 0 or ix >= w or iy >= h:
+        return t, _MISS
+    c = clearance[iy, ix]
+    if c == OCCUPIED_MARK:
+        return t, _HIT
+    free_cells = c - SAFE_MARGIN_CELLS
+    if free_cells >= JUMP_MIN_CELLS:
+        return t + free_cells, _MARCHING
+    tx = ((ix + 1.0 - x) / dx if dx > 0.0 else (ix - x) / dx) if dx != 0.0 else np.inf
+    ty = ((iy + 1.0 - y) / dy if dy > 0.0 else (iy - y) / dy) if dy != 0.0 else np.inf
+    return t + (min(tx, ty) + BOUNDARY_NUDGE_CELLS), _MARCHING
+
+
+@numba.njit(inline="always")
+def _next_ray(nxt, n, cy, sy, cos_beam, sin_beam):
+    """Beam ``nxt`` of a pose with heading cos / sin ``cy``, ``sy``: ``(index, dx, dy, t,
+    nxt + 1)``; index -1 when all ``n`` beams are taken."""
+    if nxt >= n:
+        return -1, 0.0, 0.0, 0.0, nxt
+    dx = cy * cos_beam[nxt] - sy * sin_beam[nxt]
+    dy = sy * cos_beam[nxt] + cy * sin_beam[nxt]
+    return nxt, dx, dy, 0.0, nxt + 1
+
+
+@numba.njit(inline="always")
+def _cast_pose(clearance, x0, y0, cy, sy, cos_beam, sin_beam, t_max, out):
+    """Every beam of one pose into ``out`` (cells; ``inf`` for no hit within ``t_max``).
+
+    Four rays march side by side, each lane taking the next beam when its ray ends: a
+    step's cost is mostly waiting for the clearance it reads, and four independent rays
+    keep four reads in flight. Each ray takes exactly the steps it would alone.
+    """
+    n = cos_beam.shape[0]
+    nxt = 0
+    j0, dx0, dy0, t0, nxt = _next_ray(nxt, n, cy, sy, cos_beam, sin_beam)
+    j1, dx1, dy1, t1, nxt = _next_ray(nxt, n, cy, sy, cos_beam, sin_beam)
+    j2, dx2, dy2, t2, nxt = _next_ray(nxt, n, cy, sy, cos_beam, sin_beam)
+    j3, dx3, dy3, t3, nxt = _next_ray(nxt, n, cy, sy, cos_beam, sin_beam)
+    active = (j0 >= 0) + (j1 >= 0) + (j2 >= 0) + (j3 >= 0)
+    while active > 0:
+        if j0 >= 0:
+            t0, state = _march_step(clearance, x0, y0, dx0, dy0, t0, t_max)
+            if state != _MARCHING:
+                out[j0] = t0 if state == _HIT else np.inf
+                j0, dx0, dy0, t0, nxt = _next_ray(nxt, n, cy, sy, cos_beam, sin_beam)
+                active -= j0 < 0
+        if j1 >= 0:
+            t1, state = _march_step(clearance, x0, y0, dx1, dy1, t1, t_max)
+            if state != _MARCHING:
+                out[j1] = t1 if state == _HIT else np.inf
+                j1, dx1, dy1, t1, nxt = _next_ray(nxt, n, cy, sy, cos_beam, sin_beam)
+                active -= j1 < 0
+        if j2 >= 0:
+            t2, state = _march_step(clearance, x0, y0, dx2, dy2, t2, t_max)
+            if state != _MARCHING:
+                out[j2] = t2 if state == _HIT else np.inf
+                j2, dx2, dy2, t2, nxt = _next_ray(nxt, n, cy, sy, cos_beam, sin_beam)
+                active -= j2 < 0
+        if j3 >= 0:
+            t3, state = _march_step(clearance, x0, y0, dx3, dy3, t3, t_max)
+            if state != _MARCHING:
+                out[j3] = t3 if state == _HIT else np.inf
+                j3, dx3, dy3, t3, nxt = _next_ray(nxt, n, cy, sy, cos_beam, sin_beam)
+                active -= j3 < 0
 
 
 @numba.njit(parallel=True, cache=True)
@@ -35,44 +127,82 @@ def _cast_kernel(clearance, px, py, cos_yaw, sin_yaw, cos_beam, sin_beam, t_max)
 
     ``clearance`` is :attr:`OccupancyGrid.ray_clearance`;
     poses are in the grid frame in cell units, given by position and heading cos / sin.
+    Runs in parallel over poses.
     """
-    n_poses = px.shape[0]
-    n_beams = cos_beam.shape[0]
-    h, w = clearance.shape
-    out = np.empty((n_poses, n_beams))
-    for i in numba.prange(n_poses):
-        x0 = px[i]
-        y0 = py[i]
-        for j in range(n_beams):
-            dx = cos_yaw[i] * cos_beam[j] - sin_yaw[i] * sin_beam[j]
-            dy = sin_yaw[i] * cos_beam[j] + cos_yaw[i] * sin_beam[j]
-            t = 0.0
-            hit = np.inf
-            while t <= t_max:
-                x = x0 + t * dx
-                y = y0 + t * dy
-                if x < 0.0 or y < 0.0:
-                    break
-                # The cell the ray is about to cross: on a boundary, the one it enters, so
-                # that the step to the next boundary is never zero (a zero step and a nudge
-                # too small to move x or y would stall the march).
-                ix = int(x) if dx >= 0.0 else math.ceil(x) - 1
-                iy = int(y) if dy >= 0.0 else math.ceil(y) - 1
-                if ix < 0 or iy < 0 or ix >= w or iy >= h:
-                    break
-                c = clearance[iy, ix]
-                if c == OCCUPIED_MARK:
-                    hit = t
-                    break
-                free_cells = c - SAFE_MARGIN_CELLS
-                if free_cells >= JUMP_MIN_CELLS:
-                    t += free_cells
-                    continue
-                tx = ((ix + 1.0 - x) / dx if dx > 0.0 else (ix - x) / dx) if dx != 0.0 else np.inf
-                ty = ((iy + 1.0 - y) / dy if dy > 0.0 else (iy - y) / dy) if dy != 0.0 else np.inf
-                t += min(tx, ty) + BOUNDARY_NUDGE_CELLS
-            out[i, j] = hit if hit <= t_max else np.inf
+    out = np.empty((px.shape[0], cos_beam.shape[0]))
+    for i in numba.prange(px.shape[0]):
+        _cast_pose(
+            clearance, px[i], py[i], cos_yaw[i], sin_yaw[i], cos_beam, sin_beam, t_max, out[i]
+        )
     return out
+
+
+@numba.njit(cache=True)
+def _cast_kernel_serial(clearance, px, py, cos_yaw, sin_yaw, cos_beam, sin_beam, t_max):
+    """:func:`_cast_kernel` on the calling thread (a scan or two: no thread start-up)."""
+    out = np.empty((px.shape[0], cos_beam.shape[0]))
+    for i in range(px.shape[0]):
+        _cast_pose(
+            clearance, px[i], py[i], cos_yaw[i], sin_yaw[i], cos_beam, sin_beam, t_max, out[i]
+        )
+    return out
+
+
+class RayCaster:
+    """:func:`raycast` for one grid and one lidar, its per-call set-up done once.
+
+    What a simulator's grid lidar calls every scan: the beams' cos and sin are computed
+    here, and a grid whose origin is not rotated (every rasterised world) moves poses
+    into its frame by a subtraction, which gives the same numbers as the general
+    transform. Ranges are those of :func:`raycast` bit for bit.
+
+    Args:
+        grid: The map (its ray clearance is built here if it is not yet).
+        spec: The lidar; its ``max_range_m`` and beam angles are used.
+        angles_rad: ``(B,)`` beam angles in the sensor frame, overriding ``spec.angles()``.
+    """
+
+    def __init__(
+        self, grid: OccupancyGrid, spec: LidarSpec, angles_rad: ArrayLike | None = None
+    ) -> None:
+        angles = spec.angles() if angles_rad is None else np.asarray(angles_rad, dtype=float)
+        self.grid = grid
+        self._clearance = grid.ray_clearance
+        self._cos_beam = np.cos(angles.reshape(-1))
+        self._sin_beam = np.sin(angles.reshape(-1))
+        self._t_max = spec.max_range_m / grid.resolution_m
+        # Composing with the inverse of an unrotated origin (yaw 0, so cos 1 and sin -0)
+        # is x - x0, y - y0 and the wrapped yaw, exactly.
+        self._shift = grid.origin[:2].copy() if grid.origin[2] == 0.0 else None
+
+    def cast(self, poses: ArrayLike) -> NDArray[np.float64]:
+        """Ranges of :func:`raycast` for ``(N, 3)`` or ``(3,)`` world poses."""
+        try:
+            p = as_poses(poses)
+        except ValueError as exc:
+            raise InputError(str(exc), field="poses") from None
+        single = p.ndim == 1
+        q = p.reshape(-1, 3)
+        res = self.grid.resolution_m
+        if self._shift is not None:
+            x, y, yaw = q[:, 0] - self._shift[0], q[:, 1] - self._shift[1], wrap_angle(q[:, 2])
+        else:
+            p_grid = self.grid.poses_to_grid_frame(q)
+            x, y, yaw = p_grid[:, 0], p_grid[:, 1], p_grid[:, 2]
+        serial = len(q) * self._cos_beam.size <= SERIAL_MAX_RAYS
+        kernel = _cast_kernel_serial if serial else _cast_kernel
+        ranges = kernel(
+            self._clearance,
+            x / res,
+            y / res,
+            np.cos(yaw),
+            np.sin(yaw),
+            self._cos_beam,
+            self._sin_beam,
+            self._t_max,
+        )
+        ranges *= res
+        return ranges[0] if single else ranges
 
 
 def raycast(
@@ -94,23 +224,4 @@ def raycast(
         ``(N, B)`` ranges in metres (``(B,)`` for a single pose); ``inf`` for no hit and
         0 for a sensor inside an occupied cell.
     """
-    try:
-        p = as_poses(poses)
-    except ValueError as exc:
-        raise InputError(str(exc), field="poses") from None
-    single = p.ndim == 1
-    p_grid = grid.poses_to_grid_frame(p.reshape(-1, 3))
-    angles = spec.angles() if angles_rad is None else np.asarray(angles_rad, dtype=float)
-    res = grid.resolution_m
-    ranges = _cast_kernel(
-        grid.ray_clearance,
-        p_grid[:, 0] / res,
-        p_grid[:, 1] / res,
-        np.cos(p_grid[:, 2]),
-        np.sin(p_grid[:, 2]),
-        np.cos(angles.reshape(-1)),
-        np.sin(angles.reshape(-1)),
-        spec.max_range_m / res,
-    )
-    ranges *= res
-    return ranges[0] if single else ranges
+    return RayCaster(grid, spec, angles_rad).cast(poses)

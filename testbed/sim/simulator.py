@@ -41,6 +41,7 @@ from testbed.sim.bodies import (
     add_box_mesh,
     yaw_quaternion,
 )
+from testbed.sim.grid_lidar import GridLidar
 from testbed.sim.motion import OdometryNoise, apply_increment, arc_increment
 from worlds.errors import InputError
 from worlds.lidar import LidarSpec, Scan
@@ -132,6 +133,8 @@ class Simulator:
         self._lidar_rng, self._odom_rng = _spawn_rngs(seed)
         self._angles = frozen_array(self.lidar.angles())
         self._boxes = world.box_array()
+        grid_backend = self.lidar.backend != "pybullet"
+        self._grid_lidar = GridLidar(world, self.lidar) if grid_backend else None
         self._pose: tuple[float, float, float] | None = None
         self._odom: tuple[float, float, float] | None = None
 
@@ -428,7 +431,8 @@ class Simulator:
             no-returns (``inf``) and dropouts (``nan``) as ``lidar.corrupt`` makes them.
         """
         pose = self._require_reset()
-        true_ranges = self.expected_ranges(np.array(pose))[0]
+        # The robot's disc is clear of every box, so its centre lies in none: no inside test.
+        true_ranges = self._cast(np.array([pose]), num_threads=1)[0]
         ranges = self.lidar.corrupt(true_ranges, self._lidar_rng)
         return Scan(ranges, self._angles, pose_world=np.array(pose), stamp_s=stamp_s)
 
@@ -436,12 +440,15 @@ class Simulator:
         """Exact, noise-free lidar ranges for many poses at once.
 
         Beams start at the pose's centre at the lidar height and are cast against the
-        obstacles only (never the robot's own body, wherever it is).
+        obstacles only (never the robot's own body, wherever it is): with the ``pybullet``
+        backend against the boxes, with ``grid`` and ``table`` against the rasterised
+        world (:class:`~testbed.sim.grid_lidar.GridLidar`).
 
         Args:
             poses: ``(N, 3)`` (or ``(3,)``) world poses of the robot.
             num_threads: ``rayTestBatch``'s ``numThreads``: 1 single core, 0 lets Bullet
-                choose, more picks a count. Results do not depend on it.
+                choose, more picks a count (the grid backend ignores it). Results do not
+                depend on it.
 
         Returns:
             ``(N, B)`` ranges in metres, ``B = lidar.beams``; ``inf`` where nothing is
@@ -449,8 +456,16 @@ class Simulator:
             inside an obstacle (the beam starts inside a solid). Beams that graze a box
             corner by less than about 0.3 mm may count as hits (Bullet's edge tolerance).
         """
-        cid = self._client()
+        self._client()
         q = _as_pose_array(poses, "poses").reshape(-1, 3)
+        ranges = self._cast(q, num_threads)
+        ranges[boxes_contain(self._boxes, q[:, :2]).any(axis=0)] = 0.0
+        return ranges
+
+    def _cast(self, q: NDArray[np.float64], num_threads: int) -> NDArray[np.float64]:
+        """:meth:`expected_ranges` of valid ``(N, 3)`` poses, before the inside test."""
+        if self._grid_lidar is not None:
+            return self._grid_lidar.expected_ranges(q)
         n_poses, n_beams = len(q), len(self._angles)
         n_rays = n_poses * n_beams
         max_range = self.lidar.max_range_m
@@ -471,20 +486,19 @@ class Simulator:
                 end,
                 numThreads=num_threads,
                 collisionFilterMask=RAY_TARGET_GROUP,
-                physicsClientId=cid,
+                physicsClientId=self._cid,
             )
             if len(results) != len(k):
                 raise RuntimeError(
                     f"rayTestBatch returned {len(results)} results for {len(k)} rays"
                 )
-            # Result records: (objectUniqueId, linkIndex, hitFraction, hitPosition, normal).
-            hit_id = np.fromiter((r[0] for r in results), dtype=np.int64, count=len(k))
-            fraction = np.fromiter((r[2] for r in results), dtype=float, count=len(k))
+            # Result records: (objectUniqueId, linkIndex, hitFraction, hitPosition, normal),
+            # transposed in one C-level pass.
+            hit_ids, _, fractions, _, _ = zip(*results, strict=True)
+            hit_id = np.array(hit_ids, dtype=np.int64)
+            fraction = np.array(fractions, dtype=float)
             ranges[k] = np.where(hit_id >= 0, fraction * max_range, np.inf)
-        ranges = ranges.reshape(n_poses, n_beams)
-        inside = boxes_contain(self._boxes, q[:, :2]).any(axis=0)
-        ranges[inside] = 0.0
-        return ranges
+        return ranges.reshape(n_poses, n_beams)
 
 
 def _spawn_rngs(seed: int) -> tuple[np.random.Generator, np.random.Generator]:
