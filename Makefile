@@ -3,6 +3,8 @@ PYTHON ?= python3
 VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
+# Optional extras `make test` installs so that their tests run rather than skip.
+EXTRAS := dev,rl
 
 .PHONY: demo test test-all bench lint format clean
 
@@ -12,7 +14,7 @@ $(BIN)/python:
 
 # Reinstall only when the dependency files change, so a second run starts in seconds.
 $(STAMP): pyproject.toml constraints.txt | $(BIN)/python
-	$(BIN)/pip install --quiet -c constraints.txt -e '.[dev]'
+	$(BIN)/pip install --quiet -c constraints.txt -e '.[$(EXTRAS)]'
 	touch $(STAMP)
 
 demo: $(STAMP)
