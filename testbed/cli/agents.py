@@ -1,0 +1,173 @@
+"""``testbed agents``: train PPO / PPO-Lagrangian on a task, evaluate agents on its held-out
+episodes, list the tasks. The library is :mod:`testbed.gym.agents`."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Annotated
+
+import typer
+from rich.table import Table
+
+from testbed.cli.common import ConfigOption, attributed_to, build_spec
+from testbed.terminal import console, err_console, friendly_errors
+
+agents_app = typer.Typer(
+    help="Agents on the Gymnasium env: train, evaluate, list tasks.", no_args_is_help=True
+)
+
+TASK_HELP = "Task (testbed agents tasks): corridor or warehouse."
+
+
+def register(app: typer.Typer) -> None:
+    """Add the ``agents`` command group to ``app``."""
+    app.add_typer(agents_app, name="agents")
+
+
+@agents_app.command("tasks")
+@friendly_errors
+def tasks_command() -> None:
+    """List the tasks."""
+    from testbed.gym.tasks import TASKS
+
+    table = Table(title="tasks")
+    for col in ("task", "world", "steps", "evaluation", "description"):
+        table.add_column(col, overflow="fold")
+    for t in TASKS.values():
+        evaluation = f"{'pairs x ' if t.pairs else ''}{t.eval_episodes} episodes"
+        table.add_row(t.name, t.world, str(t.max_episode_steps), evaluation, t.description)
+    console.print(table)
+
+
+@agents_app.command("train")
+@friendly_errors
+def train_command(
+    config_file: ConfigOption = None,
+    task: Annotated[str | None, typer.Option(help=TASK_HELP)] = None,
+    agent: Annotated[
+        str | None, typer.Option(help="ppo or ppo_lagrangian (cost-constrained).")
+    ] = None,
+    steps: Annotated[int | None, typer.Option(help="Env steps to train for.")] = None,
+    seed: Annotated[int | None, typer.Option(help="Seed of PPO and the envs.")] = None,
+    n_envs: Annotated[int | None, typer.Option(help="Parallel training envs.")] = None,
+    vectorisation: Annotated[
+        str | None, typer.Option(help="sync (one process) or async (a process per env).")
+    ] = None,
+    cost_budget: Annotated[
+        float | None, typer.Option(help="Episode-cost budget of ppo_lagrangian (task's).")
+    ] = None,
+    out: Annotated[Path, typer.Option(help="Run folder.")] = Path("results/agents/ppo"),
+) -> None:
+    """Train PPO or PPO-Lagrangian (seeded, checkpoints, monitor logs, config.yaml)."""
+    from rich.progress import (
+        BarColumn,
+        MofNCompleteColumn,
+        Progress,
+        TextColumn,
+        TimeElapsedColumn,
+        TimeRemainingColumn,
+    )
+
+    from testbed.gym.agents.config import TrainConfig, require_sb3
+
+    overrides = {
+        "task": task,
+        "agent": agent,
+        "steps": steps,
+        "seed": seed,
+        "n_envs": n_envs,
+        "vectorisation": vectorisation,
+        "cost_budget": cost_budget,
+    }
+    config = build_spec(TrainConfig, config_file, overrides)
+    require_sb3()
+    from testbed.gym.agents.ppo import train
+
+    with (
+        attributed_to(config_file, overrides),
+        Progress(
+            TextColumn(f"[bold]train {config.agent}[/] {config.task}"),
+            BarColumn(),
+            MofNCompleteColumn(),
+            TimeElapsedColumn(),
+            TimeRemainingColumn(),
+            console=err_console,
+            transient=True,
+        ) as bar,
+    ):
+        bar_task = bar.add_task("", total=config.steps)
+        result = train(
+            config, out, progress=lambda done, total: bar.update(bar_task, completed=done)
+        )
+    console.print(
+        f"trained {config.agent} on {config.task} for {result.steps} steps; model in "
+        f"{result.model_path}"
+    )
+
+
+@agents_app.command("evaluate")
+@friendly_errors
+def evaluate_command(
+    task: Annotated[str, typer.Option(help=TASK_HELP)] = "corridor",
+    agent: Annotated[
+        list[str] | None,
+        typer.Option(
+            help="An agent: random, shortest, risk_aware, or a run folder of 'testbed agents "
+            "train'; repeat the option for several (default: the three built-in ones)."
+        ),
+    ] = None,
+    split: Annotated[
+        str, typer.Option(help="eval (MCL in the loop) or train (ground truth).")
+    ] = "eval",
+    episodes: Annotated[
+        int | None, typer.Option(help="Only the first N evaluation episodes.")
+    ] = None,
+    out: Annotated[Path, typer.Option(help="Results folder.")] = Path("results/agents/eval"),
+) -> None:
+    """Evaluate agents on a task's held-out episodes: a table and curves.png."""
+    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn
+
+    from testbed.gym.agents.evaluation import (
+        BUILTIN_AGENTS,
+        evaluate,
+        format_summary,
+        make_agent,
+        save_evaluation,
+    )
+    from testbed.gym.tasks import SPLITS, evaluation_episodes, get_task
+    from worlds.errors import InputError
+
+    if split not in SPLITS:
+        raise InputError(f"unknown split {split!r}", field="split", hint="use eval or train")
+    if episodes is not None and episodes < 1:
+        raise InputError(f"must be at least 1, got {episodes}", field="episodes")
+    t = get_task(task)
+    names = list(agent or BUILTIN_AGENTS)
+    agents = [make_agent(n, t) for n in names]
+    chosen = evaluation_episodes(t)[:episodes]
+    with Progress(
+        TextColumn(f"[bold]evaluate[/] {t.name}"),
+        BarColumn(),
+        MofNCompleteColumn(),
+        console=err_console,
+        transient=True,
+    ) as bar:
+        bar_task = bar.add_task("", total=len(agents) * len(chosen))
+        result = evaluate(
+            t,
+            agents,
+            split,
+            chosen,
+            progress=lambda done, total: bar.update(bar_task, completed=done),
+        )
+    runs = [n for n in names if n not in BUILTIN_AGENTS]
+    folder = save_evaluation(result, out, runs)
+    rows = [format_summary(s) for s in result.summaries()]
+    table = Table(title=f"{t.name}: {len(chosen)} held-out episodes, {split} split")
+    for col in rows[0]:
+        table.add_column(col)
+    for row in rows:
+        table.add_row(*row.values())
+    console.print(table)
+    figure = ", curves.png" if runs else ""
+    console.print(f"results in {folder} (episodes.csv, summary.csv{figure})")

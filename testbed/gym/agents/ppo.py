@@ -1,0 +1,276 @@
+"""PPO and cost-constrained PPO (PPO-Lagrangian) on a task, with Stable-Baselines3.
+
+:func:`train` trains Stable-Baselines3's PPO (Schulman et al. 2017) on a task's training
+env (ground-truth localisation), seeded, with checkpoints, a monitor log per env
+(``env<i>.monitor.csv``: each episode's return, length, cost and success) and the
+resolved :class:`TrainConfig` written as ``config.yaml`` beside ``model.zip``.
+
+The cost-constrained agent (``agent="ppo_lagrangian"``) is PPO on the Lagrangian of the
+constrained problem ``max E[return] s.t. E[episode cost] <= budget`` (Ray, Achiam and
+Amodei 2019, *Benchmarking Safe Exploration in Deep RL*, PPO-Lagrangian): every step's
+reward becomes ``(r - lam * c) / (1 + lam)`` (:class:`LagrangianPenalty`; the division
+keeps the reward's scale as ``lam`` grows), and after every rollout the multiplier takes
+a projected gradient step on the dual, ``lam <- max(0, lam + lr * (mean episode cost -
+budget))``, over the episodes the rollout finished (:class:`LagrangeMultiplier`). The
+multipliers are logged to ``lagrange.csv``.
+
+Stable-Baselines3 is the optional ``rl`` extra (``pip install -e '.[rl]'``): this module
+imports it, so import this module only after
+:func:`~testbed.gym.agents.config.require_sb3`; the rest of the package works without it.
+Determinism: one process, torch on one thread, ``seed`` seeding PPO (torch, numpy,
+the action sampler) and the envs (``seed + i``): a seed reproduces a run bit for bit.
+"""
+
+from __future__ import annotations
+
+import csv
+from collections.abc import Callable
+from dataclasses import dataclass
+from functools import partial
+from pathlib import Path
+from typing import Any, SupportsFloat
+
+import gymnasium as gym
+import numpy as np
+import torch
+from numpy.typing import NDArray
+from stable_baselines3 import PPO
+from stable_baselines3.common.callbacks import BaseCallback, CallbackList, CheckpointCallback
+from stable_baselines3.common.monitor import Monitor
+from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv
+
+from testbed.experiments.results import write_spec
+from testbed.gym.agents.config import MONITOR_KEYWORDS, TrainConfig
+from testbed.gym.tasks import get_task, make_env
+from worlds.errors import InputError
+
+MODEL_FILE = "model.zip"
+CONFIG_FILE = "config.yaml"
+LAGRANGE_FILE = "lagrange.csv"
+CHECKPOINT_DIR = "checkpoints"
+
+# ``progress(done_steps, total_steps)``.
+Progress = Callable[[int, int], None]
+
+
+class EpisodeCost(gym.Wrapper):
+    """Adds ``info["episode_cost"]``, the sum of ``info["cost"]``, on an episode's last step."""
+
+    def __init__(self, env: gym.Env) -> None:
+        super().__init__(env)
+        self._cost = 0.0
+
+    def reset(self, **kwargs: Any) -> tuple[Any, dict[str, Any]]:
+        self._cost = 0.0
+        return self.env.reset(**kwargs)
+
+    def step(self, action: Any) -> tuple[Any, SupportsFloat, bool, bool, dict[str, Any]]:
+        obs, reward, terminated, truncated, info = self.env.step(action)
+        self._cost += float(info["cost"])
+        if terminated or truncated:
+            info["episode_cost"] = self._cost
+        return obs, reward, terminated, truncated, info
+
+
+class LagrangianPenalty(gym.Wrapper):
+    """Reward ``(r - multiplier * info["cost"]) / (1 + multiplier)``; the multiplier is set
+    from outside (by :class:`LagrangeMultiplier`, through the vector env's ``set_attr``)."""
+
+    def __init__(self, env: gym.Env, multiplier: float = 0.0) -> None:
+        super().__init__(env)
+        self.multiplier = float(multiplier)
+
+    def step(self, action: Any) -> tuple[Any, SupportsFloat, bool, bool, dict[str, Any]]:
+        obs, reward, terminated, truncated, info = self.env.step(action)
+        lam = self.multiplier
+        return (
+            obs,
+            (float(reward) - lam * float(info["cost"])) / (1.0 + lam),
+            terminated,
+            truncated,
+            info,
+        )
+
+
+@dataclass(frozen=True)
+class TrainResult:
+    """Where a training run wrote its model, and its multiplier history if constrained."""
+
+    out_dir: Path
+    model_path: Path
+    steps: int
+    multipliers: tuple[float, ...]
+
+
+def _training_env(
+    task_name: str, lagrangian: bool, monitor_path: str, multiplier: float
+) -> gym.Env:
+    """One training env: task env, episode cost, monitor log, penalty (picklable factory)."""
+    env: gym.Env = EpisodeCost(make_env(get_task(task_name), "train"))
+    env = Monitor(env, monitor_path, info_keywords=MONITOR_KEYWORDS)
+    return LagrangianPenalty(env, multiplier) if lagrangian else env
+
+
+def make_model(config: TrainConfig, out_dir: Path) -> PPO:
+    """The untrained PPO model over ``config.n_envs`` training envs logging to ``out_dir``."""
+    torch.set_num_threads(1)
+    lagrangian = config.agent == "ppo_lagrangian"
+    factories = [
+        partial(
+            _training_env, config.task, lagrangian, str(out_dir / f"env{i}"), config.lagrange_init
+        )
+        for i in range(config.n_envs)
+    ]
+    vec = DummyVecEnv(factories) if config.vectorisation == "sync" else SubprocVecEnv(factories)
+    arch = list(config.net_arch)
+    return PPO(
+        "MlpPolicy",
+        vec,
+        learning_rate=config.learning_rate,
+        n_steps=config.n_steps,
+        batch_size=config.batch_size,
+        n_epochs=config.n_epochs,
+        gamma=config.gamma,
+        ent_coef=config.ent_coef,
+        policy_kwargs={"net_arch": {"pi": arch, "vf": arch}},
+        seed=config.seed,
+        device="cpu",
+    )
+
+
+def train(
+    config: TrainConfig, out_dir: str | Path, progress: Progress | None = None
+) -> TrainResult:
+    """Train PPO or PPO-Lagrangian; write model, checkpoints, logs and spec to ``out_dir``.
+
+    Args:
+        config: The run.
+        out_dir: Folder to write into (created; its files overwritten).
+        progress: Called as ``progress(done_steps, total_steps)`` after every step.
+
+    Raises:
+        InputError: An unknown task, or a batch larger than a rollout.
+    """
+    get_task(config.task)
+    if config.batch_size > config.n_steps * config.n_envs:
+        raise InputError(
+            f"a batch of {config.batch_size} exceeds a rollout of "
+            f"{config.n_steps * config.n_envs} steps",
+            field="agents.batch_size",
+            hint="lower batch_size or raise n_steps",
+        )
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    write_spec(config, out / CONFIG_FILE)
+    model = make_model(config, out)
+
+    callbacks: list[BaseCallback] = [
+        ProgressCallback(config.steps, progress),
+        CheckpointCallback(
+            max(config.checkpoint_every // config.n_envs, 1),
+            str(out / CHECKPOINT_DIR),
+            name_prefix="model",
+        ),
+    ]
+    lagrange = None
+    if config.agent == "ppo_lagrangian":
+        lagrange = LagrangeMultiplier(
+            config.budget, config.lagrange_lr, config.lagrange_init, out / LAGRANGE_FILE
+        )
+        callbacks.append(lagrange)
+    model.learn(total_timesteps=config.steps, callback=CallbackList(callbacks))
+    model_path = out / MODEL_FILE
+    model.save(model_path)
+    model.get_env().close()
+    history = () if lagrange is None else tuple(lagrange.history)
+    return TrainResult(out, model_path, int(model.num_timesteps), history)
+
+
+class ProgressCallback(BaseCallback):
+    """Reports ``progress(done_steps, total_steps)`` after every step."""
+
+    def __init__(self, total: int, progress: Progress | None) -> None:
+        super().__init__()
+        self._total, self._progress = total, progress
+
+    def _on_step(self) -> bool:
+        if self._progress is not None:
+            self._progress(self.num_timesteps, self._total)
+        return True
+
+
+class LagrangeMultiplier(BaseCallback):
+    """Updates the Lagrange multiplier after every rollout (dual ascent on the budget).
+
+    Args:
+        budget: Episode-cost budget.
+        lr: Dual step size.
+        initial: Initial multiplier.
+        log_path: CSV of ``timesteps, episodes, mean_episode_cost, multiplier`` per update,
+            written when training ends.
+
+    Attributes:
+        history: The multiplier after every update.
+    """
+
+    def __init__(self, budget: float, lr: float, initial: float, log_path: Path) -> None:
+        super().__init__()
+        self.budget, self.lr, self.log_path = budget, lr, log_path
+        self.multiplier = float(initial)
+        self.history: list[float] = []
+        self._costs: list[float] = []
+        self._rows: list[tuple[int, int, float, float]] = []
+
+    def _on_step(self) -> bool:
+        self._costs += [i["episode_cost"] for i in self.locals["infos"] if "episode_cost" in i]
+        return True
+
+    def _on_rollout_end(self) -> None:
+        # A rollout that finished no episode leaves the multiplier as it is.
+        if not self._costs:
+            return
+        mean = float(np.mean(self._costs))
+        self.multiplier = max(0.0, self.multiplier + self.lr * (mean - self.budget))
+        self.training_env.set_attr("multiplier", self.multiplier)
+        self.history.append(self.multiplier)
+        self._rows.append((self.num_timesteps, len(self._costs), mean, self.multiplier))
+        self._costs = []
+
+    def _on_training_end(self) -> None:
+        with self.log_path.open("w", newline="") as f:
+            writer = csv.writer(f)
+            writer.writerow(["timesteps", "episodes", "mean_episode_cost", "multiplier"])
+            writer.writerows(self._rows)
+
+
+class PPOAgent:
+    """A trained PPO policy acting deterministically (the mean action).
+
+    Args:
+        model_path: ``model.zip`` (or a checkpoint) written by :func:`train`.
+        name: Label; the run folder's name by default.
+    """
+
+    done = False
+
+    def __init__(self, model_path: str | Path, name: str | None = None) -> None:
+        path = Path(model_path)
+        if path.is_dir():
+            path = path / MODEL_FILE
+        if not path.is_file():
+            raise InputError(
+                f"no trained model at {path}",
+                field="run",
+                hint="give a folder written by 'testbed agents train' or its model.zip",
+            )
+        self.model = PPO.load(path, device="cpu")
+        self.name = name or path.parent.name
+
+    def reset(
+        self, env: gym.Env, obs: NDArray[np.float32], info: dict[str, Any], seed: int
+    ) -> None:
+        """PPO keeps no state between steps."""
+
+    def act(self, obs: NDArray[np.float32], info: dict[str, Any]) -> NDArray[np.float32]:
+        action, _ = self.model.predict(obs, deterministic=True)
+        return np.asarray(action, np.float32)
