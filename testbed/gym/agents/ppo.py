@@ -94,8 +94,10 @@ class LagrangianPenalty(gym.Wrapper):
 
 @dataclass(frozen=True)
 class TrainResult:
-    """Where a training run wrote its model, and its multiplier history if constrained."""
+    """A training run: the trained model, where it was written, the multiplier history
+    (``ppo_lagrangian``; empty for ``ppo``)."""
 
+    model: PPO
     out_dir: Path
     model_path: Path
     steps: int
@@ -183,7 +185,7 @@ def train(
     model.save(model_path)
     model.get_env().close()
     history = () if lagrange is None else tuple(lagrange.history)
-    return TrainResult(out, model_path, int(model.num_timesteps), history)
+    return TrainResult(model, out, model_path, int(model.num_timesteps), history)
 
 
 class ProgressCallback(BaseCallback):
@@ -265,6 +267,13 @@ class PPOAgent:
             )
         self.model = PPO.load(path, device="cpu")
         self.name = name or path.parent.name
+
+    @classmethod
+    def from_model(cls, model: PPO, name: str) -> PPOAgent:
+        """An agent acting with a model in memory (e.g. :attr:`TrainResult.model`)."""
+        agent = cls.__new__(cls)
+        agent.model, agent.name = model, name
+        return agent
 
     def reset(
         self, env: gym.Env, obs: NDArray[np.float32], info: dict[str, Any], seed: int

@@ -14,7 +14,7 @@ is stuck, or when no path was found.
 
 from __future__ import annotations
 
-from typing import Any, Literal
+from typing import TYPE_CHECKING, Any, Literal
 
 import gymnasium as gym
 import numpy as np
@@ -22,6 +22,9 @@ from numpy.typing import NDArray
 
 from testbed.control.pure_pursuit import PurePursuit
 from worlds.errors import InputError
+
+if TYPE_CHECKING:
+    from planners import PlanResult
 
 PathKind = Literal["shortest", "risk_aware"]
 PATH_KINDS = ("shortest", "risk_aware")
@@ -34,13 +37,16 @@ class PathFollower:
         kind: ``shortest`` (risk weight 0) or ``risk_aware`` (the config's
             ``planner.weight``).
         cost: ``(H, W)`` risk layer in ``[0, 1]`` on the env's grid (the task's cost layer).
+
+    Attributes:
+        plan: The episode's plan; ``None`` before a reset or when no path was found.
     """
 
     def __init__(self, kind: PathKind, cost: NDArray[np.float64]) -> None:
         self.name = kind
         self.kind = kind
         self.cost = cost
-        self.path_xy: NDArray[np.float64] | None = None
+        self.plan: PlanResult | None = None
         self._pursuit: PurePursuit | None = None
         self._scale = np.ones(2)
         self._dt_s = 0.0
@@ -79,8 +85,10 @@ class PathFollower:
             result = None
         self._scale = np.array([cfg.max_speed_mps, cfg.max_turn_radps])
         self._dt_s, self._t_s = cfg.dt_s, 0.0
-        self.path_xy = result.waypoints_xy if result is not None and result.solved else None
-        self._pursuit = None if self.path_xy is None else PurePursuit(self.path_xy, cfg.control)
+        self.plan = result if result is not None and result.solved else None
+        self._pursuit = (
+            None if self.plan is None else PurePursuit(self.plan.waypoints_xy, cfg.control)
+        )
         self._done = self._pursuit is None
 
     def act(self, obs: NDArray[np.float32], info: dict[str, Any]) -> NDArray[np.float32]:
