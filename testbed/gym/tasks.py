@@ -113,7 +113,9 @@ TASKS: Mapping[str, Task] = MappingProxyType(
             evaluate={"localisation": "mcl"},
             max_episode_steps=400,
             eval_episodes=40,
-            cost_budget=5.0,
+            # About half the episode cost of unconstrained PPO on this task while it learns
+            # (40-60 over its first 20k training steps, with 60-80 % success).
+            cost_budget=25.0,
         ),
         "warehouse": Task(
             name="warehouse",

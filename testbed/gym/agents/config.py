@@ -55,7 +55,7 @@ class TrainConfig:
     net_arch: tuple[Count, ...] = (64, 64)
     checkpoint_every: Count = 10_000
     cost_budget: NonNegativeFloat | None = None
-    lagrange_lr: PositiveFloat = 0.05
+    lagrange_lr: PositiveFloat = 0.005
     lagrange_init: NonNegativeFloat = 0.0
 
     @property
