@@ -20,6 +20,8 @@ from worlds.se2 import Pose2, wrap_angle
 from worlds.world import Box, World
 
 if TYPE_CHECKING:
+    import pytest
+
     from quality.map_vae import VAEConfig
 
 # Wall thickness of the synthetic rooms (m).
@@ -255,3 +257,14 @@ def tiny_vae_config(**changes: object) -> VAEConfig:
         "threads": 1,
     }
     return VAEConfig(**{**params, **changes})
+
+
+def hide_gym_namespace(monkeypatch: pytest.MonkeyPatch) -> None:
+    """Make ``import gym`` fail, as without OpenAI Gym installed.
+
+    On pytest's path ``tests/gym`` is a namespace package ``gym``, which
+    Stable-Baselines3's ``save`` takes for OpenAI Gym (it then reads its missing version).
+    """
+    import sys
+
+    monkeypatch.setitem(sys.modules, "gym", None)

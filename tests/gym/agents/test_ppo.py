@@ -1,10 +1,9 @@
 """PPO and PPO-Lagrangian: seeded training repeats, checkpoints reload identically, the
 multiplier rises while the cost exceeds the budget (skipped without Stable-Baselines3)."""
 
-import sys
-
 import numpy as np
 import pytest
+from helpers import hide_gym_namespace
 
 pytest.importorskip("stable_baselines3")
 
@@ -19,9 +18,7 @@ SHORT = {"steps": 128, "n_steps": 64, "batch_size": 32, "n_epochs": 2, "checkpoi
 
 @pytest.fixture(autouse=True)
 def _no_gym_namespace(monkeypatch):
-    """Hide ``tests/gym`` from ``import gym``: on pytest's path it is a namespace package
-    that Stable-Baselines3's save takes for OpenAI Gym (and reads its missing version)."""
-    monkeypatch.setitem(sys.modules, "gym", None)
+    hide_gym_namespace(monkeypatch)
 
 
 def _parameters(model):
