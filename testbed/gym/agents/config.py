@@ -5,7 +5,7 @@ from __future__ import annotations
 from typing import Literal
 
 from testbed.gym.tasks import get_task
-from worlds.config import Count, NonNegativeFloat, PositiveFloat, Probability, stage
+from worlds.config import Count, NonNegativeFloat, NonNegativeInt, PositiveFloat, Probability, stage
 from worlds.errors import InputError
 
 # The trainable agents.
@@ -43,7 +43,7 @@ class TrainConfig:
     task: str = "corridor"
     agent: Literal["ppo", "ppo_lagrangian"] = "ppo"
     steps: Count = 60_000
-    seed: int = 0
+    seed: NonNegativeInt = 0
     n_envs: Count = 1
     vectorisation: Literal["sync", "async"] = "sync"
     learning_rate: PositiveFloat = 3e-4
