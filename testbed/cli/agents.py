@@ -56,6 +56,9 @@ def train_command(
     cost_budget: Annotated[
         float | None, typer.Option(help="Episode-cost budget of ppo_lagrangian (task's).")
     ] = None,
+    lagrange_lr: Annotated[
+        float | None, typer.Option(help="Dual step size of ppo_lagrangian's multiplier; 0.005.")
+    ] = None,
     out: Annotated[Path, typer.Option(help="Run folder.")] = Path("results/agents/ppo"),
 ) -> None:
     """Train PPO or PPO-Lagrangian (seeded, checkpoints, monitor logs, config.yaml)."""
@@ -78,6 +81,7 @@ def train_command(
         "n_envs": n_envs,
         "vectorisation": vectorisation,
         "cost_budget": cost_budget,
+        "lagrange_lr": lagrange_lr,
     }
     config = build_spec(TrainConfig, config_file, overrides)
     require_sb3()
