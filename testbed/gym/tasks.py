@@ -73,9 +73,8 @@ class Task:
         name: The task's name (``testbed agents --task``).
         description: One line for listings.
         world: World spec.
-        env: :class:`NavEnvConfig` fields of both splits.
-        train: Fields for training on top of ``env`` (ground truth by default).
-        evaluate: Fields for evaluation on top of ``env`` (MCL in the loop).
+        train: :class:`NavEnvConfig` fields for training (ground truth by default).
+        evaluate: :class:`NavEnvConfig` fields for evaluation (MCL in the loop).
         max_episode_steps: Time limit of an episode (steps of ``dt_s``).
         pairs: Evaluate on the world's start/goal pairs (else on drawn episodes).
         eval_episodes: Drawn evaluation episodes (``pairs=False``), or seeds per pair.
@@ -86,7 +85,6 @@ class Task:
     name: str
     description: str
     world: str
-    env: Mapping[str, Any] = field(default_factory=dict)
     train: Mapping[str, Any] = field(default_factory=dict)
     evaluate: Mapping[str, Any] = field(default_factory=dict)
     max_episode_steps: int = 400
@@ -100,7 +98,7 @@ class Task:
         if split not in SPLITS:
             raise InputError(f"unknown split {split!r}", field="split", hint="train or eval")
         extra = self.train if split == "train" else self.evaluate
-        base = from_mapping(NavEnvConfig, {"world": self.world, "cost": "layer", **self.env})
+        base = from_mapping(NavEnvConfig, {"world": self.world, "cost": "layer"})
         return from_mapping(NavEnvConfig, dict(extra), base)
 
 

@@ -18,7 +18,6 @@ when the agent reports ``done`` (a follower that believes it has arrived, or is 
 from __future__ import annotations
 
 import csv
-import math
 from collections.abc import Callable, Sequence
 from dataclasses import asdict, dataclass, fields
 from pathlib import Path
@@ -276,6 +275,6 @@ def format_summary(summary: AgentSummary) -> dict[str, str]:
         "success": f"{summary.success_rate:.0%}",
         "collisions": str(summary.collisions),
         "episode cost": f"{summary.episode_cost_mean:.2f}",
-        "APE rmse (m)": "-" if math.isnan(summary.ape_rmse_m) else f"{summary.ape_rmse_m:.3f}",
+        "APE rmse (m)": f"{summary.ape_rmse_m:.3f}",
         "path (m)": f"{summary.path_length_m:.1f}",
     }
