@@ -7,9 +7,9 @@ collision, episode cost (sum of ``info["cost"]``), the APE rmse of the localiser
 estimate against the true pose over the episode (m, evo's APE translation part, every
 step including the reset), and the true path length (m). :func:`save_evaluation` writes
 ``episodes.csv``, ``summary.csv`` (per agent: mean return, success rate, collisions, mean
-episode cost, mean APE rmse, mean path length), ``evaluation.yaml`` (task, split, agents)
-and, for trained runs, ``curves.png`` (return and cost against training steps, from their
-monitor logs: :func:`learning_curve`).
+episode cost, mean APE rmse, mean path length), ``evaluation.yaml`` (task, split, agents),
+``env.yaml`` (the resolved env config) and, for trained runs, ``curves.png`` (return and
+cost against training steps, from their monitor logs: :func:`learning_curve`).
 
 An episode ends when the env terminates (goal, collision) or truncates (time limit), or
 when the agent reports ``done`` (a follower that believes it has arrived, or is stuck).
@@ -27,6 +27,7 @@ import numpy as np
 import yaml
 from numpy.typing import NDArray
 
+from testbed.experiments.results import write_spec
 from testbed.gym.agents.base import Agent, RandomAgent
 from testbed.gym.agents.config import MONITOR_GLOB, require_sb3
 from testbed.gym.agents.scripted import PATH_KINDS, PathFollower
@@ -37,6 +38,8 @@ from worlds.errors import InputError
 BUILTIN_AGENTS = ("random", *PATH_KINDS)
 EPISODES_FILE = "episodes.csv"
 SUMMARY_FILE = "summary.csv"
+# The resolved env config the episodes ran with.
+ENV_FILE = "env.yaml"
 CURVES_FILE = "curves.png"
 # Learning curves are running means over this many episodes.
 CURVE_WINDOW = 50
@@ -202,8 +205,8 @@ def evaluate(
 def save_evaluation(
     evaluation: Evaluation, out_dir: str | Path, runs: Sequence[str | Path] = ()
 ) -> Path:
-    """Write ``episodes.csv``, ``summary.csv``, ``evaluation.yaml`` and (with trained
-    ``runs``) ``curves.png`` to ``out_dir``; returns the folder."""
+    """Write ``episodes.csv``, ``summary.csv``, ``evaluation.yaml``, ``env.yaml`` and (with
+    trained ``runs``) ``curves.png`` to ``out_dir``; returns the folder."""
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     _write_rows(out / EPISODES_FILE, EpisodeRecord, evaluation.records)
@@ -215,6 +218,7 @@ def save_evaluation(
         "episodes": len({r.episode for r in evaluation.records}),
     }
     (out / "evaluation.yaml").write_text(yaml.safe_dump(spec, sort_keys=False))
+    write_spec(evaluation.task.config(evaluation.split), out / ENV_FILE)
     if runs:
         from testbed.figures.agents import plot_learning_curves
 
