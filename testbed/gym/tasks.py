@@ -22,7 +22,7 @@ both given to ``reset`` as options, each with its own reset seed (sensor noise, 
 =============  ===========================================================================
 ``corridor``   A one-corridor building (two 4 m rooms, an 8 m featureless corridor,
                16.4 m x 8.4 m): random start and goal 3 m or more apart, 400 steps (40 s).
-               Small enough that PPO learns it within a 2-core, 10-minute budget.
+               Small enough that PPO learns it in 60k steps (about 4 CPU-minutes).
 ``warehouse``  The shipped warehouse: training on random starts and goals, evaluation on
                the world's nine start/goal pairs (aisles, corners) with two seeds each and
                the study's 6 m, 360-beam lidar, 2000 steps (200 s): the main job's
