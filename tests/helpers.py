@@ -21,6 +21,8 @@ from worlds.se2 import Pose2, wrap_angle
 from worlds.world import Box, World
 
 if TYPE_CHECKING:
+    import pytest
+
     from quality.map_vae import VAEConfig
 
 # Wall thickness of the synthetic rooms (m).
@@ -336,3 +338,14 @@ def random_free_poses(
     jitter = rng.uniform(-0.5, 0.5, size=(n, 2))
     xy = grid.cell_to_world(np.stack([ix[pick], iy[pick]], axis=-1) + jitter)
     return np.c_[xy, rng.uniform(-np.pi, np.pi, n)]
+
+
+def hide_gym_namespace(monkeypatch: pytest.MonkeyPatch) -> None:
+    """Make ``import gym`` fail, as without OpenAI Gym installed.
+
+    On pytest's path ``tests/gym`` is a namespace package ``gym``, which
+    Stable-Baselines3's ``save`` takes for OpenAI Gym (it then reads its missing version).
+    """
+    import sys
+
+    monkeypatch.setitem(sys.modules, "gym", None)
