@@ -20,11 +20,12 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass
-from typing import TYPE_CHECKING, Protocol
+from typing import TYPE_CHECKING
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from testbed.localisation.protocol import Localiser
 from worlds.lidar import Scan
 from worlds.records import frozen_array
 from worlds.se2 import compose, relative
@@ -38,19 +39,6 @@ OUTCOMES = ("reached", "collided", "stuck", "timed_out")
 
 # The covariance of ground truth.
 _NO_COVARIANCE = frozen_array(np.zeros((3, 3)))
-
-
-class Localiser(Protocol):
-    """What the loop needs of a localiser (MCL implements it)."""
-
-    def init_pose(self, pose: ArrayLike, cov: ArrayLike) -> None:
-        """Start from a ``(3,)`` pose with a ``(3, 3)`` covariance."""
-
-    def update(self, odom_pose: ArrayLike, scan: Scan) -> bool:
-        """Take one odometry pose and its scan; return whether the estimate changed."""
-
-    def estimate(self) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-        """``(3,)`` mean and ``(3, 3)`` covariance, world frame."""
 
 
 @dataclass(frozen=True, eq=False)
@@ -82,7 +70,8 @@ class ClosedLoop:
     Args:
         sim: The simulator (it owns the lidar, odometry and collision models).
         dt_s: Control period (s); each step holds its command this long.
-        localiser: Any :class:`Localiser`; ``None`` reports the true pose.
+        localiser: Any :class:`~testbed.localisation.protocol.Localiser`; ``None`` reports
+            the true pose.
     """
 
     def __init__(self, sim: Simulator, dt_s: float, localiser: Localiser | None = None) -> None:
@@ -105,8 +94,8 @@ class ClosedLoop:
         self._steps = 0
         pose = frozen_array(self.sim.reset(start, seed=seed))
         if self.localiser is not None:
-            self.localiser.init_pose(start, init_cov)
-        # The localiser's first update only stores the odometry origin.
+            self.localiser.reset(start, init_cov)
+        # The first estimate is read whatever the first update returns.
         return self._localise(pose, frozen_array(self.sim.odom_pose), collided=False, first=True)
 
     def step(self, v_mps: float, w_radps: float) -> LoopStep:
@@ -126,7 +115,8 @@ class ClosedLoop:
         if self.localiser is None:
             estimate, cov = pose, _NO_COVARIANCE
         else:
-            if self.localiser.update(odom, scan) or first:
+            self.localiser.update_odometry(odom)
+            if self.localiser.update_scan(scan) or first:
                 self._anchor_mean, self._cov = self.localiser.estimate()
                 self._anchor_odom = odom
             estimate = compose(self._anchor_mean, relative(self._anchor_odom, odom)).reshape(3)

@@ -10,6 +10,7 @@ from testbed.control.pure_pursuit import PurePursuit, PursuitConfig
 from testbed.experiments.runner import localiser_rng
 from testbed.localisation.config import MCLConfig
 from testbed.localisation.mcl import MonteCarloLocalizer
+from testbed.localisation.registry import MclLocaliser
 from testbed.loop import ClosedLoop, LoopStep, follow_path
 from testbed.sim.simulator import Simulator
 from worlds import LidarSpec, OccupancyGrid
@@ -42,10 +43,13 @@ class Biased:
     def __init__(self, sim: Simulator, bias: np.ndarray) -> None:
         self.sim, self.bias = sim, bias
 
-    def init_pose(self, pose, cov) -> None:
+    def reset(self, pose, cov) -> None:
         pass
 
-    def update(self, odom_pose, scan) -> bool:
+    def update_odometry(self, odom_pose) -> None:
+        pass
+
+    def update_scan(self, scan) -> bool:
         return True
 
     def estimate(self):
@@ -155,8 +159,10 @@ def test_mcl_estimate_is_carried_forward_between_updates(box_sim):
     world = box_world()
     grid = OccupancyGrid.from_world(world, 0.05)
     lidar = LidarSpec(beams=90, max_range_m=12.0)
-    mcl = MonteCarloLocalizer(
-        grid, lidar, MCLConfig(min_particles=200, max_particles=300), rng=localiser_rng(0)
+    mcl = MclLocaliser(
+        MonteCarloLocalizer(
+            grid, lidar, MCLConfig(min_particles=200, max_particles=300), rng=localiser_rng(0)
+        )
     )
     with Simulator(world, lidar) as sim:
         outcome, steps, true, est, _ = drive(sim, [1.0, 4.0, 0.0], L_PATH, localiser=mcl)

@@ -21,7 +21,8 @@ from testbed.control.pure_pursuit import TIME_ROUNDING_STEPS, PurePursuit
 from testbed.experiments.metrics import ape
 from testbed.experiments.records import CORAL_FLAG, RunResult
 from testbed.experiments.spec import ExperimentConfig
-from testbed.localisation.mcl import MonteCarloLocalizer
+from testbed.localisation.protocol import particle_count
+from testbed.localisation.registry import make_localiser
 from testbed.loop import ClosedLoop, LoopStep, follow_path
 from worlds import OccupancyGrid, Scan, World
 from worlds.catalog import resolve_world
@@ -115,7 +116,7 @@ def _drive(
     """Steps 2-4: build simulator, localiser and follower; drive; evaluate."""
     from testbed.sim.simulator import Simulator  # pybullet: imported only when driving
 
-    mcl = MonteCarloLocalizer(setup.grid, config.lidar, config.mcl, rng=localiser_rng(config.seed))
+    localiser = make_localiser(config, setup.grid, localiser_rng(config.seed))
     follower = PurePursuit(setup.route_poses[:, :2], config.control)
     # Integer step count, so the time limit does not depend on float accumulation.
     max_steps = math.ceil(config.time_limit_s / config.dt_s - TIME_ROUNDING_STEPS)
@@ -131,7 +132,7 @@ def _drive(
 
     def record(step: LoopStep) -> None:
         steps.append(step)
-        counts.append(mcl.n_particles)
+        counts.append(particle_count(localiser))
         coral.append(
             math.nan if monitor is None else monitor.update(step.scan, step.estimate).p_aligned
         )
@@ -142,7 +143,7 @@ def _drive(
 
     wall0 = time.perf_counter()
     with Simulator(setup.world, config.lidar, config.robot, config.odometry) as sim:
-        loop = ClosedLoop(sim, config.dt_s, mcl)
+        loop = ClosedLoop(sim, config.dt_s, localiser)
         first = loop.reset(setup.route_poses[0], config.init_cov, seed=config.seed)
         record(first)
         outcome = follow_path(loop, follower, first, max_steps, on_step=record)

@@ -29,6 +29,7 @@ from planners import DEFAULT_PLANNER, DEFAULT_WEIGHT, PLANNERS
 from quality.alignability_map import LAYERS
 from testbed.control.pure_pursuit import PursuitConfig
 from testbed.localisation.config import MCLConfig
+from testbed.localisation.registry import LocaliserSpec
 from testbed.sim.motion import OdometryNoise
 from worlds.config import NonNegativeFloat, NonNegativeInt, PositiveFloat, Real, from_mapping, stage
 from worlds.lidar import LidarSpec
@@ -118,6 +119,8 @@ class ExperimentConfig:
         control: Pure-pursuit tuning; ``control.max_time_s`` is the run's time limit.
         planner: How paths are planned (comparisons).
         costmap: The cost map risk-aware paths avoid (comparisons).
+        localiser: Which localiser runs (``mcl``, ``icp_ekf`` or a user class
+            ``module:Class``, :class:`~testbed.localisation.registry.LocaliserSpec`).
     """
 
     world: str = "warehouse"
@@ -135,6 +138,7 @@ class ExperimentConfig:
     control: PursuitConfig = dataclasses.field(default_factory=PursuitConfig)
     planner: PlannerSpec = dataclasses.field(default_factory=PlannerSpec)
     costmap: CostMapSpec = dataclasses.field(default_factory=CostMapSpec)
+    localiser: LocaliserSpec = dataclasses.field(default_factory=LocaliserSpec)
 
     @field_validator("path_xy")
     @classmethod

@@ -32,8 +32,10 @@ class NavEnvConfig(ExperimentConfig):
 
     Args:
         localisation: ``ground_truth`` (the estimate is the true pose: fast, for RL) or
-            ``mcl`` (Monte Carlo localisation on the scans and the noisy odometry: the
-            estimate is the filter mean carried forward by odometry between updates).
+            ``localiser`` (the spec's ``localiser`` section: MCL by default, ``icp_ekf``
+            or a user class, on the scans and the noisy odometry; the estimate is the
+            localiser's, carried forward by odometry between updates). ``mcl`` is
+            ``localiser`` with ``localiser.name`` left at ``mcl``.
         max_speed_mps: Speed of action ``v = +-1`` (m/s).
         max_turn_radps: Turn rate of action ``w = +-1`` (rad/s).
         goal_radius_m: The goal is reached when the true position is this close (m).
@@ -55,7 +57,7 @@ class NavEnvConfig(ExperimentConfig):
     path_xy: None = None
     seed: None = None
     lidar: LidarSpec = dataclasses.field(default_factory=_default_lidar)
-    localisation: Literal["ground_truth", "mcl"] = "ground_truth"
+    localisation: Literal["ground_truth", "localiser", "mcl"] = "ground_truth"
     max_speed_mps: PositiveFloat = 1.0
     max_turn_radps: PositiveFloat = 1.5
     goal_radius_m: PositiveFloat = 0.5
@@ -68,6 +70,16 @@ class NavEnvConfig(ExperimentConfig):
     cost: Literal["error", "layer"] = "error"
     error_threshold_m: PositiveFloat = 0.3
     render_pixels_per_m: PositiveFloat = 16.0
+
+    @field_validator("localisation")
+    @classmethod
+    def _mcl_is_the_localiser(cls, value: str, info: ValidationInfo) -> str:
+        spec = info.data.get("localiser")
+        if value == "mcl" and spec is not None and spec.name != "mcl":
+            raise ValueError(
+                f"'mcl' but localiser.name is {spec.name!r}; use localisation: localiser"
+            )
+        return value
 
     @field_validator("spawn_clearance_m")
     @classmethod

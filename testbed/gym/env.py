@@ -3,7 +3,7 @@
 :class:`NavigationEnv` is thin over the simulator: an action becomes a velocity command
 for the one closed loop (:class:`~testbed.loop.ClosedLoop`: simulator, odometry,
 localiser), the simulator's PyBullet lidar becomes the observation, and the localiser
-(ground truth, or :class:`~testbed.localisation.mcl.MonteCarloLocalizer`) supplies the
+(ground truth, or the spec's localiser: MCL, ICP-EKF or a user's class) supplies the
 pose the observation is expressed in. Registered ids (after
 ``import testbed``): ``testbed/Warehouse-v0``, ``testbed/Corridor-v0`` and
 ``testbed/World-v0`` (``world=`` a name, generator spec, YAML path or
@@ -84,7 +84,8 @@ from testbed.gym.config import NavEnvConfig
 from testbed.gym.cost_layer import CostFunction, CostLayer, as_cost_function, layer_costs
 from testbed.gym.render import Canvas, make_canvas, render_frame
 from testbed.gym.spawn import sample_start_goal, world_assets
-from testbed.localisation.mcl import MonteCarloLocalizer
+from testbed.localisation.protocol import Localiser, particle_count, particles_of
+from testbed.localisation.registry import make_localiser
 from testbed.loop import ClosedLoop, LoopStep
 from testbed.sim.simulator import Simulator
 from worlds.config import from_mapping
@@ -202,7 +203,7 @@ class NavigationEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]):
         self.action_space = gym.spaces.Box(-1.0, 1.0, shape=(2,), dtype=np.float32)
         self._sim = Simulator(self.world, cfg.lidar, cfg.robot, cfg.odometry)
         self._canvas: Canvas | None = None
-        self._mcl: MonteCarloLocalizer | None = None
+        self._localiser: Localiser | None = None
         self._loop: ClosedLoop | None = None
         self._state: LoopStep | None = None
         self._goal = np.zeros(2)
@@ -221,11 +222,10 @@ class NavigationEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]):
         episode_seed = int(self.np_random.integers(_EPISODE_SEED_LIMIT))
         cfg = self.config
         self._goal, self._path = goal, path
-        self._mcl = None
-        if cfg.localisation == "mcl":
-            rng = localiser_rng(episode_seed)
-            self._mcl = MonteCarloLocalizer(self.grid, cfg.lidar, cfg.mcl, rng=rng)
-        self._loop = ClosedLoop(self._sim, cfg.dt_s, self._mcl)
+        self._localiser = None
+        if cfg.localisation != "ground_truth":
+            self._localiser = make_localiser(cfg, self.grid, localiser_rng(episode_seed))
+        self._loop = ClosedLoop(self._sim, cfg.dt_s, self._localiser)
         self._state = self._loop.reset(start, cfg.init_cov, seed=episode_seed)
         self._trail = [self._state.pose_true[:2].copy()]
         self._distance = self._distance_to_goal()
@@ -352,7 +352,7 @@ class NavigationEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]):
             "collided": collided,
             "pose_true": pose,
             "pose_estimate": np.array(estimate),
-            "n_particles": 0 if self._mcl is None else self._mcl.n_particles,
+            "n_particles": particle_count(self._localiser),
         }
         if self._layer is not None:
             info["layer_cost"] = float(layer_costs(self._layer, pose[None, :2])[0])
@@ -378,17 +378,18 @@ class NavigationEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]):
             self._canvas = make_canvas(self.grid, self.config.render_pixels_per_m, layer)
         state = self._state
         pose = state.pose_true.copy()
+        particles = particles_of(self._localiser)
         return render_frame(
             self._canvas,
             pose,
             self.config.robot.radius_m,
             goal_xy=self._goal,
             goal_radius_m=self.config.goal_radius_m,
-            pose_estimate=state.estimate if self._mcl is not None else None,
+            pose_estimate=state.estimate if self._localiser is not None else None,
             hits_xy=state.scan.points_world(),
             trail_xy=np.array(self._trail),
             path_xy=self._path,
-            particles_xy=None if self._mcl is None else self._mcl.particles[:, :2],
+            particles_xy=None if particles is None else particles[:, :2],
         )
 
     def close(self) -> None:

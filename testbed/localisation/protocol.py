@@ -1,0 +1,67 @@
+"""The localiser protocol: what the closed loop, replay and regression need of a localiser.
+
+A localiser is any object with four methods (a structural :class:`typing.Protocol`; no base
+class to inherit):
+
+- ``reset(pose, cov)``: start over from a ``(3,)`` pose ``(x, y, yaw)`` (map frame, m and
+  rad) with a ``(3, 3)`` covariance (m^2, rad^2).
+- ``update_odometry(odom_pose)``: the newest ``(3,)`` odometry pose (odometry frame; only
+  differences between calls mean anything). The loop calls it before every scan, a replayed
+  bag with every odometry message.
+- ``update_scan(scan)``: a :class:`~worlds.lidar.Scan` taken at the newest odometry pose;
+  returns whether the estimate changed (a filter may skip scans, as nav2 AMCL's
+  ``update_min_d`` gating does). The first scan after a reset is always followed by an
+  :meth:`Localiser.estimate` call. ``scan.pose_world`` is the simulator's ground truth:
+  a localiser must not read it.
+- ``estimate()``: ``(3,)`` mean and ``(3, 3)`` covariance, map frame.
+
+Optionally ``particles``: an ``(N, 3)`` array of map-frame poses (a property or attribute),
+drawn in figures and counted in ``steps.csv`` (:func:`particle_count`); localisers without
+one report no particles.
+"""
+
+from __future__ import annotations
+
+from typing import Protocol, runtime_checkable
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from worlds.lidar import Scan
+
+# The methods a class must have to be a localiser (``particles`` is optional).
+PROTOCOL_METHODS = ("reset", "update_odometry", "update_scan", "estimate")
+
+
+@runtime_checkable
+class Localiser(Protocol):
+    """A pose estimator fed with odometry and scans (see the module docstring)."""
+
+    def reset(self, pose: ArrayLike, cov: ArrayLike) -> None:
+        """Start from a ``(3,)`` pose with a ``(3, 3)`` covariance, map frame."""
+
+    def update_odometry(self, odom_pose: ArrayLike) -> None:
+        """Take the newest ``(3,)`` odometry pose, odometry frame."""
+
+    def update_scan(self, scan: Scan) -> bool:
+        """Take a scan at the newest odometry pose; return whether the estimate changed."""
+
+    def estimate(self) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """``(3,)`` mean and ``(3, 3)`` covariance, map frame."""
+
+
+def missing_methods(cls: type) -> list[str]:
+    """The protocol methods a class lacks (or has as non-callables); empty for a localiser."""
+    return [name for name in PROTOCOL_METHODS if not callable(getattr(cls, name, None))]
+
+
+def particles_of(localiser: object) -> NDArray[np.float64] | None:
+    """A localiser's ``(N, 3)`` particles, or ``None`` when it has none."""
+    particles = getattr(localiser, "particles", None)
+    return None if particles is None else np.asarray(particles).reshape(-1, 3)
+
+
+def particle_count(localiser: object) -> int:
+    """How many particles a localiser holds (0 for one without particles)."""
+    particles = particles_of(localiser)
+    return 0 if particles is None else len(particles)
