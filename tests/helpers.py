@@ -255,3 +255,53 @@ def tiny_vae_config(**changes: object) -> VAEConfig:
         "threads": 1,
     }
     return VAEConfig(**{**params, **changes})
+
+
+class DeadReckoning:
+    """A user's localiser, for the import-string tests (``helpers:DeadReckoning``): the reset
+    pose carried forward by odometry; it ignores the scans.
+
+    Args:
+        grid: The map (unused).
+        lidar: The lidar (unused).
+        rng: The run's localiser stream (unused: the estimate is deterministic).
+        cov_scale: Its covariance is the reset covariance times this (an option).
+    """
+
+    def __init__(self, grid, lidar, *, rng, cov_scale: float = 1.0) -> None:
+        self.cov_scale = cov_scale
+        self._start = np.zeros(3)
+        self._cov = np.zeros((3, 3))
+        self._odom0: NDArray[np.float64] | None = None
+        self._odom = np.zeros(3)
+
+    def reset(self, pose, cov) -> None:
+        self._start = np.asarray(pose, dtype=float).reshape(3)
+        self._cov = np.asarray(cov, dtype=float) * self.cov_scale
+        self._odom0 = None
+
+    def update_odometry(self, odom_pose) -> None:
+        self._odom = np.asarray(odom_pose, dtype=float).reshape(3)
+        if self._odom0 is None:
+            self._odom0 = self._odom
+
+    def update_scan(self, scan) -> bool:
+        return True
+
+    def estimate(self):
+        from worlds.se2 import compose, relative
+
+        return compose(self._start, relative(self._odom0, self._odom)).reshape(3), self._cov
+
+
+class NotALocaliser:
+    """Has ``reset`` and ``estimate`` but no odometry or scan update."""
+
+    def __init__(self, grid, lidar, *, rng) -> None:
+        pass
+
+    def reset(self, pose, cov) -> None:
+        pass
+
+    def estimate(self):
+        return np.zeros(3), np.zeros((3, 3))

@@ -37,6 +37,15 @@ WORLD_HELP = (
 WorldArg = Annotated[str, typer.Argument(help=WORLD_HELP)]
 # ``--world`` of the commands that read an experiment spec: unset keeps the spec's world.
 WorldOption = Annotated[str | None, typer.Option(help=WORLD_HELP + " Default: warehouse.")]
+# ``--localiser`` of the commands that run a localiser: unset keeps the spec's.
+LocaliserOption = Annotated[
+    str | None,
+    typer.Option(
+        help="Localiser: mcl, icp_ekf, or a class of your own as module:Class or "
+        "file.py:Class (it implements testbed.localisation.protocol). Default: the spec's "
+        "localiser.name, mcl."
+    ),
+]
 
 
 def safe_name(name: str) -> str:

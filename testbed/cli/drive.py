@@ -11,6 +11,7 @@ from rich.table import Table
 from testbed.cli.common import (
     ConfigOption,
     JsonOption,
+    LocaliserOption,
     WorldOption,
     attributed_to,
     build_spec,
@@ -46,13 +47,15 @@ def drive(
         float | None,
         typer.Option(help="Lidar maximum range (m); default 30 (the source study cropped to 6)."),
     ] = None,
+    localiser: LocaliserOption = None,
     out: Annotated[
         Path | None,
         typer.Option(help="Results folder (default results/drive/<world>-<route>-seed<k>)."),
     ] = None,
     json_out: JsonOption = False,
 ) -> None:
-    """Drive a route in closed loop on the MCL estimate; write and summarise the results."""
+    """Drive a route in closed loop on the localiser's estimate; write and summarise the
+    results."""
     from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
 
     from testbed.experiments.results import save_results
@@ -60,7 +63,13 @@ def drive(
     from testbed.experiments.spec import ExperimentConfig
     from worlds.config import from_mapping
 
-    overrides = {"world": world, "route": route, "seed": seed, "lidar.max_range_m": lidar_range}
+    overrides = {
+        "world": world,
+        "route": route,
+        "seed": seed,
+        "lidar.max_range_m": lidar_range,
+        "localiser.name": localiser,
+    }
     config = build_spec(ExperimentConfig, config_file, overrides)
     if particles is not None:
         mcl = {
