@@ -103,7 +103,7 @@ def test_bad_localiser_names_the_field(localiser, field, words):
 
 def test_options_the_class_does_not_take_name_the_options(config):
     spec = _with(config, name=USER_CLASS, options={"nope": 1})
-    with pytest.raises(InputError, match="localiser.options"):
+    with pytest.raises(InputError, match=r"localiser\.options"):
         run_experiment(spec)
 
 
