@@ -211,9 +211,11 @@ def ell_world() -> World:
 
 
 def write_tiny_bounds(folder: Path) -> Path:
-    """A regression bounds file with one fast, unrecorded scenario on :func:`ell_world`."""
+    """A regression bounds file with one fast, unrecorded scenario on :func:`ell_world`,
+    three seeds."""
     world_file = ell_world().save(folder / "room.yaml")
     doc = {
+        "seeds": 3,
         "tolerance": {"relative": 0.1, "absolute_m": 0.0},
         "scenarios": {
             "room": {
