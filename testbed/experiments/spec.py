@@ -29,6 +29,7 @@ from planners import DEFAULT_PLANNER, DEFAULT_WEIGHT, PLANNERS
 from quality.alignability_map import LAYERS
 from testbed.control.pure_pursuit import PursuitConfig
 from testbed.localisation.config import MCLConfig
+from testbed.localisation.icp_ekf import IcpEkfConfig
 from testbed.localisation.registry import LocaliserSpec
 from testbed.sim.motion import OdometryNoise
 from worlds.config import NonNegativeFloat, NonNegativeInt, PositiveFloat, Real, from_mapping, stage
@@ -121,6 +122,7 @@ class ExperimentConfig:
         costmap: The cost map risk-aware paths avoid (comparisons).
         localiser: Which localiser runs (``mcl``, ``icp_ekf`` or a user class
             ``module:Class``, :class:`~testbed.localisation.registry.LocaliserSpec`).
+        icp_ekf: The ICP-EKF localiser's parameters.
     """
 
     world: str = "warehouse"
@@ -139,6 +141,7 @@ class ExperimentConfig:
     planner: PlannerSpec = dataclasses.field(default_factory=PlannerSpec)
     costmap: CostMapSpec = dataclasses.field(default_factory=CostMapSpec)
     localiser: LocaliserSpec = dataclasses.field(default_factory=LocaliserSpec)
+    icp_ekf: IcpEkfConfig = dataclasses.field(default_factory=IcpEkfConfig)
 
     @field_validator("path_xy")
     @classmethod
