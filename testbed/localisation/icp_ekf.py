@@ -110,17 +110,14 @@ class DistanceMap:
     """The map's signed distance to the nearest wall face, for point-to-line registration.
 
     Args:
-        sdf: ``(H, W)`` signed distance at the cell centres (m): positive in free and
-            unknown space, negative inside occupied cells, zero on the faces between.
-        grad_x: ``(H, W)`` its x derivative (grid frame).
-        grad_y: ``(H, W)`` its y derivative.
+        fields: ``(H, W, 3)`` at the cell centres: the signed distance (m; positive in free
+            and unknown space, negative inside occupied cells, zero on the faces between)
+            and its x and y derivatives (grid frame).
         resolution_m: Cell side (m).
         origin: ``(3,)`` world pose of the grid frame.
     """
 
-    sdf: NDArray[np.float64]
-    grad_x: NDArray[np.float64]
-    grad_y: NDArray[np.float64]
+    fields: NDArray[np.float64]
     resolution_m: float
     origin: NDArray[np.float64]
 
@@ -142,29 +139,25 @@ class DistanceMap:
         sdf = (distance_transform_edt(~occ) - distance_transform_edt(occ)) * res
         sdf = np.clip(sdf, -clip_m, clip_m)
         grad_y, grad_x = np.gradient(sdf, res)
-        return cls(sdf, grad_x, grad_y, res, grid.origin.copy())
+        return cls(np.stack([sdf, grad_x, grad_y], axis=-1), res, grid.origin.copy())
 
     def lookup(
         self, points_grid: NDArray[np.float64]
-    ) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.bool_]]:
-        """Bilinear distance ``(N,)``, gradient ``(N, 2)`` and inside-the-map mask at
-        grid-frame points."""
-        h, w = self.sdf.shape
+    ) -> tuple[NDArray[np.float64], NDArray[np.bool_]]:
+        """Bilinear ``(N, 3)`` (distance, d/dx, d/dy) and the inside-the-map mask ``(N,)``
+        at grid-frame points."""
+        h, w, _ = self.fields.shape
         u = points_grid[:, 0] / self.resolution_m - 0.5
         v = points_grid[:, 1] / self.resolution_m - 0.5
         inside = (u >= 0.0) & (u < w - 1) & (v >= 0.0) & (v < h - 1)
         u = np.clip(u, 0.0, w - 1.000001)
         v = np.clip(v, 0.0, h - 1.000001)
         i, j = v.astype(np.int64), u.astype(np.int64)
-        fu, fv = u - j, v - i
-        weights = ((1 - fu) * (1 - fv), fu * (1 - fv), (1 - fu) * fv, fu * fv)
-        corners = ((i, j), (i, j + 1), (i + 1, j), (i + 1, j + 1))
-
-        def interp(field: NDArray[np.float64]) -> NDArray[np.float64]:
-            return sum(wt * field[a, b] for wt, (a, b) in zip(weights, corners, strict=True))
-
-        grad = np.column_stack([interp(self.grad_x), interp(self.grad_y)])
-        return interp(self.sdf), grad, inside
+        fu, fv = (u - j)[:, None], (v - i)[:, None]
+        f = self.fields
+        top = f[i, j] * (1.0 - fu) + f[i, j + 1] * fu
+        bottom = f[i + 1, j] * (1.0 - fu) + f[i + 1, j + 1] * fu
+        return top * (1.0 - fv) + bottom * fv, inside
 
 
 @dataclass(frozen=True)
@@ -208,12 +201,12 @@ def register_scan(
         rx = c * p[:, 0] - s * p[:, 1]
         ry = s * p[:, 0] + c * p[:, 1]
         world = np.column_stack([rx + x[0], ry + x[1]])
-        d, g, inside = dmap.lookup(world)
-        ok = inside & (np.abs(d) < config.max_dist_m)
+        values, inside = dmap.lookup(world)
+        ok = inside & (np.abs(values[:, 0]) < config.max_dist_m)
         inliers = int(ok.sum())
         if inliers < config.min_inliers:
             break
-        d, g = d[ok], g[ok]
+        d, g = values[ok, 0], values[ok, 1:]
         # d/dtheta of R p is (-ry, rx).
         jac = np.column_stack([g[:, 0], g[:, 1], -g[:, 0] * ry[ok] + g[:, 1] * rx[ok]])
         w = np.minimum(1.0, config.huber_m / np.maximum(np.abs(d), 1e-12))
