@@ -25,10 +25,9 @@ from typing import TYPE_CHECKING
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from testbed.localisation.protocol import Localiser
+from testbed.localisation.protocol import CarriedEstimate, Localiser
 from worlds.lidar import Scan
 from worlds.records import frozen_array
-from worlds.se2 import compose, relative
 
 if TYPE_CHECKING:
     from testbed.control.pure_pursuit import PurePursuit
@@ -79,9 +78,7 @@ class ClosedLoop:
         self.dt_s = dt_s
         self.localiser = localiser
         self._steps = 0
-        self._anchor_mean = np.zeros(3)
-        self._anchor_odom = np.zeros(3)
-        self._cov = np.zeros((3, 3))
+        self._carried = None if localiser is None else CarriedEstimate(localiser)
 
     def reset(self, start: ArrayLike, init_cov: ArrayLike, seed: int | None = None) -> LoopStep:
         """Place the robot at ``start``, start the localiser there, take the first scan.
@@ -112,15 +109,10 @@ class ClosedLoop:
         first: bool,
     ) -> LoopStep:
         scan = self.sim.scan(self._steps * self.dt_s)
-        if self.localiser is None:
+        if self._carried is None:
             estimate, cov = pose, _NO_COVARIANCE
         else:
-            self.localiser.update_odometry(odom)
-            if self.localiser.update_scan(scan) or first:
-                self._anchor_mean, self._cov = self.localiser.estimate()
-                self._anchor_odom = odom
-            estimate = compose(self._anchor_mean, relative(self._anchor_odom, odom)).reshape(3)
-            cov = self._cov
+            estimate, cov = self._carried.step(odom, scan, first)
         return LoopStep(self._steps * self.dt_s, pose, odom, scan, estimate, cov, collided)
 
 

@@ -21,7 +21,7 @@ from testbed.control.pure_pursuit import TIME_ROUNDING_STEPS, PurePursuit
 from testbed.experiments.metrics import ape
 from testbed.experiments.records import CORAL_FLAG, RunResult
 from testbed.experiments.spec import ExperimentConfig
-from testbed.localisation.protocol import particle_count
+from testbed.localisation.protocol import Localiser, particle_count
 from testbed.localisation.registry import make_localiser
 from testbed.loop import ClosedLoop, LoopStep, follow_path
 from worlds import OccupancyGrid, Scan, World
@@ -55,7 +55,12 @@ def localiser_rng(seed: int) -> np.random.Generator:
 
 
 def run_experiment(
-    config: ExperimentConfig, progress: Progress | None = None, observe: Observer | None = None
+    config: ExperimentConfig,
+    progress: Progress | None = None,
+    observe: Observer | None = None,
+    *,
+    on_step: Callable[[LoopStep], None] | None = None,
+    wrap_localiser: Callable[[Localiser], Localiser] | None = None,
 ) -> RunResult:
     """Build the world, drive its route on the localiser's estimate, and evaluate the run.
 
@@ -64,12 +69,15 @@ def run_experiment(
         progress: Called as ``progress(t_s, time_limit_s)`` after every control step.
         observe: Called as ``observe(scan, pose_est)`` for every row of the result (the
             start included), e.g. to evaluate metrics on the scans the robot really saw.
+        on_step: Called with every loop step (the start included), e.g. to record a bag.
+        wrap_localiser: Replaces the spec's localiser by ``wrap_localiser(localiser)``
+            (e.g. one that sees its inputs as a bag stores them).
 
     Raises:
         InputError: Unknown world or route, or a bad parameter.
     """
     setup = _build_world(config)
-    return _drive(config, setup, progress, observe)
+    return _drive(config, setup, progress, observe, on_step, wrap_localiser)
 
 
 def _build_world(config: ExperimentConfig) -> _Setup:
@@ -111,12 +119,19 @@ def _path_poses(path_xy: NDArray[np.float64]) -> NDArray[np.float64]:
 
 
 def _drive(
-    config: ExperimentConfig, setup: _Setup, progress: Progress | None, observe: Observer | None
+    config: ExperimentConfig,
+    setup: _Setup,
+    progress: Progress | None,
+    observe: Observer | None,
+    on_step: Callable[[LoopStep], None] | None,
+    wrap_localiser: Callable[[Localiser], Localiser] | None,
 ) -> RunResult:
     """Steps 2-4: build simulator, localiser and follower; drive; evaluate."""
     from testbed.sim.simulator import Simulator  # pybullet: imported only when driving
 
     localiser = make_localiser(config, setup.grid, localiser_rng(config.seed))
+    if wrap_localiser is not None:
+        localiser = wrap_localiser(localiser)
     follower = PurePursuit(setup.route_poses[:, :2], config.control)
     # Integer step count, so the time limit does not depend on float accumulation.
     max_steps = math.ceil(config.time_limit_s / config.dt_s - TIME_ROUNDING_STEPS)
@@ -138,6 +153,8 @@ def _drive(
         )
         if observe is not None:
             observe(step.scan, step.estimate)
+        if on_step is not None:
+            on_step(step)
         if progress is not None and step.t_s > 0.0:
             progress(step.t_s, config.time_limit_s)
 
@@ -148,18 +165,29 @@ def _drive(
         record(first)
         outcome = follow_path(loop, follower, first, max_steps, on_step=record)
     wall_s = time.perf_counter() - wall0
-    return _evaluate(steps, counts, coral, outcome, wall_s, setup)
+    return evaluate_steps(steps, counts, coral, outcome, wall_s, setup.world, setup.grid)
 
 
-def _evaluate(
+def evaluate_steps(
     steps: list[LoopStep],
     counts: list[int],
     coral: list[float],
     outcome: str,
     wall_s: float,
-    setup: _Setup,
+    world: World,
+    grid: OccupancyGrid,
 ) -> RunResult:
-    """Step 5: stack the series and compute the per-step errors."""
+    """Step 5: stack the series and compute the per-step errors.
+
+    Args:
+        steps: The loop's steps (or a replayed bag's), the start first.
+        counts: The localiser's particle count at each step.
+        coral: CorAl's P(aligned) at each step (NaN where not scored).
+        outcome: How the run ended.
+        wall_s: Wall-clock time of the drive (s).
+        world: The world driven (its regions split the APE).
+        grid: The localiser's map.
+    """
     pose_true = np.array([s.pose_true for s in steps]).reshape(-1, 3)
     pose_est = np.array([s.estimate for s in steps]).reshape(-1, 3)
     err = ape(pose_true, pose_est)
@@ -176,6 +204,6 @@ def _evaluate(
         distance_m=float(segment_lengths(pose_true).sum()),
         duration_s=float(steps[-1].t_s),
         wall_s=wall_s,
-        world=setup.world,
-        grid=setup.grid,
+        world=world,
+        grid=grid,
     )

@@ -28,6 +28,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from worlds.lidar import Scan
+from worlds.se2 import compose, relative
 
 # The methods a class must have to be a localiser (``particles`` is optional).
 PROTOCOL_METHODS = ("reset", "update_odometry", "update_scan", "estimate")
@@ -65,3 +66,40 @@ def particle_count(localiser: object) -> int:
     """How many particles a localiser holds (0 for one without particles)."""
     particles = particles_of(localiser)
     return 0 if particles is None else len(particles)
+
+
+class CarriedEstimate:
+    """A localiser fed odometry and scans, and its estimate carried forward by odometry.
+
+    Between the localiser's updates the estimate is its last mean composed with the
+    odometry since then, as nav2 publishes it through the map -> odom transform; the
+    covariance is the last one, not propagated. The closed loop and a replayed bag both
+    step a localiser through this.
+
+    Args:
+        localiser: The localiser (already reset).
+    """
+
+    def __init__(self, localiser: Localiser) -> None:
+        self.localiser = localiser
+        self._anchor_mean = np.zeros(3)
+        self._anchor_odom = np.zeros(3)
+        self._cov = np.zeros((3, 3))
+
+    def step(
+        self, odom_pose: NDArray[np.float64], scan: Scan, first: bool
+    ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """Feed one odometry pose and its scan; ``(3,)`` estimate and ``(3, 3)`` covariance.
+
+        Args:
+            odom_pose: ``(3,)`` odometry pose, odometry frame.
+            scan: The scan taken there.
+            first: The first step after a reset: the estimate is read whatever the
+                update returns.
+        """
+        self.localiser.update_odometry(odom_pose)
+        if self.localiser.update_scan(scan) or first:
+            self._anchor_mean, self._cov = self.localiser.estimate()
+            self._anchor_odom = odom_pose
+        estimate = compose(self._anchor_mean, relative(self._anchor_odom, odom_pose)).reshape(3)
+        return estimate, self._cov
