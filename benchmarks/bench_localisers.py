@@ -9,6 +9,7 @@ baseline of both ratios; other load on the machine moves both alike.
 """
 
 import dataclasses
+import itertools
 
 import numpy as np
 from rich.console import Console
@@ -32,7 +33,7 @@ def track(world, lidar):
     """``(K, 3)`` poses every STEP_M along the default route and their scans."""
     route = world.route_poses(None)
     poses = []
-    for a, b in zip(route[:-1], route[1:], strict=True):
+    for a, b in itertools.pairwise(route):
         n = max(1, int(np.hypot(*(b[:2] - a[:2])) / STEP_M))
         yaw = np.arctan2(b[1] - a[1], b[0] - a[0])
         for t in np.arange(n) / n:
