@@ -15,7 +15,8 @@ from testbed.terminal import console, err_console, friendly_errors
 SourcesOpt = Annotated[
     list[str],
     typer.Option(
-        help="CARMEN logs (.log / .log.gz) or world specs to simulate along their route; "
+        help="CARMEN logs (.log / .log.gz), ROS 2 bags with ground truth (testbed record) "
+        "or world specs to simulate along their route; "
         "repeat the option or separate with commas."
     ),
 ]

@@ -420,6 +420,37 @@ def _read(bag: Path, topics: BagTopics) -> dict[str, list[Any]]:
     return out
 
 
+def is_bag(path: str | Path) -> bool:
+    """Whether ``path`` is a rosbag2: a folder with ``metadata.yaml``, or an ``.mcap`` /
+    ``.db3`` file."""
+    p = Path(path)
+    return (p.is_dir() and (p / "metadata.yaml").exists()) or p.suffix in (".mcap", ".db3")
+
+
+def bag_scans(bag: str | Path, topics: BagTopics | None = None) -> tuple[Scan, ...]:
+    """A bag's scans with their ground-truth poses as ``pose_world`` (nearest stamp), for
+    tools that need aligned scans (CorAl's evaluation); scans without a truth pose within
+    :data:`TRUTH_TOLERANCE_S` are left out.
+
+    Raises:
+        InputError: No bag, no scan or odometry topic, or no ground truth on ``topics``.
+    """
+    topics = BagTopics() if topics is None else topics
+    data = _read(Path(bag), topics)
+    if not data["ground_truth"]:
+        raise InputError(
+            f"the bag has no ground truth on {topics.ground_truth!r}: its scans have no "
+            "aligned poses",
+            source=bag,
+        )
+    scans = [scan_from_msg(m) for m in sorted(data["scan"], key=stamp_s)]
+    t_s = np.array([s.stamp_s for s in scans])
+    truth, ok = _nearest_truth(data["ground_truth"], t_s)
+    return tuple(
+        replace(s, pose_world=p) for s, p, keep in zip(scans, truth, ok, strict=True) if keep
+    )
+
+
 def _truth_pose(msg: Any) -> NDArray[np.float64]:
     """``PoseStamped`` or ``Odometry`` as a map-frame pose."""
     pose = msg.pose.pose if hasattr(msg.pose, "pose") else msg.pose
@@ -541,6 +572,14 @@ def _truth_at(msgs: list[Any], t_s: NDArray[np.float64]) -> NDArray[np.float64] 
     when the bag has none or it does not cover every scan."""
     if not msgs:
         return None
+    truth, ok = _nearest_truth(msgs, t_s)
+    return truth if ok.all() else None
+
+
+def _nearest_truth(
+    msgs: list[Any], t_s: NDArray[np.float64]
+) -> tuple[NDArray[np.float64], NDArray[np.bool_]]:
+    """``(T, 3)`` the truth pose nearest each stamp, and whether it is within the tolerance."""
     msgs = sorted(msgs, key=stamp_s)
     stamps = np.array([stamp_s(m) for m in msgs])
     poses = np.array([_truth_pose(m) for m in msgs])
@@ -549,6 +588,4 @@ def _truth_at(msgs: list[Any], t_s: NDArray[np.float64]) -> NDArray[np.float64] 
         nearest = np.zeros(len(t_s), dtype=np.int64)
     else:
         nearest = np.where(np.abs(stamps[idx - 1] - t_s) <= np.abs(stamps[idx] - t_s), idx - 1, idx)
-    if np.any(np.abs(stamps[nearest] - t_s) > TRUTH_TOLERANCE_S):
-        return None
-    return poses[nearest]
+    return poses[nearest], np.abs(stamps[nearest] - t_s) <= TRUTH_TOLERANCE_S

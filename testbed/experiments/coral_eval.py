@@ -157,7 +157,14 @@ def simulate_scans(world: World, sim: SimScans, rng: np.random.Generator) -> Sca
 
 
 def load_scan_set(spec: str, sim: SimScans, rng: np.random.Generator) -> ScanSet:
-    """A CARMEN log (by suffix, see :data:`CARMEN_SUFFIXES`) or a world to simulate."""
+    """A CARMEN log (by suffix, see :data:`CARMEN_SUFFIXES`), a ROS 2 bag with ground truth
+    (:func:`~testbed.experiments.bags.bag_scans`) or a world to simulate."""
+    from testbed.experiments.bags import bag_scans, is_bag
+
+    if is_bag(spec):
+        path = Path(spec)
+        name = path.parent.name if path.name == "bag" else path.stem
+        return ScanSet(name, bag_scans(spec))
     if Path(spec).suffix in CARMEN_SUFFIXES:
         log = read_carmen(spec)
         return ScanSet(log.name.removesuffix("-corrected"), log.scans)

@@ -174,3 +174,12 @@ def test_cli_replay_bad_input_is_one_line_and_exit_2(recording, tmp_path, extra,
     assert result.exit_code == 2
     lines = result.output.strip().splitlines()
     assert len(lines) == 1 and words in lines[0], result.output
+
+
+def test_coral_evaluation_reads_a_bags_scans_at_their_ground_truth(recording):
+    from testbed.experiments.coral_eval import SimScans, load_scan_set
+
+    scans = load_scan_set(str(recording.bag), SimScans(), np.random.default_rng(0))
+    assert scans.name == "run" and len(scans.scans) == len(recording.result.t_s)
+    np.testing.assert_allclose(scans.poses(), recording.result.pose_true, atol=1e-9)
+    assert len(scans.scans[5].ranges_m) == 90
