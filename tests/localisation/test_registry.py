@@ -128,3 +128,28 @@ def test_cli_drive_refuses_a_bad_localiser_in_one_line(world_file, name):
     assert result.exit_code == 2
     lines = result.output.strip().splitlines()
     assert len(lines) == 1 and "localiser.name" in lines[0], result.output
+
+
+@pytest.mark.parametrize("name", ["icp_ekf", USER_CLASS])
+def test_the_gym_env_runs_any_localiser(name):
+    from helpers import box_world
+
+    from testbed.gym.env import NavigationEnv
+
+    env = NavigationEnv(box_world(), localisation="localiser", localiser={"name": name})
+    try:
+        env.reset(seed=0, options={"start": (1.0, 4.0, 0.0), "goal": (3.0, 4.0)})
+        for _ in range(10):
+            *_, info = env.step(np.array([1.0, 0.0]))
+        assert info["n_particles"] == 0 and info["localisation_error_m"] < 0.3
+    finally:
+        env.close()
+
+
+def test_the_gym_env_refuses_mcl_with_another_localiser_named():
+    from helpers import box_world
+
+    from testbed.gym.env import NavigationEnv
+
+    with pytest.raises(InputError, match=r"env\.localisation"):
+        NavigationEnv(box_world(), localisation="mcl", localiser={"name": "icp_ekf"})
