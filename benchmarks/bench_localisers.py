@@ -46,9 +46,9 @@ def track(world, lidar):
 
 def update_cost_us(name, grid, poses, scans):
     config = ExperimentConfig(localiser={"name": name})
+    loc = make_localiser(config, grid, localiser_rng(0))  # map tables built once, not timed
 
     def run():
-        loc = make_localiser(config, grid, localiser_rng(0))
         loc.reset(poses[0], config.init_cov)
         for pose, scan in zip(poses, scans, strict=True):
             loc.update_odometry(pose)
