@@ -3,9 +3,11 @@
 :class:`ExperimentConfig` composes one section per stage: ``robot``
 (:class:`~worlds.robot.RobotSpec`, the only place a radius lives), ``lidar``
 (:class:`~worlds.lidar.LidarSpec`), ``odometry`` (:class:`~testbed.sim.motion.OdometryNoise`),
-``mcl`` (the localiser, :class:`~testbed.localisation.config.MCLConfig`), ``control``
+``mcl`` (MCL's parameters, :class:`~testbed.localisation.config.MCLConfig`), ``control``
 (:class:`~testbed.control.pure_pursuit.PursuitConfig`), ``planner``
-(:class:`PlannerSpec`) and ``costmap`` (:class:`CostMapSpec`), beside the world, the
+(:class:`PlannerSpec`), ``costmap`` (:class:`CostMapSpec`), ``localiser`` (which
+localiser runs, :class:`~testbed.localisation.registry.LocaliserSpec`) and ``icp_ekf``
+(the ICP-EKF's parameters, :class:`~testbed.localisation.icp_ekf.IcpEkfConfig`), beside the world, the
 route or path, the seed and the timing. ``testbed drive`` and ``testbed regress`` read it
 as it is; the comparison (:class:`~testbed.experiments.compare.CompareConfig`), the
 alignability study and the gym env (:class:`~testbed.gym.config.NavEnvConfig`) extend it
@@ -116,13 +118,13 @@ class ExperimentConfig:
         robot: The robot's body and planning clearance.
         lidar: The simulated lidar (also the localiser's sensor model).
         odometry: The simulator's odometry noise.
-        mcl: The localiser's parameters.
+        mcl: MCL's parameters (used when ``localiser.name`` is ``mcl``).
         control: Pure-pursuit tuning; ``control.max_time_s`` is the run's time limit.
         planner: How paths are planned (comparisons).
         costmap: The cost map risk-aware paths avoid (comparisons).
         localiser: Which localiser runs (``mcl``, ``icp_ekf`` or a user class
             ``module:Class``, :class:`~testbed.localisation.registry.LocaliserSpec`).
-        icp_ekf: The ICP-EKF localiser's parameters.
+        icp_ekf: The ICP-EKF's parameters (used when ``localiser.name`` is ``icp_ekf``).
     """
 
     world: str = "warehouse"
