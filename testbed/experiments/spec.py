@@ -7,13 +7,14 @@
 (:class:`~testbed.control.pure_pursuit.PursuitConfig`), ``planner``
 (:class:`PlannerSpec`), ``costmap`` (:class:`CostMapSpec`), ``localiser`` (which
 localiser runs, :class:`~testbed.localisation.registry.LocaliserSpec`) and ``icp_ekf``
-(the ICP-EKF's parameters, :class:`~testbed.localisation.icp_ekf.IcpEkfConfig`), beside the world, the
-route or path, the seed and the timing. ``testbed drive`` and ``testbed regress`` read it
-as it is; the comparison (:class:`~testbed.experiments.compare.CompareConfig`), the
-alignability study and the gym env (:class:`~testbed.gym.config.NavEnvConfig`) extend it
-with their own fields. :func:`load_spec` reads a YAML file into any of them (errors name
-the file and the dotted field); :func:`~worlds.config.to_plain` gives it back as YAML
-types, which every results folder holds as ``config.yaml``.
+(the ICP-EKF's parameters, :class:`~testbed.localisation.icp_ekf.IcpEkfConfig`), beside
+the world, the route or path, the seed and the timing. ``testbed drive`` and ``testbed
+regress`` read it as it is; the comparison
+(:class:`~testbed.experiments.compare.CompareConfig`), the alignability study and the gym
+env (:class:`~testbed.gym.config.NavEnvConfig`) extend it with their own fields.
+:func:`load_spec` reads a YAML file into any of them (errors name the file and the dotted
+field); :func:`~worlds.config.to_plain` gives it back as YAML types, which every results
+folder holds as ``config.yaml``.
 """
 
 from __future__ import annotations
