@@ -524,6 +524,11 @@ def replay_bag(
         rows.append((t, scan, newest, estimate, c))
         counts.append(particle_count(localiser))
     wall_s = time.perf_counter() - wall0
+    if not rows:
+        raise InputError(
+            f"no scan on {topics.scan!r} comes at or after an odometry message on {topics.odom!r}",
+            source=bag,
+        )
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     t_s = np.array([r[0] for r in rows])

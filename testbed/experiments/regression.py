@@ -130,8 +130,10 @@ class Scenario:
     recorded: dict[str, Record]
 
     def seed_configs(self, seeds: int, localiser: str) -> list[ExperimentConfig]:
-        """The scenario's runs: ``localiser`` on seeds ``seed .. seed + seeds - 1``."""
-        spec = replace(self.config.localiser, name=localiser)
+        """The scenario's runs: ``localiser`` on seeds ``seed .. seed + seeds - 1`` (the
+        scenario's ``localiser.options`` only go to the localiser they were written for)."""
+        own = self.config.localiser
+        spec = replace(own, name=localiser, options=own.options if localiser == own.name else {})
         return [
             replace(self.config, seed=self.config.seed + k, localiser=spec) for k in range(seeds)
         ]
