@@ -20,14 +20,14 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass
-from typing import TYPE_CHECKING, Protocol
+from typing import TYPE_CHECKING
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from testbed.localisation.protocol import CarriedEstimate, Localiser
 from worlds.lidar import Scan
 from worlds.records import frozen_array
-from worlds.se2 import compose, relative
 
 if TYPE_CHECKING:
     from testbed.control.pure_pursuit import PurePursuit
@@ -38,19 +38,6 @@ OUTCOMES = ("reached", "collided", "stuck", "timed_out")
 
 # The covariance of ground truth.
 _NO_COVARIANCE = frozen_array(np.zeros((3, 3)))
-
-
-class Localiser(Protocol):
-    """What the loop needs of a localiser (MCL implements it)."""
-
-    def init_pose(self, pose: ArrayLike, cov: ArrayLike) -> None:
-        """Start from a ``(3,)`` pose with a ``(3, 3)`` covariance."""
-
-    def update(self, odom_pose: ArrayLike, scan: Scan) -> bool:
-        """Take one odometry pose and its scan; return whether the estimate changed."""
-
-    def estimate(self) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-        """``(3,)`` mean and ``(3, 3)`` covariance, world frame."""
 
 
 @dataclass(frozen=True, eq=False)
@@ -82,7 +69,8 @@ class ClosedLoop:
     Args:
         sim: The simulator (it owns the lidar, odometry and collision models).
         dt_s: Control period (s); each step holds its command this long.
-        localiser: Any :class:`Localiser`; ``None`` reports the true pose.
+        localiser: Any :class:`~testbed.localisation.protocol.Localiser`; ``None`` reports
+            the true pose.
     """
 
     def __init__(self, sim: Simulator, dt_s: float, localiser: Localiser | None = None) -> None:
@@ -90,9 +78,7 @@ class ClosedLoop:
         self.dt_s = dt_s
         self.localiser = localiser
         self._steps = 0
-        self._anchor_mean = np.zeros(3)
-        self._anchor_odom = np.zeros(3)
-        self._cov = np.zeros((3, 3))
+        self._carried = None if localiser is None else CarriedEstimate(localiser)
 
     def reset(self, start: ArrayLike, init_cov: ArrayLike, seed: int | None = None) -> LoopStep:
         """Place the robot at ``start``, start the localiser there, take the first scan.
@@ -105,8 +91,8 @@ class ClosedLoop:
         self._steps = 0
         pose = frozen_array(self.sim.reset(start, seed=seed))
         if self.localiser is not None:
-            self.localiser.init_pose(start, init_cov)
-        # The localiser's first update only stores the odometry origin.
+            self.localiser.reset(start, init_cov)
+        # The first estimate is read whatever the first update returns.
         return self._localise(pose, frozen_array(self.sim.odom_pose), collided=False, first=True)
 
     def step(self, v_mps: float, w_radps: float) -> LoopStep:
@@ -123,14 +109,10 @@ class ClosedLoop:
         first: bool,
     ) -> LoopStep:
         scan = self.sim.scan(self._steps * self.dt_s)
-        if self.localiser is None:
+        if self._carried is None:
             estimate, cov = pose, _NO_COVARIANCE
         else:
-            if self.localiser.update(odom, scan) or first:
-                self._anchor_mean, self._cov = self.localiser.estimate()
-                self._anchor_odom = odom
-            estimate = compose(self._anchor_mean, relative(self._anchor_odom, odom)).reshape(3)
-            cov = self._cov
+            estimate, cov = self._carried.step(odom, scan, first)
         return LoopStep(self._steps * self.dt_s, pose, odom, scan, estimate, cov, collided)
 
 

@@ -14,6 +14,7 @@ from rich.table import Table
 from testbed.cli import (
     agents,
     alignability,
+    bags,
     compare,
     coral,
     drive,
@@ -63,6 +64,7 @@ study.register(app)
 map_quality.register(app)
 coral.register(app)
 agents.register(app)
+bags.register(app)
 
 
 @world_app.command("list")

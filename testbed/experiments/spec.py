@@ -3,15 +3,18 @@
 :class:`ExperimentConfig` composes one section per stage: ``robot``
 (:class:`~worlds.robot.RobotSpec`, the only place a radius lives), ``lidar``
 (:class:`~worlds.lidar.LidarSpec`), ``odometry`` (:class:`~testbed.sim.motion.OdometryNoise`),
-``mcl`` (the localiser, :class:`~testbed.localisation.config.MCLConfig`), ``control``
+``mcl`` (MCL's parameters, :class:`~testbed.localisation.config.MCLConfig`), ``control``
 (:class:`~testbed.control.pure_pursuit.PursuitConfig`), ``planner``
-(:class:`PlannerSpec`) and ``costmap`` (:class:`CostMapSpec`), beside the world, the
-route or path, the seed and the timing. ``testbed drive`` and ``testbed regress`` read it
-as it is; the comparison (:class:`~testbed.experiments.compare.CompareConfig`), the
-alignability study and the gym env (:class:`~testbed.gym.config.NavEnvConfig`) extend it
-with their own fields. :func:`load_spec` reads a YAML file into any of them (errors name
-the file and the dotted field); :func:`~worlds.config.to_plain` gives it back as YAML
-types, which every results folder holds as ``config.yaml``.
+(:class:`PlannerSpec`), ``costmap`` (:class:`CostMapSpec`), ``localiser`` (which
+localiser runs, :class:`~testbed.localisation.registry.LocaliserSpec`) and ``icp_ekf``
+(the ICP-EKF's parameters, :class:`~testbed.localisation.icp_ekf.IcpEkfConfig`), beside
+the world, the route or path, the seed and the timing. ``testbed drive`` and ``testbed
+regress`` read it as it is; the comparison
+(:class:`~testbed.experiments.compare.CompareConfig`), the alignability study and the gym
+env (:class:`~testbed.gym.config.NavEnvConfig`) extend it with their own fields.
+:func:`load_spec` reads a YAML file into any of them (errors name the file and the dotted
+field); :func:`~worlds.config.to_plain` gives it back as YAML types, which every results
+folder holds as ``config.yaml``.
 """
 
 from __future__ import annotations
@@ -29,6 +32,8 @@ from planners import DEFAULT_PLANNER, DEFAULT_WEIGHT, PLANNERS
 from quality.alignability_map import LAYERS
 from testbed.control.pure_pursuit import PursuitConfig
 from testbed.localisation.config import MCLConfig
+from testbed.localisation.icp_ekf import IcpEkfConfig
+from testbed.localisation.registry import LocaliserSpec
 from testbed.sim.motion import OdometryNoise
 from worlds.config import (
     Count,
@@ -147,11 +152,14 @@ class ExperimentConfig:
         robot: The robot's body and planning clearance.
         lidar: The simulated lidar (also the localiser's sensor model).
         odometry: The simulator's odometry noise.
-        mcl: The localiser's parameters.
+        mcl: MCL's parameters (used when ``localiser.name`` is ``mcl``).
         control: Pure-pursuit tuning; ``control.max_time_s`` is the run's time limit.
         planner: How paths are planned (comparisons).
         costmap: The cost map risk-aware paths avoid (comparisons).
         places: Sampled pairs and the automatic tour of a map without routes.
+        localiser: Which localiser runs (``mcl``, ``icp_ekf`` or a user class
+            ``module:Class``, :class:`~testbed.localisation.registry.LocaliserSpec`).
+        icp_ekf: The ICP-EKF's parameters (used when ``localiser.name`` is ``icp_ekf``).
     """
 
     world: str = "warehouse"
@@ -170,6 +178,8 @@ class ExperimentConfig:
     planner: PlannerSpec = dataclasses.field(default_factory=PlannerSpec)
     costmap: CostMapSpec = dataclasses.field(default_factory=CostMapSpec)
     places: PlacesSpec = dataclasses.field(default_factory=PlacesSpec)
+    localiser: LocaliserSpec = dataclasses.field(default_factory=LocaliserSpec)
+    icp_ekf: IcpEkfConfig = dataclasses.field(default_factory=IcpEkfConfig)
 
     @field_validator("path_xy")
     @classmethod
