@@ -20,9 +20,8 @@ from pathlib import Path
 import numpy as np
 from numpy.typing import NDArray
 
-from planners import PlanResult, plan
-from quality.alignability_map import costmap_for_grid
-from testbed.experiments.alignability_layers import load_or_build
+from planners import PlanResult
+from testbed.experiments import sweep_cache
 from testbed.experiments.compare_stats import (
     PLANNER_KINDS,
     SUMMARY_COLUMNS,
@@ -35,7 +34,6 @@ from testbed.experiments.results import save_results, write_spec
 from testbed.experiments.runner import run_experiment
 from testbed.experiments.spec import ExperimentConfig, experiment_part, study_lidar
 from worlds import LidarSpec, OccupancyGrid, World
-from worlds.catalog import resolve_world
 from worlds.config import Count, stage
 from worlds.errors import InputError
 from worlds.records import write_json
@@ -145,51 +143,58 @@ def run_comparison(
         InputError: Unknown world, a world without pairs, a pair index out of range, or a
             planning failure (start or goal in collision, unreachable goal).
     """
-    world = resolve_world(config.world)
-    _pair_indices(config, world)  # fail before the cost map is built
-    grid = OccupancyGrid.from_world(world, config.grid_resolution_m)
-    cost, cache_hit = _cost_map(config, grid, progress, cache_dir)
-    pairs = _plan_pairs(config, world, grid, cost, progress)
-    drives = _drive_all(config, pairs, progress)
+    world = sweep_cache.world(config.world)
+    pair_indices(config, world)  # fail before the cost map is built
+    grid = sweep_cache.grid(config.world, config.grid_resolution_m)
+    cost, cache_hit = _cost_map(config, progress, cache_dir)
+    pairs = plan_pairs(config, world, progress, cache_dir)
+    drives = _drive_all(config, pairs, world, grid, progress)
     return Comparison(config, world, grid, cost, pairs, drives, cache_hit)
 
 
 def _cost_map(
-    config: CompareConfig,
-    grid: OccupancyGrid,
-    progress: Progress | None,
-    cache_dir: str | Path | None,
+    config: CompareConfig, progress: Progress | None, cache_dir: str | Path | None
 ) -> tuple[NDArray[np.float64], bool]:
     """Step 1: the alignability map for the robot's lidar (cached) as a cost per grid cell."""
     report = None if progress is None else (lambda done, total: progress("cost map", done, total))
-    built = load_or_build(grid, config.lidar, cache_dir=cache_dir, progress=report)
-    return costmap_for_grid(built.map, grid, config.costmap.layer), built.cache_hit
+    return sweep_cache.cost_map(
+        config.world,
+        config.grid_resolution_m,
+        config.lidar,
+        config.costmap.layer,
+        cache_dir,
+        progress=report,
+    )
 
 
-def _plan_pairs(
+def plan_pairs(
     config: CompareConfig,
     world: World,
-    grid: OccupancyGrid,
-    cost: NDArray[np.float64],
-    progress: Progress | None,
+    progress: Progress | None = None,
+    cache_dir: str | Path | None = None,
 ) -> tuple[PairPlans, ...]:
-    """Step 2: a shortest and a risk-aware path per pair (the shortest scored on the cost)."""
-    indices = _pair_indices(config, world)
+    """Step 2: a shortest and a risk-aware path per pair (the shortest scored on the cost).
+
+    Paths come from this process's cache (:func:`~testbed.experiments.sweep_cache.plan_path`),
+    planned on the cost map of :func:`run_comparison`'s step 1.
+    """
+    indices = pair_indices(config, world)
     spec = config.planner
     out = []
     for n, i in enumerate(indices):
         a, b = world.pairs[i]
         start, goal = world.poses([a, b])
         plans = {
-            kind: plan(
-                grid,
+            kind: sweep_cache.plan_path(
+                config.world,
+                config.grid_resolution_m,
+                config.lidar,
+                config.costmap.layer,
+                cache_dir,
                 start,
                 goal,
-                cost,
                 weight=0.0 if kind == "shortest" else spec.weight,
-                planner=spec.name,
-                time_limit_s=spec.time_limit_s,
-                seed=spec.seed,
+                planner=spec,
                 robot_radius_m=config.robot.planning_radius_m,
             )
             for kind in PLANNER_KINDS
@@ -207,7 +212,7 @@ def _plan_pairs(
     return tuple(out)
 
 
-def _pair_indices(config: CompareConfig, world: World) -> tuple[int, ...]:
+def pair_indices(config: CompareConfig, world: World) -> tuple[int, ...]:
     """The pairs to compare, checked against the world's."""
     if not world.pairs:
         raise InputError(f"world {world.name!r} has no start/goal pairs", field="pairs")
@@ -221,7 +226,11 @@ def _pair_indices(config: CompareConfig, world: World) -> tuple[int, ...]:
 
 
 def _drive_all(
-    config: CompareConfig, pairs: tuple[PairPlans, ...], progress: Progress | None
+    config: CompareConfig,
+    pairs: tuple[PairPlans, ...],
+    world: World,
+    grid: OccupancyGrid,
+    progress: Progress | None,
 ) -> tuple[Drive, ...]:
     """Step 3: drive every planned path with every seed."""
     jobs = [
@@ -229,12 +238,25 @@ def _drive_all(
     ]
     drives = []
     for n, (p, kind, seed) in enumerate(jobs):
-        path = tuple(map(tuple, p.plans[kind].waypoints_xy.tolist()))
-        run_config = experiment_part(config, path_xy=path, seed=seed)
-        drives.append(Drive(p.name, kind, seed, run_config, run_experiment(run_config)))
+        drives.append(drive(config, p, kind, seed, world, grid))
         if progress is not None:
             progress("drive", n + 1, len(jobs))
     return tuple(drives)
+
+
+def drive(
+    config: CompareConfig,
+    plans: PairPlans,
+    kind: str,
+    seed: int,
+    world: World,
+    grid: OccupancyGrid,
+) -> Drive:
+    """One run: drive the pair's ``kind`` path with ``seed`` on the world and its grid."""
+    path = tuple(map(tuple, plans.plans[kind].waypoints_xy.tolist()))
+    run_config = experiment_part(config, path_xy=path, seed=seed)
+    result = run_experiment(run_config, world=world, grid=grid)
+    return Drive(plans.name, kind, seed, run_config, result)
 
 
 def save_comparison(comparison: Comparison, out_dir: str | Path) -> Path:

@@ -54,7 +54,11 @@ def localiser_rng(seed: int) -> np.random.Generator:
 
 
 def run_experiment(
-    config: ExperimentConfig, progress: Progress | None = None, observe: Observer | None = None
+    config: ExperimentConfig,
+    progress: Progress | None = None,
+    observe: Observer | None = None,
+    world: World | None = None,
+    grid: OccupancyGrid | None = None,
 ) -> RunResult:
     """Build the world, drive its route on the localiser's estimate, and evaluate the run.
 
@@ -63,18 +67,22 @@ def run_experiment(
         progress: Called as ``progress(t_s, time_limit_s)`` after every control step.
         observe: Called as ``observe(scan, pose_est)`` for every row of the result (the
             start included), e.g. to evaluate metrics on the scans the robot really saw.
+        world, grid: ``config.world`` and its grid at ``config.grid_resolution_m``, when
+            the caller has them already (a sweep worker's cache); built when ``None``.
 
     Raises:
         InputError: Unknown world or route, or a bad parameter.
     """
-    setup = _build_world(config)
+    setup = _build_world(config, world, grid)
     return _drive(config, setup, progress, observe)
 
 
-def _build_world(config: ExperimentConfig) -> _Setup:
+def _build_world(
+    config: ExperimentConfig, world: World | None, grid: OccupancyGrid | None
+) -> _Setup:
     """Step 1: the world, the robot's map, and the route's waypoint poses."""
-    world = resolve_world(config.world)
-    grid = OccupancyGrid.from_world(world, config.grid_resolution_m)
+    world = resolve_world(config.world) if world is None else world
+    grid = OccupancyGrid.from_world(world, config.grid_resolution_m) if grid is None else grid
     if config.path_xy is not None:
         return _Setup(world, grid, _path_poses(np.array(config.path_xy)))
     try:
