@@ -255,3 +255,18 @@ def tiny_vae_config(**changes: object) -> VAEConfig:
         "threads": 1,
     }
     return VAEConfig(**{**params, **changes})
+
+
+def tiny_sweep(world_file: Path, name: str = "tiny", seeds: int = 2) -> dict:
+    """A sweep spec over two risk weights on a saved :func:`box_world`: ``2 * seeds``
+    distinct runs of under a second each (the shortest runs serve both weights)."""
+    return {
+        "name": name,
+        "base": {
+            "world": str(world_file),
+            "seeds": seeds,
+            "lidar": {"max_range_m": 4.0},
+            "mcl": {"min_particles": 200, "max_particles": 300},
+        },
+        "grid": {"planner.weight": [0, 4]},
+    }

@@ -11,7 +11,17 @@ from typing import Annotated, Any
 import typer
 from rich.table import Table
 
-from testbed.cli import alignability, compare, coral, drive, map_quality, plan, regress, study
+from testbed.cli import (
+    alignability,
+    compare,
+    coral,
+    drive,
+    map_quality,
+    plan,
+    regress,
+    study,
+    sweep,
+)
 from testbed.cli.common import WorldArg
 from testbed.terminal import console, friendly_errors
 
@@ -52,6 +62,7 @@ alignability.register(app)
 study.register(app)
 map_quality.register(app)
 coral.register(app)
+sweep.register(app)
 
 
 @world_app.command("list")
