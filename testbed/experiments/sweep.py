@@ -7,7 +7,8 @@ map and path from the process's :mod:`~testbed.experiments.sweep_cache`, then
 loop, a local process pool and Ray tasks give the same numbers, whatever the number of
 workers. A run is keyed by a hash of that config and seed (:func:`run_key`); a shortest
 path is planned with weight 0 whatever the point's ``planner.weight``, so its runs are
-keyed (and driven) once for every weight.
+keyed (and driven) once for every weight. Pool and Ray tasks are batches of the runs
+that drive the same path, so each path is planned by one worker.
 
 :func:`run_sweep` registers the sweep's members in the database (:mod:`sweep_db`),
 skips the runs already there (``done``, and ``failed`` unless retried), dispatches the
@@ -251,6 +252,22 @@ def _expand(sweep: Sweep) -> tuple[dict[str, Run], list[sweep_db.Member]]:
     return runs, members
 
 
+def execute_batch(runs: list[Run], cache_dir: str | Path | None = None) -> list[RunRecord]:
+    """:func:`execute` for runs that share a planned path, in one process, in order."""
+    return [execute(run, cache_dir) for run in runs]
+
+
+def _batches(todo: list[Run], n_workers: int) -> list[list[Run]]:
+    """The runs grouped by the path they drive (so each path is planned by one worker),
+    groups cut to keep at least about two tasks per worker."""
+    groups: dict[str, list[Run]] = {}
+    for run in todo:
+        plan_inputs = {k: v for k, v in run.resolved["experiment"].items() if k != "seed"}
+        groups.setdefault(run_key({**run.resolved, "experiment": plan_inputs}), []).append(run)
+    size = max(1, len(todo) // (2 * n_workers))
+    return [g[i : i + size] for g in groups.values() for i in range(0, len(g), size)]
+
+
 def _dispatch_pool(
     todo: list[Run],
     n_workers: int,
@@ -261,17 +278,18 @@ def _dispatch_pool(
     import multiprocessing
 
     context = multiprocessing.get_context("spawn")
-    with ProcessPoolExecutor(max_workers=n_workers, mp_context=context) as pool:
-        pending = {pool.submit(execute, run, cache_dir) for run in todo}
-        try:
-            while pending:
-                done, pending = wait(pending, return_when=FIRST_COMPLETED)
-                for future in done:
-                    finished(future.result())
-        except BaseException:
-            for future in pending:
-                future.cancel()
-            raise
+    pool = ProcessPoolExecutor(max_workers=n_workers, mp_context=context)
+    try:
+        pending = {pool.submit(execute_batch, b, cache_dir) for b in _batches(todo, n_workers)}
+        while pending:
+            done, pending = wait(pending, return_when=FIRST_COMPLETED)
+            for future in done:
+                for record in future.result():
+                    finished(record)
+    except BaseException:  # Ctrl-C: drop the queued runs, do not wait for those in flight
+        pool.shutdown(wait=False, cancel_futures=True)
+        raise
+    pool.shutdown()
 
 
 def _dispatch_ray(
@@ -298,11 +316,13 @@ def _dispatch_ray(
         else:
             ray.init(address=address, log_to_driver=False)
     try:
-        task = ray.remote(num_cpus=1)(execute)
-        pending = [task.remote(run, None if cache_dir is None else str(cache_dir)) for run in todo]
+        task = ray.remote(num_cpus=1)(execute_batch)
+        folder = None if cache_dir is None else str(cache_dir)
+        pending = [task.remote(b, folder) for b in _batches(todo, n_workers)]
         while pending:
             done, pending = ray.wait(pending, num_returns=1)
-            finished(ray.get(done[0]))
+            for record in ray.get(done[0]):
+                finished(record)
     finally:
         if started:
             ray.shutdown()
