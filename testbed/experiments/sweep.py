@@ -19,6 +19,7 @@ it again finishes the sweep.
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import hashlib
 import json
@@ -43,6 +44,8 @@ from worlds.config import to_plain
 from worlds.errors import InputError
 
 BACKENDS = ("local", "ray")
+# prctl(2) option: the signal a process gets when its parent dies.
+PR_SET_PDEATHSIG = 1
 
 # Progress callback: ``progress(done, failed, total)``, runs already in the database counted.
 Progress = Callable[[int, int, int], None]
@@ -223,6 +226,8 @@ def run_sweep(
 
         if progress is not None:
             progress(skipped, failed_before, len(runs))
+        if len(todo) > 1 and n_workers > 1 and address is None:
+            _prebuild_cost_maps(todo, cache_dir)
         if backend == "ray":
             _dispatch_ray(todo, n_workers, address, cache_dir, finished)
         elif n_workers == 1 or len(todo) <= 1:
@@ -278,7 +283,9 @@ def _dispatch_pool(
     import multiprocessing
 
     context = multiprocessing.get_context("spawn")
-    pool = ProcessPoolExecutor(max_workers=n_workers, mp_context=context)
+    pool = ProcessPoolExecutor(
+        max_workers=n_workers, mp_context=context, initializer=_die_with_parent
+    )
     try:
         pending = {pool.submit(execute_batch, b, cache_dir) for b in _batches(todo, n_workers)}
         while pending:
@@ -290,6 +297,35 @@ def _dispatch_pool(
         pool.shutdown(wait=False, cancel_futures=True)
         raise
     pool.shutdown()
+
+
+def _die_with_parent() -> None:
+    """Linux: a pool worker gets SIGKILL when the coordinator dies (killed or not), so no
+    orphan goes on with a run whose result nobody will write."""
+    import ctypes
+    import signal
+
+    # Not Linux: no prctl; a worker then ends when it finds its queue closed.
+    with contextlib.suppress(OSError, AttributeError):
+        ctypes.CDLL(None, use_errno=True).prctl(PR_SET_PDEATHSIG, signal.SIGKILL)
+
+
+def _prebuild_cost_maps(runs: list[Run], cache_dir: str | Path | None) -> None:
+    """Build every cost map the runs need here, once, before workers start (each would
+    otherwise build the ones it meets first, the same map in several processes at once);
+    the workers read them from the disk cache."""
+    for config in {
+        (
+            r.config.world,
+            r.config.grid_resolution_m,
+            r.config.lidar,
+            r.config.costmap.layer,
+        ): r.config
+        for r in runs
+    }.values():
+        sweep_cache.cost_map(
+            config.world, config.grid_resolution_m, config.lidar, config.costmap.layer, cache_dir
+        )
 
 
 def _dispatch_ray(
