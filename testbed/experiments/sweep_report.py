@@ -10,10 +10,10 @@ error" (:func:`~testbed.experiments.compare_stats.comparison_stats`).
 The risk-weight front: per world and lidar range, each risk weight ``planner.weight``
 (lambda) is a point (path-length overhead over the shortest paths, mean APE rmse of the
 risk-aware runs), both averaged over pairs and seeds. The front is its non-dominated
-points; its knee is the front point farthest below the chord from the front's shortest
-end to its lowest-error end, both axes scaled to the front's range: where more weight
-stops buying error for length. :func:`save_report` writes ``groups.csv``, ``runs.csv``,
-``pareto.csv`` and ``pareto.png``.
+points; its knee is the front point of least overhead that has :data:`KNEE_SHARE` (90 %)
+of the error reduction the front offers: where more weight stops buying error for length
+(a rule that near-equal paths whose errors differ by seed noise do not move).
+:func:`save_report` writes ``groups.csv``, ``runs.csv``, ``pareto.csv`` and ``pareto.png``.
 """
 
 from __future__ import annotations
@@ -25,11 +25,14 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-import numpy as np
 import pandas as pd
 
 from testbed.experiments.compare_stats import PLANNER_KINDS, SummaryRow, comparison_stats
 from worlds.errors import InputError
+
+# The knee of a front has this share of the error reduction from its shortest end to its
+# lowest-error end.
+KNEE_SHARE = 0.9
 
 
 @dataclass(frozen=True)
@@ -141,8 +144,8 @@ def build_report(db_path: str | Path, sweep: str | None = None) -> SweepReport:
     return SweepReport(
         sweep=name,
         fields=tuple(fields),
-        n_runs=len(frame),
-        n_failed=int((frame.status == "failed").sum()),
+        n_runs=frame.key.nunique(),
+        n_failed=int(frame[frame.status == "failed"].key.nunique()),
         groups=tuple(_groups(done, fields)),
         front=(front := tuple(_front(done))),
         knees=tuple(_knees(front)),
@@ -255,24 +258,18 @@ def _front(done: pd.DataFrame) -> list[FrontPoint]:
 
 
 def _knees(front: tuple[FrontPoint, ...]) -> list[FrontPoint]:
-    """Per world and lidar range, the front point farthest below its scaled chord."""
+    """Per world and lidar range, the cheapest front point with :data:`KNEE_SHARE` of the
+    front's error reduction."""
     panels: dict[tuple[str, float], list[FrontPoint]] = {}
     for p in front:
         if p.on_front:
             panels.setdefault((p.world, p.lidar_range_m), []).append(p)
     knees = []
     for points in panels.values():
-        pts = sorted(points, key=lambda p: p.length_overhead)
-        x = np.array([p.length_overhead for p in pts])
-        y = np.array([p.ape_rmse_m for p in pts])
-        span_x, span_y = np.ptp(x), np.ptp(y)
-        if len(pts) < 3 or span_x == 0.0 or span_y == 0.0:
-            knees.append(pts[int(np.argmin(y))] if span_y > 0 else pts[0])
-            continue
-        u, v = (x - x[0]) / span_x, (y - y[-1]) / span_y
-        # Distance below the chord from (0, v[0]) to (1, 0): the chord's height minus v.
-        below = (v[0] * (1.0 - u)) - v
-        knees.append(pts[int(np.argmax(below))])
+        pts = sorted(points, key=lambda p: p.length_overhead)  # error falls along the front
+        errors = [p.ape_rmse_m for p in pts]
+        bar = min(errors) + (1.0 - KNEE_SHARE) * (max(errors) - min(errors))
+        knees.append(next(p for p in pts if p.ape_rmse_m <= bar))
     return knees
 
 

@@ -12,8 +12,15 @@ from testbed.experiments.sweep_report import build_report, save_report
 from worlds.errors import InputError
 
 # Risk weight -> (mean APE rmse of its risk-aware runs, path length): a front whose knee
-# is at weight 1 (most of the error gone for a little length), with weight 8 dominated.
-CURVE = {0.0: (1.0, 10.0), 0.5: (0.8, 10.2), 1.0: (0.5, 10.5), 2.0: (0.45, 12.0), 4.0: (0.44, 15.0)}
+# is at weight 1 (0.52 of the 0.56 m the front can take off, 93 %, for 5 % length), with
+# weight 8 dominated.
+CURVE = {
+    0.0: (1.0, 10.0),
+    0.5: (0.8, 10.2),
+    1.0: (0.48, 10.5),
+    2.0: (0.45, 12.0),
+    4.0: (0.44, 15.0),
+}
 DOMINATED = {8.0: (0.6, 16.0)}
 
 
@@ -67,15 +74,15 @@ def db(tmp_path):
 def test_groups_by_swept_value_and_planner(db):
     report = build_report(db)
     assert report.sweep == "s" and report.fields == ("planner.weight",)
-    assert report.n_runs == 2 * 2 * 6 and report.n_failed == 0
+    assert report.n_runs == 2 + 2 * 5 and report.n_failed == 0  # weight 0 is the shortest run
     assert len(report.groups) == 2 * 6
     by = {(g.values["planner.weight"], g.planner): g for g in report.groups}
     g = by[1.0, "risk_aware"]
-    assert g.runs == 2 and math.isclose(g.ape_rmse_mean_m, 0.5)
-    assert math.isclose(g.ape_rmse_median_m, 0.5) and math.isclose(g.length_overhead, 0.05)
+    assert g.runs == 2 and math.isclose(g.ape_rmse_mean_m, 0.48)
+    assert math.isclose(g.ape_rmse_median_m, 0.48) and math.isclose(g.length_overhead, 0.05)
     assert g.success_rate == 1.0 and g.collisions == 0
-    # Two (pair, seed) pairs, both with less error on the risk-aware path (by 0.51 and
-    # 0.49 m): the smallest one-sided Wilcoxon p of two differences, 1/4.
+    # Two (pair, seed) pairs, both with less error on the risk-aware path (by 0.53 and
+    # 0.51 m): the smallest one-sided Wilcoxon p of two differences, 1/4.
     assert math.isclose(g.wilcoxon_p, 0.25)
     assert by[1.0, "shortest"].wilcoxon_p is None and by[0.0, "risk_aware"].wilcoxon_p is None
 
