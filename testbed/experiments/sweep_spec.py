@@ -121,9 +121,6 @@ def sweep_from_mapping(values: Any, source: str | Path | None = None) -> Sweep:
         config = dataclasses.replace(config, name=Path(source).stem)
     try:
         config = dataclasses.replace(config, **varied)
-    except InputError as exc:
-        raise exc.within(source) if source is not None else exc from None
-    try:
         return Sweep(config, _points(config))
     except InputError as exc:
         raise exc.within(source) if source is not None else exc from None

@@ -11,6 +11,7 @@ import pytest
 import yaml
 from helpers import box_world
 
+from testbed.experiments import sweep_cache
 from testbed.experiments.compare import CompareConfig, run_comparison, save_comparison
 from testbed.experiments.compare_stats import SUMMARY_COLUMNS, SummaryRow, comparison_stats
 from testbed.experiments.spec import PlannerSpec
@@ -67,6 +68,7 @@ def test_each_planner_wins_on_its_own_objective(comparison):
 
 
 def test_same_config_same_numbers(comparison, cache_dir):
+    sweep_cache.clear()  # plan and drive again, the cost map from the disk cache
     again = run_comparison(comparison.config, cache_dir=cache_dir)
 
     def timeless(rows):
