@@ -4,7 +4,7 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 # Optional extras `make test` installs so that their tests run rather than skip.
-EXTRAS := dev,rl
+EXTRAS := dev,rl,ray
 
 .PHONY: demo test test-all bench lint format clean
 

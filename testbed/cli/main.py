@@ -22,6 +22,7 @@ from testbed.cli import (
     plan,
     regress,
     study,
+    sweep,
 )
 from testbed.cli.common import WorldArg
 from testbed.terminal import console, friendly_errors
@@ -65,6 +66,7 @@ map_quality.register(app)
 coral.register(app)
 agents.register(app)
 bags.register(app)
+sweep.register(app)
 
 
 @world_app.command("list")

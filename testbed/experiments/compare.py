@@ -21,9 +21,8 @@ import numpy as np
 from numpy.typing import NDArray
 from pydantic import field_validator
 
-from planners import PLANNERS, PlanResult, grid_plan, plan
-from quality.alignability_map import costmap_for_grid
-from testbed.experiments.alignability_layers import load_or_build
+from planners import PlanResult
+from testbed.experiments import sweep_cache
 from testbed.experiments.compare_stats import (
     PLANNER_KINDS,
     SUMMARY_COLUMNS,
@@ -37,13 +36,10 @@ from testbed.experiments.results import save_results, write_spec
 from testbed.experiments.runner import run_experiment
 from testbed.experiments.spec import ExperimentConfig, experiment_part, study_lidar
 from worlds import LidarSpec, OccupancyGrid, World
-from worlds.catalog import resolve_world
 from worlds.config import Count, stage
+from worlds.errors import InputError
 from worlds.records import write_json
 
-# An anytime plan that misses the goal retries with its iteration budget doubled up to
-# this many times (a large building's corridors outgrow the budgets of the shipped worlds).
-BUDGET_DOUBLINGS = 4
 # Progress callback: ``progress(stage, done, total)``.
 Progress = Callable[[str, int, int], None]
 
@@ -155,90 +151,96 @@ def run_comparison(
         InputError: Unknown world, a world without pairs, a pair index out of range, or a
             planning failure (start or goal in collision, unreachable goal).
     """
-    world = resolve_world(config.world)
-    grid = OccupancyGrid.from_world(world, config.grid_resolution_m)
-    # Resolved before the cost map is built, so a bad pair fails fast.
-    ends = resolve_pairs(config.pairs, world, grid, config.robot.planning_radius_m, config.places)
-    cost, cache_hit = _cost_map(config, grid, progress, cache_dir)
-    pairs = _plan_pairs(config, ends, grid, cost, progress)
-    drives = _drive_all(config, pairs, progress)
+    world = sweep_cache.world(config.world)
+    grid = sweep_cache.grid(config.world, config.grid_resolution_m)
+    ends = comparison_pairs(config, world, grid)  # fail before the cost map is built
+    cost, cache_hit = _cost_map(config, progress, cache_dir)
+    pairs = plan_pairs(config, ends, progress, cache_dir)
+    drives = _drive_all(config, pairs, world, grid, progress)
     return Comparison(config, world, grid, cost, pairs, drives, cache_hit)
 
 
 def _cost_map(
-    config: CompareConfig,
-    grid: OccupancyGrid,
-    progress: Progress | None,
-    cache_dir: str | Path | None,
+    config: CompareConfig, progress: Progress | None, cache_dir: str | Path | None
 ) -> tuple[NDArray[np.float64], bool]:
     """Step 1: the alignability map for the robot's lidar (cached) as a cost per grid cell."""
     report = None if progress is None else (lambda done, total: progress("cost map", done, total))
-    built = load_or_build(grid, config.lidar, cache_dir=cache_dir, progress=report)
-    return costmap_for_grid(built.map, grid, config.costmap.layer), built.cache_hit
+    return sweep_cache.cost_map(
+        config.world,
+        config.grid_resolution_m,
+        config.lidar,
+        config.costmap.layer,
+        cache_dir,
+        progress=report,
+    )
 
 
-def _plan_pairs(
+def comparison_pairs(
+    config: CompareConfig, world: World, grid: OccupancyGrid
+) -> tuple[StartGoal, ...]:
+    """The comparison's start/goal poses (:func:`~testbed.experiments.places.resolve_pairs`).
+
+    Raises:
+        InputError: Naming ``pairs``, ``start`` or ``goal`` (see ``resolve_pairs``).
+    """
+    return resolve_pairs(config.pairs, world, grid, config.robot.planning_radius_m, config.places)
+
+
+def plan_pairs(
     config: CompareConfig,
     pairs: tuple[StartGoal, ...],
-    grid: OccupancyGrid,
-    cost: NDArray[np.float64],
-    progress: Progress | None,
+    progress: Progress | None = None,
+    cache_dir: str | Path | None = None,
 ) -> tuple[PairPlans, ...]:
     """Step 2: a shortest and a risk-aware path per pair (the shortest scored on the cost)."""
     out = []
     for n, pair in enumerate(pairs):
-        plans = {kind: _plan_exact(config, pair, grid, cost, kind) for kind in PLANNER_KINDS}
-        out.append(PairPlans(pair.name, pair.start, pair.goal, plans))
+        out.append(plan_pair(config, pair, cache_dir))
         if progress is not None:
             progress("plan", n + 1, len(pairs))
     return tuple(out)
 
 
-def _plan_exact(
-    config: CompareConfig,
-    pair: StartGoal,
-    grid: OccupancyGrid,
-    cost: NDArray[np.float64],
-    kind: str,
-) -> PlanResult:
-    """One pair's plan, reproducible on any map.
+def plan_pair(
+    config: CompareConfig, pair: StartGoal, cache_dir: str | Path | None = None
+) -> PairPlans:
+    """One pair's two paths, from this process's cache
+    (:func:`~testbed.experiments.sweep_cache.plan_path`) on :func:`run_comparison`'s cost map.
 
-    An anytime planner that stops short of the goal within its iteration budget (long
-    corridors of a large building) retries with the budget doubled, up to
-    :data:`BUDGET_DOUBLINGS` times; budgets, not the clock, end each try. Should it still
-    miss, the exact grid A* on the same objective plans the path
-    (:func:`planners.grid_plan`, its ``planner`` field says so). A plan found on the first
-    try is the planner's default.
+    Raises:
+        InputError: Naming ``planner.time_limit_s`` when a planner found no path.
     """
-    spec = config.planner
-    registered = PLANNERS[spec.name]
-    weight = 0.0 if kind == "shortest" else spec.weight
-    common = {
-        "weight": weight,
-        "robot_radius_m": config.robot.planning_radius_m,
-        "allow_unknown": spec.allow_unknown,
-    }
-    for doubling in range(BUDGET_DOUBLINGS + 1):
-        result = plan(
-            grid,
+    plans = {
+        kind: sweep_cache.plan_path(
+            config.world,
+            config.grid_resolution_m,
+            config.lidar,
+            config.costmap.layer,
+            cache_dir,
             pair.start,
             pair.goal,
-            cost,
-            planner=spec.name,
-            time_limit_s=spec.time_limit_s,
-            max_iterations=registered.iterations * 2**doubling if doubling else None,
-            seed=spec.seed,
-            **common,
+            weight=0.0 if kind == "shortest" else config.planner.weight,
+            planner=config.planner,
+            robot_radius_m=config.robot.planning_radius_m,
         )
-        if result.status == "exact" or not registered.anytime:
-            break
-    if result.status != "exact":
-        result = grid_plan(grid, pair.start, pair.goal, cost, **common)
-    return result
+        for kind in PLANNER_KINDS
+    }
+    for kind, p in plans.items():
+        if not p.solved:
+            raise InputError(
+                f"the {kind} planner found no path for {pair.name} ({p.status})",
+                field="planner.time_limit_s",
+                hint="raise the planning time limit",
+            )
+    return PairPlans(pair.name, pair.start, pair.goal, plans)
 
 
 def _drive_all(
-    config: CompareConfig, pairs: tuple[PairPlans, ...], progress: Progress | None
+    config: CompareConfig,
+    pairs: tuple[PairPlans, ...],
+    world: World,
+    grid: OccupancyGrid,
+    progress: Progress | None,
 ) -> tuple[Drive, ...]:
     """Step 3: drive every planned path with every seed."""
     jobs = [
@@ -246,12 +248,25 @@ def _drive_all(
     ]
     drives = []
     for n, (p, kind, seed) in enumerate(jobs):
-        path = tuple(map(tuple, p.plans[kind].waypoints_xy.tolist()))
-        run_config = experiment_part(config, path_xy=path, seed=seed)
-        drives.append(Drive(p.name, kind, seed, run_config, run_experiment(run_config)))
+        drives.append(drive(config, p, kind, seed, world, grid))
         if progress is not None:
             progress("drive", n + 1, len(jobs))
     return tuple(drives)
+
+
+def drive(
+    config: CompareConfig,
+    plans: PairPlans,
+    kind: str,
+    seed: int,
+    world: World,
+    grid: OccupancyGrid,
+) -> Drive:
+    """One run: drive the pair's ``kind`` path with ``seed`` on the world and its grid."""
+    path = tuple(map(tuple, plans.plans[kind].waypoints_xy.tolist()))
+    run_config = experiment_part(config, path_xy=path, seed=seed)
+    result = run_experiment(run_config, world=world, grid=grid)
+    return Drive(plans.name, kind, seed, run_config, result)
 
 
 def save_comparison(comparison: Comparison, out_dir: str | Path) -> Path:

@@ -62,6 +62,8 @@ def run_experiment(
     *,
     on_step: Callable[[LoopStep], None] | None = None,
     wrap_localiser: Callable[[Localiser], Localiser] | None = None,
+    world: World | None = None,
+    grid: OccupancyGrid | None = None,
 ) -> RunResult:
     """Build the world, drive its route on the localiser's estimate, and evaluate the run.
 
@@ -73,19 +75,23 @@ def run_experiment(
         on_step: Called with every loop step (the start included), e.g. to record a bag.
         wrap_localiser: Replaces the spec's localiser by ``wrap_localiser(localiser)``
             (e.g. one that sees its inputs as a bag stores them).
+        world, grid: ``config.world`` and its grid at ``config.grid_resolution_m``, when
+            the caller has them already (a sweep worker's cache); built when ``None``.
 
     Raises:
         InputError: Unknown world or route, or a bad parameter.
     """
-    setup = _build_world(config)
+    setup = _build_world(config, world, grid)
     return _drive(config, setup, progress, observe, on_step, wrap_localiser)
 
 
-def _build_world(config: ExperimentConfig) -> _Setup:
+def _build_world(
+    config: ExperimentConfig, world: World | None, grid: OccupancyGrid | None
+) -> _Setup:
     """Step 1: the world, the robot's map, and the route's waypoint poses (a map without
     routes drives its automatic tour, :func:`~testbed.experiments.places.tour_path`)."""
-    world = resolve_world(config.world)
-    grid = OccupancyGrid.from_world(world, config.grid_resolution_m)
+    world = resolve_world(config.world) if world is None else world
+    grid = OccupancyGrid.from_world(world, config.grid_resolution_m) if grid is None else grid
     if config.path_xy is not None:
         return _Setup(world, grid, _path_poses(np.array(config.path_xy)))
     if config.route is None and not world.routes:
