@@ -25,16 +25,19 @@ from typing import TYPE_CHECKING, Protocol
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from worlds.errors import InputError
 from worlds.lidar import Scan
 from worlds.records import frozen_array
 from worlds.se2 import compose, relative
 
 if TYPE_CHECKING:
+    from testbed.control.local_controller import LocalController
     from testbed.control.pure_pursuit import PurePursuit
+    from testbed.control.recoveries import Recoveries
     from testbed.sim.simulator import Simulator
 
 # How a drive along a path ended.
-OUTCOMES = ("reached", "collided", "stuck", "timed_out")
+OUTCOMES = ("reached", "collided", "stuck", "aborted", "timed_out")
 
 # The covariance of ground truth.
 _NO_COVARIANCE = frozen_array(np.zeros((3, 3)))
@@ -109,6 +112,21 @@ class ClosedLoop:
         # The localiser's first update only stores the odometry origin.
         return self._localise(pose, frozen_array(self.sim.odom_pose), collided=False, first=True)
 
+    def relocalise(self, pose: ArrayLike, cov: ArrayLike) -> None:
+        """Restart the localiser around ``pose`` with ``cov`` mid-run (a mitigation); the
+        estimate is ``pose`` until the localiser's next update.
+
+        Args:
+            pose: ``(3,)`` world pose, usually the current estimate.
+            cov: ``(3, 3)`` covariance of the fresh particle cloud.
+        """
+        if self.localiser is None:
+            return
+        self.localiser.init_pose(pose, cov)
+        self._anchor_mean = np.array(pose, dtype=float).reshape(3)
+        self._anchor_odom = np.array(self.sim.odom_pose, dtype=float)
+        self._cov = np.array(cov, dtype=float)
+
     def step(self, v_mps: float, w_radps: float) -> LoopStep:
         """Hold ``(v, w)`` for one period, scan, localise."""
         result = self.sim.step(v_mps, w_radps, self.dt_s)
@@ -141,8 +159,20 @@ def follow_path(
     max_steps: int,
     on_step: Callable[[LoopStep], None] | None = None,
     stop_on_collision: bool = True,
+    *,
+    avoidance: LocalController | None = None,
+    recoveries: Recoveries | None = None,
+    replan: Callable[[NDArray[np.float64]], None] | None = None,
+    speed_scale: Callable[[], float] | None = None,
+    on_action: Callable[[str], None] | None = None,
 ) -> str:
     """Drive ``loop`` with ``follower`` steering on the estimate, from step ``first``.
+
+    Each step the follower's command (through ``avoidance``, which checks it against the
+    current scan, when given) is scaled by ``speed_scale()`` and sent. When the follower
+    reports no progress, ``recoveries`` runs its next behaviour (see
+    :mod:`testbed.control.recoveries`) and following resumes; without it, or once its
+    retries are spent, the drive ends.
 
     Args:
         loop: A loop that has been reset (``first`` is what the reset returned).
@@ -151,19 +181,83 @@ def follow_path(
         max_steps: Control steps before the drive times out.
         on_step: Called with every new step (not with ``first``).
         stop_on_collision: End at the first blocked step; otherwise keep driving (a
-            robot pressed against a wall then ends stuck).
+            robot pressed against a wall then ends stuck or aborted).
+        avoidance: Local obstacle avoidance wrapping ``follower``; ``None`` sends the
+            follower's command as it is.
+        recoveries: The recovery round robin; ``None`` ends the drive ``stuck``.
+        replan: ``replan(estimate)`` for the ``clear_replan`` behaviour; by default the
+            follower rejoins its remaining path from the estimate.
+        speed_scale: Factor in ``[0, 1]`` on each command (same arc, slower).
+        on_action: Called with ``avoid`` when the avoidance changed the command and with
+            a behaviour's name when a recovery starts (before that step's ``on_step``).
 
     Returns:
         The outcome, one of :data:`OUTCOMES`.
     """
     state = first
-    for _ in range(max_steps):
-        cmd = follower.command(state.estimate, state.t_s)
-        if cmd.done or cmd.stuck:
-            return "reached" if cmd.done else "stuck"
-        state = loop.step(cmd.v_mps, cmd.w_radps)
+    pending: list[tuple[float, float]] = []
+    steps = 0
+    while steps < max_steps:
+        if pending:
+            v, w = pending.pop(0)
+            if recoveries is not None and recoveries.blocked(v, state.scan, *_window(avoidance)):
+                pending.clear()
+                v, w = 0.0, 0.0
+            if not pending:
+                follower.restart_stuck_timer()
+                recoveries.finished(follower.progress_m)
+        else:
+            if avoidance is not None:
+                local = avoidance.command(state.estimate, state.t_s, state.scan)
+                cmd = local.command
+                if local.avoided and on_action is not None:
+                    on_action("avoid")
+            else:
+                cmd = follower.command(state.estimate, state.t_s)
+            if cmd.done:
+                return "reached"
+            if cmd.stuck:
+                if recoveries is None or recoveries.config.max_retries == 0:
+                    return "stuck"
+                if recoveries.exhausted:
+                    return "aborted"
+                name = recoveries.start()
+                if on_action is not None:
+                    on_action(name)
+                if name == "clear_replan":
+                    (replan or _rejoin(follower))(state.estimate)
+                pending = recoveries.commands(name)
+                continue
+            if recoveries is not None:
+                recoveries.progress(follower.progress_m)
+            v, w = cmd.v_mps, cmd.w_radps
+        if speed_scale is not None:
+            scale = speed_scale()
+            v, w = v * scale, w * scale
+        state = loop.step(v, w)
+        steps += 1
         if on_step is not None:
             on_step(state)
         if state.collided and stop_on_collision:
             return "collided"
     return "timed_out"
+
+
+def _window(avoidance: LocalController | None) -> tuple[float, float]:
+    """The local costmap's window and resolution (the defaults without avoidance)."""
+    from testbed.control.local_controller import AvoidanceConfig
+
+    cfg = AvoidanceConfig() if avoidance is None else avoidance.config
+    return cfg.window_m, cfg.resolution_m
+
+
+def _rejoin(follower: PurePursuit) -> Callable[[NDArray[np.float64]], None]:
+    """The default replan: from the estimate straight to the remaining path, then along it."""
+
+    def replan(estimate: NDArray[np.float64]) -> None:
+        try:  # a path already at its end has nothing to rejoin
+            follower.set_path(np.vstack([estimate[:2], follower.remaining_path()]))
+        except InputError:
+            return
+
+    return replan

@@ -6,13 +6,16 @@ import numpy as np
 import pytest
 from helpers import box_world, open_world
 
+from testbed.control.local_controller import AvoidanceConfig, LocalController
 from testbed.control.pure_pursuit import PurePursuit, PursuitConfig
+from testbed.control.recoveries import BEHAVIOURS, Recoveries, RecoveryConfig
 from testbed.experiments.runner import localiser_rng
 from testbed.localisation.config import MCLConfig
 from testbed.localisation.mcl import MonteCarloLocalizer
 from testbed.loop import ClosedLoop, LoopStep, follow_path
 from testbed.sim.simulator import Simulator
 from worlds import LidarSpec, OccupancyGrid
+from worlds.robot import RobotSpec
 
 CFG = PursuitConfig()
 DT_S = 0.1
@@ -52,10 +55,18 @@ class Biased:
         return self.sim.pose + self.bias, np.zeros((3, 3))
 
 
-def drive(sim, start, path, config=CFG, localiser=None, stop_on_collision=True):
-    """Follow ``path`` from ``start``; the steps (reset included), progress and outcome."""
+def drive(
+    sim, start, path, config=CFG, localiser=None, stop_on_collision=True, avoid=None, **kwargs
+):
+    """Follow ``path`` from ``start``; the steps (reset included), progress and outcome.
+
+    ``avoid`` (an :class:`AvoidanceConfig`) adds local avoidance; ``kwargs`` go to
+    :func:`follow_path`.
+    """
     loop = ClosedLoop(sim, DT_S, localiser)
     follower = PurePursuit(path, config)
+    if avoid is not None:
+        kwargs["avoidance"] = LocalController(follower, avoid, RobotSpec().radius_m, DT_S)
     first = loop.reset(start, np.diag([0.01, 0.01, 0.0025]), seed=0)
     steps: list[LoopStep] = [first]
     progress = [0.0]
@@ -65,7 +76,7 @@ def drive(sim, start, path, config=CFG, localiser=None, stop_on_collision=True):
         progress.append(follower.progress_m)
 
     max_steps = math.ceil(config.max_time_s / DT_S - 1e-9)
-    outcome = follow_path(loop, follower, first, max_steps, on_step, stop_on_collision)
+    outcome = follow_path(loop, follower, first, max_steps, on_step, stop_on_collision, **kwargs)
     true = np.array([s.pose_true for s in steps])
     est = np.array([s.estimate for s in steps])
     return outcome, steps, true, est, np.array(progress)
@@ -167,3 +178,127 @@ def test_mcl_estimate_is_carried_forward_between_updates(box_sim):
     moved = np.hypot(*np.diff(true[:, :2], axis=0).T) > 1e-6
     assert np.all(np.hypot(*np.diff(est[:, :2], axis=0).T)[moved] > 0.0)
     assert steps[-1].cov[0, 0] > 0.0
+
+
+# Along y = 1.2 under box_world's shelf (x 2..4, y 1.7..2.3); an estimate 0.6 m south of
+# the truth steers the true robot along y = 1.8, through the shelf.
+UNDER_SHELF = [[1.0, 1.2], [5.5, 1.2]]
+SOUTH_BIAS = np.array([0.0, -0.6, 0.0])
+
+
+def shelf_clearance(true: np.ndarray) -> float:
+    """Least distance from the true centres to the shelf's rectangle (m)."""
+    dx = np.maximum(np.abs(true[:, 0] - 3.0) - 1.0, 0.0)
+    dy = np.maximum(np.abs(true[:, 1] - 2.0) - 0.3, 0.0)
+    return float(np.hypot(dx, dy).min())
+
+
+def test_a_biased_estimate_drives_into_the_shelf_without_avoidance(box_sim):
+    outcome, *_ = drive(
+        box_sim, [1.0, 1.8, 0.0], UNDER_SHELF, localiser=Biased(box_sim, SOUTH_BIAS)
+    )
+    assert outcome == "collided"
+
+
+def test_local_avoidance_keeps_clear_of_what_the_scan_sees(box_sim):
+    # The estimate is wrong, the scan is not: the robot slides along the shelf and still
+    # reaches the goal (by its estimate).
+    localiser = Biased(box_sim, SOUTH_BIAS)
+    actions: list[str] = []
+    outcome, steps, true, _, _ = drive(
+        box_sim,
+        [1.0, 1.8, 0.0],
+        UNDER_SHELF,
+        localiser=localiser,
+        avoid=AvoidanceConfig(),
+        on_action=actions.append,
+    )
+    assert outcome == "reached"
+    assert not any(s.collided for s in steps)
+    assert shelf_clearance(true) >= RobotSpec().radius_m
+    assert "avoid" in actions
+
+
+def test_stop_method_stops_short_of_the_shelf_and_ends_stuck(box_sim):
+    cfg = PursuitConfig(stuck_time_s=3.0)
+    outcome, steps, true, _, _ = drive(
+        box_sim,
+        [1.0, 1.8, 0.0],
+        UNDER_SHELF,
+        cfg,
+        localiser=Biased(box_sim, SOUTH_BIAS),
+        avoid=AvoidanceConfig(method="stop"),
+    )
+    assert outcome == "stuck"
+    assert not any(s.collided for s in steps)
+    assert true[-1, 0] < 2.0 - RobotSpec().radius_m
+
+
+def test_avoidance_leaves_an_open_path_to_pure_pursuit(box_sim):
+    plain = drive(box_sim, [1.0, 4.0, 0.0], [[1.0, 4.0], [8.0, 4.0]])
+    avoided = drive(box_sim, [1.0, 4.0, 0.0], [[1.0, 4.0], [8.0, 4.0]], avoid=AvoidanceConfig())
+    assert plain[0] == avoided[0] == "reached"
+    np.testing.assert_array_equal(plain[2], avoided[2])
+
+
+def test_recoveries_run_in_order_then_the_drive_aborts(box_sim):
+    # The goal is inside the east wall: avoidance stops the robot, every recovery fails.
+    cfg = PursuitConfig(stuck_time_s=2.0)
+    recovery = RecoveryConfig(max_retries=5, wait_s=0.5)
+    actions: list[str] = []
+    outcome, steps, _, _, _ = drive(
+        box_sim,
+        [8.0, 4.0, 0.0],
+        [[8.0, 4.0], [9.9, 4.0]],
+        cfg,
+        avoid=AvoidanceConfig(),
+        recoveries=Recoveries(recovery, RobotSpec().radius_m, DT_S),
+        on_action=actions.append,
+    )
+    assert outcome == "aborted"
+    assert not any(s.collided for s in steps)
+    started = [a for a in actions if a in BEHAVIOURS]
+    assert started == [*BEHAVIOURS, BEHAVIOURS[0]]
+
+
+def test_without_retries_a_blocked_drive_ends_stuck(box_sim):
+    cfg = PursuitConfig(stuck_time_s=2.0)
+    outcome, *_ = drive(
+        box_sim,
+        [8.0, 4.0, 0.0],
+        [[8.0, 4.0], [9.9, 4.0]],
+        cfg,
+        avoid=AvoidanceConfig(),
+        recoveries=Recoveries(RecoveryConfig(max_retries=0), RobotSpec().radius_m, DT_S),
+    )
+    assert outcome == "stuck"
+
+
+def test_a_run_may_continue_after_a_contact(box_sim):
+    # Without avoidance the robot presses into the wall; each blocked step counts.
+    cfg = PursuitConfig(stuck_time_s=2.0)
+    outcome, steps, _, _, _ = drive(
+        box_sim,
+        [9.0, 4.0, 0.0],
+        [[9.0, 4.0], [9.9, 4.0]],
+        cfg,
+        stop_on_collision=False,
+        recoveries=Recoveries(RecoveryConfig(max_retries=2), RobotSpec().radius_m, DT_S),
+    )
+    assert outcome == "aborted"
+    assert sum(s.collided for s in steps) > 1
+
+
+def test_relocalise_restarts_the_localiser_at_a_pose(box_sim):
+    world = box_world()
+    grid = OccupancyGrid.from_world(world, 0.05)
+    lidar = LidarSpec(beams=90, max_range_m=12.0)
+    mcl = MonteCarloLocalizer(
+        grid, lidar, MCLConfig(min_particles=200, max_particles=300), rng=localiser_rng(0)
+    )
+    loop = ClosedLoop(box_sim, DT_S, mcl)
+    loop.reset([1.0, 4.0, 0.0], np.diag([0.01, 0.01, 0.0025]), seed=0)
+    loop.relocalise(np.array([1.5, 4.0, 0.0]), np.diag([0.25, 0.25, 0.04]))
+    step = loop.step(0.0, 0.0)
+    np.testing.assert_allclose(step.estimate, [1.5, 4.0, 0.0])
+    assert np.hypot(*(mcl.particles[:, :2] - [1.5, 4.0]).T).std() > 0.2

@@ -133,6 +133,14 @@ class PurePursuit:
 
     def __init__(self, path_xy: ArrayLike, config: PursuitConfig | None = None) -> None:
         self.config = PursuitConfig() if config is None else config
+        self.set_path(path_xy)
+
+    def set_path(self, path_xy: ArrayLike) -> None:
+        """Follow a new path from its start (a replan): the projection and timer restart.
+
+        Raises:
+            InputError: As the constructor.
+        """
         pts = _as_path(path_xy)
         self.path_xy = pts
         self._start = pts[:-1]  # (S, 2) segment starts
@@ -154,6 +162,16 @@ class PurePursuit:
     def progress_m(self) -> float:
         """Arc length of the last projection (m)."""
         return self._progress_m
+
+    def remaining_path(self) -> NDArray[np.float64]:
+        """``(K, 2)`` the path from the last projection to the end (world frame, m)."""
+        start = self._point_at(self._progress_m)
+        rest = self.path_xy[self._segment + 1 :]
+        return np.vstack([start, rest])
+
+    def restart_stuck_timer(self) -> None:
+        """Count the time without progress from the next command on (after a recovery)."""
+        self._anchor_t_s = None
 
     def command(self, estimate_pose: ArrayLike, t_s: float) -> Command:
         """The velocity command for one pose estimate.

@@ -13,6 +13,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from numpy.typing import NDArray
 
+from testbed.control.recoveries import BEHAVIOURS
 from testbed.experiments.metrics import rpe_per_metre, statistics
 from worlds import OccupancyGrid, World
 
@@ -50,8 +51,12 @@ class RunSummary:
         duration_s: Simulated time of the run (s).
         real_time_factor: Simulated time over the wall-clock time of the drive.
         reached: The robot reached the goal (by its estimate).
-        collisions: 1 if the run ended in a collision, else 0.
-        outcome: ``reached``, ``collided``, ``stuck`` or ``timed_out``.
+        collisions: Steps whose command was blocked by an obstacle (at most 1 unless
+            ``recovery.continue_after_contact``).
+        avoided_steps: Steps where local avoidance changed the follower's command.
+        recoveries: Recovery behaviours run.
+        outcome: ``reached``, ``collided``, ``stuck``, ``aborted`` (recoveries
+            exhausted) or ``timed_out``.
     """
 
     ape_rmse_m: float
@@ -70,6 +75,8 @@ class RunSummary:
     real_time_factor: float
     reached: bool
     collisions: int
+    avoided_steps: int
+    recoveries: int
     outcome: str
 
 
@@ -92,7 +99,17 @@ class RunResult:
         coral_p_aligned: ``(T,)`` CorAl's P(aligned) of each step's scan against the
             previous one at the estimates; ``nan`` on the first step and without a
             ``coral_classifier``.
-        outcome: ``reached``, ``collided``, ``stuck`` or ``timed_out``.
+        collided: ``(T,)`` the step's command was blocked by an obstacle.
+        action: ``(T,)`` what the robot did at each step besides following its path:
+            ``""``, ``avoid`` (the local controller changed the command) or the recovery
+            behaviour that started there (:mod:`testbed.control.recoveries`).
+        monitor: ``(T, 4)`` the introspection monitor's components
+            (:data:`testbed.localisation.introspection.COMPONENTS`) on the steps it checked,
+            NaN elsewhere and without a monitor.
+        monitor_risk: ``(T,)`` its combined P(error > failure); NaN where not checked.
+        monitor_flag: ``(T,)`` its flag (held between checks).
+        mitigation: ``(T,)`` the mitigation's action at each step (``""`` for none).
+        outcome: One of :data:`testbed.loop.OUTCOMES`.
         distance_m: Ground-truth path length driven (m).
         duration_s: Simulated time of the run (s).
         wall_s: Wall-clock time of the drive step (s).
@@ -106,6 +123,12 @@ class RunResult:
     error_m: NDArray[np.float64]
     heading_error_rad: NDArray[np.float64]
     coral_p_aligned: NDArray[np.float64]
+    collided: NDArray[np.bool_]
+    action: NDArray[np.str_]
+    monitor: NDArray[np.float64]
+    monitor_risk: NDArray[np.float64]
+    monitor_flag: NDArray[np.bool_]
+    mitigation: NDArray[np.str_]
     outcome: str
     distance_m: float
     duration_s: float
@@ -122,6 +145,12 @@ class RunResult:
         "error_m",
         "heading_error_rad",
         "coral_p_aligned",
+        "collided",
+        "action",
+        "monitor",
+        "monitor_risk",
+        "monitor_flag",
+        "mitigation",
     )
 
     def summary(self) -> RunSummary:
@@ -159,6 +188,8 @@ class RunResult:
             duration_s=self.duration_s,
             real_time_factor=self.duration_s / self.wall_s if self.wall_s > 0 else math.inf,
             reached=self.outcome == "reached",
-            collisions=int(self.outcome == "collided"),
+            collisions=int(self.collided.sum()),
+            avoided_steps=int((self.action == "avoid").sum()),
+            recoveries=int(np.isin(self.action, BEHAVIOURS).sum()),
             outcome=self.outcome,
         )

@@ -17,10 +17,19 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
+from testbed.control.local_controller import LocalController
+from testbed.control.mitigation import Mitigation, alignable_replanner
 from testbed.control.pure_pursuit import TIME_ROUNDING_STEPS, PurePursuit
+from testbed.control.recoveries import Recoveries
 from testbed.experiments.metrics import ape
 from testbed.experiments.records import CORAL_FLAG, RunResult
 from testbed.experiments.spec import ExperimentConfig
+from testbed.localisation.introspection import (
+    COMPONENTS,
+    IntrospectionMonitor,
+    load_combiner,
+    train_map_classifier,
+)
 from testbed.localisation.mcl import MonteCarloLocalizer
 from testbed.loop import ClosedLoop, LoopStep, follow_path
 from worlds import OccupancyGrid, Scan, World
@@ -117,24 +126,42 @@ def _drive(
 
     mcl = MonteCarloLocalizer(setup.grid, config.lidar, config.mcl, rng=localiser_rng(config.seed))
     follower = PurePursuit(setup.route_poses[:, :2], config.control)
+    avoidance = None
+    if config.avoidance.enabled:
+        avoidance = LocalController(follower, config.avoidance, config.robot.radius_m, config.dt_s)
+    recoveries = Recoveries(config.recovery, config.robot.radius_m, config.dt_s)
+    monitor = _monitor(config, setup.grid, mcl) if config.monitor.enabled else None
     # Integer step count, so the time limit does not depend on float accumulation.
     max_steps = math.ceil(config.time_limit_s / config.dt_s - TIME_ROUNDING_STEPS)
-    monitor = None
+    coral_monitor = None
     if config.coral_classifier is not None:
         from quality.coral_classifier import load_classifier
         from testbed.localisation.coral_monitor import CoralMonitor
 
-        monitor = CoralMonitor(load_classifier(config.coral_classifier), CORAL_FLAG)
+        coral_monitor = CoralMonitor(load_classifier(config.coral_classifier), CORAL_FLAG)
     steps: list[LoopStep] = []
     coral: list[float] = []
     counts: list[int] = []
+    actions: list[str] = []
+    action = [""]
+    log = _MonitorLog()
+    loop: ClosedLoop | None = None
+    mitigation: Mitigation | None = None
+
+    def act(name: str) -> None:
+        action[0] = name
 
     def record(step: LoopStep) -> None:
         steps.append(step)
+        actions.append(action[0])
+        action[0] = ""
         counts.append(mcl.n_particles)
         coral.append(
-            math.nan if monitor is None else monitor.update(step.scan, step.estimate).p_aligned
+            math.nan
+            if coral_monitor is None
+            else coral_monitor.update(step.scan, step.estimate).p_aligned
         )
+        log.record(len(steps) - 1, step, monitor, config.monitor.period_steps, mitigation)
         if observe is not None:
             observe(step.scan, step.estimate)
         if progress is not None and step.t_s > 0.0:
@@ -143,17 +170,106 @@ def _drive(
     wall0 = time.perf_counter()
     with Simulator(setup.world, config.lidar, config.robot, config.odometry) as sim:
         loop = ClosedLoop(sim, config.dt_s, mcl)
+        mitigation = _mitigation(config, setup.grid, loop, follower)
         first = loop.reset(setup.route_poses[0], config.init_cov, seed=config.seed)
         record(first)
-        outcome = follow_path(loop, follower, first, max_steps, on_step=record)
+        outcome = follow_path(
+            loop,
+            follower,
+            first,
+            max_steps,
+            on_step=record,
+            stop_on_collision=not config.recovery.continue_after_contact,
+            avoidance=avoidance,
+            recoveries=recoveries,
+            speed_scale=lambda: mitigation.speed_scale,
+            on_action=act,
+        )
     wall_s = time.perf_counter() - wall0
-    return _evaluate(steps, counts, coral, outcome, wall_s, setup)
+    return _evaluate(steps, counts, coral, actions, log, outcome, wall_s, setup)
+
+
+class _MonitorLog:
+    """The monitor's and the mitigation's per-step series."""
+
+    def __init__(self) -> None:
+        self.components: list[NDArray[np.float64]] = []
+        self.risk: list[float] = []
+        self.flag: list[bool] = []
+        self.mitigation: list[str] = []
+
+    def record(
+        self,
+        index: int,
+        step: LoopStep,
+        monitor: IntrospectionMonitor | None,
+        period: int,
+        mitigation: Mitigation | None,
+    ) -> None:
+        flagged = self.flag[-1] if self.flag else False
+        if monitor is None or index % period:
+            self.components.append(np.full(len(COMPONENTS), math.nan))
+            self.risk.append(math.nan)
+            self.flag.append(flagged)
+            self.mitigation.append("")
+            return
+        check = monitor.update(step.scan, step.estimate, step.cov)
+        self.components.append(check.components)
+        self.risk.append(check.risk)
+        self.flag.append(check.flagged)
+        done = (
+            ""
+            if mitigation is None
+            else mitigation.observe(step.t_s, check.flagged, step.estimate, step.cov)
+        )
+        self.mitigation.append(done)
+
+
+def _monitor(
+    config: ExperimentConfig, grid: OccupancyGrid, mcl: MonteCarloLocalizer
+) -> IntrospectionMonitor:
+    """The introspection monitor: its classifier trained on the map, the layers cached."""
+    from testbed.experiments.alignability_layers import load_or_build
+
+    cfg = config.monitor
+    rng = np.random.default_rng(cfg.train_seed)
+    classifier = train_map_classifier(grid, config.lidar, cfg.train_poses, rng)
+    layers = load_or_build(grid, config.lidar).map
+    combiner = load_combiner(cfg.combiner) if cfg.combiner is not None else None
+    return IntrospectionMonitor(
+        grid, config.lidar, classifier, layers, mcl.log_likelihoods, combiner, cfg.threshold
+    )
+
+
+def _mitigation(
+    config: ExperimentConfig, grid: OccupancyGrid, loop: ClosedLoop, follower: PurePursuit
+) -> Mitigation:
+    """The configured policy, wired to the loop and the follower."""
+    cfg = config.mitigation
+    replan = None
+    if cfg.policy == "replan_via_alignable":
+        from quality.alignability_map import costmap_for_grid
+        from testbed.experiments.alignability_layers import load_or_build
+
+        layers = load_or_build(grid, config.lidar).map
+        cost = costmap_for_grid(layers, grid, config.costmap.layer)
+        replan = alignable_replanner(
+            follower,
+            grid,
+            cost,
+            cfg.replan_ahead_m,
+            cfg.replan_weight,
+            config.robot.planning_radius_m,
+        )
+    return Mitigation(cfg, relocalise=loop.relocalise, replan=replan)
 
 
 def _evaluate(
     steps: list[LoopStep],
     counts: list[int],
     coral: list[float],
+    actions: list[str],
+    log: _MonitorLog,
     outcome: str,
     wall_s: float,
     setup: _Setup,
@@ -171,6 +287,12 @@ def _evaluate(
         error_m=frozen_array(err.translation_m),
         heading_error_rad=frozen_array(err.heading_rad),
         coral_p_aligned=frozen_array(coral),
+        collided=frozen_array([s.collided for s in steps], bool),
+        action=frozen_array(actions, np.str_),
+        monitor=frozen_array(np.array(log.components).reshape(-1, len(COMPONENTS))),
+        monitor_risk=frozen_array(log.risk),
+        monitor_flag=frozen_array(log.flag, bool),
+        mitigation=frozen_array(log.mitigation, np.str_),
         outcome=outcome,
         distance_m=float(segment_lengths(pose_true).sum()),
         duration_s=float(steps[-1].t_s),

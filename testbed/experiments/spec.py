@@ -27,8 +27,12 @@ from pydantic import ValidationInfo, field_validator
 
 from planners import DEFAULT_PLANNER, DEFAULT_WEIGHT, PLANNERS
 from quality.alignability_map import LAYERS
+from testbed.control.local_controller import AvoidanceConfig
+from testbed.control.mitigation import MitigationConfig
 from testbed.control.pure_pursuit import PursuitConfig
+from testbed.control.recoveries import RecoveryConfig
 from testbed.localisation.config import MCLConfig
+from testbed.localisation.introspection import MonitorConfig
 from testbed.sim.motion import OdometryNoise
 from worlds.config import NonNegativeFloat, NonNegativeInt, PositiveFloat, Real, from_mapping, stage
 from worlds.lidar import LidarSpec
@@ -118,6 +122,11 @@ class ExperimentConfig:
         control: Pure-pursuit tuning; ``control.max_time_s`` is the run's time limit.
         planner: How paths are planned (comparisons).
         costmap: The cost map risk-aware paths avoid (comparisons).
+        avoidance: Local obstacle avoidance from the live scan (on by default).
+        recovery: Recovery behaviours when the robot makes no progress.
+        monitor: The introspection monitor (scan-to-map CorAl, likelihood, alignability,
+            covariance; off by default).
+        mitigation: What the robot does on the monitor's flag (``none`` by default).
     """
 
     world: str = "warehouse"
@@ -135,6 +144,10 @@ class ExperimentConfig:
     control: PursuitConfig = dataclasses.field(default_factory=PursuitConfig)
     planner: PlannerSpec = dataclasses.field(default_factory=PlannerSpec)
     costmap: CostMapSpec = dataclasses.field(default_factory=CostMapSpec)
+    avoidance: AvoidanceConfig = dataclasses.field(default_factory=AvoidanceConfig)
+    recovery: RecoveryConfig = dataclasses.field(default_factory=RecoveryConfig)
+    monitor: MonitorConfig = dataclasses.field(default_factory=MonitorConfig)
+    mitigation: MitigationConfig = dataclasses.field(default_factory=MitigationConfig)
 
     @field_validator("path_xy")
     @classmethod
@@ -147,6 +160,16 @@ class ExperimentConfig:
             raise ValueError("need at least two (x, y) points")
         if info.data.get("route") is not None:
             raise ValueError("give a route or a path, not both")
+        return value
+
+    @field_validator("mitigation")
+    @classmethod
+    def _mitigation_needs_monitor(
+        cls, value: MitigationConfig, info: ValidationInfo
+    ) -> MitigationConfig:
+        monitor = info.data.get("monitor")
+        if value.policy != "none" and monitor is not None and not monitor.enabled:
+            raise ValueError(f"policy {value.policy!r} acts on the monitor: set monitor.enabled")
         return value
 
     @property

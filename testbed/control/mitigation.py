@@ -1,0 +1,160 @@
+"""Mitigation policies: what the robot does when its introspection monitor raises a flag.
+
+The monitor (:mod:`testbed.localisation.introspection`) flags steps where the estimate is
+likely wrong. A policy turns those flags into actions, logged per step:
+
+- ``none``: nothing (the monitor only logs);
+- ``relocalise``: after ``persist_steps`` flagged monitor checks in a row, restart the
+  localiser around its own estimate with an inflated covariance (``relocalise_std``),
+  which spreads fresh particles over the region the error may hide in; then wait
+  ``cooldown_s`` before the next;
+- ``slow_down``: while flagged (and ``hold_s`` after the last flag), scale the commands
+  by ``slow_factor``: more scans per metre for the filter, less distance driven on a bad
+  estimate;
+- ``replan_via_alignable``: on a flag, replan from the estimate to the point
+  ``replan_ahead_m`` further along the path through high-alignability cells (grid A* on
+  the alignability cost with weight ``replan_weight``), then follow the rest of the path;
+  at most once per ``cooldown_s``.
+
+:class:`Mitigation` holds the policy's state; the loop reads :attr:`Mitigation.speed_scale`
+every command and calls :meth:`Mitigation.observe` with each monitor check.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from typing import Literal
+
+import numpy as np
+from numpy.typing import NDArray
+
+from testbed.control.pure_pursuit import PurePursuit
+from worlds.config import Count, NonNegativeFloat, PositiveFloat, stage
+from worlds.errors import InputError
+from worlds.grid import OccupancyGrid
+from worlds.se2 import segment_lengths
+
+POLICIES = ("none", "relocalise", "slow_down", "replan_via_alignable")
+
+# ``relocalise(pose, cov)``: restart the localiser around a pose.
+Relocalise = Callable[[NDArray[np.float64], NDArray[np.float64]], None]
+# ``replan(estimate)``: a new path from the estimate (see the module docstring).
+Replan = Callable[[NDArray[np.float64]], bool]
+
+
+@stage("mitigation")
+class MitigationConfig:
+    """The policy that acts on the monitor's flag (needs ``monitor.enabled``).
+
+    Args:
+        policy: One of :data:`POLICIES`.
+        persist_steps: Consecutive flagged checks before ``relocalise`` acts.
+        relocalise_std: Standard deviations ``(x_m, y_m, yaw_rad)`` of the cloud a
+            relocalisation draws around the estimate.
+        cooldown_s: Least time between two relocalisations or replans (s).
+        slow_factor: Command scale while ``slow_down`` is active.
+        hold_s: ``slow_down`` stays active this long after the last flag (s).
+        replan_ahead_m: How far along the path the replan rejoins it (m).
+        replan_weight: Weight of the alignability cost in the replan's objective.
+    """
+
+    policy: Literal["none", "relocalise", "slow_down", "replan_via_alignable"] = "none"
+    persist_steps: Count = 3
+    relocalise_std: tuple[PositiveFloat, PositiveFloat, PositiveFloat] = (1.0, 1.0, 0.2)
+    cooldown_s: NonNegativeFloat = 10.0
+    slow_factor: PositiveFloat = 0.4
+    hold_s: NonNegativeFloat = 3.0
+    replan_ahead_m: PositiveFloat = 8.0
+    replan_weight: NonNegativeFloat = 20.0
+
+
+class Mitigation:
+    """A policy's state over one run.
+
+    Args:
+        config: The policy.
+        relocalise: Restarts the localiser (``relocalise`` policy).
+        replan: Replans from the estimate (``replan_via_alignable``); returns whether a
+            new path was set.
+    """
+
+    def __init__(
+        self,
+        config: MitigationConfig,
+        relocalise: Relocalise | None = None,
+        replan: Replan | None = None,
+    ) -> None:
+        self.config = config
+        self._relocalise = relocalise
+        self._replan = replan
+        self._streak = 0
+        self._last_act_s = -math.inf
+        self._last_flag_s = -math.inf
+        self.speed_scale = 1.0
+
+    def observe(
+        self, t_s: float, flagged: bool, estimate: NDArray[np.float64], cov: NDArray[np.float64]
+    ) -> str:
+        """Take one monitor check; returns the action taken (``""`` for none).
+
+        Args:
+            t_s: The step's time (s).
+            flagged: The monitor's flag.
+            estimate: ``(3,)`` the current estimate (world frame).
+            cov: ``(3, 3)`` its covariance.
+        """
+        cfg = self.config
+        self._streak = self._streak + 1 if flagged else 0
+        if flagged:
+            self._last_flag_s = t_s
+        cooled = t_s - self._last_act_s >= cfg.cooldown_s
+        if cfg.policy == "slow_down":
+            active = t_s - self._last_flag_s <= cfg.hold_s
+            was = self.speed_scale < 1.0
+            self.speed_scale = cfg.slow_factor if active else 1.0
+            return "slow_down" if active and not was else ""
+        relocalise = cfg.policy == "relocalise" and self._relocalise is not None
+        if relocalise and self._streak >= cfg.persist_steps and cooled:
+            self._relocalise(estimate, np.diag(np.square(cfg.relocalise_std)))
+            self._last_act_s, self._streak = t_s, 0
+            return "relocalise"
+        replan = cfg.policy == "replan_via_alignable" and self._replan is not None
+        if replan and flagged and cooled and self._replan(estimate):
+            self._last_act_s = t_s
+            return "replan"
+        return ""
+
+
+def alignable_replanner(
+    follower: PurePursuit,
+    grid: OccupancyGrid,
+    cost: NDArray[np.float64],
+    ahead_m: float,
+    weight: float,
+    radius_m: float,
+) -> Replan:
+    """``replan(estimate)`` for ``replan_via_alignable``: grid A* from the estimate to the
+    path point ``ahead_m`` beyond the follower's projection on ``cost`` (the alignability
+    cost map on ``grid``: low alignability, high cost) with ``weight``, then the rest of
+    the path. Returns ``False`` (path unchanged) when no plan is found."""
+    from planners.grid_reference import grid_plan  # numba A*: imported only when used
+
+    def replan(estimate: NDArray[np.float64]) -> bool:
+        rest = follower.remaining_path()
+        arc = np.r_[0.0, np.cumsum(segment_lengths(rest))]
+        if arc[-1] <= ahead_m:
+            return False
+        k = int(np.searchsorted(arc, ahead_m))
+        try:
+            plan = grid_plan(
+                grid, estimate[:2], rest[k], cost, weight=weight, robot_radius_m=radius_m
+            )
+        except InputError:
+            return False
+        if not plan.solved:
+            return False
+        follower.set_path(np.vstack([plan.waypoints_xy, rest[k + 1 :]]))
+        return True
+
+    return replan
