@@ -61,7 +61,7 @@ class MitigationConfig:
 
     policy: Literal["none", "relocalise", "slow_down", "replan_via_alignable"] = "none"
     persist_steps: Count = 3
-    relocalise_std: tuple[PositiveFloat, PositiveFloat, PositiveFloat] = (1.0, 1.0, 0.2)
+    relocalise_std: tuple[PositiveFloat, PositiveFloat, PositiveFloat] = (1.5, 1.5, 0.1)
     cooldown_s: NonNegativeFloat = 10.0
     slow_factor: PositiveFloat = 0.4
     hold_s: NonNegativeFloat = 3.0

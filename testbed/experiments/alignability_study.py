@@ -12,7 +12,11 @@ repeated runs also check the Cramér-Rao layer: at each point of the route, the 
 the MCL errors over runs should be at or above the bound (:func:`crb_check`).
 
 :func:`write_study` writes ``correlation.csv``, ``granger.csv``, ``timeseries.csv``,
-``crb.csv`` and ``series.png``.
+``crb.csv`` and ``series.png``; with ``monitor.enabled``, ``monitor.csv`` (ROC-AUC of each
+introspection component, their leave-one-seed-out combination and, with a
+``coral_classifier``, scan-to-scan CorAl, :func:`monitor_scores`) and
+``monitor-combiner.json`` (the combiner fitted on all runs, for ``monitor.combiner``);
+``runs.csv`` gives each run's outcome, distance, max error, collisions and recoveries.
 """
 
 from __future__ import annotations
@@ -43,11 +47,12 @@ from quality.granger import (
     predictive_scores,
 )
 from testbed.experiments.alignability_layers import load_or_build
-from testbed.experiments.records import RunResult
+from testbed.experiments.records import CORAL_FLAG, RunResult
 from testbed.experiments.results import write_spec
 from testbed.experiments.runner import run_experiment
 from testbed.experiments.spec import ExperimentConfig, experiment_part, study_lidar
 from testbed.figures.study import plot_series
+from testbed.localisation.introspection import COMPONENTS, Combiner, fit_combiner
 from worlds import LidarSpec, Scan
 from worlds.catalog import resolve_world
 from worlds.config import Count, NonNegativeFloat, NonNegativeInt, PositiveFloat, stage
@@ -72,6 +77,10 @@ ALPHA_EVENT = 0.05
 BEAM_FRACTIONS = ("alpha_nobili", "overlap")
 # Already on a log scale.
 LOG_METRICS = ("ndt_logdet",)
+# The monitor is scored for "error above" each of these (m).
+MONITOR_ERRORS_M = (0.3, 0.1)
+# Steps below this error are the good ones whose flag rate the monitor scores report (m).
+GOOD_ERROR_M = 0.1
 
 
 @stage("")
@@ -391,6 +400,106 @@ def run_study(
     return Study(config, runs, combine_granger(runs), crb)
 
 
+@dataclass(frozen=True)
+class MonitorScore:
+    """How well one monitor component (or their combination) tells an error level.
+
+    Args:
+        component: One of :data:`~testbed.localisation.introspection.COMPONENTS`,
+            ``combined`` (the combiner, scored leave-one-seed-out: each run by a combiner
+            fitted on the other runs) or ``scan_to_scan`` (CorAl between consecutive
+            scans, ``1 - p_aligned``, when the runs had a ``coral_classifier``).
+        error_m: The event is "error above this" (m).
+        auroc: ROC-AUC of the component's badness for the event, over the checked steps
+            of all runs.
+        flag_rate_good: Share of the checked steps with an error below
+            :data:`GOOD_ERROR_M` that the component flags (``combined``: risk above the
+            monitor's threshold; ``coral_map`` and ``scan_to_scan``: P(aligned) below
+            0.5); NaN for a component without a flag of its own.
+        steps: Checked steps scored.
+    """
+
+    component: str
+    error_m: float
+    auroc: float
+    flag_rate_good: float
+    steps: int
+
+
+def monitor_scores(
+    runs: Sequence[StudyRun], errors_m: Sequence[float] = MONITOR_ERRORS_M, threshold: float = 0.5
+) -> tuple[list[MonitorScore], Combiner | None]:
+    """ROC-AUC of every monitor component, the combination and scan-to-scan CorAl.
+
+    Returns:
+        The scores, and the combiner fitted on all runs for the first error level (what
+        a later run's ``monitor.combiner`` loads); ``None`` when the runs had no monitor
+        or one class is missing.
+    """
+    from quality.granger import auroc
+
+    parts = []
+    for r in runs:
+        res = r.result
+        checked = np.all(np.isfinite(res.monitor), axis=1)
+        if checked.any():
+            s2s = 1.0 - res.coral_p_aligned[checked]
+            parts.append((r.seed, res.monitor[checked], res.error_m[checked], s2s))
+    if not parts:
+        return [], None
+    seed = np.concatenate([np.full(len(p[2]), p[0]) for p in parts])
+    comps = np.concatenate([p[1] for p in parts])
+    err = np.concatenate([p[2] for p in parts])
+    s2s = np.concatenate([p[3] for p in parts])
+    good = err < GOOD_ERROR_M
+    scores = []
+    combiner = None
+    for level in errors_m:
+        event = err > level
+        for i, name in enumerate(COMPONENTS):
+            flag = (
+                float(np.mean(comps[good, 0] > threshold))
+                if name == "coral_map" and good.any()
+                else math.nan
+            )
+            scores.append(MonitorScore(name, level, auroc(event, comps[:, i]), flag, len(err)))
+        risk = _held_out_risk(comps, err, seed, level)
+        if risk is not None:
+            flag = float(np.mean(risk[good] > threshold)) if good.any() else math.nan
+            scores.append(MonitorScore("combined", level, auroc(event, risk), flag, len(err)))
+        if np.isfinite(s2s).any():
+            ok = np.isfinite(s2s)
+            flag = (
+                float(np.mean(s2s[good & ok] > 1.0 - CORAL_FLAG)) if (good & ok).any() else math.nan
+            )
+            scores.append(
+                MonitorScore("scan_to_scan", level, auroc(event[ok], s2s[ok]), flag, int(ok.sum()))
+            )
+        if combiner is None:
+            try:
+                combiner = fit_combiner(comps, err, level)
+            except InputError:
+                combiner = None
+    return scores, combiner
+
+
+def _held_out_risk(
+    comps: NDArray[np.float64], err: NDArray[np.float64], seed: NDArray[np.int64], level: float
+) -> NDArray[np.float64] | None:
+    """Each run's risk from a combiner fitted on the other runs (``None`` for one run)."""
+    seeds = np.unique(seed)
+    if len(seeds) < 2:
+        return None
+    risk = np.full(len(err), math.nan)
+    for s in seeds:
+        held = seed == s
+        try:
+            risk[held] = fit_combiner(comps[~held], err[~held], level).risk(comps[held])
+        except InputError:
+            return None
+    return risk
+
+
 def write_study(study: Study, out: str | Path) -> dict[str, Path]:
     """Write the resolved spec, the study's CSVs and the first run's figure (with the
     Granger p-values, combined over runs when there are several) under ``out``."""
@@ -436,6 +545,34 @@ def write_study(study: Study, out: str | Path) -> dict[str, Path]:
             )
         ]
         _write_csv(paths["crb"], ["progress_m", "error_std_m", "crb_pos_std_m", "runs"], rows)
+    scores, combiner = monitor_scores(study.runs, threshold=study.config.monitor.threshold)
+    if scores:
+        paths["monitor"] = out / "monitor.csv"
+        _write_csv(
+            paths["monitor"],
+            ["component", "error_m", "auroc", "flag_rate_good", "steps"],
+            [[m.component, m.error_m, m.auroc, m.flag_rate_good, m.steps] for m in scores],
+        )
+    if combiner is not None:
+        paths["combiner"] = combiner.save(out / "monitor-combiner.json")
+    paths["runs"] = out / "runs.csv"
+    _write_csv(
+        paths["runs"],
+        ["seed", "outcome", "distance_m", "ape_max_m", "collisions", "recoveries", "avoided_steps"],
+        [
+            [
+                r.seed,
+                s.outcome,
+                s.distance_m,
+                s.ape_max_m,
+                s.collisions,
+                s.recoveries,
+                s.avoided_steps,
+            ]
+            for r in study.runs
+            for s in [r.result.summary()]
+        ],
+    )
     first = study.runs[0]
     paths["figure"] = plot_series(
         first.distance_m,

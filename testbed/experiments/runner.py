@@ -130,7 +130,7 @@ def _drive(
     if config.avoidance.enabled:
         avoidance = LocalController(follower, config.avoidance, config.robot.radius_m, config.dt_s)
     recoveries = Recoveries(config.recovery, config.robot.radius_m, config.dt_s)
-    monitor = _monitor(config, setup.grid, mcl) if config.monitor.enabled else None
+    monitor = build_monitor(config, setup.grid, mcl) if config.monitor.enabled else None
     # Integer step count, so the time limit does not depend on float accumulation.
     max_steps = math.ceil(config.time_limit_s / config.dt_s - TIME_ROUNDING_STEPS)
     coral_monitor = None
@@ -225,10 +225,13 @@ class _MonitorLog:
         self.mitigation.append(done)
 
 
-def _monitor(
+def build_monitor(
     config: ExperimentConfig, grid: OccupancyGrid, mcl: MonteCarloLocalizer
 ) -> IntrospectionMonitor:
-    """The introspection monitor: its classifier trained on the map, the layers cached."""
+    """The introspection monitor of ``config.monitor`` for a map and a localiser: its
+    scan-to-map classifier trained on the map (seeded), the alignability layers from the
+    cache (:func:`~testbed.experiments.alignability_layers.load_or_build`), the sensor
+    model the localiser's."""
     from testbed.experiments.alignability_layers import load_or_build
 
     cfg = config.monitor

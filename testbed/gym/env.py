@@ -50,8 +50,10 @@ occupancy grid (:attr:`NavigationEnv.grid`), or a callable ``(N, 2) xy -> (N,)``
 
 **Info** every step: ``cost``, ``localisation_error_m``, ``heading_error_rad``,
 ``distance_to_goal_m``, ``is_success``, ``collided``, ``pose_true``, ``pose_estimate``,
-``n_particles`` (0 with ground truth) and, when a cost layer is given, ``layer_cost``
-(the layer at the true position, whichever ``cost`` mode).
+``n_particles`` (0 with ground truth), ``monitor_flag`` and ``monitor_risk`` (the
+introspection monitor's flag and combined risk, :mod:`testbed.localisation.introspection`,
+with ``monitor.enabled`` and MCL; ``False`` and NaN otherwise) and, when a cost layer is
+given, ``layer_cost`` (the layer at the true position, whichever ``cost`` mode).
 
 **Episodes**: start and goal are drawn from ``np_random`` (so from the ``reset`` seed):
 uniform over the cells of the largest connected free region whose distance to the nearest
@@ -79,11 +81,12 @@ import gymnasium as gym
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from testbed.experiments.runner import localiser_rng
+from testbed.experiments.runner import build_monitor, localiser_rng
 from testbed.gym.config import NavEnvConfig
 from testbed.gym.cost_layer import CostFunction, CostLayer, as_cost_function, layer_costs
 from testbed.gym.render import Canvas, make_canvas, render_frame
 from testbed.gym.spawn import sample_start_goal, world_assets
+from testbed.localisation.introspection import IntrospectionMonitor
 from testbed.localisation.mcl import MonteCarloLocalizer
 from testbed.loop import ClosedLoop, LoopStep
 from testbed.sim.simulator import Simulator
@@ -209,6 +212,9 @@ class NavigationEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]):
         self._path: NDArray[np.float64] | None = None
         self._trail: list[NDArray[np.float64]] = []
         self._distance = math.inf
+        self._monitor: IntrospectionMonitor | None = None
+        self._monitor_check: tuple[bool, float] = (False, math.nan)
+        self._steps = 0
 
     # -------------------------------------------------------------------- episodes
 
@@ -229,7 +235,20 @@ class NavigationEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]):
         self._state = self._loop.reset(start, cfg.init_cov, seed=episode_seed)
         self._trail = [self._state.pose_true[:2].copy()]
         self._distance = self._distance_to_goal()
+        if cfg.monitor.enabled and self._mcl is not None and self._monitor is None:
+            self._monitor = build_monitor(cfg, self.grid, self._mcl)
+        self._steps = 0
+        self._check_monitor()
         return self._observe(), self._info(collided=False)
+
+    def _check_monitor(self) -> None:
+        """Run the monitor on the period's steps; its flag holds in between."""
+        if self._monitor is None or self._mcl is None:
+            self._monitor_check = (False, math.nan)
+        elif self._steps % self.config.monitor.period_steps == 0:
+            s = self._state
+            check = self._monitor.update(s.scan, s.estimate, s.cov)
+            self._monitor_check = (check.flagged, check.risk)
 
     def step(
         self, action: ArrayLike
@@ -246,6 +265,8 @@ class NavigationEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]):
             float(a[0]) * cfg.max_speed_mps, float(a[1]) * cfg.max_turn_radps
         )
         self._trail.append(self._state.pose_true[:2].copy())
+        self._steps += 1
+        self._check_monitor()
         x0, y0, x1, y1 = self.world.bounds
         x, y = self._state.pose_true[:2].tolist()
         collided = self._state.collided or not (x0 <= x <= x1 and y0 <= y <= y1)
@@ -353,6 +374,8 @@ class NavigationEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]):
             "pose_true": pose,
             "pose_estimate": np.array(estimate),
             "n_particles": 0 if self._mcl is None else self._mcl.n_particles,
+            "monitor_flag": self._monitor_check[0],
+            "monitor_risk": self._monitor_check[1],
         }
         if self._layer is not None:
             info["layer_cost"] = float(layer_costs(self._layer, pose[None, :2])[0])

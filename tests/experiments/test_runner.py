@@ -69,7 +69,8 @@ def test_result_arrays_are_consistent(result):
 def test_same_seed_gives_bit_identical_runs(config, result):
     again = run_experiment(config)
     for name in RunResult.ARRAYS:
-        assert np.array_equal(getattr(result, name), getattr(again, name), equal_nan=True), name
+        a, b = getattr(result, name), getattr(again, name)
+        assert np.array_equal(a, b, equal_nan=a.dtype.kind == "f"), name
     other = run_experiment(dataclasses.replace(config, seed=4))
     assert not np.array_equal(result.pose_est, other.pose_est)
 

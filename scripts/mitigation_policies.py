@@ -1,0 +1,48 @@
+"""Do mitigation policies lower the error? Every policy on the same lapped runs, paired.
+
+Drives the warehouse tour with the 6 m study lidar once per seed and policy, with the
+introspection monitor on, and writes ``policies.csv`` and ``policy_summary.csv``
+(:mod:`testbed.experiments.mitigation_study`). Run from the repository root::
+
+    .venv/bin/python scripts/mitigation_policies.py --laps 1 --out results/mitigation
+"""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+from rich.progress import Progress
+
+from testbed.control.mitigation import POLICIES
+from testbed.experiments.alignability_study import StudyConfig
+from testbed.experiments.mitigation_study import policy_table, run_policies, write_policies
+from testbed.experiments.spec import load_spec
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--config", type=Path, help="a study spec (YAML)")
+    parser.add_argument("--laps", type=int, default=1)
+    parser.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2, 3, 4])
+    parser.add_argument("--policies", nargs="+", default=list(POLICIES), choices=POLICIES)
+    parser.add_argument("--out", type=Path, default=Path("results/mitigation"))
+    args = parser.parse_args()
+    overrides = {"laps": args.laps, "seeds": tuple(args.seeds)}
+    config = (
+        load_spec(StudyConfig, args.config, overrides) if args.config else StudyConfig(**overrides)
+    )
+    with Progress() as bar:
+        task = bar.add_task("runs", total=len(args.policies) * len(args.seeds))
+        rows = run_policies(
+            config,
+            args.policies,
+            lambda policy, seed: bar.update(task, advance=1, description=f"{policy} seed {seed}"),
+        )
+    write_policies(config, rows, args.out)
+    for row in policy_table(rows):
+        print(row)
+
+
+if __name__ == "__main__":
+    main()

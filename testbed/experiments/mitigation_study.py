@@ -1,0 +1,166 @@
+"""Do mitigation policies help? The same lapped runs, once per policy, paired over seeds.
+
+:func:`run_policies` drives the study's lapped route (:func:`lapped_config`) once per seed
+and per mitigation policy (:data:`testbed.control.mitigation.POLICIES`), with the
+introspection monitor on, and scores every run by its largest position error and its
+*lost episodes*: maximal stretches of steps whose error exceeds ``lost_m`` (1 m: the
+filter is tracking a look-alike place, not a noisy version of the right one).
+:func:`policy_table` gives, per policy, the medians over seeds and the paired comparison
+with ``none`` (seeds where the policy lowered the max error, the lost episodes).
+:func:`write_policies` writes ``policies.csv`` (one row per run) and ``policy_summary.csv``.
+
+Units: m, s.
+"""
+
+from __future__ import annotations
+
+import csv
+import dataclasses
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+from numpy.typing import NDArray
+
+from testbed.experiments.alignability_study import StudyConfig, lapped_config
+from testbed.experiments.records import RunResult
+from testbed.experiments.results import write_spec
+from testbed.experiments.runner import run_experiment
+
+# An error above this is a lost robot, not a noisy estimate (m).
+LOST_M = 1.0
+
+
+@dataclass(frozen=True)
+class PolicyRun:
+    """One seed's run under one policy.
+
+    Args:
+        policy: The mitigation policy.
+        seed: The run's seed.
+        outcome: How the run ended.
+        distance_m: Distance driven (m).
+        ape_max_m: Largest position error (m).
+        ape_mean_m: Mean position error (m).
+        lost_episodes: Stretches of steps with an error above ``lost_m``.
+        lost_s: Time spent lost (s).
+        collisions: Blocked steps.
+        recoveries: Recovery behaviours run.
+        actions: Mitigation actions taken.
+        flagged_share: Share of steps under the monitor's flag.
+    """
+
+    policy: str
+    seed: int
+    outcome: str
+    distance_m: float
+    ape_max_m: float
+    ape_mean_m: float
+    lost_episodes: int
+    lost_s: float
+    collisions: int
+    recoveries: int
+    actions: int
+    flagged_share: float
+
+
+def lost_episodes(error_m: NDArray[np.float64], lost_m: float = LOST_M) -> int:
+    """Maximal runs of consecutive steps with ``error_m > lost_m``."""
+    lost = np.asarray(error_m) > lost_m
+    return int(np.count_nonzero(lost[1:] & ~lost[:-1]) + int(lost[:1].sum()))
+
+
+def score_run(policy: str, seed: int, result: RunResult, dt_s: float) -> PolicyRun:
+    """A run's :class:`PolicyRun`."""
+    s = result.summary()
+    return PolicyRun(
+        policy,
+        seed,
+        result.outcome,
+        result.distance_m,
+        s.ape_max_m,
+        s.ape_mean_m,
+        lost_episodes(result.error_m),
+        float((result.error_m > LOST_M).sum() * dt_s),
+        s.collisions,
+        s.recoveries,
+        int((result.mitigation != "").sum()),
+        float(result.monitor_flag.mean()),
+    )
+
+
+def run_policies(
+    config: StudyConfig,
+    policies: Sequence[str],
+    progress: Callable[[str, int], None] | None = None,
+) -> list[PolicyRun]:
+    """Every seed of ``config`` under every policy (the monitor switched on).
+
+    Args:
+        config: The study (world, route, laps, seeds, lidar, monitor, mitigation
+            parameters); its ``mitigation.policy`` is replaced by each of ``policies``.
+        policies: The policies to compare (``none`` for the reference).
+        progress: Called as ``progress(policy, seed)`` before each run.
+    """
+    rows = []
+    monitor = dataclasses.replace(config.monitor, enabled=True)
+    for policy in policies:
+        mitigation = dataclasses.replace(config.mitigation, policy=policy)
+        for seed in config.seeds:
+            if progress is not None:
+                progress(policy, seed)
+            run = dataclasses.replace(
+                lapped_config(config, seed), monitor=monitor, mitigation=mitigation
+            )
+            rows.append(score_run(policy, seed, run_experiment(run), config.dt_s))
+    return rows
+
+
+def policy_table(rows: Sequence[PolicyRun]) -> list[dict[str, object]]:
+    """Per policy: medians over seeds and the paired comparison with ``none``."""
+    by = {}
+    for r in rows:
+        by.setdefault(r.policy, {})[r.seed] = r
+    reference = by.get("none", {})
+    out = []
+    for policy, runs in by.items():
+        seeds = sorted(runs)
+        paired = [s for s in seeds if s in reference]
+        out.append(
+            {
+                "policy": policy,
+                "runs": len(seeds),
+                "median_ape_max_m": float(np.median([runs[s].ape_max_m for s in seeds])),
+                "lost_episodes": int(sum(runs[s].lost_episodes for s in seeds)),
+                "median_lost_s": float(np.median([runs[s].lost_s for s in seeds])),
+                "finished": sum(runs[s].outcome == "reached" for s in seeds),
+                "collided_runs": sum(runs[s].collisions > 0 for s in seeds),
+                "lower_max_than_none": sum(
+                    runs[s].ape_max_m < reference[s].ape_max_m for s in paired
+                ),
+                "fewer_lost_than_none": sum(
+                    runs[s].lost_episodes < reference[s].lost_episodes for s in paired
+                ),
+                "paired_seeds": len(paired),
+            }
+        )
+    return out
+
+
+def write_policies(config: StudyConfig, rows: Sequence[PolicyRun], out: str | Path) -> Path:
+    """Write ``config.yaml``, ``policies.csv`` and ``policy_summary.csv`` under ``out``."""
+    folder = Path(out)
+    folder.mkdir(parents=True, exist_ok=True)
+    write_spec(config, folder / "config.yaml")
+    fields = [f.name for f in dataclasses.fields(PolicyRun)]
+    with (folder / "policies.csv").open("w", newline="") as f:
+        w = csv.writer(f)
+        w.writerow(fields)
+        w.writerows([getattr(r, k) for k in fields] for r in rows)
+    table = policy_table(rows)
+    with (folder / "policy_summary.csv").open("w", newline="") as f:
+        w = csv.DictWriter(f, fieldnames=list(table[0]))
+        w.writeheader()
+        w.writerows(table)
+    return folder

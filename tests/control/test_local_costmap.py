@@ -1,0 +1,38 @@
+"""The rolling local costmap: clearance from the current scan's end points, robot frame."""
+
+import math
+
+import numpy as np
+
+from testbed.control.local_costmap import LocalCostmap
+from worlds.lidar import Scan
+
+CELL_M = 0.05
+# The clearance is conservative by at most a cell diagonal plus half of one.
+TOL_M = 1.5 * math.sqrt(2.0) * CELL_M
+
+
+def wall_scan(x_m: float, beams: int = 360) -> Scan:
+    """A scan of an infinite wall at ``x = x_m`` in front of the robot; no return behind."""
+    angles = np.linspace(-math.pi, math.pi, beams, endpoint=False)
+    with np.errstate(divide="ignore"):
+        ranges = np.where(np.cos(angles) > 0.05, x_m / np.cos(angles), np.inf)
+    return Scan(ranges, angles)
+
+
+def test_clearance_is_the_distance_to_the_wall_and_never_more():
+    cm = LocalCostmap(wall_scan(2.0), window_m=3.0, resolution_m=CELL_M)
+    points = np.array([[0.0, 0.0], [1.0, 0.5], [1.5, -0.3], [-1.0, 0.0]])
+    expected = 2.0 - points[:, 0]
+    got = cm.clearance(points)
+    assert np.all(got <= expected + 1e-9)
+    np.testing.assert_allclose(got, expected, atol=TOL_M)
+
+
+def test_outside_the_window_and_without_returns_it_is_free():
+    cm = LocalCostmap(wall_scan(2.0), window_m=1.0, resolution_m=CELL_M)
+    assert cm.n_obstacles == 0  # the wall is beyond the 1 m window
+    assert np.all(np.isinf(cm.clearance(np.zeros((3, 2)))))
+    near = LocalCostmap(wall_scan(0.8), window_m=1.0, resolution_m=CELL_M)
+    assert np.isinf(near.clearance(np.array([5.0, 0.0])))
+    assert near.clearance(np.zeros(2)) < 0.8 + 1e-9

@@ -1,0 +1,87 @@
+"""The introspection monitor: each component rises with the error; the combiner's file."""
+
+import json
+
+import numpy as np
+import pytest
+from helpers import box_world
+
+from quality.alignability_map import AlignabilityConfig, build_alignability_map
+from testbed.experiments.runner import localiser_rng
+from testbed.localisation.config import MCLConfig
+from testbed.localisation.introspection import (
+    COMPONENTS,
+    IntrospectionMonitor,
+    fit_combiner,
+    load_combiner,
+    train_map_classifier,
+    worst_std_m,
+)
+from testbed.localisation.mcl import MonteCarloLocalizer
+from worlds import LidarSpec, OccupancyGrid, Scan
+from worlds.errors import InputError
+from worlds.raycast import raycast
+
+LIDAR = LidarSpec(beams=90, max_range_m=8.0)
+# Poses in box_world's open middle, facing different ways.
+POSES = np.array([[5.0, 4.0, 0.0], [8.5, 4.5, 1.2], [1.5, 3.5, -2.0], [6.0, 3.8, 2.5]])
+
+
+@pytest.fixture(scope="module")
+def monitor():
+    grid = OccupancyGrid.from_world(box_world(), 0.05)
+    rng = np.random.default_rng(0)
+    classifier = train_map_classifier(grid, LIDAR, 40, rng)
+    layers = build_alignability_map(grid, LIDAR, AlignabilityConfig(resolution_m=1.0))
+    mcl = MonteCarloLocalizer(
+        grid, LIDAR, MCLConfig(min_particles=100, max_particles=100), rng=localiser_rng(0)
+    )
+    return IntrospectionMonitor(grid, LIDAR, classifier, layers, mcl.log_likelihoods)
+
+
+def scans_at(grid, poses, seed=1):
+    ranges = LIDAR.corrupt(raycast(grid, poses, LIDAR), np.random.default_rng(seed))
+    return [Scan(r, LIDAR.angles()) for r in ranges]
+
+
+def test_scan_to_map_coral_and_likelihood_see_an_offset_estimate(monitor):
+    cov = np.diag([0.01, 0.01, 0.001])
+    offset = np.array([0.5, -0.3, 0.05])
+    for scan, pose in zip(scans_at(monitor.grid, POSES), POSES, strict=True):
+        right = monitor.components(scan, pose, cov)
+        wrong = monitor.components(scan, pose + offset, cov)
+        assert right[0] < 0.5 < wrong[0]  # CorAl: aligned at the truth, not 0.58 m off
+        assert wrong[1] > right[1]  # the likelihood badness
+        assert right[3] == wrong[3] == pytest.approx(np.log(0.1))
+
+
+def test_covariance_component_is_the_log_worst_std(monitor):
+    scan = scans_at(monitor.grid, POSES[:1])[0]
+    cov = np.array([[0.04, 0.0, 0.0], [0.0, 0.25, 0.0], [0.0, 0.0, 0.01]])
+    c = monitor.components(scan, POSES[0], cov)
+    assert worst_std_m(cov) == pytest.approx(0.5)
+    assert c[3] == pytest.approx(np.log(0.5))
+
+
+def test_combiner_ranks_by_the_informative_component_and_round_trips(tmp_path):
+    rng = np.random.default_rng(3)
+    err = rng.uniform(0.0, 1.0, 400)
+    comps = rng.normal(size=(400, len(COMPONENTS)))
+    comps[:, 1] += 4.0 * (err > 0.3)  # only the likelihood knows
+    combiner = fit_combiner(comps, err, 0.3)
+    assert np.argmax(np.abs(combiner.weights)) == 1
+    risk = combiner.risk(comps)
+    assert risk[err > 0.3].mean() > 0.8 > 0.2 > risk[err <= 0.3].mean()
+    again = load_combiner(combiner.save(tmp_path / "c.json"))
+    np.testing.assert_allclose(again.risk(comps), risk)
+
+
+def test_bad_combiner_files_name_the_field(tmp_path):
+    with pytest.raises(InputError, match=r"monitor\.combiner"):
+        load_combiner(tmp_path / "missing.json")
+    bad = tmp_path / "bad.json"
+    bad.write_text(json.dumps({"components": ["x"], "mean": [0.0]}))
+    with pytest.raises(InputError, match="components"):
+        load_combiner(bad)
+    with pytest.raises(InputError, match="with and without"):
+        fit_combiner(np.zeros((5, 4)), np.zeros(5), 0.3)
