@@ -29,16 +29,15 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
-from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 from numpy.typing import NDArray
 
-from quality.coral_classifier import fit_classifier, load_classifier, training_set
+from quality.coral_classifier import load_classifier
 from quality.granger import auroc
-from testbed.experiments.coral_eval import EvalConfig, SimScans, load_scan_set, sample_pairs
+from testbed.experiments.coral_eval import train_monitor_classifier
 from testbed.experiments.records import CORAL_FLAG, RunResult
 from testbed.experiments.runner import run_experiment
 from testbed.experiments.spec import ExperimentConfig
@@ -47,8 +46,6 @@ from worlds import LidarSpec, Scan
 from worlds.se2 import relative
 
 OUT = Path("results/coral_online")
-# Most consecutive training pairs drawn from each training source.
-TRAIN_PAIRS = 300
 
 
 @dataclass(frozen=True)
@@ -57,34 +54,6 @@ class Event:
 
     name: str
     mask: NDArray[np.bool_]
-
-
-def train_monitor_classifier(
-    train_specs: Sequence[str], lidar: LidarSpec, spacing_m: float, path: Path, seed: int
-) -> Path:
-    """Train CorAl's classifier on consecutive scan pairs and save it to ``path``.
-
-    Args:
-        train_specs: World specs (simulated with ``lidar`` every ``spacing_m``) or CARMEN logs.
-        lidar: The lidar to simulate.
-        spacing_m: Distance between consecutive simulated scans (m).
-        path: JSON file to write.
-        seed: Seeds the simulation, pair sampling and perturbations.
-    """
-    config = EvalConfig(
-        max_pairs=TRAIN_PAIRS,
-        refine_gate_m=None,
-        sim=SimScans(lidar=lidar, spacing_m=spacing_m),
-        seed=seed,
-    )
-    rng = np.random.default_rng(seed)
-    pairs = [
-        p
-        for spec in train_specs
-        for p in sample_pairs(load_scan_set(spec, config.sim, rng), "consecutive", config, rng)
-    ]
-    x, y = training_set(pairs, config.coral, config.perturbations, rng)
-    return fit_classifier(config.coral, x, y).save(path)
 
 
 def step_events(

@@ -5,6 +5,9 @@ introspection monitor on, and writes ``policies.csv`` and ``policy_summary.csv``
 (:mod:`testbed.experiments.mitigation_study`). Run from the repository root::
 
     .venv/bin/python scripts/mitigation_policies.py --laps 1 --out results/mitigation
+
+``--merge DIR...`` instead reads the ``policies.csv`` of earlier runs (e.g. one process
+per policy) and writes the combined files to ``--out``.
 """
 
 from __future__ import annotations
@@ -16,7 +19,12 @@ from rich.progress import Progress
 
 from testbed.control.mitigation import POLICIES
 from testbed.experiments.alignability_study import StudyConfig
-from testbed.experiments.mitigation_study import policy_table, run_policies, write_policies
+from testbed.experiments.mitigation_study import (
+    policy_table,
+    read_policies,
+    run_policies,
+    write_policies,
+)
 from testbed.experiments.spec import load_spec
 
 
@@ -27,18 +35,24 @@ def main() -> None:
     parser.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2, 3, 4])
     parser.add_argument("--policies", nargs="+", default=list(POLICIES), choices=POLICIES)
     parser.add_argument("--out", type=Path, default=Path("results/mitigation"))
+    parser.add_argument("--merge", type=Path, nargs="+", help="folders with policies.csv")
     args = parser.parse_args()
     overrides = {"laps": args.laps, "seeds": tuple(args.seeds)}
     config = (
         load_spec(StudyConfig, args.config, overrides) if args.config else StudyConfig(**overrides)
     )
-    with Progress() as bar:
-        task = bar.add_task("runs", total=len(args.policies) * len(args.seeds))
-        rows = run_policies(
-            config,
-            args.policies,
-            lambda policy, seed: bar.update(task, advance=1, description=f"{policy} seed {seed}"),
-        )
+    if args.merge:
+        rows = read_policies([folder / "policies.csv" for folder in args.merge])
+    else:
+        with Progress() as bar:
+            task = bar.add_task("runs", total=len(args.policies) * len(args.seeds))
+            rows = run_policies(
+                config,
+                args.policies,
+                lambda policy, seed: bar.update(
+                    task, advance=1, description=f"{policy} seed {seed}"
+                ),
+            )
     write_policies(config, rows, args.out)
     for row in policy_table(rows):
         print(row)

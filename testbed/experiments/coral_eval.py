@@ -453,3 +453,35 @@ def run_coral_eval(
         for (method, kind), clf in result.classifiers.items():
             clf.save(out / f"classifier-{method}-{kind}.json")
     return result
+
+
+# Most consecutive training pairs drawn from each training source of the online monitor.
+MONITOR_TRAIN_PAIRS = 300
+
+
+def train_monitor_classifier(
+    train_specs: Sequence[str], lidar: LidarSpec, spacing_m: float, path: Path, seed: int
+) -> Path:
+    """Train CorAl's classifier on consecutive scan pairs and save it to ``path``.
+
+    Args:
+        train_specs: World specs (simulated with ``lidar`` every ``spacing_m``) or CARMEN logs.
+        lidar: The lidar to simulate.
+        spacing_m: Distance between consecutive simulated scans (m).
+        path: JSON file to write.
+        seed: Seeds the simulation, pair sampling and perturbations.
+    """
+    config = EvalConfig(
+        max_pairs=MONITOR_TRAIN_PAIRS,
+        refine_gate_m=None,
+        sim=SimScans(lidar=lidar, spacing_m=spacing_m),
+        seed=seed,
+    )
+    rng = np.random.default_rng(seed)
+    pairs = [
+        p
+        for spec in train_specs
+        for p in sample_pairs(load_scan_set(spec, config.sim, rng), "consecutive", config, rng)
+    ]
+    x, y = training_set(pairs, config.coral, config.perturbations, rng)
+    return fit_classifier(config.coral, x, y).save(path)

@@ -7,7 +7,8 @@ introspection monitor on, and scores every run by its largest position error and
 filter is tracking a look-alike place, not a noisy version of the right one).
 :func:`policy_table` gives, per policy, the medians over seeds and the paired comparison
 with ``none`` (seeds where the policy lowered the max error, the lost episodes).
-:func:`write_policies` writes ``policies.csv`` (one row per run) and ``policy_summary.csv``.
+:func:`write_policies` writes ``policies.csv`` (one row per run) and ``policy_summary.csv``;
+:func:`read_policies` reads ``policies.csv`` files back (e.g. one per policy, run apart).
 
 Units: m, s.
 """
@@ -164,3 +165,15 @@ def write_policies(config: StudyConfig, rows: Sequence[PolicyRun], out: str | Pa
         w.writeheader()
         w.writerows(table)
     return folder
+
+
+def read_policies(paths: Sequence[str | Path]) -> list[PolicyRun]:
+    """The rows of one or more ``policies.csv`` files (as :func:`write_policies` writes)."""
+    types = {f.name: f.type for f in dataclasses.fields(PolicyRun)}
+    cast = {"str": str, "int": int, "float": float}
+    rows = []
+    for path in paths:
+        with Path(path).open(newline="") as f:
+            for row in csv.DictReader(f):
+                rows.append(PolicyRun(**{k: cast[types[k]](v) for k, v in row.items()}))
+    return rows
