@@ -10,7 +10,12 @@ nav2 publishes it through the map -> odom transform; the covariance is the local
 not propagated. Without a localiser the estimate is the true pose (ground truth).
 
 :func:`follow_path` drives a loop along a path with a :class:`PurePursuit` follower on
-the estimate until the goal, a collision, being stuck or the step limit.
+the estimate, optionally through local avoidance on the live scan
+(:mod:`testbed.control.local_controller`) and with recovery behaviours when no progress is
+made (:mod:`testbed.control.recoveries`), until the goal, a collision, the recoveries
+running out (``aborted``), being stuck without recoveries, or the step limit.
+:meth:`ClosedLoop.relocalise` restarts the localiser mid-run (the ``relocalise``
+mitigation, :mod:`testbed.control.mitigation`).
 
 Frames: true poses and estimates are world (= map) frame; odometry poses are in the
 odometry frame, which starts at the reset pose. Units: m, rad, s.
