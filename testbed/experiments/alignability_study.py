@@ -52,7 +52,7 @@ from testbed.experiments.results import write_spec
 from testbed.experiments.runner import run_experiment
 from testbed.experiments.spec import ExperimentConfig, experiment_part, study_lidar
 from testbed.figures.study import plot_series
-from testbed.localisation.introspection import COMPONENTS, Combiner, fit_combiner
+from testbed.localisation.introspection import FEATURES, Combiner, fit_combiner, monitor_features
 from worlds import LidarSpec, Scan
 from worlds.catalog import resolve_world
 from worlds.config import Count, NonNegativeFloat, NonNegativeInt, PositiveFloat, stage
@@ -405,10 +405,11 @@ class MonitorScore:
     """How well one monitor component (or their combination) tells an error level.
 
     Args:
-        component: One of :data:`~testbed.localisation.introspection.COMPONENTS`,
-            ``combined`` (the combiner, scored leave-one-seed-out: each run by a combiner
-            fitted on the other runs) or ``scan_to_scan`` (CorAl between consecutive
-            scans, ``1 - p_aligned``, when the runs had a ``coral_classifier``).
+        component: One of :data:`~testbed.localisation.introspection.FEATURES` (a
+            component or its moving average), ``combined`` (the combiner, scored
+            leave-one-seed-out: each run by a combiner fitted on the other runs) or
+            ``scan_to_scan`` (CorAl between consecutive scans, ``1 - p_aligned``, when
+            the runs had a ``coral_classifier``).
         error_m: The event is "error above this" (m).
         auroc: ROC-AUC of the component's badness for the event, over the checked steps
             of all runs.
@@ -444,7 +445,8 @@ def monitor_scores(
         checked = np.all(np.isfinite(res.monitor), axis=1)
         if checked.any():
             s2s = 1.0 - res.coral_p_aligned[checked]
-            parts.append((r.seed, res.monitor[checked], res.error_m[checked], s2s))
+            features = monitor_features(res.monitor[checked])
+            parts.append((r.seed, features, res.error_m[checked], s2s))
     if not parts:
         return [], None
     seed = np.concatenate([np.full(len(p[2]), p[0]) for p in parts])
@@ -456,7 +458,7 @@ def monitor_scores(
     combiner = None
     for level in errors_m:
         event = err > level
-        for i, name in enumerate(COMPONENTS):
+        for i, name in enumerate(FEATURES):
             flag = (
                 float(np.mean(comps[good, 0] > threshold))
                 if name == "coral_map" and good.any()

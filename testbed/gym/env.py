@@ -237,6 +237,8 @@ class NavigationEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]):
         self._distance = self._distance_to_goal()
         if cfg.monitor.enabled and self._mcl is not None and self._monitor is None:
             self._monitor = build_monitor(cfg, self.grid, self._mcl)
+        if self._monitor is not None:
+            self._monitor.reset()
         self._steps = 0
         self._check_monitor()
         return self._observe(), self._info(collided=False)

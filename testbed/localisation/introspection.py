@@ -17,11 +17,14 @@ matches the map as well as one at the right place). Per step, at the estimate:
   at the estimate (floored at one beam's share): high in an aisle;
 - ``covariance`` (prediction): ``log`` of the filter's worst-direction position std (m).
 
-Each component is a badness (higher is worse). :class:`Combiner` is a balanced logistic
-regression from the four to P(error > ``failure_m``), fitted on logged runs, whose true
-error the simulator knows (:func:`fit_combiner`); the monitor flags a step when that
-probability exceeds ``threshold`` (or, without a combiner, when scan-to-map CorAl says
-misaligned).
+Each component is a badness (higher is worse). Errors persist (a filter that has locked
+onto a look-alike place stays there), so the monitor also keeps each component's
+exponential moving average over its last :data:`MEMORY_CHECKS` checks
+(:func:`monitor_features`). :class:`Combiner` is a balanced logistic regression from the
+four components and their averages to P(error > ``failure_m``), fitted on logged runs,
+whose true error the simulator knows (:func:`fit_combiner`); the monitor flags a step
+when that probability exceeds ``threshold`` (or, without a combiner, when scan-to-map
+CorAl says misaligned).
 
 Frames: map (world) frame; metres, radians.
 """
@@ -55,6 +58,10 @@ from worlds.se2 import transform_points
 
 # The components, in the order of the combiner's features.
 COMPONENTS = ("coral_map", "likelihood", "alignability", "covariance")
+# The combiner's features: the components and their moving averages.
+FEATURES = COMPONENTS + tuple(f"{c}_average" for c in COMPONENTS)
+# Time constant of the moving averages, in monitor checks.
+MEMORY_CHECKS = 10
 # Free poses for the self-supervised training keep this far from obstacles (m).
 TRAIN_CLEARANCE_M = 0.3
 # Std (x_m, y_m, yaw_rad) of the error of the aligned training examples: a filter that
@@ -112,11 +119,11 @@ class MonitorCheck:
 
 @dataclass(frozen=True, eq=False)
 class Combiner:
-    """Balanced logistic regression from the components to P(error > ``failure_m``).
+    """Balanced logistic regression from the features to P(error > ``failure_m``).
 
     Args:
-        mean, scale: ``(4,)`` standardisation of the features.
-        weights: ``(4,)`` coefficients on the standardised features.
+        mean, scale: ``(8,)`` standardisation of the :data:`FEATURES`.
+        weights: ``(8,)`` coefficients on the standardised features.
         bias: Intercept.
         failure_m: The error the probability is about (m).
     """
@@ -127,9 +134,9 @@ class Combiner:
     bias: float
     failure_m: float
 
-    def risk(self, components: ArrayLike) -> NDArray[np.float64]:
-        """``(N,)`` P(error > failure) for ``(N, 4)`` components (NaN rows stay NaN)."""
-        x = (np.asarray(components, dtype=float) - self.mean) / self.scale
+    def risk(self, features: ArrayLike) -> NDArray[np.float64]:
+        """``(N,)`` P(error > failure) for ``(N, 8)`` features (NaN rows stay NaN)."""
+        x = (np.asarray(features, dtype=float) - self.mean) / self.scale
         return 1.0 / (1.0 + np.exp(-(x @ self.weights + self.bias)))
 
     def save(self, path: str | Path) -> Path:
@@ -137,7 +144,7 @@ class Combiner:
         out.write_text(
             json.dumps(
                 {
-                    "components": list(COMPONENTS),
+                    "components": list(FEATURES),
                     "mean": self.mean.tolist(),
                     "scale": self.scale.tolist(),
                     "weights": self.weights.tolist(),
@@ -150,6 +157,29 @@ class Combiner:
         return out
 
 
+def monitor_features(
+    components: ArrayLike, memory_checks: int = MEMORY_CHECKS
+) -> NDArray[np.float64]:
+    """The combiner's features of consecutive checks: components and moving averages.
+
+    Args:
+        components: ``(N, 4)`` the components of one run's checks, in order.
+        memory_checks: Time constant of ``e_k = e_{k-1} + (c_k - e_{k-1}) / memory``,
+            started at ``e_0 = c_0``.
+
+    Returns:
+        ``(N, 8)`` per :data:`FEATURES`.
+    """
+    from scipy.signal import lfilter
+
+    c = np.asarray(components, dtype=float).reshape(-1, len(COMPONENTS))
+    if len(c) == 0:
+        return np.zeros((0, len(FEATURES)))
+    a = 1.0 / memory_checks
+    avg, _ = lfilter([a], [1.0, a - 1.0], c, axis=0, zi=(1.0 - a) * c[:1])
+    return np.hstack([c, avg])
+
+
 def load_combiner(path: str | Path) -> Combiner:
     """Read :meth:`Combiner.save`'s file.
 
@@ -158,10 +188,10 @@ def load_combiner(path: str | Path) -> Combiner:
     """
     try:
         data = json.loads(Path(path).read_text())
-        if list(data["components"]) != list(COMPONENTS):
-            raise ValueError(f"components {data['components']} are not {list(COMPONENTS)}")
+        if list(data["components"]) != list(FEATURES):
+            raise ValueError(f"components {data['components']} are not {list(FEATURES)}")
         arrays = [
-            np.asarray(data[k], dtype=float).reshape(len(COMPONENTS))
+            np.asarray(data[k], dtype=float).reshape(len(FEATURES))
             for k in ("mean", "scale", "weights")
         ]
         return Combiner(*arrays, float(data["bias"]), float(data["failure_m"]))
@@ -175,12 +205,12 @@ def load_combiner(path: str | Path) -> Combiner:
 
 
 def fit_combiner(
-    components: ArrayLike, error_m: ArrayLike, failure_m: float, regularisation: float = 1.0
+    features: ArrayLike, error_m: ArrayLike, failure_m: float, regularisation: float = 1.0
 ) -> Combiner:
     """Fit the combiner on logged steps whose true error is known.
 
     Args:
-        components: ``(N, 4)`` badness per step (rows with NaN are skipped).
+        features: ``(N, 8)`` :func:`monitor_features` per step (rows with NaN skipped).
         error_m: ``(N,)`` true position error per step (m).
         failure_m: Steps above this error are the positive class (m).
         regularisation: Inverse L2 strength ``C`` of the logistic regression.
@@ -190,7 +220,7 @@ def fit_combiner(
     """
     from sklearn.linear_model import LogisticRegression  # heavy: only when training
 
-    x = np.asarray(components, dtype=float)
+    x = np.asarray(features, dtype=float)
     y = np.asarray(error_m, dtype=float) > failure_m
     ok = np.all(np.isfinite(x), axis=1)
     x, y = x[ok], y[ok]
@@ -304,6 +334,11 @@ class IntrospectionMonitor:
         self.threshold = threshold
         self._scorer: Coral = classifier.scorer  # type: ignore[assignment]
         self._angles = lidar.angles()
+        self._average: NDArray[np.float64] | None = None
+
+    def reset(self) -> None:
+        """Forget the moving averages (a new run)."""
+        self._average = None
 
     def components(self, scan: Scan, estimate: ArrayLike, cov: ArrayLike) -> NDArray[np.float64]:
         """``(4,)`` badness per :data:`COMPONENTS` of ``scan`` at ``estimate``."""
@@ -329,7 +364,11 @@ class IntrospectionMonitor:
     def update(self, scan: Scan, estimate: ArrayLike, cov: ArrayLike) -> MonitorCheck:
         """This step's components, risk and flag."""
         c = self.components(scan, estimate, cov)
+        a = 1.0 / MEMORY_CHECKS
+        self._average = (
+            c.copy() if self._average is None else self._average + a * (c - self._average)
+        )
         if self.combiner is None:
             return MonitorCheck(c, math.nan, bool(c[0] > self.threshold))
-        risk = float(self.combiner.risk(c[None])[0])
+        risk = float(self.combiner.risk(np.concatenate([c, self._average])[None])[0])
         return MonitorCheck(c, risk, risk > self.threshold)

@@ -206,15 +206,16 @@ def _monitored_run(seed: int, rng: np.random.Generator):
 
 def test_monitor_scores_each_component_and_the_held_out_combination():
     from testbed.experiments.alignability_study import monitor_scores
+    from testbed.localisation.introspection import FEATURES
 
     rng = np.random.default_rng(0)
     runs = [_monitored_run(seed, rng) for seed in range(3)]
     scores, combiner = monitor_scores(runs, errors_m=(0.3,))
     by = {s.component: s for s in scores}
-    assert set(by) == {"coral_map", "likelihood", "alignability", "covariance", "combined"}
+    assert set(by) == {*FEATURES, "combined"}
     assert all(s.steps == 450 for s in scores)  # the checked steps only
     assert by["likelihood"].auroc > 0.9 and by["combined"].auroc > 0.9
     assert abs(by["alignability"].auroc - 0.5) < 0.1
     assert np.isnan(by["likelihood"].flag_rate_good)
     assert 0.0 <= by["combined"].flag_rate_good < 0.3
-    assert np.argmax(np.abs(combiner.weights)) == 1
+    assert FEATURES[int(np.argmax(np.abs(combiner.weights)))].startswith("likelihood")

@@ -323,3 +323,30 @@ def test_layer_cost_is_the_layer_at_the_true_position():
     assert info["cost"] == info["layer_cost"] == 1.0
     assert info["localisation_error_m"] == 0.0  # ground truth; the cost came from the layer
     env.close()
+
+
+def test_monitor_flag_in_info_follows_a_kidnapped_estimate(tmp_path, monkeypatch):
+    # The alignability layers the monitor reads are cached; keep this test's cache apart.
+    monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path))
+    env = small_env(
+        localisation="mcl",
+        mcl={"min_particles": 200, "max_particles": 300},
+        monitor={"enabled": True, "period_steps": 1, "train_poses": 40},
+        lidar={"beams": 180, "max_range_m": 8.0},  # CorAl needs denser clouds than 60 beams
+    )
+    _, info = env.reset(seed=0, options={"start": START, "goal": (8.0, 4.0)})
+    assert info["monitor_flag"] is False and np.isnan(info["monitor_risk"])
+    flags = [
+        info["monitor_flag"]
+        for _, _, info in rollout(env, 0, 20, {"start": START, "goal": (8.0, 4.0)})
+    ]
+    assert np.mean(flags) < 0.25  # tracking: scan-to-map CorAl finds most scans aligned
+    # Kidnap the robot 0.3 m north: the estimate stays, the scan no longer fits the map there.
+    env._sim.teleport(env._state.pose_true + np.array([0.0, 0.3, 0.0]))
+    _, _, _, _, info = env.step(np.zeros(2))
+    assert info["monitor_flag"] is True
+    plain = small_env()
+    _, info = plain.reset(seed=0)
+    assert info["monitor_flag"] is False
+    env.close()
+    plain.close()

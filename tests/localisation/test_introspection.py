@@ -11,9 +11,11 @@ from testbed.experiments.runner import localiser_rng
 from testbed.localisation.config import MCLConfig
 from testbed.localisation.introspection import (
     COMPONENTS,
+    FEATURES,
     IntrospectionMonitor,
     fit_combiner,
     load_combiner,
+    monitor_features,
     train_map_classifier,
     worst_std_m,
 )
@@ -66,7 +68,7 @@ def test_covariance_component_is_the_log_worst_std(monitor):
 def test_combiner_ranks_by_the_informative_component_and_round_trips(tmp_path):
     rng = np.random.default_rng(3)
     err = rng.uniform(0.0, 1.0, 400)
-    comps = rng.normal(size=(400, len(COMPONENTS)))
+    comps = rng.normal(size=(400, len(FEATURES)))
     comps[:, 1] += 4.0 * (err > 0.3)  # only the likelihood knows
     combiner = fit_combiner(comps, err, 0.3)
     assert np.argmax(np.abs(combiner.weights)) == 1
@@ -84,4 +86,16 @@ def test_bad_combiner_files_name_the_field(tmp_path):
     with pytest.raises(InputError, match="components"):
         load_combiner(bad)
     with pytest.raises(InputError, match="with and without"):
-        fit_combiner(np.zeros((5, 4)), np.zeros(5), 0.3)
+        fit_combiner(np.zeros((5, len(FEATURES))), np.zeros(5), 0.3)
+
+
+def test_features_add_moving_averages_that_start_at_the_first_check():
+    c = np.zeros((30, len(COMPONENTS)))
+    c[10:, 0] = 1.0  # CorAl says misaligned from check 10 on
+    f = monitor_features(c, memory_checks=10)
+    assert f.shape == (30, len(FEATURES))
+    np.testing.assert_array_equal(f[:, :4], c)
+    avg = f[:, 4]
+    assert np.all(avg[:10] == 0.0) and np.all(np.diff(avg[10:]) > 0.0)
+    assert avg[10] == pytest.approx(0.1) and avg[-1] < 1.0
+    np.testing.assert_allclose(monitor_features(np.ones((3, 4)))[:, 4:], 1.0)
