@@ -1,23 +1,31 @@
 """The alignability study on the new loop, with the introspection monitor scored.
 
 Trains scan-to-scan CorAl's classifier on consecutive scans simulated along the world's
-route (the baseline monitor), then runs the alignability study (avoidance and recoveries
-on, as by default) with the introspection monitor logging every check and the baseline
-scoring every step; writes the study's files, ``monitor.csv`` (ROC-AUC per component,
-combined leave-one-seed-out, scan-to-scan) and ``monitor-combiner.json``. Run from the
-repository root (about an hour on a loaded 2-core machine)::
+route (the baseline monitor), then drives the alignability study's runs (avoidance and
+recoveries on, as by default) with the introspection monitor logging every check and the
+baseline scoring the same steps. ``--seed K`` drives one run and saves it
+(``run-K.pkl``), so runs can go in parallel processes; ``--assemble`` puts the saved runs
+together and writes the study's files, ``monitor.csv`` (ROC-AUC per component, combined
+leave-one-seed-out, scan-to-scan) and ``monitor-combiner.json``. Run from the repository
+root::
 
-    .venv/bin/python scripts/monitor_study.py --out results/monitor_study
+    for k in 0 1 2 3 4; do .venv/bin/python scripts/monitor_study.py --seed $k & done; wait
+    .venv/bin/python scripts/monitor_study.py --assemble
 """
 
 from __future__ import annotations
 
 import argparse
+import pickle
 from pathlib import Path
 
-from rich.progress import Progress
-
-from testbed.experiments.alignability_study import StudyConfig, run_study, write_study
+from quality.coral_classifier import load_classifier
+from testbed.experiments.alignability_study import (
+    StudyConfig,
+    assemble_study,
+    study_run,
+    write_study,
+)
 from testbed.experiments.coral_eval import train_monitor_classifier
 from testbed.localisation.introspection import MonitorConfig
 
@@ -26,30 +34,27 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--laps", type=int, default=4)
     parser.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2, 3, 4])
+    parser.add_argument("--seed", type=int, help="drive this seed's run only and save it")
+    parser.add_argument("--assemble", action="store_true", help="write the study of the runs")
     parser.add_argument("--out", type=Path, default=Path("results/monitor_study"))
     args = parser.parse_args()
     args.out.mkdir(parents=True, exist_ok=True)
-    base = StudyConfig(laps=args.laps, seeds=tuple(args.seeds))
-    classifier = train_monitor_classifier(
-        [base.world],
-        base.lidar,
-        base.control.max_speed_mps * base.dt_s,
-        args.out / "classifier-coral-consecutive.json",
-        0,
-    )
     config = StudyConfig(
-        laps=args.laps,
-        seeds=tuple(args.seeds),
-        coral_classifier=str(classifier),
-        monitor=MonitorConfig(enabled=True),
+        laps=args.laps, seeds=tuple(args.seeds), monitor=MonitorConfig(enabled=True)
     )
-    with Progress() as bar:
-        task = bar.add_task("runs", total=len(args.seeds))
-        study = run_study(config, lambda i, t, limit: bar.update(task, completed=i))
-    write_study(study, args.out)
-    for r in study.runs:
-        s = r.result.summary()
-        print(r.seed, s.outcome, f"{s.distance_m:.0f} m", f"max {s.ape_max_m:.2f} m")
+    if args.assemble:
+        runs = [pickle.loads((args.out / f"run-{k}.pkl").read_bytes()) for k in args.seeds]
+        write_study(assemble_study(config, runs), args.out)
+        for r in runs:
+            s = r.result.summary()
+            print(r.seed, s.outcome, f"{s.distance_m:.0f} m", f"max {s.ape_max_m:.2f} m")
+        return
+    path = args.out / f"classifier-coral-consecutive-{args.seed}.json"
+    train_monitor_classifier(
+        [config.world], config.lidar, config.control.max_speed_mps * config.dt_s, path, 0
+    )
+    run = study_run(config, args.seed, scan_to_scan=load_classifier(path))
+    (args.out / f"run-{args.seed}.pkl").write_bytes(pickle.dumps(run))
 
 
 if __name__ == "__main__":

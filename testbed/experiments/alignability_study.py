@@ -39,6 +39,7 @@ from quality.alignability_map import (
     MapContext,
     pose_metrics,
 )
+from quality.coral_classifier import AlignmentClassifier
 from quality.granger import (
     GrangerConfig,
     GrangerResult,
@@ -52,11 +53,13 @@ from testbed.experiments.results import write_spec
 from testbed.experiments.runner import run_experiment
 from testbed.experiments.spec import ExperimentConfig, experiment_part, study_lidar
 from testbed.figures.study import plot_series
+from testbed.localisation.coral_monitor import CoralMonitor
 from testbed.localisation.introspection import FEATURES, Combiner, fit_combiner, monitor_features
 from worlds import LidarSpec, Scan
 from worlds.catalog import resolve_world
 from worlds.config import Count, NonNegativeFloat, NonNegativeInt, PositiveFloat, stage
 from worlds.errors import InputError
+from worlds.records import frozen_array
 from worlds.se2 import segment_lengths
 
 METRICS = (
@@ -377,19 +380,58 @@ def run_study(
         progress: Called as ``progress(run_index, t_s, time_limit_s)`` while driving.
     """
     runs = []
-    context = layers = None
     for i, seed in enumerate(config.seeds):
         tick = None if progress is None else (lambda t, limit, i=i: progress(i, t, limit))
-        run = lapped_config(config, seed)
-        result, ranges = drive_laps(run, tick)
-        if context is None:
-            context = MapContext.build(result.grid, run.lidar, config.alignability)
-            layers = load_or_build(result.grid, run.lidar, config.alignability).map
-        metrics = metric_series(context, result, ranges, config.metrics_from)
-        runs.append(analyse_run(seed, result, metrics, config, run.lidar.beams))
+        runs.append(study_run(config, seed, tick))
+    return assemble_study(config, runs)
+
+
+def study_run(
+    config: StudyConfig,
+    seed: int,
+    progress: Callable[[float, float], None] | None = None,
+    scan_to_scan: AlignmentClassifier | None = None,
+) -> StudyRun:
+    """One seed's lapped run with its metric series and tests (runs of a study may be
+    driven apart, e.g. one process each, and put together by :func:`assemble_study`);
+    with ``scan_to_scan``, the baseline monitor scores the monitor's checks
+    (:func:`scan_to_scan_checks`)."""
+    run = lapped_config(config, seed)
+    result, ranges = drive_laps(run, progress)
+    if scan_to_scan is not None:
+        result = scan_to_scan_checks(result, ranges, run.lidar, scan_to_scan)
+    context = MapContext.build(result.grid, run.lidar, config.alignability)
+    metrics = metric_series(context, result, ranges, config.metrics_from)
+    return analyse_run(seed, result, metrics, config, run.lidar.beams)
+
+
+def scan_to_scan_checks(
+    result: RunResult,
+    ranges_m: NDArray[np.float64],
+    lidar: LidarSpec,
+    classifier: AlignmentClassifier,
+) -> RunResult:
+    """The run with scan-to-scan CorAl's P(aligned) (the baseline monitor: each scan at its
+    estimate against the previous one at its own) on the steps the introspection monitor
+    checked, NaN elsewhere; the same as ``coral_classifier`` gives on those steps, without
+    scoring every step."""
+    angles = lidar.angles()
+    p = np.full(len(result.t_s), math.nan)
+    checked = np.flatnonzero(np.all(np.isfinite(result.monitor), axis=1))
+    for k in checked[checked > 0]:
+        monitor = CoralMonitor(classifier, CORAL_FLAG)
+        monitor.update(Scan(ranges_m[k - 1], angles), result.pose_est[k - 1])
+        p[k] = monitor.update(Scan(ranges_m[k], angles), result.pose_est[k]).p_aligned
+    return dataclasses.replace(result, coral_p_aligned=frozen_array(p))
+
+
+def assemble_study(config: StudyConfig, runs: Sequence[StudyRun]) -> Study:
+    """The study of its runs: Fisher's combination and, over three runs or more, the CRB
+    check."""
     runs = tuple(runs)
     crb = None
     if len(runs) >= 3:
+        layers = load_or_build(runs[0].result.grid, config.lidar, config.alignability).map
         crb = crb_check(
             [r.distance_m for r in runs],
             [r.result.pose_est[:, :2] - r.result.pose_true[:, :2] for r in runs],
