@@ -52,6 +52,7 @@ def main() -> None:
                 lambda policy, seed: bar.update(
                     task, advance=1, description=f"{policy} seed {seed}"
                 ),
+                save_dir=args.out,
             )
     write_policies(config, rows, args.out)
     for row in policy_table(rows):

@@ -95,6 +95,7 @@ def run_policies(
     config: StudyConfig,
     policies: Sequence[str],
     progress: Callable[[str, int], None] | None = None,
+    save_dir: Path | None = None,
 ) -> list[PolicyRun]:
     """Every seed of ``config`` under every policy (the monitor switched on).
 
@@ -103,6 +104,8 @@ def run_policies(
             parameters); its ``mitigation.policy`` is replaced by each of ``policies``.
         policies: The policies to compare (``none`` for the reference).
         progress: Called as ``progress(policy, seed)`` before each run.
+        save_dir: When given, each run's series go to ``<policy>-<seed>.npz`` there
+            (:func:`save_series`), e.g. to score the monitor on them later.
     """
     rows = []
     monitor = dataclasses.replace(config.monitor, enabled=True)
@@ -114,8 +117,27 @@ def run_policies(
             run = dataclasses.replace(
                 lapped_config(config, seed), monitor=monitor, mitigation=mitigation
             )
-            rows.append(score_run(policy, seed, run_experiment(run), config.dt_s))
+            scans: list[NDArray[np.float64]] = []
+            result = run_experiment(
+                run, observe=lambda scan, _, out=scans: out.append(scan.ranges_m)
+            )
+            if save_dir is not None:
+                save_series(result, np.array(scans), Path(save_dir) / f"{policy}-{seed}.npz")
+            rows.append(score_run(policy, seed, result, config.dt_s))
     return rows
+
+
+# The series :func:`save_series` keeps of a run.
+SERIES = ("t_s", "pose_true", "pose_est", "cov", "error_m", "monitor", "monitor_flag", "mitigation")
+
+
+def save_series(result: RunResult, ranges_m: NDArray[np.float64], path: Path) -> Path:
+    """A run's series (:data:`SERIES`) and its scans' ``ranges_m`` in one ``.npz``."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    np.savez_compressed(
+        path, ranges_m=ranges_m.astype(np.float32), **{k: getattr(result, k) for k in SERIES}
+    )
+    return path
 
 
 def policy_table(rows: Sequence[PolicyRun]) -> list[dict[str, object]]:
