@@ -405,23 +405,36 @@ def study_run(
     return analyse_run(seed, result, metrics, config, run.lidar.beams)
 
 
+def scan_to_scan_p(
+    checked: NDArray[np.bool_],
+    pose_est: NDArray[np.float64],
+    ranges_m: NDArray[np.float64],
+    lidar: LidarSpec,
+    classifier: AlignmentClassifier,
+) -> NDArray[np.float64]:
+    """``(T,)`` scan-to-scan CorAl's P(aligned) (the baseline monitor: each scan at its
+    estimate against the previous one at its own) on the ``checked`` steps, NaN elsewhere:
+    what a ``coral_classifier`` gives on those steps, without scoring every step."""
+    angles = lidar.angles()
+    p = np.full(len(pose_est), math.nan)
+    steps = np.flatnonzero(checked)
+    for k in steps[steps > 0]:
+        monitor = CoralMonitor(classifier, CORAL_FLAG)
+        monitor.update(Scan(ranges_m[k - 1], angles), pose_est[k - 1])
+        p[k] = monitor.update(Scan(ranges_m[k], angles), pose_est[k]).p_aligned
+    return p
+
+
 def scan_to_scan_checks(
     result: RunResult,
     ranges_m: NDArray[np.float64],
     lidar: LidarSpec,
     classifier: AlignmentClassifier,
 ) -> RunResult:
-    """The run with scan-to-scan CorAl's P(aligned) (the baseline monitor: each scan at its
-    estimate against the previous one at its own) on the steps the introspection monitor
-    checked, NaN elsewhere; the same as ``coral_classifier`` gives on those steps, without
-    scoring every step."""
-    angles = lidar.angles()
-    p = np.full(len(result.t_s), math.nan)
-    checked = np.flatnonzero(np.all(np.isfinite(result.monitor), axis=1))
-    for k in checked[checked > 0]:
-        monitor = CoralMonitor(classifier, CORAL_FLAG)
-        monitor.update(Scan(ranges_m[k - 1], angles), result.pose_est[k - 1])
-        p[k] = monitor.update(Scan(ranges_m[k], angles), result.pose_est[k]).p_aligned
+    """The run with :func:`scan_to_scan_p` on the steps the monitor checked as its
+    ``coral_p_aligned``."""
+    checked = np.all(np.isfinite(result.monitor), axis=1)
+    p = scan_to_scan_p(checked, result.pose_est, ranges_m, lidar, classifier)
     return dataclasses.replace(result, coral_p_aligned=frozen_array(p))
 
 
@@ -479,16 +492,28 @@ def monitor_scores(
         a later run's ``monitor.combiner`` loads); ``None`` when the runs had no monitor
         or one class is missing.
     """
+    return score_monitor(
+        [(r.seed, r.result.monitor, r.result.error_m, r.result.coral_p_aligned) for r in runs],
+        errors_m,
+        threshold,
+    )
+
+
+def score_monitor(
+    series: Sequence[tuple[int, NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]],
+    errors_m: Sequence[float] = MONITOR_ERRORS_M,
+    threshold: float = 0.5,
+) -> tuple[list[MonitorScore], Combiner | None]:
+    """:func:`monitor_scores` of plain series: per run ``(seed, monitor (T, 4), error_m
+    (T,), scan-to-scan p_aligned (T,))``."""
     from quality.granger import auroc
 
     parts = []
-    for r in runs:
-        res = r.result
-        checked = np.all(np.isfinite(res.monitor), axis=1)
+    for seed_k, monitor, error, coral_p in series:
+        checked = np.all(np.isfinite(monitor), axis=1)
         if checked.any():
-            s2s = 1.0 - res.coral_p_aligned[checked]
-            features = monitor_features(res.monitor[checked])
-            parts.append((r.seed, features, res.error_m[checked], s2s))
+            s2s = 1.0 - coral_p[checked]
+            parts.append((seed_k, monitor_features(monitor[checked]), error[checked], s2s))
     if not parts:
         return [], None
     seed = np.concatenate([np.full(len(p[2]), p[0]) for p in parts])
