@@ -13,7 +13,6 @@ the leave-one-seed-out combination, scan-to-scan; flag rates on error < 0.1 m) a
 from __future__ import annotations
 
 import argparse
-import csv
 import re
 from pathlib import Path
 
@@ -49,12 +48,7 @@ def main() -> None:
         p = scan_to_scan_p(checked, data["pose_est"], data["ranges_m"], base.lidar, classifier)
         series.append((seed, data["monitor"], data["error_m"], p))
     scores, combiner = score_monitor(series)
-    with (args.out / "monitor.csv").open("w", newline="") as f:
-        w = csv.writer(f)
-        w.writerow(["component", "error_m", "auroc", "flag_rate_good", "steps"])
-        w.writerows([s.component, s.error_m, s.auroc, s.flag_rate_good, s.steps] for s in scores)
-    if combiner is not None:
-        combiner.save(args.out / "monitor-combiner.json")
+    write_monitor_scores(scores, combiner, args.out)
     for s in scores:
         print(
             f"{s.component:24s} error > {s.error_m:.1f} m  AUC {s.auroc:.3f}  "

@@ -569,6 +569,24 @@ def _held_out_risk(
     return risk
 
 
+def write_monitor_scores(
+    scores: Sequence[MonitorScore], combiner: Combiner | None, out: Path
+) -> dict[str, Path]:
+    """``monitor.csv`` (one row per score) and ``monitor-combiner.json`` under ``out``,
+    when there is something to write."""
+    paths = {}
+    if scores:
+        paths["monitor"] = out / "monitor.csv"
+        _write_csv(
+            paths["monitor"],
+            ["component", "error_m", "auroc", "flag_rate_good", "steps"],
+            [[m.component, m.error_m, m.auroc, m.flag_rate_good, m.steps] for m in scores],
+        )
+    if combiner is not None:
+        paths["combiner"] = combiner.save(out / "monitor-combiner.json")
+    return paths
+
+
 def write_study(study: Study, out: str | Path) -> dict[str, Path]:
     """Write the resolved spec, the study's CSVs and the first run's figure (with the
     Granger p-values, combined over runs when there are several) under ``out``."""
@@ -615,15 +633,7 @@ def write_study(study: Study, out: str | Path) -> dict[str, Path]:
         ]
         _write_csv(paths["crb"], ["progress_m", "error_std_m", "crb_pos_std_m", "runs"], rows)
     scores, combiner = monitor_scores(study.runs, threshold=study.config.monitor.threshold)
-    if scores:
-        paths["monitor"] = out / "monitor.csv"
-        _write_csv(
-            paths["monitor"],
-            ["component", "error_m", "auroc", "flag_rate_good", "steps"],
-            [[m.component, m.error_m, m.auroc, m.flag_rate_good, m.steps] for m in scores],
-        )
-    if combiner is not None:
-        paths["combiner"] = combiner.save(out / "monitor-combiner.json")
+    paths.update(write_monitor_scores(scores, combiner, out))
     paths["runs"] = out / "runs.csv"
     _write_csv(
         paths["runs"],
