@@ -5,8 +5,12 @@
 (:class:`~worlds.lidar.LidarSpec`), ``odometry`` (:class:`~testbed.sim.motion.OdometryNoise`),
 ``mcl`` (the localiser, :class:`~testbed.localisation.config.MCLConfig`), ``control``
 (:class:`~testbed.control.pure_pursuit.PursuitConfig`), ``planner``
-(:class:`PlannerSpec`) and ``costmap`` (:class:`CostMapSpec`), beside the world, the
-route or path, the seed and the timing. ``testbed drive`` and ``testbed regress`` read it
+(:class:`PlannerSpec`), ``costmap`` (:class:`CostMapSpec`), ``avoidance``
+(:class:`~testbed.control.local_controller.AvoidanceConfig`), ``recovery``
+(:class:`~testbed.control.recoveries.RecoveryConfig`), ``monitor``
+(:class:`~testbed.localisation.introspection.MonitorConfig`) and ``mitigation``
+(:class:`~testbed.control.mitigation.MitigationConfig`), beside the world, the route or
+path, the seed and the timing. ``testbed drive`` and ``testbed regress`` read it
 as it is; the comparison (:class:`~testbed.experiments.compare.CompareConfig`), the
 alignability study and the gym env (:class:`~testbed.gym.config.NavEnvConfig`) extend it
 with their own fields. :func:`load_spec` reads a YAML file into any of them (errors name
