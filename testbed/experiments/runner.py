@@ -17,11 +17,21 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
+from testbed.control.local_controller import LocalController
+from testbed.control.mitigation import Mitigation, alignable_replanner
 from testbed.control.pure_pursuit import TIME_ROUNDING_STEPS, PurePursuit
+from testbed.control.recoveries import Recoveries
 from testbed.experiments.metrics import ape
 from testbed.experiments.places import tour_path
 from testbed.experiments.records import CORAL_FLAG, RunResult
 from testbed.experiments.spec import ExperimentConfig
+from testbed.localisation.introspection import (
+    COMPONENTS,
+    IntrospectionMonitor,
+    load_combiner,
+    train_map_classifier,
+)
+from testbed.localisation.mcl import MonteCarloLocalizer
 from testbed.localisation.protocol import Localiser, particle_count
 from testbed.localisation.registry import make_localiser
 from testbed.loop import ClosedLoop, LoopStep, follow_path
@@ -145,24 +155,42 @@ def _drive(
     if wrap_localiser is not None:
         localiser = wrap_localiser(localiser)
     follower = PurePursuit(setup.route_poses[:, :2], config.control)
+    avoidance = None
+    if config.avoidance.enabled:
+        avoidance = LocalController(follower, config.avoidance, config.robot.radius_m, config.dt_s)
+    recoveries = Recoveries(config.recovery, config.robot.radius_m, config.dt_s)
+    monitor = build_monitor(config, setup.grid, localiser) if config.monitor.enabled else None
     # Integer step count, so the time limit does not depend on float accumulation.
     max_steps = math.ceil(config.time_limit_s / config.dt_s - TIME_ROUNDING_STEPS)
-    monitor = None
+    coral_monitor = None
     if config.coral_classifier is not None:
         from quality.coral_classifier import load_classifier
         from testbed.localisation.coral_monitor import CoralMonitor
 
-        monitor = CoralMonitor(load_classifier(config.coral_classifier), CORAL_FLAG)
+        coral_monitor = CoralMonitor(load_classifier(config.coral_classifier), CORAL_FLAG)
     steps: list[LoopStep] = []
     coral: list[float] = []
     counts: list[int] = []
+    actions: list[str] = []
+    action = [""]
+    log = _MonitorLog()
+    loop: ClosedLoop | None = None
+    mitigation: Mitigation | None = None
+
+    def act(name: str) -> None:
+        action[0] = name
 
     def record(step: LoopStep) -> None:
         steps.append(step)
+        actions.append(action[0])
+        action[0] = ""
         counts.append(particle_count(localiser))
         coral.append(
-            math.nan if monitor is None else monitor.update(step.scan, step.estimate).p_aligned
+            math.nan
+            if coral_monitor is None
+            else coral_monitor.update(step.scan, step.estimate).p_aligned
         )
+        log.record(len(steps) - 1, step, monitor, config.monitor.period_steps, mitigation)
         if observe is not None:
             observe(step.scan, step.estimate)
         if on_step is not None:
@@ -173,11 +201,108 @@ def _drive(
     wall0 = time.perf_counter()
     with Simulator(setup.world, config.lidar, config.robot, config.odometry) as sim:
         loop = ClosedLoop(sim, config.dt_s, localiser)
+        mitigation = _mitigation(config, setup.grid, loop, follower)
         first = loop.reset(setup.route_poses[0], config.init_cov, seed=config.seed)
         record(first)
-        outcome = follow_path(loop, follower, first, max_steps, on_step=record)
+        outcome = follow_path(
+            loop,
+            follower,
+            first,
+            max_steps,
+            on_step=record,
+            stop_on_collision=not config.recovery.continue_after_contact,
+            avoidance=avoidance,
+            recoveries=recoveries,
+            speed_scale=lambda: mitigation.speed_scale,
+            on_action=act,
+        )
     wall_s = time.perf_counter() - wall0
-    return evaluate_steps(steps, counts, coral, outcome, wall_s, setup.world, setup.grid)
+    return evaluate_steps(
+        steps, counts, coral, outcome, wall_s, setup.world, setup.grid, actions, log
+    )
+
+
+class _MonitorLog:
+    """The monitor's and the mitigation's per-step series."""
+
+    def __init__(self) -> None:
+        self.components: list[NDArray[np.float64]] = []
+        self.risk: list[float] = []
+        self.flag: list[bool] = []
+        self.mitigation: list[str] = []
+
+    def record(
+        self,
+        index: int,
+        step: LoopStep,
+        monitor: IntrospectionMonitor | None,
+        period: int,
+        mitigation: Mitigation | None,
+    ) -> None:
+        flagged = self.flag[-1] if self.flag else False
+        if monitor is None or index % period:
+            self.components.append(np.full(len(COMPONENTS), math.nan))
+            self.risk.append(math.nan)
+            self.flag.append(flagged)
+            self.mitigation.append("")
+            return
+        check = monitor.update(step.scan, step.estimate, step.cov)
+        self.components.append(check.components)
+        self.risk.append(check.risk)
+        self.flag.append(check.flagged)
+        done = (
+            ""
+            if mitigation is None
+            else mitigation.observe(step.t_s, check.flagged, step.estimate, step.cov)
+        )
+        self.mitigation.append(done)
+
+
+def build_monitor(
+    config: ExperimentConfig, grid: OccupancyGrid, localiser: Localiser
+) -> IntrospectionMonitor:
+    """The introspection monitor of ``config.monitor`` for a map and a localiser: its
+    scan-to-map classifier trained on the map (seeded), the alignability layers from the
+    cache (:func:`~testbed.experiments.alignability_layers.load_or_build`), the sensor
+    model the localiser's own ``log_likelihoods(poses, scan)`` where it has one (MCL), and
+    otherwise MCL's likelihood field on the map with ``config.mcl``."""
+    from testbed.experiments.alignability_layers import load_or_build
+
+    cfg = config.monitor
+    rng = np.random.default_rng(cfg.train_seed)
+    classifier = train_map_classifier(grid, config.lidar, cfg.train_poses, rng)
+    layers = load_or_build(grid, config.lidar).map
+    combiner = load_combiner(cfg.combiner) if cfg.combiner is not None else None
+    log_likelihoods = getattr(localiser, "log_likelihoods", None)
+    if log_likelihoods is None:
+        sensor = MonteCarloLocalizer(grid, config.lidar, config.mcl, rng=rng)
+        log_likelihoods = sensor.log_likelihoods
+    return IntrospectionMonitor(
+        grid, config.lidar, classifier, layers, log_likelihoods, combiner, cfg.threshold
+    )
+
+
+def _mitigation(
+    config: ExperimentConfig, grid: OccupancyGrid, loop: ClosedLoop, follower: PurePursuit
+) -> Mitigation:
+    """The configured policy, wired to the loop and the follower."""
+    cfg = config.mitigation
+    replan = None
+    if cfg.policy == "replan_via_alignable":
+        from quality.alignability_map import costmap_for_grid
+        from testbed.experiments.alignability_layers import load_or_build
+
+        layers = load_or_build(grid, config.lidar).map
+        cost = costmap_for_grid(layers, grid, config.costmap.layer)
+        replan = alignable_replanner(
+            follower,
+            grid,
+            cost,
+            cfg.replan_ahead_m,
+            cfg.replan_weight,
+            config.robot.planning_radius_m,
+        )
+    return Mitigation(cfg, relocalise=loop.relocalise, replan=replan)
 
 
 def evaluate_steps(
@@ -188,6 +313,8 @@ def evaluate_steps(
     wall_s: float,
     world: World,
     grid: OccupancyGrid,
+    actions: list[str] | None = None,
+    log: _MonitorLog | None = None,
 ) -> RunResult:
     """Step 5: stack the series and compute the per-step errors.
 
@@ -199,7 +326,16 @@ def evaluate_steps(
         wall_s: Wall-clock time of the drive (s).
         world: The world driven (its regions split the APE).
         grid: The localiser's map.
+        actions: What the robot did at each step besides following (``None``: nothing,
+            as in a replayed bag).
+        log: The monitor's and the mitigation's series (``None``: no monitor).
     """
+    if actions is None:
+        actions = [""] * len(steps)
+    if log is None:
+        log = _MonitorLog()
+        for i, step in enumerate(steps):
+            log.record(i, step, None, 1, None)
     pose_true = np.array([s.pose_true for s in steps]).reshape(-1, 3)
     pose_est = np.array([s.estimate for s in steps]).reshape(-1, 3)
     err = ape(pose_true, pose_est)
@@ -212,6 +348,12 @@ def evaluate_steps(
         error_m=frozen_array(err.translation_m),
         heading_error_rad=frozen_array(err.heading_rad),
         coral_p_aligned=frozen_array(coral),
+        collided=frozen_array([s.collided for s in steps], bool),
+        action=frozen_array(actions, np.str_),
+        monitor=frozen_array(np.array(log.components).reshape(-1, len(COMPONENTS))),
+        monitor_risk=frozen_array(log.risk),
+        monitor_flag=frozen_array(log.flag, bool),
+        mitigation=frozen_array(log.mitigation, np.str_),
         outcome=outcome,
         distance_m=float(segment_lengths(pose_true).sum()),
         duration_s=float(steps[-1].t_s),

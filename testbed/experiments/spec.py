@@ -5,16 +5,20 @@
 (:class:`~worlds.lidar.LidarSpec`), ``odometry`` (:class:`~testbed.sim.motion.OdometryNoise`),
 ``mcl`` (MCL's parameters, :class:`~testbed.localisation.config.MCLConfig`), ``control``
 (:class:`~testbed.control.pure_pursuit.PursuitConfig`), ``planner``
-(:class:`PlannerSpec`), ``costmap`` (:class:`CostMapSpec`), ``localiser`` (which
-localiser runs, :class:`~testbed.localisation.registry.LocaliserSpec`) and ``icp_ekf``
-(the ICP-EKF's parameters, :class:`~testbed.localisation.icp_ekf.IcpEkfConfig`), beside
-the world, the route or path, the seed and the timing. ``testbed drive`` and ``testbed
-regress`` read it as it is; the comparison
-(:class:`~testbed.experiments.compare.CompareConfig`), the alignability study and the gym
-env (:class:`~testbed.gym.config.NavEnvConfig`) extend it with their own fields.
-:func:`load_spec` reads a YAML file into any of them (errors name the file and the dotted
-field); :func:`~worlds.config.to_plain` gives it back as YAML types, which every results
-folder holds as ``config.yaml``.
+(:class:`PlannerSpec`), ``costmap`` (:class:`CostMapSpec`), ``places`` (sampled pairs and
+the automatic tour, :class:`PlacesSpec`), ``localiser`` (which localiser runs,
+:class:`~testbed.localisation.registry.LocaliserSpec`), ``icp_ekf`` (the ICP-EKF's
+parameters, :class:`~testbed.localisation.icp_ekf.IcpEkfConfig`), ``avoidance``
+(:class:`~testbed.control.local_controller.AvoidanceConfig`), ``recovery``
+(:class:`~testbed.control.recoveries.RecoveryConfig`), ``monitor``
+(:class:`~testbed.localisation.introspection.MonitorConfig`) and ``mitigation``
+(:class:`~testbed.control.mitigation.MitigationConfig`), beside the world, the route or
+path, the seed and the timing. ``testbed drive`` and ``testbed regress`` read it as it
+is; the comparison (:class:`~testbed.experiments.compare.CompareConfig`), the
+alignability study and the gym env (:class:`~testbed.gym.config.NavEnvConfig`) extend it
+with their own fields. :func:`load_spec` reads a YAML file into any of them (errors name
+the file and the dotted field); :func:`~worlds.config.to_plain` gives it back as YAML
+types, which every results folder holds as ``config.yaml``.
 """
 
 from __future__ import annotations
@@ -30,9 +34,13 @@ from pydantic import ValidationInfo, field_validator
 
 from planners import DEFAULT_PLANNER, DEFAULT_WEIGHT, PLANNERS
 from quality.alignability_map import LAYERS
+from testbed.control.local_controller import AvoidanceConfig
+from testbed.control.mitigation import MitigationConfig
 from testbed.control.pure_pursuit import PursuitConfig
+from testbed.control.recoveries import RecoveryConfig
 from testbed.localisation.config import MCLConfig
 from testbed.localisation.icp_ekf import IcpEkfConfig
+from testbed.localisation.introspection import MonitorConfig
 from testbed.localisation.registry import LocaliserSpec
 from testbed.sim.motion import OdometryNoise
 from worlds.config import (
@@ -160,6 +168,11 @@ class ExperimentConfig:
         localiser: Which localiser runs (``mcl``, ``icp_ekf`` or a user class
             ``module:Class``, :class:`~testbed.localisation.registry.LocaliserSpec`).
         icp_ekf: The ICP-EKF's parameters (used when ``localiser.name`` is ``icp_ekf``).
+        avoidance: Local obstacle avoidance from the live scan (on by default).
+        recovery: Recovery behaviours when the robot makes no progress.
+        monitor: The introspection monitor (scan-to-map CorAl, likelihood, alignability,
+            covariance; off by default).
+        mitigation: What the robot does on the monitor's flag (``none`` by default).
     """
 
     world: str = "warehouse"
@@ -180,6 +193,10 @@ class ExperimentConfig:
     places: PlacesSpec = dataclasses.field(default_factory=PlacesSpec)
     localiser: LocaliserSpec = dataclasses.field(default_factory=LocaliserSpec)
     icp_ekf: IcpEkfConfig = dataclasses.field(default_factory=IcpEkfConfig)
+    avoidance: AvoidanceConfig = dataclasses.field(default_factory=AvoidanceConfig)
+    recovery: RecoveryConfig = dataclasses.field(default_factory=RecoveryConfig)
+    monitor: MonitorConfig = dataclasses.field(default_factory=MonitorConfig)
+    mitigation: MitigationConfig = dataclasses.field(default_factory=MitigationConfig)
 
     @field_validator("path_xy")
     @classmethod
@@ -192,6 +209,16 @@ class ExperimentConfig:
             raise ValueError("need at least two (x, y) points")
         if info.data.get("route") is not None:
             raise ValueError("give a route or a path, not both")
+        return value
+
+    @field_validator("mitigation")
+    @classmethod
+    def _mitigation_needs_monitor(
+        cls, value: MitigationConfig, info: ValidationInfo
+    ) -> MitigationConfig:
+        monitor = info.data.get("monitor")
+        if value.policy != "none" and monitor is not None and not monitor.enabled:
+            raise ValueError(f"policy {value.policy!r} acts on the monitor: set monitor.enabled")
         return value
 
     @property

@@ -86,6 +86,12 @@ class CarriedEstimate:
         self._anchor_odom = np.zeros(3)
         self._cov = np.zeros((3, 3))
 
+    def anchor(self, pose: ArrayLike, cov: ArrayLike, odom_pose: ArrayLike) -> None:
+        """Carry ``pose`` with ``cov`` from ``odom_pose`` on (after a mid-run reset)."""
+        self._anchor_mean = np.array(pose, dtype=float).reshape(3)
+        self._anchor_odom = np.array(odom_pose, dtype=float).reshape(3)
+        self._cov = np.array(cov, dtype=float).reshape(3, 3)
+
     def step(
         self, odom_pose: NDArray[np.float64], scan: Scan, first: bool
     ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
