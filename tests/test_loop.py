@@ -299,8 +299,10 @@ def test_relocalise_restarts_the_localiser_at_a_pose(box_sim):
     world = box_world()
     grid = OccupancyGrid.from_world(world, 0.05)
     lidar = LidarSpec(beams=90, max_range_m=12.0)
-    mcl = MonteCarloLocalizer(
-        grid, lidar, MCLConfig(min_particles=200, max_particles=300), rng=localiser_rng(0)
+    mcl = MclLocaliser(
+        MonteCarloLocalizer(
+            grid, lidar, MCLConfig(min_particles=200, max_particles=300), rng=localiser_rng(0)
+        )
     )
     loop = ClosedLoop(box_sim, DT_S, mcl)
     loop.reset([1.0, 4.0, 0.0], np.diag([0.01, 0.01, 0.0025]), seed=0)
