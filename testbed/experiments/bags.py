@@ -28,8 +28,9 @@ to the localiser, then every scan stamped at or after it, in stamp order; ground
 
 The live run of :func:`record_run` hands its localiser the scans and poses as the bag
 stores them (ranges as float32, angles from float32 ``angle_min`` / ``angle_increment``,
-yaw through a quaternion; :class:`AsStored`), so replaying the bag with the same
-localiser and seed repeats the live run's localiser exactly.
+yaw through a quaternion; :class:`~testbed.experiments.bag_messages.AsStored`), so
+replaying the bag with the same localiser and seed repeats the live run's localiser
+exactly.
 """
 
 from __future__ import annotations
@@ -44,11 +45,26 @@ from typing import Any, Literal
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from testbed.experiments.bag_messages import (
+    ODOM_TYPE,
+    POSE_COV_TYPE,
+    POSE_TYPE,
+    SCAN_TYPE,
+    TF_TYPE,
+    AsStored,
+    Messages,
+    cov_from_msg,
+    pose_from_msg,
+    scan_from_msg,
+    stamp_ns,
+    stamp_s,
+    typestore,
+)
 from testbed.experiments.records import RunResult
 from testbed.experiments.results import save_results
 from testbed.experiments.runner import evaluate_steps, localiser_rng, run_experiment
 from testbed.experiments.spec import ExperimentConfig
-from testbed.localisation.protocol import CarriedEstimate, Localiser, particle_count, particles_of
+from testbed.localisation.protocol import CarriedEstimate, Localiser, particle_count
 from testbed.localisation.registry import make_localiser
 from testbed.loop import LoopStep
 from worlds.config import stage
@@ -57,10 +73,6 @@ from worlds.grid import load_map
 from worlds.lidar import Scan
 from worlds.records import frozen_array
 
-# ROS frame ids.
-MAP_FRAME = "map"
-ODOM_FRAME = "odom"
-BASE_FRAME = "base_link"
 # Where record_run puts the bag and the map inside its folder.
 BAG_DIR = "bag"
 MAP_FILE = "map.yaml"
@@ -68,14 +80,6 @@ MAP_FILE = "map.yaml"
 TRUTH_TOLERANCE_S = 0.05
 # rosbag2 metadata version written (Humble reads 8 and below).
 BAG_VERSION = 8
-# The ROS distribution whose message definitions are written.
-TYPESTORE = "ROS2_HUMBLE"
-
-SCAN_TYPE = "sensor_msgs/msg/LaserScan"
-ODOM_TYPE = "nav_msgs/msg/Odometry"
-TF_TYPE = "tf2_msgs/msg/TFMessage"
-POSE_TYPE = "geometry_msgs/msg/PoseStamped"
-POSE_COV_TYPE = "geometry_msgs/msg/PoseWithCovarianceStamped"
 
 
 @stage("bag")
@@ -100,173 +104,6 @@ class BagTopics:
     initial_pose: str = "/initialpose"
     estimate: str = "/estimate"
     storage: Literal["sqlite3", "mcap"] = "sqlite3"
-
-
-def _typestore() -> Any:
-    from rosbags.typesys import Stores, get_typestore
-
-    return get_typestore(getattr(Stores, TYPESTORE))
-
-
-# ------------------------------------------------------------------ message encoding
-
-
-def _stamp_ns(t_s: float) -> int:
-    return round(t_s * 1e9)
-
-
-def _yaw_to_quaternion(yaw: float) -> tuple[float, float]:
-    """``(z, w)`` of the rotation about z by ``yaw``."""
-    return math.sin(0.5 * yaw), math.cos(0.5 * yaw)
-
-
-def _quaternion_to_yaw(x: float, y: float, z: float, w: float) -> float:
-    """Heading of a quaternion (its rotation about z; ROS's tf2 getYaw)."""
-    return math.atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
-
-
-class _Messages:
-    """Builds and reads the bag's messages with one typestore."""
-
-    def __init__(self) -> None:
-        self.ts = _typestore()
-        self.T = self.ts.types
-
-    def header(self, stamp_ns: int, frame: str) -> Any:
-        sec, nanosec = divmod(stamp_ns, 1_000_000_000)
-        return self.T["std_msgs/msg/Header"](
-            stamp=self.T["builtin_interfaces/msg/Time"](sec=sec, nanosec=nanosec), frame_id=frame
-        )
-
-    def pose(self, pose: ArrayLike) -> Any:
-        x, y, yaw = (float(v) for v in np.asarray(pose, dtype=float).reshape(3))
-        qz, qw = _yaw_to_quaternion(yaw)
-        return self.T["geometry_msgs/msg/Pose"](
-            position=self.T["geometry_msgs/msg/Point"](x=x, y=y, z=0.0),
-            orientation=self.T["geometry_msgs/msg/Quaternion"](x=0.0, y=0.0, z=qz, w=qw),
-        )
-
-    def pose_with_cov(self, pose: ArrayLike, cov: ArrayLike) -> Any:
-        c = np.asarray(cov, dtype=float).reshape(3, 3)
-        full = np.zeros((6, 6))
-        idx = [0, 1, 5]  # x, y, rotation about z
-        full[np.ix_(idx, idx)] = c
-        return self.T["geometry_msgs/msg/PoseWithCovariance"](
-            pose=self.pose(pose), covariance=full.reshape(36)
-        )
-
-    def scan(self, scan: Scan, stamp_ns: int, max_range_m: float, scan_time_s: float) -> Any:
-        angles = scan.angles_rad
-        increment = float(angles[1] - angles[0]) if len(angles) > 1 else 0.0
-        return self.T[SCAN_TYPE](
-            header=self.header(stamp_ns, BASE_FRAME),
-            angle_min=float(angles[0]),
-            angle_max=float(angles[-1]),
-            angle_increment=increment,
-            time_increment=0.0,
-            scan_time=scan_time_s,
-            range_min=0.0,
-            range_max=float(max_range_m),
-            ranges=np.asarray(scan.ranges_m, dtype=np.float32),
-            intensities=np.zeros(0, dtype=np.float32),
-        )
-
-    def odometry(self, odom_pose: ArrayLike, stamp_ns: int) -> Any:
-        zero = self.T["geometry_msgs/msg/Vector3"](x=0.0, y=0.0, z=0.0)
-        return self.T[ODOM_TYPE](
-            header=self.header(stamp_ns, ODOM_FRAME),
-            child_frame_id=BASE_FRAME,
-            pose=self.pose_with_cov(odom_pose, np.zeros((3, 3))),
-            twist=self.T["geometry_msgs/msg/TwistWithCovariance"](
-                twist=self.T["geometry_msgs/msg/Twist"](linear=zero, angular=zero),
-                covariance=np.zeros(36),
-            ),
-        )
-
-    def tf(self, odom_pose: ArrayLike, stamp_ns: int) -> Any:
-        p = self.pose(odom_pose)
-        transform = self.T["geometry_msgs/msg/Transform"](
-            translation=self.T["geometry_msgs/msg/Vector3"](x=p.position.x, y=p.position.y, z=0.0),
-            rotation=p.orientation,
-        )
-        stamped = self.T["geometry_msgs/msg/TransformStamped"](
-            header=self.header(stamp_ns, ODOM_FRAME), child_frame_id=BASE_FRAME, transform=transform
-        )
-        return self.T[TF_TYPE](transforms=[stamped])
-
-    def pose_stamped(self, pose: ArrayLike, stamp_ns: int) -> Any:
-        return self.T[POSE_TYPE](header=self.header(stamp_ns, MAP_FRAME), pose=self.pose(pose))
-
-    def pose_cov_stamped(self, pose: ArrayLike, cov: ArrayLike, stamp_ns: int) -> Any:
-        return self.T[POSE_COV_TYPE](
-            header=self.header(stamp_ns, MAP_FRAME), pose=self.pose_with_cov(pose, cov)
-        )
-
-
-def stamp_s(msg: Any) -> float:
-    """A message's header stamp in seconds."""
-    return msg.header.stamp.sec + 1e-9 * msg.header.stamp.nanosec
-
-
-def pose_from_msg(pose: Any) -> NDArray[np.float64]:
-    """``(3,)`` ``(x, y, yaw)`` of a ``geometry_msgs/Pose``."""
-    q = pose.orientation
-    return np.array([pose.position.x, pose.position.y, _quaternion_to_yaw(q.x, q.y, q.z, q.w)])
-
-
-def cov_from_msg(covariance: ArrayLike) -> NDArray[np.float64]:
-    """``(3, 3)`` covariance over ``(x, y, yaw)`` of a 6 x 6 ROS pose covariance."""
-    full = np.asarray(covariance, dtype=float).reshape(6, 6)
-    idx = [0, 1, 5]
-    return full[np.ix_(idx, idx)].copy()
-
-
-def scan_from_msg(msg: Any) -> Scan:
-    """A :class:`~worlds.lidar.Scan` of a ``sensor_msgs/LaserScan`` (ranges outside
-    ``[range_min, range_max]`` are no-returns, as ROS reads them)."""
-    r = np.asarray(msg.ranges, dtype=np.float32).astype(float)
-    angles = float(np.float32(msg.angle_min)) + np.arange(len(r)) * float(
-        np.float32(msg.angle_increment)
-    )
-    with np.errstate(invalid="ignore"):
-        outside = (r < msg.range_min) | (r > msg.range_max)
-    r[outside & np.isfinite(r)] = np.inf
-    return Scan(r, angles, stamp_s=stamp_s(msg))
-
-
-class AsStored:
-    """A localiser that sees its inputs as a bag stores them (see the module docstring).
-
-    Args:
-        inner: The localiser.
-        max_range_m: The lidar's range (the scans' ``range_max``).
-    """
-
-    def __init__(self, inner: Localiser, max_range_m: float) -> None:
-        self.inner = inner
-        self.max_range_m = max_range_m
-        self._msgs = _Messages()
-        # The last reset's pose and covariance, as given (the bag's initial pose).
-        self.reset_to: tuple[NDArray[np.float64], NDArray[np.float64]] | None = None
-
-    def reset(self, pose: ArrayLike, cov: ArrayLike) -> None:
-        self.reset_to = (np.asarray(pose, dtype=float), np.asarray(cov, dtype=float))
-        msg = self._msgs.pose_with_cov(pose, cov)
-        self.inner.reset(pose_from_msg(msg.pose), cov_from_msg(msg.covariance))
-
-    def update_odometry(self, odom_pose: ArrayLike) -> None:
-        self.inner.update_odometry(pose_from_msg(self._msgs.pose(odom_pose)))
-
-    def update_scan(self, scan: Scan) -> bool:
-        msg = self._msgs.scan(scan, _stamp_ns(scan.stamp_s), self.max_range_m, 0.0)
-        return self.inner.update_scan(scan_from_msg(msg))
-
-    def estimate(self) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-        return self.inner.estimate()
-
-    @property
-    def particles(self) -> NDArray[np.float64] | None:
-        return particles_of(self.inner)
 
 
 # ------------------------------------------------------------------------- record
@@ -309,7 +146,7 @@ def record_run(
         raise InputError(
             f"{bag} already exists", field="--out", hint="pick a new folder or remove it"
         )
-    msgs = _Messages()
+    msgs = Messages()
     steps: list[LoopStep] = []
     wrapped: list[AsStored] = []
 
@@ -345,7 +182,7 @@ def record_run(
         start, start_cov = wrapped[0].reset_to
         put("initial_pose", msgs.pose_cov_stamped(start, start_cov, 0), 0)
         for step in steps:
-            t = _stamp_ns(step.t_s)
+            t = stamp_ns(step.t_s)
             put("odom", msgs.odometry(step.odom_pose, t), t)
             put("tf", msgs.tf(step.odom_pose, t), t)
             put("scan", msgs.scan(step.scan, t, config.lidar.max_range_m, config.dt_s), t)
@@ -390,7 +227,7 @@ def _read(bag: Path, topics: BagTopics) -> dict[str, list[Any]]:
     }
     out: dict[str, list[Any]] = {name: [] for name in wanted.values()}
     try:
-        with AnyReader([bag], default_typestore=_typestore()) as reader:
+        with AnyReader([bag], default_typestore=typestore()) as reader:
             types = {c.topic: c.msgtype for c in reader.connections}
             for topic, kind, msgtype in (
                 (topics.scan, "scan", (SCAN_TYPE,)),

@@ -10,12 +10,8 @@ from rosbags.highlevel import AnyReader
 from typer.testing import CliRunner
 
 from testbed.cli.main import app
-from testbed.experiments.bags import (
-    BagTopics,
-    _typestore,
-    record_run,
-    replay_bag,
-)
+from testbed.experiments.bag_messages import typestore
+from testbed.experiments.bags import BagTopics, record_run, replay_bag
 from testbed.experiments.results import RESULT_FILES
 from testbed.experiments.spec import ExperimentConfig
 from testbed.localisation.config import MCLConfig
@@ -52,7 +48,7 @@ def recording(config, tmp_path_factory):
 
 
 def _messages(bag):
-    with AnyReader([bag], default_typestore=_typestore()) as reader:
+    with AnyReader([bag], default_typestore=typestore()) as reader:
         types = {c.topic: c.msgtype for c in reader.connections}
         msgs = {topic: [] for topic in types}
         for conn, t_ns, raw in reader.messages():
