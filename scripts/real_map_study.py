@@ -86,9 +86,10 @@ def study_cell(name: str, world: Path, args: argparse.Namespace) -> str:
     study = run_study(config)
     write_study(study, args.out / name / "alignability-vs-error")
     scores = [r.correlation["alpha_nobili"] for r in study.runs]
-    rho = np.nanmean([s.spearman_rho for s in scores])
-    auroc = np.nanmean([s.auroc for s in scores])
-    return f"{rho:+.2f}, {auroc:.2f}"
+    rho = np.mean([s.spearman_rho for s in scores])
+    aurocs = [s.auroc for s in scores if np.isfinite(s.auroc)]
+    # No AUROC without a failure (an error above failure_m) in a run.
+    return f"{rho:+.2f}, " + (f"{np.mean(aurocs):.2f}" if aurocs else "-")
 
 
 def main() -> None:
