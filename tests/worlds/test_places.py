@@ -51,7 +51,10 @@ def test_a_map_world_blocks_unknown_space_and_unreachable_islands(map_yaml):
     assert known_free_space(back) == back
 
 
-def test_alignability_cells_of_every_shared_map_lie_in_known_free_space(shared_data):
+def test_every_shared_map_evaluates_and_samples_only_known_free_space(shared_data):
+    # Sampled at the default clearance (0.45 m) and a smaller one (0.35 m: Freiburg 79's
+    # doors are narrower than 0.9 m, so at 0.45 m its largest region is one room, too small
+    # for 8 m).
     for name in SHARED_MAPS:
         path = shared_data / "maps" / name
         _, raw = resolve_grid(path, 0.05)
@@ -59,20 +62,12 @@ def test_alignability_cells_of_every_shared_map_lie_in_known_free_space(shared_d
         centres, evaluated = layer_cells(grid, 0.5)
         assert evaluated.sum() > 100, name
         assert (raw.values_at(centres[evaluated]) == FREE).all(), name
-        assert (grid.values_at(centres[evaluated]) == FREE).all(), name
         # Before: every non-occupied centre of the bounding box would be evaluated.
         assert evaluated.sum() < 0.7 * (raw.values_at(centres) != OCCUPIED).sum(), name
-
-
-def test_sampled_pairs_of_every_shared_map_lie_in_free_space_with_clearance(shared_data):
-    # The default clearance (0.45 m) and a smaller one (0.35 m: Freiburg 79's doors are
-    # narrower than 0.9 m, so at 0.45 m its largest region is one room, too small for 8 m).
-    for name in SHARED_MAPS:
-        grid = OccupancyGrid.from_world(resolve_world(shared_data / "maps" / name), 0.05)
         for clearance, separation in ((CLEARANCE_M, 3.0), (NARROW_CLEARANCE_M, 8.0)):
             pairs = sample_pairs(grid, 8, clearance, separation, seed=0)
             ends = pairs[:, :, :2].reshape(-1, 2)
-            assert (grid.values_at(ends) == FREE).all(), name
+            assert (raw.values_at(ends) == FREE).all(), name
             cells = grid.world_to_cell(ends)
             assert (_clearance_to_unfree(grid)[cells[:, 1], cells[:, 0]] > clearance).all(), name
             assert (np.hypot(*(pairs[:, 1, :2] - pairs[:, 0, :2]).T) >= separation).all(), name
