@@ -203,7 +203,8 @@ def _fill_planes(occupied, bins, units):
     # With an even count, bin k + bins / 2 looks the opposite way along the same lines:
     # one walk fills both.
     half = bins // 2 if bins % 2 == 0 else 0
-    for k in numba.prange(half if half else bins):
+    walks = half if half > 0 else bins
+    for k in numba.prange(walks):
         theta = -math.pi + 2.0 * math.pi * k / bins
         _fill_one_bin(occupied, theta, units, planes[k], planes[k + half], half > 0)
     return planes
