@@ -19,12 +19,12 @@ from pathlib import Path
 import numpy as np
 
 from quality.coral_classifier import load_classifier
-from testbed.experiments.alignability_study import (
+from testbed.experiments.coral_eval import train_monitor_classifier
+from testbed.experiments.monitor_eval import (
     scan_to_scan_p,
     score_monitor,
     write_monitor_scores,
 )
-from testbed.experiments.coral_eval import train_monitor_classifier
 from testbed.experiments.spec import ExperimentConfig, study_lidar
 
 
