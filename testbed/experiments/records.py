@@ -106,7 +106,9 @@ class RunResult:
         monitor: ``(T, 4)`` the introspection monitor's components
             (:data:`testbed.localisation.introspection.COMPONENTS`) on the steps it checked,
             NaN elsewhere and without a monitor.
-        monitor_risk: ``(T,)`` its combined P(error > failure); NaN where not checked.
+        monitor_risk: ``(T,)`` the score its flag thresholds (the combined P(error >
+            failure), or scan-to-map CorAl's ``1 - P(aligned)`` without a combiner); NaN
+            where not checked.
         monitor_flag: ``(T,)`` its flag (held between checks).
         mitigation: ``(T,)`` the mitigation's action at each step (``""`` for none).
         outcome: One of :data:`testbed.loop.OUTCOMES`.

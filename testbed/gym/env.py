@@ -52,7 +52,7 @@ occupancy grid (:attr:`NavigationEnv.grid`), or a callable ``(N, 2) xy -> (N,)``
 ``distance_to_goal_m``, ``is_success``, ``collided``, ``pose_true``, ``pose_estimate``,
 ``n_particles`` (0 with ground truth), ``monitor_flag`` and ``monitor_risk`` (the
 introspection monitor's flag and combined risk, :mod:`testbed.localisation.introspection`,
-with ``monitor.enabled`` and MCL; ``False`` and NaN otherwise) and, when a cost layer is
+with ``monitor.enabled`` and MCL; ``False`` and 0 otherwise) and, when a cost layer is
 given, ``layer_cost`` (the layer at the true position, whichever ``cost`` mode).
 
 **Episodes**: start and goal are drawn from ``np_random`` (so from the ``reset`` seed):
@@ -213,7 +213,7 @@ class NavigationEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]):
         self._trail: list[NDArray[np.float64]] = []
         self._distance = math.inf
         self._monitor: IntrospectionMonitor | None = None
-        self._monitor_check: tuple[bool, float] = (False, math.nan)
+        self._monitor_check: tuple[bool, float] = (False, 0.0)
         self._steps = 0
 
     # -------------------------------------------------------------------- episodes
@@ -246,7 +246,7 @@ class NavigationEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]):
     def _check_monitor(self) -> None:
         """Run the monitor on the period's steps; its flag holds in between."""
         if self._monitor is None or self._mcl is None:
-            self._monitor_check = (False, math.nan)
+            self._monitor_check = (False, 0.0)
         elif self._steps % self.config.monitor.period_steps == 0:
             s = self._state
             check = self._monitor.update(s.scan, s.estimate, s.cov)

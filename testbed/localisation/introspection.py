@@ -108,7 +108,8 @@ class MonitorCheck:
 
     Args:
         components: ``(4,)`` badness per :data:`COMPONENTS`.
-        risk: The combiner's P(error > failure); NaN without a combiner.
+        risk: The score the flag thresholds: the combiner's P(error > failure), or
+            without a combiner scan-to-map CorAl's ``1 - P(aligned)``.
         flagged: The step is flagged.
     """
 
@@ -369,6 +370,6 @@ class IntrospectionMonitor:
             c.copy() if self._average is None else self._average + a * (c - self._average)
         )
         if self.combiner is None:
-            return MonitorCheck(c, math.nan, bool(c[0] > self.threshold))
+            return MonitorCheck(c, float(c[0]), bool(c[0] > self.threshold))
         risk = float(self.combiner.risk(np.concatenate([c, self._average])[None])[0])
         return MonitorCheck(c, risk, risk > self.threshold)

@@ -335,7 +335,7 @@ def test_monitor_flag_in_info_follows_a_kidnapped_estimate(tmp_path, monkeypatch
         lidar={"beams": 180, "max_range_m": 8.0},  # CorAl needs denser clouds than 60 beams
     )
     _, info = env.reset(seed=0, options={"start": START, "goal": (8.0, 4.0)})
-    assert info["monitor_flag"] is False and np.isnan(info["monitor_risk"])
+    assert info["monitor_flag"] is False and 0.0 <= info["monitor_risk"] < 0.5
     flags = [
         info["monitor_flag"]
         for _, _, info in rollout(env, 0, 20, {"start": START, "goal": (8.0, 4.0)})
