@@ -1,1 +1,3 @@
-"""Path following on the pose estimate: the pure-pursuit follower (``pure_pursuit``)."""
+"""Control on the pose estimate and the live scan: the pure-pursuit follower
+(``pure_pursuit``), local avoidance (``local_costmap``, ``local_controller``), recovery
+behaviours (``recoveries``) and mitigation policies (``mitigation``)."""

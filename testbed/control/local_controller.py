@@ -145,7 +145,6 @@ class LocalController:
         w = np.linspace(-pursuit.max_turn_radps, pursuit.max_turn_radps, config.turn_rates)
         vv, ww = np.meshgrid(np.r_[0.0, v], w)
         self._lattice = np.column_stack([vv.ravel(), ww.ravel()])
-        self.last_costmap: LocalCostmap | None = None
 
     def command(self, estimate: NDArray[np.float64], t_s: float, scan: Scan) -> LocalCommand:
         """The command for this step.
@@ -160,7 +159,6 @@ class LocalController:
         if cmd.done or cmd.stuck:
             return LocalCommand(cmd, False, math.inf)
         costmap = LocalCostmap(scan, cfg.window_m, cfg.resolution_m)
-        self.last_costmap = costmap
         if costmap.n_obstacles == 0:
             return LocalCommand(cmd, False, math.inf)
         lethal = self.radius_m + cfg.safety_margin_m
