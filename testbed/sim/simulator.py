@@ -66,8 +66,7 @@ ARC_CHECK_SPACING_RADII = 0.5
 # (poses, boxes) mask at a few megabytes.
 BROADPHASE_CHUNK_POSES = 4096
 
-# Where the robot's body waits before the first reset: below the floor, out of every
-# ray's and box's way (m).
+# Where the robot's body waits before the first reset: below the floor, out of the way (m).
 _PARKED_Z_M = -100.0
 
 
@@ -446,9 +445,8 @@ class Simulator:
 
         Args:
             poses: ``(N, 3)`` (or ``(3,)``) world poses of the robot.
-            num_threads: ``rayTestBatch``'s ``numThreads``: 1 single core, 0 lets Bullet
-                choose, more picks a count (the grid backend ignores it). Results do not
-                depend on it.
+            num_threads: ``rayTestBatch``'s ``numThreads`` (1 single core, 0 Bullet's
+                choice; grid backends ignore it). Results do not depend on it.
 
         Returns:
             ``(N, B)`` ranges in metres, ``B = lidar.beams``; ``inf`` where nothing is
@@ -492,8 +490,7 @@ class Simulator:
                 raise RuntimeError(
                     f"rayTestBatch returned {len(results)} results for {len(k)} rays"
                 )
-            # Result records: (objectUniqueId, linkIndex, hitFraction, hitPosition, normal),
-            # transposed in one C-level pass.
+            # Records (objectUniqueId, linkIndex, hitFraction, hitPosition, normal), transposed.
             hit_ids, _, fractions, _, _ = zip(*results, strict=True)
             hit_id = np.array(hit_ids, dtype=np.int64)
             fraction = np.array(fractions, dtype=float)
