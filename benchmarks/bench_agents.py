@@ -15,7 +15,7 @@ import sys
 import tempfile
 from pathlib import Path
 
-import numpy as np
+from bench_env import random_actions
 from rich.console import Console
 from rich.table import Table
 from timing import best_seconds
@@ -31,14 +31,6 @@ ROLLOUT = 256
 TRAIN_STEPS = 1024
 REPEATS = 2
 SEED = 0
-
-
-def random_actions(n, seed):
-    """``(n, 2)`` actions: forward half speed on average, any turn rate."""
-    rng = np.random.default_rng(seed)
-    actions = rng.uniform(-1.0, 1.0, (n, 2)).astype(np.float32)
-    actions[:, 0] = np.abs(actions[:, 0])
-    return actions
 
 
 def raw_simulator(actions, config):
