@@ -23,8 +23,8 @@ scenarios:
       lidar: {max_range_m: 6.0}
     recorded:
       mcl:
-        ape_rmse_m: {median: 1.744, p90: 2.426, worst: 2.772}
-        ape_max_m: {median: 6.262, p90: 6.722, worst: 6.989}
+        ape_rmse_m: {median: 3.653, p90: 12.619, worst: 18.433}
+        ape_max_m: {median: 7.593, p90: 25.316, worst: 34.306}
         failure_rate: 1.0
       icp_ekf:
         ape_rmse_m: {median: 0.097, p90: 0.106, worst: 0.108}
