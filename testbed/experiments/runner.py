@@ -174,7 +174,6 @@ def _drive(
     actions: list[str] = []
     action = [""]
     log = _MonitorLog()
-    loop: ClosedLoop | None = None
     mitigation: Mitigation | None = None
 
     def act(name: str) -> None:

@@ -17,7 +17,9 @@ class to inherit):
 
 Optionally ``particles``: an ``(N, 3)`` array of map-frame poses (a property or attribute),
 drawn in figures and counted in ``steps.csv`` (:func:`particle_count`); localisers without
-one report no particles.
+one report no particles. Optionally ``log_likelihoods(poses, scan)``: the localiser's sensor
+model, ``(N,)`` ``log p(scan | pose)``, which the introspection monitor then uses (without
+one it uses MCL's likelihood field on the map).
 """
 
 from __future__ import annotations

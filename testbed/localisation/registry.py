@@ -81,6 +81,11 @@ class MclLocaliser:
         """``(N, 3)`` particles, map frame (read-only)."""
         return self.mcl.particles
 
+    def log_likelihoods(self, poses: ArrayLike, scan: Scan) -> NDArray[np.float64]:
+        """The filter's sensor model, ``log p(scan | pose)`` of many poses (for the
+        introspection monitor, which then shares the filter's likelihood field)."""
+        return self.mcl.log_likelihoods(poses, scan)
+
 
 def _mcl(grid: OccupancyGrid, config: ExperimentConfig, rng: np.random.Generator) -> Localiser:
     return MclLocaliser(MonteCarloLocalizer(grid, config.lidar, config.mcl, rng=rng))
