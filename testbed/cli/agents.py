@@ -10,7 +10,7 @@ import typer
 from rich.table import Table
 
 from testbed.cli.common import ConfigOption, attributed_to, build_spec
-from testbed.terminal import console, err_console, friendly_errors
+from testbed.terminal import console, friendly_errors, progress_bar
 
 agents_app = typer.Typer(
     help="Agents on the Gymnasium env: train, evaluate, list tasks.", no_args_is_help=True
@@ -62,15 +62,6 @@ def train_command(
     out: Annotated[Path, typer.Option(help="Run folder.")] = Path("results/agents/ppo"),
 ) -> None:
     """Train PPO or PPO-Lagrangian (seeded, checkpoints, monitor logs, config.yaml)."""
-    from rich.progress import (
-        BarColumn,
-        MofNCompleteColumn,
-        Progress,
-        TextColumn,
-        TimeElapsedColumn,
-        TimeRemainingColumn,
-    )
-
     from testbed.gym.agents.config import TrainConfig, require_sb3
 
     overrides = {
@@ -89,14 +80,11 @@ def train_command(
 
     with (
         attributed_to(config_file, overrides),
-        Progress(
-            TextColumn(f"[bold]train {config.agent}[/] {config.task}"),
-            BarColumn(),
-            MofNCompleteColumn(),
-            TimeElapsedColumn(),
-            TimeRemainingColumn(),
-            console=err_console,
-            transient=True,
+        progress_bar(
+            f"[bold]train {config.agent}[/] {config.task}",
+            count=True,
+            elapsed=True,
+            remaining=True,
         ) as bar,
     ):
         bar_task = bar.add_task("", total=config.steps)
@@ -129,8 +117,6 @@ def evaluate_command(
     out: Annotated[Path, typer.Option(help="Results folder.")] = Path("results/agents/eval"),
 ) -> None:
     """Evaluate agents on a task's held-out episodes: a table and curves.png."""
-    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn
-
     from testbed.gym.agents.evaluation import (
         BUILTIN_AGENTS,
         evaluate,
@@ -149,13 +135,7 @@ def evaluate_command(
     names = list(agent or BUILTIN_AGENTS)
     agents = [make_agent(n, t) for n in names]
     chosen = evaluation_episodes(t)[:episodes]
-    with Progress(
-        TextColumn(f"[bold]evaluate[/] {t.name}"),
-        BarColumn(),
-        MofNCompleteColumn(),
-        console=err_console,
-        transient=True,
-    ) as bar:
+    with progress_bar(f"[bold]evaluate[/] {t.name}", count=True, elapsed=True) as bar:
         bar_task = bar.add_task("", total=len(agents) * len(chosen))
         result = evaluate(
             t,

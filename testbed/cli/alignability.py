@@ -9,7 +9,7 @@ import typer
 from rich.table import Table
 
 from testbed.cli.common import WORLD_HELP, safe_name
-from testbed.terminal import console, err_console, friendly_errors
+from testbed.terminal import console, friendly_errors, progress_bar
 
 
 def register(app: typer.Typer) -> None:
@@ -46,8 +46,6 @@ def alignability(
     """Alignability layers of a world: NPZ, per-layer ROS map PGM + YAML, and a figure."""
     import dataclasses
 
-    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn
-
     from quality.alignability_map import AlignabilityConfig
     from testbed.experiments.alignability_layers import alignability_layers
     from testbed.experiments.spec import ExperimentConfig
@@ -60,14 +58,7 @@ def alignability(
         lidar = dataclasses.replace(lidar, max_range_m=lidar_range)
     if out is None:
         out = Path("results/alignability") / safe_name(w.name)
-    with Progress(
-        TextColumn("[bold]alignability[/]"),
-        BarColumn(),
-        MofNCompleteColumn(),
-        TextColumn("cells"),
-        console=err_console,
-        transient=True,
-    ) as bar:
+    with progress_bar("[bold]alignability[/]", "cells", count=True, elapsed=True) as bar:
         task = bar.add_task("cells", total=None)
         report = alignability_layers(
             w,

@@ -18,7 +18,7 @@ from testbed.cli.common import (
     build_spec,
     print_json,
 )
-from testbed.terminal import console, err_console, friendly_errors
+from testbed.terminal import console, err_console, friendly_errors, progress_bar
 
 ScanTopic = Annotated[str, typer.Option(help="LaserScan topic.")]
 OdomTopic = Annotated[str, typer.Option(help="Odometry topic (nav_msgs/Odometry).")]
@@ -46,8 +46,6 @@ def record(
 ) -> None:
     """Drive a route like `testbed drive` and write it as a ROS 2 bag (LaserScan, Odometry,
     TF, ground truth, initial pose, estimate) with the map beside it."""
-    from rich.progress import BarColumn, Progress, TextColumn
-
     from testbed.experiments.bags import BagTopics, record_run
     from testbed.experiments.spec import ExperimentConfig
     from worlds.config import from_mapping
@@ -57,8 +55,8 @@ def record(
     topics = from_mapping(BagTopics, {"storage": storage})
     with (
         attributed_to(config_file, overrides),
-        Progress(
-            TextColumn("[bold]record[/]"), BarColumn(), console=err_console, transient=True
+        progress_bar(
+            "[bold]record[/]", "{task.completed:.1f} / {task.total:.0f} s simulated", elapsed=True
         ) as bar,
     ):
         task = bar.add_task("record", total=config.time_limit_s)

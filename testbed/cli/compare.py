@@ -16,7 +16,7 @@ from testbed.cli.common import (
     build_spec,
     print_json,
 )
-from testbed.terminal import console, err_console, friendly_errors
+from testbed.terminal import console, friendly_errors, progress_bar
 from worlds.errors import InputError
 
 
@@ -64,8 +64,6 @@ def compare(
     json_out: JsonOption = False,
 ) -> None:
     """Risk-aware vs shortest paths, each driven closed loop on MCL: the main experiment."""
-    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn
-
     from testbed.experiments.compare import CompareConfig, run_comparison, save_comparison
 
     overrides = {
@@ -81,13 +79,7 @@ def compare(
     config = build_spec(CompareConfig, config_file, overrides)
     with (
         attributed_to(config_file, overrides),
-        Progress(
-            TextColumn("[bold]{task.description}[/]"),
-            BarColumn(),
-            MofNCompleteColumn(),
-            console=err_console,
-            transient=True,
-        ) as bar,
+        progress_bar("[bold]{task.description}[/]", count=True, elapsed=True) as bar,
     ):
         tasks: dict[str, Any] = {}
 

@@ -10,7 +10,7 @@ from rich import box
 from rich.table import Table
 
 from testbed.cli.common import safe_name
-from testbed.terminal import console, err_console, friendly_errors
+from testbed.terminal import console, friendly_errors, progress_bar
 
 SourcesOpt = Annotated[
     list[str],
@@ -63,8 +63,6 @@ def register(app: typer.Typer) -> None:
         """Train CorAl and the baselines on TRAIN, plot accuracy vs translation error on TEST."""
         import dataclasses
 
-        from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn
-
         from testbed.experiments.coral_eval import EvalConfig, run_coral_eval
 
         train_specs, test_specs = _split(train), _split(test)
@@ -85,13 +83,8 @@ def register(app: typer.Typer) -> None:
             tr = "+".join(_source_name(s) for s in train_specs)
             te = "+".join(_source_name(s) for s in test_specs)
             out = Path("results/coral") / f"{tr}-to-{te}"
-        with Progress(
-            TextColumn("[bold]coral-eval[/] {task.description}"),
-            BarColumn(),
-            MofNCompleteColumn(),
-            console=err_console,
-            transient=True,
-        ) as bar:
+        label = "[bold]coral-eval[/] {task.description}"
+        with progress_bar(label, count=True, elapsed=True) as bar:
             task = bar.add_task("loading", total=None)
 
             def progress(stage: str, done: int, total: int) -> None:

@@ -18,7 +18,7 @@ from testbed.cli.common import (
     print_json,
     safe_name,
 )
-from testbed.terminal import console, err_console, friendly_errors
+from testbed.terminal import console, friendly_errors, progress_bar
 
 
 def register(app: typer.Typer) -> None:
@@ -56,8 +56,6 @@ def drive(
 ) -> None:
     """Drive a route in closed loop on the localiser's estimate; write and summarise the
     results."""
-    from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
-
     from testbed.experiments.results import save_results
     from testbed.experiments.runner import run_experiment
     from testbed.experiments.spec import ExperimentConfig
@@ -79,13 +77,8 @@ def drive(
         config = from_mapping(ExperimentConfig, {"mcl": mcl}, config)
     with (
         attributed_to(config_file, overrides),
-        Progress(
-            TextColumn("[bold]drive[/]"),
-            BarColumn(),
-            TextColumn("{task.completed:.1f} / {task.total:.0f} s simulated"),
-            TimeElapsedColumn(),
-            console=err_console,
-            transient=True,
+        progress_bar(
+            "[bold]drive[/]", "{task.completed:.1f} / {task.total:.0f} s simulated", elapsed=True
         ) as bar,
     ):
         task = bar.add_task("drive", total=config.time_limit_s)

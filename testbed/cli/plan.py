@@ -16,7 +16,7 @@ import typer
 from rich.table import Table
 
 from testbed.cli.common import WorldArg
-from testbed.terminal import console, err_console, friendly_errors
+from testbed.terminal import console, friendly_errors, progress_bar
 from worlds.errors import InputError
 from worlds.robot import RobotSpec
 
@@ -66,8 +66,6 @@ def plan_command(
     ] = None,
 ) -> None:
     """Plan one query shortest and risk-aware with OMPL, against the exact grid optimum."""
-    from rich.progress import Progress, SpinnerColumn, TextColumn, TimeElapsedColumn
-
     from planners import cost_ratio
     from testbed.experiments.plan_query import RISK_AWARE, SHORTEST, plan_query, query_poses
     from worlds.catalog import resolve_world
@@ -80,13 +78,7 @@ def plan_command(
         None if goal is None else _point(goal, "goal"),
     )
     out = Path("results/plan") / f"{_safe(w.name)}-{label}.png" if out is None else out
-    with Progress(
-        SpinnerColumn(),
-        TextColumn("[bold]plan[/] {task.description}"),
-        TimeElapsedColumn(),
-        console=err_console,
-        transient=True,
-    ) as bar:
+    with progress_bar("[bold]plan[/] {task.description}", elapsed=True) as bar:
         task = bar.add_task("", total=None)
         query = plan_query(
             w,
@@ -164,8 +156,6 @@ def plan_bench_command(
     ] = None,
 ) -> None:
     """OMPL Benchmark runs per pair: logs and a Planner Arena SQLite database."""
-    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
-
     from planners import PLANNERS
     from planners.benchmark import BenchmarkConfig, make_query, run_benchmark
     from testbed.experiments.plan_query import cost_layer
@@ -186,15 +176,7 @@ def plan_bench_command(
         make_query(f"{_safe(w.name)}-{a}-{b}", *w.poses([a, b])) for a, b in _pairs(w, pairs)
     ]
     out = Path("results/plan-bench") / _safe(w.name) if out is None else out
-    with Progress(
-        TextColumn("[bold]plan-bench[/]"),
-        BarColumn(),
-        MofNCompleteColumn(),
-        TextColumn("runs"),
-        TimeElapsedColumn(),
-        console=err_console,
-        transient=True,
-    ) as bar:
+    with progress_bar("[bold]plan-bench[/]", "runs", count=True, elapsed=True) as bar:
         task = bar.add_task("runs", total=len(queries) * len(names) * runs)
         report = run_benchmark(
             grid,

@@ -10,7 +10,7 @@ import typer
 from rich.table import Table
 
 from testbed.cli.common import ConfigOption, WorldOption, attributed_to, build_spec, safe_name
-from testbed.terminal import console, err_console, friendly_errors
+from testbed.terminal import console, friendly_errors, progress_bar
 from worlds.errors import InputError
 
 
@@ -52,7 +52,6 @@ def alignability_vs_error(
 ) -> None:
     """Correlation, ahead-of-time ROC-AUC and Granger tests of every metric against the error."""
     import numpy as np
-    from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
 
     from testbed.experiments.alignability_study import (
         METRICS,
@@ -77,13 +76,10 @@ def alignability_vs_error(
         limit = lapped_config(config, config.seeds[0]).time_limit_s  # checks the route too
     with (
         attributed_to(config_file, overrides),
-        Progress(
-            TextColumn("[bold]{task.description}[/]"),
-            BarColumn(),
-            TextColumn("{task.completed:.0f}/{task.total:.0f} s simulated"),
-            TimeElapsedColumn(),
-            console=err_console,
-            transient=True,
+        progress_bar(
+            "[bold]{task.description}[/]",
+            "{task.completed:.0f}/{task.total:.0f} s simulated",
+            elapsed=True,
         ) as bar,
     ):
         n = len(config.seeds)

@@ -9,7 +9,7 @@ import typer
 from rich.table import Table
 
 from testbed.cli.common import JsonOption, print_json
-from testbed.terminal import console, err_console, friendly_errors
+from testbed.terminal import console, friendly_errors, progress_bar
 
 DEFAULT_DB = Path("results/experiments.db")
 
@@ -35,29 +35,16 @@ def sweep(
     json_out: JsonOption = False,
 ) -> None:
     """Run every run of a sweep not yet in the database (rerun to resume)."""
-    from rich.progress import (
-        BarColumn,
-        MofNCompleteColumn,
-        Progress,
-        TextColumn,
-        TimeElapsedColumn,
-        TimeRemainingColumn,
-    )
-
     from testbed.experiments.sweep import run_sweep
     from testbed.experiments.sweep_spec import load_sweep
 
     plan = load_sweep(spec)
-    with Progress(
-        TextColumn("[bold]{task.description}[/]"),
-        BarColumn(),
-        MofNCompleteColumn(),
-        TextColumn("[red]{task.fields[failed]} failed[/]"),
-        TimeElapsedColumn(),
-        TextColumn("ETA"),
-        TimeRemainingColumn(),
-        console=err_console,
-        transient=True,
+    with progress_bar(
+        "[bold]{task.description}[/]",
+        "[red]{task.fields[failed]} failed[/]",
+        count=True,
+        elapsed=True,
+        remaining=True,
     ) as bar:
         task = None
 
