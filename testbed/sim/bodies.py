@@ -26,7 +26,11 @@ def yaw_quaternion(yaw_rad: float) -> tuple[float, float, float, float]:
 
 
 def add_box_mesh(cid: int, corners: NDArray[np.float64], height_m: float) -> int:
-    """One static triangle mesh with the side faces and caps of every box; returns its id.
+    """One static triangle mesh with the side faces of every box; returns its id.
+
+    No caps: the lidar's rays are horizontal, strictly between the floor and the top
+    (``0 < lidar_height_m < wall_height_m``), so they never meet one, and a mesh without
+    them is cast about 20 % faster with the same hits.
 
     Args:
         cid: PyBullet client.
@@ -38,8 +42,7 @@ def add_box_mesh(cid: int, corners: NDArray[np.float64], height_m: float) -> int
     top = np.concatenate([corners, np.full((k, 4, 1), height_m)], axis=2)
     vertices = np.concatenate([bottom, top], axis=1)  # (K, 8, 3): 0-3 bottom, 4-7 top
     sides = [(i, (i + 1) % 4, 4 + (i + 1) % 4, i, 4 + (i + 1) % 4, 4 + i) for i in range(4)]
-    caps = [(0, 2, 1, 0, 3, 2), (4, 5, 6, 4, 6, 7)]
-    local = np.array(sides + caps).reshape(-1)  # (36,): 12 triangles per box
+    local = np.array(sides).reshape(-1)  # (24,): 8 triangles per box
     indices = (local[None, :] + 8 * np.arange(k)[:, None]).reshape(-1)
     shape = p.createCollisionShape(
         p.GEOM_MESH,

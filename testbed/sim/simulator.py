@@ -1,17 +1,19 @@
 """A kinematic PyBullet simulator: a disc robot, exact unicycle motion, lidar, noisy odometry.
 
-Each :class:`Simulator` owns one PyBullet client in ``DIRECT`` mode and nothing is shared
-between instances, so several simulators can live in one process. The world is built
-twice, once per job:
+Each :class:`Simulator` owns its PyBullet clients in ``DIRECT`` mode and nothing is
+shared between instances, so several simulators can live in one process. The world is
+built twice, once per job, each in a client of its own:
 
-- **ray targets**: the side faces (and caps) of every box as one static triangle mesh,
-  except the boxes of a map's unknown space (kind ``unknown``), which are solids only.
-  Bullet ray-casts triangles exactly; ray casts against ``GEOM_BOX`` bodies go through a
-  GJK convex cast whose range error reaches several millimetres.
+- **ray targets** (the ``pybullet`` lidar backend only): the side faces of every box as one
+  static triangle mesh, except the boxes of a map's unknown space (kind ``unknown``),
+  which are solids only. Bullet ray-casts triangles exactly; ray casts against
+  ``GEOM_BOX`` bodies go through a GJK convex cast whose range error reaches several
+  millimetres. Alone in their client, the rays' broadphase meets nothing but the mesh
+  (with the solids beside it, a scan cost half as much again, for the same hits).
 - **solids**: one static ``GEOM_BOX`` body per box with zero collision margin, so the
   disc-to-box distance from ``getClosestPoints`` is exact at corners too (Bullet's default
-  0.04 m margin rounds box corners). Solids are what the robot collides with; they sit in
-  a collision group that rays do not see, and so does the robot's own body.
+  0.04 m margin rounds box corners). Solids are what the robot collides with, beside the
+  robot's own body.
 
 The robot is moved kinematically (``resetBasePositionAndOrientation``); the physics is
 never stepped. Collisions are found with ``getClosestPoints`` against the few boxes whose
@@ -137,17 +139,37 @@ class Simulator:
         self._pose: tuple[float, float, float] | None = None
         self._odom: tuple[float, float, float] | None = None
 
-        cid = p.connect(p.DIRECT)
-        if cid < 0:
-            raise RuntimeError("could not start a PyBullet DIRECT client")
-        self._cid: int | None = cid
-        self._finalizer = weakref.finalize(self, p.disconnect, physicsClientId=cid)
+        self._cids: list[int] = []
+        self._finalizer = weakref.finalize(self, _disconnect, self._cids)
         try:
+            self._cid: int | None = self._connect()
+            # The ray targets' client; -1 without a PyBullet lidar or without a ray target.
+            self._ray_cid = -1
             self._build_world()
             self._build_robot()
         except BaseException:
             self.close()
             raise
+        # A scan's ray origins and ends (x and y rewritten every scan) and rayTestBatch's
+        # arguments, made once (see :meth:`_cast_one`).
+        z = np.full((len(self._angles), 1), self.robot.lidar_height_m)
+        self._ray_ends = (
+            np.hstack([np.zeros((len(z), 2)), z]),
+            np.hstack([np.zeros((len(z), 2)), z]),
+        )
+        self._ray_args = {
+            "numThreads": 1,
+            "collisionFilterMask": RAY_TARGET_GROUP,
+            "physicsClientId": self._ray_cid,
+        }
+
+    def _connect(self) -> int:
+        """A new ``DIRECT`` client, released with this simulator."""
+        cid = p.connect(p.DIRECT)
+        if cid < 0:
+            raise RuntimeError("could not start a PyBullet DIRECT client")
+        self._cids.append(cid)
+        return cid
 
     # ----------------------------------------------------------------- construction
 
@@ -158,14 +180,14 @@ class Simulator:
         # Broadphase boxes: each obstacle's axis-aligned bounds grown by the robot radius.
         self._reach_lo = np.zeros((0, 2))
         self._reach_hi = np.zeros((0, 2))
-        self._mesh_id = -1
         if len(self._boxes) == 0:
             return
         corners = np.stack([b.corners() for b in self.world.obstacles])  # (K, 4, 2)
         # A map's unknown space is solid but no ray target: the lidar sees what the map knows.
         seen = np.array([b.kind != UNKNOWN_KIND for b in self.world.obstacles])
-        if seen.any():
-            self._mesh_id = add_box_mesh(cid, corners[seen], height)
+        if seen.any() and self._grid_lidar is None:
+            self._ray_cid = self._connect()
+            add_box_mesh(self._ray_cid, corners[seen], height)
 
         solids = []
         for box in self.world.obstacles:
@@ -219,7 +241,7 @@ class Simulator:
         return self._cid is None
 
     def close(self) -> None:
-        """Release the PyBullet client. Calling it again does nothing."""
+        """Release the PyBullet clients. Calling it again does nothing."""
         self._cid = None
         self._finalizer()
 
@@ -431,9 +453,34 @@ class Simulator:
         """
         pose = self._require_reset()
         # The robot's disc is clear of every box, so its centre lies in none: no inside test.
-        true_ranges = self._cast(np.array([pose]), num_threads=1)[0]
-        ranges = self.lidar.corrupt(true_ranges, self._lidar_rng)
+        ranges = self.lidar.corrupt(self._cast_one(pose), self._lidar_rng)
         return Scan(ranges, self._angles, pose_world=np.array(pose), stamp_s=stamp_s)
+
+    def _cast_one(self, pose: tuple[float, float, float]) -> NDArray[np.float64]:
+        """``(B,)`` :meth:`_cast` ranges of one pose, the arrays of its rays kept from the
+        last scan (the same numbers: each is the same float operation on the same values)."""
+        if self._grid_lidar is not None:
+            return self._grid_lidar.expected_ranges(np.array([pose]))[0]
+        if self._ray_cid < 0:
+            return np.full(len(self._angles), np.inf)
+        x, y, yaw = pose
+        heading = yaw + self._angles
+        origin, end = self._ray_ends
+        origin[:, 0] = x
+        origin[:, 1] = y
+        np.multiply(np.cos(heading), self.lidar.max_range_m, out=end[:, 0])
+        end[:, 0] += x
+        np.multiply(np.sin(heading), self.lidar.max_range_m, out=end[:, 1])
+        end[:, 1] += y
+        return self._ranges_of(p.rayTestBatch(origin, end, **self._ray_args), len(heading))
+
+    def _ranges_of(self, results: tuple, n_rays: int) -> NDArray[np.float64]:
+        """Ranges (m) from ``rayTestBatch``'s records; ``inf`` where a ray hit nothing."""
+        if len(results) != n_rays:
+            raise RuntimeError(f"rayTestBatch returned {len(results)} results for {n_rays} rays")
+        # Records (objectUniqueId, linkIndex, hitFraction, hitPosition, normal).
+        max_range, inf = self.lidar.max_range_m, math.inf
+        return np.array([r[2] * max_range if r[0] >= 0 else inf for r in results])
 
     def expected_ranges(self, poses: ArrayLike, num_threads: int = 1) -> NDArray[np.float64]:
         """Exact, noise-free lidar ranges for many poses at once.
@@ -468,7 +515,7 @@ class Simulator:
         n_rays = n_poses * n_beams
         max_range = self.lidar.max_range_m
         ranges = np.full(n_rays, np.inf)
-        if self._mesh_id < 0 or n_rays == 0:
+        if self._ray_cid < 0 or n_rays == 0:
             return ranges.reshape(n_poses, n_beams)
         z = self.robot.lidar_height_m
         for start in range(0, n_rays, RAY_BATCH_SIZE):
@@ -479,23 +526,17 @@ class Simulator:
             end = origin.copy()
             end[:, 0] += max_range * np.cos(heading)
             end[:, 1] += max_range * np.sin(heading)
-            results = p.rayTestBatch(
-                origin,
-                end,
-                numThreads=num_threads,
-                collisionFilterMask=RAY_TARGET_GROUP,
-                physicsClientId=self._cid,
-            )
-            if len(results) != len(k):
-                raise RuntimeError(
-                    f"rayTestBatch returned {len(results)} results for {len(k)} rays"
-                )
-            # Records (objectUniqueId, linkIndex, hitFraction, hitPosition, normal), transposed.
-            hit_ids, _, fractions, _, _ = zip(*results, strict=True)
-            hit_id = np.array(hit_ids, dtype=np.int64)
-            fraction = np.array(fractions, dtype=float)
-            ranges[k] = np.where(hit_id >= 0, fraction * max_range, np.inf)
+            args = {**self._ray_args, "numThreads": num_threads}
+            ranges[k] = self._ranges_of(p.rayTestBatch(origin, end, **args), len(k))
         return ranges.reshape(n_poses, n_beams)
+
+
+def _disconnect(cids: list[int]) -> None:
+    """Release PyBullet clients (those still connected) and forget them."""
+    for cid in cids:
+        if p.isConnected(physicsClientId=cid):
+            p.disconnect(physicsClientId=cid)
+    cids.clear()
 
 
 def _spawn_rngs(seed: int) -> tuple[np.random.Generator, np.random.Generator]:
