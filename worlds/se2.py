@@ -47,10 +47,25 @@ def as_poses(poses: ArrayLike) -> NDArray[np.float64]:
     return p
 
 
+def _wrap_one(angle_rad: float) -> float:
+    """:func:`wrap_angle` of one float, the same operations in Python (``%`` is ``np.mod``)."""
+    if -math.pi < angle_rad <= math.pi:
+        return angle_rad
+    wrapped = math.pi - (math.pi - angle_rad) % TWO_PI
+    return wrapped + TWO_PI if wrapped <= -math.pi else wrapped
+
+
 def compose(a: ArrayLike, b: ArrayLike) -> NDArray[np.float64]:
     """Compose poses: ``T_a * T_b`` (``b`` is expressed in the frame of ``a``)."""
     a = np.asarray(a, dtype=float)
     b = np.asarray(b, dtype=float)
+    if a.shape == b.shape == (3,):
+        # One pose each (the loop's every step): the same arithmetic on Python floats,
+        # in the same order, without numpy's per-call overhead; math's cos and sin are
+        # numpy's bit for bit (``tests/worlds/test_se2.py`` checks it).
+        (xa, ya, ta), (xb, yb, tb) = a.tolist(), b.tolist()
+        c, s = math.cos(ta), math.sin(ta)
+        return np.array([xa + c * xb - s * yb, ya + s * xb + c * yb, _wrap_one(ta + tb)])
     c, s = np.cos(a[..., 2]), np.sin(a[..., 2])
     x = a[..., 0] + c * b[..., 0] - s * b[..., 1]
     y = a[..., 1] + s * b[..., 0] + c * b[..., 1]
@@ -60,6 +75,10 @@ def compose(a: ArrayLike, b: ArrayLike) -> NDArray[np.float64]:
 def inverse(p: ArrayLike) -> NDArray[np.float64]:
     """Inverse pose: ``T_p^-1``, so that ``compose(p, inverse(p))`` is the identity."""
     p = np.asarray(p, dtype=float)
+    if p.shape == (3,):  # one pose: as in compose
+        x, y, t = p.tolist()
+        c, s = math.cos(t), math.sin(t)
+        return np.array([-c * x - s * y, s * x - c * y, _wrap_one(-t)])
     c, s = np.cos(p[..., 2]), np.sin(p[..., 2])
     x = -c * p[..., 0] - s * p[..., 1]
     y = s * p[..., 0] - c * p[..., 1]

@@ -424,3 +424,18 @@ def test_segment_lengths_of_points_and_poses():
     np.testing.assert_allclose(segment_lengths([[0, 0, 1.0], [1, 0, 2.0]]), [1.0])
     assert segment_lengths(np.zeros((1, 2))).shape == (0,)
     assert segment_lengths(np.zeros((0, 2))).shape == (0,)
+
+
+def test_one_pose_path_is_the_array_path_bit_for_bit() -> None:
+    # compose and inverse of single (3,) poses run on Python floats: the same numbers as
+    # the array path, for yaws in and far out of range and at the wrap's edges.
+    rng = np.random.default_rng(7)
+    n = 5000
+    a = np.column_stack([rng.uniform(-50, 50, (n, 2)), rng.uniform(-40, 40, n)])
+    b = np.column_stack([rng.uniform(-50, 50, (n, 2)), rng.uniform(-40, 40, n)])
+    edges = [np.pi, -np.pi, np.nextafter(-np.pi, 0), 2 * np.pi, -1e-300, 0.0, 3 * np.pi]
+    a[: len(edges), 2] = edges
+    b[: len(edges), 2] = 0.0
+    got = np.stack([compose(p, q) for p, q in zip(a, b, strict=True)])
+    np.testing.assert_array_equal(got, compose(a, b))
+    np.testing.assert_array_equal(np.stack([inverse(p) for p in a]), inverse(a))
