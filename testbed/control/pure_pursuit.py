@@ -26,6 +26,7 @@ import math
 from dataclasses import dataclass
 from typing import Annotated
 
+import numba
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from pydantic import Field, ValidationInfo, field_validator
@@ -190,7 +191,7 @@ class PurePursuit:
         progress, cross_track = self._project(pose[:2])
         goal = self.path_xy[-1]
         remaining = self.length_m - progress
-        to_goal = float(np.hypot(*(goal - pose[:2])))
+        to_goal = _hypot(goal[0] - pose[0], goal[1] - pose[1])
         # 2. The pursued point, lookahead_m further along (the goal once that is closer).
         target = self._point_at(min(progress + cfg.lookahead_m, self.length_m))
         stuck = self._update_stuck(progress, t_s)
@@ -215,7 +216,7 @@ class PurePursuit:
         v = max(cfg.min_speed_mps, cfg.max_speed_mps * ramp)
         if abs(v * kappa) > cfg.max_turn_radps:
             v = cfg.max_turn_radps / abs(kappa)
-        w = float(np.clip(v * kappa, -cfg.max_turn_radps, cfg.max_turn_radps))
+        w = min(max(v * kappa, -cfg.max_turn_radps), cfg.max_turn_radps)
         return make(v, w)
 
     def _check_time(self, t_s: float) -> float:
@@ -236,25 +237,23 @@ class PurePursuit:
 
         Updates the segment index and the progress; returns ``(progress_m, distance_m)``.
         """
-        lo = self._segment
-        reach = self._progress_m + self.config.projection_window_m
-        hi = max(lo + 1, int(np.searchsorted(self._seg_arc, reach, side="right")))
-        a, d, n = self._start[lo:hi], self._delta[lo:hi], self._seg_len[lo:hi]
-        # Segment parameters below the current progress are out of bounds (no going back).
-        t_min = np.clip((self._progress_m - self._seg_arc[lo:hi]) / n, 0.0, 1.0)
-        t = np.clip(np.einsum("ij,ij->i", xy - a, d) / (n * n), t_min, 1.0)
-        closest = a + t[:, None] * d
-        dist = np.hypot(closest[:, 0] - xy[0], closest[:, 1] - xy[1])
-        k = int(np.argmin(dist))
-        self._segment = lo + k
-        self._progress_m = max(self._progress_m, float(self._seg_arc[lo + k] + t[k] * n[k]))
-        return self._progress_m, float(dist[k])
+        self._segment, progress, distance = _project_on(
+            self._start,
+            self._delta,
+            self._seg_len,
+            self._seg_arc,
+            self._segment,
+            self._progress_m,
+            self.config.projection_window_m,
+            xy[0],
+            xy[1],
+        )
+        self._progress_m = max(self._progress_m, progress)
+        return self._progress_m, distance
 
     def _point_at(self, arc_m: float) -> NDArray[np.float64]:
         """The ``(2,)`` path point at arc length ``arc_m`` (clamped to the path)."""
-        i = int(np.clip(np.searchsorted(self._seg_arc, arc_m, side="right") - 1, 0, None))
-        t = min(max((arc_m - self._seg_arc[i]) / self._seg_len[i], 0.0), 1.0)
-        point = self._start[i] + t * self._delta[i]
+        point = np.array(_point_on(self._start, self._delta, self._seg_len, self._seg_arc, arc_m))
         point.setflags(write=False)
         return point
 
@@ -264,6 +263,44 @@ class PurePursuit:
         if self._anchor_t_s is None or progress_m - self._anchor_progress_m > cfg.stuck_distance_m:
             self._anchor_progress_m, self._anchor_t_s = progress_m, t_s
         return t_s - self._anchor_t_s >= cfg.stuck_time_s
+
+
+# The projection and the path point, compiled: each runs every control step on a few
+# segments, where numpy's per-call overhead was most of the follower's time. The numbers
+# are numpy's bit for bit (the same float operations in the same order; numba's hypot is
+# C's, as numpy's is).
+
+
+@numba.njit(cache=True)
+def _hypot(x: float, y: float) -> float:
+    return math.hypot(x, y)
+
+
+@numba.njit(cache=True)
+def _project_on(start, delta, seg_len, seg_arc, lo, progress, window, x, y):
+    """``(segment, progress, distance)`` of the closest point of segments ``lo`` to the
+    last one starting within ``window`` of ``progress`` (at least segment ``lo``), no
+    point of which lies below ``progress`` (the progress not yet raised to the old one)."""
+    hi = max(lo + 1, np.searchsorted(seg_arc, progress + window, side="right"))
+    best_k, best_dist, best_progress = lo, np.inf, 0.0
+    for k in range(lo, hi):
+        n = seg_len[k]
+        # Segment parameters below the current progress are out of bounds (no going back).
+        t_min = min(max((progress - seg_arc[k]) / n, 0.0), 1.0)
+        dot = (x - start[k, 0]) * delta[k, 0] + (y - start[k, 1]) * delta[k, 1]
+        t = min(max(dot / (n * n), t_min), 1.0)
+        dist = math.hypot(start[k, 0] + t * delta[k, 0] - x, start[k, 1] + t * delta[k, 1] - y)
+        if dist < best_dist or k == lo:  # the first of equal distances, as argmin
+            best_k, best_dist, best_progress = k, dist, seg_arc[k] + t * n
+    return best_k, best_progress, best_dist
+
+
+@numba.njit(cache=True)
+def _point_on(start, delta, seg_len, seg_arc, arc_m):
+    """``(x, y)`` of the path point at arc length ``arc_m`` (clamped to the path)."""
+    i = max(np.searchsorted(seg_arc, arc_m, side="right") - 1, 0)
+    t = min(max((arc_m - seg_arc[i]) / seg_len[i], 0.0), 1.0)
+    return start[i, 0] + t * delta[i, 0], start[i, 1] + t * delta[i, 1]
 
 
 def _as_path(path_xy: ArrayLike) -> NDArray[np.float64]:
