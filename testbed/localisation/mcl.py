@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import math
 
+import numba
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
@@ -30,6 +31,9 @@ from worlds.errors import InputError
 from worlds.grid import OccupancyGrid
 from worlds.lidar import LidarSpec, Scan
 from worlds.se2 import as_poses, compose, wrap_angle, wrap_scalar
+
+# numpy's pairwise summation sums blocks of up to this many values in order (PW_BLOCKSIZE).
+_PAIRWISE_BLOCK = 128
 
 # Selective resampling (Beluga's on_effective_size_drop): resample when the effective
 # sample size 1 / sum(w^2) falls below this fraction of the particle count.
@@ -185,24 +189,24 @@ class MonteCarloLocalizer:
         # 2. Sensor: multiply each weight by p(z | x) (add, in log).
         # (The particles are finite and wrapped already: no checks.)
         poses_grid = self._to_grid_frame(self._particles, wrapped=True)
-        log_lik = self._scan_log_likelihoods(poses_grid, scan) / self.config.squash_factor
-        log_prior = self._log_w - _logsumexp(self._log_w)
-        log_w = log_prior + log_lik
+        log_lik = self._scan_log_likelihoods(poses_grid, scan)
+        # Steps 2-4's arithmetic in one compiled pass (see _weigh): the prior, the
+        # posterior, the evidence and the normalised weights.
+        log_prior, log_w, log_evidence, log_prior_sum, weights, self._log_w = _weigh(
+            self._log_w, log_lik, self.config.squash_factor
+        )
         # 3. Recovery averages (augmented MCL), from the mean likelihood sum(w_prior * p)
         # over the particles that were not injected at the last resampling: counting the
         # random ones would lower the average, raise the injection rate, and spiral into a
         # cloud of random particles while the robot is well localised. (nav2 instead resets
         # both averages after an injection, which then injects only once per kidnapping.)
-        log_evidence = _logsumexp(log_w)
         if not self._injected.any():  # the same sums as over the mask, without the copies
-            self._track_likelihood(log_evidence - _logsumexp(log_prior))
+            self._track_likelihood(log_evidence - log_prior_sum)
         elif not self._injected.all():
             tracked = ~self._injected
             self._track_likelihood(_logsumexp(log_w[tracked]) - _logsumexp(log_prior[tracked]))
-        self._log_w = log_w - log_evidence
         # 4. The estimate, from this weighted posterior: resampling would only add noise,
         # and the random particles recovery injects are not part of it.
-        weights = _normalised(self._log_w)
         self._estimate = self._posterior_stats(weights)
         # 5. Resampling with KLD-sampling, when due.
         if self._resampling_due():
@@ -312,7 +316,7 @@ class MonteCarloLocalizer:
         drawn = draw_indices(weights, m, cfg.resampler, self._rng)
         # Systematic and stratified draws come out sorted by particle; a prefix of them
         # would cover only the first particles' share of the weight, so shuffle first.
-        candidates = self._particles[drawn[self._rng.permutation(m)]]
+        candidates = _gather(self._particles, drawn, self._rng.permutation(m))
         p_inject = self._injection_prob() if cfg.recovery else 0.0
         self.last_injection_prob = p_inject
         if p_inject > 0.0:
@@ -360,6 +364,137 @@ class MonteCarloLocalizer:
         )
         keep = labels == np.argmax(np.bincount(labels, weights=w))
         return weighted_pose_stats(self._particles[keep], w[keep])
+
+
+@numba.njit(cache=True)
+def _gather(particles, drawn, order):
+    """``particles[drawn[order]]``: the drawn particles in ``order``, one copy."""
+    out = np.empty((order.shape[0], 3))
+    for i in range(order.shape[0]):
+        j = drawn[order[i]]
+        out[i, 0] = particles[j, 0]
+        out[i, 1] = particles[j, 1]
+        out[i, 2] = particles[j, 2]
+    return out
+
+
+@numba.njit(cache=True)
+def _weigh(log_w, log_lik, squash):
+    """The update's weight arithmetic, numpy's numbers bit for bit.
+
+    ``log_prior = log_w - logsumexp(log_w)``, ``log_post = log_prior + log_lik / squash``
+    and the normalised ``log_post - logsumexp(log_post)`` with its weights (as
+    :func:`_normalised` makes them), through :func:`_lse` and :func:`_pairwise_sum`.
+
+    Returns:
+        ``log_prior``, ``log_post``, ``logsumexp(log_post)``, ``logsumexp(log_prior)``,
+        the normalised weights and log-weights.
+    """
+    n = log_w.shape[0]
+    scratch = np.empty(n)
+    top = _lse(log_w, scratch)
+    log_prior = np.empty(n)
+    log_post = np.empty(n)
+    for i in range(n):
+        log_prior[i] = log_w[i] - top
+        log_post[i] = log_prior[i] + log_lik[i] / squash
+    log_evidence = _lse(log_post, scratch)
+    log_prior_sum = _lse(log_prior, scratch)
+    log_norm = np.empty(n)
+    for i in range(n):
+        log_norm[i] = log_post[i] - log_evidence
+    top = _max(log_norm)
+    weights = np.empty(n)
+    for i in range(n):
+        weights[i] = math.exp(log_norm[i] - top)
+    total = _pairwise_sum(weights, 0, n)
+    for i in range(n):
+        weights[i] /= total
+    return log_prior, log_post, log_evidence, log_prior_sum, weights, log_norm
+
+
+@numba.njit(cache=True)
+def _max(a):
+    """``np.max``: nan when any value is."""
+    top = a[0]
+    for i in range(1, a.shape[0]):
+        if a[i] > top or a[i] != a[i]:
+            top = a[i]
+            if top != top:
+                return top
+    return top
+
+
+@numba.njit(cache=True)
+def _lse(a, scratch):
+    """:func:`_logsumexp`, its ``exp`` terms in ``scratch``."""
+    top = _max(a)
+    if not math.isfinite(top):
+        return top
+    n = a.shape[0]
+    for i in range(n):
+        scratch[i] = math.exp(a[i] - top)
+    return top + math.log(_pairwise_sum(scratch, 0, n))
+
+
+@numba.njit(cache=True)
+def _pairwise_sum(a, lo, n):
+    """``np.sum(a[lo:lo + n])`` bit for bit: numpy's pairwise summation, the sum of the
+    sums of two halves (split at a multiple of eight) down to blocks of at most 128
+    (:func:`_block_sum`). The halves wait on a stack: numba's cache can crash on a
+    recursive function."""
+    # Frames (start, length, halves done); at most three per halving, 64 halvings.
+    f_lo = np.empty(256, np.int64)
+    f_n = np.empty(256, np.int64)
+    f_done = np.zeros(256, np.bool_)
+    sums = np.empty(128)
+    f_lo[0], f_n[0], frames, done = lo, n, 1, 0
+    while frames > 0:
+        frames -= 1
+        b_lo, b_n = f_lo[frames], f_n[frames]
+        if b_n <= _PAIRWISE_BLOCK:
+            sums[done] = _block_sum(a, b_lo, b_n)
+            done += 1
+        elif f_done[frames]:
+            done -= 1
+            sums[done - 1] = sums[done - 1] + sums[done]  # first half + second half
+        else:
+            half = b_n // 2
+            half -= half % 8
+            f_done[frames] = True  # this frame again, after both halves
+            f_lo[frames + 1], f_n[frames + 1], f_done[frames + 1] = b_lo + half, b_n - half, False
+            f_lo[frames + 2], f_n[frames + 2], f_done[frames + 2] = b_lo, half, False
+            frames += 3
+    return sums[0]
+
+
+@numba.njit(cache=True)
+def _block_sum(a, lo, n):
+    """numpy's sum of at most 128 values: in order below eight, else eight running sums
+    combined pairwise, then the rest in order."""
+    if n < 8:
+        total = 0.0
+        for i in range(n):
+            total += a[lo + i]
+        return total
+    r0, r1, r2, r3 = a[lo], a[lo + 1], a[lo + 2], a[lo + 3]
+    r4, r5, r6, r7 = a[lo + 4], a[lo + 5], a[lo + 6], a[lo + 7]
+    i = 8
+    while i < n - n % 8:
+        r0 += a[lo + i]
+        r1 += a[lo + i + 1]
+        r2 += a[lo + i + 2]
+        r3 += a[lo + i + 3]
+        r4 += a[lo + i + 4]
+        r5 += a[lo + i + 5]
+        r6 += a[lo + i + 6]
+        r7 += a[lo + i + 7]
+        i += 8
+    total = ((r0 + r1) + (r2 + r3)) + ((r4 + r5) + (r6 + r7))
+    while i < n:
+        total += a[lo + i]
+        i += 1
+    return total
 
 
 def _logsumexp(a: NDArray[np.float64]) -> float:

@@ -18,7 +18,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from worlds.config import NonNegativeFloat, stage
-from worlds.se2 import wrap_angle, wrap_scalar
+from worlds.se2 import TWO_PI, wrap_scalar
 
 # Below this half turn |w dt / 2| the chord factor sin(x)/x uses its Taylor series (no 0/0).
 _SMALL_ANGLE_RAD = 1e-8
@@ -167,12 +167,10 @@ def sample_odometry_motion(
     rot1, trans, rot2 = (float(v) for v in increment)
     s1, st, s2 = noise.stds(rot1, trans, rot2)
     e = rng.standard_normal((len(q), 3))
-    # The arithmetic in one compiled pass, the trigonometry in numpy's (so the values are
-    # those of the plain numpy expressions bit for bit).
+    # The arithmetic in compiled passes, the trigonometry in numpy's (so the values are
+    # those of the plain numpy expressions bit for bit, yaw wrapped as wrap_angle does).
     heading, t = _noisy_heading_and_translation(q, e, rot1, trans, s1, st)
-    moved = _advance(q, e, heading, t, np.cos(heading), np.sin(heading), rot2, s2)
-    moved[:, 2] = wrap_angle(moved[:, 2])
-    return moved
+    return _advance(q, e, heading, t, np.cos(heading), np.sin(heading), rot2, s2)
 
 
 @numba.njit(cache=True)
@@ -189,11 +187,21 @@ def _noisy_heading_and_translation(q, e, rot1, trans, s1, st):
 
 @numba.njit(cache=True)
 def _advance(q, e, heading, t, cos_h, sin_h, rot2, s2):
-    """``(x + t cos, y + t sin, heading + rot2 - s2 e2)`` per particle, yaw not wrapped."""
+    """``(x + t cos, y + t sin, wrap(heading + rot2 - s2 e2))`` per particle."""
     n = q.shape[0]
     out = np.empty((n, 3))
     for i in range(n):
         out[i, 0] = q[i, 0] + t[i] * cos_h[i]
         out[i, 1] = q[i, 1] + t[i] * sin_h[i]
-        out[i, 2] = heading[i] + (rot2 - s2 * e[i, 2])
+        out[i, 2] = _wrapped(heading[i] + (rot2 - s2 * e[i, 2]))
     return out
+
+
+@numba.njit(cache=True)
+def _wrapped(a):
+    """:func:`~worlds.se2.wrap_angle` of one float, the same operations (``%`` is numpy's
+    ``mod``: C's ``fmod`` moved to the divisor's sign)."""
+    if a > -math.pi and a <= math.pi:
+        return a
+    wrapped = math.pi - (math.pi - a) % TWO_PI
+    return wrapped + TWO_PI if wrapped <= -math.pi else wrapped

@@ -83,3 +83,13 @@ def test_same_generator_seed_same_samples():
     a = sample_odometry_motion(np.zeros((10, 3)), inc, OdometryNoise(), np.random.default_rng(5))
     b = sample_odometry_motion(np.zeros((10, 3)), inc, OdometryNoise(), np.random.default_rng(5))
     np.testing.assert_array_equal(a, b)
+
+
+def test_compiled_wrap_is_wrap_angle_bit_for_bit() -> None:
+    from testbed.sim.motion import _wrapped
+    from worlds.se2 import wrap_angle
+
+    rng = np.random.default_rng(0)
+    edges = [math.pi, -math.pi, 3 * math.pi, -3 * math.pi, 2 * math.pi, -1e-300, 1e6]
+    a = np.concatenate([rng.uniform(-30.0, 30.0, 20000), rng.normal(math.pi, 1e-12, 2000), edges])
+    np.testing.assert_array_equal([_wrapped(v) for v in a], wrap_angle(a))
