@@ -2,22 +2,28 @@
 
 The robot drives the shipped warehouse's default route on its MCL estimate for a fixed
 stretch of simulated time, with KLD-sampling pinned to 2000 particles. The baseline is
-today's loop (before issue 18): the PyBullet lidar and the MCL update of
-``reference_mcl.TodayMCL`` swapped into the runner. Against it, in the same run and in
-turns (median of 3 rounds): the loop with the PyBullet lidar, with the grid lidar and
-with the lookup-table lidar (``lidar.backend``). Each row's APE is printed beside it:
-with the PyBullet lidar the filter's numbers are those of today's loop bit for bit; the
-grid lidars see a rasterised world, so their scans, and the APE, differ a little. The
-real-time factor is simulated seconds per CPU second of the drive (the loop is single-
-threaded; on a shared machine wall time would mostly measure the other jobs). Aims:
->= 2x today's with the PyBullet lidar, >= 4x with the grid lidar. Run with ``make bench``.
+today's loop (before issue 18), swapped into the runner by ``reference_loop.today_loop``:
+the PyBullet lidar, the MCL update (``reference_mcl.TodayMCL``), the pure-pursuit
+follower and the pose algebra as they were. Against it, in the same run and in turns
+(median of 3 rounds): the loop with the PyBullet lidar, with the grid lidar and with the
+lookup-table lidar (``lidar.backend``). Each row's APE is printed beside it: with the
+PyBullet lidar the filter's numbers are those of today's loop bit for bit; the grid
+lidars see a rasterised world, so their scans, and the APE, differ a little.
+
+The acceptance loop is the issue's: pure pursuit on the estimate, no local avoidance
+(``avoidance.enabled: false``). The default spec now also runs issue 16's local
+avoidance, whose per-step costmap is not part of this issue's work; a second table
+times that loop the same way, for information. The real-time factor is simulated
+seconds per CPU second of the drive (the loop is single-threaded; on a shared machine
+wall time would mostly measure the other jobs). Aims: >= 2x today's with the PyBullet
+lidar, >= 4x with the grid lidar, APE within 1 mm of today's. Run with ``make bench``.
 """
 
 import dataclasses
 import statistics
 import types
 
-from reference_mcl import TodayMCL
+from reference_loop import today_loop
 from rich.console import Console
 from rich.table import Table
 from timing import cpu_clock, load_note
@@ -31,59 +37,86 @@ PARTICLES = 2000
 SIMULATED_S = 60.0
 ROUNDS = 3
 AIMS = {"pybullet": 2.0, "grid": 4.0}
+APE_TOLERANCE_M = 1e-3
+LOOPS = [
+    ("today's loop: PyBullet lidar, before issue 18 (baseline)", "pybullet", True),
+    ("PyBullet lidar", "pybullet", False),
+    ("grid lidar (exact ray casting on the 5 cm grid)", "grid", False),
+    ("table lidar (lookup table, 1 degree bins)", "table", False),
+]
 
 
-def run(simulated_s, backend, today=False):
+def run(simulated_s, backend, today, avoidance):
     """``(real-time factor, APE rmse)`` of one drive."""
     config = ExperimentConfig(mcl=MCLConfig(min_particles=PARTICLES, max_particles=PARTICLES))
     config = dataclasses.replace(
         config,
         control=dataclasses.replace(config.control, max_time_s=simulated_s),
         lidar=dataclasses.replace(config.lidar, backend=backend),
+        avoidance=dataclasses.replace(config.avoidance, enabled=avoidance),
     )
     runner = testbed.experiments.runner
-    current, clock = runner.MonteCarloLocalizer, runner.time
-    if today:
-        runner.MonteCarloLocalizer = TodayMCL
+    clock = runner.time
     # The runner times the drive on this clock: CPU seconds of the (single-threaded) loop.
     runner.time = types.SimpleNamespace(perf_counter=cpu_clock)
     try:
-        result = run_experiment(config)
+        if today:
+            with today_loop():
+                result = run_experiment(config)
+        else:
+            result = run_experiment(config)
     finally:
-        runner.MonteCarloLocalizer, runner.time = current, clock
+        runner.time = clock
     assert result.outcome in ("timed_out", "reached"), result.outcome
     return result.duration_s / result.wall_s, result.summary().ape_rmse_m
 
 
-def main():
-    loops = [
-        ("today's loop: PyBullet lidar, MCL before issue 18 (baseline)", "pybullet", True),
-        ("PyBullet lidar", "pybullet", False),
-        ("grid lidar (exact ray casting on the 5 cm grid)", "grid", False),
-        ("table lidar (lookup table, 1 degree bins)", "table", False),
-    ]
-    for _, backend, today in loops:
-        run(3.0, backend, today)  # compile the kernels, build the tables, warm the caches
-    rounds = [[run(SIMULATED_S, b, t) for _, b, t in loops] for _ in range(ROUNDS)]
-    out = Table(
-        title=f"closed loop, warehouse, 360 beams at 10 Hz, {PARTICLES} particles, "
-        f"{SIMULATED_S:g} s simulated, median of {ROUNDS} rounds"
-    )
+def compare(title, avoidance, console):
+    """Time the loops in turns; print their table; return ``{backend: (ratio, dAPE)}``."""
+    for _, backend, today in LOOPS:
+        run(3.0, backend, today, avoidance)  # compile the kernels, build the tables, warm up
+    rounds = [[run(SIMULATED_S, b, t, avoidance) for _, b, t in LOOPS] for _ in range(ROUNDS)]
+    out = Table(title=title)
     for col in ("loop", "real-time factor", "vs today's loop", "APE rmse (m)", "APE - today's"):
         out.add_column(col, justify="left" if col == "loop" else "right")
     base_ape = rounds[0][0][1]
-    verdicts = []
-    for i, (name, backend, today) in enumerate(loops):
+    found = {}
+    for i, (name, backend, today) in enumerate(LOOPS):
         rtf = statistics.median(r[i][0] for r in rounds)
         ratio = statistics.median(r[i][0] / r[0][0] for r in rounds)
         ape = rounds[0][i][1]
         out.add_row(name, f"{rtf:.1f}x", f"{ratio:.2f}x", f"{ape:.4f}", f"{ape - base_ape:+.4f}")
-        if not today and backend in AIMS:
-            verdict = "meets" if ratio >= AIMS[backend] else "misses"
-            verdicts.append(f"{backend} lidar {ratio:.2f}x {verdict} the {AIMS[backend]:g}x aim")
-    console = Console(width=130)
+        if not today:
+            found[backend] = (ratio, ape - base_ape)
     console.print(out)
-    console.print("; ".join(verdicts) + f" ({load_note()})")
+    return found
+
+
+def main():
+    console = Console(width=130)
+    head = f"warehouse, 360 beams at 10 Hz, {PARTICLES} particles, {SIMULATED_S:g} s simulated"
+    found = compare(
+        f"closed loop (the issue's: no local avoidance), {head}, median of {ROUNDS} rounds",
+        False,
+        console,
+    )
+    with_avoidance = compare(
+        f"for information: the default loop with issue 16's local avoidance, {head}",
+        True,
+        console,
+    )
+    for backend, aim in AIMS.items():
+        ratio, d_ape = found[backend]
+        verdict = "meets" if ratio >= aim and abs(d_ape) <= APE_TOLERANCE_M else "misses"
+        console.print(
+            f"ACCEPTANCE closed loop, {backend} lidar: {ratio:.2f}x today's loop (target >= "
+            f"{aim:g}x), APE {d_ape * 1e3:+.2f} mm (target within 1 mm): {verdict}"
+        )
+    console.print(
+        "with local avoidance (information): "
+        + ", ".join(f"{b} {r:.2f}x" for b, (r, _) in with_avoidance.items())
+        + f" (CPU time, {load_note()})"
+    )
 
 
 if __name__ == "__main__":

@@ -20,7 +20,7 @@ from numpy.typing import ArrayLike, NDArray
 from worlds.errors import InputError
 from worlds.grid import OCCUPIED_MARK, OccupancyGrid
 from worlds.lidar import LidarSpec
-from worlds.se2 import as_poses, wrap_angle
+from worlds.se2 import as_poses, wrap_angle, wrap_float
 
 # A point in a cell is at most sqrt(2)/2 cells from that cell's centre, and so is any point
 # of an occupied cell from its own centre: a jump of (distance field - sqrt(2)) cells is safe.
@@ -80,7 +80,7 @@ def _next_ray(nxt, n, cy, sy, cos_beam, sin_beam):
 
 
 @numba.njit(inline="always")
-def _cast_pose(clearance, x0, y0, cy, sy, cos_beam, sin_beam, t_max, out):
+def _cast_pose_inline(clearance, x0, y0, cy, sy, cos_beam, sin_beam, t_max, out):
     """Every beam of one pose into ``out`` (cells; ``inf`` for no hit within ``t_max``).
 
     Four rays march side by side, each lane taking the next beam when its ray ends: a
@@ -121,6 +121,12 @@ def _cast_pose(clearance, x0, y0, cy, sy, cos_beam, sin_beam, t_max, out):
                 active -= j3 < 0
 
 
+@numba.njit(cache=True)
+def _cast_pose(clearance, x0, y0, cy, sy, cos_beam, sin_beam, t_max, out):
+    """:func:`_cast_pose_inline`, callable on its own (one scan)."""
+    _cast_pose_inline(clearance, x0, y0, cy, sy, cos_beam, sin_beam, t_max, out)
+
+
 @numba.njit(parallel=True, cache=True)
 def _cast_kernel(clearance, px, py, cos_yaw, sin_yaw, cos_beam, sin_beam, t_max):
     """Ranges in cells for every (pose, beam); ``inf`` for no hit within ``t_max``.
@@ -131,7 +137,7 @@ def _cast_kernel(clearance, px, py, cos_yaw, sin_yaw, cos_beam, sin_beam, t_max)
     """
     out = np.empty((px.shape[0], cos_beam.shape[0]))
     for i in numba.prange(px.shape[0]):
-        _cast_pose(
+        _cast_pose_inline(
             clearance, px[i], py[i], cos_yaw[i], sin_yaw[i], cos_beam, sin_beam, t_max, out[i]
         )
     return out
@@ -142,7 +148,7 @@ def _cast_kernel_serial(clearance, px, py, cos_yaw, sin_yaw, cos_beam, sin_beam,
     """:func:`_cast_kernel` on the calling thread (a scan or two: no thread start-up)."""
     out = np.empty((px.shape[0], cos_beam.shape[0]))
     for i in range(px.shape[0]):
-        _cast_pose(
+        _cast_pose_inline(
             clearance, px[i], py[i], cos_yaw[i], sin_yaw[i], cos_beam, sin_beam, t_max, out[i]
         )
     return out
@@ -203,6 +209,28 @@ class RayCaster:
         )
         ranges *= res
         return ranges[0] if single else ranges
+
+    def cast_one(self, x: float, y: float, yaw: float) -> NDArray[np.float64]:
+        """:meth:`cast` of one finite world pose given as floats (a simulator's scan), ``(B,)``
+        ranges, without the array set-up of a batch: the same numbers."""
+        if self._shift is None:
+            return self.cast(np.array([x, y, yaw]))
+        res = self.grid.resolution_m
+        yaw = wrap_float(yaw)
+        out = np.empty(self._cos_beam.size)
+        _cast_pose(
+            self._clearance,
+            (x - self._shift[0]) / res,
+            (y - self._shift[1]) / res,
+            math.cos(yaw),
+            math.sin(yaw),
+            self._cos_beam,
+            self._sin_beam,
+            self._t_max,
+            out,
+        )
+        out *= res
+        return out
 
 
 def raycast(

@@ -47,8 +47,10 @@ def as_poses(poses: ArrayLike) -> NDArray[np.float64]:
     return p
 
 
-def _wrap_one(angle_rad: float) -> float:
-    """:func:`wrap_angle` of one float, the same operations in Python (``%`` is ``np.mod``)."""
+def wrap_float(angle_rad: float) -> float:
+    """:func:`wrap_angle` of one float bit for bit: the same operations in Python (``%`` is
+    ``np.mod``). :func:`wrap_scalar` is quicker and may differ in the last bit outside
+    (-pi, pi]."""
     if -math.pi < angle_rad <= math.pi:
         return angle_rad
     wrapped = math.pi - (math.pi - angle_rad) % TWO_PI
@@ -65,7 +67,7 @@ def compose(a: ArrayLike, b: ArrayLike) -> NDArray[np.float64]:
         # numpy's bit for bit (``tests/worlds/test_se2.py`` checks it).
         (xa, ya, ta), (xb, yb, tb) = a.tolist(), b.tolist()
         c, s = math.cos(ta), math.sin(ta)
-        return np.array([xa + c * xb - s * yb, ya + s * xb + c * yb, _wrap_one(ta + tb)])
+        return np.array([xa + c * xb - s * yb, ya + s * xb + c * yb, wrap_float(ta + tb)])
     c, s = np.cos(a[..., 2]), np.sin(a[..., 2])
     x = a[..., 0] + c * b[..., 0] - s * b[..., 1]
     y = a[..., 1] + s * b[..., 0] + c * b[..., 1]
@@ -78,7 +80,7 @@ def inverse(p: ArrayLike) -> NDArray[np.float64]:
     if p.shape == (3,):  # one pose: as in compose
         x, y, t = p.tolist()
         c, s = math.cos(t), math.sin(t)
-        return np.array([-c * x - s * y, s * x - c * y, _wrap_one(-t)])
+        return np.array([-c * x - s * y, s * x - c * y, wrap_float(-t)])
     c, s = np.cos(p[..., 2]), np.sin(p[..., 2])
     x = -c * p[..., 0] - s * p[..., 1]
     y = s * p[..., 0] - c * p[..., 1]

@@ -89,3 +89,9 @@ class GridLidar:
         if self.table is not None:
             return self.table.cast(poses, self.lidar).reshape(len(poses), -1)
         return self._caster.cast(poses)
+
+    def scan_ranges(self, x: float, y: float, yaw: float) -> NDArray[np.float64]:
+        """``(B,)`` :meth:`expected_ranges` of one world pose given as floats."""
+        if self.table is not None:
+            return self.table.cast(np.array([[x, y, yaw]]), self.lidar).reshape(-1)
+        return self._caster.cast_one(x, y, yaw)

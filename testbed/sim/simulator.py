@@ -186,8 +186,7 @@ class Simulator:
         # A map's unknown space is solid but no ray target: the lidar sees what the map knows.
         seen = np.array([b.kind != UNKNOWN_KIND for b in self.world.obstacles])
         if seen.any() and self._grid_lidar is None:
-            self._ray_cid = self._connect()
-            add_box_mesh(self._ray_cid, corners[seen], height)
+            self._ray_cid = self._build_ray_targets(corners[seen], height)
 
         solids = []
         for box in self.world.obstacles:
@@ -211,6 +210,13 @@ class Simulator:
         r = self.robot.radius_m
         self._reach_lo = corners.min(axis=1) - r
         self._reach_hi = corners.max(axis=1) + r
+
+    def _build_ray_targets(self, corners: NDArray[np.float64], height_m: float) -> int:
+        """The ray-target mesh of ``(K, 4, 2)`` box corners in a client of its own; returns
+        that client."""
+        cid = self._connect()
+        add_box_mesh(cid, corners, height_m)
+        return cid
 
     def _build_robot(self) -> None:
         cid = self._cid
@@ -460,7 +466,7 @@ class Simulator:
         """``(B,)`` :meth:`_cast` ranges of one pose, the arrays of its rays kept from the
         last scan (the same numbers: each is the same float operation on the same values)."""
         if self._grid_lidar is not None:
-            return self._grid_lidar.expected_ranges(np.array([pose]))[0]
+            return self._grid_lidar.scan_ranges(*pose)
         if self._ray_cid < 0:
             return np.full(len(self._angles), np.inf)
         x, y, yaw = pose

@@ -122,3 +122,17 @@ def test_batches_and_single_scans_give_the_same_ranges():
         batch = raycast(grid, poses, spec)
         singles = np.stack([raycast(grid, pose, spec) for pose in poses[:20]])
         np.testing.assert_array_equal(batch[:20], singles)
+
+
+def test_cast_one_gives_the_batch_ranges_bit_for_bit():
+    # A simulator's scan takes the one-pose path (floats in, no batch set-up), yaws out
+    # of range included.
+    from worlds.raycast import RayCaster
+
+    grid = _room(0.1)
+    rng = np.random.default_rng(8)
+    poses = np.c_[rng.uniform(0.5, 9.5, (60, 2)), rng.uniform(-9, 9, 60)]
+    caster = RayCaster(grid, LidarSpec(beams=45, max_range_m=20.0))
+    batch = caster.cast(poses)
+    singles = np.stack([caster.cast_one(*pose.tolist()) for pose in poses])
+    np.testing.assert_array_equal(singles, batch)

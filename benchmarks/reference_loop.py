@@ -1,0 +1,237 @@
+"""Today's closed loop (before issue 18), kept here as the baseline of the benchmarks.
+
+The pieces of the loop that issue 18 made lean, as they were: the simulator's PyBullet
+lidar (:class:`TodaySimulator`: the ray-target mesh, caps included, in the client of the
+solid boxes, and a scan cast through the general batch path), the pure-pursuit follower
+(:class:`TodayPurePursuit`: numpy on the few segments of its window) and the pose algebra
+of the carried estimate (:func:`compose`, :func:`relative`: numpy on single poses).
+:func:`today_loop` swaps them, with ``reference_mcl.TodayMCL``, into the experiment runner.
+The numbers are the same (the library's speed-ups keep them bit for bit); only the time
+differs. Not library code: benchmarks import it to measure "today's" loop in the same run.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import math
+from collections.abc import Iterator
+
+import numpy as np
+import pybullet as p
+from numpy.typing import ArrayLike, NDArray
+from reference_mcl import TodayMCL
+
+import testbed.experiments.runner
+import testbed.localisation.protocol
+import testbed.sim.simulator
+from testbed.control.pure_pursuit import MIN_LOOKAHEAD_DISTANCE_M, Command, PurePursuit, _as_pose
+from testbed.sim.bodies import RAY_OWN_GROUP, RAY_TARGET_GROUP
+from testbed.sim.simulator import RAY_BATCH_SIZE, Simulator
+from worlds.lidar import Scan
+from worlds.se2 import wrap_angle
+
+
+def add_box_mesh(cid: int, corners: NDArray[np.float64], height_m: float) -> int:
+    """The ray-target mesh before issue 18: side faces and caps of every box."""
+    k = len(corners)
+    bottom = np.concatenate([corners, np.zeros((k, 4, 1))], axis=2)
+    top = np.concatenate([corners, np.full((k, 4, 1), height_m)], axis=2)
+    vertices = np.concatenate([bottom, top], axis=1)
+    sides = [(i, (i + 1) % 4, 4 + (i + 1) % 4, i, 4 + (i + 1) % 4, 4 + i) for i in range(4)]
+    caps = [(0, 2, 1, 0, 3, 2), (4, 5, 6, 4, 6, 7)]
+    local = np.array(sides + caps).reshape(-1)
+    indices = (local[None, :] + 8 * np.arange(k)[:, None]).reshape(-1)
+    shape = p.createCollisionShape(
+        p.GEOM_MESH,
+        vertices=vertices.reshape(-1, 3).tolist(),
+        indices=indices.tolist(),
+        physicsClientId=cid,
+    )
+    body = p.createMultiBody(baseMass=0.0, baseCollisionShapeIndex=shape, physicsClientId=cid)
+    p.setCollisionFilterGroupMask(body, -1, RAY_TARGET_GROUP, RAY_OWN_GROUP, physicsClientId=cid)
+    return body
+
+
+class TodaySimulator(Simulator):
+    """The simulator with its PyBullet lidar as before issue 18 (grid backends unchanged)."""
+
+    def _build_ray_targets(self, corners: NDArray[np.float64], height_m: float) -> int:
+        """The mesh among the solids, in the one client, instead of a client of its own."""
+        add_box_mesh(self._cid, corners, height_m)
+        return self._cid
+
+    def scan(self, stamp_s: float = 0.0) -> Scan:
+        pose = self._require_reset()
+        true_ranges = self._cast(np.array([pose]), num_threads=1)[0]
+        ranges = self.lidar.corrupt(true_ranges, self._lidar_rng)
+        return Scan(ranges, self._angles, pose_world=np.array(pose), stamp_s=stamp_s)
+
+    def _cast(self, q: NDArray[np.float64], num_threads: int) -> NDArray[np.float64]:
+        """:meth:`expected_ranges` of valid ``(N, 3)`` poses, before the inside test."""
+        if self._grid_lidar is not None:
+            return self._grid_lidar.expected_ranges(q)
+        n_poses, n_beams = len(q), len(self._angles)
+        n_rays = n_poses * n_beams
+        max_range = self.lidar.max_range_m
+        ranges = np.full(n_rays, np.inf)
+        if self._ray_cid < 0 or n_rays == 0:
+            return ranges.reshape(n_poses, n_beams)
+        z = self.robot.lidar_height_m
+        for start in range(0, n_rays, RAY_BATCH_SIZE):
+            k = np.arange(start, min(start + RAY_BATCH_SIZE, n_rays))
+            pose = q[k // n_beams]
+            heading = pose[:, 2] + self._angles[k % n_beams]
+            origin = np.column_stack([pose[:, 0], pose[:, 1], np.full(len(k), z)])
+            end = origin.copy()
+            end[:, 0] += max_range * np.cos(heading)
+            end[:, 1] += max_range * np.sin(heading)
+            results = p.rayTestBatch(
+                origin,
+                end,
+                numThreads=num_threads,
+                collisionFilterMask=RAY_TARGET_GROUP,
+                physicsClientId=self._ray_cid,
+            )
+            if len(results) != len(k):
+                raise RuntimeError(
+                    f"rayTestBatch returned {len(results)} results for {len(k)} rays"
+                )
+            # Records (objectUniqueId, linkIndex, hitFraction, hitPosition, normal), transposed.
+            hit_ids, _, fractions, _, _ = zip(*results, strict=True)
+            hit_id = np.array(hit_ids, dtype=np.int64)
+            fraction = np.array(fractions, dtype=float)
+            ranges[k] = np.where(hit_id >= 0, fraction * max_range, np.inf)
+        return ranges.reshape(n_poses, n_beams)
+
+
+class TodayPurePursuit(PurePursuit):
+    """The follower before issue 18: its projection in numpy."""
+
+    def command(self, estimate_pose: ArrayLike, t_s: float) -> Command:
+        """The velocity command for one pose estimate.
+
+        Args:
+            estimate_pose: ``(3,)`` estimated world pose ``(x, y, yaw)`` (m, m, rad).
+            t_s: Time of the estimate (s); must not decrease between calls.
+
+        Returns:
+            The command; ``done`` or ``stuck`` come with ``v = w = 0``.
+        """
+        pose = _as_pose(estimate_pose)
+        t_s = self._check_time(t_s)
+        cfg = self.config
+        # 1. Project on the path, forward of the last projection only.
+        progress, cross_track = self._project(pose[:2])
+        goal = self.path_xy[-1]
+        remaining = self.length_m - progress
+        to_goal = float(np.hypot(*(goal - pose[:2])))
+        # 2. The pursued point, lookahead_m further along (the goal once that is closer).
+        target = self._point_at(min(progress + cfg.lookahead_m, self.length_m))
+        stuck = self._update_stuck(progress, t_s)
+        done = to_goal <= cfg.goal_tolerance_m and remaining <= cfg.lookahead_m
+
+        def make(v: float, w: float) -> Command:
+            return Command(v, w, done, stuck and not done, progress, cross_track, target)
+
+        if done or stuck:
+            return make(0.0, 0.0)
+        # 3. The pursued point in the robot frame.
+        dx, dy = target - pose[:2]
+        c, s = math.cos(pose[2]), math.sin(pose[2])
+        alpha = math.atan2(-s * dx + c * dy, c * dx + s * dy)
+        distance = max(math.hypot(dx, dy), MIN_LOOKAHEAD_DISTANCE_M)
+        if abs(alpha) > cfg.rotate_in_place_rad:
+            return make(0.0, math.copysign(cfg.max_turn_radps, alpha))
+        # 4. Curvature of the circle through the robot and the pursued point.
+        kappa = 2.0 * math.sin(alpha) / distance
+        # 5. Speed ramps down near the goal; the turn limit lowers it to keep kappa.
+        ramp = min(1.0, remaining / cfg.slowdown_m)
+        v = max(cfg.min_speed_mps, cfg.max_speed_mps * ramp)
+        if abs(v * kappa) > cfg.max_turn_radps:
+            v = cfg.max_turn_radps / abs(kappa)
+        w = float(np.clip(v * kappa, -cfg.max_turn_radps, cfg.max_turn_radps))
+        return make(v, w)
+
+    def _project(self, xy: NDArray[np.float64]) -> tuple[float, float]:
+        """Closest path point at or beyond the current progress, within the window.
+
+        Updates the segment index and the progress; returns ``(progress_m, distance_m)``.
+        """
+        lo = self._segment
+        reach = self._progress_m + self.config.projection_window_m
+        hi = max(lo + 1, int(np.searchsorted(self._seg_arc, reach, side="right")))
+        a, d, n = self._start[lo:hi], self._delta[lo:hi], self._seg_len[lo:hi]
+        # Segment parameters below the current progress are out of bounds (no going back).
+        t_min = np.clip((self._progress_m - self._seg_arc[lo:hi]) / n, 0.0, 1.0)
+        t = np.clip(np.einsum("ij,ij->i", xy - a, d) / (n * n), t_min, 1.0)
+        closest = a + t[:, None] * d
+        dist = np.hypot(closest[:, 0] - xy[0], closest[:, 1] - xy[1])
+        k = int(np.argmin(dist))
+        self._segment = lo + k
+        self._progress_m = max(self._progress_m, float(self._seg_arc[lo + k] + t[k] * n[k]))
+        return self._progress_m, float(dist[k])
+
+    def _point_at(self, arc_m: float) -> NDArray[np.float64]:
+        """The ``(2,)`` path point at arc length ``arc_m`` (clamped to the path)."""
+        i = int(np.clip(np.searchsorted(self._seg_arc, arc_m, side="right") - 1, 0, None))
+        t = min(max((arc_m - self._seg_arc[i]) / self._seg_len[i], 0.0), 1.0)
+        point = self._start[i] + t * self._delta[i]
+        point.setflags(write=False)
+        return point
+
+
+def compose(a: ArrayLike, b: ArrayLike) -> NDArray[np.float64]:
+    """``worlds.se2.compose`` before issue 18: numpy for single poses too."""
+    a = np.asarray(a, dtype=float)
+    b = np.asarray(b, dtype=float)
+    c, s = np.cos(a[..., 2]), np.sin(a[..., 2])
+    x = a[..., 0] + c * b[..., 0] - s * b[..., 1]
+    y = a[..., 1] + s * b[..., 0] + c * b[..., 1]
+    return np.stack([x, y, wrap_angle(a[..., 2] + b[..., 2])], axis=-1)
+
+
+def inverse(p: ArrayLike) -> NDArray[np.float64]:
+    """``worlds.se2.inverse`` before issue 18: numpy for single poses too."""
+    p = np.asarray(p, dtype=float)
+    c, s = np.cos(p[..., 2]), np.sin(p[..., 2])
+    x = -c * p[..., 0] - s * p[..., 1]
+    y = s * p[..., 0] - c * p[..., 1]
+    return np.stack([x, y, wrap_angle(-p[..., 2])], axis=-1)
+
+
+def relative(a: ArrayLike, b: ArrayLike) -> NDArray[np.float64]:
+    """``worlds.se2.relative`` before issue 18."""
+    return compose(inverse(a), b)
+
+
+@contextlib.contextmanager
+def today_loop() -> Iterator[None]:
+    """The experiment runner with today's MCL, simulator, follower and pose algebra."""
+    runner, protocol, sim = (
+        testbed.experiments.runner,
+        testbed.localisation.protocol,
+        testbed.sim.simulator,
+    )
+    saved = (
+        runner.MonteCarloLocalizer,
+        runner.PurePursuit,
+        sim.Simulator,
+        protocol.compose,
+        protocol.relative,
+    )
+    runner.MonteCarloLocalizer, runner.PurePursuit, sim.Simulator = (
+        TodayMCL,
+        TodayPurePursuit,
+        TodaySimulator,
+    )
+    protocol.compose, protocol.relative = compose, relative
+    try:
+        yield
+    finally:
+        (
+            runner.MonteCarloLocalizer,
+            runner.PurePursuit,
+            sim.Simulator,
+            protocol.compose,
+            protocol.relative,
+        ) = saved
