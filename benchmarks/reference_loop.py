@@ -2,7 +2,7 @@
 
 The pieces of the loop that issue 18 made lean, as they were: the simulator's PyBullet
 lidar (:class:`TodaySimulator`: the ray-target mesh, caps included, in the client of the
-solid boxes, and a scan cast through the general batch path), the pure-pursuit follower
+solid boxes, a scan cast through the general batch path, the collision broadphase in numpy), the pure-pursuit follower
 (:class:`TodayPurePursuit`: numpy on the few segments of its window) and the pose algebra
 of the carried estimate (:func:`compose`, :func:`relative`: numpy on single poses).
 :func:`today_loop` swaps them, with ``reference_mcl.TodayMCL``, into the experiment runner.
@@ -26,7 +26,7 @@ import testbed.localisation.protocol
 import testbed.sim.simulator
 from testbed.control.pure_pursuit import MIN_LOOKAHEAD_DISTANCE_M, Command, PurePursuit, _as_pose
 from testbed.sim.bodies import RAY_OWN_GROUP, RAY_TARGET_GROUP
-from testbed.sim.simulator import RAY_BATCH_SIZE, Simulator
+from testbed.sim.simulator import CONTACT_TOLERANCE_M, RAY_BATCH_SIZE, Simulator
 from worlds.lidar import Scan
 from worlds.se2 import wrap_angle
 
@@ -53,12 +53,43 @@ def add_box_mesh(cid: int, corners: NDArray[np.float64], height_m: float) -> int
 
 
 class TodaySimulator(Simulator):
-    """The simulator with its PyBullet lidar as before issue 18 (grid backends unchanged)."""
+    """The simulator with its PyBullet lidar and collision broadphase as before issue 18
+    (grid backends unchanged)."""
 
     def _build_ray_targets(self, corners: NDArray[np.float64], height_m: float) -> int:
         """The mesh among the solids, in the one client, instead of a client of its own."""
         add_box_mesh(self._cid, corners, height_m)
         return self._cid
+
+    def _discs_collide(
+        self, xy: NDArray[np.float64], stop_at_first: bool = False
+    ) -> NDArray[np.bool_]:
+        """Disc-vs-boxes test for ``(M, 2)`` centres: numpy broadphase, Bullet narrowphase."""
+        hit = np.zeros(len(xy), dtype=bool)
+        if len(self._solid_ids) == 0:
+            return hit
+        near = np.all(
+            (xy[:, None, :] >= self._reach_lo[None]) & (xy[:, None, :] <= self._reach_hi[None]),
+            axis=2,
+        )  # (M, K)
+        rows, cols = np.nonzero(near)
+        z = self.robot.height_m / 2.0
+        for m, k in zip(rows.tolist(), cols.tolist(), strict=True):
+            if hit[m]:
+                continue
+            points = p.getClosestPoints(
+                bodyA=-1,
+                bodyB=int(self._solid_ids[k]),
+                distance=0.0,
+                collisionShapeA=self._robot_shape,
+                collisionShapePositionA=[float(xy[m, 0]), float(xy[m, 1]), z],
+                physicsClientId=self._cid,
+            )
+            # Field 8 of a closest-point record is the signed distance (negative inside).
+            hit[m] = any(pt[8] < -CONTACT_TOLERANCE_M for pt in points)
+            if hit[m] and stop_at_first:
+                break
+        return hit
 
     def scan(self, stamp_s: float = 0.0) -> Scan:
         pose = self._require_reset()

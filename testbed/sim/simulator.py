@@ -32,6 +32,7 @@ import weakref
 from dataclasses import dataclass
 from types import TracebackType
 
+import numba
 import numpy as np
 import pybullet as p
 from numpy.typing import ArrayLike, NDArray
@@ -422,13 +423,9 @@ class Simulator:
         hit = np.zeros(len(xy), dtype=bool)
         if len(self._solid_ids) == 0:
             return hit
-        near = np.all(
-            (xy[:, None, :] >= self._reach_lo[None]) & (xy[:, None, :] <= self._reach_hi[None]),
-            axis=2,
-        )  # (M, K)
-        rows, cols = np.nonzero(near)
+        rows, cols = _near_boxes(np.ascontiguousarray(xy), self._reach_lo, self._reach_hi)
         z = self.robot.height_m / 2.0
-        for m, k in zip(rows.tolist(), cols.tolist(), strict=True):
+        for m, k in zip(rows, cols, strict=True):
             if hit[m]:
                 continue
             points = p.getClosestPoints(
@@ -535,6 +532,20 @@ class Simulator:
             args = {**self._ray_args, "numThreads": num_threads}
             ranges[k] = self._ranges_of(p.rayTestBatch(origin, end, **args), len(k))
         return ranges.reshape(n_poses, n_beams)
+
+
+@numba.njit(cache=True)
+def _near_boxes(xy, lo, hi):
+    """``np.nonzero`` of the ``(M, K)`` mask of centres inside boxes' grown bounds, row by
+    row: the broadphase of :meth:`Simulator._discs_collide`, without the mask."""
+    rows, cols = [], []
+    for m in range(xy.shape[0]):
+        x, y = xy[m, 0], xy[m, 1]
+        for k in range(lo.shape[0]):
+            if lo[k, 0] <= x <= hi[k, 0] and lo[k, 1] <= y <= hi[k, 1]:
+                rows.append(m)
+                cols.append(k)
+    return rows, cols
 
 
 def _disconnect(cids: list[int]) -> None:
