@@ -1,10 +1,11 @@
 """Today's closed loop (before issue 18), kept here as the baseline of the benchmarks.
 
 The pieces of the loop that issue 18 made lean, as they were: the simulator's PyBullet
-lidar (:class:`TodaySimulator`: the ray-target mesh, caps included, in the client of the
-solid boxes, a scan cast through the general batch path, the collision broadphase in numpy), the pure-pursuit follower
-(:class:`TodayPurePursuit`: numpy on the few segments of its window) and the pose algebra
-of the carried estimate (:func:`compose`, :func:`relative`: numpy on single poses).
+lidar and collision broadphase (:class:`TodaySimulator`: the ray-target mesh, caps
+included, in the client of the solid boxes, a scan cast through the general batch path,
+the broadphase in numpy), the pure-pursuit follower (:class:`TodayPurePursuit`: numpy on
+the few segments of its window) and the pose algebra of the carried estimate
+(:func:`compose`, :func:`relative`: numpy on single poses).
 :func:`today_loop` swaps them, with ``reference_mcl.TodayMCL``, into the experiment runner.
 The numbers are the same (the library's speed-ups keep them bit for bit); only the time
 differs. Not library code: benchmarks import it to measure "today's" loop in the same run.
