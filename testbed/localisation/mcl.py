@@ -177,11 +177,12 @@ class MonteCarloLocalizer:
         if self._odom is None:
             self._odom = odom
             return False
-        increment = odometry_increment(self._odom, odom)
-        moved = math.hypot(*(odom[:2] - self._odom[:2]))
-        turned = abs(wrap_scalar(float(odom[2] - self._odom[2])))
+        (x, y, yaw), (x0, y0, yaw0) = odom.tolist(), self._odom.tolist()
+        moved = math.hypot(x - x0, y - y0)
+        turned = abs(wrap_scalar(yaw - yaw0))
         if moved < self.config.update_min_d and turned < self.config.update_min_a:
             return False
+        increment = odometry_increment(self._odom, odom)
         self._odom = odom
         self._updates += 1
         # 1. Motion: every particle moves by its own noisy copy of the odometry increment.
