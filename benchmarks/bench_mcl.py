@@ -121,9 +121,9 @@ def main():
     console.print(table_out)
     verdict = "meets" if kernel_ratio <= UPDATE_TARGET else "misses"
     console.print(
-        f"full update() / kernel alone: {kernel_ratio:.2f}x ({verdict} the {UPDATE_TARGET:g}x "
-        f"aim); full update() vs today's: {speedup:.2f}x faster (CPU time, medians of 3 rounds, "
-        f"{load_note()})"
+        f"ACCEPTANCE MCL full update() / kernel alone: {kernel_ratio:.2f}x (target <= "
+        f"{UPDATE_TARGET:g}x): {verdict}; full update() vs today's: {speedup:.2f}x faster "
+        f"(CPU time, medians of 3 rounds, {load_note()})"
     )
 
 

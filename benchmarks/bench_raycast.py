@@ -125,20 +125,27 @@ def main():
     def verdict(ok):
         return "meets" if ok else "misses"
 
+    threads = min(2, cores)
     console.print(
-        f"exact caster {exact_ratio:.2f}x today's ({verdict(exact_ratio >= AIMS['exact'])} the "
-        f"{AIMS['exact']:g}x aim; same ranges bit for bit); lookup table {table_ratio:.0f}x "
-        f"today's raycast and {table_vs_exact:.0f}x the exact caster "
-        f"({verdict(table_ratio >= AIMS['table'])} the {AIMS['table']:g}x aim)"
+        f"ACCEPTANCE exact caster: {exact_ratio:.2f}x today's single-thread rays/s (target >= "
+        f"{AIMS['exact']:g}x, CPU time; same ranges bit for bit): "
+        f"{verdict(exact_ratio >= AIMS['exact'])}"
     )
     console.print(
-        f"lookup table: build {build_s:.1f} s wall on {min(2, cores)} threads, "
-        f"{build_cpu_s:.1f} CPU s ({verdict(build_cpu_s / min(2, cores) <= AIMS['build_s'])} the "
-        f"{AIMS['build_s']:g} s aim on {min(2, cores)} idle cores, CPU s / threads), "
-        f"{table.nbytes / 2**20:.0f} MiB, against the exact caster: hit agreement {hits:.4f}, "
-        f"|dr| median {np.median(diff):.3f} m, p95 {p95:.3f} m "
-        f"({verdict(p95 <= AIMS['p95_m'])} the {AIMS['p95_m']:g} m aim), "
-        f"p99 {np.percentile(diff, 99):.2f} m ({load_note()})"
+        f"ACCEPTANCE lookup table: {table_ratio:.0f}x today's raycast rays/s (target >= "
+        f"{AIMS['table']:g}x; {table_vs_exact:.0f}x the exact caster): "
+        f"{verdict(table_ratio >= AIMS['table'])}"
+    )
+    console.print(
+        f"ACCEPTANCE lookup table build: {build_s:.1f} s wall on {threads} threads (target <= "
+        f"{AIMS['build_s']:g} s on {threads} cores; {build_cpu_s:.1f} CPU s): "
+        f"{verdict(build_s <= AIMS['build_s'])}"
+    )
+    console.print(
+        f"ACCEPTANCE lookup table error: p95 |dr| {p95:.3f} m against the exact caster (target "
+        f"<= {AIMS['p95_m']:g} m): {verdict(p95 <= AIMS['p95_m'])}; median {np.median(diff):.3f} "
+        f"m, p99 {np.percentile(diff, 99):.2f} m, hit agreement {hits:.4f}, "
+        f"{table.nbytes / 2**20:.0f} MiB ({load_note()})"
     )
 
 

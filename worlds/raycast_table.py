@@ -301,6 +301,19 @@ def _interleave(planes):
     return out
 
 
+@numba.njit(inline="always")
+def _wrap_bin(k, bins):
+    """``k % bins`` (Python's, non-negative), by one addition or subtraction for the bins of
+    wrapped angles: an integer division per ray cost a fifth of the lookup."""
+    if k >= bins:
+        k -= bins
+        return k if k < bins else k % bins
+    if k < 0:
+        k += bins
+        return k if k >= 0 else k % bins
+    return k
+
+
 @numba.njit(cache=True)
 def _lookup(ranges, px, py, yaw, beams, units, t_max, resolution_m):
     """Ranges (m) of every pose's beams: nearest bin, corrected along the ray for the
@@ -322,7 +335,7 @@ def _lookup(ranges, px, py, yaw, beams, units, t_max, resolution_m):
         ix, iy = int(x), int(y)
         fx, fy = x - ix - 0.5, y - iy - 0.5
         for j in range(n_beams):
-            k = math.floor((yaw[i] + beams[j] + math.pi) / bin_rad + 0.5) % bins
+            k = _wrap_bin(math.floor((yaw[i] + beams[j] + math.pi) / bin_rad + 0.5), bins)
             v = ranges[iy, ix, k]
             if v == NO_HIT:
                 out[i, j] = np.inf
