@@ -78,3 +78,11 @@ def test_cached_table_is_reused_and_a_changed_grid_gets_its_own(tmp_path):
     assert table_key(changed, 36) != table_key(small, 36)
     load_or_build(changed, 36, cache_dir=tmp_path)
     assert len(list(tmp_path.glob("*.npy"))) == 2
+
+
+def test_bin_wrap_is_pythons_modulo():
+    from worlds.raycast_table import _wrap_bin
+
+    for bins in (1, 7, 360):
+        for k in range(-5 * bins, 5 * bins):
+            assert _wrap_bin(k, bins) == k % bins
