@@ -26,8 +26,8 @@ import testbed.experiments.runner
 import testbed.localisation.protocol
 import testbed.sim.simulator
 from testbed.control.pure_pursuit import MIN_LOOKAHEAD_DISTANCE_M, Command, PurePursuit, _as_pose
-from testbed.sim.bodies import RAY_OWN_GROUP, RAY_TARGET_GROUP
-from testbed.sim.simulator import CONTACT_TOLERANCE_M, RAY_BATCH_SIZE, Simulator
+from testbed.sim.bodies import RAY_BATCH_SIZE, RAY_OWN_GROUP, RAY_TARGET_GROUP
+from testbed.sim.simulator import CONTACT_TOLERANCE_M, Simulator
 from worlds.lidar import Scan
 from worlds.se2 import wrap_angle
 

@@ -32,16 +32,17 @@ import weakref
 from dataclasses import dataclass
 from types import TracebackType
 
-import numba
 import numpy as np
 import pybullet as p
 from numpy.typing import ArrayLike, NDArray
 
 from testbed.sim.bodies import (
-    RAY_TARGET_GROUP,
     ROBOT_GROUP,
     SOLID_GROUP,
+    RayCasts,
     add_box_mesh,
+    disconnect,
+    near_boxes,
     yaw_quaternion,
 )
 from testbed.sim.grid_lidar import GridLidar
@@ -52,11 +53,6 @@ from worlds.records import frozen_array
 from worlds.robot import RobotSpec
 from worlds.se2 import wrap_scalar
 from worlds.world import UNKNOWN_KIND, World, boxes_contain
-
-# rayTestBatch accepts at most 16,384 rays, but pybullet 3.2.7 returns an empty tuple for
-# a numpy batch of exactly 16,384 and 16,383 results for such a list. Batches of 8,192
-# are as fast per ray (measured) and well clear of that edge.
-RAY_BATCH_SIZE = 8192
 
 # Touching is not a collision; 1 nm absorbs rounding in Bullet's distance queries.
 CONTACT_TOLERANCE_M = 1e-9
@@ -141,7 +137,7 @@ class Simulator:
         self._odom: tuple[float, float, float] | None = None
 
         self._cids: list[int] = []
-        self._finalizer = weakref.finalize(self, _disconnect, self._cids)
+        self._finalizer = weakref.finalize(self, disconnect, self._cids)
         try:
             self._cid: int | None = self._connect()
             # The ray targets' client; -1 without a PyBullet lidar or without a ray target.
@@ -151,18 +147,13 @@ class Simulator:
         except BaseException:
             self.close()
             raise
-        # A scan's ray origins and ends (x and y rewritten every scan) and rayTestBatch's
-        # arguments, made once (see :meth:`_cast_one`).
-        z = np.full((len(self._angles), 1), self.robot.lidar_height_m)
-        self._ray_ends = (
-            np.hstack([np.zeros((len(z), 2)), z]),
-            np.hstack([np.zeros((len(z), 2)), z]),
+        self._rays = (
+            None
+            if self._ray_cid < 0
+            else RayCasts(
+                self._ray_cid, self._angles, self.lidar.max_range_m, self.robot.lidar_height_m
+            )
         )
-        self._ray_args = {
-            "numThreads": 1,
-            "collisionFilterMask": RAY_TARGET_GROUP,
-            "physicsClientId": self._ray_cid,
-        }
 
     def _connect(self) -> int:
         """A new ``DIRECT`` client, released with this simulator."""
@@ -423,7 +414,7 @@ class Simulator:
         hit = np.zeros(len(xy), dtype=bool)
         if len(self._solid_ids) == 0:
             return hit
-        rows, cols = _near_boxes(np.ascontiguousarray(xy), self._reach_lo, self._reach_hi)
+        rows, cols = near_boxes(np.ascontiguousarray(xy), self._reach_lo, self._reach_hi)
         z = self.robot.height_m / 2.0
         for m, k in zip(rows, cols, strict=True):
             if hit[m]:
@@ -460,30 +451,12 @@ class Simulator:
         return Scan(ranges, self._angles, pose_world=np.array(pose), stamp_s=stamp_s)
 
     def _cast_one(self, pose: tuple[float, float, float]) -> NDArray[np.float64]:
-        """``(B,)`` :meth:`_cast` ranges of one pose, the arrays of its rays kept from the
-        last scan (the same numbers: each is the same float operation on the same values)."""
+        """``(B,)`` :meth:`_cast` ranges of one pose."""
         if self._grid_lidar is not None:
             return self._grid_lidar.scan_ranges(*pose)
-        if self._ray_cid < 0:
+        if self._rays is None:
             return np.full(len(self._angles), np.inf)
-        x, y, yaw = pose
-        heading = yaw + self._angles
-        origin, end = self._ray_ends
-        origin[:, 0] = x
-        origin[:, 1] = y
-        np.multiply(np.cos(heading), self.lidar.max_range_m, out=end[:, 0])
-        end[:, 0] += x
-        np.multiply(np.sin(heading), self.lidar.max_range_m, out=end[:, 1])
-        end[:, 1] += y
-        return self._ranges_of(p.rayTestBatch(origin, end, **self._ray_args), len(heading))
-
-    def _ranges_of(self, results: tuple, n_rays: int) -> NDArray[np.float64]:
-        """Ranges (m) from ``rayTestBatch``'s records; ``inf`` where a ray hit nothing."""
-        if len(results) != n_rays:
-            raise RuntimeError(f"rayTestBatch returned {len(results)} results for {n_rays} rays")
-        # Records (objectUniqueId, linkIndex, hitFraction, hitPosition, normal).
-        max_range, inf = self.lidar.max_range_m, math.inf
-        return np.array([r[2] * max_range if r[0] >= 0 else inf for r in results])
+        return self._rays.cast_one(*pose)
 
     def expected_ranges(self, poses: ArrayLike, num_threads: int = 1) -> NDArray[np.float64]:
         """Exact, noise-free lidar ranges for many poses at once.
@@ -514,46 +487,9 @@ class Simulator:
         """:meth:`expected_ranges` of valid ``(N, 3)`` poses, before the inside test."""
         if self._grid_lidar is not None:
             return self._grid_lidar.expected_ranges(q)
-        n_poses, n_beams = len(q), len(self._angles)
-        n_rays = n_poses * n_beams
-        max_range = self.lidar.max_range_m
-        ranges = np.full(n_rays, np.inf)
-        if self._ray_cid < 0 or n_rays == 0:
-            return ranges.reshape(n_poses, n_beams)
-        z = self.robot.lidar_height_m
-        for start in range(0, n_rays, RAY_BATCH_SIZE):
-            k = np.arange(start, min(start + RAY_BATCH_SIZE, n_rays))
-            pose = q[k // n_beams]
-            heading = pose[:, 2] + self._angles[k % n_beams]
-            origin = np.column_stack([pose[:, 0], pose[:, 1], np.full(len(k), z)])
-            end = origin.copy()
-            end[:, 0] += max_range * np.cos(heading)
-            end[:, 1] += max_range * np.sin(heading)
-            args = {**self._ray_args, "numThreads": num_threads}
-            ranges[k] = self._ranges_of(p.rayTestBatch(origin, end, **args), len(k))
-        return ranges.reshape(n_poses, n_beams)
-
-
-@numba.njit(cache=True)
-def _near_boxes(xy, lo, hi):
-    """``np.nonzero`` of the ``(M, K)`` mask of centres inside boxes' grown bounds, row by
-    row: the broadphase of :meth:`Simulator._discs_collide`, without the mask."""
-    rows, cols = [], []
-    for m in range(xy.shape[0]):
-        x, y = xy[m, 0], xy[m, 1]
-        for k in range(lo.shape[0]):
-            if lo[k, 0] <= x <= hi[k, 0] and lo[k, 1] <= y <= hi[k, 1]:
-                rows.append(m)
-                cols.append(k)
-    return rows, cols
-
-
-def _disconnect(cids: list[int]) -> None:
-    """Release PyBullet clients (those still connected) and forget them."""
-    for cid in cids:
-        if p.isConnected(physicsClientId=cid):
-            p.disconnect(physicsClientId=cid)
-    cids.clear()
+        if self._rays is None:
+            return np.full((len(q), len(self._angles)), np.inf)
+        return self._rays.cast(q, num_threads)
 
 
 def _spawn_rngs(seed: int) -> tuple[np.random.Generator, np.random.Generator]:
