@@ -1,17 +1,19 @@
 """A kinematic PyBullet simulator: a disc robot, exact unicycle motion, lidar, noisy odometry.
 
-Each :class:`Simulator` owns one PyBullet client in ``DIRECT`` mode and nothing is shared
-between instances, so several simulators can live in one process. The world is built
-twice, once per job:
+Each :class:`Simulator` owns its PyBullet clients in ``DIRECT`` mode and nothing is
+shared between instances, so several simulators can live in one process. The world is
+built twice, once per job, each in a client of its own:
 
-- **ray targets**: the side faces (and caps) of every box as one static triangle mesh,
-  except the boxes of a map's unknown space (kind ``unknown``), which are solids only.
-  Bullet ray-casts triangles exactly; ray casts against ``GEOM_BOX`` bodies go through a
-  GJK convex cast whose range error reaches several millimetres.
+- **ray targets** (the ``pybullet`` lidar backend only): the side faces of every box as one
+  static triangle mesh, except the boxes of a map's unknown space (kind ``unknown``),
+  which are solids only. Bullet ray-casts triangles exactly; ray casts against
+  ``GEOM_BOX`` bodies go through a GJK convex cast whose range error reaches several
+  millimetres. Alone in their client, the rays' broadphase meets nothing but the mesh
+  (with the solids beside it, a scan cost half as much again, for the same hits).
 - **solids**: one static ``GEOM_BOX`` body per box with zero collision margin, so the
   disc-to-box distance from ``getClosestPoints`` is exact at corners too (Bullet's default
-  0.04 m margin rounds box corners). Solids are what the robot collides with; they sit in
-  a collision group that rays do not see, and so does the robot's own body.
+  0.04 m margin rounds box corners). Solids are what the robot collides with, beside the
+  robot's own body.
 
 The robot is moved kinematically (``resetBasePositionAndOrientation``); the physics is
 never stepped. Collisions are found with ``getClosestPoints`` against the few boxes whose
@@ -35,10 +37,12 @@ import pybullet as p
 from numpy.typing import ArrayLike, NDArray
 
 from testbed.sim.bodies import (
-    RAY_TARGET_GROUP,
     ROBOT_GROUP,
     SOLID_GROUP,
+    RayCasts,
     add_box_mesh,
+    disconnect,
+    near_boxes,
     yaw_quaternion,
 )
 from testbed.sim.grid_lidar import GridLidar
@@ -49,11 +53,6 @@ from worlds.records import frozen_array
 from worlds.robot import RobotSpec
 from worlds.se2 import wrap_scalar
 from worlds.world import UNKNOWN_KIND, World, boxes_contain
-
-# rayTestBatch accepts at most 16,384 rays, but pybullet 3.2.7 returns an empty tuple for
-# a numpy batch of exactly 16,384 and 16,383 results for such a list. Batches of 8,192
-# are as fast per ray (measured) and well clear of that edge.
-RAY_BATCH_SIZE = 8192
 
 # Touching is not a collision; 1 nm absorbs rounding in Bullet's distance queries.
 CONTACT_TOLERANCE_M = 1e-9
@@ -137,17 +136,32 @@ class Simulator:
         self._pose: tuple[float, float, float] | None = None
         self._odom: tuple[float, float, float] | None = None
 
-        cid = p.connect(p.DIRECT)
-        if cid < 0:
-            raise RuntimeError("could not start a PyBullet DIRECT client")
-        self._cid: int | None = cid
-        self._finalizer = weakref.finalize(self, p.disconnect, physicsClientId=cid)
+        self._cids: list[int] = []
+        self._finalizer = weakref.finalize(self, disconnect, self._cids)
         try:
+            self._cid: int | None = self._connect()
+            # The ray targets' client; -1 without a PyBullet lidar or without a ray target.
+            self._ray_cid = -1
             self._build_world()
             self._build_robot()
         except BaseException:
             self.close()
             raise
+        self._rays = (
+            None
+            if self._ray_cid < 0
+            else RayCasts(
+                self._ray_cid, self._angles, self.lidar.max_range_m, self.robot.lidar_height_m
+            )
+        )
+
+    def _connect(self) -> int:
+        """A new ``DIRECT`` client, released with this simulator."""
+        cid = p.connect(p.DIRECT)
+        if cid < 0:
+            raise RuntimeError("could not start a PyBullet DIRECT client")
+        self._cids.append(cid)
+        return cid
 
     # ----------------------------------------------------------------- construction
 
@@ -158,14 +172,13 @@ class Simulator:
         # Broadphase boxes: each obstacle's axis-aligned bounds grown by the robot radius.
         self._reach_lo = np.zeros((0, 2))
         self._reach_hi = np.zeros((0, 2))
-        self._mesh_id = -1
         if len(self._boxes) == 0:
             return
         corners = np.stack([b.corners() for b in self.world.obstacles])  # (K, 4, 2)
         # A map's unknown space is solid but no ray target: the lidar sees what the map knows.
         seen = np.array([b.kind != UNKNOWN_KIND for b in self.world.obstacles])
-        if seen.any():
-            self._mesh_id = add_box_mesh(cid, corners[seen], height)
+        if seen.any() and self._grid_lidar is None:
+            self._ray_cid = self._build_ray_targets(corners[seen], height)
 
         solids = []
         for box in self.world.obstacles:
@@ -189,6 +202,13 @@ class Simulator:
         r = self.robot.radius_m
         self._reach_lo = corners.min(axis=1) - r
         self._reach_hi = corners.max(axis=1) + r
+
+    def _build_ray_targets(self, corners: NDArray[np.float64], height_m: float) -> int:
+        """The ray-target mesh of ``(K, 4, 2)`` box corners in a client of its own; returns
+        that client."""
+        cid = self._connect()
+        add_box_mesh(cid, corners, height_m)
+        return cid
 
     def _build_robot(self) -> None:
         cid = self._cid
@@ -219,7 +239,7 @@ class Simulator:
         return self._cid is None
 
     def close(self) -> None:
-        """Release the PyBullet client. Calling it again does nothing."""
+        """Release the PyBullet clients. Calling it again does nothing."""
         self._cid = None
         self._finalizer()
 
@@ -394,13 +414,9 @@ class Simulator:
         hit = np.zeros(len(xy), dtype=bool)
         if len(self._solid_ids) == 0:
             return hit
-        near = np.all(
-            (xy[:, None, :] >= self._reach_lo[None]) & (xy[:, None, :] <= self._reach_hi[None]),
-            axis=2,
-        )  # (M, K)
-        rows, cols = np.nonzero(near)
+        rows, cols = near_boxes(np.ascontiguousarray(xy), self._reach_lo, self._reach_hi)
         z = self.robot.height_m / 2.0
-        for m, k in zip(rows.tolist(), cols.tolist(), strict=True):
+        for m, k in zip(rows, cols, strict=True):
             if hit[m]:
                 continue
             points = p.getClosestPoints(
@@ -431,9 +447,16 @@ class Simulator:
         """
         pose = self._require_reset()
         # The robot's disc is clear of every box, so its centre lies in none: no inside test.
-        true_ranges = self._cast(np.array([pose]), num_threads=1)[0]
-        ranges = self.lidar.corrupt(true_ranges, self._lidar_rng)
+        ranges = self.lidar.corrupt(self._cast_one(pose), self._lidar_rng)
         return Scan(ranges, self._angles, pose_world=np.array(pose), stamp_s=stamp_s)
+
+    def _cast_one(self, pose: tuple[float, float, float]) -> NDArray[np.float64]:
+        """``(B,)`` :meth:`_cast` ranges of one pose."""
+        if self._grid_lidar is not None:
+            return self._grid_lidar.scan_ranges(*pose)
+        if self._rays is None:
+            return np.full(len(self._angles), np.inf)
+        return self._rays.cast_one(*pose)
 
     def expected_ranges(self, poses: ArrayLike, num_threads: int = 1) -> NDArray[np.float64]:
         """Exact, noise-free lidar ranges for many poses at once.
@@ -464,38 +487,9 @@ class Simulator:
         """:meth:`expected_ranges` of valid ``(N, 3)`` poses, before the inside test."""
         if self._grid_lidar is not None:
             return self._grid_lidar.expected_ranges(q)
-        n_poses, n_beams = len(q), len(self._angles)
-        n_rays = n_poses * n_beams
-        max_range = self.lidar.max_range_m
-        ranges = np.full(n_rays, np.inf)
-        if self._mesh_id < 0 or n_rays == 0:
-            return ranges.reshape(n_poses, n_beams)
-        z = self.robot.lidar_height_m
-        for start in range(0, n_rays, RAY_BATCH_SIZE):
-            k = np.arange(start, min(start + RAY_BATCH_SIZE, n_rays))
-            pose = q[k // n_beams]
-            heading = pose[:, 2] + self._angles[k % n_beams]
-            origin = np.column_stack([pose[:, 0], pose[:, 1], np.full(len(k), z)])
-            end = origin.copy()
-            end[:, 0] += max_range * np.cos(heading)
-            end[:, 1] += max_range * np.sin(heading)
-            results = p.rayTestBatch(
-                origin,
-                end,
-                numThreads=num_threads,
-                collisionFilterMask=RAY_TARGET_GROUP,
-                physicsClientId=self._cid,
-            )
-            if len(results) != len(k):
-                raise RuntimeError(
-                    f"rayTestBatch returned {len(results)} results for {len(k)} rays"
-                )
-            # Records (objectUniqueId, linkIndex, hitFraction, hitPosition, normal), transposed.
-            hit_ids, _, fractions, _, _ = zip(*results, strict=True)
-            hit_id = np.array(hit_ids, dtype=np.int64)
-            fraction = np.array(fractions, dtype=float)
-            ranges[k] = np.where(hit_id >= 0, fraction * max_range, np.inf)
-        return ranges.reshape(n_poses, n_beams)
+        if self._rays is None:
+            return np.full((len(q), len(self._angles)), np.inf)
+        return self._rays.cast(q, num_threads)
 
 
 def _spawn_rngs(seed: int) -> tuple[np.random.Generator, np.random.Generator]:
