@@ -46,6 +46,10 @@ SCORE_FIELDS = (
     "precision_at_recall",
 )
 SCORE_COLUMNS = ("ROC-AUC", "AP", "IoU", "region P", "region R", "P@R0.8")
+# Defaults of the detector's training: corrupted copies of the training log per defect,
+# and optimiser steps.
+DETECTOR_SEEDS = 12
+DETECTOR_STEPS = 500
 
 MapArg = Annotated[
     str,
@@ -259,6 +263,19 @@ def map_quality_bench(
     model: Annotated[
         Path | None, typer.Option(help="Use this trained model instead of training one.")
     ] = None,
+    detector_seeds: Annotated[
+        int,
+        typer.Option(
+            help="With a training log: train the mapping-defect detector on this many "
+            "corrupted copies of it per defect (0: no detector)."
+        ),
+    ] = DETECTOR_SEEDS,
+    detector_steps: Annotated[
+        int, typer.Option(help="Training steps of the detector (batches of 16 crops).")
+    ] = DETECTOR_STEPS,
+    detector: Annotated[
+        Path | None, typer.Option(help="Use this trained detector instead of training one.")
+    ] = None,
     patch_size: PatchOpt = None,
     epochs: EpochsOpt = None,
     latent: LatentOpt = None,
@@ -271,10 +288,18 @@ def map_quality_bench(
     solid_worlds: SolidWorldsOpt = False,
 ) -> None:
     """Inject defects into the training and held-out maps (and build the mapping defects of
-    held-out laser logs); score the VAE, the scene-normalised score and the baselines."""
+    held-out laser logs); score the VAE, the scene-normalised score, the mapping-defect
+    detector and the baselines."""
+    from quality.map_detector import DetectorConfig, load_detector
     from quality.map_quality import load_model
     from testbed.experiments.map_build import MapBuildRun, is_log, log_maps
-    from testbed.experiments.map_quality_bench import bench_map, unique_names, write_bench
+    from testbed.experiments.map_quality_bench import (
+        bench_map,
+        self_supervised_detector,
+        training_seeds,
+        unique_names,
+        write_bench,
+    )
     from worlds.catalog import resolve_grid
 
     def load_grid(spec: str) -> tuple[str, OccupancyGrid]:
@@ -298,6 +323,23 @@ def map_quality_bench(
         trained = load_model(model, patch_size=patch_size, device=device, threads=threads)
         if trained.threshold is None or trained.reference is None:
             trained = trained.calibrated(train_map[1])
+    found = None
+    if detector is not None:
+        found = load_detector(detector, device=device)
+    elif detector_seeds > 0 and is_log(train):
+        config = DetectorConfig(steps=detector_steps, seed=seed, threads=threads)
+        with _bar("detector") as bar:
+            task = bar.add_task("detector", total=None)
+            found = self_supervised_detector(
+                train,
+                training_seeds(detector_seeds),
+                run,
+                config,
+                lambda stage, done, total: bar.update(
+                    task, description=stage, completed=done, total=total
+                ),
+            )
+        found.save(out / "detector.pt")
     with _bar("defects") as bar:
         task = bar.add_task("defects", total=None)
         rows, files = write_bench(
@@ -307,6 +349,7 @@ def map_quality_bench(
             out,
             seed=seed,
             progress=lambda done, total: bar.update(task, completed=done, total=total),
+            detector=found,
         )
     console.print(_summary_table(rows, train_map[0]))
     for f in files:

@@ -14,7 +14,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -23,6 +23,7 @@ from numpy.typing import NDArray
 from PIL import Image
 
 from quality.map_build import (
+    POSE_DEFECTS,
     MapBuildConfig,
     PoseCorruption,
     PoseDefectConfig,
@@ -34,6 +35,7 @@ from quality.map_build import (
 from testbed.experiments.results import write_spec
 from worlds.carmen import read_carmen
 from worlds.config import Integer, stage
+from worlds.errors import InputError
 from worlds.grid import OccupancyGrid
 
 # Suffixes of the files ``map-build`` and the benchmark take for CARMEN logs.
@@ -103,14 +105,48 @@ def log_maps(
             unknown defect, or a log too short for a defect.
     """
     run = run or MapBuildRun()
+    streams = [(d, np.random.default_rng([run.seed, i])) for i, d in enumerate(defects)]
+    return _build_maps(path, streams, run, progress)
+
+
+def training_maps(
+    path: str | Path,
+    seeds: Sequence[int],
+    run: MapBuildRun | None = None,
+    progress: Callable[[int, int], None] | None = None,
+) -> list[LogMaps]:
+    """A log's maps with each mapping defect at each seed: the detector's training set.
+
+    Seed ``s`` draws defect ``i`` of :data:`~quality.map_build.POSE_DEFECTS` from the
+    stream ``(s, i)``, as :func:`log_maps` with ``run.seed = s`` would; the clean map is
+    built once.
+
+    Returns:
+        One :class:`LogMaps` per seed and defect, seeds in order.
+
+    Raises:
+        InputError: As :func:`log_maps`; no seeds.
+    """
+    if not len(seeds):
+        raise InputError("no seeds to corrupt the training log with", field="seeds")
+    streams = [
+        (d, np.random.default_rng([seed, i])) for seed in seeds for i, d in enumerate(POSE_DEFECTS)
+    ]
+    return _build_maps(path, streams, run or MapBuildRun(), progress)
+
+
+def _build_maps(
+    path: str | Path,
+    streams: Sequence[tuple[str, np.random.Generator]],
+    run: MapBuildRun,
+    progress: Callable[[int, int], None] | None,
+) -> list[LogMaps]:
+    """The clean map of a log and one damaged map per ``(defect, random stream)``."""
     log = read_carmen(path)
     poses = log.poses()
     # Corrupt first: an unknown defect fails before any casting.
-    corrupted = [
-        corrupt_poses(poses, d, np.random.default_rng([run.seed, i]), run.defect)
-        for i, d in enumerate(defects)
-    ]
-    total = len(log) * (1 + len(defects))
+    corrupted = [corrupt_poses(poses, d, rng, run.defect) for d, rng in streams]
+    total = len(log) * (1 + len(streams))
     done = 0
 
     def step(n: int, _total: int) -> None:
@@ -119,10 +155,10 @@ def log_maps(
 
     frame = grid_frame(log.scans, poses, run.build)
     clean = build_grid(log.scans, poses, run.build, frame, step)
-    if not defects:
+    if not streams:
         return [LogMaps(log.name, clean)]
     out = []
-    for bad_poses, corruption in corrupted:  # a loop over the one or two defects
+    for bad_poses, corruption in corrupted:  # a loop over the defects
         done += len(log)
         damaged = build_grid(log.scans, bad_poses, run.build, frame, step)
         out.append(LogMaps(log.name, clean, damaged, defect_mask(clean, damaged), corruption))

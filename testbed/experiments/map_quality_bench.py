@@ -44,6 +44,7 @@ from quality.map_defects import (
     local_occupied_proportion,
     score_cells,
 )
+from quality.map_detector import DefectDetector, DefectExample, DetectorConfig, train_detector
 from quality.map_quality import MapQualityModel, per_map_threshold
 from quality.map_regions import (
     RegionConfig,
@@ -51,14 +52,17 @@ from quality.map_regions import (
     precision_at_recall,
     ranked_precision_recall,
 )
-from testbed.experiments.map_build import LogMaps, MapBuildRun, is_log, log_maps
+from testbed.experiments.map_build import LogMaps, MapBuildRun, is_log, log_maps, training_maps
 from worlds.errors import InputError
 from worlds.grid import OccupancyGrid
 
-METHODS = ("vae_loss", "vae_normalised", "local_occupied", "local_corners")
+METHODS = ("vae_loss", "vae_normalised", "local_occupied", "local_corners", "detector")
 # k of the per-map threshold rule, median + k MAD over the occupied cells: picked on the
 # mapping defects of the ACES log with a model trained on Intel (README), not on a test map.
 PER_MAP_K = 2.0
+# First seed of the corrupted training maps of the detector (the test defects use the
+# benchmark's seed, 0 by default).
+DETECTOR_SEED_BASE = 1000
 # The recall a ranked list of regions must reach for ``precision_at_recall``.
 REQUIRED_RECALL = 0.8
 
@@ -138,6 +142,7 @@ def bench_cases(
     defects: Sequence[str] = DEFECTS,
     regions: RegionConfig | None = None,
     per_map_k: float = PER_MAP_K,
+    detector: DefectDetector | None = None,
 ) -> Iterator[BenchCase]:
     """Score every method on every defect of every map, one case at a time.
 
@@ -153,6 +158,8 @@ def bench_cases(
         defects: Which defects to inject.
         regions: How flagged cells and defect cells are grouped into regions.
         per_map_k: k of the per-map threshold rule.
+        detector: A trained mapping-defect detector, scored as ``detector``; ``None``
+            leaves it out.
 
     Yields:
         One :class:`BenchCase` per map and defect, maps in order (training map first), the
@@ -185,7 +192,7 @@ def bench_cases(
             for d in defects
         )
         for damaged in itertools.chain(injected, bench_map.mapping):
-            scores = method_scores(model, damaged.grid)
+            scores = method_scores(model, damaged.grid, detector)
             domain = evaluation_domain(clean, damaged.grid)
             flags = {}
             rows = []
@@ -225,14 +232,62 @@ def bench_cases(
             )
 
 
-def method_scores(model: MapQualityModel, grid: OccupancyGrid) -> dict[str, NDArray[np.float32]]:
-    """``(H, W)`` score map of every method of :data:`METHODS` on one map."""
+def method_scores(
+    model: MapQualityModel, grid: OccupancyGrid, detector: DefectDetector | None = None
+) -> dict[str, NDArray[np.float32]]:
+    """``(H, W)`` score map of every method of :data:`METHODS` on one map (``detector``
+    only if one is given)."""
     loss = model.loss_map(grid)
-    return {
+    scores = {
         "vae_loss": loss,
         "vae_normalised": model.normalised_map(grid, loss),
         **baseline_scores(grid, model.config.patch_size),
     }
+    if detector is not None:
+        scores["detector"] = detector.score_map(grid)
+    return scores
+
+
+def training_seeds(n: int) -> list[int]:
+    """The ``n`` corruption seeds of the detector's training maps: :data:`DETECTOR_SEED_BASE`
+    onwards, apart from the seeds of the benchmark's test defects."""
+    return list(range(DETECTOR_SEED_BASE, DETECTOR_SEED_BASE + n))
+
+
+def self_supervised_detector(
+    log: str | Path,
+    seeds: Sequence[int],
+    run: MapBuildRun | None = None,
+    config: DetectorConfig | None = None,
+    progress: Callable[[str, int, int], None] | None = None,
+) -> DefectDetector:
+    """Train the mapping-defect detector on the training log's own corrupted maps.
+
+    Each seed gives one registration mistake and one missed loop closure of the log
+    (:func:`~testbed.experiments.map_build.training_maps`); the detector learns their
+    masks (:func:`quality.map_detector.train_detector`). Only the training log is read.
+
+    Args:
+        log: The training CARMEN log.
+        seeds: Seeds of the corruptions (use other seeds than the test defects').
+        run: How the log is mapped and its poses corrupted.
+        config: Network and schedule of the detector.
+        progress: ``progress(stage, done, total)``, stage ``"build"`` (scans) then
+            ``"train"`` (steps).
+    """
+    maps = training_maps(
+        log, seeds, run, None if progress is None else lambda d, t: progress("build", d, t)
+    )
+    examples = [
+        DefectExample(m.damaged, m.mask, evaluation_domain(m.clean, m.damaged))
+        for m in maps
+        if m.damaged is not None and m.mask is not None
+    ]
+    return train_detector(
+        examples,
+        config,
+        progress=None if progress is None else lambda d, t: progress("train", d, t),
+    )
 
 
 def mapping_defects(maps: Sequence[LogMaps]) -> tuple[DefectedMap, ...]:
@@ -273,6 +328,7 @@ def write_bench(
     out: Path,
     seed: int = 0,
     progress: Callable[[int, int], None] | None = None,
+    detector: DefectDetector | None = None,
 ) -> tuple[list[ScoreRow], list[Path]]:
     """Run :func:`bench_cases` and write its results under ``out``.
 
@@ -291,7 +347,7 @@ def write_bench(
     total = (1 + len(tests)) * len(DEFECTS) + sum(
         len(t.mapping) for t in tests if isinstance(t, BenchMap)
     )
-    cases = bench_cases(model, train, tests, seed=seed)
+    cases = bench_cases(model, train, tests, seed=seed, detector=detector)
     for name, group in itertools.groupby(cases, key=lambda case: case.map):
         per_map = []
         for case in group:

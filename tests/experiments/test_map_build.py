@@ -11,8 +11,14 @@ import pytest
 from helpers import square_room_log
 from PIL import Image
 
-from quality.map_build import MapBuildConfig
-from testbed.experiments.map_build import MapBuildRun, is_log, log_maps, write_log_maps
+from quality.map_build import POSE_DEFECTS, MapBuildConfig
+from testbed.experiments.map_build import (
+    MapBuildRun,
+    is_log,
+    log_maps,
+    training_maps,
+    write_log_maps,
+)
 from worlds.errors import InputError
 from worlds.grid import load_map
 
@@ -86,3 +92,15 @@ def test_refused_logs_and_defects_write_nothing(log_path, tmp_path):
 def test_is_log_knows_carmen_suffixes():
     assert is_log("a/intel-corrected.log.gz") and is_log("x.LOG") and is_log("y.clf")
     assert not is_log("map.yaml") and not is_log("map.pgm")
+
+
+def test_training_maps_are_log_maps_at_each_seed(log_path):
+    maps = training_maps(log_path, [0, 3], RUN)
+    assert [m.corruption.defect for m in maps] == list(POSE_DEFECTS) * 2
+    for seed, pair in ((0, maps[:2]), (3, maps[2:])):
+        alone = log_maps(log_path, POSE_DEFECTS, MapBuildRun(build=RUN.build, seed=seed))
+        for a, b in zip(pair, alone, strict=True):
+            assert a.damaged == b.damaged and a.clean == b.clean
+            np.testing.assert_array_equal(a.mask, b.mask)
+    with pytest.raises(InputError, match="no seeds"):
+        training_maps(log_path, [], RUN)

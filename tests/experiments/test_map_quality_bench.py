@@ -9,6 +9,7 @@ from helpers import room_grid, scattered_world, square_room_log, tiny_vae_config
 
 from quality.map_build import POSE_DEFECTS, MapBuildConfig
 from quality.map_defects import DEFECTS, evaluation_domain
+from quality.map_detector import DetectorConfig
 from quality.map_quality import MapQualityModel, train_vae
 from testbed.experiments.map_build import MapBuildRun
 from testbed.experiments.map_quality_bench import (
@@ -17,6 +18,8 @@ from testbed.experiments.map_quality_bench import (
     ScoreRow,
     bench_cases,
     bench_map,
+    self_supervised_detector,
+    training_seeds,
     transfer_rows,
     unique_names,
     write_csv,
@@ -48,7 +51,7 @@ def test_bench_scores_every_defect_and_method(model, room):
         ("other", "thickened_walls"),
     ]
     for case in cases:
-        assert [r.method for r in case.rows] == list(METHODS)
+        assert [r.method for r in case.rows] == [m for m in METHODS if m != "detector"]
         assert all(0.0 <= r.auroc <= 1.0 and 0.0 <= r.average_precision <= 1.0 for r in case.rows)
         assert case.held_out == (case.map == "other")
         for row in case.rows:
@@ -67,14 +70,23 @@ def test_bench_scores_the_mapping_defects_of_a_log(model, room, tmp_path):
     assert held.name == "square" and [d.defect for d in held.mapping] == list(POSE_DEFECTS)
     for d in held.mapping:
         np.testing.assert_array_equal(d.mask, d.grid.cells != held.grid.cells)
-    cases = list(bench_cases(model, ("room", room), [held], defects=DEFECTS[:1]))
+    train_log = square_room_log(tmp_path / "train.log", scans=60, side_m=6.0)
+    config = DetectorConfig(channels=4, steps=5, batch_size=2, crop_cells=32)
+    detector = self_supervised_detector(train_log, training_seeds(2), run, config)
+    cases = list(bench_cases(model, ("room", room), [held], defects=DEFECTS[:1], detector=detector))
     assert [(c.map, c.damaged.defect) for c in cases] == [
         ("room", DEFECTS[0]),
         ("square", DEFECTS[0]),
         ("square", "registration"),
         ("square", "loop_closure"),
     ]
-    assert all(len(c.rows) == len(METHODS) for c in cases)
+    assert all([r.method for r in c.rows] == list(METHODS) for c in cases)
+    assert all(c.scores["detector"].shape == c.damaged.grid.shape for c in cases)
+
+
+def test_training_seeds_avoid_the_test_defects_seed():
+    seeds = training_seeds(12)
+    assert len(set(seeds)) == 12 and 0 not in seeds
 
 
 def test_bench_refuses_an_uncalibrated_model_and_unknown_defects(model, room):

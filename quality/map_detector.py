@@ -1,0 +1,315 @@
+"""A mapping-defect detector learned on corrupted copies of one training map.
+
+What a registration mistake or a missed loop closure does to an occupancy grid is not an
+odd-looking patch (the VAE's cue) but a pattern over metres: the later part of the
+trajectory is rigidly moved, so its walls appear shifted, doubled or frayed where they
+meet the earlier part, and its beams clear fans of free cells through and beyond the
+clean walls. Most of a defect's cells (70-80 % on the shared logs) are such unknown ->
+free cells, locally ordinary corridor; only the wider context says they are wrong.
+
+The detector is a small fully convolutional network that maps a grid to a per-cell
+defect logit. It is trained self-supervised on the training map only: the training log's
+poses are corrupted by the same generators as the benchmark's defects
+(:func:`quality.map_build.corrupt_poses`) at many seeds, each corrupted map is rebuilt on
+the clean map's frame, and the target is its defect mask (cells that differ from the
+clean map). No test map is seen. The network is
+
+* a full-resolution stage: two 3 x 3 convolutions (cell-level texture: doubled and frayed
+  walls, speckle);
+* a context stage at half resolution: 2 x 2 average pooling and five 3 x 3 convolutions
+  dilated 1, 2, 4, 8, 16, a receptive field of about 130 cells (6.5 m at 0.05 m), enough
+  to see a wall and the free fan 0.3-1 m beyond it;
+* a head on both (the context upsampled): a 3 x 3 convolution and a 1 x 1 to the logit.
+
+Inputs are the one-hot cell classes (free, occupied, unknown); training takes random
+crops in a random one of the 8 symmetries of the square and minimises the binary
+cross-entropy over the evaluation domain (cells known in the clean or the damaged map).
+Scoring runs the whole map at once. Training and scoring run inside
+:func:`~quality.map_vae.torch_session` (seeded, pinned threads, deterministic kernels):
+the same seed gives the same detector and the same score map.
+
+Frames: grids follow :class:`~worlds.grid.OccupancyGrid` (row 0 at the bottom); the score
+is map-shaped. torch is imported here, in :mod:`quality.map_vae` and in
+:mod:`quality.map_quality` only.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Annotated
+
+import numpy as np
+import torch
+from numpy.typing import NDArray
+from pydantic import Field
+from torch import nn
+
+from quality.map_defects import window_sums
+from quality.map_vae import SYMMETRIES, symmetry, torch_session
+from worlds.config import Count, Integer, PositiveFloat, Probability, stage
+from worlds.errors import InputError
+from worlds.grid import OccupancyGrid
+
+CHECKPOINT_FORMAT = "map-defect-detector"
+CHECKPOINT_VERSION = 1
+# Input channels: one-hot free, occupied, unknown.
+N_INPUTS = 3
+# Dilations of the context stage (at half resolution).
+DILATIONS = (1, 2, 4, 8, 16)
+
+Progress = Callable[[int, int], None]
+
+
+@stage("detector")
+class DetectorConfig:
+    """Network and training of the mapping-defect detector.
+
+    Args:
+        channels: Feature channels of every convolution.
+        steps: Optimiser steps (one batch of crops each).
+        batch_size: Crops per step.
+        crop_cells: Side of a training crop (cells); a multiple of 2.
+        min_known: A crop needs at least this fraction of cells in the evaluation domain.
+        learning_rate: Adam step size.
+        seed: Seeds the weights, the crops and their symmetries.
+        threads: torch CPU threads (one by default, see :class:`~quality.map_vae.VAEConfig`).
+    """
+
+    channels: Count = 16
+    steps: Count = 500
+    batch_size: Count = 16
+    crop_cells: Annotated[int, Field(ge=32, multiple_of=2)] = 160
+    min_known: Probability = 0.2
+    learning_rate: PositiveFloat = 3e-3
+    seed: Integer = 0
+    threads: Count = 1
+
+
+@dataclass(frozen=True, eq=False)
+class DefectExample:
+    """One training map: a damaged grid and its defect mask.
+
+    Args:
+        grid: The map rebuilt from corrupted poses.
+        mask: ``(H, W)`` bool cells that differ from the clean map.
+        domain: ``(H, W)`` bool cells known in the clean or the damaged map (the loss
+            counts these).
+    """
+
+    grid: OccupancyGrid
+    mask: NDArray[np.bool_]
+    domain: NDArray[np.bool_]
+
+
+class DefectNet(nn.Module):
+    """Fully convolutional ``(B, 3, H, W)`` one-hot cells -> ``(B, 1, H, W)`` defect logits.
+
+    See the module doc for the stages. Any ``H, W`` works (odd sizes are padded by one
+    cell for the pooling and cropped back).
+    """
+
+    def __init__(self, channels: int) -> None:
+        super().__init__()
+        c = channels
+        self.full = nn.Sequential(
+            nn.Conv2d(N_INPUTS, c, 3, padding=1),
+            nn.ReLU(),
+            nn.Conv2d(c, c, 3, padding=1),
+            nn.ReLU(),
+        )
+        context: list[nn.Module] = [nn.AvgPool2d(2)]
+        for d in DILATIONS:
+            context += [nn.Conv2d(c, c, 3, padding=d, dilation=d), nn.ReLU()]
+        self.context = nn.Sequential(*context)
+        self.head = nn.Sequential(nn.Conv2d(2 * c, c, 3, padding=1), nn.ReLU(), nn.Conv2d(c, 1, 1))
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        h, w = x.shape[-2:]
+        x = nn.functional.pad(x, (0, w % 2, 0, h % 2))
+        fine = self.full(x)
+        coarse = nn.functional.interpolate(self.context(fine), scale_factor=2, mode="nearest")
+        return self.head(torch.cat([fine, coarse], 1))[..., :h, :w]
+
+
+def detector_input(grid: OccupancyGrid) -> NDArray[np.float32]:
+    """``(3, H, W)`` float32 one-hot cell classes: free, occupied, unknown."""
+    return np.stack([grid.free, grid.occupied, grid.unknown]).astype(np.float32)
+
+
+@dataclass(frozen=True, eq=False)
+class DefectDetector:
+    """A trained detector.
+
+    Args:
+        config: How it was trained.
+        network: The network, in eval mode.
+        train_loss: Mean loss of each tenth of the training steps.
+        device: Where scoring runs.
+    """
+
+    config: DetectorConfig
+    network: DefectNet
+    train_loss: tuple[float, ...] = ()
+    device: str = "cpu"
+
+    def score_map(self, grid: OccupancyGrid) -> NDArray[np.float32]:
+        """``(H, W)`` float32 defect logit of every cell (larger = more suspicious)."""
+        device = torch.device(self.device)
+        x = torch.from_numpy(detector_input(grid))[None].to(device)
+        self.network.eval()
+        with torch_session(self.config.seed, self.config.threads, device), torch.no_grad():
+            return self.network(x)[0, 0].cpu().numpy().astype(np.float32)
+
+    def save(self, path: str | Path) -> Path:
+        """Write the weights, configuration and training curve to one checkpoint."""
+        path = Path(path)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        torch.save(
+            {
+                "format": CHECKPOINT_FORMAT,
+                "version": CHECKPOINT_VERSION,
+                "config": dataclasses.asdict(self.config),
+                "train_loss": list(self.train_loss),
+                "state_dict": {k: v.detach().cpu() for k, v in self.network.state_dict().items()},
+            },
+            path,
+        )
+        return path
+
+
+def train_detector(
+    examples: Sequence[DefectExample],
+    config: DetectorConfig | None = None,
+    device: str = "cpu",
+    progress: Progress | None = None,
+) -> DefectDetector:
+    """Train the detector on damaged maps and their masks (see the module doc).
+
+    Args:
+        examples: The corrupted training maps.
+        config: Network and schedule.
+        device: torch device.
+        progress: ``progress(step, config.steps)`` every tenth of the steps.
+
+    Returns:
+        The trained detector.
+
+    Raises:
+        InputError: No example, a map smaller than a crop, or no crop with enough known
+            cells.
+    """
+    config = config or DetectorConfig()
+    if not examples:
+        raise InputError("no damaged maps to train the detector on", field="examples")
+    s = config.crop_cells
+    rng = np.random.default_rng(config.seed)
+    origins = [_crop_origins(e, config) for e in examples]
+    usable = [i for i, o in enumerate(origins) if len(o)]
+    if not usable:
+        raise InputError(
+            f"no {s} x {s} crop of the training maps has {config.min_known:.0%} known cells",
+            field="detector.crop_cells",
+            hint="train on larger maps or use a smaller crop_cells",
+        )
+    inputs = [detector_input(e.grid) for e in examples]
+    # Target and loss weight of every cell, stacked once per map.
+    targets = [np.stack([e.mask, e.domain]).astype(np.float32) for e in examples]
+    dev = torch.device(device)
+    with torch_session(config.seed, config.threads, dev):
+        network = DefectNet(config.channels).to(dev)
+        optimiser = torch.optim.Adam(network.parameters(), lr=config.learning_rate)
+        network.train()
+        losses: list[float] = []
+        tenth = max(config.steps // 10, 1)
+        for step in range(config.steps):
+            which = rng.choice(usable, size=config.batch_size)
+            picks = [origins[i][rng.integers(len(origins[i]))] for i in which]
+            x = np.stack(
+                [inputs[i][:, r : r + s, c : c + s] for i, (r, c) in zip(which, picks, strict=True)]
+            )
+            y = np.stack(
+                [
+                    targets[i][:, r : r + s, c : c + s]
+                    for i, (r, c) in zip(which, picks, strict=True)
+                ]
+            )
+            k = int(rng.integers(SYMMETRIES))
+            xt = symmetry(torch.from_numpy(x), k).to(dev)
+            yt = symmetry(torch.from_numpy(y), k).to(dev)
+            target, weight = yt[:, :1], yt[:, 1:]
+            loss = (
+                nn.functional.binary_cross_entropy_with_logits(
+                    network(xt), target, reduction="none"
+                )
+                * weight
+            ).sum() / weight.sum().clamp(min=1.0)
+            optimiser.zero_grad()
+            loss.backward()
+            optimiser.step()
+            losses.append(loss.item())
+            if progress is not None and ((step + 1) % tenth == 0 or step + 1 == config.steps):
+                progress(step + 1, config.steps)
+    network.eval()
+    curve = tuple(float(np.mean(c)) for c in np.array_split(losses, min(10, len(losses))))
+    return DefectDetector(config, network, curve, device)
+
+
+def load_detector(path: str | Path, device: str = "cpu") -> DefectDetector:
+    """Load a detector saved by :meth:`DefectDetector.save`.
+
+    Raises:
+        InputError: A missing or unreadable file, another format or version, or weights
+            that do not match the configuration.
+    """
+    path = Path(path)
+    if not path.is_file():
+        raise InputError("no such detector file", source=path, hint="train one first")
+    try:
+        doc = torch.load(path, map_location="cpu", weights_only=True)
+    except Exception as exc:  # torch raises many types on a bad file
+        raise InputError(f"not a detector checkpoint ({type(exc).__name__})", source=path) from None
+    if not isinstance(doc, dict) or doc.get("format") != CHECKPOINT_FORMAT:
+        raise InputError("not a detector checkpoint", source=path, field="format")
+    if doc.get("version") != CHECKPOINT_VERSION:
+        raise InputError(
+            f"detector version {doc.get('version')!r} is not {CHECKPOINT_VERSION}",
+            source=path,
+            field="version",
+            hint="retrain the detector",
+        )
+    try:
+        config = DetectorConfig(**doc["config"])
+    except (TypeError, KeyError) as exc:
+        raise InputError(f"bad configuration: {exc}", source=path, field="config") from None
+    except InputError as exc:
+        raise exc.within(path) from None
+    network = DefectNet(config.channels)
+    try:
+        network.load_state_dict(doc["state_dict"])
+    except (RuntimeError, KeyError) as exc:
+        raise InputError(
+            f"weights do not match the configuration: {str(exc).splitlines()[0]}",
+            source=path,
+            field="state_dict",
+            hint="the file is damaged; train a new detector",
+        ) from None
+    network.to(torch.device(device)).eval()
+    return DefectDetector(config, network, tuple(doc.get("train_loss", ())), device)
+
+
+def _crop_origins(example: DefectExample, config: DetectorConfig) -> NDArray[np.int64]:
+    """``(P, 2)`` lower-left corners, every quarter crop, of crops with enough known cells."""
+    s = config.crop_cells
+    h, w = example.mask.shape
+    if h < s or w < s:
+        return np.zeros((0, 2), np.int64)
+    step = max(s // 4, 1)
+    rows = np.union1d(np.arange(0, h - s + 1, step), [h - s])
+    cols = np.union1d(np.arange(0, w - s + 1, step), [w - s])
+    r, c = (a.ravel() for a in np.meshgrid(rows, cols, indexing="ij"))
+    known = window_sums(example.domain, r, c, s) / s**2
+    keep = known >= config.min_known
+    return np.stack([r[keep], c[keep]], axis=1)

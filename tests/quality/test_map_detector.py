@@ -1,0 +1,127 @@
+"""The mapping-defect detector: trained on a synthetic room's corrupted maps it finds the
+defect of a corruption it has not seen, above ordinary walls; one seed one detector; the
+checkpoint round trip and the files it refuses."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pytest
+import torch
+from helpers import square_room_log
+from sklearn.metrics import average_precision_score, roc_auc_score
+
+from quality.map_build import (
+    POSE_DEFECTS,
+    MapBuildConfig,
+    build_grid,
+    corrupt_poses,
+    defect_mask,
+    grid_frame,
+)
+from quality.map_defects import evaluation_domain, local_occupied_proportion
+from quality.map_detector import (
+    DefectExample,
+    DefectNet,
+    DetectorConfig,
+    detector_input,
+    load_detector,
+    train_detector,
+)
+from worlds.carmen import read_carmen
+from worlds.errors import InputError
+
+BUILD = MapBuildConfig(resolution_m=0.1, margin_m=0.5)
+CONFIG = DetectorConfig(channels=8, steps=120, batch_size=8, crop_cells=32, learning_rate=5e-3)
+
+
+def _examples(log, seeds):
+    poses = log.poses()
+    frame = grid_frame(log.scans, poses, BUILD)
+    clean = build_grid(log.scans, poses, BUILD, frame)
+    out = []
+    for seed in seeds:
+        for i, d in enumerate(POSE_DEFECTS):
+            bad, _ = corrupt_poses(poses, d, np.random.default_rng([seed, i]))
+            damaged = build_grid(log.scans, bad, BUILD, frame)
+            out.append(
+                DefectExample(
+                    damaged, defect_mask(clean, damaged), evaluation_domain(clean, damaged)
+                )
+            )
+    return out
+
+
+@pytest.fixture(scope="module")
+def room(tmp_path_factory):
+    log = read_carmen(square_room_log(tmp_path_factory.mktemp("log") / "room.log", scans=60))
+    return _examples(log, range(1, 5)), _examples(log, [99])
+
+
+@pytest.fixture(scope="module")
+def detector(room):
+    return train_detector(room[0], CONFIG)
+
+
+def test_detector_finds_an_unseen_defect_better_than_the_local_baseline(room, detector):
+    for ex in room[1]:
+        score = detector.score_map(ex.grid)
+        assert score.shape == ex.grid.shape and score.dtype == np.float32
+        y, s = ex.mask[ex.domain], score[ex.domain]
+        ap = average_precision_score(y, s)
+        assert ap > 3.0 * y.mean()
+        assert roc_auc_score(y, s) > 0.8
+        local = local_occupied_proportion(ex.grid, 28)[ex.domain]
+        assert ap > average_precision_score(y, local)
+
+
+def test_training_loss_falls(detector):
+    curve = detector.train_loss
+    assert len(curve) == 10 and curve[-1] < curve[0]
+
+
+def test_same_seed_same_detector_and_scores(room, detector):
+    again = train_detector(room[0], CONFIG)
+    grid = room[1][0].grid
+    np.testing.assert_array_equal(detector.score_map(grid), again.score_map(grid))
+    other = train_detector(room[0], dataclasses.replace(CONFIG, seed=1))
+    assert not np.array_equal(detector.score_map(grid), other.score_map(grid))
+
+
+def test_network_keeps_any_map_shape():
+    net = DefectNet(4)
+    for h, w in ((33, 40), (40, 33), (1, 1)):
+        assert net(torch.zeros(2, 3, h, w)).shape == (2, 1, h, w)
+
+
+def test_input_is_one_hot(room):
+    grid = room[1][0].grid
+    x = detector_input(grid)
+    assert x.shape == (3, *grid.shape)
+    np.testing.assert_array_equal(x.sum(axis=0), 1.0)
+    np.testing.assert_array_equal(x[1] > 0, grid.occupied)
+
+
+def test_checkpoint_round_trip(room, detector, tmp_path):
+    path = detector.save(tmp_path / "d.pt")
+    loaded = load_detector(path)
+    grid = room[1][0].grid
+    np.testing.assert_array_equal(loaded.score_map(grid), detector.score_map(grid))
+    assert loaded.config == detector.config and loaded.train_loss == detector.train_loss
+
+
+def test_refuses_bad_files_and_no_examples(tmp_path, room):
+    with pytest.raises(InputError, match="no such"):
+        load_detector(tmp_path / "missing.pt")
+    (tmp_path / "junk.pt").write_text("not a checkpoint")
+    with pytest.raises(InputError, match="not a detector"):
+        load_detector(tmp_path / "junk.pt")
+    torch.save({"format": "map-quality-vae"}, tmp_path / "vae.pt")
+    with pytest.raises(InputError, match="not a detector"):
+        load_detector(tmp_path / "vae.pt")
+    with pytest.raises(InputError, match="no damaged maps"):
+        train_detector([], CONFIG)
+    big = DetectorConfig(crop_cells=1000)
+    with pytest.raises(InputError, match="crop_cells"):
+        train_detector(room[0], big)
