@@ -48,6 +48,8 @@ from pydantic import Field
 from torch import nn
 
 from quality.map_defects import window_sums
+from quality.map_quality import MapAssessment, per_map_threshold
+from quality.map_regions import RegionConfig, flag_regions
 from quality.map_vae import SYMMETRIES, symmetry, torch_session
 from worlds.config import Count, Integer, PositiveFloat, Probability, stage
 from worlds.errors import InputError
@@ -162,6 +164,23 @@ class DefectDetector:
         self.network.eval()
         with torch_session(self.config.seed, self.config.threads, device), torch.no_grad():
             return self.network(x)[0, 0].cpu().numpy().astype(np.float32)
+
+    def assess(
+        self, grid: OccupancyGrid, per_map_k: float, regions: RegionConfig | None = None
+    ) -> MapAssessment:
+        """Score map, flagged cells and ranked regions of ``grid``.
+
+        The threshold is the per-map rule (:func:`~quality.map_quality.per_map_threshold`,
+        ``median + k MAD`` of the score over the map's occupied cells): no labels.
+
+        Raises:
+            InputError: A map without occupied cells.
+        """
+        score = self.score_map(grid)
+        threshold = per_map_threshold(score, grid, per_map_k)
+        flags = score > threshold
+        found, _ = flag_regions(score, flags, threshold, regions)
+        return MapAssessment(score, flags, float(threshold), 0, tuple(found))
 
     def save(self, path: str | Path) -> Path:
         """Write the weights, configuration and training curve to one checkpoint."""

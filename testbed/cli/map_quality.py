@@ -32,7 +32,7 @@ from rich.table import Table
 from testbed.terminal import console, err_console, friendly_errors
 
 if TYPE_CHECKING:
-    from quality.map_quality import MapQualityModel
+    from quality.map_quality import MapAssessment, MapQualityModel
     from quality.map_vae import VAEConfig
     from testbed.experiments.map_quality_bench import ScoreRow
     from worlds.grid import OccupancyGrid
@@ -50,6 +50,8 @@ SCORE_COLUMNS = ("ROC-AUC", "AP", "IoU", "region P", "region R", "P@R0.8")
 # and optimiser steps.
 DETECTOR_SEEDS = 12
 DETECTOR_STEPS = 500
+# k of the detector's per-map threshold (``map-quality --detector``), as the bench's.
+DETECTOR_K = 2.0
 
 MapArg = Annotated[
     str,
@@ -175,6 +177,13 @@ def map_quality(
             "(no labels, no clean map; the benchmark uses 2).",
         ),
     ] = None,
+    detector: Annotated[
+        Path | None,
+        typer.Option(
+            help="Score with this mapping-defect detector (detector.pt of map-quality-bench) "
+            f"instead of a VAE; threshold median + K MAD, K from --per-map [{DETECTOR_K:g}]."
+        ),
+    ] = None,
     patch_size: PatchOpt = None,
     epochs: EpochsOpt = None,
     latent: LatentOpt = None,
@@ -186,7 +195,9 @@ def map_quality(
     occupied_thresh: OccupiedThreshOpt = None,
     solid_worlds: SolidWorldsOpt = False,
 ) -> None:
-    """Flag suspicious cells of a map with a patch VAE; write the figure, loss and flags."""
+    """Flag suspicious cells of a map with a patch VAE (or the mapping-defect detector); write
+    the figure, score, flags and ranked regions."""
+    from quality.map_detector import load_detector
     from quality.map_quality import load_model
     from testbed.figures.map_quality import save_assessment
     from worlds.catalog import resolve_grid
@@ -194,6 +205,13 @@ def map_quality(
 
     name, grid = resolve_grid(map_path, resolution, free_thresh, occupied_thresh, solid_worlds)
     out = out if out is not None else Path("results/map-quality") / name
+    if detector is not None:
+        found = load_detector(detector, device=device).assess(
+            grid, DETECTOR_K if per_map is None else per_map
+        )
+        files = save_assessment(grid, found, out, title=name, score_label="defect logit")
+        console.print(_assessment_table(name, grid, found, detector, files))
+        return
     if train:
         config = _vae_config(patch_size, epochs, latent, seed, threads)
         trained = _train_with_bar(grid, config, device).calibrated(grid)
@@ -217,17 +235,33 @@ def map_quality(
             per_map_k=per_map,
         )
     files = save_assessment(grid, result, out, title=name)
-    table = Table(title=f"map quality {name}", show_header=False)
-    table.add_row("map", f"{grid.shape[1]} x {grid.shape[0]} cells at {grid.resolution_m:g} m")
-    table.add_row("patches reconstructed", str(result.patches))
+    details = [("patches reconstructed", str(result.patches))]
     if trained.history is not None and train:
         h = trained.history
-        table.add_row(
-            "training",
-            f"{h.patches} patches, {len(h.val_loss)} epochs, best val loss "
-            f"{h.val_loss[h.best_epoch]:.1f} (epoch {h.best_epoch + 1})",
+        details.append(
+            (
+                "training",
+                f"{h.patches} patches, {len(h.val_loss)} epochs, best val loss "
+                f"{h.val_loss[h.best_epoch]:.1f} (epoch {h.best_epoch + 1})",
+            )
         )
-    table.add_row("threshold tau_L", f"{result.threshold:.4f}")
+    console.print(_assessment_table(name, grid, result, model_path, files, details))
+
+
+def _assessment_table(
+    name: str,
+    grid: OccupancyGrid,
+    result: MapAssessment,
+    model_path: Path,
+    files: Iterable[Path],
+    details: Iterable[tuple[str, str]] = (),
+) -> Table:
+    """The summary of ``map-quality``: the map, ``details``, threshold, flags, regions, files."""
+    table = Table(title=f"map quality {name}", show_header=False)
+    table.add_row("map", f"{grid.shape[1]} x {grid.shape[0]} cells at {grid.resolution_m:g} m")
+    for key, value in details:
+        table.add_row(key, value)
+    table.add_row("threshold", f"{result.threshold:.4f}")
     known = ~grid.unknown
     flagged_known = np.count_nonzero(result.flags & known)
     table.add_row(
@@ -243,7 +277,7 @@ def map_quality(
     table.add_row("model", str(model_path))
     for f in files:
         table.add_row("wrote", str(f))
-    console.print(table)
+    return table
 
 
 @friendly_errors

@@ -86,14 +86,20 @@ def mark_regions(ax, regions: Sequence[Region], top: int = TOP_REGIONS) -> None:
 
 
 def save_assessment(
-    grid: OccupancyGrid, result: MapAssessment, out: Path, title: str = ""
+    grid: OccupancyGrid,
+    result: MapAssessment,
+    out: Path,
+    title: str = "",
+    score_label: str = "reconstruction loss L",
 ) -> list[Path]:
     """Write ``map_quality.png`` (three panels), ``loss.npy``, ``flags.npy``, ``flags.png``
     and the ranked regions (``regions.csv``, ``regions.json``).
 
     ``loss.npy`` and ``flags.npy`` are map-shaped with row 0 at the bottom (the grid's
     convention); ``flags.png`` is one pixel per cell, top row first as in map images. The
-    figure outlines and numbers the top :data:`TOP_REGIONS` regions.
+    figure outlines and numbers the top :data:`TOP_REGIONS` regions. ``score_label`` names
+    the score of the middle panel (the VAE loss, or the detector's defect logit, which
+    ``loss.npy`` then holds).
     """
     out.mkdir(parents=True, exist_ok=True)
     loss_path, flags_path = out / "loss.npy", out / "flags.npy"
@@ -108,14 +114,17 @@ def save_assessment(
     axes[0].imshow(map_image(grid), cmap="gray", vmin=0, vmax=1, origin="lower")
     axes[0].set_title("input map")
     known_loss = result.loss[~grid.unknown]
-    vmax = float(np.percentile(known_loss, 99.5)) if known_loss.size else 1.0
-    im = axes[1].imshow(result.loss, cmap="magma", vmin=0, vmax=max(vmax, 1e-6), origin="lower")
-    axes[1].set_title("reconstruction loss L")
+    low, vmax = np.percentile(known_loss, [0.5, 99.5]) if known_loss.size else (0.0, 1.0)
+    vmin = min(0.0, float(low))
+    im = axes[1].imshow(
+        result.loss, cmap="magma", vmin=vmin, vmax=max(float(vmax), vmin + 1e-6), origin="lower"
+    )
+    axes[1].set_title(score_label)
     fig.colorbar(im, ax=axes[1], shrink=0.8)
     axes[2].imshow(overlay, origin="lower")
     mark_regions(axes[2], result.regions)
     axes[2].set_title(
-        f"flagged cells (L > {result.threshold:.3f}) in blue, "
+        f"flagged cells (score > {result.threshold:.3f}) in blue, "
         f"top {min(TOP_REGIONS, len(result.regions))} of {len(result.regions)} regions"
     )
     for ax in axes:

@@ -110,10 +110,62 @@ def test_cli_bench_writes_scores_and_figures(cli, map_yaml, tmp_path):
     with (out / "scores.csv").open() as fh:
         rows = list(csv.DictReader(fh))
     assert {"map", "defect", "method", "auroc", "average_precision", "iou"} <= set(rows[0])
-    assert len(rows) == 2 * len(DEFECTS) * len(METHODS)
+    # A map, not a log, to train on: no detector.
+    assert len(rows) == 2 * len(DEFECTS) * (len(METHODS) - 1)
     assert {r["map"] for r in rows} == {"room", "other"}
     for name in ("room_defects.png", "other_defects.png", "auroc.png", "global_metrics.csv"):
         assert (out / name).is_file(), name
+
+
+def test_cli_bench_trains_the_detector_on_a_log_and_map_quality_uses_it(cli, tmp_path):
+    # Walls 7.2-7.25 m apart put a corner of the room into a tile of the injected defects.
+    train = square_room_log(tmp_path / "train.log", scans=40, side_m=7.25, beams=361)
+    test = square_room_log(tmp_path / "test.log", scans=40, side_m=7.2, beams=361)
+    out = tmp_path / "bench"
+    res = CliRunner().invoke(
+        cli,
+        [
+            "map-quality-bench",
+            "--train",
+            str(train),
+            "--test",
+            str(test),
+            "--out",
+            str(out),
+            "--detector-seeds",
+            "1",
+            "--detector-steps",
+            "2",
+            *TINY_FLAGS,
+        ],
+    )
+    assert res.exit_code == 0, res.output
+    with (out / "scores.csv").open() as fh:
+        rows = list(csv.DictReader(fh))
+    mapping = [r for r in rows if r["defect"] in ("registration", "loop_closure")]
+    assert {r["method"] for r in mapping} == set(METHODS)
+    assert (out / "detector.pt").is_file()
+    assessed = tmp_path / "assessed"
+    built = tmp_path / "built"
+    assert CliRunner().invoke(cli, ["map-build", str(test), "--out", str(built)]).exit_code == 0
+    res = CliRunner().invoke(
+        cli,
+        [
+            "map-quality",
+            str(built / "test.yaml"),
+            "--detector",
+            str(out / "detector.pt"),
+            "--out",
+            str(assessed),
+        ],
+    )
+    assert res.exit_code == 0, res.output
+    for name in ("map_quality.png", "loss.npy", "flags.png", "regions.csv", "regions.json"):
+        assert (assessed / name).is_file(), name
+    res = CliRunner().invoke(
+        cli, ["map-quality", str(built / "test.yaml"), "--detector", str(tmp_path / "no.pt")]
+    )
+    assert res.exit_code == 2 and "no such detector file" in res.output
 
 
 def test_cli_map_build_writes_maps_and_refuses_bad_logs_in_one_line(cli, tmp_path):
