@@ -59,6 +59,10 @@ CHECKPOINT_FORMAT = "map-defect-detector"
 CHECKPOINT_VERSION = 1
 # Input channels: one-hot free, occupied, unknown.
 N_INPUTS = 3
+# k of the detector's per-map threshold, median + k MAD of its score over the map's
+# occupied cells (:func:`~quality.map_quality.per_map_threshold`): picked on the mapping
+# defects of the tuning log (ACES) with a detector trained on Intel, not on a test map.
+PER_MAP_K = 2.0
 # Dilations of the context stage (at half resolution).
 DILATIONS = (1, 2, 4, 8, 16)
 
@@ -166,12 +170,16 @@ class DefectDetector:
             return self.network(x)[0, 0].cpu().numpy().astype(np.float32)
 
     def assess(
-        self, grid: OccupancyGrid, per_map_k: float, regions: RegionConfig | None = None
+        self,
+        grid: OccupancyGrid,
+        per_map_k: float = PER_MAP_K,
+        regions: RegionConfig | None = None,
     ) -> MapAssessment:
         """Score map, flagged cells and ranked regions of ``grid``.
 
         The threshold is the per-map rule (:func:`~quality.map_quality.per_map_threshold`,
-        ``median + k MAD`` of the score over the map's occupied cells): no labels.
+        ``median + k MAD`` of the score over the map's occupied cells, k = ``per_map_k``):
+        no labels.
 
         Raises:
             InputError: A map without occupied cells.

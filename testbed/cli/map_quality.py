@@ -50,8 +50,6 @@ SCORE_COLUMNS = ("ROC-AUC", "AP", "IoU", "region P", "region R", "P@R0.8")
 # and optimiser steps.
 DETECTOR_SEEDS = 12
 DETECTOR_STEPS = 500
-# k of the detector's per-map threshold (``map-quality --detector``), as the bench's.
-DETECTOR_K = 2.0
 
 MapArg = Annotated[
     str,
@@ -181,7 +179,7 @@ def map_quality(
         Path | None,
         typer.Option(
             help="Score with this mapping-defect detector (detector.pt of map-quality-bench) "
-            f"instead of a VAE; threshold median + K MAD, K from --per-map [{DETECTOR_K:g}]."
+            "instead of a VAE; threshold median + K MAD, K from --per-map [the bench's]."
         ),
     ] = None,
     patch_size: PatchOpt = None,
@@ -206,9 +204,8 @@ def map_quality(
     name, grid = resolve_grid(map_path, resolution, free_thresh, occupied_thresh, solid_worlds)
     out = out if out is not None else Path("results/map-quality") / name
     if detector is not None:
-        found = load_detector(detector, device=device).assess(
-            grid, DETECTOR_K if per_map is None else per_map
-        )
+        loaded = load_detector(detector, device=device)
+        found = loaded.assess(grid) if per_map is None else loaded.assess(grid, per_map)
         files = save_assessment(grid, found, out, title=name, score_label="defect logit")
         console.print(_assessment_table(name, grid, found, detector, files))
         return

@@ -3,9 +3,10 @@
 :func:`bench_cases` injects every defect of :mod:`quality.map_defects` into a training map
 and held-out maps, adds the mapping defects of held-out laser logs (a registration
 mistake and a missed loop closure, :mod:`testbed.experiments.map_build`), and scores on
-each the VAE loss, the scene-normalised score (:mod:`quality.map_quality`) and the two
-local baselines; :func:`write_bench` writes ``scores.csv``, ``global_metrics.csv`` and the
-figures (:mod:`testbed.figures.map_quality`). :func:`transfer_rows` summarises one
+each the VAE loss, the scene-normalised score (:mod:`quality.map_quality`), the
+mapping-defect detector if one is given and the two local baselines; :func:`write_bench`
+writes ``scores.csv``, ``global_metrics.csv`` and the figures
+(:mod:`testbed.figures.map_quality`). :func:`transfer_rows` summarises one
 training map's held-out scores for the transfer table of ``scripts/map_quality_figures.py``.
 
 Scores per method and case: per-cell ROC-AUC and average precision of the score map, IoU
@@ -14,8 +15,14 @@ flagged region counts if it overlaps a defect cell, a defect region is found if 
 region overlaps it; ``precision_at_recall`` is the best precision of a top-k list of the
 ranked regions that reaches :data:`REQUIRED_RECALL`. Every method is thresholded by the
 same per-map rule, ``median + k MAD`` of its score over the damaged map's occupied cells
-(:func:`quality.map_quality.per_map_threshold`, k = :data:`PER_MAP_K`), so the IoUs and
-region scores compare like with like and need no labels.
+(:func:`quality.map_quality.per_map_threshold`, k = :data:`PER_MAP_K`; the detector's
+logit with its own k, :data:`quality.map_detector.PER_MAP_K`, picked on the same tuning
+log), so the IoUs and region scores need no labels.
+
+The ``detector`` (:mod:`quality.map_detector`) is trained, when the training map is a
+CARMEN log, on that log's own registration mistakes and missed loop closures at the
+seeds :func:`training_seeds` (not the benchmark's seed): self-supervised, no test map
+seen (:func:`self_supervised_detector`).
 """
 
 from __future__ import annotations
@@ -44,6 +51,7 @@ from quality.map_defects import (
     local_occupied_proportion,
     score_cells,
 )
+from quality.map_detector import PER_MAP_K as DETECTOR_PER_MAP_K
 from quality.map_detector import DefectDetector, DefectExample, DetectorConfig, train_detector
 from quality.map_quality import MapQualityModel, per_map_threshold
 from quality.map_regions import (
@@ -157,7 +165,8 @@ def bench_cases(
         seed: Seeds the injections; each map (by position) and defect gets its own stream.
         defects: Which defects to inject.
         regions: How flagged cells and defect cells are grouped into regions.
-        per_map_k: k of the per-map threshold rule.
+        per_map_k: k of the per-map threshold rule (the detector's is its own,
+            :data:`quality.map_detector.PER_MAP_K`).
         detector: A trained mapping-defect detector, scored as ``detector``; ``None``
             leaves it out.
 
@@ -196,8 +205,9 @@ def bench_cases(
             domain = evaluation_domain(clean, damaged.grid)
             flags = {}
             rows = []
-            for method, score in scores.items():  # a loop over the four methods
-                threshold = per_map_threshold(score, damaged.grid, per_map_k)
+            for method, score in scores.items():  # a loop over the methods
+                k = DETECTOR_PER_MAP_K if method == "detector" else per_map_k
+                threshold = per_map_threshold(score, damaged.grid, k)
                 flags[method] = (score > threshold) & domain
                 _, ranks = flag_regions(score, flags[method], threshold, regions)
                 precision, recall, n_regions, n_truth = ranked_precision_recall(

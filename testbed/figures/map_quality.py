@@ -137,12 +137,14 @@ def save_assessment(
 
 
 def plot_bench_map(cases: Sequence[BenchCase], path: Path) -> Path:
-    """One row per defect of one map: damaged map with truth (red), VAE loss, VAE flags (blue).
+    """One row per defect of one map: damaged map with truth (red), then score and flags
+    (blue) of the VAE loss and, if it was scored, the mapping-defect detector.
 
     Each row is cropped to the first damaged region and a margin.
     """
-    fig = Figure(figsize=(10, 3.3 * len(cases)))
-    axes = fig.subplots(len(cases), 3, squeeze=False)
+    shown = [m for m in ("vae_loss", "detector") if m in cases[0].scores]
+    fig = Figure(figsize=(10 / 3 * (1 + 2 * len(shown)), 3.3 * len(cases)))
+    axes = fig.subplots(len(cases), 1 + 2 * len(shown), squeeze=False)
     for row, case in zip(axes, cases, strict=True):
         d = case.damaged
         r0, c0, r1, c1 = d.regions[0]
@@ -150,16 +152,21 @@ def plot_bench_map(cases: Sequence[BenchCase], path: Path) -> Path:
             slice(max(r0 - CROP_MARGIN_CELLS, 0), r1 + CROP_MARGIN_CELLS),
             slice(max(c0 - CROP_MARGIN_CELLS, 0), c1 + CROP_MARGIN_CELLS),
         )
-        vae = next(r for r in case.rows if r.method == "vae_loss")
         row[0].imshow(_overlay(d.grid, d.mask, TRUTH_RGB)[crop], origin="lower")
         row[0].set_title(f"{d.defect} (truth in red)", fontsize=9)
-        loss = case.scores["vae_loss"]
-        row[1].imshow(loss[crop], cmap="magma", vmin=0, origin="lower")
-        row[1].set_title(
-            f"VAE loss, AUROC {vae.auroc:.3f} AP {vae.average_precision:.3f}", fontsize=9
-        )
-        row[2].imshow(_overlay(d.grid, case.flags["vae_loss"], FLAG_RGB)[crop], origin="lower")
-        row[2].set_title(f"flagged (blue), IoU {vae.iou:.3f}", fontsize=9)
+        for k, method in enumerate(shown):
+            scores = next(r for r in case.rows if r.method == method)
+            score = case.scores[method][crop]
+            vmin = min(0.0, float(score.min())) if score.size else 0.0
+            row[1 + 2 * k].imshow(score, cmap="magma", vmin=vmin, origin="lower")
+            row[1 + 2 * k].set_title(
+                f"{method}, AUROC {scores.auroc:.3f} AP {scores.average_precision:.3f}",
+                fontsize=9,
+            )
+            row[2 + 2 * k].imshow(
+                _overlay(d.grid, case.flags[method], FLAG_RGB)[crop], origin="lower"
+            )
+            row[2 + 2 * k].set_title(f"flagged (blue), IoU {scores.iou:.3f}", fontsize=9)
         for ax in row:
             ax.set_xticks([])
             ax.set_yticks([])
