@@ -61,8 +61,12 @@ CHECKPOINT_VERSION = 1
 N_INPUTS = 3
 # k of the detector's per-map threshold, median + k MAD of its score over the map's
 # occupied cells (:func:`~quality.map_quality.per_map_threshold`): picked on the mapping
-# defects of the tuning log (ACES) with a detector trained on Intel, not on a test map.
-PER_MAP_K = 2.0
+# defects of the tuning log (ACES) with a detector trained on Intel, not on a test map
+# (of -1, -0.5, 0, ..., 3, k = -1 had the best region precision at recall 0.8 and the best
+# IoU there; it flags about 15 % of ACES's known cells, the defects cover 6-14 %). The
+# occupied cells are mostly ordinary walls the detector scores low, so the threshold
+# sits a little below their median logit.
+PER_MAP_K = -1.0
 # Dilations of the context stage (at half resolution).
 DILATIONS = (1, 2, 4, 8, 16)
 
