@@ -183,14 +183,16 @@ class DefectDetector:
 
         The threshold is the per-map rule (:func:`~quality.map_quality.per_map_threshold`,
         ``median + k MAD`` of the score over the map's occupied cells, k = ``per_map_k``):
-        no labels.
+        no labels. Only known cells are flagged: the network's logit is high over the
+        unexplored sea around a map (never a defect cell of the training masks there, but
+        never counted either), and nobody can check an unknown cell.
 
         Raises:
             InputError: A map without occupied cells.
         """
         score = self.score_map(grid)
         threshold = per_map_threshold(score, grid, per_map_k)
-        flags = score > threshold
+        flags = (score > threshold) & ~grid.unknown
         found, _ = flag_regions(score, flags, threshold, regions)
         return MapAssessment(score, flags, float(threshold), 0, tuple(found))
 

@@ -22,6 +22,7 @@ from quality.map_build import (
 )
 from quality.map_defects import evaluation_domain, local_occupied_proportion
 from quality.map_detector import (
+    PER_MAP_K,
     DefectExample,
     DefectNet,
     DetectorConfig,
@@ -29,6 +30,7 @@ from quality.map_detector import (
     load_detector,
     train_detector,
 )
+from quality.map_quality import per_map_threshold
 from worlds.carmen import read_carmen
 from worlds.errors import InputError
 
@@ -74,6 +76,20 @@ def test_detector_finds_an_unseen_defect_better_than_the_local_baseline(room, de
         assert roc_auc_score(y, s) > 0.8
         local = local_occupied_proportion(ex.grid, 28)[ex.domain]
         assert ap > average_precision_score(y, local)
+
+
+def test_assess_flags_known_cells_in_ranked_regions(room, detector):
+    ex = room[1][0]
+    result = detector.assess(ex.grid)
+    assert result.flags.any() and not (result.flags & ex.grid.unknown).any()
+    assert result.threshold == pytest.approx(
+        per_map_threshold(result.loss, ex.grid, PER_MAP_K), rel=1e-6
+    )
+    masses = [r.mass for r in result.regions]
+    assert masses and masses == sorted(masses, reverse=True)
+    # The flags find the defect: more of them on it than the defect's share of known cells.
+    known = ~ex.grid.unknown
+    assert (result.flags & ex.mask).sum() / result.flags.sum() > ex.mask[known].mean()
 
 
 def test_training_loss_falls(detector):
