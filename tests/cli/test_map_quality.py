@@ -117,6 +117,7 @@ def test_cli_bench_writes_scores_and_figures(cli, map_yaml, tmp_path):
         assert (out / name).is_file(), name
 
 
+@pytest.mark.slow
 def test_cli_bench_trains_the_detector_on_a_log_and_map_quality_uses_it(cli, tmp_path):
     # Walls 7.2-7.25 m apart put a corner of the room into a tile of the injected defects.
     train = square_room_log(tmp_path / "train.log", scans=40, side_m=7.25, beams=361)
