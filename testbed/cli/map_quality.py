@@ -32,7 +32,7 @@ from rich.table import Table
 from testbed.terminal import console, err_console, friendly_errors
 
 if TYPE_CHECKING:
-    from quality.map_quality import MapQualityModel
+    from quality.map_quality import MapAssessment, MapQualityModel
     from quality.map_vae import VAEConfig
     from testbed.experiments.map_quality_bench import ScoreRow
     from worlds.grid import OccupancyGrid
@@ -46,6 +46,10 @@ SCORE_FIELDS = (
     "precision_at_recall",
 )
 SCORE_COLUMNS = ("ROC-AUC", "AP", "IoU", "region P", "region R", "P@R0.8")
+# Defaults of the detector's training: corrupted copies of the training log per defect,
+# and optimiser steps.
+DETECTOR_SEEDS = 12
+DETECTOR_STEPS = 500
 
 MapArg = Annotated[
     str,
@@ -171,6 +175,13 @@ def map_quality(
             "(no labels, no clean map; the benchmark uses 2).",
         ),
     ] = None,
+    detector: Annotated[
+        Path | None,
+        typer.Option(
+            help="Score with this mapping-defect detector (detector.pt of map-quality-bench) "
+            "instead of a VAE; threshold median + K MAD, K from --per-map [the bench's]."
+        ),
+    ] = None,
     patch_size: PatchOpt = None,
     epochs: EpochsOpt = None,
     latent: LatentOpt = None,
@@ -182,7 +193,9 @@ def map_quality(
     occupied_thresh: OccupiedThreshOpt = None,
     solid_worlds: SolidWorldsOpt = False,
 ) -> None:
-    """Flag suspicious cells of a map with a patch VAE; write the figure, loss and flags."""
+    """Flag suspicious cells of a map with a patch VAE (or the mapping-defect detector); write
+    the figure, score, flags and ranked regions."""
+    from quality.map_detector import load_detector
     from quality.map_quality import load_model
     from testbed.figures.map_quality import save_assessment
     from worlds.catalog import resolve_grid
@@ -190,6 +203,12 @@ def map_quality(
 
     name, grid = resolve_grid(map_path, resolution, free_thresh, occupied_thresh, solid_worlds)
     out = out if out is not None else Path("results/map-quality") / name
+    if detector is not None:
+        loaded = load_detector(detector, device=device)
+        found = loaded.assess(grid) if per_map is None else loaded.assess(grid, per_map)
+        files = save_assessment(grid, found, out, title=name, score_label="defect logit")
+        console.print(_assessment_table(name, grid, found, detector, files))
+        return
     if train:
         config = _vae_config(patch_size, epochs, latent, seed, threads)
         trained = _train_with_bar(grid, config, device).calibrated(grid)
@@ -213,17 +232,33 @@ def map_quality(
             per_map_k=per_map,
         )
     files = save_assessment(grid, result, out, title=name)
-    table = Table(title=f"map quality {name}", show_header=False)
-    table.add_row("map", f"{grid.shape[1]} x {grid.shape[0]} cells at {grid.resolution_m:g} m")
-    table.add_row("patches reconstructed", str(result.patches))
+    details = [("patches reconstructed", str(result.patches))]
     if trained.history is not None and train:
         h = trained.history
-        table.add_row(
-            "training",
-            f"{h.patches} patches, {len(h.val_loss)} epochs, best val loss "
-            f"{h.val_loss[h.best_epoch]:.1f} (epoch {h.best_epoch + 1})",
+        details.append(
+            (
+                "training",
+                f"{h.patches} patches, {len(h.val_loss)} epochs, best val loss "
+                f"{h.val_loss[h.best_epoch]:.1f} (epoch {h.best_epoch + 1})",
+            )
         )
-    table.add_row("threshold tau_L", f"{result.threshold:.4f}")
+    console.print(_assessment_table(name, grid, result, model_path, files, details))
+
+
+def _assessment_table(
+    name: str,
+    grid: OccupancyGrid,
+    result: MapAssessment,
+    model_path: Path,
+    files: Iterable[Path],
+    details: Iterable[tuple[str, str]] = (),
+) -> Table:
+    """The summary of ``map-quality``: the map, ``details``, threshold, flags, regions, files."""
+    table = Table(title=f"map quality {name}", show_header=False)
+    table.add_row("map", f"{grid.shape[1]} x {grid.shape[0]} cells at {grid.resolution_m:g} m")
+    for key, value in details:
+        table.add_row(key, value)
+    table.add_row("threshold", f"{result.threshold:.4f}")
     known = ~grid.unknown
     flagged_known = np.count_nonzero(result.flags & known)
     table.add_row(
@@ -239,7 +274,7 @@ def map_quality(
     table.add_row("model", str(model_path))
     for f in files:
         table.add_row("wrote", str(f))
-    console.print(table)
+    return table
 
 
 @friendly_errors
@@ -259,6 +294,19 @@ def map_quality_bench(
     model: Annotated[
         Path | None, typer.Option(help="Use this trained model instead of training one.")
     ] = None,
+    detector_seeds: Annotated[
+        int,
+        typer.Option(
+            help="With a training log: train the mapping-defect detector on this many "
+            "corrupted copies of it per defect (0: no detector)."
+        ),
+    ] = DETECTOR_SEEDS,
+    detector_steps: Annotated[
+        int, typer.Option(help="Training steps of the detector (batches of 16 crops).")
+    ] = DETECTOR_STEPS,
+    detector: Annotated[
+        Path | None, typer.Option(help="Use this trained detector instead of training one.")
+    ] = None,
     patch_size: PatchOpt = None,
     epochs: EpochsOpt = None,
     latent: LatentOpt = None,
@@ -271,10 +319,18 @@ def map_quality_bench(
     solid_worlds: SolidWorldsOpt = False,
 ) -> None:
     """Inject defects into the training and held-out maps (and build the mapping defects of
-    held-out laser logs); score the VAE, the scene-normalised score and the baselines."""
+    held-out laser logs); score the VAE, the scene-normalised score, the mapping-defect
+    detector and the baselines."""
+    from quality.map_detector import DetectorConfig, load_detector
     from quality.map_quality import load_model
     from testbed.experiments.map_build import MapBuildRun, is_log, log_maps
-    from testbed.experiments.map_quality_bench import bench_map, unique_names, write_bench
+    from testbed.experiments.map_quality_bench import (
+        bench_map,
+        self_supervised_detector,
+        training_seeds,
+        unique_names,
+        write_bench,
+    )
     from worlds.catalog import resolve_grid
 
     def load_grid(spec: str) -> tuple[str, OccupancyGrid]:
@@ -298,6 +354,23 @@ def map_quality_bench(
         trained = load_model(model, patch_size=patch_size, device=device, threads=threads)
         if trained.threshold is None or trained.reference is None:
             trained = trained.calibrated(train_map[1])
+    found = None
+    if detector is not None:
+        found = load_detector(detector, device=device)
+    elif detector_seeds > 0 and is_log(train):
+        config = DetectorConfig(steps=detector_steps, seed=seed, threads=threads)
+        with _bar("detector") as bar:
+            task = bar.add_task("detector", total=None)
+            found = self_supervised_detector(
+                train,
+                training_seeds(detector_seeds),
+                run,
+                config,
+                lambda stage, done, total: bar.update(
+                    task, description=stage, completed=done, total=total
+                ),
+            )
+        found.save(out / "detector.pt")
     with _bar("defects") as bar:
         task = bar.add_task("defects", total=None)
         rows, files = write_bench(
@@ -307,6 +380,7 @@ def map_quality_bench(
             out,
             seed=seed,
             progress=lambda done, total: bar.update(task, completed=done, total=total),
+            detector=found,
         )
     console.print(_summary_table(rows, train_map[0]))
     for f in files:
