@@ -26,10 +26,9 @@ from typing import TYPE_CHECKING, Annotated
 
 import numpy as np
 import typer
-from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 from rich.table import Table
 
-from testbed.terminal import console, err_console, friendly_errors
+from testbed.terminal import console, friendly_errors, progress_bar
 
 if TYPE_CHECKING:
     from quality.map_quality import MapAssessment, MapQualityModel
@@ -118,7 +117,7 @@ def map_build(
     from testbed.experiments.map_build import MapBuildRun, write_log_maps
 
     run = MapBuildRun(build=MapBuildConfig(resolution_m=resolution), seed=seed)
-    with _bar("cast scans") as bar:
+    with progress_bar("[bold]cast scans[/]", count=True, elapsed=True) as bar:
         task = bar.add_task("cast", total=None)
         maps, files = write_log_maps(
             log,
@@ -224,7 +223,7 @@ def map_quality(
         )
     if threshold is not None:
         trained = trained.with_threshold(threshold)
-    with _bar("reconstruct") as bar:
+    with progress_bar("[bold]reconstruct[/]", count=True, elapsed=True) as bar:
         task = bar.add_task("reconstruct", total=None)
         result = trained.assess(
             grid,
@@ -342,7 +341,7 @@ def map_quality_bench(
         train_map = (built.name, built.clean)
     else:
         train_map = load_grid(train)
-    with _bar("build maps") as bar:
+    with progress_bar("[bold]build maps[/]", count=True, elapsed=True) as bar:
         bar.add_task("maps", total=None)
         tests = unique_names([train_map[0]], [bench_map(t, load_grid, run) for t in test or ()])
     out.mkdir(parents=True, exist_ok=True)
@@ -359,7 +358,7 @@ def map_quality_bench(
         found = load_detector(detector, device=device)
     elif detector_seeds > 0 and is_log(train):
         config = DetectorConfig(steps=detector_steps, seed=seed, threads=threads)
-        with _bar("detector") as bar:
+        with progress_bar("[bold]detector[/]", count=True, elapsed=True) as bar:
             task = bar.add_task("detector", total=None)
             found = self_supervised_detector(
                 train,
@@ -371,7 +370,7 @@ def map_quality_bench(
                 ),
             )
         found.save(out / "detector.pt")
-    with _bar("defects") as bar:
+    with progress_bar("[bold]defects[/]", count=True, elapsed=True) as bar:
         task = bar.add_task("defects", total=None)
         rows, files = write_bench(
             trained,
@@ -399,21 +398,10 @@ def _vae_config(
     )
 
 
-def _bar(label: str) -> Progress:
-    return Progress(
-        TextColumn(f"[bold]{label}[/]"),
-        BarColumn(),
-        MofNCompleteColumn(),
-        TimeElapsedColumn(),
-        console=err_console,
-        transient=True,
-    )
-
-
 def _train_with_bar(grid: OccupancyGrid, config: VAEConfig, device: str) -> MapQualityModel:
     from quality.map_quality import train_vae
 
-    with _bar("train (epochs)") as bar:
+    with progress_bar("[bold]train (epochs)[/]", count=True, elapsed=True) as bar:
         task = bar.add_task("train", total=config.epochs)
         return train_vae(
             grid, config, device, lambda done, _total: bar.update(task, completed=done)
