@@ -50,6 +50,10 @@ class NavEnvConfig(ExperimentConfig):
             or ``layer`` (a cost layer at the true position; needs ``cost_layer``).
         error_threshold_m: Localisation error (m) above which ``cost="error"`` is 1.
         render_pixels_per_m: Scale of ``render()`` frames (px / m).
+        info: ``full`` (every key of the env's info, see :mod:`testbed.gym.env`) or
+            ``lean`` (only the scalars ``cost``, ``localisation_error_m``,
+            ``is_success`` and ``collided``: what training reads, and less for a vector
+            env to move and merge every step).
     """
 
     # Episodes have their own start and goal (no route, no path) and are seeded by reset.
@@ -70,6 +74,7 @@ class NavEnvConfig(ExperimentConfig):
     cost: Literal["error", "layer"] = "error"
     error_threshold_m: PositiveFloat = 0.3
     render_pixels_per_m: PositiveFloat = 16.0
+    info: Literal["full", "lean"] = "full"
 
     @field_validator("localisation")
     @classmethod

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable
 from dataclasses import dataclass, field
 
@@ -11,6 +12,7 @@ from numpy.typing import ArrayLike, NDArray
 from worlds.errors import InputError
 from worlds.grid import OccupancyGrid
 from worlds.records import frozen_array
+from worlds.se2 import inverse
 
 # A cost over world points: ``(N, 2)`` metres -> ``(N,)`` costs in [0, 1].
 CostFunction = Callable[[NDArray[np.float64]], ArrayLike]
@@ -54,6 +56,11 @@ class CostLayer:
         object.__setattr__(self, "values", frozen_array(values))
         object.__setattr__(self, "origin", frame.origin)
         object.__setattr__(self, "_frame", frame)
+        # The world-to-layer transform as floats for :meth:`at` (one point per env step),
+        # cos and sin from numpy as transform_points takes them (libm's may differ by an ulp).
+        tx, ty, yaw = inverse(frame.origin).tolist()
+        to_layer = (tx, ty, float(np.cos(yaw)), float(np.sin(yaw)))
+        object.__setattr__(self, "_to_layer", to_layer)
 
     @classmethod
     def on(cls, grid: OccupancyGrid, values: ArrayLike, outside: float = 1.0) -> CostLayer:
@@ -76,6 +83,18 @@ class CostLayer:
         ix = np.clip(cells[:, 0], 0, w - 1)
         iy = np.clip(cells[:, 1], 0, h - 1)
         return np.where(ok, self.values[iy, ix], self.outside)
+
+    def at(self, x: float, y: float) -> float:
+        """The cost at one world point ``(x, y)`` (m): :meth:`__call__`'s value, bit for
+        bit, without numpy's per-call overhead (a hundredth of the time)."""
+        tx, ty, c, s = self._to_layer  # type: ignore[attr-defined]
+        # transform_points' operations in its order, so cells match at their edges too.
+        ix = math.floor((tx + c * x - s * y) / self.resolution_m)
+        iy = math.floor((ty + s * x + c * y) / self.resolution_m)
+        h, w = self.values.shape
+        if 0 <= ix < w and 0 <= iy < h:
+            return float(self.values[iy, ix])
+        return float(self.outside)
 
 
 def as_cost_function(

@@ -53,7 +53,8 @@ occupancy grid (:attr:`NavigationEnv.grid`), or a callable ``(N, 2) xy -> (N,)``
 ``n_particles`` (0 with ground truth), ``monitor_flag`` and ``monitor_risk`` (the
 introspection monitor's flag and combined risk, :mod:`testbed.localisation.introspection`,
 with ``monitor.enabled`` and MCL; ``False`` and 0 otherwise) and, when a cost layer is
-given, ``layer_cost`` (the layer at the true position, whichever ``cost`` mode).
+given, ``layer_cost`` (the layer at the true position, whichever ``cost`` mode). With
+``info="lean"`` only ``cost``, ``localisation_error_m``, ``is_success`` and ``collided``.
 
 **Episodes**: start and goal are drawn from ``np_random`` (so from the ``reset`` seed):
 uniform over the cells of the largest connected free region whose distance to the nearest
@@ -72,7 +73,7 @@ resolved and rasterised once per process (:func:`~testbed.gym.spawn.world_assets
 from __future__ import annotations
 
 import math
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from functools import partial
 from pathlib import Path
 from typing import Any, SupportsFloat
@@ -194,6 +195,7 @@ class NavigationEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]):
         self.grid = assets.grid
         self._spawn_xy = assets.spawn_xy
         self._layer = as_cost_function(cost_layer, self.grid)
+        self._layer_at = _point_cost(self._layer)
         if cfg.cost == "layer" and self._layer is None:
             raise InputError(
                 "cost 'layer' needs a cost layer", field="env.cost", hint="pass cost_layer=..."
@@ -258,19 +260,15 @@ class NavigationEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]):
         """Drive one control period; see the module docstring for reward and flags."""
         if not self._trail:
             raise RuntimeError("call reset() before step()")
-        a = np.asarray(action, dtype=float).reshape(-1)
-        if a.shape != (2,) or not np.all(np.isfinite(a)):
-            raise InputError(f"need two finite numbers (v, w), got {action!r}", field="action")
-        a = np.clip(a, -1.0, 1.0)
+        v, w = _action(action)
         cfg = self.config
-        self._state = self._loop.step(
-            float(a[0]) * cfg.max_speed_mps, float(a[1]) * cfg.max_turn_radps
-        )
-        self._trail.append(self._state.pose_true[:2].copy())
+        self._state = self._loop.step(v * cfg.max_speed_mps, w * cfg.max_turn_radps)
+        if self.render_mode is not None:  # the trail is drawn by render() only
+            self._trail.append(self._state.pose_true[:2].copy())
         self._steps += 1
         self._check_monitor()
         x0, y0, x1, y1 = self.world.bounds
-        x, y = self._state.pose_true[:2].tolist()
+        x, y, _ = self._state.pose_true.tolist()
         collided = self._state.collided or not (x0 <= x <= x1 and y0 <= y <= y1)
         distance = self._distance_to_goal()
         reached = distance <= cfg.goal_radius_m
@@ -349,7 +347,9 @@ class NavigationEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]):
     # ---------------------------------------------------------- observation, info
 
     def _distance_to_goal(self) -> float:
-        return math.hypot(*(self._state.pose_true[:2] - self._goal).tolist())
+        x, y, _ = self._state.pose_true.tolist()
+        gx, gy = self._goal.tolist()
+        return math.hypot(x - gx, y - gy)
 
     def _observe(self) -> NDArray[np.float32]:
         state = self._state
@@ -363,28 +363,33 @@ class NavigationEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]):
         )
 
     def _info(self, collided: bool) -> dict[str, Any]:
-        pose, estimate = self._state.pose_true.copy(), self._state.estimate
+        state, cfg = self._state, self.config
+        x, y, yaw = state.pose_true.tolist()
+        ex, ey, eyaw = state.estimate.tolist()
         # APE with evo's definitions (testbed.experiments.metrics.ape), for one pose without
         # its array checks, which would cost a fifth of a ground-truth step.
-        error_m = math.hypot(*(estimate[:2] - pose[:2]))
+        error_m = math.hypot(ex - x, ey - y)
+        layer_cost = None if self._layer_at is None else self._layer_at(x, y)
+        cost = layer_cost if cfg.cost == "layer" else float(error_m > cfg.error_threshold_m)
         info: dict[str, Any] = {
+            "cost": cost,
             "localisation_error_m": error_m,
-            "heading_error_rad": abs(wrap_scalar(float(estimate[2] - pose[2]))),
-            "distance_to_goal_m": self._distance,
-            "is_success": self._distance <= self.config.goal_radius_m,
+            "is_success": self._distance <= cfg.goal_radius_m,
             "collided": collided,
-            "pose_true": pose,
-            "pose_estimate": np.array(estimate),
+        }
+        if cfg.info == "lean":
+            return info
+        info |= {
+            "heading_error_rad": abs(wrap_scalar(eyaw - yaw)),
+            "distance_to_goal_m": self._distance,
+            "pose_true": np.array(state.pose_true),
+            "pose_estimate": np.array(state.estimate),
             "n_particles": particle_count(self._localiser),
             "monitor_flag": self._monitor_check[0],
             "monitor_risk": self._monitor_check[1],
         }
-        if self._layer is not None:
-            info["layer_cost"] = float(layer_costs(self._layer, pose[None, :2])[0])
-        if self.config.cost == "layer":
-            info["cost"] = info["layer_cost"]
-        else:
-            info["cost"] = float(error_m > self.config.error_threshold_m)
+        if layer_cost is not None:
+            info["layer_cost"] = layer_cost
         return info
 
     # ----------------------------------------------------------- render and close
@@ -421,6 +426,24 @@ class NavigationEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]):
         """Release the PyBullet client; calling it again does nothing."""
         self._sim.close()
         super().close()
+
+
+def _action(action: ArrayLike) -> tuple[float, float]:
+    """A checked action as ``(v, w)`` floats clipped to ``[-1, 1]``."""
+    values = np.asarray(action, dtype=float).ravel().tolist()
+    if len(values) != 2 or not (math.isfinite(values[0]) and math.isfinite(values[1])):
+        raise InputError(f"need two finite numbers (v, w), got {action!r}", field="action")
+    v, w = values
+    return min(max(v, -1.0), 1.0), min(max(w, -1.0), 1.0)
+
+
+def _point_cost(layer: CostFunction | None) -> Callable[[float, float], float] | None:
+    """A cost layer as a function of one world point ``(x, y)`` (m)."""
+    if layer is None:
+        return None
+    if isinstance(layer, CostLayer):
+        return layer.at
+    return lambda x, y: float(layer_costs(layer, np.array([[x, y]]))[0])
 
 
 def _resolve_config(

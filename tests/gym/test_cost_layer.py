@@ -13,3 +13,16 @@ def test_cost_layer_reads_the_cell_under_each_point():
     np.testing.assert_allclose(layer(pts), [values[0, 0], values[0, 3], values[2, 1], 0.25, 0.25])
     grid = OccupancyGrid(np.zeros((3, 4), np.int8), 0.5, np.array([1.0, 2.0, 0.0]))
     np.testing.assert_array_equal(CostLayer.on(grid, values)(pts)[:3], layer(pts)[:3])
+
+
+def test_cost_at_one_point_is_the_layers_value_bit_for_bit():
+    rng = np.random.default_rng(0)
+    values = rng.uniform(0.0, 1.0, (7, 9))
+    for origin in ([1.0, 2.0, 0.0], [-0.3, 0.7, 0.4]):
+        layer = CostLayer(values, 0.5, np.array(origin), outside=0.25)
+        # Random points around and outside the layer, and points on the cell edges.
+        edges = np.array(origin[:2]) + 0.5 * rng.integers(-2, 12, (200, 2))
+        pts = np.vstack([rng.uniform(-2.0, 8.0, (500, 2)), edges])
+        expected = layer(pts)
+        assert {0.25} < set(expected.tolist())  # some outside, some inside
+        assert [layer.at(x, y) for x, y in pts.tolist()] == expected.tolist()
