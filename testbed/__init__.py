@@ -27,6 +27,7 @@ for _env_id, _kwargs in ENV_IDS.items():
         register(
             id=_env_id,
             entry_point="testbed.gym.env:NavigationEnv",
+            vector_entry_point="testbed.gym.vector:NavigationVectorEnv",
             max_episode_steps=MAX_EPISODE_STEPS,
             kwargs=_kwargs,
         )

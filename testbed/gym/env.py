@@ -179,7 +179,7 @@ class NavigationEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]):
         render_mode: str | None = None,
         **overrides: Any,
     ) -> None:
-        cfg = _resolve_config(config, overrides)
+        cfg = resolve_config(config, overrides)
         if render_mode not in (None, *self.metadata["render_modes"]):
             raise InputError(
                 f"unknown render mode {render_mode!r}",
@@ -202,10 +202,7 @@ class NavigationEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]):
             )
         x0, y0, x1, y1 = self.world.bounds
         self._diagonal_m = math.hypot(x1 - x0, y1 - y0)
-        n = cfg.lidar.beams
-        low = np.concatenate([np.zeros(n + 1), [-1.0, -1.0, 0.0, 0.0]]).astype(np.float32)
-        self.observation_space = gym.spaces.Box(low, np.ones(n + OBS_EXTRA, np.float32))
-        self.action_space = gym.spaces.Box(-1.0, 1.0, shape=(2,), dtype=np.float32)
+        self.observation_space, self.action_space = spaces(cfg)
         self._sim = Simulator(self.world, cfg.lidar, cfg.robot, cfg.odometry)
         self._canvas: Canvas | None = None
         self._localiser: Localiser | None = None
@@ -428,6 +425,43 @@ class NavigationEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]):
         super().close()
 
 
+def spaces(config: NavEnvConfig) -> tuple[gym.spaces.Box, gym.spaces.Box]:
+    """The observation and action spaces of an env with this configuration."""
+    n = config.lidar.beams
+    low = np.concatenate([np.zeros(n + 1), [-1.0, -1.0, 0.0, 0.0]]).astype(np.float32)
+    observation_space = gym.spaces.Box(low, np.ones(n + OBS_EXTRA, np.float32))
+    return observation_space, gym.spaces.Box(-1.0, 1.0, shape=(2,), dtype=np.float32)
+
+
+def info_fields(config: NavEnvConfig, has_layer: bool) -> dict[str, tuple[type, tuple[int, ...]]]:
+    """The keys of every step's info, each with its value's dtype and shape.
+
+    Args:
+        config: The env's configuration (``info`` decides lean or full).
+        has_layer: Whether the env has a cost layer (full infos then carry ``layer_cost``).
+    """
+    fields: dict[str, tuple[type, tuple[int, ...]]] = {
+        "cost": (np.float64, ()),
+        "localisation_error_m": (np.float64, ()),
+        "is_success": (np.bool_, ()),
+        "collided": (np.bool_, ()),
+    }
+    if config.info == "lean":
+        return fields
+    fields |= {
+        "heading_error_rad": (np.float64, ()),
+        "distance_to_goal_m": (np.float64, ()),
+        "pose_true": (np.float64, (3,)),
+        "pose_estimate": (np.float64, (3,)),
+        "n_particles": (np.int64, ()),
+        "monitor_flag": (np.bool_, ()),
+        "monitor_risk": (np.float64, ()),
+    }
+    if has_layer:
+        fields["layer_cost"] = (np.float64, ())
+    return fields
+
+
 def _action(action: ArrayLike) -> tuple[float, float]:
     """A checked action as ``(v, w)`` floats clipped to ``[-1, 1]``."""
     values = np.asarray(action, dtype=float).ravel().tolist()
@@ -446,7 +480,7 @@ def _point_cost(layer: CostFunction | None) -> Callable[[float, float], float] |
     return lambda x, y: float(layer_costs(layer, np.array([[x, y]]))[0])
 
 
-def _resolve_config(
+def resolve_config(
     config: NavEnvConfig | Mapping[str, Any] | None, overrides: Mapping[str, Any]
 ) -> NavEnvConfig:
     """The config with keyword overrides applied (unknown keys fail with their name)."""

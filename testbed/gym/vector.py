@@ -1,0 +1,374 @@
+"""Navigation envs stepped in blocks, in worker processes, over shared memory.
+
+:class:`NavigationVectorEnv` is a Gymnasium :class:`~gymnasium.vector.VectorEnv` of
+``num_envs`` :class:`~testbed.gym.env.NavigationEnv` s made for throughput on few cores:
+
+- **Blocks**: ``workers`` processes each step a contiguous block of the envs in turn on
+  one message per vector step (``workers=0``: one block in this process, no messages),
+  so the per-step cost of crossing processes is paid once per worker, not once per env.
+- **Shared memory, no pickling**: actions, observations, rewards, flags and every info
+  value (:func:`~testbed.gym.env.info_fields`, lean or full) sit in one shared anonymous
+  mapping the workers write in place; a step's message is a few bytes.
+- **Shared world assets**: the world, its grid and spawn cells (and the grid lidar's
+  raster and lookup table) are built once, in this process, before the workers are
+  forked, which inherit them instead of rebuilding them.
+
+Semantics are those of ``gymnasium.make_vec(..., vectorization_mode="sync")`` on the same
+envs: ``reset(seed=s)`` seeds env ``i`` with ``s + i``, autoreset is Gymnasium's
+``NEXT_STEP`` (the step after an episode ends resets that env: reward 0, no flags, the
+reset's observation and info), infos are batched as ``SyncVectorEnv`` batches them
+(``info[key]`` of shape ``(num_envs, ...)`` and its mask ``info["_" + key]``), and each
+episode is truncated at ``max_episode_steps``. So one seed gives the same trajectories
+whatever the vectorisation (``tests/gym/test_vector.py``). Made by
+``gymnasium.make_vec(id, num_envs, vectorization_mode="vector_entry_point", workers=2)``
+or directly. Workers are forked (Linux, macOS); rendering is not offered here (use
+``vectorization_mode="sync"``).
+"""
+
+from __future__ import annotations
+
+import itertools
+import math
+import mmap
+import multiprocessing as mp
+import traceback
+import weakref
+from collections.abc import Mapping
+from multiprocessing.connection import Connection
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+from gymnasium.vector import AutoresetMode
+from gymnasium.vector.utils import batch_space
+from gymnasium.wrappers import TimeLimit
+from numpy.typing import ArrayLike, NDArray
+
+from testbed.gym.env import NavigationEnv, info_fields, resolve_config, spaces
+from testbed.gym.spawn import world_assets
+from testbed.sim.grid_lidar import GridLidar
+from worlds.errors import InputError
+
+# Seconds a closing worker gets to finish before it is terminated.
+_CLOSE_TIMEOUT_S = 5.0
+
+
+class _Buffers:
+    """The vector step's arrays, views of one shared anonymous mapping (inherited by fork).
+
+    Args:
+        num_envs: Rows of every array.
+        obs_dim: Observation length.
+        fields: The info's keys with dtype and per-env shape.
+    """
+
+    def __init__(
+        self, num_envs: int, obs_dim: int, fields: Mapping[str, tuple[type, tuple[int, ...]]]
+    ) -> None:
+        layout = {
+            "action": (np.float64, (2,)),
+            "obs": (np.float32, (obs_dim,)),
+            "reward": (np.float64, ()),
+            "terminated": (np.bool_, ()),
+            "truncated": (np.bool_, ()),
+            **{f"info.{k}": v for k, v in fields.items()},
+        }
+        sizes = {
+            k: num_envs * math.prod(shape) * np.dtype(t).itemsize
+            for k, (t, shape) in layout.items()
+        }
+        # Every array starts on an 8-byte boundary.
+        offsets, total = {}, 0
+        for k, size in sizes.items():
+            offsets[k] = total
+            total += -(-size // 8) * 8
+        self._map = mmap.mmap(-1, max(total, 8))
+        self.arrays: dict[str, NDArray[Any]] = {
+            k: np.frombuffer(self._map, t, num_envs * math.prod(shape), offsets[k]).reshape(
+                num_envs, *shape
+            )
+            for k, (t, shape) in layout.items()
+        }
+        self.info_keys = tuple(fields)
+
+    def write(
+        self,
+        i: int,
+        obs: NDArray[np.float32],
+        reward: float,
+        terminated: bool,
+        truncated: bool,
+        info: Mapping[str, Any],
+    ) -> None:
+        """Store env ``i``'s step (or reset) in row ``i``."""
+        a = self.arrays
+        a["obs"][i] = obs
+        a["reward"][i] = reward
+        a["terminated"][i] = terminated
+        a["truncated"][i] = truncated
+        for k in self.info_keys:
+            a[f"info.{k}"][i] = info[k]
+
+    def infos(self) -> dict[str, NDArray[Any]]:
+        """The batched info (copies), with the all-true masks SyncVectorEnv would give."""
+        n = len(self.arrays["reward"])
+        out: dict[str, NDArray[Any]] = {}
+        for k in self.info_keys:
+            out[k] = self.arrays[f"info.{k}"].copy()
+            out[f"_{k}"] = np.ones(n, np.bool_)
+        return out
+
+
+class _Block:
+    """Envs ``lo .. hi - 1`` of a vector, stepped in turn, results written to the buffers."""
+
+    def __init__(
+        self,
+        lo: int,
+        hi: int,
+        buffers: _Buffers,
+        env_kwargs: Mapping[str, Any],
+        max_episode_steps: int | None,
+    ) -> None:
+        self.lo = lo
+        self.buffers = buffers
+        self.envs = []
+        for _ in range(lo, hi):
+            env: gym.Env = NavigationEnv(**env_kwargs)
+            if max_episode_steps is not None:
+                env = TimeLimit(env, max_episode_steps)
+            self.envs.append(env)
+        self.done = [False] * (hi - lo)
+
+    def reset(self, seeds: list[int | None], options: dict[str, Any] | None) -> None:
+        for k, env in enumerate(self.envs):
+            obs, info = env.reset(seed=seeds[self.lo + k], options=options)
+            self.buffers.write(self.lo + k, obs, 0.0, False, False, info)
+            self.done[k] = False
+
+    def step(self) -> None:
+        actions = self.buffers.arrays["action"]
+        for k, env in enumerate(self.envs):
+            i = self.lo + k
+            if self.done[k]:  # NEXT_STEP autoreset
+                obs, info = env.reset()
+                self.buffers.write(i, obs, 0.0, False, False, info)
+                self.done[k] = False
+            else:
+                obs, reward, terminated, truncated, info = env.step(actions[i])
+                self.buffers.write(i, obs, reward, terminated, truncated, info)
+                self.done[k] = terminated or truncated
+
+    def close(self) -> None:
+        for env in self.envs:
+            env.close()
+
+
+def _serve(conn: Connection, make_block: Any) -> None:
+    """A worker: build its block, then run the parent's commands until ``close``."""
+    try:
+        block = make_block()
+    except Exception:  # reported to the parent, which raises it
+        conn.send(("error", traceback.format_exc()))
+        return
+    conn.send(("ok", None))
+    while True:
+        command, args = conn.recv()
+        try:
+            if command == "close":
+                block.close()
+                conn.send(("ok", None))
+                return
+            getattr(block, command)(*args)
+            conn.send(("ok", None))
+        except Exception:  # reported to the parent, which raises it
+            conn.send(("error", traceback.format_exc()))
+
+
+class NavigationVectorEnv(gym.vector.VectorEnv):
+    """``num_envs`` navigation envs in ``workers`` processes (see the module docstring).
+
+    Args:
+        num_envs: Number of envs.
+        workers: Worker processes, each stepping a contiguous block of the envs (at most
+            ``num_envs``); 0 steps them all in this process.
+        max_episode_steps: Truncation of each episode (``None``: none); ``make_vec``
+            passes the registered limit.
+        **env_kwargs: Arguments of :class:`~testbed.gym.env.NavigationEnv` (``world``,
+            ``config``, ``cost_layer`` and config fields), the same for every env.
+
+    Raises:
+        InputError: A bad number of envs or workers, a render mode, or a bad env argument.
+    """
+
+    metadata = {"autoreset_mode": AutoresetMode.NEXT_STEP}  # noqa: RUF012 (gymnasium API)
+
+    def __init__(
+        self,
+        num_envs: int,
+        workers: int = 0,
+        max_episode_steps: int | None = None,
+        **env_kwargs: Any,
+    ) -> None:
+        if not (isinstance(num_envs, int) and num_envs >= 1):
+            raise InputError(f"must be a positive integer, got {num_envs!r}", field="num_envs")
+        if not (isinstance(workers, int) and 0 <= workers <= num_envs):
+            raise InputError(
+                f"must be an integer from 0 to num_envs ({num_envs}), got {workers!r}",
+                field="workers",
+            )
+        if env_kwargs.get("render_mode") is not None:
+            raise InputError(
+                "a NavigationVectorEnv does not render",
+                field="render_mode",
+                hint="use gymnasium.make_vec(..., vectorization_mode='sync') to render",
+            )
+        env_kwargs.pop("render_mode", None)
+        overrides = {
+            k: v for k, v in env_kwargs.items() if k not in ("world", "config", "cost_layer")
+        }
+        config = resolve_config(env_kwargs.get("config"), overrides)
+        world = env_kwargs.get("world")
+        self._prebuild(config, config.world if world is None else world)
+        self.num_envs = num_envs
+        self.single_observation_space, self.single_action_space = spaces(config)
+        self.observation_space = batch_space(self.single_observation_space, num_envs)
+        self.action_space = batch_space(self.single_action_space, num_envs)
+        self.render_mode = None
+        self.closed = False
+        fields = info_fields(config, env_kwargs.get("cost_layer") is not None)
+        self._buffers = _Buffers(num_envs, self.single_observation_space.shape[0], fields)
+        bounds = np.linspace(0, num_envs, max(workers, 1) + 1).round().astype(int).tolist()
+        blocks = list(itertools.pairwise(bounds))
+        args = (self._buffers, env_kwargs, max_episode_steps)
+        self._block: _Block | None = None
+        self._conns: list[Connection] = []
+        self._procs: list[mp.process.BaseProcess] = []
+        if workers == 0:
+            self._block = _Block(0, num_envs, *args)
+        else:
+            self._start_workers(blocks, args)
+        self._finalizer = weakref.finalize(self, _shutdown, self._block, self._conns, self._procs)
+
+    @staticmethod
+    def _prebuild(config: Any, world: Any) -> None:
+        """Build the world's shared assets here, so forked workers inherit them."""
+        assets = world_assets(world, config.grid_resolution_m, config.spawn_clearance_m)
+        if config.lidar.backend != "pybullet":
+            GridLidar(assets.world, config.lidar)
+
+    def _start_workers(self, blocks: list[tuple[int, int]], args: tuple[Any, ...]) -> None:
+        context = mp.get_context("fork")
+        for lo, hi in blocks:
+            parent, child = context.Pipe()
+            proc = context.Process(
+                target=_serve, args=(child, _BlockMaker(lo, hi, args)), daemon=True
+            )
+            proc.start()
+            child.close()
+            self._conns.append(parent)
+            self._procs.append(proc)
+        try:
+            self._collect()
+        except BaseException:
+            _shutdown(None, self._conns, self._procs)
+            raise
+
+    def _command(self, command: str, *args: Any) -> None:
+        if self.closed:
+            raise RuntimeError("this NavigationVectorEnv is closed")
+        if self._block is not None:
+            getattr(self._block, command)(*args)
+            return
+        for conn in self._conns:
+            conn.send((command, args))
+        self._collect()
+
+    def _collect(self) -> None:
+        errors = []
+        for conn in self._conns:
+            status, detail = conn.recv()
+            if status != "ok":
+                errors.append(detail)
+        if errors:
+            raise RuntimeError(f"a NavigationVectorEnv worker failed:\n{errors[0]}")
+
+    # --------------------------------------------------------------- gymnasium API
+
+    def reset(
+        self, *, seed: int | list[int | None] | None = None, options: dict[str, Any] | None = None
+    ) -> tuple[NDArray[np.float32], dict[str, Any]]:
+        """Reset every env; ``seed`` an int (env ``i`` gets ``seed + i``), a list or None."""
+        if seed is None:
+            seeds: list[int | None] = [None] * self.num_envs
+        elif isinstance(seed, int):
+            seeds = [seed + i for i in range(self.num_envs)]
+        else:
+            seeds = list(seed)
+            if len(seeds) != self.num_envs:
+                raise InputError(f"need {self.num_envs} seeds, got {len(seeds)}", field="seed")
+        self._command("reset", seeds, options)
+        return self._buffers.arrays["obs"].copy(), self._buffers.infos()
+
+    def step(
+        self, actions: ArrayLike
+    ) -> tuple[
+        NDArray[np.float32],
+        NDArray[np.float64],
+        NDArray[np.bool_],
+        NDArray[np.bool_],
+        dict[str, Any],
+    ]:
+        """Step every env (or reset those whose episode ended at the last step)."""
+        a = np.asarray(actions, dtype=float)
+        if a.shape != (self.num_envs, 2):
+            raise InputError(
+                f"need actions of shape ({self.num_envs}, 2), got {a.shape}", field="actions"
+            )
+        self._buffers.arrays["action"][:] = a
+        self._command("step")
+        b = self._buffers.arrays
+        return (
+            b["obs"].copy(),
+            b["reward"].copy(),
+            b["terminated"].copy(),
+            b["truncated"].copy(),
+            self._buffers.infos(),
+        )
+
+    def close_extras(self, **kwargs: Any) -> None:
+        """Close the envs and stop the workers."""
+        self._finalizer()
+
+
+class _BlockMaker:
+    """Builds a worker's block in the worker (after the fork)."""
+
+    def __init__(self, lo: int, hi: int, args: tuple[Any, ...]) -> None:
+        self.lo, self.hi, self.args = lo, hi, args
+
+    def __call__(self) -> _Block:
+        return _Block(self.lo, self.hi, *self.args)
+
+
+def _shutdown(block: _Block | None, conns: list[Connection], procs: list[Any]) -> None:
+    """Close the in-process block or ask every worker to close, then reap them."""
+    if block is not None:
+        block.close()
+    for conn in conns:
+        try:
+            conn.send(("close", ()))
+        except (BrokenPipeError, OSError):
+            continue
+    for conn in conns:
+        try:
+            if conn.poll(_CLOSE_TIMEOUT_S):
+                conn.recv()
+        except (EOFError, OSError):
+            pass
+        conn.close()
+    for proc in procs:
+        proc.join(_CLOSE_TIMEOUT_S)
+        if proc.is_alive():
+            proc.terminate()
+            proc.join()
