@@ -13,7 +13,7 @@ from scipy import ndimage
 
 from worlds.catalog import resolve_world
 from worlds.errors import InputError
-from worlds.grid import OccupancyGrid
+from worlds.grid import OCCUPIED, OccupancyGrid
 from worlds.records import frozen_array
 from worlds.world import World
 
@@ -32,8 +32,8 @@ class WorldAssets:
         world: The world.
         grid: Its occupancy grid (the robot's map), distance field computed.
         spawn_xy: ``(M, 2)`` world centres of the cells random starts and goals are drawn
-            from: the largest 8-connected region with at least the spawn clearance
-            (empty if no cell has it).
+            from: the largest 8-connected region of free cells with at least the spawn
+            clearance from every occupied and every unknown cell (empty if no cell has it).
     """
 
     world: World
@@ -49,7 +49,7 @@ def world_assets(world: str | Path | World, resolution_m: float, clearance_m: fl
             :func:`~worlds.catalog.resolve_world`; cached, so a file edited while the
             process runs is not re-read), or a :class:`~worlds.world.World` (built anew).
         resolution_m: Grid cell size (m).
-        clearance_m: Least distance of a spawn cell's centre to an occupied cell's (m).
+        clearance_m: Least distance of a spawn cell's centre to an occupied or unknown cell's (m).
 
     Raises:
         InputError: An unknown world.
@@ -66,7 +66,7 @@ def _cached_assets(spec: str, resolution_m: float, clearance_m: float) -> WorldA
 
 def _build_assets(world: World, resolution_m: float, clearance_m: float) -> WorldAssets:
     grid = OccupancyGrid.from_world(world, resolution_m)
-    clear = (grid.distance_field >= clearance_m) & grid.free
+    clear = (_solid_distance_m(grid) >= clearance_m) & grid.free
     labels, n = ndimage.label(clear, structure=np.ones((3, 3), bool))
     # No clear cell at all leaves no spawn cells; episodes then need start and goal options.
     largest = 1 + int(np.argmax(np.bincount(labels.ravel())[1:])) if n else -1
@@ -75,6 +75,15 @@ def _build_assets(world: World, resolution_m: float, clearance_m: float) -> Worl
     # The last row and column of cells may overhang the bounds.
     spawn = spawn[_inside_bounds(world, spawn)]
     return WorldAssets(world, grid, frozen_array(spawn))
+
+
+def _solid_distance_m(grid: OccupancyGrid) -> NDArray[np.float64]:
+    """``(H, W)`` metres from each cell centre to the nearest occupied or unknown cell's: a
+    real map's unknown space is kept at the spawn clearance like an obstacle."""
+    if not grid.unknown.any():
+        return grid.distance_field
+    cells = np.where(grid.unknown, OCCUPIED, grid.cells).astype(np.int8)
+    return OccupancyGrid(cells, grid.resolution_m, grid.origin).distance_field
 
 
 def _inside_bounds(world: World, points_xy: NDArray[np.float64]) -> NDArray[np.bool_]:
