@@ -131,10 +131,13 @@ def observation(
     """
     n = len(ranges_m)
     out = np.empty(n + OBS_EXTRA, np.float32)
-    # fmin ignores nan, so no-returns (inf) and dropped beams (nan) both read max range.
-    out[:n] = np.fmin(ranges_m, max_range_m) / max_range_m
+    # fmin ignores nan, so no-returns (inf) and dropped beams (nan) both read max range;
+    # the division runs in float64 and is rounded once into the float32 output.
+    ranges = np.fmin(ranges_m, max_range_m)
+    np.divide(ranges, max_range_m, out=out[:n], casting="same_kind")
     x, y, yaw = pose_estimate.tolist()
-    dx, dy = float(goal_xy[0]) - x, float(goal_xy[1]) - y
+    gx, gy = goal_xy.tolist()
+    dx, dy = gx - x, gy - y
     c, s = math.cos(yaw), math.sin(yaw)
     bearing = math.atan2(-s * dx + c * dy, c * dx + s * dy)
     (a, b, _), (_, d, _), (_, _, var_yaw) = cov.tolist()
@@ -464,7 +467,10 @@ def info_fields(config: NavEnvConfig, has_layer: bool) -> dict[str, tuple[type, 
 
 def _action(action: ArrayLike) -> tuple[float, float]:
     """A checked action as ``(v, w)`` floats clipped to ``[-1, 1]``."""
-    values = np.asarray(action, dtype=float).ravel().tolist()
+    if type(action) is np.ndarray and action.shape == (2,) and action.dtype.kind == "f":
+        values = action.tolist()
+    else:
+        values = np.asarray(action, dtype=float).ravel().tolist()
     if len(values) != 2 or not (math.isfinite(values[0]) and math.isfinite(values[1])):
         raise InputError(f"need two finite numbers (v, w), got {action!r}", field="action")
     v, w = values

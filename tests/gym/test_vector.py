@@ -84,15 +84,15 @@ def test_lean_infos_carry_only_the_training_scalars():
 
 def test_info_fields_name_every_key_of_the_env_info():
     env = gym.make(
-        "testbed/World-v0", world=box_world(), cost="layer", cost_layer=lambda xy: xy[:, 0] * 0
+        "testbed/World-v0", world=box_world(), cost="layer", cost_layer=lambda xy: 0.0 * xy[:, 0]
     )
     _, info = env.reset(seed=0)
     fields = info_fields(env.unwrapped.config, has_layer=True)
-    assert list(fields) and set(fields) == set(info)
+    assert set(fields) == set(info)
     for key, (dtype, shape) in fields.items():
-        assert np.asarray(info[key]).shape == shape and np.asarray(info[key], dtype).item(
-            0
-        ) == np.asarray(info[key]).item(0)
+        value = np.asarray(info[key])
+        assert value.shape == shape
+        np.testing.assert_array_equal(value.astype(dtype), value, err_msg=key)
     env.close()
 
 
