@@ -209,7 +209,7 @@ def main():
                 2,
                 vector_envs(actions, 2, vectorization_mode="async", **kwargs),
             ),
-            ("NavigationVectorEnv, in this process", 2, vector_envs(actions, 2, workers=0, **ours)),
+            ("NavigationVectorEnv, in this process", 2, vector_envs(actions, 2, workers=1, **ours)),
             ("NavigationVectorEnv, 2 workers", 2, vector_envs(actions, 2, workers=2, **ours)),
             (
                 f"NavigationVectorEnv, 2 workers x {BLOCK} envs",

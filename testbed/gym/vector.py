@@ -3,9 +3,11 @@
 :class:`NavigationVectorEnv` is a Gymnasium :class:`~gymnasium.vector.VectorEnv` of
 ``num_envs`` :class:`~testbed.gym.env.NavigationEnv` s made for throughput on few cores:
 
-- **Blocks**: ``workers`` processes each step a contiguous block of the envs in turn on
-  one message per vector step (``workers=0``: one block in this process, no messages),
-  so the per-step cost of crossing processes is paid once per worker, not once per env.
+- **Blocks**: ``workers`` processes, this one included, each step a contiguous block of
+  the envs in turn: this process steps the first block while forked workers step the
+  others on one message each per vector step (``workers=1``: every env here, no
+  messages), so the cost of crossing processes is paid once per worker, not once per
+  env, and no core waits on a parent that only relays.
 - **Shared memory, no pickling**: actions, observations, rewards, flags and every info
   value (:func:`~testbed.gym.env.info_fields`, lean or full) sit in one shared anonymous
   mapping the workers write in place; a step's message is a few bytes.
@@ -190,8 +192,8 @@ class NavigationVectorEnv(gym.vector.VectorEnv):
 
     Args:
         num_envs: Number of envs.
-        workers: Worker processes, each stepping a contiguous block of the envs (at most
-            ``num_envs``); 0 steps them all in this process.
+        workers: Processes stepping the envs, this one included (1 to ``num_envs``),
+            each a contiguous block; 1 steps them all in this process.
         max_episode_steps: Truncation of each episode (``None``: none); ``make_vec``
             passes the registered limit.
         **env_kwargs: Arguments of :class:`~testbed.gym.env.NavigationEnv` (``world``,
@@ -206,15 +208,15 @@ class NavigationVectorEnv(gym.vector.VectorEnv):
     def __init__(
         self,
         num_envs: int,
-        workers: int = 0,
+        workers: int = 1,
         max_episode_steps: int | None = None,
         **env_kwargs: Any,
     ) -> None:
         if not (isinstance(num_envs, int) and num_envs >= 1):
             raise InputError(f"must be a positive integer, got {num_envs!r}", field="num_envs")
-        if not (isinstance(workers, int) and 0 <= workers <= num_envs):
+        if not (isinstance(workers, int) and 1 <= workers <= num_envs):
             raise InputError(
-                f"must be an integer from 0 to num_envs ({num_envs}), got {workers!r}",
+                f"must be an integer from 1 to num_envs ({num_envs}), got {workers!r}",
                 field="workers",
             )
         if env_kwargs.get("render_mode") is not None:
@@ -238,16 +240,18 @@ class NavigationVectorEnv(gym.vector.VectorEnv):
         self.closed = False
         fields = info_fields(config, env_kwargs.get("cost_layer") is not None)
         self._buffers = _Buffers(num_envs, self.single_observation_space.shape[0], fields)
-        bounds = np.linspace(0, num_envs, max(workers, 1) + 1).round().astype(int).tolist()
-        blocks = list(itertools.pairwise(bounds))
+        bounds = np.linspace(0, num_envs, workers + 1).round().astype(int).tolist()
+        (lo, hi), *others = itertools.pairwise(bounds)
         args = (self._buffers, env_kwargs, max_episode_steps)
-        self._block: _Block | None = None
         self._conns: list[Connection] = []
         self._procs: list[mp.process.BaseProcess] = []
-        if workers == 0:
-            self._block = _Block(0, num_envs, *args)
-        else:
-            self._start_workers(blocks, args)
+        # Fork before this process makes its own envs: workers inherit no PyBullet client.
+        self._start_workers(others, args)
+        try:
+            self._block = _Block(lo, hi, *args)
+        except BaseException:
+            _shutdown(None, self._conns, self._procs)
+            raise
         self._finalizer = weakref.finalize(self, _shutdown, self._block, self._conns, self._procs)
 
     @staticmethod
@@ -258,6 +262,8 @@ class NavigationVectorEnv(gym.vector.VectorEnv):
             GridLidar(assets.world, config.lidar)
 
     def _start_workers(self, blocks: list[tuple[int, int]], args: tuple[Any, ...]) -> None:
+        if not blocks:
+            return
         context = mp.get_context("fork")
         for lo, hi in blocks:
             parent, child = context.Pipe()
@@ -277,20 +283,23 @@ class NavigationVectorEnv(gym.vector.VectorEnv):
     def _command(self, command: str, *args: Any) -> None:
         if self.closed:
             raise RuntimeError("this NavigationVectorEnv is closed")
-        if self._block is not None:
-            getattr(self._block, command)(*args)
-            return
         for conn in self._conns:
             conn.send((command, args))
+        try:
+            getattr(self._block, command)(*args)
+        except BaseException:
+            self._collect(report=False)  # read the workers' replies; this error comes first
+            raise
         self._collect()
 
-    def _collect(self) -> None:
+    def _collect(self, report: bool = True) -> None:
+        """Read every worker's reply; raise the first failure's traceback if ``report``."""
         errors = []
         for conn in self._conns:
             status, detail = conn.recv()
             if status != "ok":
                 errors.append(detail)
-        if errors:
+        if errors and report:
             raise RuntimeError(f"a NavigationVectorEnv worker failed:\n{errors[0]}")
 
     # --------------------------------------------------------------- gymnasium API

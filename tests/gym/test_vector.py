@@ -56,7 +56,7 @@ def test_same_seed_same_trajectories_whatever_the_vectorisation(info):
     )
     # Autoresets happened: some step was truncated, and the step after it reset.
     assert any(step[3].any() for step in reference[1:])
-    for workers in (0, 2):
+    for workers in (1, 2, 3):
         envs = gym.make_vec(
             "testbed/World-v0",
             3,
@@ -99,13 +99,17 @@ def test_info_fields_name_every_key_of_the_env_info():
 def test_bad_arguments_and_worker_errors_fail_clearly():
     with pytest.raises(InputError, match="workers"):
         NavigationVectorEnv(2, workers=3, **KWARGS)
+    with pytest.raises(InputError, match="workers"):
+        NavigationVectorEnv(2, workers=0, **KWARGS)
     with pytest.raises(InputError, match="render_mode"):
         NavigationVectorEnv(2, render_mode="rgb_array", **KWARGS)
     envs = NavigationVectorEnv(2, workers=2, **KWARGS)
     envs.reset(seed=0)
     with pytest.raises(InputError, match="actions"):
         envs.step(np.zeros((3, 2)))
-    with pytest.raises(RuntimeError, match=r"options\.start"):
+    with pytest.raises(RuntimeError, match="worker failed"):  # env 1 is in the worker
+        envs.reset(seed=[0, -1])
+    with pytest.raises(InputError, match=r"options\.start"):
         envs.reset(options={"start": (3.0, 2.0, 0.0)})  # inside the shelf at (3, 2)
     envs.close()
     assert all(not p.is_alive() for p in envs._procs)
