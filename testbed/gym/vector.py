@@ -23,8 +23,7 @@ reset's observation and info), infos are batched as ``SyncVectorEnv`` batches th
 episode is truncated at ``max_episode_steps``. So one seed gives the same trajectories
 whatever the vectorisation (``tests/gym/test_vector.py``). Made by
 ``gymnasium.make_vec(id, num_envs, vectorization_mode="vector_entry_point", workers=2)``
-or directly. Workers are forked (Linux, macOS); rendering is not offered here (use
-``vectorization_mode="sync"``).
+or directly (``make_vec``'s default mode for these ids). Workers are forked (Linux, macOS).
 """
 
 from __future__ import annotations
@@ -161,6 +160,9 @@ class _Block:
                 self.buffers.write(i, obs, reward, terminated, truncated, info)
                 self.done[k] = terminated or truncated
 
+    def render(self) -> list[Any]:
+        return [env.render() for env in self.envs]
+
     def close(self) -> None:
         for env in self.envs:
             env.close()
@@ -181,8 +183,7 @@ def _serve(conn: Connection, make_block: Any) -> None:
                 block.close()
                 conn.send(("ok", None))
                 return
-            getattr(block, command)(*args)
-            conn.send(("ok", None))
+            conn.send(("ok", getattr(block, command)(*args)))
         except Exception:  # reported to the parent, which raises it
             conn.send(("error", traceback.format_exc()))
 
@@ -200,7 +201,7 @@ class NavigationVectorEnv(gym.vector.VectorEnv):
             ``config``, ``cost_layer`` and config fields), the same for every env.
 
     Raises:
-        InputError: A bad number of envs or workers, a render mode, or a bad env argument.
+        InputError: A bad number of envs or workers, or a bad env argument.
     """
 
     metadata = {"autoreset_mode": AutoresetMode.NEXT_STEP}  # noqa: RUF012 (gymnasium API)
@@ -219,15 +220,10 @@ class NavigationVectorEnv(gym.vector.VectorEnv):
                 f"must be an integer from 1 to num_envs ({num_envs}), got {workers!r}",
                 field="workers",
             )
-        if env_kwargs.get("render_mode") is not None:
-            raise InputError(
-                "a NavigationVectorEnv does not render",
-                field="render_mode",
-                hint="use gymnasium.make_vec(..., vectorization_mode='sync') to render",
-            )
-        env_kwargs.pop("render_mode", None)
         overrides = {
-            k: v for k, v in env_kwargs.items() if k not in ("world", "config", "cost_layer")
+            k: v
+            for k, v in env_kwargs.items()
+            if k not in ("world", "config", "cost_layer", "render_mode")
         }
         config = resolve_config(env_kwargs.get("config"), overrides)
         world = env_kwargs.get("world")
@@ -236,7 +232,7 @@ class NavigationVectorEnv(gym.vector.VectorEnv):
         self.single_observation_space, self.single_action_space = spaces(config)
         self.observation_space = batch_space(self.single_observation_space, num_envs)
         self.action_space = batch_space(self.single_action_space, num_envs)
-        self.render_mode = None
+        self.render_mode = env_kwargs.get("render_mode")
         self.closed = False
         fields = info_fields(config, env_kwargs.get("cost_layer") is not None)
         self._buffers = _Buffers(num_envs, self.single_observation_space.shape[0], fields)
@@ -245,12 +241,13 @@ class NavigationVectorEnv(gym.vector.VectorEnv):
         args = (self._buffers, env_kwargs, max_episode_steps)
         self._conns: list[Connection] = []
         self._procs: list[mp.process.BaseProcess] = []
-        # Fork before this process makes its own envs: workers inherit no PyBullet client.
-        self._start_workers(others, args)
+        # This process's envs first: a bad argument fails here, as the env's own error.
+        # Forked workers inherit their PyBullet clients' memory untouched (shared pages).
+        self._block = _Block(lo, hi, *args)
         try:
-            self._block = _Block(lo, hi, *args)
+            self._start_workers(others, args)
         except BaseException:
-            _shutdown(None, self._conns, self._procs)
+            self._block.close()
             raise
         self._finalizer = weakref.finalize(self, _shutdown, self._block, self._conns, self._procs)
 
@@ -280,27 +277,28 @@ class NavigationVectorEnv(gym.vector.VectorEnv):
             _shutdown(None, self._conns, self._procs)
             raise
 
-    def _command(self, command: str, *args: Any) -> None:
+    def _command(self, command: str, *args: Any) -> list[Any]:
+        """Run a block method on every block; its values, this process's block first."""
         if self.closed:
             raise RuntimeError("this NavigationVectorEnv is closed")
         for conn in self._conns:
             conn.send((command, args))
         try:
-            getattr(self._block, command)(*args)
+            value = getattr(self._block, command)(*args)
         except BaseException:
             self._collect(report=False)  # read the workers' replies; this error comes first
             raise
-        self._collect()
+        return [value, *self._collect()]
 
-    def _collect(self, report: bool = True) -> None:
-        """Read every worker's reply; raise the first failure's traceback if ``report``."""
-        errors = []
+    def _collect(self, report: bool = True) -> list[Any]:
+        """Every worker's reply value; raise the first failure's traceback if ``report``."""
+        values, errors = [], []
         for conn in self._conns:
             status, detail = conn.recv()
-            if status != "ok":
-                errors.append(detail)
+            (values if status == "ok" else errors).append(detail)
         if errors and report:
             raise RuntimeError(f"a NavigationVectorEnv worker failed:\n{errors[0]}")
+        return values
 
     # --------------------------------------------------------------- gymnasium API
 
@@ -344,6 +342,14 @@ class NavigationVectorEnv(gym.vector.VectorEnv):
             b["truncated"].copy(),
             self._buffers.infos(),
         )
+
+    def render(self) -> tuple[Any, ...] | None:
+        """Every env's frame (``render_mode="rgb_array"``), as ``SyncVectorEnv`` gives them;
+        frames from workers are pickled, so render at a display's rate, not every step."""
+        if self.render_mode is None:
+            gym.logger.warn("render() without render_mode; make the envs with render_mode")
+            return None
+        return tuple(frame for block in self._command("render") for frame in block)
 
     def close_extras(self, **kwargs: Any) -> None:
         """Close the envs and stop the workers."""

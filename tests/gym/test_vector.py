@@ -102,7 +102,7 @@ def test_bad_arguments_and_worker_errors_fail_clearly():
     with pytest.raises(InputError, match="workers"):
         NavigationVectorEnv(2, workers=0, **KWARGS)
     with pytest.raises(InputError, match="render_mode"):
-        NavigationVectorEnv(2, render_mode="rgb_array", **KWARGS)
+        NavigationVectorEnv(2, workers=2, render_mode="human", **KWARGS)
     envs = NavigationVectorEnv(2, workers=2, **KWARGS)
     envs.reset(seed=0)
     with pytest.raises(InputError, match="actions"):
@@ -113,3 +113,20 @@ def test_bad_arguments_and_worker_errors_fail_clearly():
         envs.reset(options={"start": (3.0, 2.0, 0.0)})  # inside the shelf at (3, 2)
     envs.close()
     assert all(not p.is_alive() for p in envs._procs)
+
+
+def test_default_vector_mode_renders_every_env_as_sync_does():
+    envs = gym.make_vec("testbed/World-v0", 3, render_mode="rgb_array", workers=2, **KWARGS)
+    sync = gym.make_vec(
+        "testbed/World-v0", 3, vectorization_mode="sync", render_mode="rgb_array", **KWARGS
+    )
+    assert isinstance(envs.unwrapped, NavigationVectorEnv)
+    for v in (envs, sync):
+        v.reset(seed=2)
+        v.step(np.full((3, 2), 0.5))
+    frames, expected = envs.render(), sync.render()
+    assert len(frames) == 3
+    for frame, other in zip(frames, expected, strict=True):
+        np.testing.assert_array_equal(frame, other)
+    envs.close()
+    sync.close()
