@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+from collections import OrderedDict
 from dataclasses import dataclass
 from functools import lru_cache
 from pathlib import Path
@@ -20,8 +21,9 @@ from worlds.world import World
 # Goal candidates drawn at once by :func:`sample_start_goal` before it falls back to
 # measuring every spawn cell.
 GOAL_DRAWS = 64
-# Worlds given by name whose assets are kept per process.
+# Worlds given by name, and World objects, whose assets are kept per process (each).
 _ASSET_CACHE_SIZE = 8
+_WORLD_ASSETS: OrderedDict[tuple[int, float, float], WorldAssets] = OrderedDict()
 
 
 @dataclass(frozen=True, eq=False)
@@ -42,12 +44,14 @@ class WorldAssets:
 
 
 def world_assets(world: str | Path | World, resolution_m: float, clearance_m: float) -> WorldAssets:
-    """The world, its grid and its spawn cells; cached per process for worlds given by name.
+    """The world, its grid and its spawn cells; cached per process, so every env on one
+    world (and every worker forked after the first) shares them.
 
     Args:
         world: A name, generator spec or YAML path (for
             :func:`~worlds.catalog.resolve_world`; cached, so a file edited while the
-            process runs is not re-read), or a :class:`~worlds.world.World` (built anew).
+            process runs is not re-read), or a :class:`~worlds.world.World` (cached by
+            identity: worlds are immutable).
         resolution_m: Grid cell size (m).
         clearance_m: Least distance of a spawn cell's centre to an occupied or unknown cell's (m).
 
@@ -55,7 +59,15 @@ def world_assets(world: str | Path | World, resolution_m: float, clearance_m: fl
         InputError: An unknown world.
     """
     if isinstance(world, World):
-        return _build_assets(world, resolution_m, clearance_m)
+        key = (id(world), float(resolution_m), float(clearance_m))
+        assets = _WORLD_ASSETS.get(key)
+        if assets is None:  # the cached assets hold the world, so its id stays its own
+            assets = _WORLD_ASSETS[key] = _build_assets(world, resolution_m, clearance_m)
+            while len(_WORLD_ASSETS) > _ASSET_CACHE_SIZE:
+                _WORLD_ASSETS.popitem(last=False)
+        else:
+            _WORLD_ASSETS.move_to_end(key)
+        return assets
     return _cached_assets(str(world), float(resolution_m), float(clearance_m))
 
 

@@ -1,7 +1,7 @@
 """Spawn cells: clear of obstacles and of a real map's unknown space."""
 
 import numpy as np
-from helpers import building_grid
+from helpers import box_world, building_grid
 from scipy.spatial import cKDTree
 
 from testbed.gym.spawn import world_assets
@@ -24,3 +24,13 @@ def test_spawn_cells_keep_the_clearance_from_unknown_space_too():
     near_frontier = cKDTree(unknown).query(free)[0] < CLEARANCE_M
     far_from_walls = cKDTree(occupied).query(free)[0] >= CLEARANCE_M
     assert np.any(near_frontier & far_from_walls)
+
+
+def test_a_world_object_is_built_once_per_process_too():
+    world = box_world()
+    assets = world_assets(world, 0.05, CLEARANCE_M)
+    assert world_assets(world, 0.05, CLEARANCE_M) is assets
+    assert world_assets(world, 0.1, CLEARANCE_M) is not assets  # another resolution
+    other = world_assets(box_world(), 0.05, CLEARANCE_M)  # an equal world of its own
+    assert other is not assets and other.world is not world
+    np.testing.assert_array_equal(other.spawn_xy, assets.spawn_xy)
