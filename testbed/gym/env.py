@@ -66,8 +66,11 @@ noise and the filter are seeded from the same draw, so a seed reproduces an epis
 bit for bit.
 
 **Speed**: with ground truth and 60 beams, one step is a PyBullet collision check and one
-``rayTestBatch`` of 60 rays (see ``benchmarks/bench_env.py``). Worlds given by name are
-resolved and rasterised once per process (:func:`~testbed.gym.spawn.world_assets`).
+``rayTestBatch`` of 60 rays, or a grid cast with ``lidar.backend: grid | table`` (see
+``benchmarks/bench_env.py``). Worlds are resolved and rasterised once per process
+(:func:`~testbed.gym.spawn.world_assets`); many envs step fastest in
+:class:`~testbed.gym.vector.NavigationVectorEnv` (``gymnasium.make_vec``'s default for
+these ids), with ``info="lean"``.
 """
 
 from __future__ import annotations
