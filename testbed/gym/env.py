@@ -53,7 +53,8 @@ occupancy grid (:attr:`NavigationEnv.grid`), or a callable ``(N, 2) xy -> (N,)``
 ``n_particles`` (0 with ground truth), ``monitor_flag`` and ``monitor_risk`` (the
 introspection monitor's flag and combined risk, :mod:`testbed.localisation.introspection`,
 with ``monitor.enabled`` and MCL; ``False`` and 0 otherwise) and, when a cost layer is
-given, ``layer_cost`` (the layer at the true position, whichever ``cost`` mode).
+given, ``layer_cost`` (the layer at the true position, whichever ``cost`` mode). With
+``info="lean"`` only ``cost``, ``localisation_error_m``, ``is_success`` and ``collided``.
 
 **Episodes**: start and goal are drawn from ``np_random`` (so from the ``reset`` seed):
 uniform over the cells of the largest connected free region whose distance to the nearest
@@ -65,14 +66,17 @@ noise and the filter are seeded from the same draw, so a seed reproduces an epis
 bit for bit.
 
 **Speed**: with ground truth and 60 beams, one step is a PyBullet collision check and one
-``rayTestBatch`` of 60 rays (see ``benchmarks/bench_env.py``). Worlds given by name are
-resolved and rasterised once per process (:func:`~testbed.gym.spawn.world_assets`).
+``rayTestBatch`` of 60 rays, or a grid cast with ``lidar.backend: grid | table`` (see
+``benchmarks/bench_env.py``). Worlds are resolved and rasterised once per process
+(:func:`~testbed.gym.spawn.world_assets`); many envs step fastest in
+:class:`~testbed.gym.vector.NavigationVectorEnv` (``gymnasium.make_vec``'s default for
+these ids), with ``info="lean"``.
 """
 
 from __future__ import annotations
 
 import math
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from functools import partial
 from pathlib import Path
 from typing import Any, SupportsFloat
@@ -130,10 +134,13 @@ def observation(
     """
     n = len(ranges_m)
     out = np.empty(n + OBS_EXTRA, np.float32)
-    # fmin ignores nan, so no-returns (inf) and dropped beams (nan) both read max range.
-    out[:n] = np.fmin(ranges_m, max_range_m) / max_range_m
+    # fmin ignores nan, so no-returns (inf) and dropped beams (nan) both read max range;
+    # the division runs in float64 and is rounded once into the float32 output.
+    ranges = np.fmin(ranges_m, max_range_m)
+    np.divide(ranges, max_range_m, out=out[:n], casting="same_kind")
     x, y, yaw = pose_estimate.tolist()
-    dx, dy = float(goal_xy[0]) - x, float(goal_xy[1]) - y
+    gx, gy = goal_xy.tolist()
+    dx, dy = gx - x, gy - y
     c, s = math.cos(yaw), math.sin(yaw)
     bearing = math.atan2(-s * dx + c * dy, c * dx + s * dy)
     (a, b, _), (_, d, _), (_, _, var_yaw) = cov.tolist()
@@ -178,7 +185,7 @@ class NavigationEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]):
         render_mode: str | None = None,
         **overrides: Any,
     ) -> None:
-        cfg = _resolve_config(config, overrides)
+        cfg = resolve_config(config, overrides)
         if render_mode not in (None, *self.metadata["render_modes"]):
             raise InputError(
                 f"unknown render mode {render_mode!r}",
@@ -194,16 +201,14 @@ class NavigationEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]):
         self.grid = assets.grid
         self._spawn_xy = assets.spawn_xy
         self._layer = as_cost_function(cost_layer, self.grid)
+        self._layer_at = _point_cost(self._layer)
         if cfg.cost == "layer" and self._layer is None:
             raise InputError(
                 "cost 'layer' needs a cost layer", field="env.cost", hint="pass cost_layer=..."
             )
         x0, y0, x1, y1 = self.world.bounds
         self._diagonal_m = math.hypot(x1 - x0, y1 - y0)
-        n = cfg.lidar.beams
-        low = np.concatenate([np.zeros(n + 1), [-1.0, -1.0, 0.0, 0.0]]).astype(np.float32)
-        self.observation_space = gym.spaces.Box(low, np.ones(n + OBS_EXTRA, np.float32))
-        self.action_space = gym.spaces.Box(-1.0, 1.0, shape=(2,), dtype=np.float32)
+        self.observation_space, self.action_space = spaces(cfg)
         self._sim = Simulator(self.world, cfg.lidar, cfg.robot, cfg.odometry)
         self._canvas: Canvas | None = None
         self._localiser: Localiser | None = None
@@ -258,19 +263,15 @@ class NavigationEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]):
         """Drive one control period; see the module docstring for reward and flags."""
         if not self._trail:
             raise RuntimeError("call reset() before step()")
-        a = np.asarray(action, dtype=float).reshape(-1)
-        if a.shape != (2,) or not np.all(np.isfinite(a)):
-            raise InputError(f"need two finite numbers (v, w), got {action!r}", field="action")
-        a = np.clip(a, -1.0, 1.0)
+        v, w = _action(action)
         cfg = self.config
-        self._state = self._loop.step(
-            float(a[0]) * cfg.max_speed_mps, float(a[1]) * cfg.max_turn_radps
-        )
-        self._trail.append(self._state.pose_true[:2].copy())
+        self._state = self._loop.step(v * cfg.max_speed_mps, w * cfg.max_turn_radps)
+        if self.render_mode is not None:  # the trail is drawn by render() only
+            self._trail.append(self._state.pose_true[:2].copy())
         self._steps += 1
         self._check_monitor()
         x0, y0, x1, y1 = self.world.bounds
-        x, y = self._state.pose_true[:2].tolist()
+        x, y, _ = self._state.pose_true.tolist()
         collided = self._state.collided or not (x0 <= x <= x1 and y0 <= y <= y1)
         distance = self._distance_to_goal()
         reached = distance <= cfg.goal_radius_m
@@ -349,7 +350,9 @@ class NavigationEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]):
     # ---------------------------------------------------------- observation, info
 
     def _distance_to_goal(self) -> float:
-        return math.hypot(*(self._state.pose_true[:2] - self._goal).tolist())
+        x, y, _ = self._state.pose_true.tolist()
+        gx, gy = self._goal.tolist()
+        return math.hypot(x - gx, y - gy)
 
     def _observe(self) -> NDArray[np.float32]:
         state = self._state
@@ -363,28 +366,33 @@ class NavigationEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]):
         )
 
     def _info(self, collided: bool) -> dict[str, Any]:
-        pose, estimate = self._state.pose_true.copy(), self._state.estimate
+        state, cfg = self._state, self.config
+        x, y, yaw = state.pose_true.tolist()
+        ex, ey, eyaw = state.estimate.tolist()
         # APE with evo's definitions (testbed.experiments.metrics.ape), for one pose without
         # its array checks, which would cost a fifth of a ground-truth step.
-        error_m = math.hypot(*(estimate[:2] - pose[:2]))
+        error_m = math.hypot(ex - x, ey - y)
+        layer_cost = None if self._layer_at is None else self._layer_at(x, y)
+        cost = layer_cost if cfg.cost == "layer" else float(error_m > cfg.error_threshold_m)
         info: dict[str, Any] = {
+            "cost": cost,
             "localisation_error_m": error_m,
-            "heading_error_rad": abs(wrap_scalar(float(estimate[2] - pose[2]))),
-            "distance_to_goal_m": self._distance,
-            "is_success": self._distance <= self.config.goal_radius_m,
+            "is_success": self._distance <= cfg.goal_radius_m,
             "collided": collided,
-            "pose_true": pose,
-            "pose_estimate": np.array(estimate),
+        }
+        if cfg.info == "lean":
+            return info
+        info |= {
+            "heading_error_rad": abs(wrap_scalar(eyaw - yaw)),
+            "distance_to_goal_m": self._distance,
+            "pose_true": np.array(state.pose_true),
+            "pose_estimate": np.array(state.estimate),
             "n_particles": particle_count(self._localiser),
             "monitor_flag": self._monitor_check[0],
             "monitor_risk": self._monitor_check[1],
         }
-        if self._layer is not None:
-            info["layer_cost"] = float(layer_costs(self._layer, pose[None, :2])[0])
-        if self.config.cost == "layer":
-            info["cost"] = info["layer_cost"]
-        else:
-            info["cost"] = float(error_m > self.config.error_threshold_m)
+        if layer_cost is not None:
+            info["layer_cost"] = layer_cost
         return info
 
     # ----------------------------------------------------------- render and close
@@ -423,7 +431,65 @@ class NavigationEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]):
         super().close()
 
 
-def _resolve_config(
+def spaces(config: NavEnvConfig) -> tuple[gym.spaces.Box, gym.spaces.Box]:
+    """The observation and action spaces of an env with this configuration."""
+    n = config.lidar.beams
+    low = np.concatenate([np.zeros(n + 1), [-1.0, -1.0, 0.0, 0.0]]).astype(np.float32)
+    observation_space = gym.spaces.Box(low, np.ones(n + OBS_EXTRA, np.float32))
+    return observation_space, gym.spaces.Box(-1.0, 1.0, shape=(2,), dtype=np.float32)
+
+
+def info_fields(config: NavEnvConfig, has_layer: bool) -> dict[str, tuple[type, tuple[int, ...]]]:
+    """The keys of every step's info, each with its value's dtype and shape.
+
+    Args:
+        config: The env's configuration (``info`` decides lean or full).
+        has_layer: Whether the env has a cost layer (full infos then carry ``layer_cost``).
+    """
+    fields: dict[str, tuple[type, tuple[int, ...]]] = {
+        "cost": (np.float64, ()),
+        "localisation_error_m": (np.float64, ()),
+        "is_success": (np.bool_, ()),
+        "collided": (np.bool_, ()),
+    }
+    if config.info == "lean":
+        return fields
+    fields |= {
+        "heading_error_rad": (np.float64, ()),
+        "distance_to_goal_m": (np.float64, ()),
+        "pose_true": (np.float64, (3,)),
+        "pose_estimate": (np.float64, (3,)),
+        "n_particles": (np.int64, ()),
+        "monitor_flag": (np.bool_, ()),
+        "monitor_risk": (np.float64, ()),
+    }
+    if has_layer:
+        fields["layer_cost"] = (np.float64, ())
+    return fields
+
+
+def _action(action: ArrayLike) -> tuple[float, float]:
+    """A checked action as ``(v, w)`` floats clipped to ``[-1, 1]``."""
+    if type(action) is np.ndarray and action.shape == (2,) and action.dtype.kind == "f":
+        values = action.tolist()
+    else:
+        values = np.asarray(action, dtype=float).ravel().tolist()
+    if len(values) != 2 or not (math.isfinite(values[0]) and math.isfinite(values[1])):
+        raise InputError(f"need two finite numbers (v, w), got {action!r}", field="action")
+    v, w = values
+    return min(max(v, -1.0), 1.0), min(max(w, -1.0), 1.0)
+
+
+def _point_cost(layer: CostFunction | None) -> Callable[[float, float], float] | None:
+    """A cost layer as a function of one world point ``(x, y)`` (m)."""
+    if layer is None:
+        return None
+    if isinstance(layer, CostLayer):
+        return layer.at
+    return lambda x, y: float(layer_costs(layer, np.array([[x, y]]))[0])
+
+
+def resolve_config(
     config: NavEnvConfig | Mapping[str, Any] | None, overrides: Mapping[str, Any]
 ) -> NavEnvConfig:
     """The config with keyword overrides applied (unknown keys fail with their name)."""

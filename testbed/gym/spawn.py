@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+from collections import OrderedDict
 from dataclasses import dataclass
 from functools import lru_cache
 from pathlib import Path
@@ -13,15 +14,16 @@ from scipy import ndimage
 
 from worlds.catalog import resolve_world
 from worlds.errors import InputError
-from worlds.grid import OccupancyGrid
+from worlds.grid import OCCUPIED, OccupancyGrid
 from worlds.records import frozen_array
 from worlds.world import World
 
 # Goal candidates drawn at once by :func:`sample_start_goal` before it falls back to
 # measuring every spawn cell.
 GOAL_DRAWS = 64
-# Worlds given by name whose assets are kept per process.
+# Worlds given by name, and World objects, whose assets are kept per process (each).
 _ASSET_CACHE_SIZE = 8
+_WORLD_ASSETS: OrderedDict[tuple[int, float, float], WorldAssets] = OrderedDict()
 
 
 @dataclass(frozen=True, eq=False)
@@ -32,8 +34,8 @@ class WorldAssets:
         world: The world.
         grid: Its occupancy grid (the robot's map), distance field computed.
         spawn_xy: ``(M, 2)`` world centres of the cells random starts and goals are drawn
-            from: the largest 8-connected region with at least the spawn clearance
-            (empty if no cell has it).
+            from: the largest 8-connected region of free cells with at least the spawn
+            clearance from every occupied and every unknown cell (empty if no cell has it).
     """
 
     world: World
@@ -42,20 +44,30 @@ class WorldAssets:
 
 
 def world_assets(world: str | Path | World, resolution_m: float, clearance_m: float) -> WorldAssets:
-    """The world, its grid and its spawn cells; cached per process for worlds given by name.
+    """The world, its grid and its spawn cells; cached per process, so every env on one
+    world (and every worker forked after the first) shares them.
 
     Args:
         world: A name, generator spec or YAML path (for
             :func:`~worlds.catalog.resolve_world`; cached, so a file edited while the
-            process runs is not re-read), or a :class:`~worlds.world.World` (built anew).
+            process runs is not re-read), or a :class:`~worlds.world.World` (cached by
+            identity: worlds are immutable).
         resolution_m: Grid cell size (m).
-        clearance_m: Least distance of a spawn cell's centre to an occupied cell's (m).
+        clearance_m: Least distance of a spawn cell's centre to an occupied or unknown cell's (m).
 
     Raises:
         InputError: An unknown world.
     """
     if isinstance(world, World):
-        return _build_assets(world, resolution_m, clearance_m)
+        key = (id(world), float(resolution_m), float(clearance_m))
+        assets = _WORLD_ASSETS.get(key)
+        if assets is None:  # the cached assets hold the world, so its id stays its own
+            assets = _WORLD_ASSETS[key] = _build_assets(world, resolution_m, clearance_m)
+            while len(_WORLD_ASSETS) > _ASSET_CACHE_SIZE:
+                _WORLD_ASSETS.popitem(last=False)
+        else:
+            _WORLD_ASSETS.move_to_end(key)
+        return assets
     return _cached_assets(str(world), float(resolution_m), float(clearance_m))
 
 
@@ -66,7 +78,7 @@ def _cached_assets(spec: str, resolution_m: float, clearance_m: float) -> WorldA
 
 def _build_assets(world: World, resolution_m: float, clearance_m: float) -> WorldAssets:
     grid = OccupancyGrid.from_world(world, resolution_m)
-    clear = (grid.distance_field >= clearance_m) & grid.free
+    clear = (_solid_distance_m(grid) >= clearance_m) & grid.free
     labels, n = ndimage.label(clear, structure=np.ones((3, 3), bool))
     # No clear cell at all leaves no spawn cells; episodes then need start and goal options.
     largest = 1 + int(np.argmax(np.bincount(labels.ravel())[1:])) if n else -1
@@ -75,6 +87,15 @@ def _build_assets(world: World, resolution_m: float, clearance_m: float) -> Worl
     # The last row and column of cells may overhang the bounds.
     spawn = spawn[_inside_bounds(world, spawn)]
     return WorldAssets(world, grid, frozen_array(spawn))
+
+
+def _solid_distance_m(grid: OccupancyGrid) -> NDArray[np.float64]:
+    """``(H, W)`` metres from each cell centre to the nearest occupied or unknown cell's: a
+    real map's unknown space is kept at the spawn clearance like an obstacle."""
+    if not grid.unknown.any():
+        return grid.distance_field
+    cells = np.where(grid.unknown, OCCUPIED, grid.cells).astype(np.int8)
+    return OccupancyGrid(cells, grid.resolution_m, grid.origin).distance_field
 
 
 def _inside_bounds(world: World, points_xy: NDArray[np.float64]) -> NDArray[np.bool_]:
