@@ -14,8 +14,9 @@ the estimate, optionally through local avoidance on the live scan
 (:mod:`testbed.control.local_controller`) and with recovery behaviours when no progress is
 made (:mod:`testbed.control.recoveries`), until the goal, a collision, the recoveries
 running out (``aborted``), being stuck without recoveries, or the step limit.
-:meth:`ClosedLoop.relocalise` restarts the localiser mid-run (the ``relocalise``
-mitigation, :mod:`testbed.control.mitigation`).
+:meth:`ClosedLoop.inject` adds particles around the estimate mid-run (the ``relocalise``
+mitigation, :mod:`testbed.control.mitigation`); :meth:`ClosedLoop.relocalise` restarts
+the localiser there.
 
 Frames: true poses and estimates are world (= map) frame; odometry poses are in the
 odometry frame, which starts at the reset pose. Units: m, rad, s.
@@ -115,6 +116,25 @@ class ClosedLoop:
             return
         self.localiser.reset(pose, cov)
         self._carried.anchor(pose, cov, self.sim.odom_pose)
+
+    def inject(self, pose: ArrayLike, cov: ArrayLike, count: int, share: float) -> None:
+        """Add ``count`` hypotheses around ``pose`` with ``cov`` carrying ``share`` of the
+        weight, keeping the current ones (``inject_gaussian`` of a particle filter, e.g.
+        :meth:`~testbed.localisation.mcl.MonteCarloLocalizer.inject_gaussian`); a localiser
+        without it is restarted around ``pose`` (:meth:`relocalise`). The estimate is
+        unchanged until the localiser's next update.
+
+        Args:
+            pose: ``(3,)`` world pose, usually the current estimate.
+            cov: ``(3, 3)`` covariance of the added particles.
+            count: Particles to add.
+            share: Their total weight, in ``(0, 1)``.
+        """
+        inject = getattr(self.localiser, "inject_gaussian", None)
+        if inject is None:
+            self.relocalise(pose, cov)
+            return
+        inject(pose, cov, count, share)
 
     def step(self, v_mps: float, w_radps: float) -> LoopStep:
         """Hold ``(v, w)`` for one period, scan, localise."""

@@ -162,13 +162,15 @@ class LocalController:
         if costmap.n_obstacles == 0:
             return LocalCommand(cmd, False, math.inf)
         lethal = self.radius_m + cfg.safety_margin_m
+        # Turning on the spot sweeps nothing but the disc the robot is in.
+        here = float(costmap.clearance(np.zeros(2)))
+        pursuit = rollouts(np.array([cmd.v_mps]), np.array([cmd.w_radps]), self.dt_s, self._steps)
+        pursuit_clear = min(float(costmap.clearance(pursuit).min()), here)
+        if pursuit_clear >= lethal + cfg.inflation_m:
+            return LocalCommand(cmd, False, pursuit_clear)
         candidates = np.vstack([[cmd.v_mps, cmd.w_radps], self._lattice])
         paths = rollouts(candidates[:, 0], candidates[:, 1], self.dt_s, self._steps)
-        clear = costmap.clearance(paths).min(axis=1)
-        # Turning on the spot sweeps nothing but the disc the robot is in.
-        clear = np.minimum(clear, float(costmap.clearance(np.zeros(2))))
-        if clear[0] >= lethal + cfg.inflation_m:
-            return LocalCommand(cmd, False, float(clear[0]))
+        clear = np.minimum(costmap.clearance(paths).min(axis=1), here)
         if cfg.method == "stop":
             return self._regulated(cmd, clear[0], lethal)
         carrot = _to_robot_frame(estimate, cmd.lookahead_xy)

@@ -5,10 +5,16 @@ sensors and independent of the global localisation, so the controller keeps clea
 the lidar sees even when the estimate is wrong. :class:`LocalCostmap` is that window for
 one scan: a square of ``2 * window_m`` per side at ``resolution_m``, centred on the robot
 and aligned with its heading; every valid beam end point inside it marks its cell occupied,
-and a Euclidean distance transform gives the clearance of every cell (the obstacle layer
-and the distance an inflation layer decays over). Cells outside the window, and cells no
-beam reached, read as free (nav2's ``track_unknown_space: false``). Holding only the
-current scan, the map is "cleared" every step; there is no stale obstacle to clear.
+and the clearance of a cell is the Euclidean distance from its centre to the nearest
+occupied cell's (the obstacle layer and the distance an inflation layer decays over).
+Cells outside the window, and cells no beam reached, read as free (nav2's
+``track_unknown_space: false``). Holding only the current scan, the map is "cleared"
+every step; there is no stale obstacle to clear.
+
+A few query points (the pursuit arc the controller checks every step) are answered by
+brute force against the occupied cells; many (the sampler's lattice) by a Euclidean
+distance transform of the whole window, computed once, on first need. Both give the same
+bits (the squared cell distances are exact integers either way).
 
 Frames: the robot frame (x forward, y left, the lidar at the origin facing +x); metres.
 """
@@ -22,6 +28,10 @@ from numpy.typing import ArrayLike, NDArray
 from scipy.ndimage import distance_transform_edt
 
 from worlds.lidar import Scan
+
+# Above this many (query point, occupied cell) pairs a clearance query builds the
+# distance transform instead (about where the transform of a 120 x 120 window costs less).
+BRUTE_FORCE_PAIRS = 50_000
 
 
 class LocalCostmap:
@@ -40,18 +50,33 @@ class LocalCostmap:
         points = scan.points()
         ij = self._cell_of(points)
         inside = np.all((ij >= 0) & (ij < self.cells), axis=1)
-        occupied = np.zeros((self.cells, self.cells), dtype=bool)
-        occupied[ij[inside, 1], ij[inside, 0]] = True
         self.n_obstacles = int(inside.sum())
-        # The exact distance to the nearest point is at most half a cell diagonal off the
-        # distance between cell centres; subtracting it keeps the clearance conservative.
+        # Occupied cells, each once, as flat indices iy * cells + ix.
+        self._occupied = np.unique(ij[inside, 1] * self.cells + ij[inside, 0])
+        self._grid: NDArray[np.float64] | None = None
+
+    @property
+    def clearance_grid(self) -> NDArray[np.float64]:
+        """``(cells, cells)`` clearance of every cell (m), rows y, columns x (read-only)."""
+        if self._grid is None:
+            if self.n_obstacles:
+                occupied = np.zeros(self.cells * self.cells, dtype=bool)
+                occupied[self._occupied] = True
+                edt = distance_transform_edt(~occupied.reshape(self.cells, self.cells))
+                self._grid = self._from_cell_distance(edt)
+            else:
+                self._grid = np.full((self.cells, self.cells), math.inf)
+            self._grid.setflags(write=False)
+        return self._grid
+
+    def _from_cell_distance(self, cells: NDArray[np.float64]) -> NDArray[np.float64]:
+        """Clearance (m) from the distance between cell centres (in cells).
+
+        The exact distance to the nearest point is at most half a cell diagonal off the
+        distance between cell centres; subtracting it keeps the clearance conservative.
+        """
         slack = 0.5 * math.sqrt(2.0) * self.resolution_m
-        if self.n_obstacles:
-            dist = distance_transform_edt(~occupied) * self.resolution_m - slack
-            self.clearance_grid = np.maximum(dist, 0.0)
-        else:
-            self.clearance_grid = np.full((self.cells, self.cells), math.inf)
-        self.clearance_grid.setflags(write=False)
+        return np.maximum(cells * self.resolution_m - slack, 0.0)
 
     def _cell_of(self, xy: NDArray[np.float64]) -> NDArray[np.int64]:
         return np.floor((xy + self.window_m) / self.resolution_m).astype(np.int64)
@@ -69,5 +94,11 @@ class LocalCostmap:
         ij = self._cell_of(pts.reshape(-1, 2))
         inside = np.all((ij >= 0) & (ij < self.cells), axis=1)
         out = np.full(len(ij), math.inf)
-        out[inside] = self.clearance_grid[ij[inside, 1], ij[inside, 0]]
+        q = ij[inside]
+        if self._grid is not None or len(q) * len(self._occupied) > BRUTE_FORCE_PAIRS:
+            out[inside] = self.clearance_grid[q[:, 1], q[:, 0]]
+        elif self.n_obstacles and len(q):
+            oy, ox = np.divmod(self._occupied, self.cells)
+            d2 = (q[:, :1] - ox) ** 2 + (q[:, 1:] - oy) ** 2
+            out[inside] = self._from_cell_distance(np.sqrt(d2.min(axis=1).astype(float)))
         return out.reshape(pts.shape[:-1])

@@ -4,10 +4,16 @@ The monitor (:mod:`testbed.localisation.introspection`) flags steps where the es
 likely wrong. A policy turns those flags into actions, logged per step:
 
 - ``none``: nothing (the monitor only logs);
-- ``relocalise``: after ``persist_steps`` flagged monitor checks in a row, restart the
-  localiser around its own estimate with an inflated covariance (``relocalise_std``),
-  which spreads fresh particles over the region the error may hide in; then wait
-  ``cooldown_s`` before the next;
+- ``relocalise``: after ``persist_steps`` flagged monitor checks in a row, and only where
+  the alignability at the estimate (Nobili's alpha) is at least ``relocalise_min_alpha``,
+  add ``relocalise_particles`` particles drawn around the estimate with
+  ``relocalise_std`` to the filter, carrying ``relocalise_share`` of the weight (AMCL's
+  random-particle injection, local and on the monitor's flag rather than on a likelihood
+  drop); then wait ``cooldown_s`` before the next. The current particles stay, so a false
+  alarm costs nothing: the next scans weigh the old and the new hypotheses alike. The
+  alignability gate relocalises where a scan can tell the places apart (an aisle's end,
+  a junction), not in the middle of an aisle, where every spot along it matches the
+  scan equally well and fresh particles would settle on any of them;
 - ``slow_down``: while flagged (and ``hold_s`` after the last flag), scale the commands
   by ``slow_factor``: more scans per metre for the filter, less distance driven on a bad
   estimate;
@@ -24,20 +30,24 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable
-from typing import Literal
+from typing import Annotated, Literal
 
 import numpy as np
 from numpy.typing import NDArray
+from pydantic import Field, Strict
 
 from testbed.control.pure_pursuit import PurePursuit
-from worlds.config import Count, NonNegativeFloat, PositiveFloat, stage
+from worlds.config import Count, NonNegativeFloat, PositiveFloat, Probability, stage
 from worlds.errors import InputError
 from worlds.grid import OccupancyGrid
 from worlds.se2 import segment_lengths
 
+# A fraction strictly between 0 and 1.
+Share = Annotated[float, Strict(), Field(gt=0.0, lt=1.0)]
+
 POLICIES = ("none", "relocalise", "slow_down", "replan_via_alignable")
 
-# ``relocalise(pose, cov)``: restart the localiser around a pose.
+# ``relocalise(pose, cov)``: add hypotheses around a pose to the localiser.
 Relocalise = Callable[[NDArray[np.float64], NDArray[np.float64]], None]
 # ``replan(estimate)``: a new path from the estimate (see the module docstring).
 Replan = Callable[[NDArray[np.float64]], bool]
@@ -50,8 +60,13 @@ class MitigationConfig:
     Args:
         policy: One of :data:`POLICIES`.
         persist_steps: Consecutive flagged checks before ``relocalise`` acts.
-        relocalise_std: Standard deviations ``(x_m, y_m, yaw_rad)`` of the cloud a
+        relocalise_std: Standard deviations ``(x_m, y_m, yaw_rad)`` of the particles a
             relocalisation draws around the estimate.
+        relocalise_particles: Particles a relocalisation adds.
+        relocalise_share: Their total weight, in ``(0, 1)``, the current particles keeping
+            the rest.
+        relocalise_min_alpha: Least Nobili alpha at the estimate (share of beams that
+            constrain the weakest direction) for ``relocalise`` to act.
         cooldown_s: Least time between two relocalisations or replans (s).
         slow_factor: Command scale while ``slow_down`` is active.
         hold_s: ``slow_down`` stays active this long after the last flag (s).
@@ -61,8 +76,11 @@ class MitigationConfig:
 
     policy: Literal["none", "relocalise", "slow_down", "replan_via_alignable"] = "none"
     persist_steps: Count = 3
-    relocalise_std: tuple[PositiveFloat, PositiveFloat, PositiveFloat] = (1.5, 1.5, 0.1)
-    cooldown_s: NonNegativeFloat = 10.0
+    relocalise_std: tuple[PositiveFloat, PositiveFloat, PositiveFloat] = (2.0, 2.0, 0.15)
+    relocalise_particles: Count = 1500
+    relocalise_share: Share = 0.5
+    relocalise_min_alpha: Probability = 0.1
+    cooldown_s: NonNegativeFloat = 3.0
     slow_factor: PositiveFloat = 0.4
     hold_s: NonNegativeFloat = 3.0
     replan_ahead_m: PositiveFloat = 8.0
@@ -94,7 +112,12 @@ class Mitigation:
         self.speed_scale = 1.0
 
     def observe(
-        self, t_s: float, flagged: bool, estimate: NDArray[np.float64], cov: NDArray[np.float64]
+        self,
+        t_s: float,
+        flagged: bool,
+        estimate: NDArray[np.float64],
+        cov: NDArray[np.float64],
+        alpha: float = 1.0,
     ) -> str:
         """Take one monitor check; returns the action taken (``""`` for none).
 
@@ -103,6 +126,7 @@ class Mitigation:
             flagged: The monitor's flag.
             estimate: ``(3,)`` the current estimate (world frame).
             cov: ``(3, 3)`` its covariance.
+            alpha: Nobili's alpha at the estimate (the monitor's alignability).
         """
         cfg = self.config
         self._streak = self._streak + 1 if flagged else 0
@@ -115,7 +139,8 @@ class Mitigation:
             self.speed_scale = cfg.slow_factor if active else 1.0
             return "slow_down" if active and not was else ""
         relocalise = cfg.policy == "relocalise" and self._relocalise is not None
-        if relocalise and self._streak >= cfg.persist_steps and cooled:
+        alignable = alpha >= cfg.relocalise_min_alpha
+        if relocalise and self._streak >= cfg.persist_steps and cooled and alignable:
             self._relocalise(estimate, np.diag(np.square(cfg.relocalise_std)))
             self._last_act_s, self._streak = t_s, 0
             return "relocalise"

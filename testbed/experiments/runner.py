@@ -252,7 +252,7 @@ class _MonitorLog:
         done = (
             ""
             if mitigation is None
-            else mitigation.observe(step.t_s, check.flagged, step.estimate, step.cov)
+            else mitigation.observe(step.t_s, check.flagged, step.estimate, step.cov, check.alpha)
         )
         self.mitigation.append(done)
 
@@ -301,7 +301,11 @@ def _mitigation(
             cfg.replan_weight,
             config.robot.planning_radius_m,
         )
-    return Mitigation(cfg, relocalise=loop.relocalise, replan=replan)
+
+    def relocalise(pose: NDArray[np.float64], cov: NDArray[np.float64]) -> None:
+        loop.inject(pose, cov, cfg.relocalise_particles, cfg.relocalise_share)
+
+    return Mitigation(cfg, relocalise=relocalise, replan=replan)
 
 
 def evaluate_steps(

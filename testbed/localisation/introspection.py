@@ -117,6 +117,12 @@ class MonitorCheck:
     risk: float
     flagged: bool
 
+    @property
+    def alpha(self) -> float:
+        """Nobili's alpha at the estimate (floored at one beam's share), from the
+        ``alignability`` component."""
+        return math.exp(-float(self.components[2]))
+
 
 @dataclass(frozen=True, eq=False)
 class Combiner:

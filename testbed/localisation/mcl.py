@@ -128,6 +128,28 @@ class MonteCarloLocalizer:
         """Spread ``max_particles`` particles uniformly over free cells, uniform yaw."""
         self._reset_particles(self._random_free_poses(self.config.max_particles))
 
+    def inject_gaussian(self, pose: ArrayLike, cov: ArrayLike, count: int, share: float) -> None:
+        """Add ``count`` particles drawn from a Gaussian around a pose to the current set.
+
+        A relocalisation that keeps the current hypotheses (unlike :meth:`init_pose`): the
+        old particles keep their relative weights with ``1 - share`` of the mass, the new
+        ones share ``share`` equally, and the next sensor update weighs both; the next
+        resampling brings the count back under ``max_particles``. The estimate, the
+        odometry origin and the recovery averages are kept until that update.
+
+        Args:
+            pose: ``(3,)`` mean ``(x, y, yaw)``, map frame.
+            cov: ``(3, 3)`` covariance (m^2, rad^2).
+            count: Particles to add.
+            share: Their total weight, in ``(0, 1)``.
+        """
+        draws = self._rng.multivariate_normal(as_poses(pose).reshape(3), cov, size=count)
+        draws[:, 2] = wrap_angle(draws[:, 2])
+        log_old = self._log_w - _logsumexp(self._log_w) + math.log1p(-share)
+        self._particles = np.vstack([self._particles, draws])
+        self._log_w = np.r_[log_old, np.full(count, math.log(share / count))]
+        self._injected = np.r_[np.zeros(len(log_old), dtype=bool), np.ones(count, dtype=bool)]
+
     def _reset_particles(self, particles: NDArray[np.float64]) -> None:
         """A fresh filter: these particles, equal weights, no odometry origin yet."""
         self._particles = particles

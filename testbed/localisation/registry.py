@@ -81,6 +81,10 @@ class MclLocaliser:
         """``(N, 3)`` particles, map frame (read-only)."""
         return self.mcl.particles
 
+    def inject_gaussian(self, pose: ArrayLike, cov: ArrayLike, count: int, share: float) -> None:
+        """Add particles around a pose (:meth:`MonteCarloLocalizer.inject_gaussian`)."""
+        self.mcl.inject_gaussian(pose, cov, count, share)
+
     def log_likelihoods(self, poses: ArrayLike, scan: Scan) -> NDArray[np.float64]:
         """The filter's sensor model, ``log p(scan | pose)`` of many poses (for the
         introspection monitor, which then shares the filter's likelihood field)."""

@@ -36,3 +36,17 @@ def test_outside_the_window_and_without_returns_it_is_free():
     near = LocalCostmap(wall_scan(0.8), window_m=1.0, resolution_m=CELL_M)
     assert np.isinf(near.clearance(np.array([5.0, 0.0])))
     assert near.clearance(np.zeros(2)) < 0.8 + 1e-9
+
+
+def test_few_queries_by_brute_force_give_the_distance_transform_s_bits():
+    rng = np.random.default_rng(0)
+    angles = np.linspace(-math.pi, math.pi, 360, endpoint=False)
+    for _ in range(5):
+        ranges = np.where(rng.random(360) < 0.2, np.inf, rng.uniform(0.2, 4.0, 360))
+        scan = Scan(ranges, angles)
+        points = rng.uniform(-3.5, 3.5, (16, 2))
+        brute = LocalCostmap(scan, 3.0, CELL_M).clearance(points)
+        full = LocalCostmap(scan, 3.0, CELL_M)
+        full.clearance_grid  # noqa: B018 (builds the transform: every query reads it)
+        np.testing.assert_array_equal(brute, full.clearance(points))
+        assert np.isfinite(brute).any()

@@ -33,6 +33,15 @@ def test_relocalise_after_persistent_flags_with_a_cooldown():
     np.testing.assert_allclose(np.sqrt(np.diag(cov)), cfg.relocalise_std)
 
 
+def test_relocalise_only_where_the_map_is_alignable():
+    cfg = MitigationConfig(policy="relocalise", persist_steps=1, relocalise_min_alpha=0.1)
+    calls = []
+    m = Mitigation(cfg, relocalise=lambda p, c: calls.append(p))
+    aisle = [m.observe(0.5 * k, True, POSE, COV, alpha=0.01) for k in range(10)]
+    assert set(aisle) == {""} and not calls
+    assert m.observe(5.0, True, POSE, COV, alpha=0.3) == "relocalise"
+
+
 def test_slow_down_while_flagged_and_for_the_hold_time():
     m = Mitigation(MitigationConfig(policy="slow_down", slow_factor=0.4, hold_s=1.0))
     scales = []

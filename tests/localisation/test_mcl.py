@@ -230,3 +230,38 @@ def test_likelihoods_are_the_kernels_on_grid_frame_poses_for_any_origin(world, g
             mcl._beam_points(scan),
         )
         np.testing.assert_array_equal(mcl.log_likelihoods(poses, scan), want)
+
+
+# ------------------------------------------------------------------------ injection
+
+
+def test_injection_keeps_the_set_and_the_estimate_until_the_next_update(grid):
+    mcl = MonteCarloLocalizer(grid, LIDAR, FAST, rng=np.random.default_rng(0))
+    mcl.init_pose(START, SMALL_COV)
+    before, estimate = mcl.particles.copy(), mcl.estimate()[0]
+    mcl.inject_gaussian(START + [1.0, 0.0, 0.0], np.diag([0.5, 0.5, 0.01]), 200, 0.25)
+    assert mcl.n_particles == len(before) + 200
+    np.testing.assert_array_equal(mcl.particles[: len(before)], before)
+    w = mcl.weights
+    assert w[len(before) :].sum() == pytest.approx(0.25)
+    np.testing.assert_allclose(w[len(before) :], 0.25 / 200)
+    np.testing.assert_array_equal(mcl.estimate()[0], estimate)
+
+
+@pytest.mark.parametrize("inject", [False, True])
+def test_injection_around_a_wrong_estimate_recovers_the_pose(world, grid, inject):
+    """The filter starts confident 1.2 m off; particles injected around its estimate find
+    the true pose, and without them it stays off."""
+    mcl = MonteCarloLocalizer(grid, LIDAR, FAST, rng=np.random.default_rng(1))
+    wrong = START + [1.2, 0.6, 0.0]
+    with Simulator(world, lidar=LIDAR, seed=1) as sim:
+        sim.reset(START)
+        mcl.init_pose(wrong, np.diag([0.05**2, 0.05**2, 0.02**2]))
+        mcl.update(sim.odom_pose, sim.scan())
+        if inject:
+            mcl.inject_gaussian(wrong, np.diag([1.0, 1.0, 0.05**2]), 1000, 0.5)
+        for _ in range(20):
+            sim.step(0.3, 0.0, 0.1)
+            mcl.update(sim.odom_pose, sim.scan())
+        error = _error(mcl, sim.pose)
+    assert (error < RELOCALISED_TOL_M) == inject, error
