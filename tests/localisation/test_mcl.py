@@ -239,7 +239,7 @@ def test_injection_keeps_the_set_and_the_estimate_until_the_next_update(grid):
     mcl = MonteCarloLocalizer(grid, LIDAR, FAST, rng=np.random.default_rng(0))
     mcl.init_pose(START, SMALL_COV)
     before, estimate = mcl.particles.copy(), mcl.estimate()[0]
-    mcl.inject_gaussian(START + [1.0, 0.0, 0.0], np.diag([0.5, 0.5, 0.01]), 200, 0.25)
+    mcl.inject_gaussian(START + np.array([1.0, 0.0, 0.0]), np.diag([0.5, 0.5, 0.01]), 200, 0.25)
     assert mcl.n_particles == len(before) + 200
     np.testing.assert_array_equal(mcl.particles[: len(before)], before)
     w = mcl.weights
@@ -253,7 +253,7 @@ def test_injection_around_a_wrong_estimate_recovers_the_pose(world, grid, inject
     """The filter starts confident 1.2 m off; particles injected around its estimate find
     the true pose, and without them it stays off."""
     mcl = MonteCarloLocalizer(grid, LIDAR, FAST, rng=np.random.default_rng(1))
-    wrong = START + [1.2, 0.6, 0.0]
+    wrong = START + np.array([1.2, 0.6, 0.0])
     with Simulator(world, lidar=LIDAR, seed=1) as sim:
         sim.reset(START)
         mcl.init_pose(wrong, np.diag([0.05**2, 0.05**2, 0.02**2]))
