@@ -7,13 +7,16 @@ likely wrong. A policy turns those flags into actions, logged per step:
 - ``relocalise``: after ``persist_steps`` flagged monitor checks in a row, and only where
   the alignability at the estimate (Nobili's alpha) is at least ``relocalise_min_alpha``,
   add ``relocalise_particles`` particles drawn around the estimate with
-  ``relocalise_std`` to the filter, carrying ``relocalise_share`` of the weight (AMCL's
-  random-particle injection, local and on the monitor's flag rather than on a likelihood
-  drop); then wait ``cooldown_s`` before the next. The current particles stay, so a false
-  alarm costs nothing: the next scans weigh the old and the new hypotheses alike. The
-  alignability gate relocalises where a scan can tell the places apart (an aisle's end,
-  a junction), not in the middle of an aisle, where every spot along it matches the
-  scan equally well and fresh particles would settle on any of them;
+  ``relocalise_std`` (along and across its heading) to the filter, carrying
+  ``relocalise_share`` of the weight (AMCL's random-particle injection, but local and on
+  the monitor's flag rather than global on a drop of the likelihood, which in a
+  warehouse of look-alike aisles lands on the wrong one); then wait ``cooldown_s``. The
+  current particles stay, so a false alarm costs little: the next scans weigh the old
+  and the new hypotheses alike (restarting the filter instead, as this policy first did,
+  threw the right hypothesis away with the wrong ones). The alignability gate acts where
+  a scan can tell places apart (an aisle's end, a junction), not inside an aisle, where
+  every spot along it matches the scan as well and fresh particles only spread the
+  estimate further along it;
 - ``slow_down``: while flagged (and ``hold_s`` after the last flag), scale the commands
   by ``slow_factor``: more scans per metre for the filter, less distance driven on a bad
   estimate;
@@ -60,8 +63,10 @@ class MitigationConfig:
     Args:
         policy: One of :data:`POLICIES`.
         persist_steps: Consecutive flagged checks before ``relocalise`` acts.
-        relocalise_std: Standard deviations ``(x_m, y_m, yaw_rad)`` of the particles a
-            relocalisation draws around the estimate.
+        relocalise_std: Standard deviations ``(along_m, across_m, yaw_rad)`` of the
+            particles a relocalisation draws around the estimate, along and across its
+            heading: where a scan cannot pin the pose down (a corridor) odometry drift
+            piles up along the direction of travel.
         relocalise_particles: Particles a relocalisation adds.
         relocalise_share: Their total weight, in ``(0, 1)``, the current particles keeping
             the rest.
@@ -76,7 +81,7 @@ class MitigationConfig:
 
     policy: Literal["none", "relocalise", "slow_down", "replan_via_alignable"] = "none"
     persist_steps: Count = 3
-    relocalise_std: tuple[PositiveFloat, PositiveFloat, PositiveFloat] = (2.0, 2.0, 0.15)
+    relocalise_std: tuple[PositiveFloat, PositiveFloat, PositiveFloat] = (3.0, 1.0, 0.15)
     relocalise_particles: Count = 1500
     relocalise_share: Share = 0.5
     relocalise_min_alpha: Probability = 0.1
@@ -141,7 +146,7 @@ class Mitigation:
         relocalise = cfg.policy == "relocalise" and self._relocalise is not None
         alignable = alpha >= cfg.relocalise_min_alpha
         if relocalise and self._streak >= cfg.persist_steps and cooled and alignable:
-            self._relocalise(estimate, np.diag(np.square(cfg.relocalise_std)))
+            self._relocalise(estimate, heading_cov(estimate[2], cfg.relocalise_std))
             self._last_act_s, self._streak = t_s, 0
             return "relocalise"
         replan = cfg.policy == "replan_via_alignable" and self._replan is not None
@@ -149,6 +154,14 @@ class Mitigation:
             self._last_act_s = t_s
             return "replan"
         return ""
+
+
+def heading_cov(yaw_rad: float, std: tuple[float, float, float]) -> NDArray[np.float64]:
+    """``(3, 3)`` world-frame covariance of ``std = (along_m, across_m, yaw_rad)`` along
+    and across the heading ``yaw_rad``."""
+    c, s = math.cos(yaw_rad), math.sin(yaw_rad)
+    rot = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+    return rot @ np.diag(np.square(std)) @ rot.T
 
 
 def alignable_replanner(

@@ -407,11 +407,23 @@ def study_run(
     (:func:`scan_to_scan_checks`)."""
     run = lapped_config(config, seed)
     result, ranges = drive_laps(run, progress)
+    return analyse_drive(config, seed, result, ranges, scan_to_scan)
+
+
+def analyse_drive(
+    config: StudyConfig,
+    seed: int,
+    result: RunResult,
+    ranges_m: NDArray[np.float64],
+    scan_to_scan: AlignmentClassifier | None = None,
+) -> StudyRun:
+    """:func:`study_run` of a run driven already (e.g. by the mitigation study) with the
+    ``(T, B)`` ranges of its scans."""
     if scan_to_scan is not None:
-        result = scan_to_scan_checks(result, ranges, run.lidar, scan_to_scan)
-    context = MapContext.build(result.grid, run.lidar, config.alignability)
-    metrics = metric_series(context, result, ranges, config.metrics_from)
-    return analyse_run(seed, result, metrics, config, run.lidar.beams)
+        result = scan_to_scan_checks(result, ranges_m, config.lidar, scan_to_scan)
+    context = MapContext.build(result.grid, config.lidar, config.alignability)
+    metrics = metric_series(context, result, ranges_m, config.metrics_from)
+    return analyse_run(seed, result, metrics, config, config.lidar.beams)
 
 
 def assemble_study(config: StudyConfig, runs: Sequence[StudyRun]) -> Study:

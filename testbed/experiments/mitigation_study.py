@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import csv
 import dataclasses
+import pickle
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -105,7 +106,9 @@ def run_policies(
         policies: The policies to compare (``none`` for the reference).
         progress: Called as ``progress(policy, seed)`` before each run.
         save_dir: When given, each run's series go to ``<policy>-<seed>.npz`` there
-            (:func:`save_series`), e.g. to score the monitor on them later.
+            (:func:`save_series`), e.g. to score the monitor on them later, and the run
+            itself to ``<policy>-<seed>.pkl`` (for the alignability study's tests on it,
+            :func:`~testbed.experiments.alignability_study.analyse_drive`).
     """
     rows = []
     monitor = dataclasses.replace(config.monitor, enabled=True)
@@ -123,6 +126,7 @@ def run_policies(
             )
             if save_dir is not None:
                 save_series(result, np.array(scans), Path(save_dir) / f"{policy}-{seed}.npz")
+                (Path(save_dir) / f"{policy}-{seed}.pkl").write_bytes(pickle.dumps(result))
             rows.append(score_run(policy, seed, result, config.dt_s))
     return rows
 

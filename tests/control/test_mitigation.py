@@ -30,7 +30,13 @@ def test_relocalise_after_persistent_flags_with_a_cooldown():
     assert actions.count("relocalise") == 2  # at 2.5 s and, after the 5 s cooldown, at 7.5 s
     pose, cov = calls[0]
     np.testing.assert_array_equal(pose, POSE)
-    np.testing.assert_allclose(np.sqrt(np.diag(cov)), cfg.relocalise_std)
+    # The spread is along and across the estimate's heading (0.3 rad).
+    along = np.array([np.cos(0.3), np.sin(0.3), 0.0])
+    across = np.array([-np.sin(0.3), np.cos(0.3), 0.0])
+    assert along @ cov @ along == pytest.approx(cfg.relocalise_std[0] ** 2)
+    assert across @ cov @ across == pytest.approx(cfg.relocalise_std[1] ** 2)
+    assert along @ cov @ across == pytest.approx(0.0, abs=1e-12)
+    assert cov[2, 2] == pytest.approx(cfg.relocalise_std[2] ** 2)
 
 
 def test_relocalise_only_where_the_map_is_alignable():
