@@ -7,22 +7,27 @@ introspection monitor on, and writes ``policies.csv`` and ``policy_summary.csv``
     .venv/bin/python scripts/mitigation_policies.py --laps 1 --out results/mitigation
 
 ``--merge DIR...`` instead reads the ``policies.csv`` of earlier runs (e.g. one process
-per policy) and writes the combined files to ``--out``.
+per policy) and writes the combined files to ``--out``. ``policy_stretch.csv`` counts
+the lost episodes of each pair on the stretch both runs drove
+(:func:`~testbed.experiments.mitigation_study.stretch_table`).
 """
 
 from __future__ import annotations
 
 import argparse
+import csv
 from pathlib import Path
 
+import numpy as np
 from rich.progress import Progress
 
 from testbed.control.mitigation import POLICIES
-from testbed.experiments.alignability_study import StudyConfig
+from testbed.experiments.alignability_study import StudyConfig, travelled
 from testbed.experiments.mitigation_study import (
     policy_table,
     read_policies,
     run_policies,
+    stretch_table,
     write_policies,
 )
 from testbed.experiments.spec import load_spec
@@ -57,6 +62,20 @@ def main() -> None:
     write_policies(config, rows, args.out)
     for row in policy_table(rows):
         print(row)
+    series = {}
+    for folder in args.merge or [args.out]:
+        for path in sorted(Path(folder).glob("*-*.npz")):
+            policy, seed = path.stem.rsplit("-", 1)
+            data = np.load(path)
+            series[(policy, int(seed))] = (data["error_m"], travelled(data["pose_true"]))
+    stretch = stretch_table(series)
+    if stretch:
+        with (args.out / "policy_stretch.csv").open("w", newline="") as f:
+            writer = csv.DictWriter(f, fieldnames=list(stretch[0]))
+            writer.writeheader()
+            writer.writerows(stretch)
+        for row in stretch:
+            print(row)
 
 
 if __name__ == "__main__":

@@ -175,6 +175,57 @@ def policy_table(rows: Sequence[PolicyRun]) -> list[dict[str, object]]:
     return out
 
 
+def lost_within(
+    error_m: NDArray[np.float64], travelled_m: NDArray[np.float64], up_to_m: float
+) -> int:
+    """:func:`lost_episodes` that start within the first ``up_to_m`` metres travelled."""
+    lost = np.asarray(error_m) > LOST_M
+    starts = np.flatnonzero(lost & ~np.r_[False, lost[:-1]])
+    return int(np.count_nonzero(np.asarray(travelled_m)[starts] <= up_to_m))
+
+
+def stretch_table(
+    series: dict[tuple[str, int], tuple[NDArray[np.float64], NDArray[np.float64]]],
+) -> list[dict[str, object]]:
+    """Lost episodes on the stretch of route both runs of a pair drove.
+
+    A run that aborts early has fewer lost episodes than one that drives every lap,
+    however it fares on the way: per policy and seed paired with ``none``, this counts
+    the episodes of both runs within the shorter run's distance.
+
+    Args:
+        series: ``{(policy, seed): (error_m (T,), travelled_m (T,))}``.
+
+    Returns:
+        Per policy other than ``none``: the paired seeds, the common distance (km), the
+        episodes of the policy and of ``none`` on it, and the seeds where the policy had
+        fewer.
+    """
+    out = []
+    for policy in dict.fromkeys(p for p, _ in series):
+        if policy == "none":
+            continue
+        seeds = sorted(k for p, k in series if p == policy and ("none", k) in series)
+        mine = theirs = fewer = 0
+        km = 0.0
+        for k in seeds:
+            (e1, d1), (e0, d0) = series[(policy, k)], series[("none", k)]
+            common = min(float(d1[-1]), float(d0[-1]))
+            a, b = lost_within(e1, d1, common), lost_within(e0, d0, common)
+            mine, theirs, fewer, km = mine + a, theirs + b, fewer + (a < b), km + common / 1e3
+        out.append(
+            {
+                "policy": policy,
+                "paired_seeds": len(seeds),
+                "common_km": km,
+                "lost_episodes": mine,
+                "none_lost_episodes": theirs,
+                "fewer_lost_than_none": fewer,
+            }
+        )
+    return out
+
+
 def write_policies(config: StudyConfig, rows: Sequence[PolicyRun], out: str | Path) -> Path:
     """Write ``config.yaml``, ``policies.csv`` and ``policy_summary.csv`` under ``out``."""
     folder = Path(out)

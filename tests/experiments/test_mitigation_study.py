@@ -39,3 +39,16 @@ def test_policies_csv_reads_back(tmp_path):
     folder = write_policies(StudyConfig(laps=1, seeds=(0,)), rows, tmp_path / "out")
     assert (folder / "policy_summary.csv").is_file() and (folder / "config.yaml").is_file()
     assert read_policies([folder / "policies.csv"]) == rows
+
+
+def test_stretch_table_counts_only_the_distance_both_runs_drove():
+    from testbed.experiments.mitigation_study import lost_within, stretch_table
+
+    d = np.arange(10.0)
+    assert lost_within(np.array([0, 2, 0, 0, 2, 2, 0, 0, 2, 0.0]), d, 4.0) == 2
+    # none aborts after 4 m with one episode; the policy drives 9 m with two, both after 4 m.
+    none = (np.array([0.0, 2.0, 0.0, 0.0, 0.0]), d[:5])
+    policy = (np.array([0, 0, 0, 0, 0, 2, 0, 0, 2, 0.0]), d)
+    (row,) = stretch_table({("none", 0): none, ("relocalise", 0): policy})
+    assert row["lost_episodes"] == 0 < row["none_lost_episodes"] == 1
+    assert row["fewer_lost_than_none"] == 1 and row["common_km"] == 0.004
