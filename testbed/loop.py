@@ -213,7 +213,7 @@ def follow_path(
                 recoveries.finished(follower.progress_m)
         else:
             if avoidance is not None:
-                local = avoidance.command(state.estimate, state.t_s, state.scan)
+                local = avoidance.command(state.estimate, state.t_s, state.scan, state.odom_pose)
                 cmd = local.command
                 if local.avoided and on_action is not None:
                     on_action("avoid")
@@ -230,6 +230,8 @@ def follow_path(
                 if on_action is not None:
                     on_action(name)
                 if name == "clear_replan":
+                    if avoidance is not None:
+                        avoidance.clear()
                     (replan or _rejoin(follower))(state.estimate)
                 pending = recoveries.commands(name)
                 continue

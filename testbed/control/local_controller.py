@@ -37,9 +37,9 @@ from typing import Literal
 import numpy as np
 from numpy.typing import NDArray
 
-from testbed.control.local_costmap import LocalCostmap
+from testbed.control.local_costmap import LocalCostmap, ScanMemory
 from testbed.control.pure_pursuit import Command, PurePursuit
-from worlds.config import Count, Flag, NonNegativeFloat, PositiveFloat, stage
+from worlds.config import Count, Flag, NonNegativeFloat, NonNegativeInt, PositiveFloat, stage
 from worlds.lidar import Scan
 
 # Below this turn rate an arc is a straight line (rad/s).
@@ -66,6 +66,10 @@ class AvoidanceConfig:
         path_weight: Cost per metre between an arc's end and the lookahead point.
         obstacle_weight: Cost of an arc that touches the inflation band's inner edge.
         speed_weight: Cost of standing still (linear in the missing speed).
+        memory_scans: Earlier scans the costmap remembers besides the current one,
+            moved by odometry and cleared by the current beams
+            (:class:`~testbed.control.local_costmap.ScanMemory`); 0: the current scan only.
+        clear_margin_m: A beam clears a remembered point it reaches this far beyond (m).
     """
 
     enabled: Flag = True
@@ -80,6 +84,8 @@ class AvoidanceConfig:
     path_weight: NonNegativeFloat = 1.0
     obstacle_weight: NonNegativeFloat = 1.0
     speed_weight: NonNegativeFloat = 0.3
+    memory_scans: NonNegativeInt = 0
+    clear_margin_m: PositiveFloat = 0.1
 
 
 @dataclass(frozen=True)
@@ -145,20 +151,41 @@ class LocalController:
         w = np.linspace(-pursuit.max_turn_radps, pursuit.max_turn_radps, config.turn_rates)
         vv, ww = np.meshgrid(np.r_[0.0, v], w)
         self._lattice = np.column_stack([vv.ravel(), ww.ravel()])
+        self.memory = (
+            ScanMemory(config.memory_scans, config.clear_margin_m) if config.memory_scans else None
+        )
 
-    def command(self, estimate: NDArray[np.float64], t_s: float, scan: Scan) -> LocalCommand:
+    def clear(self) -> None:
+        """Clear the costmap's memory (the ``clear_replan`` recovery)."""
+        if self.memory is not None:
+            self.memory.clear()
+
+    def command(
+        self,
+        estimate: NDArray[np.float64],
+        t_s: float,
+        scan: Scan,
+        odom_pose: NDArray[np.float64] | None = None,
+    ) -> LocalCommand:
         """The command for this step.
 
         Args:
             estimate: ``(3,)`` the pose estimate (world frame): the follower's input.
             t_s: Time (s), non-decreasing.
             scan: The current scan, taken at the true pose (robot frame).
+            odom_pose: ``(3,)`` the odometry pose of the scan (moves the costmap's memory;
+                needed with ``memory_scans``).
         """
         cmd = self.follower.command(estimate, t_s)
         cfg = self.config
+        remembered = None
+        if self.memory is not None:
+            if odom_pose is None:
+                raise ValueError("a costmap with memory_scans needs the odometry pose")
+            remembered = self.memory.update(scan, odom_pose)
         if cmd.done or cmd.stuck:
             return LocalCommand(cmd, False, math.inf)
-        costmap = LocalCostmap(scan, cfg.window_m, cfg.resolution_m)
+        costmap = LocalCostmap(scan, cfg.window_m, cfg.resolution_m, remembered)
         if costmap.n_obstacles == 0:
             return LocalCommand(cmd, False, math.inf)
         lethal = self.radius_m + cfg.safety_margin_m

@@ -8,8 +8,12 @@ and aligned with its heading; every valid beam end point inside it marks its cel
 and the clearance of a cell is the Euclidean distance from its centre to the nearest
 occupied cell's (the obstacle layer and the distance an inflation layer decays over).
 Cells outside the window, and cells no beam reached, read as free (nav2's
-``track_unknown_space: false``). Holding only the current scan, the map is "cleared"
-every step; there is no stale obstacle to clear.
+``track_unknown_space: false``). By default the map holds the current scan only, so it
+is "cleared" every step. :class:`ScanMemory` gives it a short memory, as nav2's obstacle
+layer has: the end points of the last few scans, moved into the current robot frame by
+odometry, minus those a beam of the current scan has passed through (ray-trace clearing:
+the beam's return, or its absence within the lidar's range, lies beyond them), until a
+recovery clears it.
 
 A few query points (the pursuit arc the controller checks every step) are answered by
 brute force against the occupied cells; many (the sampler's lattice) by a Euclidean
@@ -28,6 +32,7 @@ from numpy.typing import ArrayLike, NDArray
 from scipy.ndimage import distance_transform_edt
 
 from worlds.lidar import Scan
+from worlds.se2 import inverse, transform_points, wrap_angle
 
 # Above this many (query point, occupied cell) pairs a clearance query builds the
 # distance transform instead (about where the transform of a 120 x 120 window costs less).
@@ -41,13 +46,23 @@ class LocalCostmap:
         scan: The current scan; its sensor frame is the robot frame.
         window_m: Half the side of the square window (m).
         resolution_m: Cell side (m).
+        remembered: ``(M, 2)`` robot-frame obstacle points of earlier scans
+            (:meth:`ScanMemory.update`) marked as well.
     """
 
-    def __init__(self, scan: Scan, window_m: float, resolution_m: float) -> None:
+    def __init__(
+        self,
+        scan: Scan,
+        window_m: float,
+        resolution_m: float,
+        remembered: NDArray[np.float64] | None = None,
+    ) -> None:
         self.window_m = float(window_m)
         self.resolution_m = float(resolution_m)
         self.cells = max(1, math.ceil(2.0 * self.window_m / self.resolution_m))
         points = scan.points()
+        if remembered is not None and len(remembered):
+            points = np.vstack([points, remembered])
         ij = self._cell_of(points)
         inside = np.all((ij >= 0) & (ij < self.cells), axis=1)
         self.n_obstacles = int(inside.sum())
@@ -102,3 +117,67 @@ class LocalCostmap:
             d2 = (q[:, :1] - ox) ** 2 + (q[:, 1:] - oy) ** 2
             out[inside] = self._from_cell_distance(np.sqrt(d2.min(axis=1).astype(float)))
         return out.reshape(pts.shape[:-1])
+
+
+class ScanMemory:
+    """The end points of the last few scans, carried by odometry, cleared by free rays.
+
+    Args:
+        scans: Earlier scans remembered besides the current one.
+        clear_margin_m: A remembered point is cleared when a current beam in its
+            direction reaches this much beyond it (m), so the noise of a beam on the same
+            obstacle does not clear it.
+    """
+
+    def __init__(self, scans: int, clear_margin_m: float) -> None:
+        self.scans = scans
+        self.clear_margin_m = clear_margin_m
+        self._held: list[NDArray[np.float64]] = []  # odometry-frame points, oldest first
+
+    def clear(self) -> None:
+        """Forget every remembered point (a recovery's "clear the costmap")."""
+        self._held = []
+
+    def update(self, scan: Scan, odom_pose: ArrayLike) -> NDArray[np.float64]:
+        """Remember ``scan``; return the earlier scans' points still standing.
+
+        Args:
+            scan: The current scan (robot frame).
+            odom_pose: ``(3,)`` the odometry pose it was taken at.
+
+        Returns:
+            ``(M, 2)`` points of the remembered scans in the current robot frame, those
+            the current beams pass through removed (also from the memory).
+        """
+        odom = np.asarray(odom_pose, dtype=float).reshape(3)
+        to_robot = inverse(odom)
+        kept = []
+        for k, held in enumerate(self._held):
+            local = transform_points(to_robot, held)
+            standing = ~self._passed_through(scan, local)
+            self._held[k] = held[standing]
+            kept.append(local[standing])
+        self._held = [*self._held, transform_points(odom, scan.points())][-self.scans :]
+        return np.vstack(kept) if kept else np.zeros((0, 2))
+
+    def _passed_through(self, scan: Scan, points: NDArray[np.float64]) -> NDArray[np.bool_]:
+        """Whether the current beam nearest in bearing to each point reaches beyond it
+        (``inf``: no return within range, free all the way; a dropped beam clears
+        nothing)."""
+        if len(points) == 0:
+            return np.zeros(0, dtype=bool)
+        order = np.argsort(scan.angles_rad)
+        angles = scan.angles_rad[order]
+        bearing = np.arctan2(points[:, 1], points[:, 0])
+        # The nearest beam is one of the two sorted neighbours (wrapping around).
+        above = np.searchsorted(angles, bearing) % len(angles)
+        below = (above - 1) % len(angles)
+        nearer = np.where(
+            np.abs(wrap_angle(bearing - angles[below]))
+            < np.abs(wrap_angle(bearing - angles[above])),
+            below,
+            above,
+        )
+        beam = scan.ranges_m[order[nearer]]
+        with np.errstate(invalid="ignore"):
+            return beam > np.hypot(points[:, 0], points[:, 1]) + self.clear_margin_m

@@ -6,9 +6,10 @@ runs one recovery of a round robin, then tries to follow the path again; after
 round robin over ``behaviours`` (nav2's default order: clear the costmaps and replan,
 spin, wait, back up), each one a short sequence of velocity commands:
 
-- ``clear_replan``: one stopped step; the local costmap is rebuilt from every scan, so
-  clearing it is immediate, and the path is re-planned from the current estimate (the
-  caller's ``replan``, by default the remaining path rejoined from the estimate);
+- ``clear_replan``: one stopped step; the local costmap forgets the scans it remembers
+  (``avoidance.memory_scans``; without a memory it holds the current scan only), and the
+  path is re-planned from the current estimate (the caller's ``replan``, by default the
+  remaining path rejoined from the estimate);
 - ``spin``: turn on the spot by ``spin_rad`` (a disc sweeps nothing new; the lidar sees
   new structure, which is what lets a lost filter relocalise);
 - ``wait``: stand still ``wait_s``;

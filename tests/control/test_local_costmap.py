@@ -50,3 +50,32 @@ def test_few_queries_by_brute_force_give_the_distance_transform_s_bits():
         full.clearance_grid  # noqa: B018 (builds the transform: every query reads it)
         np.testing.assert_array_equal(brute, full.clearance(points))
         assert np.isfinite(brute).any()
+
+
+def test_memory_moves_earlier_points_by_odometry_and_keeps_what_is_hidden():
+    from testbed.control.local_costmap import ScanMemory
+
+    memory = ScanMemory(scans=2, clear_margin_m=0.1)
+    assert len(memory.update(wall_scan(2.0), np.zeros(3))) == 0
+    # 0.5 m on, a closer wall at 1 m hides the first one, now 1.5 m ahead.
+    kept = memory.update(wall_scan(1.0), np.array([0.5, 0.0, 0.0]))
+    assert len(kept) > 50
+    np.testing.assert_allclose(kept[:, 0], 1.5, atol=1e-9)
+    costmap = LocalCostmap(wall_scan(1.0), 3.0, CELL_M, remembered=kept)
+    assert costmap.n_obstacles > LocalCostmap(wall_scan(1.0), 3.0, CELL_M).n_obstacles
+
+
+def test_free_rays_clear_remembered_points_and_a_recovery_clears_all():
+    from testbed.control.local_costmap import ScanMemory
+
+    angles = np.linspace(-math.pi, math.pi, 360, endpoint=False)
+    nothing = Scan(np.full(360, np.inf), angles)
+    memory = ScanMemory(scans=3, clear_margin_m=0.1)
+    memory.update(wall_scan(2.0), np.zeros(3))
+    assert len(memory.update(nothing, np.zeros(3))) == 0  # the wall went away
+    assert len(memory.update(nothing, np.zeros(3))) == 0  # and is forgotten
+    dropped = Scan(np.full(360, np.nan), angles)
+    memory.update(wall_scan(2.0), np.zeros(3))
+    assert len(memory.update(dropped, np.zeros(3))) > 50  # dropped beams clear nothing
+    memory.clear()
+    assert len(memory.update(dropped, np.zeros(3))) == 0
