@@ -10,7 +10,8 @@ likely wrong. A policy turns those flags into actions, logged per step:
   ``relocalise_std`` (along and across its heading) to the filter, carrying
   ``relocalise_share`` of the weight (AMCL's random-particle injection, but local and on
   the monitor's flag rather than global on a drop of the likelihood, which in a
-  warehouse of look-alike aisles lands on the wrong one); then wait ``cooldown_s``. The
+  warehouse of look-alike aisles lands on the wrong one); then wait
+  ``relocalise_cooldown_s``. The
   current particles stay, so a false alarm costs little: the next scans weigh the old
   and the new hypotheses alike (restarting the filter instead, as this policy first did,
   threw the right hypothesis away with the wrong ones). The alignability gate acts where
@@ -72,7 +73,8 @@ class MitigationConfig:
             the rest.
         relocalise_min_alpha: Least Nobili alpha at the estimate (share of beams that
             constrain the weakest direction) for ``relocalise`` to act.
-        cooldown_s: Least time between two relocalisations or replans (s).
+        relocalise_cooldown_s: Least time between two relocalisations (s).
+        cooldown_s: Least time between two replans (s).
         slow_factor: Command scale while ``slow_down`` is active.
         hold_s: ``slow_down`` stays active this long after the last flag (s).
         replan_ahead_m: How far along the path the replan rejoins it (m).
@@ -85,7 +87,8 @@ class MitigationConfig:
     relocalise_particles: Count = 1500
     relocalise_share: Share = 0.5
     relocalise_min_alpha: Probability = 0.1
-    cooldown_s: NonNegativeFloat = 3.0
+    relocalise_cooldown_s: NonNegativeFloat = 3.0
+    cooldown_s: NonNegativeFloat = 10.0
     slow_factor: PositiveFloat = 0.4
     hold_s: NonNegativeFloat = 3.0
     replan_ahead_m: PositiveFloat = 8.0
@@ -137,7 +140,7 @@ class Mitigation:
         self._streak = self._streak + 1 if flagged else 0
         if flagged:
             self._last_flag_s = t_s
-        cooled = t_s - self._last_act_s >= cfg.cooldown_s
+        since = t_s - self._last_act_s
         if cfg.policy == "slow_down":
             active = t_s - self._last_flag_s <= cfg.hold_s
             was = self.speed_scale < 1.0
@@ -145,12 +148,13 @@ class Mitigation:
             return "slow_down" if active and not was else ""
         relocalise = cfg.policy == "relocalise" and self._relocalise is not None
         alignable = alpha >= cfg.relocalise_min_alpha
+        cooled = since >= cfg.relocalise_cooldown_s
         if relocalise and self._streak >= cfg.persist_steps and cooled and alignable:
             self._relocalise(estimate, heading_cov(estimate[2], cfg.relocalise_std))
             self._last_act_s, self._streak = t_s, 0
             return "relocalise"
         replan = cfg.policy == "replan_via_alignable" and self._replan is not None
-        if replan and flagged and cooled and self._replan(estimate):
+        if replan and flagged and since >= cfg.cooldown_s and self._replan(estimate):
             self._last_act_s = t_s
             return "replan"
         return ""

@@ -23,7 +23,7 @@ def test_none_never_acts():
 
 def test_relocalise_after_persistent_flags_with_a_cooldown():
     calls = []
-    cfg = MitigationConfig(policy="relocalise", persist_steps=3, cooldown_s=5.0)
+    cfg = MitigationConfig(policy="relocalise", persist_steps=3, relocalise_cooldown_s=5.0)
     m = Mitigation(cfg, relocalise=lambda p, c: calls.append((p, c)))
     actions = feed(m, [True, True, False, True, True, True, True, True] + [True] * 12)
     assert actions[:6] == ["", "", "", "", "", "relocalise"]
