@@ -189,10 +189,11 @@ class LocalController:
         if costmap.n_obstacles == 0:
             return LocalCommand(cmd, False, math.inf)
         lethal = self.radius_m + cfg.safety_margin_m
-        # Turning on the spot sweeps nothing but the disc the robot is in.
-        here = float(costmap.clearance(np.zeros(2)))
+        # Turning on the spot sweeps nothing but the disc the robot is in: the robot's
+        # position first, then the pursuit arc, in one query.
         pursuit = rollouts(np.array([cmd.v_mps]), np.array([cmd.w_radps]), self.dt_s, self._steps)
-        pursuit_clear = min(float(costmap.clearance(pursuit).min()), here)
+        near = costmap.clearance(np.vstack([np.zeros((1, 2)), pursuit[0]]))
+        here, pursuit_clear = float(near[0]), float(near.min())
         if pursuit_clear >= lethal + cfg.inflation_m:
             return LocalCommand(cmd, False, pursuit_clear)
         candidates = np.vstack([[cmd.v_mps, cmd.w_radps], self._lattice])

@@ -66,8 +66,8 @@ class LocalCostmap:
         ij = self._cell_of(points)
         inside = np.all((ij >= 0) & (ij < self.cells), axis=1)
         self.n_obstacles = int(inside.sum())
-        # Occupied cells, each once, as flat indices iy * cells + ix.
-        self._occupied = np.unique(ij[inside, 1] * self.cells + ij[inside, 0])
+        # Occupied cells as flat indices iy * cells + ix (a cell hit twice, twice).
+        self._occupied = ij[inside, 1] * self.cells + ij[inside, 0]
         self._grid: NDArray[np.float64] | None = None
 
     @property
