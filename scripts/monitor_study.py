@@ -27,7 +27,6 @@ import numpy as np
 from quality.coral_classifier import load_classifier
 from testbed.experiments.alignability_study import (
     StudyConfig,
-    analyse_drive,
     assemble_study,
     study_run,
     write_study,
@@ -57,7 +56,7 @@ def main() -> None:
             stem = args.from_runs / f"{args.policy}-{k}"
             result = pickle.loads(stem.with_suffix(".pkl").read_bytes())
             ranges = np.load(stem.with_suffix(".npz"))["ranges_m"].astype(float)
-            runs.append(analyse_drive(config, k, result, ranges, classifier))
+            runs.append(study_run(config, k, scan_to_scan=classifier, driven=(result, ranges)))
         write_study(assemble_study(config, runs), args.out)
         return
     if args.assemble:

@@ -400,29 +400,17 @@ def study_run(
     seed: int,
     progress: Callable[[float, float], None] | None = None,
     scan_to_scan: AlignmentClassifier | None = None,
+    driven: tuple[RunResult, NDArray[np.float64]] | None = None,
 ) -> StudyRun:
     """One seed's lapped run with its metric series and tests (runs of a study may be
-    driven apart, e.g. one process each, and put together by :func:`assemble_study`);
-    with ``scan_to_scan``, the baseline monitor scores the monitor's checks
-    (:func:`scan_to_scan_checks`)."""
-    run = lapped_config(config, seed)
-    result, ranges = drive_laps(run, progress)
-    return analyse_drive(config, seed, result, ranges, scan_to_scan)
-
-
-def analyse_drive(
-    config: StudyConfig,
-    seed: int,
-    result: RunResult,
-    ranges_m: NDArray[np.float64],
-    scan_to_scan: AlignmentClassifier | None = None,
-) -> StudyRun:
-    """:func:`study_run` of a run driven already (e.g. by the mitigation study) with the
-    ``(T, B)`` ranges of its scans."""
+    driven apart and put together by :func:`assemble_study`); with ``scan_to_scan``, the
+    baseline monitor scores the monitor's checks (:func:`scan_to_scan_checks`); with
+    ``driven`` (a run and its ``(T, B)`` ranges, e.g. the mitigation study's), no drive."""
+    result, ranges = driven or drive_laps(lapped_config(config, seed), progress)
     if scan_to_scan is not None:
-        result = scan_to_scan_checks(result, ranges_m, config.lidar, scan_to_scan)
+        result = scan_to_scan_checks(result, ranges, config.lidar, scan_to_scan)
     context = MapContext.build(result.grid, config.lidar, config.alignability)
-    metrics = metric_series(context, result, ranges_m, config.metrics_from)
+    metrics = metric_series(context, result, ranges, config.metrics_from)
     return analyse_run(seed, result, metrics, config, config.lidar.beams)
 
 

@@ -108,7 +108,7 @@ def run_policies(
         save_dir: When given, each run's series go to ``<policy>-<seed>.npz`` there
             (:func:`save_series`), e.g. to score the monitor on them later, and the run
             itself to ``<policy>-<seed>.pkl`` (for the alignability study's tests on it,
-            :func:`~testbed.experiments.alignability_study.analyse_drive`).
+            :func:`~testbed.experiments.alignability_study.study_run`).
     """
     rows = []
     monitor = dataclasses.replace(config.monitor, enabled=True)
