@@ -11,10 +11,10 @@ likely wrong. A policy turns those flags into actions, logged per step:
   ``relocalise_share`` of the weight (AMCL's random-particle injection, but local and on
   the monitor's flag rather than global on a drop of the likelihood, which in a
   warehouse of look-alike aisles lands on the wrong one); then wait
-  ``relocalise_cooldown_s``. The
-  current particles stay, so a false alarm costs little: the next scans weigh the old
-  and the new hypotheses alike (restarting the filter instead, as this policy first did,
-  threw the right hypothesis away with the wrong ones). The alignability gate acts where
+  ``relocalise_cooldown_s``. The current particles stay, so a false alarm costs little:
+  the next scans weigh the old and the new hypotheses alike (restarting the filter
+  instead, as this policy first did, threw the right hypothesis away with the wrong
+  ones). The alignability gate acts where
   a scan can tell places apart (an aisle's end, a junction), not inside an aisle, where
   every spot along it matches the scan as well and fresh particles only spread the
   estimate further along it;
