@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import csv
 import dataclasses
+import pickle
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -105,7 +106,9 @@ def run_policies(
         policies: The policies to compare (``none`` for the reference).
         progress: Called as ``progress(policy, seed)`` before each run.
         save_dir: When given, each run's series go to ``<policy>-<seed>.npz`` there
-            (:func:`save_series`), e.g. to score the monitor on them later.
+            (:func:`save_series`), e.g. to score the monitor on them later, and the run
+            itself to ``<policy>-<seed>.pkl`` (for the alignability study's tests on it,
+            :func:`~testbed.experiments.alignability_study.study_run`).
     """
     rows = []
     monitor = dataclasses.replace(config.monitor, enabled=True)
@@ -123,6 +126,7 @@ def run_policies(
             )
             if save_dir is not None:
                 save_series(result, np.array(scans), Path(save_dir) / f"{policy}-{seed}.npz")
+                (Path(save_dir) / f"{policy}-{seed}.pkl").write_bytes(pickle.dumps(result))
             rows.append(score_run(policy, seed, result, config.dt_s))
     return rows
 
@@ -166,6 +170,57 @@ def policy_table(rows: Sequence[PolicyRun]) -> list[dict[str, object]]:
                     runs[s].lost_episodes < reference[s].lost_episodes for s in paired
                 ),
                 "paired_seeds": len(paired),
+            }
+        )
+    return out
+
+
+def lost_within(
+    error_m: NDArray[np.float64], travelled_m: NDArray[np.float64], up_to_m: float
+) -> int:
+    """:func:`lost_episodes` that start within the first ``up_to_m`` metres travelled."""
+    lost = np.asarray(error_m) > LOST_M
+    starts = np.flatnonzero(lost & ~np.r_[False, lost[:-1]])
+    return int(np.count_nonzero(np.asarray(travelled_m)[starts] <= up_to_m))
+
+
+def stretch_table(
+    series: dict[tuple[str, int], tuple[NDArray[np.float64], NDArray[np.float64]]],
+) -> list[dict[str, object]]:
+    """Lost episodes on the stretch of route both runs of a pair drove.
+
+    A run that aborts early has fewer lost episodes than one that drives every lap,
+    however it fares on the way: per policy and seed paired with ``none``, this counts
+    the episodes of both runs within the shorter run's distance.
+
+    Args:
+        series: ``{(policy, seed): (error_m (T,), travelled_m (T,))}``.
+
+    Returns:
+        Per policy other than ``none``: the paired seeds, the common distance (km), the
+        episodes of the policy and of ``none`` on it, and the seeds where the policy had
+        fewer.
+    """
+    out = []
+    for policy in dict.fromkeys(p for p, _ in series):
+        if policy == "none":
+            continue
+        seeds = sorted(k for p, k in series if p == policy and ("none", k) in series)
+        mine = theirs = fewer = 0
+        km = 0.0
+        for k in seeds:
+            (e1, d1), (e0, d0) = series[(policy, k)], series[("none", k)]
+            common = min(float(d1[-1]), float(d0[-1]))
+            a, b = lost_within(e1, d1, common), lost_within(e0, d0, common)
+            mine, theirs, fewer, km = mine + a, theirs + b, fewer + (a < b), km + common / 1e3
+        out.append(
+            {
+                "policy": policy,
+                "paired_seeds": len(seeds),
+                "common_km": km,
+                "lost_episodes": mine,
+                "none_lost_episodes": theirs,
+                "fewer_lost_than_none": fewer,
             }
         )
     return out

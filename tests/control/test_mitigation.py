@@ -23,14 +23,29 @@ def test_none_never_acts():
 
 def test_relocalise_after_persistent_flags_with_a_cooldown():
     calls = []
-    cfg = MitigationConfig(policy="relocalise", persist_steps=3, cooldown_s=5.0)
+    cfg = MitigationConfig(policy="relocalise", persist_steps=3, relocalise_cooldown_s=5.0)
     m = Mitigation(cfg, relocalise=lambda p, c: calls.append((p, c)))
     actions = feed(m, [True, True, False, True, True, True, True, True] + [True] * 12)
     assert actions[:6] == ["", "", "", "", "", "relocalise"]
     assert actions.count("relocalise") == 2  # at 2.5 s and, after the 5 s cooldown, at 7.5 s
     pose, cov = calls[0]
     np.testing.assert_array_equal(pose, POSE)
-    np.testing.assert_allclose(np.sqrt(np.diag(cov)), cfg.relocalise_std)
+    # The spread is along and across the estimate's heading (0.3 rad).
+    along = np.array([np.cos(0.3), np.sin(0.3), 0.0])
+    across = np.array([-np.sin(0.3), np.cos(0.3), 0.0])
+    assert along @ cov @ along == pytest.approx(cfg.relocalise_std[0] ** 2)
+    assert across @ cov @ across == pytest.approx(cfg.relocalise_std[1] ** 2)
+    assert along @ cov @ across == pytest.approx(0.0, abs=1e-12)
+    assert cov[2, 2] == pytest.approx(cfg.relocalise_std[2] ** 2)
+
+
+def test_relocalise_only_where_the_map_is_alignable():
+    cfg = MitigationConfig(policy="relocalise", persist_steps=1, relocalise_min_alpha=0.1)
+    calls = []
+    m = Mitigation(cfg, relocalise=lambda p, c: calls.append(p))
+    aisle = [m.observe(0.5 * k, True, POSE, COV, alpha=0.01) for k in range(10)]
+    assert set(aisle) == {""} and not calls
+    assert m.observe(5.0, True, POSE, COV, alpha=0.3) == "relocalise"
 
 
 def test_slow_down_while_flagged_and_for_the_hold_time():
