@@ -18,9 +18,10 @@ import numpy as np
 from filterpy.monte_carlo import multinomial_resample, stratified_resample, systematic_resample
 
 from testbed.localisation.clustering import particle_clusters, weighted_pose_stats
-from testbed.localisation.mcl import MonteCarloLocalizer, _logsumexp, _normalised
+from testbed.localisation.mcl import MonteCarloLocalizer
 from testbed.localisation.resampling import kld_limit, residual_resample
 from testbed.localisation.sensor_model import scan_log_likelihoods
+from testbed.localisation.weights import logsumexp, normalised
 from testbed.sim.motion import odometry_increment
 from worlds.errors import InputError
 from worlds.se2 import TWO_PI, as_poses, wrap_scalar
@@ -121,7 +122,7 @@ class TodayMCL(MonteCarloLocalizer):
         self._particles = sample_odometry_motion(self._particles, increment, self._noise, self._rng)
         # 2. Sensor: multiply each weight by p(z | x) (add, in log).
         log_lik = self.log_likelihoods(self._particles, scan) / self.config.squash_factor
-        log_prior = self._log_w - _logsumexp(self._log_w)
+        log_prior = self._log_w - logsumexp(self._log_w)
         log_w = log_prior + log_lik
         # 3. Recovery averages (augmented MCL), from the mean likelihood sum(w_prior * p)
         # over the particles that were not injected at the last resampling: counting the
@@ -130,8 +131,8 @@ class TodayMCL(MonteCarloLocalizer):
         # both averages after an injection, which then injects only once per kidnapping.)
         tracked = ~self._injected
         if tracked.any():
-            self._track_likelihood(_logsumexp(log_w[tracked]) - _logsumexp(log_prior[tracked]))
-        self._log_w = log_w - _logsumexp(log_w)
+            self._track_likelihood(logsumexp(log_w[tracked]) - logsumexp(log_prior[tracked]))
+        self._log_w = log_w - logsumexp(log_w)
         # 4. The estimate, from this weighted posterior: resampling would only add noise,
         # and the random particles recovery injects are not part of it.
         self._estimate = self._posterior_stats()
@@ -168,7 +169,7 @@ class TodayMCL(MonteCarloLocalizer):
         cfg = self.config
         m = cfg.max_particles
         candidates = self._particles[
-            draw_indices(_normalised(self._log_w), m, cfg.resampler, self._rng)
+            draw_indices(normalised(self._log_w), m, cfg.resampler, self._rng)
         ]
         # Systematic and stratified draws come out sorted by particle; a prefix of them
         # would cover only the first particles' share of the weight, so shuffle first.
@@ -196,7 +197,7 @@ class TodayMCL(MonteCarloLocalizer):
 
     def _posterior_stats(self) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
         """Today's version (copied from the library before issue 18)."""
-        w = _normalised(self._log_w)
+        w = normalised(self._log_w)
         if self.config.estimate == "mean":
             return weighted_pose_stats(self._particles, w)
         labels = particle_clusters(

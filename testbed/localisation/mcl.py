@@ -26,14 +26,12 @@ from testbed.localisation.clustering import particle_clusters, weighted_pose_sta
 from testbed.localisation.config import MCLConfig
 from testbed.localisation.resampling import draw_indices, kld_count
 from testbed.localisation.sensor_model import likelihood_field_table, scan_log_likelihoods
+from testbed.localisation.weights import logsumexp, normalised, weigh
 from testbed.sim.motion import odometry_increment, sample_odometry_motion
 from worlds.errors import InputError
 from worlds.grid import OccupancyGrid
 from worlds.lidar import LidarSpec, Scan
 from worlds.se2 import as_poses, compose, wrap_angle, wrap_scalar
-
-# numpy's pairwise summation sums blocks of up to this many values in order (PW_BLOCKSIZE).
-_PAIRWISE_BLOCK = 128
 
 # Selective resampling (Beluga's on_effective_size_drop): resample when the effective
 # sample size 1 / sum(w^2) falls below this fraction of the particle count.
@@ -100,7 +98,7 @@ class MonteCarloLocalizer:
     @property
     def weights(self) -> NDArray[np.float64]:
         """``(N,)`` normalised weights (a new array)."""
-        return _normalised(self._log_w)
+        return normalised(self._log_w)
 
     @property
     def n_particles(self) -> int:
@@ -149,7 +147,7 @@ class MonteCarloLocalizer:
         """
         draws = self._rng.multivariate_normal(as_poses(pose).reshape(3), cov, size=count)
         draws[:, 2] = wrap_angle(draws[:, 2])
-        log_old = self._log_w - _logsumexp(self._log_w) + math.log1p(-share)
+        log_old = self._log_w - logsumexp(self._log_w) + math.log1p(-share)
         self._particles = np.vstack([self._particles, draws])
         self._log_w = np.r_[log_old, np.full(count, math.log(share / count))]
         self._injected = np.r_[np.zeros(len(log_old), dtype=bool), np.ones(count, dtype=bool)]
@@ -213,9 +211,9 @@ class MonteCarloLocalizer:
         # (The particles are finite and wrapped already: no checks.)
         poses_grid = self._to_grid_frame(self._particles, wrapped=True)
         log_lik = self._scan_log_likelihoods(poses_grid, scan)
-        # Steps 2-4's arithmetic in one compiled pass (see _weigh): the prior, the
+        # Steps 2-4's arithmetic in one compiled pass (see weights.weigh): the prior, the
         # posterior, the evidence and the normalised weights.
-        log_prior, log_w, log_evidence, log_prior_sum, weights, self._log_w = _weigh(
+        log_prior, log_w, log_evidence, log_prior_sum, weights, self._log_w = weigh(
             self._log_w, log_lik, self.config.squash_factor
         )
         # 3. Recovery averages (augmented MCL), from the mean likelihood sum(w_prior * p)
@@ -227,7 +225,7 @@ class MonteCarloLocalizer:
             self._track_likelihood(log_evidence - log_prior_sum)
         elif not self._injected.all():
             tracked = ~self._injected
-            self._track_likelihood(_logsumexp(log_w[tracked]) - _logsumexp(log_prior[tracked]))
+            self._track_likelihood(logsumexp(log_w[tracked]) - logsumexp(log_prior[tracked]))
         # 4. The estimate, from this weighted posterior: resampling would only add noise,
         # and the random particles recovery injects are not part of it.
         self._estimate = self._posterior_stats(weights)
@@ -371,7 +369,7 @@ class MonteCarloLocalizer:
         if self.n_particles == 0:
             raise RuntimeError("call init_pose() or init_global() before estimate()")
         if self._estimate is None:
-            self._estimate = self._posterior_stats(_normalised(self._log_w))
+            self._estimate = self._posterior_stats(normalised(self._log_w))
         mean, cov = self._estimate
         return mean.copy(), cov.copy()
 
@@ -399,135 +397,3 @@ def _gather(particles, drawn, order):
         out[i, 1] = particles[j, 1]
         out[i, 2] = particles[j, 2]
     return out
-
-
-@numba.njit(cache=True)
-def _weigh(log_w, log_lik, squash):
-    """The update's weight arithmetic, numpy's numbers bit for bit.
-
-    ``log_prior = log_w - logsumexp(log_w)``, ``log_post = log_prior + log_lik / squash``
-    and the normalised ``log_post - logsumexp(log_post)`` with its weights (as
-    :func:`_normalised` makes them), through :func:`_lse` and :func:`_pairwise_sum`.
-
-    Returns:
-        ``log_prior``, ``log_post``, ``logsumexp(log_post)``, ``logsumexp(log_prior)``,
-        the normalised weights and log-weights.
-    """
-    n = log_w.shape[0]
-    scratch = np.empty(n)
-    top = _lse(log_w, scratch)
-    log_prior = np.empty(n)
-    log_post = np.empty(n)
-    for i in range(n):
-        log_prior[i] = log_w[i] - top
-        log_post[i] = log_prior[i] + log_lik[i] / squash
-    log_evidence = _lse(log_post, scratch)
-    log_prior_sum = _lse(log_prior, scratch)
-    log_norm = np.empty(n)
-    for i in range(n):
-        log_norm[i] = log_post[i] - log_evidence
-    top = _max(log_norm)
-    weights = np.empty(n)
-    for i in range(n):
-        weights[i] = math.exp(log_norm[i] - top)
-    total = _pairwise_sum(weights, 0, n)
-    for i in range(n):
-        weights[i] /= total
-    return log_prior, log_post, log_evidence, log_prior_sum, weights, log_norm
-
-
-@numba.njit(cache=True)
-def _max(a):
-    """``np.max``: nan when any value is."""
-    top = a[0]
-    for i in range(1, a.shape[0]):
-        if a[i] > top or a[i] != a[i]:
-            top = a[i]
-            if top != top:
-                return top
-    return top
-
-
-@numba.njit(cache=True)
-def _lse(a, scratch):
-    """:func:`_logsumexp`, its ``exp`` terms in ``scratch``."""
-    top = _max(a)
-    if not math.isfinite(top):
-        return top
-    n = a.shape[0]
-    for i in range(n):
-        scratch[i] = math.exp(a[i] - top)
-    return top + math.log(_pairwise_sum(scratch, 0, n))
-
-
-@numba.njit(cache=True)
-def _pairwise_sum(a, lo, n):
-    """``np.sum(a[lo:lo + n])`` bit for bit: numpy's pairwise summation, the sum of the
-    sums of two halves (split at a multiple of eight) down to blocks of at most 128
-    (:func:`_block_sum`). The halves wait on a stack: numba's cache can crash on a
-    recursive function."""
-    # Frames (start, length, halves done); at most three per halving, 64 halvings.
-    f_lo = np.empty(256, np.int64)
-    f_n = np.empty(256, np.int64)
-    f_done = np.zeros(256, np.bool_)
-    sums = np.empty(128)
-    f_lo[0], f_n[0], frames, done = lo, n, 1, 0
-    while frames > 0:
-        frames -= 1
-        b_lo, b_n = f_lo[frames], f_n[frames]
-        if b_n <= _PAIRWISE_BLOCK:
-            sums[done] = _block_sum(a, b_lo, b_n)
-            done += 1
-        elif f_done[frames]:
-            done -= 1
-            sums[done - 1] = sums[done - 1] + sums[done]  # first half + second half
-        else:
-            half = b_n // 2
-            half -= half % 8
-            f_done[frames] = True  # this frame again, after both halves
-            f_lo[frames + 1], f_n[frames + 1], f_done[frames + 1] = b_lo + half, b_n - half, False
-            f_lo[frames + 2], f_n[frames + 2], f_done[frames + 2] = b_lo, half, False
-            frames += 3
-    return sums[0]
-
-
-@numba.njit(cache=True)
-def _block_sum(a, lo, n):
-    """numpy's sum of at most 128 values: in order below eight, else eight running sums
-    combined pairwise, then the rest in order."""
-    if n < 8:
-        total = 0.0
-        for i in range(n):
-            total += a[lo + i]
-        return total
-    r0, r1, r2, r3 = a[lo], a[lo + 1], a[lo + 2], a[lo + 3]
-    r4, r5, r6, r7 = a[lo + 4], a[lo + 5], a[lo + 6], a[lo + 7]
-    i = 8
-    while i < n - n % 8:
-        r0 += a[lo + i]
-        r1 += a[lo + i + 1]
-        r2 += a[lo + i + 2]
-        r3 += a[lo + i + 3]
-        r4 += a[lo + i + 4]
-        r5 += a[lo + i + 5]
-        r6 += a[lo + i + 6]
-        r7 += a[lo + i + 7]
-        i += 8
-    total = ((r0 + r1) + (r2 + r3)) + ((r4 + r5) + (r6 + r7))
-    while i < n:
-        total += a[lo + i]
-        i += 1
-    return total
-
-
-def _logsumexp(a: NDArray[np.float64]) -> float:
-    top = float(np.max(a))
-    if not math.isfinite(top):
-        return top
-    return top + math.log(float(np.sum(np.exp(a - top))))
-
-
-def _normalised(log_w: NDArray[np.float64]) -> NDArray[np.float64]:
-    """Weights from log-weights: subtract the max, exponentiate, divide by the sum."""
-    w = np.exp(log_w - np.max(log_w))
-    return w / w.sum()

@@ -1,0 +1,36 @@
+"""The compiled log-weight arithmetic equals numpy's, bit for bit."""
+
+import numpy as np
+import pytest
+
+from testbed.localisation.weights import (
+    logsumexp,
+    logsumexp_into,
+    normalised,
+    pairwise_sum,
+    weigh,
+)
+
+
+@pytest.mark.parametrize("n", [1, 7, 8, 9, 127, 128, 129, 255, 1000, 2000, 2001, 40000])
+def test_pairwise_sum_and_logsumexp_are_numpys_bit_for_bit(n: int) -> None:
+    rng = np.random.default_rng(n)
+    for scale in (1e-3, 1.0, 1e3):
+        a = rng.normal(0.0, scale, n)
+        assert pairwise_sum(a, 0, n) == np.sum(a)
+        assert logsumexp_into(a, np.empty(n)) == logsumexp(a)
+
+
+def test_weigh_is_the_numpy_update_bit_for_bit() -> None:
+    rng = np.random.default_rng(3)
+    log_w = np.log(rng.dirichlet(np.ones(1500))) + 0.3
+    log_lik = rng.normal(-200.0, 30.0, 1500)
+    prior, post, evidence, prior_sum, weights, log_norm = weigh(log_w, log_lik, 2.0)
+    want_prior = log_w - logsumexp(log_w)
+    want_post = want_prior + log_lik / 2.0
+    np.testing.assert_array_equal(prior, want_prior)
+    np.testing.assert_array_equal(post, want_post)
+    assert evidence == logsumexp(want_post)
+    assert prior_sum == logsumexp(want_prior)
+    np.testing.assert_array_equal(log_norm, want_post - evidence)
+    np.testing.assert_array_equal(weights, normalised(want_post - evidence))
