@@ -100,22 +100,42 @@ class RangeTable:
             raise InputError(str(exc), field="poses") from None
         single = p.ndim == 1
         q = p.reshape(-1, 3)
+        angles = spec.angles() if angles_rad is None else np.asarray(angles_rad, dtype=float)
+        out = self._lookup_at(q[:, 0], q[:, 1], q[:, 2], angles.reshape(-1), spec.max_range_m)
+        return out[0] if single else out
+
+    def cast_one(
+        self, x: float, y: float, yaw: float, angles_rad: NDArray[np.float64], max_range_m: float
+    ) -> NDArray[np.float64]:
+        """:meth:`cast` of one world pose given as floats (a simulator's scan), ``(B,)``
+        ranges for the ``(B,)`` beam angles, without a batch's checks: the same numbers."""
+        return self._lookup_at(
+            np.array([x]), np.array([y]), np.array([yaw]), angles_rad, max_range_m
+        )[0]
+
+    def _lookup_at(
+        self,
+        x: NDArray[np.float64],
+        y: NDArray[np.float64],
+        yaw: NDArray[np.float64],
+        angles_rad: NDArray[np.float64],
+        max_range_m: float,
+    ) -> NDArray[np.float64]:
+        """``(N, B)`` ranges (m) of world poses ``(x, y, yaw)`` ``(N,)`` each."""
         ox, oy, oyaw = (float(v) for v in self.origin)
         c, s = math.cos(oyaw), math.sin(oyaw)
-        dx, dy = q[:, 0] - ox, q[:, 1] - oy
+        dx, dy = x - ox, y - oy
         res = self.resolution_m
-        angles = spec.angles() if angles_rad is None else np.asarray(angles_rad, dtype=float)
-        out = _lookup(
+        return _lookup(
             self.ranges,
             (c * dx + s * dy) / res,
             (-s * dx + c * dy) / res,
-            q[:, 2] - oyaw,
-            np.ascontiguousarray(angles.reshape(-1)),
+            yaw - oyaw,
+            np.ascontiguousarray(angles_rad),
             float(self.units_per_cell),
-            spec.max_range_m / res,
+            max_range_m / res,
             res,
         )
-        return out[0] if single else out
 
 
 def build_range_table(grid: OccupancyGrid, bins: int = 360) -> RangeTable:

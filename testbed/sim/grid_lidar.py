@@ -76,6 +76,7 @@ class GridLidar:
         self.grid = world_grid(world, lidar.grid_resolution_m)
         self.table: RangeTable | None = None
         self._caster = RayCaster(self.grid, lidar)
+        self._angles = lidar.angles()
         if lidar.backend == "table":
             key = (_world_key(world, lidar.grid_resolution_m), lidar.table_angle_bins)
             if key not in _TABLES:
@@ -93,5 +94,5 @@ class GridLidar:
     def scan_ranges(self, x: float, y: float, yaw: float) -> NDArray[np.float64]:
         """``(B,)`` :meth:`expected_ranges` of one world pose given as floats."""
         if self.table is not None:
-            return self.table.cast(np.array([[x, y, yaw]]), self.lidar).reshape(-1)
+            return self.table.cast_one(x, y, yaw, self._angles, self.lidar.max_range_m)
         return self._caster.cast_one(x, y, yaw)

@@ -86,3 +86,16 @@ def test_bin_wrap_is_pythons_modulo():
     for bins in (1, 7, 360):
         for k in range(-5 * bins, 5 * bins):
             assert _wrap_bin(k, bins) == k % bins
+
+
+def test_cast_one_is_cast_of_one_pose(grid, table):
+    spec = LidarSpec(beams=60, max_range_m=6.0)
+    moved = OccupancyGrid(grid.cells, grid.resolution_m, np.array([2.0, -1.0, 0.6]))
+    moved_table = build_range_table(moved, BINS)
+    rng = np.random.default_rng(4)
+    for t in (table, moved_table):
+        for x, y, yaw in rng.uniform([0.0, 0.0, -4.0], [10.0, 8.0, 4.0], (50, 3)):
+            np.testing.assert_array_equal(
+                t.cast_one(x, y, yaw, spec.angles(), spec.max_range_m),
+                t.cast([x, y, yaw], spec),
+            )
