@@ -47,6 +47,7 @@ from numpy.typing import NDArray
 from pydantic import Field
 from torch import nn
 
+from quality.checkpoints import checkpoint_config, load_weights, read_checkpoint
 from quality.map_defects import window_sums
 from quality.map_quality import MapAssessment, per_map_threshold
 from quality.map_regions import RegionConfig, flag_regions
@@ -298,38 +299,9 @@ def load_detector(path: str | Path, device: str = "cpu") -> DefectDetector:
             that do not match the configuration.
     """
     path = Path(path)
-    if not path.is_file():
-        raise InputError("no such detector file", source=path, hint="train one first")
-    try:
-        doc = torch.load(path, map_location="cpu", weights_only=True)
-    except Exception as exc:  # torch raises many types on a bad file
-        raise InputError(f"not a detector checkpoint ({type(exc).__name__})", source=path) from None
-    if not isinstance(doc, dict) or doc.get("format") != CHECKPOINT_FORMAT:
-        raise InputError("not a detector checkpoint", source=path, field="format")
-    if doc.get("version") != CHECKPOINT_VERSION:
-        raise InputError(
-            f"detector version {doc.get('version')!r} is not {CHECKPOINT_VERSION}",
-            source=path,
-            field="version",
-            hint="retrain the detector",
-        )
-    try:
-        config = DetectorConfig(**doc["config"])
-    except (TypeError, KeyError) as exc:
-        raise InputError(f"bad configuration: {exc}", source=path, field="config") from None
-    except InputError as exc:
-        raise exc.within(path) from None
-    network = DefectNet(config.channels)
-    try:
-        network.load_state_dict(doc["state_dict"])
-    except (RuntimeError, KeyError) as exc:
-        raise InputError(
-            f"weights do not match the configuration: {str(exc).splitlines()[0]}",
-            source=path,
-            field="state_dict",
-            hint="the file is damaged; train a new detector",
-        ) from None
-    network.to(torch.device(device)).eval()
+    doc = read_checkpoint(path, CHECKPOINT_FORMAT, CHECKPOINT_VERSION, "detector", "detector")
+    config = checkpoint_config(DetectorConfig, doc, path)
+    network = load_weights(DefectNet(config.channels), doc, path, "detector", device)
     return DefectDetector(config, network, tuple(doc.get("train_loss", ())), device)
 
 

@@ -47,6 +47,7 @@ import numpy as np
 import torch
 from numpy.typing import NDArray
 
+from quality.checkpoints import checkpoint_config, load_weights, read_checkpoint
 from quality.map_context import ContextModel, fit_context_model, robust_threshold
 from quality.map_defects import percentile_threshold
 from quality.map_regions import Region, RegionConfig, flag_regions
@@ -366,38 +367,10 @@ def load_model(
         InputError: Missing, unreadable or foreign file, or a patch-size mismatch.
     """
     path = Path(path)
-    if not path.is_file():
-        raise InputError("model file not found", source=path, hint="train one with --train")
-    try:
-        doc = torch.load(path, map_location="cpu", weights_only=True)
-    except Exception as exc:  # torch raises many types for a damaged file
-        raise InputError(
-            f"cannot read the model file ({type(exc).__name__})",
-            source=path,
-            hint="the file is damaged or not a map-quality model; train a new one",
-        ) from None
-    if not isinstance(doc, dict) or doc.get("format") != CHECKPOINT_FORMAT:
-        raise InputError(
-            "not a map-quality model checkpoint",
-            source=path,
-            field="format",
-            hint="give a file written by testbed map-quality --train",
-        )
-    if doc.get("version") != CHECKPOINT_VERSION:
-        raise InputError(
-            f"checkpoint version {doc.get('version')!r} is not {CHECKPOINT_VERSION}",
-            source=path,
-            field="version",
-            hint="retrain the model",
-        )
-    try:
-        config = VAEConfig(**doc["config"])
-        if threads is not None:
-            config = dataclasses.replace(config, threads=threads)
-    except (TypeError, KeyError) as exc:
-        raise InputError(f"bad configuration: {exc}", source=path, field="config") from None
-    except InputError as exc:
-        raise exc.within(path) from None
+    doc = read_checkpoint(path, CHECKPOINT_FORMAT, CHECKPOINT_VERSION, "model", "map-quality model")
+    config = checkpoint_config(VAEConfig, doc, path)
+    if threads is not None:
+        config = dataclasses.replace(config, threads=threads)
     if patch_size is not None and config.patch_size != patch_size:
         raise InputError(
             f"the model was trained on {config.patch_size} x {config.patch_size} patches, "
@@ -406,17 +379,9 @@ def load_model(
             field="config.patch_size",
             hint=f"use patch size {config.patch_size} or train a new model",
         )
-    network = MapVAE(config.patch_size, config.latent_dim, config.channels)
-    try:
-        network.load_state_dict(doc["state_dict"])
-    except (RuntimeError, KeyError) as exc:
-        raise InputError(
-            f"weights do not match the configuration: {str(exc).splitlines()[0]}",
-            source=path,
-            field="state_dict",
-            hint="the file is damaged; train a new model",
-        ) from None
-    network.to(torch.device(device)).eval()
+    network = load_weights(
+        MapVAE(config.patch_size, config.latent_dim, config.channels), doc, path, "model", device
+    )
     history = None if doc.get("history") is None else _history_from_dict(doc["history"])
     threshold = doc.get("threshold")
     reference = doc.get("reference")
