@@ -98,6 +98,16 @@ def box_sim():
         yield s
 
 
+BOX_MCL_LIDAR = LidarSpec(beams=90, max_range_m=12.0)
+
+
+def box_mcl() -> MclLocaliser:
+    """A small MCL (200-300 particles) on box_world's 5 cm grid, seed 0."""
+    grid = OccupancyGrid.from_world(box_world(), 0.05)
+    config = MCLConfig(min_particles=200, max_particles=300)
+    return MclLocaliser(MonteCarloLocalizer(grid, BOX_MCL_LIDAR, config, rng=localiser_rng(0)))
+
+
 def test_straight_path_from_ground_truth(open_sim):
     goal = np.array([10.0, 5.0])
     outcome, steps, true, est, progress = drive(open_sim, [1.0, 5.0, 0.05], [[1.0, 5.0], goal])
@@ -166,16 +176,9 @@ def test_time_limit(open_sim):
     assert true[-1, 0] == pytest.approx(1.0 + 2.0 * CFG.max_speed_mps)
 
 
-def test_mcl_estimate_is_carried_forward_between_updates(box_sim):
-    world = box_world()
-    grid = OccupancyGrid.from_world(world, 0.05)
-    lidar = LidarSpec(beams=90, max_range_m=12.0)
-    mcl = MclLocaliser(
-        MonteCarloLocalizer(
-            grid, lidar, MCLConfig(min_particles=200, max_particles=300), rng=localiser_rng(0)
-        )
-    )
-    with Simulator(world, lidar) as sim:
+def test_mcl_estimate_is_carried_forward_between_updates():
+    mcl = box_mcl()
+    with Simulator(box_world(), BOX_MCL_LIDAR) as sim:
         outcome, steps, true, est, _ = drive(sim, [1.0, 4.0, 0.0], L_PATH, localiser=mcl)
     assert outcome == "reached"
     assert np.hypot(*(est[:, :2] - true[:, :2]).T).max() < MCL_TRACKING_TOL_M
@@ -296,14 +299,7 @@ def test_a_run_may_continue_after_a_contact(box_sim):
 
 
 def test_relocalise_restarts_the_localiser_at_a_pose(box_sim):
-    world = box_world()
-    grid = OccupancyGrid.from_world(world, 0.05)
-    lidar = LidarSpec(beams=90, max_range_m=12.0)
-    mcl = MclLocaliser(
-        MonteCarloLocalizer(
-            grid, lidar, MCLConfig(min_particles=200, max_particles=300), rng=localiser_rng(0)
-        )
-    )
+    mcl = box_mcl()
     loop = ClosedLoop(box_sim, DT_S, mcl)
     loop.reset([1.0, 4.0, 0.0], np.diag([0.01, 0.01, 0.0025]), seed=0)
     loop.relocalise(np.array([1.5, 4.0, 0.0]), np.diag([0.25, 0.25, 0.04]))
