@@ -150,15 +150,13 @@ class ScanMemory:
             the current beams pass through removed (also from the memory).
         """
         odom = np.asarray(odom_pose, dtype=float).reshape(3)
-        to_robot = inverse(odom)
-        kept = []
-        for k, held in enumerate(self._held):
-            local = transform_points(to_robot, held)
-            standing = ~self._passed_through(scan, local)
-            self._held[k] = held[standing]
-            kept.append(local[standing])
+        held = np.vstack([np.zeros((0, 2)), *self._held])
+        local = transform_points(inverse(odom), held)
+        standing = ~self._passed_through(scan, local)
+        parts = np.split(standing, np.cumsum([len(h) for h in self._held]))[:-1]
+        self._held = [h[keep] for h, keep in zip(self._held, parts, strict=True)]
         self._held = [*self._held, transform_points(odom, scan.points())][-self.scans :]
-        return np.vstack(kept) if kept else np.zeros((0, 2))
+        return local[standing]
 
     def _passed_through(self, scan: Scan, points: NDArray[np.float64]) -> NDArray[np.bool_]:
         """Whether the current beam nearest in bearing to each point reaches beyond it
