@@ -37,7 +37,6 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
-import numba
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
@@ -53,7 +52,7 @@ from worlds.config import Count, Flag, NonNegativeInt, Probability, stage
 from worlds.errors import InputError
 from worlds.grid import OccupancyGrid
 from worlds.lidar import LidarSpec, Scan
-from worlds.raycast import raycast
+from worlds.raycast import RayCaster, raycast
 from worlds.se2 import transform_points
 
 # The components, in the order of the combiner's features.
@@ -277,8 +276,8 @@ def train_map_classifier(
     """
     poses = free_poses(grid, n_poses, TRAIN_CLEARANCE_M, rng)
     jitter = rng.normal(0.0, 1.0, poses.shape) * np.asarray(ALIGNED_JITTER)
-    exact = _expected_ranges(grid, poses, lidar)
-    noisy = lidar.corrupt(_expected_ranges(grid, poses + jitter, lidar), rng)
+    exact = raycast(grid, poses, lidar)
+    noisy = lidar.corrupt(raycast(grid, poses + jitter, lidar), rng)
     angles = lidar.angles()
     pairs = [
         (Scan(e, angles, p), Scan(z, angles, p))
@@ -287,19 +286,6 @@ def train_map_classifier(
     scorer = Coral()
     x, y = training_set(pairs, scorer, perturbations or MAP_PERTURBATIONS, rng)
     return fit_classifier(scorer, x, y)
-
-
-def _expected_ranges(
-    grid: OccupancyGrid, poses: NDArray[np.float64], lidar: LidarSpec
-) -> NDArray[np.float64]:
-    """:func:`~worlds.raycast.raycast` on one numba thread: for the few poses the monitor
-    casts, starting a thread pool costs more than the rays (20x more on a loaded machine)."""
-    threads = numba.get_num_threads()
-    numba.set_num_threads(1)
-    try:
-        return raycast(grid, poses, lidar)
-    finally:
-        numba.set_num_threads(threads)
 
 
 def worst_std_m(cov: NDArray[np.float64]) -> float:
@@ -341,6 +327,7 @@ class IntrospectionMonitor:
         self.threshold = threshold
         self._scorer: Coral = classifier.scorer  # type: ignore[assignment]
         self._angles = lidar.angles()
+        self._caster = RayCaster(grid, lidar)
         self._average: NDArray[np.float64] | None = None
 
     def reset(self) -> None:
@@ -350,7 +337,7 @@ class IntrospectionMonitor:
     def components(self, scan: Scan, estimate: ArrayLike, cov: ArrayLike) -> NDArray[np.float64]:
         """``(4,)`` badness per :data:`COMPONENTS` of ``scan`` at ``estimate``."""
         pose = np.asarray(estimate, dtype=float).reshape(3)
-        expected = Scan(_expected_ranges(self.grid, pose, self.lidar), self._angles)
+        expected = Scan(self._caster.cast(pose), self._angles)
         seen = scan.points()
         if len(seen) and len(expected.points()):
             small, wide = self._scorer.scores(
