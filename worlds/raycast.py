@@ -6,7 +6,9 @@ steps exactly from cell boundary to cell boundary (a DDA). The range returned is
 distance to the boundary of the first occupied cell the ray enters, which is exact for
 the rasterised map. The kernel is compiled with numba and runs in parallel over poses;
 within a pose four rays march side by side (a step mostly waits for the clearance it
-reads, so independent rays overlap their reads), each taking exactly its own steps.
+reads, so independent rays overlap their reads), each taking exactly its own steps, and
+a batch of poses is cast block by block of the map rather than in the caller's order, so
+that consecutive scans find the grid they read in cache. Neither changes a range.
 """
 
 from __future__ import annotations
@@ -32,6 +34,8 @@ BOUNDARY_NUDGE_CELLS = 1e-9
 # Up to this many rays (a few scans) are cast on the calling thread: starting the thread
 # pool would cost more than the casting. Either way the ranges are the same.
 SERIAL_MAX_RAYS = 4096
+# Side, in cells, of the blocks a batch of poses is cast in order of (see _locality_order).
+LOCALITY_BLOCK_CELLS = 32
 
 
 # States of a ray in :func:`_march_step`.
@@ -42,30 +46,34 @@ _MARCHING, _HIT, _MISS = 0, 1, 2
 def _march_step(clearance, x0, y0, dx, dy, t, t_max):
     """One step of a ray from ``(x0, y0)`` along unit ``(dx, dy)`` at ``t`` (grid frame,
     cell units): ``(t, state)``, the next ``t`` while marching, the hit's ``t``, or a miss
-    (past ``t_max`` or out of the grid)."""
+    (past ``t_max`` or out of the grid).
+
+    Written to branch little: a step's cost is mostly the latency of its clearance read,
+    and a mispredicted branch throws away the work the other rays had in flight. The cell
+    index floors (equal to truncation wherever the ray is in the grid, and -1 left of or
+    below it, so one unsigned comparison per axis catches every way out), and the jump and
+    the boundary step are both computed and one is picked, without a branch between them.
+    """
     if not t <= t_max:
         return t, _MISS
     h, w = clearance.shape
     x = x0 + t * dx
     y = y0 + t * dy
-    if x < 0.0 or y < 0.0:
-        return t, _MISS
     # The cell the ray is about to cross: on a boundary, the one it enters, so that the
     # step to the next boundary is never zero (a zero step and a nudge too small to move
     # x or y would stall the march).
-    ix = int(x) if dx >= 0.0 else math.ceil(x) - 1
-    iy = int(y) if dy >= 0.0 else math.ceil(y) - 1
-    if ix < 0 or iy < 0 or ix >= w or iy >= h:
+    ix = math.floor(x) if dx >= 0.0 else math.ceil(x) - 1
+    iy = math.floor(y) if dy >= 0.0 else math.ceil(y) - 1
+    if numba.uint64(ix) >= numba.uint64(w) or numba.uint64(iy) >= numba.uint64(h):
         return t, _MISS
     c = clearance[iy, ix]
     if c == OCCUPIED_MARK:
         return t, _HIT
     free_cells = c - SAFE_MARGIN_CELLS
-    if free_cells >= JUMP_MIN_CELLS:
-        return t + free_cells, _MARCHING
     tx = ((ix + 1.0 - x) / dx if dx > 0.0 else (ix - x) / dx) if dx != 0.0 else np.inf
     ty = ((iy + 1.0 - y) / dy if dy > 0.0 else (iy - y) / dy) if dy != 0.0 else np.inf
-    return t + (min(tx, ty) + BOUNDARY_NUDGE_CELLS), _MARCHING
+    to_boundary = min(tx, ty) + BOUNDARY_NUDGE_CELLS
+    return t + (free_cells if free_cells >= JUMP_MIN_CELLS else to_boundary), _MARCHING
 
 
 @numba.njit(inline="always")
@@ -128,15 +136,17 @@ def _cast_pose(clearance, x0, y0, cy, sy, cos_beam, sin_beam, t_max, out):
 
 
 @numba.njit(parallel=True, cache=True)
-def _cast_kernel(clearance, px, py, cos_yaw, sin_yaw, cos_beam, sin_beam, t_max):
+def _cast_kernel(clearance, px, py, cos_yaw, sin_yaw, cos_beam, sin_beam, t_max, order):
     """Ranges in cells for every (pose, beam); ``inf`` for no hit within ``t_max``.
 
     ``clearance`` is :attr:`OccupancyGrid.ray_clearance`;
-    poses are in the grid frame in cell units, given by position and heading cos / sin.
-    Runs in parallel over poses.
+    poses are in the grid frame in cell units, given by position and heading cos / sin,
+    and cast in the sequence ``order`` (:func:`_locality_order`). Runs in parallel over
+    poses.
     """
     out = np.empty((px.shape[0], cos_beam.shape[0]))
-    for i in numba.prange(px.shape[0]):
+    for k in numba.prange(px.shape[0]):
+        i = order[k]
         _cast_pose_inline(
             clearance, px[i], py[i], cos_yaw[i], sin_yaw[i], cos_beam, sin_beam, t_max, out[i]
         )
@@ -144,14 +154,25 @@ def _cast_kernel(clearance, px, py, cos_yaw, sin_yaw, cos_beam, sin_beam, t_max)
 
 
 @numba.njit(cache=True)
-def _cast_kernel_serial(clearance, px, py, cos_yaw, sin_yaw, cos_beam, sin_beam, t_max):
+def _cast_kernel_serial(clearance, px, py, cos_yaw, sin_yaw, cos_beam, sin_beam, t_max, order):
     """:func:`_cast_kernel` on the calling thread (a scan or two: no thread start-up)."""
     out = np.empty((px.shape[0], cos_beam.shape[0]))
-    for i in range(px.shape[0]):
+    for k in range(px.shape[0]):
+        i = order[k]
         _cast_pose_inline(
             clearance, px[i], py[i], cos_yaw[i], sin_yaw[i], cos_beam, sin_beam, t_max, out[i]
         )
     return out
+
+
+def _locality_order(x_cells: NDArray[np.float64], y_cells: NDArray[np.float64]) -> NDArray:
+    """The sequence to cast poses in: by blocks of ``LOCALITY_BLOCK_CELLS`` cells, row by
+    row, so that consecutive scans read the same part of the grid from cache (random
+    poses over a large map otherwise miss it on most steps). Each pose's ranges are the
+    same in any sequence."""
+    if x_cells.size <= 1:
+        return np.zeros(x_cells.size, dtype=np.intp)
+    return np.lexsort((x_cells // LOCALITY_BLOCK_CELLS, y_cells // LOCALITY_BLOCK_CELLS))
 
 
 class RayCaster:
@@ -197,15 +218,17 @@ class RayCaster:
             x, y, yaw = p_grid[:, 0], p_grid[:, 1], p_grid[:, 2]
         serial = len(q) * self._cos_beam.size <= SERIAL_MAX_RAYS
         kernel = _cast_kernel_serial if serial else _cast_kernel
+        x_cells, y_cells = x / res, y / res
         ranges = kernel(
             self._clearance,
-            x / res,
-            y / res,
+            x_cells,
+            y_cells,
             np.cos(yaw),
             np.sin(yaw),
             self._cos_beam,
             self._sin_beam,
             self._t_max,
+            _locality_order(x_cells, y_cells),
         )
         ranges *= res
         return ranges[0] if single else ranges

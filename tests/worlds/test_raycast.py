@@ -114,6 +114,8 @@ def test_rays_from_cell_boundaries_along_the_axes_finish_exactly():
 def test_batches_and_single_scans_give_the_same_ranges():
     # Large batches run in parallel over poses, single scans on the calling thread; both
     # march four beams side by side, so beam counts that are not a multiple of four too.
+    # A batch is cast block by block of the map, whatever its order: reversed poses give
+    # the reversed ranges.
     grid = _room(0.1)
     rng = np.random.default_rng(5)
     poses = np.c_[rng.uniform(0.5, 9.5, (200, 2)), rng.uniform(-3, 3, 200)]
@@ -122,6 +124,7 @@ def test_batches_and_single_scans_give_the_same_ranges():
         batch = raycast(grid, poses, spec)
         singles = np.stack([raycast(grid, pose, spec) for pose in poses[:20]])
         np.testing.assert_array_equal(batch[:20], singles)
+        np.testing.assert_array_equal(raycast(grid, poses[::-1], spec), batch[::-1])
 
 
 def test_cast_one_gives_the_batch_ranges_bit_for_bit():
