@@ -9,11 +9,14 @@ import numpy as np
 from numpy.typing import NDArray
 
 from testbed.localisation.config import MCLConfig
+from worlds.errors import InputError
 from worlds.grid import OccupancyGrid
 
 # A floor on per-cell log-likelihoods, so that z_rand = 0 with a far max_dist cannot give
 # log(0) = -inf (which would make every weight nan once all particles share it).
 _LOG_LIKELIHOOD_FLOOR = math.log(np.finfo(float).tiny)
+# The kernel indexes the table with 32-bit integers.
+_MAX_TABLE_CELLS = 2**31 - 1
 
 
 def likelihood_field_table(
@@ -36,6 +39,14 @@ def likelihood_field_table(
         so that a lookup clips its indices to ``[-1, W]`` and adds one instead of masking;
         and that outside value.
     """
+    cells = (grid.shape[0] + 2) * (grid.shape[1] + 2)
+    if cells > _MAX_TABLE_CELLS:
+        raise InputError(
+            f"a {grid.shape[1]} x {grid.shape[0]} grid is too large for the likelihood "
+            f"field (at most {_MAX_TABLE_CELLS} cells)",
+            field="grid.cells",
+            hint="use a coarser resolution or crop the map",
+        )
     sigma = config.sigma_hit
     d = np.minimum(grid.distance_field, config.laser_likelihood_max_dist)
     gauss = np.exp(-0.5 * (d / sigma) ** 2) / (math.sqrt(2.0 * math.pi) * sigma)
@@ -60,7 +71,12 @@ def scan_log_likelihoods(
 
     The hot kernel: one table lookup per particle and beam. Compiled with numba, it runs
     about 6x faster than the same gather in numpy (0.2 vs 1.3 us per particle at 60
-    beams, 2000 particles), which would spend its time on ``(N, B)`` temporaries.
+    beams, 2000 particles), which would spend its time on ``(N, B)`` temporaries. Per
+    particle, a first pass finds every beam's table cell (independent beams, which the
+    compiler runs several at a time in vector registers; 32-bit indices, since 64-bit
+    float-to-int conversions have no vector form on AVX2) and a second sums the looked-up
+    values beam by beam, in the same order as one pass would: the same sums bit for bit,
+    about 1.7x faster.
 
     Args:
         table: ``(H + 2, W + 2)`` padded table from :func:`likelihood_field_table`.
@@ -73,19 +89,26 @@ def scan_log_likelihoods(
         ``(N,)`` log-likelihoods ``log p(z | x)`` (the product of beam likelihoods).
     """
     h, w = table.shape[0] - 2, table.shape[1] - 2
+    row_len = np.int32(table.shape[1])
+    flat = table.reshape(-1)
     inv_res = 1.0 / resolution_m
+    px = np.ascontiguousarray(points_sensor[:, 0])
+    py = np.ascontiguousarray(points_sensor[:, 1])
+    cells = np.empty(px.shape[0], np.int32)
     out = np.empty(poses_grid.shape[0])
     for i in range(poses_grid.shape[0]):
         c = math.cos(poses_grid[i, 2]) * inv_res
         s = math.sin(poses_grid[i, 2]) * inv_res
         x0 = poses_grid[i, 0] * inv_res
         y0 = poses_grid[i, 1] * inv_res
-        total = 0.0
-        for j in range(points_sensor.shape[0]):
+        for j in range(px.shape[0]):
             # End point in cell units; the clip sends everything outside the map into
             # the table's border (and keeps the float-to-int conversion in range).
-            gx = min(max(x0 + c * points_sensor[j, 0] - s * points_sensor[j, 1], -1.0), w)
-            gy = min(max(y0 + s * points_sensor[j, 0] + c * points_sensor[j, 1], -1.0), h)
-            total += table[math.floor(gy) + 1, math.floor(gx) + 1]
+            gx = min(max(x0 + c * px[j] - s * py[j], -1.0), w)
+            gy = min(max(y0 + s * px[j] + c * py[j], -1.0), h)
+            cells[j] = (np.int32(np.floor(gy)) + 1) * row_len + (np.int32(np.floor(gx)) + 1)
+        total = 0.0
+        for j in range(px.shape[0]):
+            total += flat[cells[j]]
         out[i] = total
     return out
