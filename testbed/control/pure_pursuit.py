@@ -149,6 +149,7 @@ class PurePursuit:
         self._seg_len = np.hypot(self._delta[:, 0], self._delta[:, 1])  # (S,)
         self._seg_arc = np.concatenate([[0.0], np.cumsum(self._seg_len)[:-1]])  # (S,) start arcs
         self.length_m = float(self._seg_arc[-1] + self._seg_len[-1])
+        self._goal = tuple(self.path_xy[-1].tolist())
         self.reset()
 
     def reset(self) -> None:
@@ -184,16 +185,19 @@ class PurePursuit:
         Returns:
             The command; ``done`` or ``stuck`` come with ``v = w = 0``.
         """
-        pose = _as_pose(estimate_pose)
+        # Python floats from here on: the same IEEE operations as on numpy's scalars,
+        # without their per-operation overhead.
+        x, y, yaw = _as_pose(estimate_pose).tolist()
         t_s = self._check_time(t_s)
         cfg = self.config
         # 1. Project on the path, forward of the last projection only.
-        progress, cross_track = self._project(pose[:2])
-        goal = self.path_xy[-1]
+        progress, cross_track = self._project(x, y)
+        goal_x, goal_y = self._goal
         remaining = self.length_m - progress
-        to_goal = _hypot(goal[0] - pose[0], goal[1] - pose[1])
+        to_goal = _hypot(goal_x - x, goal_y - y)
         # 2. The pursued point, lookahead_m further along (the goal once that is closer).
         target = self._point_at(min(progress + cfg.lookahead_m, self.length_m))
+        target_x, target_y = target.tolist()
         stuck = self._update_stuck(progress, t_s)
         done = to_goal <= cfg.goal_tolerance_m and remaining <= cfg.lookahead_m
 
@@ -203,8 +207,8 @@ class PurePursuit:
         if done or stuck:
             return make(0.0, 0.0)
         # 3. The pursued point in the robot frame.
-        dx, dy = target - pose[:2]
-        c, s = math.cos(pose[2]), math.sin(pose[2])
+        dx, dy = target_x - x, target_y - y
+        c, s = math.cos(yaw), math.sin(yaw)
         alpha = math.atan2(-s * dx + c * dy, c * dx + s * dy)
         distance = max(math.hypot(dx, dy), MIN_LOOKAHEAD_DISTANCE_M)
         if abs(alpha) > cfg.rotate_in_place_rad:
@@ -232,7 +236,7 @@ class PurePursuit:
         self._last_t_s = t
         return t
 
-    def _project(self, xy: NDArray[np.float64]) -> tuple[float, float]:
+    def _project(self, x: float, y: float) -> tuple[float, float]:
         """Closest path point at or beyond the current progress, within the window.
 
         Updates the segment index and the progress; returns ``(progress_m, distance_m)``.
@@ -245,8 +249,8 @@ class PurePursuit:
             self._segment,
             self._progress_m,
             self.config.projection_window_m,
-            xy[0],
-            xy[1],
+            x,
+            y,
         )
         self._progress_m = max(self._progress_m, progress)
         return self._progress_m, distance
