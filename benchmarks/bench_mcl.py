@@ -6,13 +6,14 @@ of Probabilistic Robotics (table 6.3) with numpy over the beams of each particle
 vectorised numpy gather is shown too. The full ``update()`` (motion, sensor, recovery
 averages, estimate, resampling with KLD-sampling) is timed against the kernel alone
 (``log_likelihoods``; the aim is within 2x) and against the update of before issue 18
-(``reference_mcl.TodayMCL``, the same numbers bit for bit), in CPU time, in turns,
+(``reference_mcl.TodayMCL``, the same numbers bit for bit), and the kernel against
+today's kernel (``reference_mcl.today_scan_log_likelihoods``), in CPU time, in turns,
 median of 3 rounds.
 Run with ``make bench``.
 """
 
 import numpy as np
-from reference_mcl import TodayMCL
+from reference_mcl import TodayMCL, today_scan_log_likelihoods
 from rich.console import Console
 from rich.table import Table
 from timing import best_seconds, cpu_clock, load_note, median_ratio, median_seconds, rounds_of
@@ -95,16 +96,26 @@ def main():
         one_update()  # compile (or load the caches) before timing
         return one_update
 
+    poses_grid = np.ascontiguousarray(grid.poses_to_grid_frame(poses))
+    res = grid.resolution_m
+    np.testing.assert_array_equal(today_scan_log_likelihoods(table, res, poses_grid, points), fast)
     times = rounds_of(
-        [lambda: mcl.log_likelihoods(poses, scan), updater(TodayMCL), updater(MonteCarloLocalizer)],
+        [
+            lambda: mcl.log_likelihoods(poses, scan),
+            updater(TodayMCL),
+            updater(MonteCarloLocalizer),
+            lambda: today_scan_log_likelihoods(table, res, poses_grid, points),
+        ],
         repeats=REPEATS,
         clock=cpu_clock,
     )
+    rows.append(("today's numba kernel (before issue 18)", median_seconds(times, 3)))
     rows.append(("MonteCarloLocalizer.log_likelihoods (numba kernel)", median_seconds(times, 0)))
     rows.append(("today's full update() (before issue 18)", median_seconds(times, 1)))
     rows.append(("full update() incl. resampling, KLD, estimate", median_seconds(times, 2)))
     kernel_ratio = median_ratio(times, 2, 0)
     speedup = median_ratio(times, 1, 2)
+    kernel_speedup = median_ratio(times, 3, 0)
     baseline = rows[0][1]
     n_beams = len(points)
     table_out = Table(title=f"MCL update, {PARTICLES} particles x {n_beams} beams, {WORLD}")
@@ -122,7 +133,8 @@ def main():
     verdict = "meets" if kernel_ratio <= UPDATE_TARGET else "misses"
     console.print(
         f"ACCEPTANCE MCL full update() / kernel alone: {kernel_ratio:.2f}x (target <= "
-        f"{UPDATE_TARGET:g}x): {verdict}; full update() vs today's: {speedup:.2f}x faster "
+        f"{UPDATE_TARGET:g}x): {verdict}; full update() vs today's: {speedup:.2f}x faster; "
+        f"the kernel vs today's kernel: {kernel_speedup:.2f}x faster, same sums bit for bit "
         f"(CPU time, medians of 3 rounds, {load_note()})"
     )
 

@@ -14,13 +14,13 @@ from __future__ import annotations
 import math
 from typing import TYPE_CHECKING
 
+import numba
 import numpy as np
 from filterpy.monte_carlo import multinomial_resample, stratified_resample, systematic_resample
 
 from testbed.localisation.clustering import particle_clusters, weighted_pose_stats
 from testbed.localisation.mcl import MonteCarloLocalizer
 from testbed.localisation.resampling import kld_limit, residual_resample
-from testbed.localisation.sensor_model import scan_log_likelihoods
 from testbed.localisation.weights import logsumexp, normalised
 from testbed.sim.motion import odometry_increment
 from worlds.errors import InputError
@@ -97,6 +97,26 @@ def sample_odometry_motion(particles, increment, noise, rng):
     )
 
 
+@numba.njit(cache=True)
+def today_scan_log_likelihoods(table, resolution_m, poses_grid, points_sensor):
+    """Today's likelihood-field kernel (copied from the library before issue 18's last pass)."""
+    h, w = table.shape[0] - 2, table.shape[1] - 2
+    inv_res = 1.0 / resolution_m
+    out = np.empty(poses_grid.shape[0])
+    for i in range(poses_grid.shape[0]):
+        c = math.cos(poses_grid[i, 2]) * inv_res
+        s = math.sin(poses_grid[i, 2]) * inv_res
+        x0 = poses_grid[i, 0] * inv_res
+        y0 = poses_grid[i, 1] * inv_res
+        total = 0.0
+        for j in range(points_sensor.shape[0]):
+            gx = min(max(x0 + c * points_sensor[j, 0] - s * points_sensor[j, 1], -1.0), w)
+            gy = min(max(y0 + s * points_sensor[j, 0] + c * points_sensor[j, 1], -1.0), h)
+            total += table[math.floor(gy) + 1, math.floor(gx) + 1]
+        out[i] = total
+    return out
+
+
 class TodayMCL(MonteCarloLocalizer):
     """The filter with the update path of before issue 18 (same numbers, more time)."""
 
@@ -147,7 +167,7 @@ class TodayMCL(MonteCarloLocalizer):
         poses_grid = self.grid.poses_to_grid_frame(np.asarray(poses, dtype=float).reshape(-1, 3))
         if len(points) == 0:
             return np.zeros(len(poses_grid))
-        return scan_log_likelihoods(
+        return today_scan_log_likelihoods(
             self._table, self.grid.resolution_m, np.ascontiguousarray(poses_grid), points
         )
 
