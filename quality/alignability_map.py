@@ -1,6 +1,7 @@
 """Alignability maps: every per-pose metric as a layer over the free cells of a grid.
 
-:func:`build_alignability_map` ray casts the robot's lidar (``worlds.raycast``) from the
+:func:`build_alignability_map` ray casts the robot's lidar (``worlds.raycast``, or the
+grid's lookup table ``worlds.raycast_table`` with ``caster: table``) from the
 centre of every free layer cell, at several headings where the lidar does not see all
 around, and evaluates the metrics of :mod:`quality.alignability` and :mod:`quality.ndt`
 on those expected scans (``testbed.experiments.alignability_layers`` caches them on disk,
@@ -51,6 +52,7 @@ from worlds.errors import InputError
 from worlds.grid import FREE, UNKNOWN, OccupancyGrid, write_map
 from worlds.lidar import LidarSpec
 from worlds.raycast import raycast
+from worlds.raycast_table import RangeTable, load_or_build
 from worlds.se2 import as_poses, inverse, transform_points
 
 # The layers, in figure order, and whether a higher value means better alignability.
@@ -86,6 +88,12 @@ class AlignabilityConfig:
             alignable heading: the minimum of overlap and alpha, the maximum of stds).
         metrics: Per-pose metric parameters.
         ndt: NDT parameters (the covariance uses the finest resolution).
+        caster: How the expected scans are cast: ``exact`` (``worlds.raycast``) or
+            ``table``, the grid's lookup table (``worlds.raycast_table``, built once and
+            cached on disk; beam directions quantised to ``table_angle_bins``): faster
+            screening of many candidate poses, ranges within a few centimetres of the
+            exact ones at the median.
+        table_angle_bins: Angle bins of the lookup table (``caster: table``).
     """
 
     resolution_m: PositiveFloat = 0.5
@@ -93,6 +101,8 @@ class AlignabilityConfig:
     heading_aggregate: Literal["mean", "worst"] = "mean"
     metrics: MetricConfig = field(default_factory=MetricConfig)
     ndt: NDTConfig = field(default_factory=NDTConfig)
+    caster: Literal["exact", "table"] = "exact"
+    table_angle_bins: Count = 360
 
     def heading_count(self, lidar: LidarSpec) -> int:
         if self.headings is not None:
@@ -126,6 +136,8 @@ class MapContext:
         normals: The map's normal field.
         ndt: The map's NDT.
         range_std_m: Range noise of the Cramér-Rao bound (m).
+        table: The grid's lookup table, which casts the expected scans when given
+            (``caster: table``); ``None`` casts them exactly.
     """
 
     grid: OccupancyGrid
@@ -134,10 +146,12 @@ class MapContext:
     normals: NormalField
     ndt: MapNDT
     range_std_m: float
+    table: RangeTable | None = None
 
     @classmethod
     def build(cls, grid: OccupancyGrid, lidar: LidarSpec, config: AlignabilityConfig) -> MapContext:
-        """Normal field and NDT of a grid.
+        """Normal field and NDT of a grid (and its lookup table for ``caster: table``,
+        from the disk cache of :func:`worlds.raycast_table.load_or_build`).
 
         Raises:
             InputError: A noise-free lidar without ``range_std_m``, or a map without
@@ -145,7 +159,9 @@ class MapContext:
         """
         sigma = resolve_range_std(lidar.range_noise_std_m, config.metrics)
         normals = NormalField.from_grid(grid, config.metrics.normal_smoothing_cells)
-        return cls(grid, lidar, config, normals, MapNDT.from_grid(grid, config.ndt), sigma)
+        ndt = MapNDT.from_grid(grid, config.ndt)
+        table = load_or_build(grid, config.table_angle_bins) if config.caster == "table" else None
+        return cls(grid, lidar, config, normals, ndt, sigma, table)
 
 
 def pose_metrics(
@@ -158,7 +174,7 @@ def pose_metrics(
         poses_world: ``(P, 3)`` sensor poses in the world frame.
         ranges_m: ``(P, B)`` measured ranges at those poses (``inf``/``nan`` no return),
             e.g. real scans placed at the estimated pose; ``None`` ray casts the
-            expected scans from the map.
+            expected scans from the map (with its lookup table when the context has one).
 
     Returns:
         ``{layer: (P,) values}`` for every name in :data:`LAYERS`. A scan without returns
@@ -172,7 +188,11 @@ def pose_metrics(
     lidar = context.lidar
     angles = lidar.angles()
     if ranges_m is None:
-        r = raycast(context.grid, poses, lidar).reshape(len(poses), -1)
+        if context.table is None:
+            r = raycast(context.grid, poses, lidar)
+        else:
+            r = context.table.cast(poses, lidar)
+        r = r.reshape(len(poses), -1)
     else:
         r = np.asarray(ranges_m, dtype=float).reshape(len(poses), -1)
         if r.shape[1] != angles.size:

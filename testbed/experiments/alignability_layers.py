@@ -48,7 +48,10 @@ def cache_key(grid: OccupancyGrid, lidar: LidarSpec, config: AlignabilityConfig)
     h.update(np.array([grid.resolution_m, *grid.origin], np.float64).tobytes())
     sensor = {k: v for k, v in asdict(lidar).items() if k not in SIMULATION_FIELDS}
     h.update(json.dumps(sensor, sort_keys=True).encode())
-    h.update(json.dumps(asdict(config), sort_keys=True).encode())
+    plain = asdict(config)
+    if plain["caster"] == "exact":  # the keys of maps cached before the table existed
+        del plain["caster"], plain["table_angle_bins"]
+    h.update(json.dumps(plain, sort_keys=True).encode())
     return h.hexdigest()
 
 

@@ -55,6 +55,17 @@ def test_unchanged_rebuild_hits_the_cache_and_changes_miss(small, tmp_path):
     assert not load_or_build(grid, spec, cache_dir=tmp_path).cache_hit
 
 
+def test_the_table_caster_has_keys_of_its_own(small):
+    # Exact maps keep the keys they had before the table existed (its bins do not matter
+    # to them); table maps get a key per bin count.
+    grid, spec, _ = small
+    exact = cache_key(grid, spec, AlignabilityConfig())
+    assert cache_key(grid, spec, AlignabilityConfig(table_angle_bins=90)) == exact
+    table = cache_key(grid, spec, AlignabilityConfig(caster="table"))
+    coarse = cache_key(grid, spec, AlignabilityConfig(caster="table", table_angle_bins=90))
+    assert len({exact, table, coarse}) == 3
+
+
 def test_default_cache_dir_follows_xdg(monkeypatch, tmp_path):
     monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path))
     assert default_cache_dir() == tmp_path / "risk-aware-testbed" / "alignability"

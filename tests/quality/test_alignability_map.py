@@ -255,7 +255,7 @@ def test_grid_without_free_cells_is_a_clear_error():
 @pytest.mark.parametrize(
     ("kwargs", "name"),
     [({"resolution_m": 0.0}, "resolution_m"), ({"headings": 0}, "headings"),
-     ({"heading_aggregate": "median"}, "heading_aggregate")],
+     ({"heading_aggregate": "median"}, "heading_aggregate"), ({"caster": "fast"}, "caster")],
 )  # fmt: skip
 def test_bad_map_config_names_the_field(kwargs, name):
     with pytest.raises(InputError, match=f"alignability.{name}"):
@@ -272,3 +272,25 @@ def test_map_config_from_a_mapping_names_the_nested_field():
         from_mapping(AlignabilityConfig, {"ndt": {"resolution": [1.0]}})  # unknown key
     with pytest.raises(InputError, match=r"alignability\.headings"):
         AlignabilityConfig(headings=2.0)  # a count is an int
+
+
+def _ranks(x):
+    return np.argsort(np.argsort(x))
+
+
+def test_table_caster_screens_like_the_exact_one_and_caches_its_table(small, tmp_path, monkeypatch):
+    # The lookup table quantises beam directions to 1 degree: layers move a little, the
+    # ranking of cells (what screening candidates needs) stays.
+    monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path))
+    grid, spec, exact = small
+    table = build_alignability_map(grid, spec, AlignabilityConfig(caster="table"))
+    free = exact.evaluated
+    np.testing.assert_array_equal(table.evaluated, free)
+    overlap_diff = np.abs(table.layer("overlap")[free] - exact.layer("overlap")[free])
+    assert np.percentile(overlap_diff, 95) < 0.05
+    for name in ("alpha_nobili", "crb_pos_std_m", "ndt_logdet"):
+        rho = np.corrcoef(_ranks(exact.layer(name)[free]), _ranks(table.layer(name)[free]))[0, 1]
+        assert rho > 0.9, name
+    assert len(list(tmp_path.rglob("*.npy"))) == 1  # the table, cached for the next build
+    again = build_alignability_map(grid, spec, AlignabilityConfig(caster="table"))
+    np.testing.assert_array_equal(again.layer("alpha_nobili"), table.layer("alpha_nobili"))
