@@ -3,8 +3,9 @@
 Same world, lidar and metrics, one process. The map ray casts every free cell's scan on
 the grid (numba) and evaluates all layers in batches; the baseline simulates each scan
 with PyBullet (``Simulator.scan`` after a reset to the pose) and calls the same metric
-functions one pose at a time, on a subset of the poses, extrapolated per pose. Run with
-``make bench``.
+functions one pose at a time, on a subset of the poses, extrapolated per pose. A third row
+builds the map with the grid's lookup table (``alignability.caster: table``, the table
+loaded from its disk cache, or built and cached first). Run with ``make bench``.
 """
 
 import time
@@ -12,7 +13,7 @@ import time
 import numpy as np
 from rich.console import Console
 from rich.table import Table
-from timing import best_seconds
+from timing import best_seconds, load_note
 
 from quality.alignability_map import (
     AlignabilityConfig,
@@ -52,6 +53,23 @@ def main():
 
     fast_s = best_seconds(build, REPEATS)
     n_cells = int(amap.evaluated.sum())
+    exact = amap
+    table_config = AlignabilityConfig(resolution_m=RESOLUTION_M, caster="table")
+    t0 = time.perf_counter()
+    MapContext.build(grid, lidar, table_config)  # the table, from the cache or built
+    table_setup_s = time.perf_counter() - t0
+
+    def build_table():
+        nonlocal amap
+        amap = build_alignability_map(grid, lidar, table_config)
+
+    table_s = best_seconds(build_table, REPEATS)
+    ranks = [
+        np.corrcoef(*(np.argsort(np.argsort(m.layer(name)[m.evaluated])) for m in (exact, amap)))[
+            0, 1
+        ]
+        for name in exact.names
+    ]
     with Simulator(world, lidar=lidar, seed=0) as sim:
         # The robot's disc must fit at the baseline's poses.
         poses = poses[~sim.in_collision(poses)][:BASELINE_POSES]
@@ -81,7 +99,20 @@ def main():
         f"{fast_per_pose * 1e3:.3f}",
         f"{slow_per_pose / fast_per_pose:.0f}x",
     )
-    Console(width=120).print(table)
+    table.add_row(
+        "the same with the lookup table (caster: table)",
+        str(n_cells),
+        f"{table_s:.2f}",
+        f"{table_s / n_cells * 1e3:.3f}",
+        f"{slow_per_pose * n_cells / table_s:.0f}x",
+    )
+    console = Console(width=120)
+    console.print(table)
+    console.print(
+        f"lookup table caster: {fast_s / table_s:.2f}x the exact build (wall clock, "
+        f"{load_note()}); table ready in {table_setup_s:.1f} s; rank correlation of the "
+        f"layers with the exact map's: min {min(ranks):.3f} over {len(ranks)} layers"
+    )
 
 
 if __name__ == "__main__":
