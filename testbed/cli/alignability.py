@@ -34,6 +34,13 @@ def alignability(
         Path | None,
         typer.Option(help="Cache folder (default $XDG_CACHE_HOME/risk-aware-testbed)."),
     ] = None,
+    caster: Annotated[
+        str,
+        typer.Option(
+            help="Expected scans: exact (worlds.raycast) or table (the grid's lookup table, "
+            "1 degree bins, faster screening)."
+        ),
+    ] = "exact",
     as_json: Annotated[
         bool,
         typer.Option(
@@ -64,7 +71,7 @@ def alignability(
             w,
             lidar,
             out,
-            AlignabilityConfig(resolution_m=resolution),
+            AlignabilityConfig(resolution_m=resolution, caster=caster),
             grid_resolution_m=grid_resolution,
             cache_dir=cache_dir,
             progress=lambda done, total: bar.update(task, completed=done, total=total),

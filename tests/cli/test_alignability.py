@@ -87,3 +87,13 @@ def test_cli_tables_only_without_json(tmp_path, flag):
     result = CliRunner().invoke(app, args)
     assert result.exit_code == 0, result.output
     assert ("cells evaluated" in result.stdout) == (not flag)
+
+
+def test_cli_unknown_caster_is_one_clear_line(tmp_path):
+    world_file = box_world().save(tmp_path / "box.yaml")
+    result = CliRunner().invoke(
+        app, ["--world", str(world_file), "--caster", "fast", "--out", str(tmp_path / "out")]
+    )
+    assert result.exit_code == 2
+    assert "alignability.caster" in result.output
+    assert "Traceback" not in result.output
