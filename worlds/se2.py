@@ -42,7 +42,7 @@ def as_poses(poses: ArrayLike) -> NDArray[np.float64]:
     p = np.asarray(poses, dtype=float)
     if p.ndim == 0 or p.shape[-1] != 3:
         raise ValueError(f"poses must have a last axis of size 3 (x, y, yaw), got shape {p.shape}")
-    if not np.all(np.isfinite(p)):
+    if not np.isfinite(p).all():  # the method: numpy's np.all wrapper costs more than the test
         raise ValueError("poses contain NaN or infinite values")
     return p
 
