@@ -1,7 +1,6 @@
 """Alignability maps: every per-pose metric as a layer over the free cells of a grid.
 
-:func:`build_alignability_map` ray casts the robot's lidar (``worlds.raycast``, or the
-grid's lookup table ``worlds.raycast_table`` with ``caster: table``) from the
+:func:`build_alignability_map` ray casts the robot's lidar (``worlds.raycast``) from the
 centre of every free layer cell, at several headings where the lidar does not see all
 around, and evaluates the metrics of :mod:`quality.alignability` and :mod:`quality.ndt`
 on those expected scans (``testbed.experiments.alignability_layers`` caches them on disk,
@@ -88,12 +87,7 @@ class AlignabilityConfig:
             alignable heading: the minimum of overlap and alpha, the maximum of stds).
         metrics: Per-pose metric parameters.
         ndt: NDT parameters (the covariance uses the finest resolution).
-        caster: How the expected scans are cast: ``exact`` (``worlds.raycast``) or
-            ``table``, the grid's lookup table (``worlds.raycast_table``, built once and
-            cached on disk; beam directions quantised to ``table_angle_bins``): faster
-            screening of many candidate poses, ranges within a few centimetres of the
-            exact ones at the median.
-        table_angle_bins: Angle bins of the lookup table (``caster: table``).
+        caster, table_angle_bins: Cast scans ``exact`` or by a lookup ``table`` of these bins.
     """
 
     resolution_m: PositiveFloat = 0.5
@@ -136,8 +130,7 @@ class MapContext:
         normals: The map's normal field.
         ndt: The map's NDT.
         range_std_m: Range noise of the Cramér-Rao bound (m).
-        table: The grid's lookup table, which casts the expected scans when given
-            (``caster: table``); ``None`` casts them exactly.
+        table: The grid's lookup table (``caster: table``); ``None`` casts exactly.
     """
 
     grid: OccupancyGrid
@@ -150,8 +143,7 @@ class MapContext:
 
     @classmethod
     def build(cls, grid: OccupancyGrid, lidar: LidarSpec, config: AlignabilityConfig) -> MapContext:
-        """Normal field and NDT of a grid (and its lookup table for ``caster: table``,
-        from the disk cache of :func:`worlds.raycast_table.load_or_build`).
+        """Normal field, NDT (and lookup table, for ``caster: table``) of a grid.
 
         Raises:
             InputError: A noise-free lidar without ``range_std_m``, or a map without
@@ -159,9 +151,8 @@ class MapContext:
         """
         sigma = resolve_range_std(lidar.range_noise_std_m, config.metrics)
         normals = NormalField.from_grid(grid, config.metrics.normal_smoothing_cells)
-        ndt = MapNDT.from_grid(grid, config.ndt)
         table = load_or_build(grid, config.table_angle_bins) if config.caster == "table" else None
-        return cls(grid, lidar, config, normals, ndt, sigma, table)
+        return cls(grid, lidar, config, normals, MapNDT.from_grid(grid, config.ndt), sigma, table)
 
 
 def pose_metrics(
@@ -188,11 +179,8 @@ def pose_metrics(
     lidar = context.lidar
     angles = lidar.angles()
     if ranges_m is None:
-        if context.table is None:
-            r = raycast(context.grid, poses, lidar)
-        else:
-            r = context.table.cast(poses, lidar)
-        r = r.reshape(len(poses), -1)
+        table = context.table  # either gives (P, B) ranges for (P, 3) poses
+        r = raycast(context.grid, poses, lidar) if table is None else table.cast(poses, lidar)
     else:
         r = np.asarray(ranges_m, dtype=float).reshape(len(poses), -1)
         if r.shape[1] != angles.size:

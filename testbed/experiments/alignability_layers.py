@@ -48,11 +48,17 @@ def cache_key(grid: OccupancyGrid, lidar: LidarSpec, config: AlignabilityConfig)
     h.update(np.array([grid.resolution_m, *grid.origin], np.float64).tobytes())
     sensor = {k: v for k, v in asdict(lidar).items() if k not in SIMULATION_FIELDS}
     h.update(json.dumps(sensor, sort_keys=True).encode())
-    plain = asdict(config)
-    if plain["caster"] == "exact":  # the keys of maps cached before the table existed
-        del plain["caster"], plain["table_angle_bins"]
-    h.update(json.dumps(plain, sort_keys=True).encode())
+    h.update(json.dumps(hashed_config(config), sort_keys=True).encode())
     return h.hexdigest()
+
+
+def hashed_config(config: AlignabilityConfig) -> dict:
+    """The config as :func:`cache_key` hashes it: without the table caster's fields for the
+    exact caster, so that maps cached before the table existed keep their keys."""
+    plain = asdict(config)
+    if plain["caster"] == "exact":
+        del plain["caster"], plain["table_angle_bins"]
+    return plain
 
 
 def default_cache_dir() -> Path:

@@ -15,6 +15,7 @@ from testbed.experiments.alignability_layers import (
     alignability_layers,
     cache_key,
     default_cache_dir,
+    hashed_config,
     layer_stats,
     load_or_build,
 )
@@ -100,7 +101,7 @@ def test_report_holds_the_stats_the_cache_and_the_files(small, tmp_path):
 def test_default_config_hashes_as_before():
     # The cache key hashes this JSON: a change of a default or of a type (an int default
     # read as float, a tuple as a list) would silently invalidate every cached map.
-    text = json.dumps(asdict(AlignabilityConfig()), sort_keys=True)
+    text = json.dumps(hashed_config(AlignabilityConfig()), sort_keys=True)
     assert text == (
         '{"heading_aggregate": "mean", "headings": null, "metrics": {"max_incidence_rad": '
         '1.3962634015954636, "min_normals": 10, "normal_smoothing_cells": 2.0, '
