@@ -2,7 +2,7 @@
 
 Same two scans, one process. The reference is the formula point by point: a KD-tree
 ball query per point, the neighbourhood's covariance, its entropy. The classifier's
-features (CorAl at two radii from one KD-tree query, plus the median) and the baselines
+features (CorAl at two radii from one neighbour pass, plus the median) and the baselines
 are shown too. Run with ``make bench``.
 """
 
@@ -61,7 +61,7 @@ def main():
     rows = [
         ("per-point Python loop", best_seconds(lambda: per_point_loop(a, b), 2)),
         (
-            "coral() batched (bincount)",
+            "coral() compiled cell pass",
             best_seconds(lambda: coral(a, b, RADIUS_M, MIN_POINTS), REPEATS),
         ),
         (

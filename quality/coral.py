@@ -8,10 +8,11 @@ The separate entropy is the scene's own baseline, which is why the score transfe
 environments better than a raw residual.
 
 All functions take clouds already placed in one common frame (usually the world frame:
-``Scan.points()`` composed with each scan's pose). The neighbourhood statistics are
-batched: one KD-tree pair query at the largest radius, then per-point moment sums with
-``np.bincount``, split by radius shell and by same-cloud / other-cloud pair (the joint
-sums are both); there is no Python loop over points.
+``Scan.points()`` composed with each scan's pose). The neighbourhood statistics come from
+one compiled (numba) pass: the points are binned into cells as wide as the largest radius,
+each point visits its 3 x 3 block of cells and sums its neighbours' offset moments by
+radius shell and by same-cloud / other-cloud neighbour (the joint sums are both), and
+turns them into entropies; there is no KD-tree and no Python loop over points.
 
 :class:`Coral` wraps the score as a small feature vector for the alignment classifier
 (``quality.coral_classifier``); the baselines it is compared with and the registry of
@@ -24,9 +25,9 @@ import math
 from dataclasses import dataclass
 from typing import ClassVar
 
+import numba
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
-from scipy.spatial import cKDTree
 
 from worlds.errors import InputError
 
@@ -84,76 +85,119 @@ class CoralResult:
         return np.isfinite(self.point_joint)
 
 
-# How the moment sums of a pair's offset d = p_j - p_i enter its second point j, which
-# sees the offset -d: the first moments flip sign, the second moments do not.
-_REVERSED_SIGN = np.array([-1.0, -1.0, 1.0, 1.0, 1.0])
+# Cells of the neighbour search: at least the largest radius wide, and at most this many
+# along an axis, so that a cell key stays well inside int64 for any finite cloud.
+_MAX_CELLS_PER_AXIS = 2**20
 
 
-def _pair_sums(
-    i: NDArray[np.intp],
-    j: NDArray[np.intp],
-    dx: NDArray[np.float64],
-    dy: NDArray[np.float64],
-    category: NDArray[np.intp],
-    n: int,
-    n_categories: int,
-) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-    """Per-point neighbour counts and offset moment sums from unordered neighbour pairs,
-    split by a category of the pair.
+@numba.njit(cache=True, inline="always")
+def _entropy(count, s0, s1, s2, s3, s4, noise_var_m2):
+    """Differential entropy of the regularised covariance of one neighbourhood.
 
-    Each pair ``(i, j)`` makes ``j`` a neighbour of ``i`` (offset ``d``) and ``i`` one of
-    ``j`` (offset ``-d``). One ``np.bincount`` per side and moment over
-    ``point * n_categories + category`` accumulates every category at once.
-
-    Args:
-        i: ``(P,)`` first point of each pair.
-        j: ``(P,)`` second point of each pair.
-        dx: ``(P,)`` x of ``p_j - p_i`` (m).
-        dy: ``(P,)`` y of ``p_j - p_i`` (m).
-        category: ``(P,)`` category of each pair, in ``[0, n_categories)``.
-        n: Number of points.
-        n_categories: Number of categories.
-
-    Returns:
-        ``count (n, C)`` neighbours of each point (itself excluded) in each category and
-        ``sums (n, C, 5)`` ``[sum dx, sum dy, sum dx^2, sum dx dy, sum dy^2]`` over their
-        offsets.
-    """
-    size = n * n_categories
-    bin_i = i * n_categories + category
-    bin_j = j * n_categories + category
-    count = np.bincount(bin_i, minlength=size) + np.bincount(bin_j, minlength=size)
-    sums = np.stack(
-        [
-            np.bincount(bin_i, w, minlength=size) + sign * np.bincount(bin_j, w, minlength=size)
-            for w, sign in zip((dx, dy, dx * dx, dx * dy, dy * dy), _REVERSED_SIGN, strict=True)
-        ],
-        axis=-1,
-    )
-    return count.reshape(n, n_categories).astype(float), sums.reshape(n, n_categories, 5)
-
-
-def _entropies(
-    count: NDArray[np.float64], sums: NDArray[np.float64], noise_var_m2: float
-) -> NDArray[np.float64]:
-    """Differential entropy of the regularised covariance of each neighbourhood.
-
-    A neighbourhood is the query point (offset 0) and its ``count`` neighbours, whose
-    offset moments are ``sums`` (see :func:`_pair_sums`). With ``n = count + 1``,
-    ``S = (s2 - s1 s1^T / n) / n + noise_var * I`` and ``H = ln(2 pi e) + 1/2 ln det S``.
-    The covariance is the maximum-likelihood one (``1 / n``, as the authors' 3D code):
-    a cloud merged with a copy of itself then has exactly its own entropy.
-    Returns ``(N,)`` nats, NaN where ``det S <= 0``.
+    The neighbourhood is the query point (offset 0) and its ``count`` neighbours, whose
+    offsets ``d`` have the moment sums ``s0..s4 = [sum dx, sum dy, sum dx^2, sum dx dy,
+    sum dy^2]``. With ``n = count + 1``, ``S = (s2 - s1 s1^T / n) / n + noise_var * I``
+    and ``H = ln(2 pi e) + 1/2 ln det S``. The covariance is the maximum-likelihood one
+    (``1 / n``, as the authors' 3D code): a cloud merged with a copy of itself then has
+    exactly its own entropy. Returns nats, NaN where ``det S <= 0``.
     """
     n = count + 1.0
-    mx, my = sums[:, 0] / n, sums[:, 1] / n
-    sxx = sums[:, 2] / n - mx * mx + noise_var_m2
-    sxy = sums[:, 3] / n - mx * my
-    syy = sums[:, 4] / n - my * my + noise_var_m2
+    mx, my = s0 / n, s1 / n
+    sxx = s2 / n - mx * mx + noise_var_m2
+    sxy = s3 / n - mx * my
+    syy = s4 / n - my * my + noise_var_m2
     det = sxx * syy - sxy * sxy
-    with np.errstate(divide="ignore", invalid="ignore"):
-        h = ENTROPY_CONST_2D + 0.5 * np.log(det)
-    return np.where(det > 0.0, h, np.nan)
+    return ENTROPY_CONST_2D + 0.5 * math.log(det) if det > 0.0 else math.nan
+
+
+@numba.njit(cache=True)
+def _point_entropies(x, y, label, radii_sq, noise_var_m2, min_points, min_other):
+    """Per-point joint and separate entropies at each radius (NaN where not scored).
+
+    The points are binned into square cells at least the largest radius wide and sorted
+    by cell; each point visits the points of its 3 x 3 block of cells (a binary search
+    per row of the block) and accumulates the offsets ``d = p_j - p_i`` of those within
+    the largest radius into the shell of the smallest radius they lie within, split by
+    same-cloud / other-cloud neighbour. A radius's neighbourhood is its shell and the
+    shells inside it; the joint one has both clouds' neighbours, the separate one the
+    point's own cloud's. A point is scored at a radius when it has at least
+    ``min_other`` neighbours from the other cloud, its separate neighbourhood at least
+    ``min_points`` points (itself included) and both entropies are finite.
+
+    Args:
+        x, y: ``(n,)`` finite coordinates (m).
+        label: ``(n,)`` 0 for the first cloud, 1 for the second.
+        radii_sq: ``(R,)`` squared radii, ascending (m^2).
+        noise_var_m2: Variance of the isotropic regulariser (m^2).
+        min_points, min_other: See :func:`coral`.
+
+    Returns:
+        ``joint (n, R)`` and ``separate (n, R)`` entropies (nats).
+    """
+    n, n_radii = len(x), len(radii_sq)
+    joint = np.full((n, n_radii), np.nan)
+    separate = np.full((n, n_radii), np.nan)
+    if n == 0:
+        return joint, separate
+    r2_max = radii_sq[n_radii - 1]
+    x0, y0 = x.min(), y.min()
+    span = max(x.max() - x0, y.max() - y0)
+    cell = max(math.sqrt(r2_max), span / _MAX_CELLS_PER_AXIS)
+    # Cell indices start at 1 and rows are 3 cells wider than needed, so the block of any
+    # point has non-negative keys and never wraps into the next row.
+    cx = np.floor((x - x0) / cell).astype(np.int64) + 1
+    cy = np.floor((y - y0) / cell).astype(np.int64) + 1
+    width = cx.max() + 2
+    key = cy * width + cx
+    order = np.argsort(key, kind="mergesort")
+    sorted_key = key[order]
+    # Per shell and cloud (own 0, other 1): neighbour count and the 5 offset moment sums.
+    acc = np.empty((n_radii, 2, 6))
+    for i in range(n):
+        acc[:] = 0.0
+        xi, yi, li = x[i], y[i], label[i]
+        for row in range(cy[i] - 1, cy[i] + 2):
+            first = row * width + cx[i] - 1
+            lo = np.searchsorted(sorted_key, first, side="left")
+            hi = np.searchsorted(sorted_key, first + 2, side="right")
+            for s in range(lo, hi):
+                j = order[s]
+                if j == i:
+                    continue
+                dx, dy = x[j] - xi, y[j] - yi
+                d2 = dx * dx + dy * dy
+                if d2 > r2_max:
+                    continue
+                k = 0
+                while d2 > radii_sq[k]:
+                    k += 1
+                o = 1 if label[j] != li else 0
+                acc[k, o, 0] += 1.0
+                acc[k, o, 1] += dx
+                acc[k, o, 2] += dy
+                acc[k, o, 3] += dx * dx
+                acc[k, o, 4] += dx * dy
+                acc[k, o, 5] += dy * dy
+        for k in range(n_radii):
+            if k > 0:
+                acc[k] += acc[k - 1]
+            own, other = acc[k, 0], acc[k, 1]
+            if other[0] < min_other or own[0] + 1.0 < min_points:
+                continue
+            h_sep = _entropy(own[0], own[1], own[2], own[3], own[4], own[5], noise_var_m2)
+            h_joint = _entropy(
+                own[0] + other[0],
+                own[1] + other[1],
+                own[2] + other[2],
+                own[3] + other[3],
+                own[4] + other[4],
+                own[5] + other[5],
+                noise_var_m2,
+            )
+            if math.isfinite(h_joint) and math.isfinite(h_sep):
+                joint[i, k] = h_joint
+                separate[i, k] = h_sep
+    return joint, separate
 
 
 def coral_radii(
@@ -165,7 +209,7 @@ def coral_radii(
     noise_std_m: float = 0.02,
     min_overlap: float = 0.1,
 ) -> tuple[CoralResult, ...]:
-    """:func:`coral` at several radii from one KD-tree query (at the largest radius).
+    """:func:`coral` at several radii from one neighbour pass (at the largest radius).
 
     Args:
         points_a: ``(Na, 2)`` reference cloud (m, common frame). NaN rows are ignored.
@@ -198,37 +242,22 @@ def coral_radii(
             _result(np.full(len(union), np.nan), np.full(len(union), np.nan), min_overlap)
             for _ in radii
         )
-    # Each unordered pair within the largest radius is a neighbour of both of its points.
-    # A pair's category is its shell (the smallest radius it lies within) and whether it
-    # joins the two clouds; a radius's sums are those of its shell and the ones inside.
-    pair = cKDTree(pts).query_pairs(max(radii), output_type="ndarray")
-    i, j = pair[:, 0].copy(), pair[:, 1].copy()
-    x, y = pts[:, 0].copy(), pts[:, 1].copy()  # 1-D gathers: far faster than pts[j]
-    dx, dy = x[j] - x[i], y[j] - y[i]
-    d2 = dx * dx + dy * dy
     order = np.argsort(radii)
-    shell = np.zeros(len(i), np.intp)
-    for radius in np.asarray(radii)[order[:-1]]:
-        shell += d2 > radius * radius
-    other = (label[i] != label[j]).astype(np.intp)
-    count, sums = _pair_sums(i, j, dx, dy, 2 * shell + other, len(pts), 2 * len(radii))
-    count = np.cumsum(count.reshape(len(pts), len(radii), 2), axis=1)
-    sums = np.cumsum(sums.reshape(len(pts), len(radii), 2, 5), axis=1)
+    joint, separate = _point_entropies(
+        np.ascontiguousarray(pts[:, 0]),
+        np.ascontiguousarray(pts[:, 1]),
+        label,
+        np.asarray(radii)[order] ** 2,
+        noise_std_m**2,
+        min_points,
+        min_other,
+    )
     results: list[CoralResult] = [None] * len(radii)  # type: ignore[list-item]
     for k, r in enumerate(order):
-        n_sep, n_other = count[:, k, 0], count[:, k, 1]
-        h_joint = _entropies(n_sep + n_other, sums[:, k, 0] + sums[:, k, 1], noise_std_m**2)
-        h_sep = _entropies(n_sep, sums[:, k, 0], noise_std_m**2)
-        scored = (
-            (n_other >= min_other)
-            & (n_sep + 1.0 >= min_points)
-            & np.isfinite(h_joint)
-            & np.isfinite(h_sep)
-        )
         point_joint = np.full(len(union), np.nan)
         point_sep = np.full(len(union), np.nan)
-        point_joint[finite] = np.where(scored, h_joint, np.nan)
-        point_sep[finite] = np.where(scored, h_sep, np.nan)
+        point_joint[finite] = joint[:, k]
+        point_sep[finite] = separate[:, k]
         results[r] = _result(point_joint, point_sep, min_overlap)
     return tuple(results)
 
@@ -237,13 +266,14 @@ def _result(
     point_joint: NDArray[np.float64], point_sep: NDArray[np.float64], min_overlap: float
 ) -> CoralResult:
     """Pool per-point entropies (NaN where not scored) into a :class:`CoralResult`."""
-    n_scored = int(np.count_nonzero(np.isfinite(point_joint)))
+    scored = np.isfinite(point_joint)
+    n_scored = int(np.count_nonzero(scored))
     if n_scored == 0:
         return CoralResult(np.nan, np.nan, 0.0, False, point_joint, point_sep)
     overlap = n_scored / len(point_joint)
     return CoralResult(
-        joint=float(np.nanmean(point_joint)),
-        separate=float(np.nanmean(point_sep)),
+        joint=float(point_joint[scored].mean()),
+        separate=float(point_sep[scored].mean()),
         overlap=overlap,
         valid=overlap >= min_overlap,
         point_joint=point_joint,
@@ -335,7 +365,7 @@ class Coral:
     )
 
     def scores(self, points_a: ArrayLike, points_b: ArrayLike) -> tuple[CoralResult, CoralResult]:
-        """:func:`coral` at ``radius_m`` and at ``wide_radius_m`` (one KD-tree query)."""
+        """:func:`coral` at ``radius_m`` and at ``wide_radius_m`` (one neighbour pass)."""
         small, wide = coral_radii(
             points_a,
             points_b,

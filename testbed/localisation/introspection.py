@@ -337,11 +337,11 @@ class IntrospectionMonitor:
     def components(self, scan: Scan, estimate: ArrayLike, cov: ArrayLike) -> NDArray[np.float64]:
         """``(4,)`` badness per :data:`COMPONENTS` of ``scan`` at ``estimate``."""
         pose = np.asarray(estimate, dtype=float).reshape(3)
-        expected = Scan(self._caster.cast(pose), self._angles)
+        expected = Scan(self._caster.cast(pose), self._angles).points()
         seen = scan.points()
-        if len(seen) and len(expected.points()):
+        if len(seen) and len(expected):
             small, wide = self._scorer.scores(
-                transform_points(pose, expected.points()), transform_points(pose, seen)
+                transform_points(pose, expected), transform_points(pose, seen)
             )
             p = float(self.classifier.p_aligned_features(Coral.features_of(small, wide))[0])
         else:

@@ -151,6 +151,22 @@ def test_radii_from_one_query_equal_single_radius_calls(room_cloud):
     assert f["median_diff"] == np.median(small.point_diff[small.point_scored])
 
 
+def test_far_apart_copies_score_as_the_pair_alone(room_cloud):
+    # A second copy of the pair 1000 km away: more cells than the search bins per axis,
+    # so its cells are wider than the radius; each copy still scores as the pair alone.
+    rng = np.random.default_rng(13)
+    a, b = room_cloud(rng), room_cloud(rng) + np.array([0.04, -0.03])
+    far = np.array([1e6, -2e6])
+    alone = coral_radii(a, b, (0.3, 0.5))
+    both = coral_radii(np.concatenate([a, a + far]), np.concatenate([b, b + far]), (0.3, 0.5))
+    for one, two in zip(alone, both, strict=True):
+        na = len(a)
+        for copy in (slice(0, na), slice(na, 2 * na)):
+            np.testing.assert_allclose(two.point_joint[copy], one.point_joint[:na], rtol=1e-6)
+            np.testing.assert_allclose(two.point_separate[copy], one.point_separate[:na], rtol=1e-6)
+        assert two.overlap == one.overlap
+
+
 def test_low_overlap_pair_keeps_its_features(room_cloud):
     # Two clouds that share one short stretch of wall: below min_overlap, yet scored.
     rng = np.random.default_rng(12)
