@@ -111,34 +111,49 @@ def _entropy(count, s0, s1, s2, s3, s4, noise_var_m2):
 
 
 @numba.njit(cache=True)
-def _point_entropies(x, y, label, radii_sq, noise_var_m2, min_points, min_other):
+def _point_entropies(a, b, radii_sq, noise_var_m2, min_points, min_other):
     """Per-point joint and separate entropies at each radius (NaN where not scored).
 
-    The points are binned into square cells at least the largest radius wide and sorted
-    by cell; each point visits the points of its 3 x 3 block of cells (a binary search
-    per row of the block) and accumulates the offsets ``d = p_j - p_i`` of those within
-    the largest radius into the shell of the smallest radius they lie within, split by
-    same-cloud / other-cloud neighbour. A radius's neighbourhood is its shell and the
-    shells inside it; the joint one has both clouds' neighbours, the separate one the
-    point's own cloud's. A point is scored at a radius when it has at least
-    ``min_other`` neighbours from the other cloud, its separate neighbourhood at least
-    ``min_points`` points (itself included) and both entropies are finite.
+    The finite points of both clouds are binned into square cells at least the largest
+    radius wide and sorted by cell; each point visits the points of its 3 x 3 block of
+    cells (a binary search per row of the block) and accumulates the offsets
+    ``d = p_j - p_i`` of those within the largest radius into the shell of the smallest
+    radius they lie within, split by same-cloud / other-cloud neighbour. A radius's
+    neighbourhood is its shell and the shells inside it; the joint one has both clouds'
+    neighbours, the separate one the point's own cloud's. A point is scored at a radius
+    when it has at least ``min_other`` neighbours from the other cloud, its separate
+    neighbourhood at least ``min_points`` points (itself included) and both entropies
+    are finite.
 
     Args:
-        x, y: ``(n,)`` finite coordinates (m).
-        label: ``(n,)`` 0 for the first cloud, 1 for the second.
+        a, b: ``(Na, 2)`` and ``(Nb, 2)`` clouds (m); rows with a NaN are not scored.
         radii_sq: ``(R,)`` squared radii, ascending (m^2).
         noise_var_m2: Variance of the isotropic regulariser (m^2).
         min_points, min_other: See :func:`coral`.
 
     Returns:
-        ``joint (n, R)`` and ``separate (n, R)`` entropies (nats).
+        ``joint (R, Na + Nb)`` and ``separate (R, Na + Nb)`` entropies (nats) of the
+        points of ``a`` then ``b``, and per radius ``(R,)`` the number of scored points
+        and the sums of their joint and separate entropies.
     """
-    n, n_radii = len(x), len(radii_sq)
-    joint = np.full((n, n_radii), np.nan)
-    separate = np.full((n, n_radii), np.nan)
+    n_all, n_radii = len(a) + len(b), len(radii_sq)
+    joint = np.full((n_radii, n_all), np.nan)
+    separate = np.full((n_radii, n_all), np.nan)
+    scored = np.zeros(n_radii, np.int64)
+    sum_joint = np.zeros(n_radii)
+    sum_sep = np.zeros(n_radii)
+    # The finite points of the union: coordinates, cloud (0 for a, 1 for b), input row.
+    x, y = np.empty(n_all), np.empty(n_all)
+    label, row_of = np.empty(n_all, np.int8), np.empty(n_all, np.int64)
+    n = 0
+    for r in range(n_all):
+        p = a[r] if r < len(a) else b[r - len(a)]
+        if math.isfinite(p[0]) and math.isfinite(p[1]):
+            x[n], y[n], label[n], row_of[n] = p[0], p[1], 0 if r < len(a) else 1, r
+            n += 1
     if n == 0:
-        return joint, separate
+        return joint, separate, scored, sum_joint, sum_sep
+    x, y, label = x[:n], y[:n], label[:n]
     r2_max = radii_sq[n_radii - 1]
     x0, y0 = x.min(), y.min()
     span = max(x.max() - x0, y.max() - y0)
@@ -156,8 +171,8 @@ def _point_entropies(x, y, label, radii_sq, noise_var_m2, min_points, min_other)
     for i in range(n):
         acc[:] = 0.0
         xi, yi, li = x[i], y[i], label[i]
-        for row in range(cy[i] - 1, cy[i] + 2):
-            first = row * width + cx[i] - 1
+        for cell_row in range(cy[i] - 1, cy[i] + 2):
+            first = cell_row * width + cx[i] - 1
             lo = np.searchsorted(sorted_key, first, side="left")
             hi = np.searchsorted(sorted_key, first + 2, side="right")
             for s in range(lo, hi):
@@ -195,9 +210,12 @@ def _point_entropies(x, y, label, radii_sq, noise_var_m2, min_points, min_other)
                 noise_var_m2,
             )
             if math.isfinite(h_joint) and math.isfinite(h_sep):
-                joint[i, k] = h_joint
-                separate[i, k] = h_sep
-    return joint, separate
+                joint[k, row_of[i]] = h_joint
+                separate[k, row_of[i]] = h_sep
+                scored[k] += 1
+                sum_joint[k] += h_joint
+                sum_sep[k] += h_sep
+    return joint, separate, scored, sum_joint, sum_sep
 
 
 def coral_radii(
@@ -233,52 +251,26 @@ def coral_radii(
             "need radii > 0, noise_std_m >= 0, min_points >= 2 and min_other >= 1",
             field="coral",
         )
-    union = np.concatenate([a, b])
-    finite = np.all(np.isfinite(union), axis=1)
-    label = np.concatenate([np.zeros(len(a), np.int8), np.ones(len(b), np.int8)])[finite]
-    pts = union[finite]
-    if min(np.count_nonzero(label == 0), np.count_nonzero(label == 1)) == 0:
-        return tuple(
-            _result(np.full(len(union), np.nan), np.full(len(union), np.nan), min_overlap)
-            for _ in radii
-        )
-    order = np.argsort(radii)
-    joint, separate = _point_entropies(
-        np.ascontiguousarray(pts[:, 0]),
-        np.ascontiguousarray(pts[:, 1]),
-        label,
-        np.asarray(radii)[order] ** 2,
-        noise_std_m**2,
-        min_points,
-        min_other,
+    order = sorted(range(len(radii)), key=radii.__getitem__)
+    joint, separate, scored, sum_joint, sum_sep = _point_entropies(
+        a, b, np.array([radii[k] ** 2 for k in order]), noise_std_m**2, min_points, min_other
     )
+    n_all = len(a) + len(b)
     results: list[CoralResult] = [None] * len(radii)  # type: ignore[list-item]
     for k, r in enumerate(order):
-        point_joint = np.full(len(union), np.nan)
-        point_sep = np.full(len(union), np.nan)
-        point_joint[finite] = joint[:, k]
-        point_sep[finite] = separate[:, k]
-        results[r] = _result(point_joint, point_sep, min_overlap)
+        if scored[k] == 0:
+            results[r] = CoralResult(np.nan, np.nan, 0.0, False, joint[k], separate[k])
+            continue
+        overlap = int(scored[k]) / n_all
+        results[r] = CoralResult(
+            joint=float(sum_joint[k] / scored[k]),
+            separate=float(sum_sep[k] / scored[k]),
+            overlap=overlap,
+            valid=overlap >= min_overlap,
+            point_joint=joint[k],
+            point_separate=separate[k],
+        )
     return tuple(results)
-
-
-def _result(
-    point_joint: NDArray[np.float64], point_sep: NDArray[np.float64], min_overlap: float
-) -> CoralResult:
-    """Pool per-point entropies (NaN where not scored) into a :class:`CoralResult`."""
-    scored = np.isfinite(point_joint)
-    n_scored = int(np.count_nonzero(scored))
-    if n_scored == 0:
-        return CoralResult(np.nan, np.nan, 0.0, False, point_joint, point_sep)
-    overlap = n_scored / len(point_joint)
-    return CoralResult(
-        joint=float(point_joint[scored].mean()),
-        separate=float(point_sep[scored].mean()),
-        overlap=overlap,
-        valid=overlap >= min_overlap,
-        point_joint=point_joint,
-        point_separate=point_sep,
-    )
 
 
 def coral(

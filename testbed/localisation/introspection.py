@@ -53,7 +53,6 @@ from worlds.errors import InputError
 from worlds.grid import OccupancyGrid
 from worlds.lidar import LidarSpec, Scan
 from worlds.raycast import RayCaster, raycast
-from worlds.se2 import transform_points
 
 # The components, in the order of the combiner's features.
 COMPONENTS = ("coral_map", "likelihood", "alignability", "covariance")
@@ -337,16 +336,17 @@ class IntrospectionMonitor:
     def components(self, scan: Scan, estimate: ArrayLike, cov: ArrayLike) -> NDArray[np.float64]:
         """``(4,)`` badness per :data:`COMPONENTS` of ``scan`` at ``estimate``."""
         pose = np.asarray(estimate, dtype=float).reshape(3)
-        expected = Scan(self._caster.cast(pose), self._angles).points()
+        x, y, yaw = (float(v) for v in pose)
+        expected = Scan(self._caster.cast_one(x, y, yaw), self._angles).points()
         seen = scan.points()
         if len(seen) and len(expected):
-            small, wide = self._scorer.scores(
-                transform_points(pose, expected), transform_points(pose, seen)
-            )
+            # Both clouds are placed at the estimate, and CorAl's entropies do not change
+            # under a rigid motion of both: score them in the sensor frame.
+            small, wide = self._scorer.scores(expected, seen)
             p = float(self.classifier.p_aligned_features(Coral.features_of(small, wide))[0])
         else:
             p = 0.0
-        beams = max(1, int(np.isfinite(scan.ranges_m).sum()))
+        beams = max(1, len(seen))
         loglik = float(self.log_likelihood(pose[None], scan)[0]) / beams
         alpha = float(self.layers.value_at("alpha_nobili", pose[None, :2])[0])
         floor = 1.0 / self.lidar.beams
