@@ -21,6 +21,19 @@ likely wrong. A policy turns those flags into actions, logged per step:
 - ``slow_down``: while flagged (and ``hold_s`` after the last flag), scale the commands
   by ``slow_factor``: more scans per metre for the filter, less distance driven on a bad
   estimate;
+- ``dead_reckon``: acts on the monitor's prediction instead of its flag. Where Nobili's
+  alpha at the estimate is below ``dead_reckon_max_alpha`` (inside a featureless aisle,
+  where no scan fixes the position along the direction of travel) the along-heading
+  position follows the odometry: from where the space became degenerate, each check adds
+  the odometry's displacement since the last check, turned by the estimate's heading,
+  to a reference point, whose across-heading position is the estimate's (the walls fix
+  that, and the heading). When the estimate is more than ``dead_reckon_tolerance_m``
+  along its heading from the reference, the filter restarts at the reference with
+  ``dead_reckon_std`` (along, across, yaw). The filter's odometry noise (nav2's alphas)
+  lets its cloud drift along an aisle; the odometry itself drifts less. The
+  degeneracy-aware estimation of Zhang, Kaess and Singh (ICRA 2016) does the same: in
+  the directions the measurements do not constrain, keep the motion prior. Leaving the
+  degenerate space hands the position back to the filter;
 - ``replan_via_alignable``: on a flag, replan from the estimate to the point
   ``replan_ahead_m`` further along the path through high-alignability cells (grid A* on
   the alignability cost with weight ``replan_weight``), then follow the rest of the path;
@@ -44,12 +57,12 @@ from testbed.control.pure_pursuit import PurePursuit
 from worlds.config import Count, NonNegativeFloat, PositiveFloat, Probability, stage
 from worlds.errors import InputError
 from worlds.grid import OccupancyGrid
-from worlds.se2 import segment_lengths
+from worlds.se2 import relative, segment_lengths
 
 # A fraction strictly between 0 and 1.
 Share = Annotated[float, Strict(), Field(gt=0.0, lt=1.0)]
 
-POLICIES = ("none", "relocalise", "slow_down", "replan_via_alignable")
+POLICIES = ("none", "relocalise", "slow_down", "replan_via_alignable", "dead_reckon")
 
 # ``relocalise(pose, cov)``: add hypotheses around a pose to the localiser.
 Relocalise = Callable[[NDArray[np.float64], NDArray[np.float64]], None]
@@ -79,9 +92,17 @@ class MitigationConfig:
         hold_s: ``slow_down`` stays active this long after the last flag (s).
         replan_ahead_m: How far along the path the replan rejoins it (m).
         replan_weight: Weight of the alignability cost in the replan's objective.
+        dead_reckon_max_alpha: ``dead_reckon`` follows the odometry where Nobili's alpha
+            at the estimate is below this.
+        dead_reckon_tolerance_m: ``dead_reckon`` restarts the filter when the estimate
+            is this far along its heading from the odometry's reference (m).
+        dead_reckon_std: Standard deviations ``(along_m, across_m, yaw_rad)`` of that
+            restart's particles around the reference.
     """
 
-    policy: Literal["none", "relocalise", "slow_down", "replan_via_alignable"] = "none"
+    policy: Literal["none", "relocalise", "slow_down", "replan_via_alignable", "dead_reckon"] = (
+        "none"
+    )
     persist_steps: Count = 3
     relocalise_std: tuple[PositiveFloat, PositiveFloat, PositiveFloat] = (3.0, 1.0, 0.15)
     relocalise_particles: Count = 1500
@@ -93,6 +114,9 @@ class MitigationConfig:
     hold_s: NonNegativeFloat = 3.0
     replan_ahead_m: PositiveFloat = 8.0
     replan_weight: NonNegativeFloat = 20.0
+    dead_reckon_max_alpha: Probability = 0.1
+    dead_reckon_tolerance_m: NonNegativeFloat = 0.2
+    dead_reckon_std: tuple[PositiveFloat, PositiveFloat, PositiveFloat] = (0.05, 0.05, 0.02)
 
 
 class Mitigation:
@@ -100,9 +124,10 @@ class Mitigation:
 
     Args:
         config: The policy.
-        relocalise: Restarts the localiser (``relocalise`` policy).
+        relocalise: Adds hypotheses around a pose to the localiser (``relocalise``).
         replan: Replans from the estimate (``replan_via_alignable``); returns whether a
             new path was set.
+        restart: Restarts the localiser around a pose (``dead_reckon``).
     """
 
     def __init__(
@@ -110,10 +135,17 @@ class Mitigation:
         config: MitigationConfig,
         relocalise: Relocalise | None = None,
         replan: Replan | None = None,
+        restart: Relocalise | None = None,
     ) -> None:
         self.config = config
         self._relocalise = relocalise
         self._replan = replan
+        self._restart = restart
+        # dead_reckon: the reference point (world frame) and the last check's odometry
+        # pose and estimated heading; None outside degenerate space.
+        self._reference: NDArray[np.float64] | None = None
+        self._last_odom = np.zeros(3)
+        self._last_yaw = 0.0
         self._streak = 0
         self._last_act_s = -math.inf
         self._last_flag_s = -math.inf
@@ -126,6 +158,7 @@ class Mitigation:
         estimate: NDArray[np.float64],
         cov: NDArray[np.float64],
         alpha: float = 1.0,
+        odom_pose: NDArray[np.float64] | None = None,
     ) -> str:
         """Take one monitor check; returns the action taken (``""`` for none).
 
@@ -135,8 +168,12 @@ class Mitigation:
             estimate: ``(3,)`` the current estimate (world frame).
             cov: ``(3, 3)`` its covariance.
             alpha: Nobili's alpha at the estimate (the monitor's alignability).
+            odom_pose: ``(3,)`` the odometry pose (odometry frame); ``dead_reckon``
+                needs it.
         """
         cfg = self.config
+        if cfg.policy == "dead_reckon":
+            return self._dead_reckon(estimate, alpha, odom_pose)
         self._streak = self._streak + 1 if flagged else 0
         if flagged:
             self._last_flag_s = t_s
@@ -158,6 +195,33 @@ class Mitigation:
             self._last_act_s = t_s
             return "replan"
         return ""
+
+    def _dead_reckon(
+        self, estimate: NDArray[np.float64], alpha: float, odom_pose: NDArray[np.float64] | None
+    ) -> str:
+        """``dead_reckon``'s check (see the module docstring)."""
+        cfg = self.config
+        if self._restart is None or odom_pose is None or alpha >= cfg.dead_reckon_max_alpha:
+            self._reference = None
+            return ""
+        odom = np.asarray(odom_pose, dtype=float)
+        yaw = float(estimate[2])
+        if self._reference is None:
+            self._reference = np.array(estimate[:2], dtype=float)
+            self._last_odom, self._last_yaw = odom, yaw
+            return ""
+        step = relative(self._last_odom, odom)
+        c, s = math.cos(self._last_yaw), math.sin(self._last_yaw)
+        moved = self._reference + np.array([c * step[0] - s * step[1], s * step[0] + c * step[1]])
+        along = np.array([math.cos(yaw), math.sin(yaw)])
+        gap = float((moved - estimate[:2]) @ along)
+        self._reference = estimate[:2] + gap * along
+        self._last_odom, self._last_yaw = odom, yaw
+        if abs(gap) <= cfg.dead_reckon_tolerance_m:
+            return ""
+        pose = np.array([*self._reference, yaw])
+        self._restart(pose, heading_cov(yaw, cfg.dead_reckon_std))
+        return "dead_reckon"
 
 
 def heading_cov(yaw_rad: float, std: tuple[float, float, float]) -> NDArray[np.float64]:

@@ -252,7 +252,9 @@ class _MonitorLog:
         done = (
             ""
             if mitigation is None
-            else mitigation.observe(step.t_s, check.flagged, step.estimate, step.cov, check.alpha)
+            else mitigation.observe(
+                step.t_s, check.flagged, step.estimate, step.cov, check.alpha, step.odom_pose
+            )
         )
         self.mitigation.append(done)
 
@@ -305,7 +307,7 @@ def _mitigation(
     def relocalise(pose: NDArray[np.float64], cov: NDArray[np.float64]) -> None:
         loop.inject(pose, cov, cfg.relocalise_particles, cfg.relocalise_share)
 
-    return Mitigation(cfg, relocalise=relocalise, replan=replan)
+    return Mitigation(cfg, relocalise=relocalise, replan=replan, restart=loop.relocalise)
 
 
 def evaluate_steps(
