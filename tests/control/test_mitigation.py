@@ -74,3 +74,57 @@ def test_mitigation_needs_the_monitor():
     from_mapping(
         ExperimentConfig, {"monitor": {"enabled": True}, "mitigation": {"policy": "slow_down"}}
     )
+
+
+def _drive(m: Mitigation, estimates, alpha=0.01, step_m=0.25):
+    """Checks 0.5 s apart with the odometry advancing ``step_m`` along its own x each;
+    ``alpha`` is one value or one per check."""
+    alphas = np.broadcast_to(alpha, len(estimates))
+    return [
+        m.observe(0.5 * k, False, est, COV, alpha=a, odom_pose=np.array([step_m * k, 0, 0]))
+        for k, (est, a) in enumerate(zip(estimates, alphas, strict=True))
+    ]
+
+
+def _along(k, yaw=0.3, start=(1.0, 2.0), step_m=0.25, offset=(0.0, 0.0)):
+    u, n = np.array([np.cos(yaw), np.sin(yaw)]), np.array([-np.sin(yaw), np.cos(yaw)])
+    xy = np.asarray(start) + (step_m * k + offset[0]) * u + offset[1] * n
+    return np.array([*xy, yaw])
+
+
+def test_dead_reckon_keeps_an_estimate_that_moves_with_the_odometry():
+    m = Mitigation(
+        MitigationConfig(policy="dead_reckon"), restart=lambda p, c: pytest.fail("acted")
+    )
+    # The odometry frame is not the world frame: its displacement turns with the estimate.
+    assert set(_drive(m, [_along(k) for k in range(30)])) == {""}
+    # Across the heading the filter is trusted (the walls fix it): no restart either.
+    assert set(_drive(m, [_along(k, offset=(0.0, 0.1 * k)) for k in range(12)])) == {""}
+
+
+def test_dead_reckon_restarts_a_lagging_estimate_at_the_odometry_reference():
+    cfg = MitigationConfig(policy="dead_reckon", dead_reckon_tolerance_m=0.2)
+    calls = []
+    m = Mitigation(cfg, restart=lambda p, c: calls.append((p, c)))
+    # The estimate falls 0.1 m behind per check: 0.1, 0.2 (within tolerance), then 0.3.
+    estimates = [_along(k, offset=(-0.1 * k, 0.05)) for k in range(4)]
+    assert _drive(m, estimates) == ["", "", "", "dead_reckon"]
+    pose, cov = calls[0]
+    # Restarted where the odometry says along the heading, across where the filter says.
+    np.testing.assert_allclose(pose, _along(3, offset=(0.0, 0.05)), atol=1e-12)
+    along = np.array([np.cos(0.3), np.sin(0.3), 0.0])
+    assert along @ cov @ along == pytest.approx(cfg.dead_reckon_std[0] ** 2)
+    assert cov[2, 2] == pytest.approx(cfg.dead_reckon_std[2] ** 2)
+
+
+def test_dead_reckon_hands_back_to_the_filter_in_alignable_space():
+    m = Mitigation(
+        MitigationConfig(policy="dead_reckon"), restart=lambda p, c: pytest.fail("acted")
+    )
+    # The estimate falls 0.1 m behind the odometry per check throughout. Inside the aisle
+    # (alpha 0.01) two checks build up 0.1 m of it; at the aisle's end (alpha 0.5) the
+    # scan fixes the position, so the lag is the filter's call; the next aisle starts a
+    # fresh reference, so the old lag never adds up to the 0.2 m tolerance.
+    estimates = [_along(k, offset=(-0.1 * k, 0.0)) for k in range(8)]
+    alpha = [0.01, 0.01, 0.5, 0.5, 0.5, 0.01, 0.01, 0.5]
+    assert set(_drive(m, estimates, alpha)) == {""}
