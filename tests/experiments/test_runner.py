@@ -9,7 +9,7 @@ import json
 import numpy as np
 import pytest
 import yaml
-from helpers import box_world, ell_world
+from helpers import box_world, ell_world, room_walls
 
 from testbed.experiments.metrics import ape, read_tum, statistics
 from testbed.experiments.records import RunResult
@@ -21,6 +21,7 @@ from worlds import LidarSpec
 from worlds.config import from_mapping, to_plain
 from worlds.errors import InputError
 from worlds.se2 import Pose2
+from worlds.world import World
 
 # A filter that tracks well on a 10 m room keeps the position error to a few cm (about
 # 3 cm rmse measured); 0.15 m fails when the estimate lags a filter update or diverges.
@@ -182,3 +183,33 @@ def test_start_outside_the_map_fails_with_the_file(tmp_path):
     with pytest.raises(InputError, match="outside") as info:
         run_experiment(ExperimentConfig(world=str(path)))
     assert str(path) in str(info.value)
+
+
+def test_dead_reckon_keeps_the_estimate_along_a_featureless_corridor(tmp_path, monkeypatch):
+    # A 30 m corridor and a 4 m lidar: inside it no scan fixes the position along it, and
+    # MCL's odometry noise (nav2's alphas) lets the estimate drift along the corridor.
+    monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path))  # the monitor's alignability layers
+    world = World(
+        name="corridor",
+        bounds=(0.0, 0.0, 30.0, 2.4),
+        obstacles=room_walls(30.0, 2.4),
+        waypoints={"start": Pose2(1.5, 1.2, 0.0)},
+    )
+    spec = {
+        "world": str(world.save(tmp_path / "corridor.yaml")),
+        "seed": 0,
+        "path_xy": [[1.5, 1.2], [28.5, 1.2]],
+        "lidar": {"beams": 180, "max_range_m": 4.0},
+        "mcl": {"min_particles": 200, "max_particles": 300},
+        "monitor": {"enabled": True, "train_poses": 40},
+    }
+    runs = {
+        policy: run_experiment(
+            from_mapping(ExperimentConfig, {**spec, "mitigation": {"policy": policy}})
+        )
+        for policy in ("none", "dead_reckon")
+    }
+    kept = runs["dead_reckon"]
+    assert kept.outcome == "reached"
+    assert np.count_nonzero(kept.mitigation == "dead_reckon") >= 1
+    assert kept.error_m.max() < 0.6 < 0.5 * runs["none"].error_m.max()
