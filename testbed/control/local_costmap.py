@@ -16,9 +16,9 @@ the beam's return, or its absence within the lidar's range, lies beyond them), u
 recovery clears it.
 
 A few query points (the pursuit arc the controller checks every step) are answered by
-brute force against the occupied cells; many (the sampler's lattice) by a Euclidean
-distance transform of the whole window, computed once, on first need. Both give the same
-bits (the squared cell distances are exact integers either way).
+brute force against the occupied cells (a compiled loop); many (the sampler's lattice) by
+a Euclidean distance transform of the whole window, computed once, on first need. Both
+give the same bits (the squared cell distances are exact integers either way).
 
 Frames: the robot frame (x forward, y left, the lidar at the origin facing +x); metres.
 """
@@ -27,6 +27,7 @@ from __future__ import annotations
 
 import math
 
+import numba
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from scipy.ndimage import distance_transform_edt
@@ -63,11 +64,9 @@ class LocalCostmap:
         points = scan.points()
         if remembered is not None and len(remembered):
             points = np.vstack([points, remembered])
-        ij = self._cell_of(points)
-        inside = np.all((ij >= 0) & (ij < self.cells), axis=1)
-        self.n_obstacles = int(inside.sum())
         # Occupied cells as flat indices iy * cells + ix (a cell hit twice, twice).
-        self._occupied = ij[inside, 1] * self.cells + ij[inside, 0]
+        self._occupied = _cells_inside(points, self.window_m, self.resolution_m, self.cells)
+        self.n_obstacles = len(self._occupied)
         self._grid: NDArray[np.float64] | None = None
 
     @property
@@ -106,17 +105,59 @@ class LocalCostmap:
             ``(...)`` clearances; ``inf`` outside the window.
         """
         pts = np.asarray(xy, dtype=float)
-        ij = self._cell_of(pts.reshape(-1, 2))
+        flat = pts.reshape(-1, 2)
+        if self._grid is None and len(flat) * len(self._occupied) <= BRUTE_FORCE_PAIRS:
+            out = _brute_force_clearance(
+                flat,
+                self.window_m,
+                self.resolution_m,
+                self.cells,
+                self._occupied,
+                0.5 * math.sqrt(2.0) * self.resolution_m,
+            )
+            return out.reshape(pts.shape[:-1])
+        ij = self._cell_of(flat)
         inside = np.all((ij >= 0) & (ij < self.cells), axis=1)
         out = np.full(len(ij), math.inf)
         q = ij[inside]
-        if self._grid is not None or len(q) * len(self._occupied) > BRUTE_FORCE_PAIRS:
-            out[inside] = self.clearance_grid[q[:, 1], q[:, 0]]
-        elif self.n_obstacles and len(q):
-            oy, ox = np.divmod(self._occupied, self.cells)
-            d2 = (q[:, :1] - ox) ** 2 + (q[:, 1:] - oy) ** 2
-            out[inside] = self._from_cell_distance(np.sqrt(d2.min(axis=1).astype(float)))
+        out[inside] = self.clearance_grid[q[:, 1], q[:, 0]]
         return out.reshape(pts.shape[:-1])
+
+
+@numba.njit(cache=True)
+def _cells_inside(points, window_m, resolution_m, cells):
+    """Flat indices ``iy * cells + ix`` of the window cells of ``(M, 2)`` robot-frame
+    points, in order, those outside the window left out (:meth:`LocalCostmap._cell_of`)."""
+    out = np.empty(len(points), np.int64)
+    n = 0
+    for k in range(len(points)):
+        ix = math.floor((points[k, 0] + window_m) / resolution_m)
+        iy = math.floor((points[k, 1] + window_m) / resolution_m)
+        if 0 <= ix < cells and 0 <= iy < cells:
+            out[n] = iy * cells + ix
+            n += 1
+    return out[:n]
+
+
+@numba.njit(cache=True)
+def _brute_force_clearance(xy, window_m, resolution_m, cells, occupied, slack_m):
+    """Clearance of ``(K, 2)`` robot-frame points against the occupied cells: the
+    distance between cell centres (m) less ``slack_m``, floored at 0; ``inf`` outside
+    the window or with no occupied cell (:meth:`LocalCostmap._from_cell_distance`)."""
+    out = np.full(len(xy), np.inf)
+    for k in range(len(xy)):
+        ix = math.floor((xy[k, 0] + window_m) / resolution_m)
+        iy = math.floor((xy[k, 1] + window_m) / resolution_m)
+        if len(occupied) == 0 or not (0 <= ix < cells and 0 <= iy < cells):
+            continue
+        best = -1
+        for c in occupied:
+            dx, dy = ix - c % cells, iy - c // cells
+            d2 = dx * dx + dy * dy
+            if best < 0 or d2 < best:
+                best = d2
+        out[k] = max(math.sqrt(float(best)) * resolution_m - slack_m, 0.0)
+    return out
 
 
 class ScanMemory:
