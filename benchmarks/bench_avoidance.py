@@ -22,7 +22,7 @@ from testbed.experiments.runner import run_experiment
 from testbed.experiments.spec import ExperimentConfig, study_lidar
 
 SIMULATED_S = 60.0
-ROUNDS = 3
+ROUNDS = 5
 TARGET_RATIO = 0.5
 # (label, avoidance, monitor)
 LOOPS = (

@@ -10,9 +10,10 @@ environments better than a raw residual.
 All functions take clouds already placed in one common frame (usually the world frame:
 ``Scan.points()`` composed with each scan's pose). The neighbourhood statistics come from
 one compiled (numba) pass: the points are binned into cells as wide as the largest radius,
-each point visits its 3 x 3 block of cells and sums its neighbours' offset moments by
-radius shell and by same-cloud / other-cloud neighbour (the joint sums are both), and
-turns them into entropies; there is no KD-tree and no Python loop over points.
+each pair of neighbouring points is visited once and adds its offset's moments to both
+points' sums, by radius shell and by same-cloud / other-cloud neighbour (the joint sums
+are both), and the sums become entropies; there is no KD-tree and no Python loop over
+points.
 
 :class:`Coral` wraps the score as a small feature vector for the alignment classifier
 (``quality.coral_classifier``); the baselines it is compared with and the registry of
@@ -115,15 +116,17 @@ def _point_entropies(a, b, radii_sq, noise_var_m2, min_points, min_other):
     """Per-point joint and separate entropies at each radius (NaN where not scored).
 
     The finite points of both clouds are binned into square cells at least the largest
-    radius wide and sorted by cell; each point visits the points of its 3 x 3 block of
-    cells (a binary search per row of the block) and accumulates the offsets
-    ``d = p_j - p_i`` of those within the largest radius into the shell of the smallest
-    radius they lie within, split by same-cloud / other-cloud neighbour. A radius's
-    neighbourhood is its shell and the shells inside it; the joint one has both clouds'
-    neighbours, the separate one the point's own cloud's. A point is scored at a radius
-    when it has at least ``min_other`` neighbours from the other cloud, its separate
-    neighbourhood at least ``min_points`` points (itself included) and both entropies
-    are finite.
+    radius wide and sorted by cell. Each unordered pair within the largest radius is
+    visited once, from the first of its points in that order: the rest of its own cell
+    and the next cell on its row, then the three cells of the row above (one contiguous
+    run of the sorted points each, found by binary search). The pair's offset
+    ``d = p_j - p_i`` goes into both points' sums (``-d`` for ``j``: the first moments
+    flip sign, the second do not), in the shell of the smallest radius it lies within,
+    split by same-cloud / other-cloud neighbour. A radius's neighbourhood is its shell
+    and the shells inside it; the joint one has both clouds' neighbours, the separate one
+    the point's own cloud's. A point is scored at a radius when it has at least
+    ``min_other`` neighbours from the other cloud, its separate neighbourhood at least
+    ``min_points`` points (itself included) and both entropies are finite.
 
     Args:
         a, b: ``(Na, 2)`` and ``(Nb, 2)`` clouds (m); rows with a NaN are not scored.
@@ -153,50 +156,58 @@ def _point_entropies(a, b, radii_sq, noise_var_m2, min_points, min_other):
             n += 1
     if n == 0:
         return joint, separate, scored, sum_joint, sum_sep
-    x, y, label = x[:n], y[:n], label[:n]
     r2_max = radii_sq[n_radii - 1]
-    x0, y0 = x.min(), y.min()
-    span = max(x.max() - x0, y.max() - y0)
+    x0, y0 = x[:n].min(), y[:n].min()
+    span = max(x[:n].max() - x0, y[:n].max() - y0)
     cell = max(math.sqrt(r2_max), span / _MAX_CELLS_PER_AXIS)
     # Cell indices start at 1 and rows are 3 cells wider than needed, so the block of any
     # point has non-negative keys and never wraps into the next row.
-    cx = np.floor((x - x0) / cell).astype(np.int64) + 1
-    cy = np.floor((y - y0) / cell).astype(np.int64) + 1
+    cx = np.floor((x[:n] - x0) / cell).astype(np.int64) + 1
+    cy = np.floor((y[:n] - y0) / cell).astype(np.int64) + 1
     width = cx.max() + 2
     key = cy * width + cx
     order = np.argsort(key, kind="mergesort")
     sorted_key = key[order]
-    # Per shell and cloud (own 0, other 1): neighbour count and the 5 offset moment sums.
-    acc = np.empty((n_radii, 2, 6))
+    xs, ys, ls = x[order], y[order], label[order]
+    # Per sorted point, shell and cloud (own 0, other 1): neighbour count and the 5
+    # offset moment sums.
+    acc = np.zeros((n, n_radii, 2, 6))
     for i in range(n):
-        acc[:] = 0.0
-        xi, yi, li = x[i], y[i], label[i]
-        for cell_row in range(cy[i] - 1, cy[i] + 2):
-            first = cell_row * width + cx[i] - 1
-            lo = np.searchsorted(sorted_key, first, side="left")
-            hi = np.searchsorted(sorted_key, first + 2, side="right")
-            for s in range(lo, hi):
-                j = order[s]
-                if j == i:
-                    continue
-                dx, dy = x[j] - xi, y[j] - yi
+        xi, yi, li, ki = xs[i], ys[i], ls[i], sorted_key[i]
+        for lo, hi in (
+            (i + 1, np.searchsorted(sorted_key, ki + 1, side="right")),
+            (
+                np.searchsorted(sorted_key, ki + width - 1, side="left"),
+                np.searchsorted(sorted_key, ki + width + 1, side="right"),
+            ),
+        ):
+            for j in range(lo, hi):
+                dx, dy = xs[j] - xi, ys[j] - yi
                 d2 = dx * dx + dy * dy
                 if d2 > r2_max:
                     continue
                 k = 0
                 while d2 > radii_sq[k]:
                     k += 1
-                o = 1 if label[j] != li else 0
-                acc[k, o, 0] += 1.0
-                acc[k, o, 1] += dx
-                acc[k, o, 2] += dy
-                acc[k, o, 3] += dx * dx
-                acc[k, o, 4] += dx * dy
-                acc[k, o, 5] += dy * dy
+                o = 1 if ls[j] != li else 0
+                dxx, dxy, dyy = dx * dx, dx * dy, dy * dy
+                acc[i, k, o, 0] += 1.0
+                acc[i, k, o, 1] += dx
+                acc[i, k, o, 2] += dy
+                acc[i, k, o, 3] += dxx
+                acc[i, k, o, 4] += dxy
+                acc[i, k, o, 5] += dyy
+                acc[j, k, o, 0] += 1.0
+                acc[j, k, o, 1] -= dx
+                acc[j, k, o, 2] -= dy
+                acc[j, k, o, 3] += dxx
+                acc[j, k, o, 4] += dxy
+                acc[j, k, o, 5] += dyy
+    for i in range(n):
         for k in range(n_radii):
             if k > 0:
-                acc[k] += acc[k - 1]
-            own, other = acc[k, 0], acc[k, 1]
+                acc[i, k] += acc[i, k - 1]
+            own, other = acc[i, k, 0], acc[i, k, 1]
             if other[0] < min_other or own[0] + 1.0 < min_points:
                 continue
             h_sep = _entropy(own[0], own[1], own[2], own[3], own[4], own[5], noise_var_m2)
@@ -210,8 +221,9 @@ def _point_entropies(a, b, radii_sq, noise_var_m2, min_points, min_other):
                 noise_var_m2,
             )
             if math.isfinite(h_joint) and math.isfinite(h_sep):
-                joint[k, row_of[i]] = h_joint
-                separate[k, row_of[i]] = h_sep
+                row = row_of[order[i]]
+                joint[k, row] = h_joint
+                separate[k, row] = h_sep
                 scored[k] += 1
                 sum_joint[k] += h_joint
                 sum_sep[k] += h_sep
