@@ -21,6 +21,10 @@ likely wrong. A policy turns those flags into actions, logged per step:
 - ``slow_down``: while flagged (and ``hold_s`` after the last flag), scale the commands
   by ``slow_factor``: more scans per metre for the filter, less distance driven on a bad
   estimate;
+- ``replan_via_alignable``: on a flag, replan from the estimate to the point
+  ``replan_ahead_m`` further along the path through high-alignability cells (grid A* on
+  the alignability cost with weight ``replan_weight``), then follow the rest of the path;
+  at most once per ``cooldown_s``;
 - ``dead_reckon``: acts on the monitor's prediction instead of its flag. Where Nobili's
   alpha at the estimate is below ``dead_reckon_max_alpha`` (inside a featureless aisle,
   where no scan fixes the position along the direction of travel) the along-heading
@@ -33,11 +37,7 @@ likely wrong. A policy turns those flags into actions, logged per step:
   lets its cloud drift along an aisle; the odometry itself drifts less. The
   degeneracy-aware estimation of Zhang, Kaess and Singh (ICRA 2016) does the same: in
   the directions the measurements do not constrain, keep the motion prior. Leaving the
-  degenerate space hands the position back to the filter;
-- ``replan_via_alignable``: on a flag, replan from the estimate to the point
-  ``replan_ahead_m`` further along the path through high-alignability cells (grid A* on
-  the alignability cost with weight ``replan_weight``), then follow the rest of the path;
-  at most once per ``cooldown_s``.
+  degenerate space hands the position back to the filter.
 
 :class:`Mitigation` holds the policy's state; the loop reads :attr:`Mitigation.speed_scale`
 every command and calls :meth:`Mitigation.observe` with each monitor check.
