@@ -1,10 +1,13 @@
-"""Map-quality VAE on CPU: training time per epoch and whole-map inference time.
+"""Map-quality VAE and mapping-defect detector on CPU: training and whole-map scoring time.
 
 The map is 1000 x 1000 cells: the Intel Research Lab map (``../shared/data/maps``) tiled
 2 x 2 and cropped, so it has real structure everywhere. Baselines in the same process:
 
 * inference: one network call per patch and a per-patch slice-add into the map (the
   textbook loop), against batched reconstruction and one ``index_add_`` scatter;
+* the mapping-defect detector (:mod:`quality.map_detector`, untrained weights: its cost
+  does not depend on them) scoring the whole map in one forward pass, against the same
+  loop and against the batched VAE, timed in turns with it;
 * accumulation alone: the per-patch slice-add loop against the scatter, same losses.
 
 Run with ``make bench``; ``--threads N`` sets the torch threads (default 2).
@@ -18,8 +21,9 @@ import numpy as np
 import torch
 from rich.console import Console
 from rich.table import Table
-from timing import best_seconds
+from timing import best_seconds, median_ratio, median_seconds, rounds_of
 
+from quality.map_detector import DefectDetector, DefectNet, DetectorConfig
 from quality.map_quality import train_vae
 from quality.map_vae import VAEConfig, cell_losses, remap_cells, scored_origins, torch_session
 from worlds.catalog import resolve_grid
@@ -85,7 +89,14 @@ def main():
     train_s = time.perf_counter() - t0
     epochs = len(model.history.train_loss)
     origins = scored_origins(grid, config)
-    batched_s = best_seconds(lambda: model.loss_map(grid), 2)
+    detector_config = DetectorConfig(threads=args.threads)
+    with torch_session(0, args.threads, torch.device("cpu")):
+        detector = DefectDetector(detector_config, DefectNet(detector_config.channels).eval())
+    # The VAE and the detector side by side, round after round: their ratio is not swayed
+    # by a load that drifts.
+    rounds = rounds_of([lambda: model.loss_map(grid), lambda: detector.score_map(grid)], 2, 1)
+    batched_s, detector_s = median_seconds(rounds, 0), median_seconds(rounds, 1)
+    vae_over_detector = median_ratio(rounds, 0, 1)
 
     # The per-patch loop on a spread-out subset of the patches, its time scaled up.
     rng = np.random.default_rng(0)
@@ -129,6 +140,12 @@ def main():
         f"{batched_s:.2f} s",
         f"{len(origins) / batched_s:.0f} patches/s",
         f"{loop_s / batched_s:.1f}x",
+    )
+    table.add_row(
+        f"detector, whole map ({vae_over_detector:.1f}x faster than the batched VAE)",
+        f"{detector_s:.2f} s",
+        f"{h * w / detector_s / 1e6:.1f} M cells/s",
+        f"{loop_s / detector_s:.1f}x",
     )
     table.add_row("accumulation, slice-add loop", f"{add_loop_s * 1e3:.0f} ms", "", "1x")
     table.add_row(

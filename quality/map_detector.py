@@ -68,6 +68,8 @@ N_INPUTS = 3
 # occupied cells are mostly ordinary walls the detector scores low, so the threshold
 # sits a little below their median logit.
 PER_MAP_K = -1.0
+# Row ``i`` is the one-hot input of class code ``i`` (:func:`cell_classes`).
+ONE_HOT = np.eye(N_INPUTS, dtype=np.float32)
 # Dilations of the context stage (at half resolution).
 DILATIONS = (1, 2, 4, 8, 16)
 
@@ -145,9 +147,14 @@ class DefectNet(nn.Module):
         return self.head(torch.cat([fine, coarse], 1))[..., :h, :w]
 
 
+def cell_classes(grid: OccupancyGrid) -> NDArray[np.uint8]:
+    """``(H, W)`` uint8 class code of every cell: 0 free, 1 occupied, 2 unknown."""
+    return np.where(grid.free, 0, np.where(grid.occupied, 1, 2)).astype(np.uint8)
+
+
 def detector_input(grid: OccupancyGrid) -> NDArray[np.float32]:
     """``(3, H, W)`` float32 one-hot cell classes: free, occupied, unknown."""
-    return np.stack([grid.free, grid.occupied, grid.unknown]).astype(np.float32)
+    return np.ascontiguousarray(ONE_HOT[cell_classes(grid)].transpose(2, 0, 1))
 
 
 @dataclass(frozen=True, eq=False)
@@ -248,9 +255,10 @@ def train_detector(
             field="detector.crop_cells",
             hint="train on larger maps or use a smaller crop_cells",
         )
-    inputs = [detector_input(e.grid) for e in examples]
-    # Target and loss weight of every cell, stacked once per map.
-    targets = [np.stack([e.mask, e.domain]).astype(np.float32) for e in examples]
+    # One byte per cell and map (class code, target, loss weight); a crop is expanded to
+    # float32 when drawn, so large training maps fit in memory.
+    codes = [cell_classes(e.grid) for e in examples]
+    targets = [np.stack([e.mask, e.domain]) for e in examples]
     dev = torch.device(device)
     with torch_session(config.seed, config.threads, dev):
         network = DefectNet(config.channels).to(dev)
@@ -261,15 +269,11 @@ def train_detector(
         for step in range(config.steps):
             which = rng.choice(usable, size=config.batch_size)
             picks = [origins[i][rng.integers(len(origins[i]))] for i in which]
-            x = np.stack(
-                [inputs[i][:, r : r + s, c : c + s] for i, (r, c) in zip(which, picks, strict=True)]
-            )
-            y = np.stack(
-                [
-                    targets[i][:, r : r + s, c : c + s]
-                    for i, (r, c) in zip(which, picks, strict=True)
-                ]
-            )
+            crops = list(zip(which, picks, strict=True))
+            x = ONE_HOT[np.stack([codes[i][r : r + s, c : c + s] for i, (r, c) in crops])]
+            x = np.ascontiguousarray(x.transpose(0, 3, 1, 2))
+            y = np.stack([targets[i][:, r : r + s, c : c + s] for i, (r, c) in crops])
+            y = y.astype(np.float32)
             k = int(rng.integers(SYMMETRIES))
             xt = symmetry(torch.from_numpy(x), k).to(dev)
             yt = symmetry(torch.from_numpy(y), k).to(dev)

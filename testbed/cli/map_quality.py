@@ -306,6 +306,14 @@ def map_quality_bench(
     detector: Annotated[
         Path | None, typer.Option(help="Use this trained detector instead of training one.")
     ] = None,
+    detector_log: Annotated[
+        list[str] | None,
+        typer.Option(
+            help="Train the detector on this CARMEN log's corrupted copies; repeat for "
+            "several (default: the --train log, if it is one). Use logs of other places "
+            "than the test maps."
+        ),
+    ] = None,
     patch_size: PatchOpt = None,
     epochs: EpochsOpt = None,
     latent: LatentOpt = None,
@@ -356,12 +364,12 @@ def map_quality_bench(
     found = None
     if detector is not None:
         found = load_detector(detector, device=device)
-    elif detector_seeds > 0 and is_log(train):
+    elif detector_seeds > 0 and (detector_log or is_log(train)):
         config = DetectorConfig(steps=detector_steps, seed=seed, threads=threads)
         with progress_bar("[bold]detector[/]", count=True, elapsed=True) as bar:
             task = bar.add_task("detector", total=None)
             found = self_supervised_detector(
-                train,
+                detector_log or [train],
                 training_seeds(detector_seeds),
                 run,
                 config,

@@ -265,34 +265,43 @@ def training_seeds(n: int) -> list[int]:
 
 
 def self_supervised_detector(
-    log: str | Path,
+    logs: Sequence[str | Path],
     seeds: Sequence[int],
     run: MapBuildRun | None = None,
     config: DetectorConfig | None = None,
     progress: Callable[[str, int, int], None] | None = None,
 ) -> DefectDetector:
-    """Train the mapping-defect detector on the training log's own corrupted maps.
+    """Train the mapping-defect detector on the training logs' own corrupted maps.
 
-    Each seed gives one registration mistake and one missed loop closure of the log
+    Each seed gives one registration mistake and one missed loop closure of every log
     (:func:`~testbed.experiments.map_build.training_maps`); the detector learns their
-    masks (:func:`quality.map_detector.train_detector`). Only the training log is read.
+    masks (:func:`quality.map_detector.train_detector`). Only the training logs are read.
 
     Args:
-        log: The training CARMEN log.
+        logs: The training CARMEN logs (maps of other places than the test maps).
         seeds: Seeds of the corruptions (use other seeds than the test defects').
-        run: How the log is mapped and its poses corrupted.
+        run: How the logs are mapped and their poses corrupted.
         config: Network and schedule of the detector.
-        progress: ``progress(stage, done, total)``, stage ``"build"`` (scans) then
+        progress: ``progress(stage, done, total)``, stage ``"build <log>"`` (scans) then
             ``"train"`` (steps).
+
+    Raises:
+        InputError: No log; as :func:`~testbed.experiments.map_build.training_maps` and
+            :func:`~quality.map_detector.train_detector`.
     """
-    maps = training_maps(
-        log, seeds, run, None if progress is None else lambda d, t: progress("build", d, t)
-    )
-    examples = [
-        DefectExample(m.damaged, m.mask, evaluation_domain(m.clean, m.damaged))
-        for m in maps
-        if m.damaged is not None and m.mask is not None
-    ]
+    if not len(logs):
+        raise InputError("no log to train the detector on", field="detector_logs")
+    examples = []
+    for log in logs:  # a loop over the training logs
+        stage = f"build {Path(log).name}"
+        maps = training_maps(
+            log, seeds, run, None if progress is None else lambda d, t: progress(stage, d, t)
+        )
+        examples += [
+            DefectExample(m.damaged, m.mask, evaluation_domain(m.clean, m.damaged))
+            for m in maps
+            if m.damaged is not None and m.mask is not None
+        ]
     return train_detector(
         examples,
         config,

@@ -122,6 +122,7 @@ def test_cli_bench_trains_the_detector_on_a_log_and_map_quality_uses_it(cli, tmp
     # Walls 7.2-7.25 m apart put a corner of the room into a tile of the injected defects.
     train = square_room_log(tmp_path / "train.log", scans=40, side_m=7.25, beams=361)
     test = square_room_log(tmp_path / "test.log", scans=40, side_m=7.2, beams=361)
+    other = square_room_log(tmp_path / "other.log", scans=40, side_m=7.3, beams=361)
     out = tmp_path / "bench"
     res = CliRunner().invoke(
         cli,
@@ -137,6 +138,10 @@ def test_cli_bench_trains_the_detector_on_a_log_and_map_quality_uses_it(cli, tmp
             "1",
             "--detector-steps",
             "2",
+            "--detector-log",
+            str(train),
+            "--detector-log",
+            str(other),
             *TINY_FLAGS,
         ],
     )

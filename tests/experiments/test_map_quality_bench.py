@@ -72,7 +72,7 @@ def test_bench_scores_the_mapping_defects_of_a_log(model, room, tmp_path):
         np.testing.assert_array_equal(d.mask, d.grid.cells != held.grid.cells)
     train_log = square_room_log(tmp_path / "train.log", scans=60, side_m=6.0)
     config = DetectorConfig(channels=4, steps=5, batch_size=2, crop_cells=32)
-    detector = self_supervised_detector(train_log, training_seeds(2), run, config)
+    detector = self_supervised_detector([train_log], training_seeds(2), run, config)
     cases = list(bench_cases(model, ("room", room), [held], defects=DEFECTS[:1], detector=detector))
     assert [(c.map, c.damaged.defect) for c in cases] == [
         ("room", DEFECTS[0]),
@@ -82,6 +82,24 @@ def test_bench_scores_the_mapping_defects_of_a_log(model, room, tmp_path):
     ]
     assert all([r.method for r in c.rows] == list(METHODS) for c in cases)
     assert all(c.scores["detector"].shape == c.damaged.grid.shape for c in cases)
+
+
+def test_detector_learns_from_every_training_log_and_needs_one(tmp_path):
+    run = MapBuildRun(build=MapBuildConfig(resolution_m=0.1, margin_m=0.5))
+    config = DetectorConfig(channels=4, steps=3, batch_size=2, crop_cells=32)
+    logs = [
+        square_room_log(tmp_path / f"{side}.log", scans=60, side_m=side) for side in (6.0, 8.0)
+    ]
+    stages = []
+    one = self_supervised_detector(logs[:1], training_seeds(1), run, config)
+    both = self_supervised_detector(
+        logs, training_seeds(1), run, config, lambda stage, *_: stages.append(stage)
+    )
+    assert dict.fromkeys(stages) == {"build 6.0.log": None, "build 8.0.log": None, "train": None}
+    weights = [d.network.state_dict()["full.0.weight"] for d in (one, both)]
+    assert not np.allclose(*weights)
+    with pytest.raises(InputError, match="no log"):
+        self_supervised_detector([], training_seeds(1), run, config)
 
 
 def test_training_seeds_avoid_the_test_defects_seed():
