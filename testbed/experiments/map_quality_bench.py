@@ -295,7 +295,7 @@ def self_supervised_detector(
     for log in logs:  # a loop over the training logs
         stage = f"build {Path(log).name}"
         maps = training_maps(
-            log, seeds, run, None if progress is None else lambda d, t: progress(stage, d, t)
+            log, seeds, run, None if progress is None else lambda d, t, s=stage: progress(s, d, t)
         )
         examples += [
             DefectExample(m.damaged, m.mask, evaluation_domain(m.clean, m.damaged))

@@ -87,9 +87,7 @@ def test_bench_scores_the_mapping_defects_of_a_log(model, room, tmp_path):
 def test_detector_learns_from_every_training_log_and_needs_one(tmp_path):
     run = MapBuildRun(build=MapBuildConfig(resolution_m=0.1, margin_m=0.5))
     config = DetectorConfig(channels=4, steps=3, batch_size=2, crop_cells=32)
-    logs = [
-        square_room_log(tmp_path / f"{side}.log", scans=60, side_m=side) for side in (6.0, 8.0)
-    ]
+    logs = [square_room_log(tmp_path / f"{side}.log", scans=60, side_m=side) for side in (6.0, 8.0)]
     stages = []
     one = self_supervised_detector(logs[:1], training_seeds(1), run, config)
     both = self_supervised_detector(
