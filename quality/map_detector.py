@@ -1,4 +1,4 @@
-"""A mapping-defect detector learned on corrupted copies of one training map.
+"""A mapping-defect detector learned on corrupted copies of training maps.
 
 What a registration mistake or a missed loop closure does to an occupancy grid is not an
 odd-looking patch (the VAE's cue) but a pattern over metres: the later part of the
@@ -8,11 +8,11 @@ clean walls. Most of a defect's cells (70-80 % on the shared logs) are such unkn
 free cells, locally ordinary corridor; only the wider context says they are wrong.
 
 The detector is a small fully convolutional network that maps a grid to a per-cell
-defect logit. It is trained self-supervised on the training map only: the training log's
-poses are corrupted by the same generators as the benchmark's defects
-(:func:`quality.map_build.corrupt_poses`) at many seeds, each corrupted map is rebuilt on
-the clean map's frame, and the target is its defect mask (cells that differ from the
-clean map). No test map is seen. The network is
+defect logit. It is trained self-supervised on the training maps only (one or several
+logs of other places than the test maps): each training log's poses are corrupted by the
+same generators as the benchmark's defects (:func:`quality.map_build.corrupt_poses`) at
+many seeds, each corrupted map is rebuilt on the clean map's frame, and the target is its
+defect mask (cells that differ from the clean map). No test map is seen. The network is
 
 * a full-resolution stage: two 3 x 3 convolutions (cell-level texture: doubled and frayed
   walls, speckle);
@@ -62,9 +62,10 @@ CHECKPOINT_VERSION = 1
 N_INPUTS = 3
 # k of the detector's per-map threshold, median + k MAD of its score over the map's
 # occupied cells (:func:`~quality.map_quality.per_map_threshold`): picked on the mapping
-# defects of the tuning log (ACES) with a detector trained on Intel, not on a test map
-# (of -1, -0.5, 0, ..., 3, k = -1 had the best region precision at recall 0.8 and the best
-# IoU there; it flags about 15 % of ACES's known cells, the defects cover 6-14 %). The
+# defects of the tuning log (ACES), not on a test map: of -1, -0.5, 0, ..., 3, k = -1 had
+# the best region precision at recall 0.8 and then the best IoU there, both for a detector
+# trained on Intel alone and for one trained on Intel, Acapulco, Edmonton and the Infinite
+# Corridor (it flags 12-15 % of ACES's known cells, the defects cover 6-14 %). The
 # occupied cells are mostly ordinary walls the detector scores low, so the threshold
 # sits a little below their median logit.
 PER_MAP_K = -1.0

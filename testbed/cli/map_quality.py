@@ -45,7 +45,7 @@ SCORE_FIELDS = (
     "precision_at_recall",
 )
 SCORE_COLUMNS = ("ROC-AUC", "AP", "IoU", "region P", "region R", "P@R0.8")
-# Defaults of the detector's training: corrupted copies of the training log per defect,
+# Defaults of the detector's training: corrupted copies of each training log per defect,
 # and optimiser steps.
 DETECTOR_SEEDS = 12
 DETECTOR_STEPS = 500
@@ -296,8 +296,8 @@ def map_quality_bench(
     detector_seeds: Annotated[
         int,
         typer.Option(
-            help="With a training log: train the mapping-defect detector on this many "
-            "corrupted copies of it per defect (0: no detector)."
+            help="With a training log (or --detector-log): train the mapping-defect detector "
+            "on this many corrupted copies of each log per defect (0: no detector)."
         ),
     ] = DETECTOR_SEEDS,
     detector_steps: Annotated[

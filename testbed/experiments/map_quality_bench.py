@@ -19,10 +19,10 @@ same per-map rule, ``median + k MAD`` of its score over the damaged map's occupi
 logit with its own k, :data:`quality.map_detector.PER_MAP_K`, picked on the same tuning
 log), so the IoUs and region scores need no labels.
 
-The ``detector`` (:mod:`quality.map_detector`) is trained, when the training map is a
-CARMEN log, on that log's own registration mistakes and missed loop closures at the
-seeds :func:`training_seeds` (not the benchmark's seed): self-supervised, no test map
-seen (:func:`self_supervised_detector`).
+The ``detector`` (:mod:`quality.map_detector`) is trained on the registration mistakes
+and missed loop closures of one or several training logs (other places than the test
+maps) at the seeds :func:`training_seeds` (not the benchmark's seed): self-supervised, no
+test map seen (:func:`self_supervised_detector`).
 """
 
 from __future__ import annotations
