@@ -1,4 +1,4 @@
-"""A mapping-defect detector learned on corrupted copies of one training map.
+"""A mapping-defect detector learned on corrupted copies of training maps.
 
 What a registration mistake or a missed loop closure does to an occupancy grid is not an
 odd-looking patch (the VAE's cue) but a pattern over metres: the later part of the
@@ -8,11 +8,11 @@ clean walls. Most of a defect's cells (70-80 % on the shared logs) are such unkn
 free cells, locally ordinary corridor; only the wider context says they are wrong.
 
 The detector is a small fully convolutional network that maps a grid to a per-cell
-defect logit. It is trained self-supervised on the training map only: the training log's
-poses are corrupted by the same generators as the benchmark's defects
-(:func:`quality.map_build.corrupt_poses`) at many seeds, each corrupted map is rebuilt on
-the clean map's frame, and the target is its defect mask (cells that differ from the
-clean map). No test map is seen. The network is
+defect logit. It is trained self-supervised on the training maps only (one or several
+logs of other places than the test maps): each training log's poses are corrupted by the
+same generators as the benchmark's defects (:func:`quality.map_build.corrupt_poses`) at
+many seeds, each corrupted map is rebuilt on the clean map's frame, and the target is its
+defect mask (cells that differ from the clean map). No test map is seen. The network is
 
 * a full-resolution stage: two 3 x 3 convolutions (cell-level texture: doubled and frayed
   walls, speckle);
@@ -62,12 +62,15 @@ CHECKPOINT_VERSION = 1
 N_INPUTS = 3
 # k of the detector's per-map threshold, median + k MAD of its score over the map's
 # occupied cells (:func:`~quality.map_quality.per_map_threshold`): picked on the mapping
-# defects of the tuning log (ACES) with a detector trained on Intel, not on a test map
-# (of -1, -0.5, 0, ..., 3, k = -1 had the best region precision at recall 0.8 and the best
-# IoU there; it flags about 15 % of ACES's known cells, the defects cover 6-14 %). The
+# defects of the tuning log (ACES), not on a test map: of -1, -0.5, 0, ..., 3, k = -1 had
+# the best region precision at recall 0.8 and then the best IoU there, both for a detector
+# trained on Intel alone and for one trained on Intel, Acapulco, Edmonton and the Infinite
+# Corridor (it flags 12-15 % of ACES's known cells, the defects cover 6-14 %). The
 # occupied cells are mostly ordinary walls the detector scores low, so the threshold
 # sits a little below their median logit.
 PER_MAP_K = -1.0
+# Row ``i`` is the one-hot input of class code ``i`` (:func:`cell_classes`).
+ONE_HOT = np.eye(N_INPUTS, dtype=np.float32)
 # Dilations of the context stage (at half resolution).
 DILATIONS = (1, 2, 4, 8, 16)
 
@@ -145,9 +148,14 @@ class DefectNet(nn.Module):
         return self.head(torch.cat([fine, coarse], 1))[..., :h, :w]
 
 
+def cell_classes(grid: OccupancyGrid) -> NDArray[np.uint8]:
+    """``(H, W)`` uint8 class code of every cell: 0 free, 1 occupied, 2 unknown."""
+    return np.where(grid.free, 0, np.where(grid.occupied, 1, 2)).astype(np.uint8)
+
+
 def detector_input(grid: OccupancyGrid) -> NDArray[np.float32]:
     """``(3, H, W)`` float32 one-hot cell classes: free, occupied, unknown."""
-    return np.stack([grid.free, grid.occupied, grid.unknown]).astype(np.float32)
+    return np.ascontiguousarray(ONE_HOT[cell_classes(grid)].transpose(2, 0, 1))
 
 
 @dataclass(frozen=True, eq=False)
@@ -248,9 +256,10 @@ def train_detector(
             field="detector.crop_cells",
             hint="train on larger maps or use a smaller crop_cells",
         )
-    inputs = [detector_input(e.grid) for e in examples]
-    # Target and loss weight of every cell, stacked once per map.
-    targets = [np.stack([e.mask, e.domain]).astype(np.float32) for e in examples]
+    # One byte per cell and map (class code, target, loss weight); a crop is expanded to
+    # float32 when drawn, so large training maps fit in memory.
+    codes = [cell_classes(e.grid) for e in examples]
+    targets = [np.stack([e.mask, e.domain]) for e in examples]
     dev = torch.device(device)
     with torch_session(config.seed, config.threads, dev):
         network = DefectNet(config.channels).to(dev)
@@ -261,15 +270,11 @@ def train_detector(
         for step in range(config.steps):
             which = rng.choice(usable, size=config.batch_size)
             picks = [origins[i][rng.integers(len(origins[i]))] for i in which]
-            x = np.stack(
-                [inputs[i][:, r : r + s, c : c + s] for i, (r, c) in zip(which, picks, strict=True)]
-            )
-            y = np.stack(
-                [
-                    targets[i][:, r : r + s, c : c + s]
-                    for i, (r, c) in zip(which, picks, strict=True)
-                ]
-            )
+            crops = list(zip(which, picks, strict=True))
+            x = ONE_HOT[np.stack([codes[i][r : r + s, c : c + s] for i, (r, c) in crops])]
+            x = np.ascontiguousarray(x.transpose(0, 3, 1, 2))
+            y = np.stack([targets[i][:, r : r + s, c : c + s] for i, (r, c) in crops])
+            y = y.astype(np.float32)
             k = int(rng.integers(SYMMETRIES))
             xt = symmetry(torch.from_numpy(x), k).to(dev)
             yt = symmetry(torch.from_numpy(y), k).to(dev)

@@ -45,7 +45,7 @@ SCORE_FIELDS = (
     "precision_at_recall",
 )
 SCORE_COLUMNS = ("ROC-AUC", "AP", "IoU", "region P", "region R", "P@R0.8")
-# Defaults of the detector's training: corrupted copies of the training log per defect,
+# Defaults of the detector's training: corrupted copies of each training log per defect,
 # and optimiser steps.
 DETECTOR_SEEDS = 12
 DETECTOR_STEPS = 500
@@ -296,8 +296,8 @@ def map_quality_bench(
     detector_seeds: Annotated[
         int,
         typer.Option(
-            help="With a training log: train the mapping-defect detector on this many "
-            "corrupted copies of it per defect (0: no detector)."
+            help="With a training log (or --detector-log): train the mapping-defect detector "
+            "on this many corrupted copies of each log per defect (0: no detector)."
         ),
     ] = DETECTOR_SEEDS,
     detector_steps: Annotated[
@@ -305,6 +305,14 @@ def map_quality_bench(
     ] = DETECTOR_STEPS,
     detector: Annotated[
         Path | None, typer.Option(help="Use this trained detector instead of training one.")
+    ] = None,
+    detector_log: Annotated[
+        list[str] | None,
+        typer.Option(
+            help="Train the detector on this CARMEN log's corrupted copies; repeat for "
+            "several (default: the --train log, if it is one). Use logs of other places "
+            "than the test maps."
+        ),
     ] = None,
     patch_size: PatchOpt = None,
     epochs: EpochsOpt = None,
@@ -356,12 +364,12 @@ def map_quality_bench(
     found = None
     if detector is not None:
         found = load_detector(detector, device=device)
-    elif detector_seeds > 0 and is_log(train):
+    elif detector_seeds > 0 and (detector_log or is_log(train)):
         config = DetectorConfig(steps=detector_steps, seed=seed, threads=threads)
         with progress_bar("[bold]detector[/]", count=True, elapsed=True) as bar:
             task = bar.add_task("detector", total=None)
             found = self_supervised_detector(
-                train,
+                detector_log or [train],
                 training_seeds(detector_seeds),
                 run,
                 config,
