@@ -7,9 +7,11 @@ always has angle ``angles_rad[i]``: ``inf`` means no return within the maximum r
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from typing import Annotated, Literal
 
+import numba
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from pydantic import Field, ValidationInfo, field_validator
@@ -103,11 +105,33 @@ class LidarSpec:
             ``[min_range_m, max_range_m]``, ``nan`` for dropped beams.
         """
         r = np.asarray(true_ranges_m, dtype=float)
-        noisy = r + rng.normal(0.0, self.range_noise_std_m, size=r.shape)
-        noisy = np.where((noisy < self.min_range_m) | (noisy > self.max_range_m), np.inf, noisy)
-        noisy = np.where(np.isfinite(r), noisy, np.inf)
-        dropped = rng.random(r.shape) < self.dropout_prob
-        return np.where(dropped, np.nan, noisy)
+        # Every beam's noise, then every beam's dropout draw, whatever the probability.
+        noisy = rng.normal(0.0, self.range_noise_std_m, size=r.shape)
+        dropout_draws = rng.random(r.shape)
+        _corrupt_kernel(
+            np.ascontiguousarray(r).reshape(-1),
+            noisy.reshape(-1),
+            dropout_draws.reshape(-1),
+            self.min_range_m,
+            self.max_range_m,
+            self.dropout_prob,
+        )
+        return noisy
+
+
+@numba.njit(cache=True)
+def _corrupt_kernel(r, noisy, dropout_draws, min_range_m, max_range_m, dropout_prob):
+    """:meth:`LidarSpec.corrupt` in one pass, in place on ``noisy`` (the beams' noise on
+    entry): ``r + noise``, ``inf`` outside the range limits and for no hit, ``nan`` where
+    the dropout draw falls below the probability."""
+    for i in range(r.size):
+        if dropout_draws[i] < dropout_prob:
+            noisy[i] = math.nan
+        elif not math.isfinite(r[i]):
+            noisy[i] = math.inf
+        else:
+            value = r[i] + noisy[i]
+            noisy[i] = math.inf if value < min_range_m or value > max_range_m else value
 
 
 @dataclass(frozen=True, eq=False)
@@ -126,6 +150,31 @@ class Scan:
     angles_rad: NDArray[np.float64]
     pose_world: NDArray[np.float64] | None = None
     stamp_s: float = 0.0
+
+    @classmethod
+    def unchecked(
+        cls,
+        ranges_m: NDArray[np.float64],
+        angles_rad: NDArray[np.float64],
+        pose_world: NDArray[np.float64] | None,
+        stamp_s: float,
+    ) -> Scan:
+        """A scan of arrays the caller has made right, kept as they are: no checks, no copies.
+
+        For trusted producers (a simulator's scan, every control period); everyone else
+        uses the checking constructor.
+
+        Args:
+            ranges_m: ``(B,)`` float64 ranges, read-only, owned by the scan from now on.
+            angles_rad: ``(B,)`` float64 finite beam angles, read-only.
+            pose_world: ``(3,)`` float64 pose with a wrapped yaw, read-only, or ``None``.
+            stamp_s: Time stamp in seconds.
+        """
+        scan = object.__new__(cls)
+        scan.__dict__.update(
+            ranges_m=ranges_m, angles_rad=angles_rad, pose_world=pose_world, stamp_s=stamp_s
+        )
+        return scan
 
     def __post_init__(self) -> None:
         ranges = np.array(self.ranges_m, dtype=float)

@@ -17,7 +17,10 @@ built twice, once per job, each in a client of its own:
 
 The robot is moved kinematically (``resetBasePositionAndOrientation``); the physics is
 never stepped. Collisions are found with ``getClosestPoints`` against the few boxes whose
-bounding boxes a numpy broadphase picks out.
+bounding boxes a compiled broadphase picks out. Bullet is not asked where the exact 2D
+distance to every box (:func:`box_clearance`) proves the disc clear by
+:data:`CLEARANCE_MARGIN_M`: the answer would be "no contact" there, so the results are the
+same, and a step in open space costs no query at all.
 
 Odometry follows the odometry motion model of Thrun, Burgard and Fox, *Probabilistic
 Robotics*, section 5.4 (``sample_motion_model_odometry``): the true increment
@@ -32,6 +35,7 @@ import weakref
 from dataclasses import dataclass
 from types import TracebackType
 
+import numba
 import numpy as np
 import pybullet as p
 from numpy.typing import ArrayLike, NDArray
@@ -56,6 +60,12 @@ from worlds.world import UNKNOWN_KIND, World, boxes_contain
 
 # Touching is not a collision; 1 nm absorbs rounding in Bullet's distance queries.
 CONTACT_TOLERANCE_M = 1e-9
+
+# Bullet is asked about a disc only when the exact distance from its centre to the nearest
+# box is within this of its radius (m). Bullet's disc-to-box distances are within 2 um of
+# the exact ones (measured near every box of the warehouse), so a disc farther away is
+# certainly clear (tests/sim/test_simulator.py checks Bullet's answers there).
+CLEARANCE_MARGIN_M = 1e-3
 
 # A step's arc is checked for collisions at centres this fraction of the robot radius
 # apart, so no obstacle, however thin, can be jumped over in one step.
@@ -131,6 +141,7 @@ class Simulator:
         self._lidar_rng, self._odom_rng = _spawn_rngs(seed)
         self._angles = frozen_array(self.lidar.angles())
         self._boxes = world.box_array()
+        self._frames = box_frames(self._boxes)
         grid_backend = self.lidar.backend != "pybullet"
         self._grid_lidar = GridLidar(world, self.lidar) if grid_backend else None
         self._pose: tuple[float, float, float] | None = None
@@ -378,6 +389,10 @@ class Simulator:
     ) -> bool:
         """Whether the disc hits an obstacle anywhere on the arc (end point included)."""
         arc_m = abs(v_mps) * dt_s
+        # Every point of the arc lies within its length of the start.
+        reach_m = self.robot.radius_m + CLEARANCE_MARGIN_M + arc_m
+        if box_clearance(pose[0], pose[1], self._frames) > reach_m:
+            return False
         n = max(1, math.ceil(arc_m / (ARC_CHECK_SPACING_RADII * self.robot.radius_m)))
         xy = np.empty((n, 2))
         for i in range(n):
@@ -414,10 +429,14 @@ class Simulator:
         hit = np.zeros(len(xy), dtype=bool)
         if len(self._solid_ids) == 0:
             return hit
-        rows, cols = near_boxes(np.ascontiguousarray(xy), self._reach_lo, self._reach_hi)
+        xy = np.ascontiguousarray(xy)
+        rows, cols = near_boxes(xy, self._reach_lo, self._reach_hi)
+        if not rows:
+            return hit
+        unsure = box_clearances(xy, self._frames) <= self.robot.radius_m + CLEARANCE_MARGIN_M
         z = self.robot.height_m / 2.0
         for m, k in zip(rows, cols, strict=True):
-            if hit[m]:
+            if hit[m] or not unsure[m]:
                 continue
             points = p.getClosestPoints(
                 bodyA=-1,
@@ -448,7 +467,8 @@ class Simulator:
         pose = self._require_reset()
         # The robot's disc is clear of every box, so its centre lies in none: no inside test.
         ranges = self.lidar.corrupt(self._cast_one(pose), self._lidar_rng)
-        return Scan(ranges, self._angles, pose_world=np.array(pose), stamp_s=stamp_s)
+        ranges.setflags(write=False)
+        return Scan.unchecked(ranges, self._angles, frozen_array(pose), float(stamp_s))
 
     def _cast_one(self, pose: tuple[float, float, float]) -> NDArray[np.float64]:
         """``(B,)`` :meth:`_cast` ranges of one pose."""
@@ -490,6 +510,39 @@ class Simulator:
         if self._rays is None:
             return np.full((len(q), len(self._angles)), np.inf)
         return self._rays.cast(q, num_threads)
+
+
+def box_frames(boxes: NDArray[np.float64]) -> NDArray[np.float64]:
+    """``(K, 6)`` rows ``[x, y, cos yaw, sin yaw, length / 2, width / 2]`` of ``(K, 5)`` box
+    rows ``[x, y, yaw, length, width]``: what :func:`box_clearance` reads."""
+    b = np.asarray(boxes, dtype=float).reshape(-1, 5)
+    return np.column_stack(
+        [b[:, 0], b[:, 1], np.cos(b[:, 2]), np.sin(b[:, 2]), b[:, 3] / 2.0, b[:, 4] / 2.0]
+    )
+
+
+@numba.njit(cache=True)
+def box_clearance(x: float, y: float, frames: NDArray[np.float64]) -> float:
+    """Exact distance from the point ``(x, y)`` to the nearest box of :func:`box_frames` (m):
+    :func:`worlds.distances.box_distance`'s formula, compiled for one point; 0 inside a box,
+    ``inf`` without boxes."""
+    best = math.inf
+    for k in range(frames.shape[0]):
+        dx, dy = x - frames[k, 0], y - frames[k, 1]
+        c, s = frames[k, 2], frames[k, 3]
+        du = max(abs(c * dx + s * dy) - frames[k, 4], 0.0)
+        dv = max(abs(-s * dx + c * dy) - frames[k, 5], 0.0)
+        best = min(best, math.hypot(du, dv))
+    return best
+
+
+@numba.njit(cache=True)
+def box_clearances(xy: NDArray[np.float64], frames: NDArray[np.float64]) -> NDArray[np.float64]:
+    """``(M,)`` :func:`box_clearance` of ``(M, 2)`` points (m)."""
+    out = np.empty(xy.shape[0])
+    for m in range(xy.shape[0]):
+        out[m] = box_clearance(xy[m, 0], xy[m, 1], frames)
+    return out
 
 
 def _spawn_rngs(seed: int) -> tuple[np.random.Generator, np.random.Generator]:
