@@ -82,6 +82,7 @@ from pathlib import Path
 from typing import Any, SupportsFloat
 
 import gymnasium as gym
+import numba
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
@@ -132,12 +133,6 @@ def observation(
     Returns:
         ``(B + 5,)`` float32, a new array.
     """
-    n = len(ranges_m)
-    out = np.empty(n + OBS_EXTRA, np.float32)
-    # fmin ignores nan, so no-returns (inf) and dropped beams (nan) both read max range;
-    # the division runs in float64 and is rounded once into the float32 output.
-    ranges = np.fmin(ranges_m, max_range_m)
-    np.divide(ranges, max_range_m, out=out[:n], casting="same_kind")
     x, y, yaw = pose_estimate.tolist()
     gx, gy = goal_xy.tolist()
     dx, dy = gx - x, gy - y
@@ -145,14 +140,37 @@ def observation(
     bearing = math.atan2(-s * dx + c * dy, c * dx + s * dy)
     (a, b, _), (_, d, _), (_, _, var_yaw) = cov.tolist()
     worst_var = 0.5 * (a + d) + math.sqrt(0.25 * (a - d) ** 2 + b * b)
-    out[n:] = (
+    out = np.empty(len(ranges_m) + OBS_EXTRA, np.float32)
+    _fill_observation(
+        np.asarray(ranges_m, dtype=np.float64),
+        max_range_m,
         min(math.hypot(dx, dy) / distance_scale_m, 1.0),
         math.cos(bearing),
         math.sin(bearing),
         min(math.sqrt(max(worst_var, 0.0)) / UNCERTAINTY_SCALE_M, 1.0),
         min(math.sqrt(max(var_yaw, 0.0)) / math.pi, 1.0),
+        out,
     )
     return out
+
+
+@numba.njit(cache=True)
+def _fill_observation(
+    ranges_m, max_range_m, goal_distance, cos_bearing, sin_bearing, u_xy, u_yaw, out
+):
+    """Write :func:`observation`'s entries into ``out``: each range as
+    ``np.fmin(r, max_range_m) / max_range_m`` (no-returns and dropped beams, ``nan``, read
+    the maximum range), divided in float64 and rounded once to float32, then the five
+    extras (computed by the caller in Python's ``math``, rounded to float32 here)."""
+    n = ranges_m.size
+    for i in range(n):
+        r = ranges_m[i]
+        out[i] = (max_range_m if (r != r or r > max_range_m) else r) / max_range_m
+    out[n] = goal_distance
+    out[n + 1] = cos_bearing
+    out[n + 2] = sin_bearing
+    out[n + 3] = u_xy
+    out[n + 4] = u_yaw
 
 
 class NavigationEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]):

@@ -15,8 +15,9 @@ built twice, once per job, each in a client of its own:
   0.04 m margin rounds box corners). Solids are what the robot collides with, beside the
   robot's own body.
 
-The robot is moved kinematically (``resetBasePositionAndOrientation``); the physics is
-never stepped. Collisions are found with ``getClosestPoints`` against the few boxes whose
+The robot is moved kinematically (``resetBasePositionAndOrientation``, when
+:attr:`Simulator.client_id` is read: nothing the simulator computes reads the body); the
+physics is never stepped. Collisions are found with ``getClosestPoints`` against the few boxes whose
 bounding boxes a compiled broadphase picks out. Bullet is not asked where the exact 2D
 distance to every box (:func:`box_clearance`) proves the disc clear by
 :data:`CLEARANCE_MARGIN_M`: the answer would be "no contact" there, so the results are the
@@ -145,6 +146,8 @@ class Simulator:
         grid_backend = self.lidar.backend != "pybullet"
         self._grid_lidar = GridLidar(world, self.lidar) if grid_backend else None
         self._pose: tuple[float, float, float] | None = None
+        # The pose the robot's body was last put at (see client_id).
+        self._body_pose: tuple[float, float, float] | None = None
         self._odom: tuple[float, float, float] | None = None
 
         self._cids: list[int] = []
@@ -242,8 +245,18 @@ class Simulator:
 
     @property
     def client_id(self) -> int:
-        """The PyBullet client id (for inspection; do not disconnect it yourself)."""
-        return self._client()
+        """The PyBullet client id (for inspection; do not disconnect it yourself). Reading it
+        puts the robot's body at the current true pose: read it again after moving."""
+        cid = self._client()
+        if self._body_pose is not self._pose:
+            pose = self._body_pose = self._pose
+            p.resetBasePositionAndOrientation(
+                self._robot_id,
+                [pose[0], pose[1], self.robot.height_m / 2.0],
+                yaw_quaternion(pose[2]),
+                physicsClientId=cid,
+            )
+        return cid
 
     @property
     def closed(self) -> bool:
@@ -297,7 +310,7 @@ class Simulator:
         x, y, yaw = self._free_pose(pose)
         if seed is not None:
             self._lidar_rng, self._odom_rng = _spawn_rngs(seed)
-        self._place((x, y, yaw))
+        self._pose = (x, y, yaw)
         self._odom = self._pose
         return self.pose
 
@@ -311,7 +324,7 @@ class Simulator:
             The ``(3,)`` pose placed.
         """
         self._require_reset()
-        self._place(self._free_pose(pose))
+        self._pose = self._free_pose(pose)
         return self.pose
 
     def _free_pose(self, pose: ArrayLike) -> tuple[float, float, float]:
@@ -356,13 +369,13 @@ class Simulator:
         rot1, trans, rot2 = arc_increment(v_mps, w_radps, dt_s)
         new_pose = apply_increment(pose, rot1, trans, rot2)
         if self._arc_collides(pose, v_mps, w_radps, dt_s):
-            return StepResult(frozen_array(pose), frozen_array(self._odom), collided=True)
-        self._place(new_pose)
+            return StepResult(_read_only(pose), _read_only(self._odom), collided=True)
+        self._pose = new_pose
         # The odometry model: the encoders see the true increment, corrupted.
         s1, st, s2 = self.odometry.stds(rot1, trans, rot2)
         e1, et, e2 = self._odom_rng.standard_normal(3).tolist()
         self._odom = apply_increment(self._odom, rot1 - s1 * e1, trans - st * et, rot2 - s2 * e2)
-        return StepResult(frozen_array(new_pose), frozen_array(self._odom), collided=False)
+        return StepResult(_read_only(new_pose), _read_only(self._odom), collided=False)
 
     @property
     def pose(self) -> NDArray[np.float64]:
@@ -374,15 +387,6 @@ class Simulator:
         """The odometry pose, ``(3,)`` odometry frame (a copy)."""
         self._require_reset()
         return np.array(self._odom)
-
-    def _place(self, pose: tuple[float, float, float]) -> None:
-        self._pose = pose
-        p.resetBasePositionAndOrientation(
-            self._robot_id,
-            [pose[0], pose[1], self.robot.height_m / 2.0],
-            yaw_quaternion(pose[2]),
-            physicsClientId=self._cid,
-        )
 
     def _arc_collides(
         self, pose: tuple[float, float, float], v_mps: float, w_radps: float, dt_s: float
@@ -468,7 +472,7 @@ class Simulator:
         # The robot's disc is clear of every box, so its centre lies in none: no inside test.
         ranges = self.lidar.corrupt(self._cast_one(pose), self._lidar_rng)
         ranges.setflags(write=False)
-        return Scan.unchecked(ranges, self._angles, frozen_array(pose), float(stamp_s))
+        return Scan.unchecked(ranges, self._angles, _read_only(pose), float(stamp_s))
 
     def _cast_one(self, pose: tuple[float, float, float]) -> NDArray[np.float64]:
         """``(B,)`` :meth:`_cast` ranges of one pose."""
@@ -542,6 +546,14 @@ def box_clearances(xy: NDArray[np.float64], frames: NDArray[np.float64]) -> NDAr
     out = np.empty(xy.shape[0])
     for m in range(xy.shape[0]):
         out[m] = box_clearance(xy[m, 0], xy[m, 1], frames)
+    return out
+
+
+def _read_only(values: tuple[float, ...]) -> NDArray[np.float64]:
+    """A read-only float array of a tuple of floats (:func:`~worlds.records.frozen_array`
+    without its dtype conversion)."""
+    out = np.array(values)
+    out.setflags(write=False)
     return out
 
 
