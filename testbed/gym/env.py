@@ -233,6 +233,7 @@ class NavigationEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]):
         self._loop: ClosedLoop | None = None
         self._state: LoopStep | None = None
         self._goal = np.zeros(2)
+        self._goal_xy = (0.0, 0.0)
         self._path: NDArray[np.float64] | None = None
         self._trail: list[NDArray[np.float64]] = []
         self._distance = math.inf
@@ -251,6 +252,7 @@ class NavigationEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]):
         episode_seed = int(self.np_random.integers(_EPISODE_SEED_LIMIT))
         cfg = self.config
         self._goal, self._path = goal, path
+        self._goal_xy = tuple(goal.tolist())
         self._localiser = None
         if cfg.localisation != "ground_truth":
             self._localiser = make_localiser(cfg, self.grid, localiser_rng(episode_seed))
@@ -283,20 +285,23 @@ class NavigationEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]):
             raise RuntimeError("call reset() before step()")
         v, w = _action(action)
         cfg = self.config
-        self._state = self._loop.step(v * cfg.max_speed_mps, w * cfg.max_turn_radps)
+        state = self._state = self._loop.step(v * cfg.max_speed_mps, w * cfg.max_turn_radps)
         if self.render_mode is not None:  # the trail is drawn by render() only
-            self._trail.append(self._state.pose_true[:2].copy())
+            self._trail.append(state.pose_true[:2].copy())
         self._steps += 1
         self._check_monitor()
+        pose = state.pose_true.tolist()
+        x, y = pose[0], pose[1]
         x0, y0, x1, y1 = self.world.bounds
-        x, y, _ = self._state.pose_true.tolist()
-        collided = self._state.collided or not (x0 <= x <= x1 and y0 <= y <= y1)
-        distance = self._distance_to_goal()
+        collided = state.collided or not (x0 <= x <= x1 and y0 <= y <= y1)
+        gx, gy = self._goal_xy
+        distance = math.hypot(x - gx, y - gy)
         reached = distance <= cfg.goal_radius_m
         reward = cfg.progress_reward * (self._distance - distance) - cfg.time_penalty
         reward += cfg.goal_reward * reached - cfg.collision_penalty * collided
         self._distance = distance
-        return self._observe(), float(reward), reached or collided, False, self._info(collided)
+        info = self._info(collided, pose)
+        return self._observe(), float(reward), reached or collided, False, info
 
     def _episode(
         self, options: Mapping[str, Any]
@@ -369,7 +374,7 @@ class NavigationEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]):
 
     def _distance_to_goal(self) -> float:
         x, y, _ = self._state.pose_true.tolist()
-        gx, gy = self._goal.tolist()
+        gx, gy = self._goal_xy
         return math.hypot(x - gx, y - gy)
 
     def _observe(self) -> NDArray[np.float32]:
@@ -383,31 +388,39 @@ class NavigationEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]):
             self._diagonal_m,
         )
 
-    def _info(self, collided: bool) -> dict[str, Any]:
+    def _info(self, collided: bool, pose: list[float] | None = None) -> dict[str, Any]:
+        """The step's info; ``pose`` is the true pose as floats when the caller has it."""
         state, cfg = self._state, self.config
-        x, y, yaw = state.pose_true.tolist()
-        ex, ey, eyaw = state.estimate.tolist()
+        x, y, yaw = state.pose_true.tolist() if pose is None else pose
+        if self._localiser is None:  # ground truth: the estimate is the true pose
+            ex, ey, eyaw = x, y, yaw
+        else:
+            ex, ey, eyaw = state.estimate.tolist()
         # APE with evo's definitions (testbed.experiments.metrics.ape), for one pose without
         # its array checks, which would cost a fifth of a ground-truth step.
         error_m = math.hypot(ex - x, ey - y)
         layer_cost = None if self._layer_at is None else self._layer_at(x, y)
         cost = layer_cost if cfg.cost == "layer" else float(error_m > cfg.error_threshold_m)
+        if cfg.info == "lean":
+            return {
+                "cost": cost,
+                "localisation_error_m": error_m,
+                "is_success": self._distance <= cfg.goal_radius_m,
+                "collided": collided,
+            }
+        flag, risk = self._monitor_check
         info: dict[str, Any] = {
             "cost": cost,
             "localisation_error_m": error_m,
             "is_success": self._distance <= cfg.goal_radius_m,
             "collided": collided,
-        }
-        if cfg.info == "lean":
-            return info
-        info |= {
             "heading_error_rad": abs(wrap_scalar(eyaw - yaw)),
             "distance_to_goal_m": self._distance,
             "pose_true": np.array(state.pose_true),
             "pose_estimate": np.array(state.estimate),
             "n_particles": particle_count(self._localiser),
-            "monitor_flag": self._monitor_check[0],
-            "monitor_risk": self._monitor_check[1],
+            "monitor_flag": flag,
+            "monitor_risk": risk,
         }
         if layer_cost is not None:
             info["layer_cost"] = layer_cost
@@ -489,13 +502,19 @@ def info_fields(config: NavEnvConfig, has_layer: bool) -> dict[str, tuple[type, 
 def _action(action: ArrayLike) -> tuple[float, float]:
     """A checked action as ``(v, w)`` floats clipped to ``[-1, 1]``."""
     if type(action) is np.ndarray and action.shape == (2,) and action.dtype.kind == "f":
-        values = action.tolist()
+        v, w = action.tolist()
     else:
         values = np.asarray(action, dtype=float).ravel().tolist()
-    if len(values) != 2 or not (math.isfinite(values[0]) and math.isfinite(values[1])):
+        if len(values) != 2:
+            raise InputError(f"need two finite numbers (v, w), got {action!r}", field="action")
+        v, w = values
+    # Comparisons with nan are false: this fails on nan and on infinities.
+    if not (-math.inf < v < math.inf and -math.inf < w < math.inf):
         raise InputError(f"need two finite numbers (v, w), got {action!r}", field="action")
-    v, w = values
-    return min(max(v, -1.0), 1.0), min(max(w, -1.0), 1.0)
+    return (
+        -1.0 if v < -1.0 else 1.0 if v > 1.0 else v,
+        -1.0 if w < -1.0 else 1.0 if w > 1.0 else w,
+    )
 
 
 def _point_cost(layer: CostFunction | None) -> Callable[[float, float], float] | None:
