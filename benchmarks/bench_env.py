@@ -2,9 +2,11 @@
 
 Same world, lidar and random commands. Baselines, each measured in this run:
 
-- **today's env**: the ground-truth env as it was when issue 18 was filed, on today's
-  default PyBullet lidar (``reference_env.TodayNavigationEnv``, through ``gymnasium.make``
-  with the registered env's wrappers);
+- **today's env**: the ground-truth env as it was when issue 18 was filed, on the
+  simulator as it was then, with today's default PyBullet lidar
+  (``reference_env.TodayNavigationEnv``, through ``gymnasium.make`` with the registered
+  env's wrappers); beside it the same env code on this simulator
+  (``reference_env.TodayEnvCode``, the baseline before the simulator's step got lean);
 - **the raw simulator loop**: the bare ``Simulator.step`` + ``Simulator.scan`` loop (what
   every env step must do anyway), on the same lidar as the env it is compared with.
 
@@ -24,7 +26,7 @@ import time
 
 import gymnasium as gym
 import numpy as np
-from reference_env import TODAY_ENV_ID
+from reference_env import TODAY_ENV_CODE_ID, TODAY_ENV_ID
 from rich.console import Console
 from rich.table import Table
 from timing import best_seconds, cpu_clock, load_note, median_ratio, median_seconds, rounds_of
@@ -123,6 +125,27 @@ def env_runner(actions, env_id=ENV_ID, **kwargs):
     return run, env.close
 
 
+def observations(actions, env_id=ENV_ID, **kwargs):
+    """Every observation one env gives under ``actions`` (see :func:`env_runner`)."""
+    env = gym.make(env_id, **kwargs)
+    out = [env.reset(seed=SEED)[0]]
+    for a in actions:
+        obs, _, terminated, truncated, _ = env.step(a)
+        out.append(obs)
+        if terminated or truncated:
+            out.append(env.reset()[0])
+    env.close()
+    return np.array(out)
+
+
+def check_baselines(actions):
+    """Today's envs must give this env's numbers: only their time may differ."""
+    ours = observations(actions)
+    for env_id in (TODAY_ENV_ID, TODAY_ENV_CODE_ID):
+        if not np.array_equal(observations(actions, env_id), ours):
+            raise RuntimeError(f"{env_id} does not reproduce {ENV_ID}'s observations")
+
+
 def single_env(actions, clock=cpu_clock, env_id=ENV_ID, **kwargs):
     """Steps/s of one env (see :func:`env_runner`), per CPU second by default, per wall
     second with ``clock=time.perf_counter``."""
@@ -162,10 +185,12 @@ def main():
     layer = {"cost": "layer", "cost_layer": cost_layer()}
     for kwargs in (mcl, grid, table):  # load the numba kernels' caches and the table
         single_env(actions[:50], **kwargs)
+    check_baselines(actions)
     # The loops the acceptance ratios compare run side by side, round after round, so a
     # drift of the machine's load favours none of them (medians of per-round ratios).
     loops = [
         ("today's env: ground truth, PyBullet lidar (baseline)", env_runner(actions, TODAY_ENV_ID)),
+        ("today's env code on this simulator", env_runner(actions, TODAY_ENV_CODE_ID)),
         ("raw Simulator.step + scan loop, PyBullet lidar", raw_runner(actions)),
         ("env, ground truth", env_runner(actions)),
         ("raw Simulator.step + scan loop, grid lidar", raw_runner(actions, **grid)),
@@ -226,16 +251,17 @@ def main():
         return "met" if value >= aim else "NOT met"
 
     # Rates are steps / time: a ratio of rates is the inverse ratio of the times.
-    ratio = median_ratio(times, 0, 4)
+    ratio = median_ratio(times, 0, 5)
     console.print(
         f"ground-truth env with the grid lidar vs today's env: {ratio:.2f}x "
-        f"(target >= {AIM_GRID_VS_TODAY:g}x: {verdict(ratio, AIM_GRID_VS_TODAY)})"
+        f"(target >= {AIM_GRID_VS_TODAY:g}x: {verdict(ratio, AIM_GRID_VS_TODAY)}; "
+        f"vs today's env code on this simulator {median_ratio(times, 1, 5):.2f}x)"
     )
-    ratio = median_ratio(times, 1, 2)
+    ratio = median_ratio(times, 2, 3)
     console.print(
         f"ground-truth env vs the raw simulator loop (PyBullet lidar): {ratio:.2f}x "
         f"(target >= {AIM_ENV_VS_RAW:g}x: {verdict(ratio, AIM_ENV_VS_RAW)}; "
-        f"grid lidar: {median_ratio(times, 3, 4):.2f}x)"
+        f"grid lidar: {median_ratio(times, 4, 5):.2f}x)"
     )
     best = max(scaling["PyBullet"])
     console.print(

@@ -1,12 +1,24 @@
 """Today's gym env (before issue 18), kept here as the baseline of ``bench_env.py``.
 
-:class:`TodayNavigationEnv` is :class:`~testbed.gym.env.NavigationEnv` with the step and
-info code the env had when issue 18 was filed: the action checked and clipped with numpy,
-the trail kept whether or not anything renders, the info built from array slices and
-the cost layer read through numpy. Its numbers are the env's bit for bit (the library's
-speed-ups keep them); only the time differs. It runs on today's default lidar, PyBullet's.
-Not library code: benchmarks make it by :data:`TODAY_ENV_ID` to measure "today's env" in
-the same run, with the wrappers ``gymnasium.make`` adds to the registered env.
+:class:`TodayNavigationEnv` is :class:`~testbed.gym.env.NavigationEnv` as it was when
+issue 18 was filed, on the simulator as it was then:
+
+- **the env's step and info**: the action checked and clipped with numpy, the trail kept
+  whether or not anything renders, the info built from array slices, the cost layer read
+  through numpy, the observation's ranges divided into a float64 temporary;
+- **the simulator** (:class:`TodayEnvSimulator`): ``reference_loop.TodaySimulator`` (the
+  PyBullet lidar's mesh, caps included, among the solids, a scan through the general batch
+  path, the broadphase in numpy) with what issue 18 then made lean put back too: the
+  lidar noise in numpy, the checking :class:`~worlds.lidar.Scan` constructor, Bullet
+  asked about every broadphase pair, the robot's body moved every step, step results
+  through ``frozen_array``.
+
+:class:`TodayEnvCode` is the first half alone (today's env code on this simulator), the
+baseline the bench used before the simulator got its share.
+Their numbers are the env's bit for bit (the library's speed-ups keep them); only the time
+differs. They run on today's default lidar, PyBullet's. Not library code: benchmarks make
+them by :data:`TODAY_ENV_ID` and :data:`TODAY_ENV_CODE_ID` to measure "today's env" in the
+same run, with the wrappers ``gymnasium.make`` adds to the registered env.
 """
 
 from __future__ import annotations
@@ -15,19 +27,111 @@ import math
 
 import gymnasium as gym
 import numpy as np
+import pybullet as p
+from numpy.typing import ArrayLike, NDArray
+from reference_loop import TodaySimulator
 
 from testbed import MAX_EPISODE_STEPS
 from testbed.gym.cost_layer import layer_costs
-from testbed.gym.env import NavigationEnv
+from testbed.gym.env import OBS_EXTRA, UNCERTAINTY_SCALE_M, NavigationEnv
 from testbed.localisation.protocol import particle_count
+from testbed.sim.bodies import yaw_quaternion
+from testbed.sim.motion import apply_increment, arc_increment
+from testbed.sim.simulator import ARC_CHECK_SPACING_RADII, StepResult
 from worlds.errors import InputError
+from worlds.lidar import LidarSpec, Scan
+from worlds.records import frozen_array
 from worlds.se2 import wrap_scalar
 
 TODAY_ENV_ID = "bench/TodayWarehouse-v0"
+TODAY_ENV_CODE_ID = "bench/TodayEnvCodeWarehouse-v0"
 
 
-class TodayNavigationEnv(NavigationEnv):
-    """The env's step as it was before issue 18 (see the module docstring)."""
+def corrupt(lidar: LidarSpec, true_ranges_m: ArrayLike, rng: np.random.Generator):
+    """``LidarSpec.corrupt`` before issue 18: the same draws and numbers, in numpy."""
+    r = np.asarray(true_ranges_m, dtype=float)
+    noisy = r + rng.normal(0.0, lidar.range_noise_std_m, size=r.shape)
+    noisy = np.where((noisy < lidar.min_range_m) | (noisy > lidar.max_range_m), np.inf, noisy)
+    noisy = np.where(np.isfinite(r), noisy, np.inf)
+    dropped = rng.random(r.shape) < lidar.dropout_prob
+    return np.where(dropped, np.nan, noisy)
+
+
+def observation(ranges_m, max_range_m, pose_estimate, cov, goal_xy, distance_scale_m):
+    """``testbed.gym.env.observation`` before issue 18 (the same numbers)."""
+    n = len(ranges_m)
+    out = np.empty(n + OBS_EXTRA, np.float32)
+    out[:n] = np.fmin(ranges_m, max_range_m) / max_range_m
+    x, y, yaw = pose_estimate.tolist()
+    dx, dy = float(goal_xy[0]) - x, float(goal_xy[1]) - y
+    c, s = math.cos(yaw), math.sin(yaw)
+    bearing = math.atan2(-s * dx + c * dy, c * dx + s * dy)
+    (a, b, _), (_, d, _), (_, _, var_yaw) = cov.tolist()
+    worst_var = 0.5 * (a + d) + math.sqrt(0.25 * (a - d) ** 2 + b * b)
+    out[n:] = (
+        min(math.hypot(dx, dy) / distance_scale_m, 1.0),
+        math.cos(bearing),
+        math.sin(bearing),
+        min(math.sqrt(max(worst_var, 0.0)) / UNCERTAINTY_SCALE_M, 1.0),
+        min(math.sqrt(max(var_yaw, 0.0)) / math.pi, 1.0),
+    )
+    return out
+
+
+class TodayEnvSimulator(TodaySimulator):
+    """The simulator before issue 18 (see the module docstring)."""
+
+    def _place(self, pose: tuple[float, float, float]) -> None:
+        self._pose = pose
+        p.resetBasePositionAndOrientation(
+            self._robot_id,
+            [pose[0], pose[1], self.robot.height_m / 2.0],
+            yaw_quaternion(pose[2]),
+            physicsClientId=self._cid,
+        )
+
+    def reset(self, pose: ArrayLike, seed: int | None = None) -> NDArray[np.float64]:
+        placed = super().reset(pose, seed)
+        self._place(self._pose)
+        return placed
+
+    def step(self, v_mps: float, w_radps: float, dt_s: float) -> StepResult:
+        pose = self._require_reset()
+        if not (math.isfinite(v_mps) and math.isfinite(w_radps)):
+            raise InputError(f"command ({v_mps!r}, {w_radps!r}) is not finite", field="command")
+        if not (math.isfinite(dt_s) and dt_s > 0.0):
+            raise InputError(f"must be positive, got {dt_s!r}", field="dt_s")
+        rot1, trans, rot2 = arc_increment(v_mps, w_radps, dt_s)
+        new_pose = apply_increment(pose, rot1, trans, rot2)
+        if self._arc_collides(pose, v_mps, w_radps, dt_s):
+            return StepResult(frozen_array(pose), frozen_array(self._odom), collided=True)
+        self._place(new_pose)
+        s1, st, s2 = self.odometry.stds(rot1, trans, rot2)
+        e1, et, e2 = self._odom_rng.standard_normal(3).tolist()
+        self._odom = apply_increment(self._odom, rot1 - s1 * e1, trans - st * et, rot2 - s2 * e2)
+        return StepResult(frozen_array(new_pose), frozen_array(self._odom), collided=False)
+
+    def _arc_collides(
+        self, pose: tuple[float, float, float], v_mps: float, w_radps: float, dt_s: float
+    ) -> bool:
+        arc_m = abs(v_mps) * dt_s
+        n = max(1, math.ceil(arc_m / (ARC_CHECK_SPACING_RADII * self.robot.radius_m)))
+        xy = np.empty((n, 2))
+        for i in range(n):
+            rot1, trans, rot2 = arc_increment(v_mps, w_radps, dt_s * (i + 1) / n)
+            xy[i] = apply_increment(pose, rot1, trans, rot2)[:2]
+        return bool(self._discs_collide(xy[::-1], stop_at_first=True).any())
+
+    def scan(self, stamp_s: float = 0.0) -> Scan:
+        pose = self._require_reset()
+        true_ranges = self._cast(np.array([pose]), num_threads=1)[0]
+        ranges = corrupt(self.lidar, true_ranges, self._lidar_rng)
+        return Scan(ranges, self._angles, pose_world=np.array(pose), stamp_s=stamp_s)
+
+
+class TodayEnvCode(NavigationEnv):
+    """The env's step, info and observation as they were before issue 18, on this
+    simulator (see the module docstring)."""
 
     def step(self, action):
         if not self._trail:
@@ -56,7 +160,18 @@ class TodayNavigationEnv(NavigationEnv):
     def _distance_to_goal(self):
         return math.hypot(*(self._state.pose_true[:2] - self._goal).tolist())
 
-    def _info(self, collided):
+    def _observe(self):
+        state = self._state
+        return observation(
+            state.scan.ranges_m,
+            self.config.lidar.max_range_m,
+            state.estimate,
+            state.cov,
+            self._goal,
+            self._diagonal_m,
+        )
+
+    def _info(self, collided, pose=None):
         pose, estimate = self._state.pose_true.copy(), self._state.estimate
         error_m = math.hypot(*(estimate[:2] - pose[:2]))
         info = {
@@ -80,10 +195,21 @@ class TodayNavigationEnv(NavigationEnv):
         return info
 
 
-if TODAY_ENV_ID not in gym.registry:
-    gym.register(
-        id=TODAY_ENV_ID,
-        entry_point=TodayNavigationEnv,
-        max_episode_steps=MAX_EPISODE_STEPS,
-        kwargs={"world": "warehouse", "lidar": {"backend": "pybullet"}},
-    )
+class TodayNavigationEnv(TodayEnvCode):
+    """Today's env code on today's simulator (see the module docstring)."""
+
+    def __init__(self, *args, **kwargs) -> None:
+        super().__init__(*args, **kwargs)
+        cfg = self.config
+        self._sim.close()
+        self._sim = TodayEnvSimulator(self.world, cfg.lidar, cfg.robot, cfg.odometry)
+
+
+for env_id, entry_point in ((TODAY_ENV_ID, TodayNavigationEnv), (TODAY_ENV_CODE_ID, TodayEnvCode)):
+    if env_id not in gym.registry:
+        gym.register(
+            id=env_id,
+            entry_point=entry_point,
+            max_episode_steps=MAX_EPISODE_STEPS,
+            kwargs={"world": "warehouse", "lidar": {"backend": "pybullet"}},
+        )

@@ -108,10 +108,11 @@ class LidarSpec:
         # Every beam's noise, then every beam's dropout draw, whatever the probability.
         noisy = rng.normal(0.0, self.range_noise_std_m, size=r.shape)
         dropout_draws = rng.random(r.shape)
+        flat = r.ndim == 1 and r.flags.c_contiguous  # a scan: no reshaping
         _corrupt_kernel(
-            np.ascontiguousarray(r).reshape(-1),
-            noisy.reshape(-1),
-            dropout_draws.reshape(-1),
+            r if flat else np.ascontiguousarray(r).reshape(-1),
+            noisy if flat else noisy.reshape(-1),
+            dropout_draws if flat else dropout_draws.reshape(-1),
             self.min_range_m,
             self.max_range_m,
             self.dropout_prob,
