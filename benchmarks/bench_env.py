@@ -14,14 +14,21 @@ Envs go through ``gymnasium.make`` (wrappers included) with ground-truth localis
 with MCL in the loop (500 particles), with the grid and the lookup-table lidar
 (``lidar.backend``) and with a cost layer. Vector envs (total env steps per second) are
 ``gymnasium.make_vec``'s async workers and :class:`~testbed.gym.vector.NavigationVectorEnv`
-(blocks of envs per worker process over shared memory, or all in this process), with lean
-infos, against one env of the same kind. Episode resets are included where episodes
-end; each loop runs ``REPEATS`` times and the best run counts; single-process loops are
-timed in CPU seconds (the machine is shared), vector envs on the wall clock (they need 2
-free cores: the load average is printed beside). The last lines give one acceptance item
-each, with its target. Run with ``make bench``.
+with lean infos, against **one env**: one env of the same kind made by
+``gymnasium.make``, stepped in this process. **2 workers** is ``workers=2``: this process
+and one forked worker, each stepping a block of ``k`` envs per vector step
+(``k`` in :data:`BLOCKS`); ``1 process x k`` is ``workers=1``, the same block alone.
+Beside the wall clock each row gives the CPU time of all its processes per env step, and
+the last lines the CPU the two processes spend per vector step beyond the env steps
+themselves (waking, waiting, copying): the coordination cost, which the machine's load
+does not inflate as it inflates the wall clock. Episode resets are included where
+episodes end; each loop runs ``REPEATS`` times and the best run counts; single-process
+loops are timed in CPU seconds (the machine is shared), vector envs on the wall clock
+(they need 2 free cores: the load average is printed beside). The last lines give one
+acceptance item each, with its target. Run with ``make bench``.
 """
 
+import os
 import time
 
 import gymnasium as gym
@@ -47,8 +54,8 @@ REPEATS = 3
 ROUNDS = 3
 PARTICLES = 500
 SEED = 0
-# Envs per worker in the blocked vector env's second configuration.
-BLOCK = 4
+# Envs per process of the vector envs (each process steps a block of this many in turn).
+BLOCKS = (1, 2, 4, 8)
 AIM_GRID_VS_TODAY = 5.0
 AIM_ENV_VS_RAW = 0.9
 AIM_TWO_WORKERS = 1.8
@@ -155,19 +162,35 @@ def single_env(actions, clock=cpu_clock, env_id=ENV_ID, **kwargs):
     return rate
 
 
+def worker_cpu_seconds(pids):
+    """CPU seconds (user and system) the processes ``pids`` have used so far (Linux)."""
+    ticks = 0
+    for pid in pids:
+        with open(f"/proc/{pid}/stat") as stat:
+            fields = stat.read().rsplit(")", 1)[1].split()
+        ticks += int(fields[11]) + int(fields[12])  # utime, stime
+    return ticks / os.sysconf("SC_CLK_TCK")
+
+
 def vector_envs(actions, n_envs, **kwargs):
-    """Total env steps/s (wall clock) of a ``gymnasium.make_vec`` vector env (autoreset)."""
+    """A ``gymnasium.make_vec`` vector env of ``n_envs`` envs (autoreset), every env driven
+    by ``actions``: ``(wall, cpu)`` seconds per vector step, wall the best of
+    ``REPEATS`` runs, cpu the mean over them of this process's and its workers' CPU time."""
     envs = gym.make_vec(ENV_ID, num_envs=n_envs, **kwargs)
     envs.reset(seed=SEED)
     batch = np.repeat(actions[:, None, :], n_envs, axis=1)
+    procs = getattr(envs.unwrapped, "_procs", None) or getattr(envs.unwrapped, "processes", [])
+    pids = [proc.pid for proc in procs]
 
     def run():
         for a in batch:
             envs.step(a)
 
-    rate = n_envs * len(batch) / best_seconds(run, REPEATS)
+    cpu0 = cpu_clock() + worker_cpu_seconds(pids)
+    wall = best_seconds(run, REPEATS) / len(batch)
+    cpu = (cpu_clock() + worker_cpu_seconds(pids) - cpu0) / (REPEATS * len(batch))
     envs.close()
-    return rate
+    return wall, cpu
 
 
 def cost_layer():
@@ -219,32 +242,48 @@ def main():
     console.print(cpu)
 
     # Vector envs run in other processes: wall clock, against one env on the wall clock.
+    # "One env": one env made by gymnasium.make, stepped in this process. "2 workers":
+    # NavigationVectorEnv(workers=2), i.e. this process and one forked worker, each
+    # stepping a block of k envs per vector step; "1 process": workers=1, k envs here.
     lean = {"info": "lean"}
     wall = Table(title=f"vector envs, lean infos, wall clock ({load_note()} at the start)")
-    for col in ("lidar", "vector env", "envs", "total steps/s", "vs one env"):
+    columns = ("lidar", "vector env", "envs", "steps/s", "vs one env", "us/step", "CPU us/env step")
+    for col in columns:
         wall.add_column(col, justify="left" if col in ("lidar", "vector env") else "right")
-    scaling = {}
+    scaling, extra_cpu = {}, {}
     for lidar_name, kwargs in (("PyBullet", lean), ("grid", {**lean, **grid})):
         one = single_env(actions, clock=time.perf_counter, **kwargs)
+        one_cpu = 1.0 / single_env(actions, **kwargs)
+        wall.add_row(
+            lidar_name,
+            "one env (baseline)",
+            "1",
+            f"{one:.0f}",
+            "1.00x",
+            f"{1e6 / one:.0f}",
+            f"{1e6 * one_cpu:.0f}",
+        )
         ours = {"vectorization_mode": "vector_entry_point", **kwargs}
-        candidates = [
-            ("one env (baseline)", 1, one),
-            (
-                "gymnasium async, 2 workers",
-                2,
-                vector_envs(actions, 2, vectorization_mode="async", **kwargs),
-            ),
-            ("NavigationVectorEnv, in this process", 2, vector_envs(actions, 2, workers=1, **ours)),
-            ("NavigationVectorEnv, 2 workers", 2, vector_envs(actions, 2, workers=2, **ours)),
-            (
-                f"NavigationVectorEnv, 2 workers x {BLOCK} envs",
-                2 * BLOCK,
-                vector_envs(actions, 2 * BLOCK, workers=2, **ours),
-            ),
-        ]
-        for name, n, rate in candidates:
-            wall.add_row(lidar_name, name, str(n), f"{rate:.0f}", f"{rate / one:.2f}x")
-        scaling[lidar_name] = [rate / one for _, _, rate in candidates[3:]]
+        runs = [("gymnasium async, 2 workers", 2, None, {"vectorization_mode": "async", **kwargs})]
+        for k in BLOCKS:
+            runs.append((f"NavigationVectorEnv, 1 process x {k}", k, None, {"workers": 1, **ours}))
+            runs.append((f"NavigationVectorEnv, 2 workers x {k}", 2 * k, k, {"workers": 2, **ours}))
+        scaling[lidar_name], extra_cpu[lidar_name] = {}, {}
+        for name, n, k, vector_kwargs in runs:
+            seconds, cpu = vector_envs(actions, n, **vector_kwargs)
+            wall.add_row(
+                lidar_name,
+                name,
+                str(n),
+                f"{n / seconds:.0f}",
+                f"{n / seconds / one:.2f}x",
+                f"{1e6 * seconds:.0f}",
+                f"{1e6 * cpu / n:.0f}",
+            )
+            if k is not None:
+                scaling[lidar_name][k] = n / seconds / one
+                # CPU the two processes spend per vector step beyond the envs' own steps.
+                extra_cpu[lidar_name][k] = 1e6 * (cpu - n * one_cpu)
     console.print(wall)
 
     def verdict(value, aim):
@@ -263,14 +302,17 @@ def main():
         f"(target >= {AIM_ENV_VS_RAW:g}x: {verdict(ratio, AIM_ENV_VS_RAW)}; "
         f"grid lidar: {median_ratio(times, 4, 5):.2f}x)"
     )
-    best = max(scaling["PyBullet"])
-    console.print(
-        f"2 async workers vs one env (PyBullet lidar, NavigationVectorEnv): "
-        f"{scaling['PyBullet'][0]:.2f}x with 1 env each, {scaling['PyBullet'][1]:.2f}x with "
-        f"{BLOCK} each; grid lidar {scaling['grid'][0]:.2f}x, {scaling['grid'][1]:.2f}x "
-        f"(target >= {AIM_TWO_WORKERS:g}x: {verdict(best, AIM_TWO_WORKERS)}; needs 2 free "
-        f"cores, {load_note()})"
-    )
+    for lidar_name in scaling:
+        ratios = scaling[lidar_name]
+        best = max(ratios, key=ratios.get)
+        per_k = ", ".join(f"{ratios[k]:.2f}x with {k}" for k in BLOCKS)
+        cpu = ", ".join(f"{extra_cpu[lidar_name][k]:.0f}" for k in BLOCKS)
+        console.print(
+            f"2 workers (this process + 1 forked, k envs each) vs one env, {lidar_name} lidar: "
+            f"{ratios[best]:.2f}x with k = {best} (target >= {AIM_TWO_WORKERS:g}x: "
+            f"{verdict(ratios[best], AIM_TWO_WORKERS)}); {per_k}; CPU beyond the env steps: "
+            f"{cpu} us per vector step; wall-clock scaling needs 2 free cores, {load_note()}"
+        )
 
 
 if __name__ == "__main__":

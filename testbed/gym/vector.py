@@ -5,12 +5,16 @@
 
 - **Blocks**: ``workers`` processes, this one included, each step a contiguous block of
   the envs in turn: this process steps the first block while forked workers step the
-  others on one message each per vector step (``workers=1``: every env here, no
-  messages), so the cost of crossing processes is paid once per worker, not once per
-  env, and no core waits on a parent that only relays.
+  others (``workers=1``: every env here). The cost of crossing processes is paid once per
+  worker and vector step, not once per env, and no core waits on a parent that only
+  relays; more envs per worker spread that cost over more env steps.
+- **Semaphores, not messages**: a vector step wakes each worker by releasing its
+  semaphore and waits for the worker's, with nothing sent: the actions are read from and
+  the results written to shared memory, and only resets, renders, errors and closing go
+  through a pipe. A semaphore round trip costs about half a pipe message and its reply.
 - **Shared memory, no pickling**: actions, observations, rewards, flags and every info
   value (:func:`~testbed.gym.env.info_fields`, lean or full) sit in one shared anonymous
-  mapping the workers write in place; a step's message is a few bytes.
+  mapping the workers write in place.
 - **Shared world assets**: the world, its grid and spawn cells (and the grid lidar's
   raster and lookup table) are built once, in this process, before the workers are
   forked, which inherit them instead of rebuilding them.
@@ -20,8 +24,9 @@ envs: ``reset(seed=s)`` seeds env ``i`` with ``s + i``, autoreset is Gymnasium's
 ``NEXT_STEP`` (the step after an episode ends resets that env: reward 0, no flags, the
 reset's observation and info), infos are batched as ``SyncVectorEnv`` batches them
 (``info[key]`` of shape ``(num_envs, ...)`` and its mask ``info["_" + key]``), and each
-episode is truncated at ``max_episode_steps``. So one seed gives the same trajectories
-whatever the vectorisation (``tests/gym/test_vector.py``). Made by
+episode is truncated at ``max_episode_steps`` (as :class:`~gymnasium.wrappers.TimeLimit`
+truncates it). So one seed gives the same trajectories whatever the vectorisation
+(``tests/gym/test_vector.py``). Made by
 ``gymnasium.make_vec(id, num_envs, vectorization_mode="vector_entry_point", workers=2)``
 or directly (``make_vec``'s default mode for these ids). Workers are forked (Linux, macOS).
 """
@@ -42,7 +47,6 @@ import gymnasium as gym
 import numpy as np
 from gymnasium.vector import AutoresetMode
 from gymnasium.vector.utils import batch_space
-from gymnasium.wrappers import TimeLimit
 from numpy.typing import ArrayLike, NDArray
 
 from testbed.gym.env import NavigationEnv, info_fields, resolve_config, spaces
@@ -52,6 +56,11 @@ from worlds.errors import InputError
 
 # Seconds a closing worker gets to finish before it is terminated.
 _CLOSE_TIMEOUT_S = 5.0
+# Seconds between checks that a worker the parent waits for is still alive.
+_ALIVE_CHECK_S = 1.0
+# What a woken worker does (its slot of the shared "command" array): step its block, or
+# read a command from its pipe.
+_STEP, _PIPE = 0, 1
 
 
 class _Buffers:
@@ -91,6 +100,7 @@ class _Buffers:
             for k, (t, shape) in layout.items()
         }
         self.info_keys = tuple(fields)
+        self._info_arrays = [(k, self.arrays[f"info.{k}"]) for k in fields]
 
     def write(
         self,
@@ -107,21 +117,25 @@ class _Buffers:
         a["reward"][i] = reward
         a["terminated"][i] = terminated
         a["truncated"][i] = truncated
-        for k in self.info_keys:
-            a[f"info.{k}"][i] = info[k]
+        for k, values in self._info_arrays:
+            values[i] = info[k]
 
     def infos(self) -> dict[str, NDArray[Any]]:
         """The batched info (copies), with the all-true masks SyncVectorEnv would give."""
         n = len(self.arrays["reward"])
         out: dict[str, NDArray[Any]] = {}
-        for k in self.info_keys:
-            out[k] = self.arrays[f"info.{k}"].copy()
+        for k, values in self._info_arrays:
+            out[k] = values.copy()
             out[f"_{k}"] = np.ones(n, np.bool_)
         return out
 
 
 class _Block:
-    """Envs ``lo .. hi - 1`` of a vector, stepped in turn, results written to the buffers."""
+    """Envs ``lo .. hi - 1`` of a vector, stepped in turn, results written to the buffers.
+
+    Episodes are truncated here, as :class:`~gymnasium.wrappers.TimeLimit` truncates them
+    (at the ``max_episode_steps``-th step), without a wrapper's call per step.
+    """
 
     def __init__(
         self,
@@ -133,31 +147,33 @@ class _Block:
     ) -> None:
         self.lo = lo
         self.buffers = buffers
-        self.envs = []
-        for _ in range(lo, hi):
-            env: gym.Env = NavigationEnv(**env_kwargs)
-            if max_episode_steps is not None:
-                env = TimeLimit(env, max_episode_steps)
-            self.envs.append(env)
+        self.envs = [NavigationEnv(**env_kwargs) for _ in range(lo, hi)]
+        self.limit = math.inf if max_episode_steps is None else max_episode_steps
+        self.elapsed = [0] * (hi - lo)
         self.done = [False] * (hi - lo)
 
     def reset(self, seeds: list[int | None], options: dict[str, Any] | None) -> None:
         for k, env in enumerate(self.envs):
             obs, info = env.reset(seed=seeds[self.lo + k], options=options)
             self.buffers.write(self.lo + k, obs, 0.0, False, False, info)
+            self.elapsed[k] = 0
             self.done[k] = False
 
     def step(self) -> None:
         actions = self.buffers.arrays["action"]
+        write = self.buffers.write
         for k, env in enumerate(self.envs):
             i = self.lo + k
             if self.done[k]:  # NEXT_STEP autoreset
                 obs, info = env.reset()
-                self.buffers.write(i, obs, 0.0, False, False, info)
+                write(i, obs, 0.0, False, False, info)
+                self.elapsed[k] = 0
                 self.done[k] = False
             else:
                 obs, reward, terminated, truncated, info = env.step(actions[i])
-                self.buffers.write(i, obs, reward, terminated, truncated, info)
+                self.elapsed[k] += 1
+                truncated = truncated or self.elapsed[k] >= self.limit
+                write(i, obs, reward, terminated, truncated, info)
                 self.done[k] = terminated or truncated
 
     def render(self) -> list[Any]:
@@ -168,8 +184,49 @@ class _Block:
             env.close()
 
 
-def _serve(conn: Connection, make_block: Any) -> None:
-    """A worker: build its block, then run the parent's commands until ``close``."""
+class _Worker:
+    """A forked process stepping one block: its pipe, its two semaphores, its slot."""
+
+    def __init__(
+        self, context: Any, slot: int, make_block: _BlockMaker, commands: NDArray[np.int64]
+    ) -> None:
+        self.slot = slot
+        self.commands = commands
+        self.wake, self.done = context.Semaphore(0), context.Semaphore(0)
+        self.conn, child = context.Pipe()
+        self.proc = context.Process(
+            target=_serve,
+            args=(child, self.wake, self.done, commands, slot, make_block),
+            daemon=True,
+        )
+        self.proc.start()
+        child.close()
+
+    def wake_for(self, command: int) -> None:
+        """Wake the worker to ``_STEP`` or to read a ``_PIPE`` command."""
+        self.commands[self.slot] = command
+        self.wake.release()
+
+    def wait(self) -> None:
+        """Until the worker has released ``done``; raise if it died instead."""
+        while not self.done.acquire(timeout=_ALIVE_CHECK_S):
+            if not self.proc.is_alive():
+                raise RuntimeError(
+                    f"a NavigationVectorEnv worker died (exit code {self.proc.exitcode})"
+                )
+
+
+def _serve(
+    conn: Connection,
+    wake: Any,
+    done: Any,
+    command: NDArray[np.int64],
+    slot: int,
+    make_block: _BlockMaker,
+) -> None:
+    """A worker: build its block, then, each time it is woken, step the block (``_STEP``)
+    or run the command read from the pipe (``_PIPE``) until ``close``. A step's failure is
+    flagged in ``command`` (``-1``) and its traceback sent through the pipe."""
     try:
         block = make_block()
     except Exception:  # reported to the parent, which raises it
@@ -177,13 +234,22 @@ def _serve(conn: Connection, make_block: Any) -> None:
         return
     conn.send(("ok", None))
     while True:
-        command, args = conn.recv()
+        wake.acquire()
+        if command[slot] == _STEP:
+            try:
+                block.step()
+            except Exception:  # reported to the parent, which raises it
+                command[slot] = -1
+                conn.send(("error", traceback.format_exc()))
+            done.release()
+            continue
+        name, args = conn.recv()
         try:
-            if command == "close":
+            if name == "close":
                 block.close()
                 conn.send(("ok", None))
                 return
-            conn.send(("ok", getattr(block, command)(*args)))
+            conn.send(("ok", getattr(block, name)(*args)))
         except Exception:  # reported to the parent, which raises it
             conn.send(("error", traceback.format_exc()))
 
@@ -239,8 +305,9 @@ class NavigationVectorEnv(gym.vector.VectorEnv):
         bounds = np.linspace(0, num_envs, workers + 1).round().astype(int).tolist()
         (lo, hi), *others = itertools.pairwise(bounds)
         args = (self._buffers, env_kwargs, max_episode_steps)
-        self._conns: list[Connection] = []
-        self._procs: list[mp.process.BaseProcess] = []
+        self._workers: list[_Worker] = []
+        # Each worker's "what to do when woken" slot, shared with it.
+        self._commands = np.frombuffer(mmap.mmap(-1, 8 * workers), np.int64)
         # This process's envs first: a bad argument fails here, as the env's own error.
         # Forked workers inherit their PyBullet clients' memory untouched (shared pages).
         self._block = _Block(lo, hi, *args)
@@ -249,7 +316,12 @@ class NavigationVectorEnv(gym.vector.VectorEnv):
         except BaseException:
             self._block.close()
             raise
-        self._finalizer = weakref.finalize(self, _shutdown, self._block, self._conns, self._procs)
+        self._finalizer = weakref.finalize(self, _shutdown, self._block, self._workers)
+
+    @property
+    def _procs(self) -> list[mp.process.BaseProcess]:
+        """The worker processes."""
+        return [w.proc for w in self._workers]
 
     @staticmethod
     def _prebuild(config: Any, world: Any) -> None:
@@ -262,27 +334,22 @@ class NavigationVectorEnv(gym.vector.VectorEnv):
         if not blocks:
             return
         context = mp.get_context("fork")
-        for lo, hi in blocks:
-            parent, child = context.Pipe()
-            proc = context.Process(
-                target=_serve, args=(child, _BlockMaker(lo, hi, args)), daemon=True
-            )
-            proc.start()
-            child.close()
-            self._conns.append(parent)
-            self._procs.append(proc)
+        for slot, (lo, hi) in enumerate(blocks):
+            self._workers.append(_Worker(context, slot, _BlockMaker(lo, hi, args), self._commands))
         try:
             self._collect()
         except BaseException:
-            _shutdown(None, self._conns, self._procs)
+            _shutdown(None, self._workers)
             raise
 
     def _command(self, command: str, *args: Any) -> list[Any]:
-        """Run a block method on every block; its values, this process's block first."""
+        """Run a block method on every block through the pipes; its values, this
+        process's block first."""
         if self.closed:
             raise RuntimeError("this NavigationVectorEnv is closed")
-        for conn in self._conns:
-            conn.send((command, args))
+        for w in self._workers:
+            w.conn.send((command, args))
+            w.wake_for(_PIPE)
         try:
             value = getattr(self._block, command)(*args)
         except BaseException:
@@ -293,12 +360,32 @@ class NavigationVectorEnv(gym.vector.VectorEnv):
     def _collect(self, report: bool = True) -> list[Any]:
         """Every worker's reply value; raise the first failure's traceback if ``report``."""
         values, errors = [], []
-        for conn in self._conns:
-            status, detail = conn.recv()
+        for w in self._workers:
+            status, detail = w.conn.recv()
             (values if status == "ok" else errors).append(detail)
-        if errors and report:
-            raise RuntimeError(f"a NavigationVectorEnv worker failed:\n{errors[0]}")
-        return values
+        return _reported(values, errors, report)
+
+    def _step_blocks(self) -> None:
+        """Step every block: wake the workers, step this process's block, wait for them."""
+        if self.closed:
+            raise RuntimeError("this NavigationVectorEnv is closed")
+        for w in self._workers:
+            w.wake_for(_STEP)
+        try:
+            self._block.step()
+        except BaseException:
+            self._wait_steps(report=False)  # let the workers finish; this error comes first
+            raise
+        self._wait_steps()
+
+    def _wait_steps(self, report: bool = True) -> None:
+        """Wait for every worker's step; raise the first failure's traceback if ``report``."""
+        errors = []
+        for w in self._workers:
+            w.wait()
+            if self._commands[w.slot] < 0:
+                errors.append(w.conn.recv()[1])
+        _reported([], errors, report)
 
     # --------------------------------------------------------------- gymnasium API
 
@@ -333,7 +420,7 @@ class NavigationVectorEnv(gym.vector.VectorEnv):
                 f"need actions of shape ({self.num_envs}, 2), got {a.shape}", field="actions"
             )
         self._buffers.arrays["action"][:] = a
-        self._command("step")
+        self._step_blocks()
         b = self._buffers.arrays
         return (
             b["obs"].copy(),
@@ -366,24 +453,32 @@ class _BlockMaker:
         return _Block(self.lo, self.hi, *self.args)
 
 
-def _shutdown(block: _Block | None, conns: list[Connection], procs: list[Any]) -> None:
+def _reported(values: list[Any], errors: list[str], report: bool) -> list[Any]:
+    """``values``, or a raise of the first worker failure when there is one and ``report``."""
+    if errors and report:
+        raise RuntimeError(f"a NavigationVectorEnv worker failed:\n{errors[0]}")
+    return values
+
+
+def _shutdown(block: _Block | None, workers: list[_Worker]) -> None:
     """Close the in-process block or ask every worker to close, then reap them."""
     if block is not None:
         block.close()
-    for conn in conns:
+    for w in workers:
         try:
-            conn.send(("close", ()))
+            w.conn.send(("close", ()))
         except (BrokenPipeError, OSError):
             continue
-    for conn in conns:
+        w.wake_for(_PIPE)
+    for w in workers:
         try:
-            if conn.poll(_CLOSE_TIMEOUT_S):
-                conn.recv()
+            if w.conn.poll(_CLOSE_TIMEOUT_S):
+                w.conn.recv()
         except (EOFError, OSError):
             pass
-        conn.close()
-    for proc in procs:
-        proc.join(_CLOSE_TIMEOUT_S)
-        if proc.is_alive():
-            proc.terminate()
-            proc.join()
+        w.conn.close()
+    for w in workers:
+        w.proc.join(_CLOSE_TIMEOUT_S)
+        if w.proc.is_alive():
+            w.proc.terminate()
+            w.proc.join()
