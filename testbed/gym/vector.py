@@ -101,6 +101,8 @@ class _Buffers:
         }
         self.info_keys = tuple(fields)
         self._info_arrays = [(k, self.arrays[f"info.{k}"]) for k in fields]
+        a = self.arrays
+        self._rows = (a["obs"], a["reward"], a["terminated"], a["truncated"])
 
     def write(
         self,
@@ -112,11 +114,11 @@ class _Buffers:
         info: Mapping[str, Any],
     ) -> None:
         """Store env ``i``'s step (or reset) in row ``i``."""
-        a = self.arrays
-        a["obs"][i] = obs
-        a["reward"][i] = reward
-        a["terminated"][i] = terminated
-        a["truncated"][i] = truncated
+        obs_rows, rewards, terminateds, truncateds = self._rows
+        obs_rows[i] = obs
+        rewards[i] = reward
+        terminateds[i] = terminated
+        truncateds[i] = truncated
         for k, values in self._info_arrays:
             values[i] = info[k]
 
@@ -151,6 +153,9 @@ class _Block:
         self.limit = math.inf if max_episode_steps is None else max_episode_steps
         self.elapsed = [0] * (hi - lo)
         self.done = [False] * (hi - lo)
+        # Each env's row index and its action row (a view of the shared actions).
+        actions = buffers.arrays["action"]
+        self._members = [(lo + k, env, actions[lo + k]) for k, env in enumerate(self.envs)]
 
     def reset(self, seeds: list[int | None], options: dict[str, Any] | None) -> None:
         for k, env in enumerate(self.envs):
@@ -160,21 +165,19 @@ class _Block:
             self.done[k] = False
 
     def step(self) -> None:
-        actions = self.buffers.arrays["action"]
-        write = self.buffers.write
-        for k, env in enumerate(self.envs):
-            i = self.lo + k
-            if self.done[k]:  # NEXT_STEP autoreset
+        write, done, elapsed = self.buffers.write, self.done, self.elapsed
+        for k, (i, env, action) in enumerate(self._members):
+            if done[k]:  # NEXT_STEP autoreset
                 obs, info = env.reset()
                 write(i, obs, 0.0, False, False, info)
-                self.elapsed[k] = 0
-                self.done[k] = False
+                elapsed[k] = 0
+                done[k] = False
             else:
-                obs, reward, terminated, truncated, info = env.step(actions[i])
-                self.elapsed[k] += 1
-                truncated = truncated or self.elapsed[k] >= self.limit
+                obs, reward, terminated, truncated, info = env.step(action)
+                elapsed[k] += 1
+                truncated = truncated or elapsed[k] >= self.limit
                 write(i, obs, reward, terminated, truncated, info)
-                self.done[k] = terminated or truncated
+                done[k] = terminated or truncated
 
     def render(self) -> list[Any]:
         return [env.render() for env in self.envs]
@@ -414,12 +417,12 @@ class NavigationVectorEnv(gym.vector.VectorEnv):
         dict[str, Any],
     ]:
         """Step every env (or reset those whose episode ended at the last step)."""
-        a = np.asarray(actions, dtype=float)
-        if a.shape != (self.num_envs, 2):
+        shape = np.shape(actions)
+        if shape != (self.num_envs, 2):
             raise InputError(
-                f"need actions of shape ({self.num_envs}, 2), got {a.shape}", field="actions"
+                f"need actions of shape ({self.num_envs}, 2), got {shape}", field="actions"
             )
-        self._buffers.arrays["action"][:] = a
+        self._buffers.arrays["action"][:] = actions  # converted to float64 in place
         self._step_blocks()
         b = self._buffers.arrays
         return (
