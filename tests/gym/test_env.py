@@ -263,6 +263,43 @@ def test_observation_uncertainty_is_the_worst_direction_std():
     np.testing.assert_allclose(obs, [1, 1, 1, 0.1, 1, 0, 0.5 / 2.0, 0.2 / math.pi], atol=1e-6)
 
 
+def test_observation_ranges_are_numpys_fmin_and_division_rounded_once():
+    rng = np.random.default_rng(3)
+    ranges = rng.uniform(0.0, 15.0, 500)
+    ranges[::7], ranges[1::11], ranges[2::13] = np.inf, np.nan, 12.0
+    obs = observation(ranges, 12.0, np.zeros(3), np.zeros((3, 3)), np.array([1.0, 0.0]), 10.0)
+    want = (np.fmin(ranges, 12.0) / 12.0).astype(np.float32)
+    assert obs[:500].tobytes() == want.tobytes()
+    # float32 ranges are read as float64, as the simulator's are.
+    as_32 = observation(
+        ranges.astype(np.float32), 12.0, np.zeros(3), np.zeros((3, 3)), np.array([1.0, 0.0]), 10.0
+    )
+    want_32 = (np.fmin(ranges.astype(np.float32).astype(float), 12.0) / 12.0).astype(np.float32)
+    assert as_32[:500].tobytes() == want_32.tobytes()
+
+
+@pytest.mark.parametrize(
+    ("action", "expected"),
+    [
+        (np.array([0.5, -2.0], np.float32), (0.5, -1.0)),
+        (np.array([3.0, 0.25]), (1.0, 0.25)),
+        ([-4, 1], (-1.0, 1.0)),
+        ((0.0, -0.5), (0.0, -0.5)),
+    ],
+)
+def test_actions_are_clipped_and_non_finite_ones_rejected(action, expected):
+    env = small_env()
+    env.reset(seed=0, options={"start": START, "goal": GOAL})
+    obs_env = small_env()
+    obs_env.reset(seed=0, options={"start": START, "goal": GOAL})
+    np.testing.assert_array_equal(env.step(action)[0], obs_env.step(np.array(expected))[0])
+    for bad in (np.array([np.nan, 0.0]), np.array([0.0, np.inf]), [1.0], [[0.1, 0.2, 0.3]]):
+        with pytest.raises(InputError, match="action"):
+            env.step(bad)
+    env.close()
+    obs_env.close()
+
+
 def test_driving_to_the_goal_earns_progress_and_the_goal_reward():
     env = small_env()
     cfg = env.config

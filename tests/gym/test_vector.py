@@ -2,6 +2,9 @@
 
 from __future__ import annotations
 
+import os
+import signal
+
 import gymnasium as gym
 import numpy as np
 import pytest
@@ -113,6 +116,18 @@ def test_bad_arguments_and_worker_errors_fail_clearly():
         envs.reset(options={"start": (3.0, 2.0, 0.0)})  # inside the shelf at (3, 2)
     envs.close()
     assert all(not p.is_alive() for p in envs._procs)
+
+
+def test_a_failing_or_dead_worker_is_reported_not_waited_for():
+    envs = NavigationVectorEnv(2, workers=2, **KWARGS)
+    envs.reset(seed=0)
+    with pytest.raises(RuntimeError, match=r"worker failed:(.|\n)*InputError"):
+        envs.step(np.array([[0.1, 0.0], [np.nan, 0.0]]))  # env 1 steps in the worker
+    envs.step(np.zeros((2, 2)))  # the workers still serve
+    os.kill(envs._procs[0].pid, signal.SIGKILL)
+    with pytest.raises(RuntimeError, match="worker died"):
+        envs.step(np.zeros((2, 2)))
+    envs.close()
 
 
 def test_default_vector_mode_renders_every_env_as_sync_does():

@@ -5,15 +5,26 @@ import math
 import numpy as np
 import pybullet as p
 import pytest
-from helpers import box_world, building_grid, disc_clearance, exact_ranges, free_poses, open_world
+from helpers import (
+    box_world,
+    building_grid,
+    disc_clearance,
+    exact_ranges,
+    free_poses,
+    open_world,
+    scattered_world,
+)
 
+import testbed.sim.simulator as simulator_module
 from testbed.sim.simulator import (
+    CLEARANCE_MARGIN_M,
     OdometryNoise,
     RobotSpec,
     Simulator,
     SimulatorClosedError,
     apply_increment,
     arc_increment,
+    box_clearances,
 )
 from worlds import InputError, LidarSpec
 from worlds.catalog import resolve_world
@@ -267,6 +278,65 @@ def test_touching_at_a_box_corner_is_exact(sim):
     gaps = np.array([-1e-4, 1e-4])
     poses = np.column_stack([corner + (r + gaps)[:, None] * diagonal, np.zeros(2)])
     np.testing.assert_array_equal(sim.in_collision(poses), [True, False])
+
+
+def test_box_clearance_is_the_exact_distance_to_the_nearest_box():
+    world = scattered_world(n_boxes=30, seed=3)
+    rng = np.random.default_rng(0)
+    xy = rng.uniform([0.0, 0.0], [40.0, 30.0], (5000, 2))
+    with Simulator(world, lidar=EXACT_LIDAR) as s:
+        clearance = box_clearances(xy, s._frames)
+    exact = disc_clearance(world, xy, 0.0)
+    np.testing.assert_allclose(clearance, np.maximum(exact, 0.0), rtol=0.0, atol=1e-12)
+
+
+def test_bullet_finds_no_contact_wherever_the_clearance_skips_it():
+    # The skip is only sound if Bullet says "clear" for every disc the exact distance proves
+    # clear by the margin: ask Bullet about discs just beyond it, around rotated boxes.
+    world = scattered_world(n_boxes=30, seed=3)
+    rng = np.random.default_rng(1)
+    with Simulator(world, lidar=EXACT_LIDAR) as s:
+        r = s.robot.radius_m
+        xy = rng.uniform([0.0, 0.0], [40.0, 30.0], (40000, 2))
+        gap = disc_clearance(world, xy, r)
+        skipped = xy[(gap > CLEARANCE_MARGIN_M) & (gap < CLEARANCE_MARGIN_M + 0.02)]
+        assert len(skipped) > 200
+        z = s.robot.height_m / 2.0
+        for x, y in skipped:
+            for body in s._solid_ids:
+                points = p.getClosestPoints(
+                    bodyA=-1,
+                    bodyB=int(body),
+                    distance=0.0,
+                    collisionShapeA=s._robot_shape,
+                    collisionShapePositionA=[float(x), float(y), z],
+                    physicsClientId=s._cid,
+                )
+                assert all(pt[8] >= 0.0 for pt in points), (x, y)
+
+
+def test_skipping_bullet_where_clear_changes_no_step_scan_or_collision(monkeypatch):
+    # The same drive with Bullet asked about every broadphase pair (the clearance made 0).
+    def drive(world):
+        with Simulator(world, lidar=LidarSpec(beams=30, max_range_m=12.0), seed=6) as s:
+            s.reset([5.0, 4.0, 0.3])
+            g = np.random.default_rng(2)
+            out = []
+            for _ in range(400):
+                step = s.step(g.uniform(-1.5, 2.5), g.uniform(-2.0, 2.0), 0.2)
+                out.append(np.concatenate([step.pose_true, step.odom_pose, [step.collided]]))
+                out.append(s.scan().ranges_m)
+            xy = g.uniform([0.0, 0.0], [10.0, 8.0], (3000, 2))
+            out.append(s.in_collision(np.column_stack([xy, np.zeros(len(xy))])))
+            return out
+
+    world = box_world()
+    fast = drive(world)
+    assert sum(row[-1] for row in fast[:-1:2]) > 20  # the drive collides, often
+    monkeypatch.setattr(simulator_module, "box_clearance", lambda x, y, frames: 0.0)
+    monkeypatch.setattr(simulator_module, "box_clearances", lambda xy, frames: np.zeros(len(xy)))
+    for a, b in zip(fast, drive(world), strict=True):
+        np.testing.assert_array_equal(a, b)
 
 
 # ---------------------------------------------------------------------------- odometry

@@ -113,6 +113,46 @@ def test_corrupt_is_deterministic_per_seed() -> None:
     assert not np.array_equal(a, c, equal_nan=True)
 
 
+def _corrupt_in_numpy(spec: LidarSpec, r: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+    """The noise model written out in numpy (as it was before it was compiled)."""
+    noisy = r + rng.normal(0.0, spec.range_noise_std_m, size=r.shape)
+    noisy = np.where((noisy < spec.min_range_m) | (noisy > spec.max_range_m), np.inf, noisy)
+    noisy = np.where(np.isfinite(r), noisy, np.inf)
+    return np.where(rng.random(r.shape) < spec.dropout_prob, np.nan, noisy)
+
+
+@pytest.mark.parametrize(
+    "spec",
+    [
+        LidarSpec(),
+        LidarSpec(min_range_m=0.5, max_range_m=3.0, range_noise_std_m=0.3, dropout_prob=0.3),
+        LidarSpec(max_range_m=np.inf, range_noise_std_m=0.5),
+    ],
+)
+@pytest.mark.parametrize("shape", [(60,), (7, 13), (0,)])
+def test_corrupt_draws_and_values_are_the_numpy_models_bit_for_bit(spec, shape) -> None:
+    r = np.random.default_rng(0).uniform(-1.0, 5.0, shape)
+    r.flat[::3], r.flat[1::5], r.flat[2::7] = np.inf, np.nan, -np.inf
+    rng_a, rng_b = np.random.default_rng(5), np.random.default_rng(5)
+    for ranges in (r, r.T if r.ndim == 2 else r[::-1]):  # also a non-contiguous input
+        got, want = spec.corrupt(ranges, rng_a), _corrupt_in_numpy(spec, ranges, rng_b)
+        assert got.shape == want.shape and got.tobytes() == want.tobytes()
+    assert rng_a.random() == rng_b.random()  # the streams were left in the same state
+
+
+def test_unchecked_scan_keeps_its_arrays_and_equals_a_checked_one() -> None:
+    ranges, angles, pose = np.array([1.0, np.inf, np.nan]), np.zeros(3), np.array([1.0, 2.0, 0.5])
+    for a in (ranges, angles, pose):
+        a.setflags(write=False)
+    fast = Scan.unchecked(ranges, angles, pose, 0.3)
+    checked = Scan(ranges, angles, pose_world=pose, stamp_s=0.3)
+    assert fast.ranges_m is ranges and fast.angles_rad is angles and fast.pose_world is pose
+    for name in ("ranges_m", "angles_rad", "pose_world"):
+        np.testing.assert_array_equal(getattr(fast, name), getattr(checked, name))
+    assert fast.stamp_s == checked.stamp_s
+    np.testing.assert_array_equal(fast.points_world(), checked.points_world())
+
+
 def test_corrupt_does_not_edit_input_and_keeps_shape() -> None:
     spec = LidarSpec(beams=8, range_noise_std_m=0.1, dropout_prob=0.5)
     r = np.full((3, 8), 4.0)
