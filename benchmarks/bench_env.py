@@ -19,9 +19,9 @@ with lean infos, against **one env**: one env of the same kind made by
 and one forked worker, each stepping a block of ``k`` envs per vector step
 (``k`` in :data:`BLOCKS`); ``1 process x k`` is ``workers=1``, the same block alone.
 Beside the wall clock each row gives the CPU time of all its processes per env step, and
-the last lines the CPU the two processes spend per vector step beyond the env steps
-themselves (waking, waiting, copying): the coordination cost, which the machine's load
-does not inflate as it inflates the wall clock. Episode resets are included where
+the last lines the CPU the two processes spend per vector step beyond twice the same
+block alone (waking, waiting, copying): the coordination cost, which the machine's load
+inflates less than it inflates the wall clock. Episode resets are included where
 episodes end; each loop runs ``REPEATS`` times and the best run counts; single-process
 loops are timed in CPU seconds (the machine is shared), vector envs on the wall clock
 (they need 2 free cores: the load average is printed beside). The last lines give one
@@ -269,6 +269,7 @@ def main():
             runs.append((f"NavigationVectorEnv, 1 process x {k}", k, None, {"workers": 1, **ours}))
             runs.append((f"NavigationVectorEnv, 2 workers x {k}", 2 * k, k, {"workers": 2, **ours}))
         scaling[lidar_name], extra_cpu[lidar_name] = {}, {}
+        alone_cpu = None
         for name, n, k, vector_kwargs in runs:
             seconds, cpu = vector_envs(actions, n, **vector_kwargs)
             wall.add_row(
@@ -280,10 +281,13 @@ def main():
                 f"{1e6 * seconds:.0f}",
                 f"{1e6 * cpu / n:.0f}",
             )
-            if k is not None:
+            if k is None:
+                alone_cpu = cpu
+            elif alone_cpu is not None:
                 scaling[lidar_name][k] = n / seconds / one
-                # CPU the two processes spend per vector step beyond the envs' own steps.
-                extra_cpu[lidar_name][k] = 1e6 * (cpu - n * one_cpu)
+                # CPU the two processes spend per vector step beyond twice what the same
+                # block costs alone (the row before): what crossing processes costs.
+                extra_cpu[lidar_name][k] = 1e6 * (cpu - 2.0 * alone_cpu)
     console.print(wall)
 
     def verdict(value, aim):
@@ -310,8 +314,9 @@ def main():
         console.print(
             f"2 workers (this process + 1 forked, k envs each) vs one env, {lidar_name} lidar: "
             f"{ratios[best]:.2f}x with k = {best} (target >= {AIM_TWO_WORKERS:g}x: "
-            f"{verdict(ratios[best], AIM_TWO_WORKERS)}); {per_k}; CPU beyond the env steps: "
-            f"{cpu} us per vector step; wall-clock scaling needs 2 free cores, {load_note()}"
+            f"{verdict(ratios[best], AIM_TWO_WORKERS)}); {per_k}; the second process costs "
+            f"{cpu} us CPU per vector step beyond its block; wall-clock scaling needs 2 free "
+            f"cores, {load_note()}"
         )
 
 
