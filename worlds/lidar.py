@@ -7,11 +7,11 @@ always has angle ``angles_rad[i]``: ``inf`` means no return within the maximum r
 
 from __future__ import annotations
 
-import math
+import functools
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Annotated, Literal
 
-import numba
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from pydantic import Field, ValidationInfo, field_validator
@@ -109,7 +109,7 @@ class LidarSpec:
         noisy = rng.normal(0.0, self.range_noise_std_m, size=r.shape)
         dropout_draws = rng.random(r.shape)
         flat = r.ndim == 1 and r.flags.c_contiguous  # a scan: no reshaping
-        _corrupt_kernel(
+        _corrupt_kernel()(
             r if flat else np.ascontiguousarray(r).reshape(-1),
             noisy if flat else noisy.reshape(-1),
             dropout_draws if flat else dropout_draws.reshape(-1),
@@ -120,19 +120,13 @@ class LidarSpec:
         return noisy
 
 
-@numba.njit(cache=True)
-def _corrupt_kernel(r, noisy, dropout_draws, min_range_m, max_range_m, dropout_prob):
-    """:meth:`LidarSpec.corrupt` in one pass, in place on ``noisy`` (the beams' noise on
-    entry): ``r + noise``, ``inf`` outside the range limits and for no hit, ``nan`` where
-    the dropout draw falls below the probability."""
-    for i in range(r.size):
-        if dropout_draws[i] < dropout_prob:
-            noisy[i] = math.nan
-        elif not math.isfinite(r[i]):
-            noisy[i] = math.inf
-        else:
-            value = r[i] + noisy[i]
-            noisy[i] = math.inf if value < min_range_m or value > max_range_m else value
+@functools.cache
+def _corrupt_kernel() -> Callable[..., None]:
+    """The compiled pass of :meth:`LidarSpec.corrupt`, imported on first use: importing
+    :mod:`worlds` does not import numba."""
+    from worlds._lidar_noise import corrupt_kernel
+
+    return corrupt_kernel
 
 
 @dataclass(frozen=True, eq=False)
