@@ -33,7 +33,8 @@ from reference_loop import TodaySimulator
 
 from testbed import MAX_EPISODE_STEPS
 from testbed.gym.cost_layer import layer_costs
-from testbed.gym.env import OBS_EXTRA, UNCERTAINTY_SCALE_M, NavigationEnv
+from testbed.gym.env import NavigationEnv
+from testbed.gym.observation import OBS_EXTRA, UNCERTAINTY_SCALE_M
 from testbed.localisation.protocol import particle_count
 from testbed.sim.bodies import yaw_quaternion
 from testbed.sim.motion import apply_increment, arc_increment

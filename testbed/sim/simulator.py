@@ -17,11 +17,10 @@ built twice, once per job, each in a client of its own:
 
 The robot is moved kinematically (``resetBasePositionAndOrientation``, when
 :attr:`Simulator.client_id` is read: nothing the simulator computes reads the body); the
-physics is never stepped. Collisions are found with ``getClosestPoints`` against the few boxes whose
-bounding boxes a compiled broadphase picks out. Bullet is not asked where the exact 2D
-distance to every box (:func:`box_clearance`) proves the disc clear by
-:data:`CLEARANCE_MARGIN_M`: the answer would be "no contact" there, so the results are the
-same, and a step in open space costs no query at all.
+physics is never stepped. Collisions are found with ``getClosestPoints`` against the few
+boxes whose bounding boxes a compiled broadphase picks out, except where the exact
+distance to every box proves the disc clear (:mod:`testbed.sim.clearance`): Bullet's
+answer there would be "no contact", so a step in open space costs no query at all.
 
 Odometry follows the odometry motion model of Thrun, Burgard and Fox, *Probabilistic
 Robotics*, section 5.4 (``sample_motion_model_odometry``): the true increment
@@ -33,10 +32,8 @@ from __future__ import annotations
 
 import math
 import weakref
-from dataclasses import dataclass
 from types import TracebackType
 
-import numba
 import numpy as np
 import pybullet as p
 from numpy.typing import ArrayLike, NDArray
@@ -50,8 +47,16 @@ from testbed.sim.bodies import (
     near_boxes,
     yaw_quaternion,
 )
+from testbed.sim.clearance import CLEARANCE_MARGIN_M, box_clearance, box_clearances, box_frames
 from testbed.sim.grid_lidar import GridLidar
 from testbed.sim.motion import OdometryNoise, apply_increment, arc_increment
+from testbed.sim.records import (
+    SimulatorClosedError,
+    StepResult,
+    as_pose_array,
+    read_only,
+    spawn_rngs,
+)
 from worlds.errors import InputError
 from worlds.lidar import LidarSpec, Scan
 from worlds.records import frozen_array
@@ -61,12 +66,6 @@ from worlds.world import UNKNOWN_KIND, World, boxes_contain
 
 # Touching is not a collision; 1 nm absorbs rounding in Bullet's distance queries.
 CONTACT_TOLERANCE_M = 1e-9
-
-# Bullet is asked about a disc only when the exact distance from its centre to the nearest
-# box is within this of its radius (m). Bullet's disc-to-box distances are within 2 um of
-# the exact ones (measured near every box of the warehouse), so a disc farther away is
-# certainly clear (tests/sim/test_simulator.py checks Bullet's answers there).
-CLEARANCE_MARGIN_M = 1e-3
 
 # A step's arc is checked for collisions at centres this fraction of the robot radius
 # apart, so no obstacle, however thin, can be jumped over in one step.
@@ -78,27 +77,6 @@ BROADPHASE_CHUNK_POSES = 4096
 
 # Where the robot's body waits before the first reset: below the floor, out of the way (m).
 _PARKED_Z_M = -100.0
-
-
-class SimulatorClosedError(RuntimeError):
-    """A :class:`Simulator` was used after :meth:`Simulator.close`."""
-
-
-@dataclass(frozen=True)
-class StepResult:
-    """What one :meth:`Simulator.step` did.
-
-    Args:
-        pose_true: ``(3,)`` true pose after the step, world frame (m, m, rad).
-        odom_pose: ``(3,)`` odometry pose after the step, in the odometry frame (which
-            starts at the pose given to :meth:`Simulator.reset`).
-        collided: True when the motion would have hit an obstacle; the robot then
-            stayed where it was and odometry did not change.
-    """
-
-    pose_true: NDArray[np.float64]
-    odom_pose: NDArray[np.float64]
-    collided: bool
 
 
 class Simulator:
@@ -139,7 +117,7 @@ class Simulator:
                 field="robot.lidar_height_m",
                 hint="lower the lidar or raise the world's wall_height_m",
             )
-        self._lidar_rng, self._odom_rng = _spawn_rngs(seed)
+        self._lidar_rng, self._odom_rng = spawn_rngs(seed)
         self._angles = frozen_array(self.lidar.angles())
         self._boxes = world.box_array()
         self._frames = box_frames(self._boxes)
@@ -309,7 +287,7 @@ class Simulator:
         """
         x, y, yaw = self._free_pose(pose)
         if seed is not None:
-            self._lidar_rng, self._odom_rng = _spawn_rngs(seed)
+            self._lidar_rng, self._odom_rng = spawn_rngs(seed)
         self._pose = (x, y, yaw)
         self._odom = self._pose
         return self.pose
@@ -330,7 +308,7 @@ class Simulator:
     def _free_pose(self, pose: ArrayLike) -> tuple[float, float, float]:
         """A validated pose: inside the bounds, disc clear of obstacles, yaw wrapped."""
         self._client()
-        q = _as_pose_array(pose, "pose").reshape(-1, 3)
+        q = as_pose_array(pose, "pose").reshape(-1, 3)
         if q.shape[0] != 1:
             raise InputError(f"expected one pose (3,), got shape {np.shape(pose)}", field="pose")
         x, y, yaw = (float(v) for v in q[0])
@@ -369,13 +347,13 @@ class Simulator:
         rot1, trans, rot2 = arc_increment(v_mps, w_radps, dt_s)
         new_pose = apply_increment(pose, rot1, trans, rot2)
         if self._arc_collides(pose, v_mps, w_radps, dt_s):
-            return StepResult(_read_only(pose), _read_only(self._odom), collided=True)
+            return StepResult(read_only(pose), read_only(self._odom), collided=True)
         self._pose = new_pose
         # The odometry model: the encoders see the true increment, corrupted.
         s1, st, s2 = self.odometry.stds(rot1, trans, rot2)
         e1, et, e2 = self._odom_rng.standard_normal(3).tolist()
         self._odom = apply_increment(self._odom, rot1 - s1 * e1, trans - st * et, rot2 - s2 * e2)
-        return StepResult(_read_only(new_pose), _read_only(self._odom), collided=False)
+        return StepResult(read_only(new_pose), read_only(self._odom), collided=False)
 
     @property
     def pose(self) -> NDArray[np.float64]:
@@ -418,7 +396,7 @@ class Simulator:
             outside the bounds are judged against the obstacles only.
         """
         self._client()
-        q = _as_pose_array(poses, "poses").reshape(-1, 3)
+        q = as_pose_array(poses, "poses").reshape(-1, 3)
         out = np.zeros(len(q), dtype=bool)
         for i in range(0, len(q), BROADPHASE_CHUNK_POSES):
             out[i : i + BROADPHASE_CHUNK_POSES] = self._discs_collide(
@@ -472,7 +450,7 @@ class Simulator:
         # The robot's disc is clear of every box, so its centre lies in none: no inside test.
         ranges = self.lidar.corrupt(self._cast_one(pose), self._lidar_rng)
         ranges.setflags(write=False)
-        return Scan.unchecked(ranges, self._angles, _read_only(pose), float(stamp_s))
+        return Scan.unchecked(ranges, self._angles, read_only(pose), float(stamp_s))
 
     def _cast_one(self, pose: tuple[float, float, float]) -> NDArray[np.float64]:
         """``(B,)`` :meth:`_cast` ranges of one pose."""
@@ -502,7 +480,7 @@ class Simulator:
             corner by less than about 0.3 mm may count as hits (Bullet's edge tolerance).
         """
         self._client()
-        q = _as_pose_array(poses, "poses").reshape(-1, 3)
+        q = as_pose_array(poses, "poses").reshape(-1, 3)
         ranges = self._cast(q, num_threads)
         ranges[boxes_contain(self._boxes, q[:, :2]).any(axis=0)] = 0.0
         return ranges
@@ -514,66 +492,3 @@ class Simulator:
         if self._rays is None:
             return np.full((len(q), len(self._angles)), np.inf)
         return self._rays.cast(q, num_threads)
-
-
-def box_frames(boxes: NDArray[np.float64]) -> NDArray[np.float64]:
-    """``(K, 6)`` rows ``[x, y, cos yaw, sin yaw, length / 2, width / 2]`` of ``(K, 5)`` box
-    rows ``[x, y, yaw, length, width]``: what :func:`box_clearance` reads."""
-    b = np.asarray(boxes, dtype=float).reshape(-1, 5)
-    return np.column_stack(
-        [b[:, 0], b[:, 1], np.cos(b[:, 2]), np.sin(b[:, 2]), b[:, 3] / 2.0, b[:, 4] / 2.0]
-    )
-
-
-@numba.njit(cache=True)
-def box_clearance(x: float, y: float, frames: NDArray[np.float64]) -> float:
-    """Exact distance from the point ``(x, y)`` to the nearest box of :func:`box_frames` (m):
-    :func:`worlds.distances.box_distance`'s formula, compiled for one point; 0 inside a box,
-    ``inf`` without boxes."""
-    best = math.inf
-    for k in range(frames.shape[0]):
-        dx, dy = x - frames[k, 0], y - frames[k, 1]
-        c, s = frames[k, 2], frames[k, 3]
-        du = max(abs(c * dx + s * dy) - frames[k, 4], 0.0)
-        dv = max(abs(-s * dx + c * dy) - frames[k, 5], 0.0)
-        best = min(best, math.hypot(du, dv))
-    return best
-
-
-@numba.njit(cache=True)
-def box_clearances(xy: NDArray[np.float64], frames: NDArray[np.float64]) -> NDArray[np.float64]:
-    """``(M,)`` :func:`box_clearance` of ``(M, 2)`` points (m)."""
-    out = np.empty(xy.shape[0])
-    for m in range(xy.shape[0]):
-        out[m] = box_clearance(xy[m, 0], xy[m, 1], frames)
-    return out
-
-
-def _read_only(values: tuple[float, ...]) -> NDArray[np.float64]:
-    """A read-only float array of a tuple of floats (:func:`~worlds.records.frozen_array`
-    without its dtype conversion)."""
-    out = np.array(values)
-    out.setflags(write=False)
-    return out
-
-
-def _spawn_rngs(seed: int) -> tuple[np.random.Generator, np.random.Generator]:
-    """Independent lidar and odometry streams from one seed."""
-    lidar_seq, odom_seq = np.random.SeedSequence(seed).spawn(2)
-    return np.random.default_rng(lidar_seq), np.random.default_rng(odom_seq)
-
-
-def _as_pose_array(poses: ArrayLike, field: str) -> NDArray[np.float64]:
-    """Validate poses as a float array with a last axis of 3 and finite values."""
-    try:
-        q = np.asarray(poses, dtype=float)
-    except (TypeError, ValueError):
-        raise InputError("poses must be numbers (x, y, yaw)", field=field) from None
-    if q.ndim == 0 or q.shape[-1] != 3:
-        raise InputError(
-            f"poses must have a last axis of size 3 (x, y, yaw), got shape {q.shape}",
-            field=field,
-        )
-    if not np.all(np.isfinite(q)):
-        raise InputError("poses contain NaN or infinite values", field=field)
-    return q

@@ -16,15 +16,14 @@ from helpers import (
 )
 
 import testbed.sim.simulator as simulator_module
+from testbed.sim.clearance import CLEARANCE_MARGIN_M, box_clearances
 from testbed.sim.simulator import (
-    CLEARANCE_MARGIN_M,
     OdometryNoise,
     RobotSpec,
     Simulator,
     SimulatorClosedError,
     apply_increment,
     arc_increment,
-    box_clearances,
 )
 from worlds import InputError, LidarSpec
 from worlds.catalog import resolve_world

@@ -1,0 +1,63 @@
+"""What a :class:`~testbed.sim.simulator.Simulator` step returns, its error when closed,
+and the small helpers its methods share: pose checks, read-only pose arrays, the noise
+streams of a seed."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from worlds.errors import InputError
+
+
+class SimulatorClosedError(RuntimeError):
+    """A :class:`Simulator` was used after :meth:`Simulator.close`."""
+
+
+@dataclass(frozen=True)
+class StepResult:
+    """What one :meth:`Simulator.step` did.
+
+    Args:
+        pose_true: ``(3,)`` true pose after the step, world frame (m, m, rad).
+        odom_pose: ``(3,)`` odometry pose after the step, in the odometry frame (which
+            starts at the pose given to :meth:`Simulator.reset`).
+        collided: True when the motion would have hit an obstacle; the robot then
+            stayed where it was and odometry did not change.
+    """
+
+    pose_true: NDArray[np.float64]
+    odom_pose: NDArray[np.float64]
+    collided: bool
+
+
+def read_only(values: tuple[float, ...]) -> NDArray[np.float64]:
+    """A read-only float array of a tuple of floats (:func:`~worlds.records.frozen_array`
+    without its dtype conversion)."""
+    out = np.array(values)
+    out.setflags(write=False)
+    return out
+
+
+def spawn_rngs(seed: int) -> tuple[np.random.Generator, np.random.Generator]:
+    """Independent lidar and odometry streams from one seed."""
+    lidar_seq, odom_seq = np.random.SeedSequence(seed).spawn(2)
+    return np.random.default_rng(lidar_seq), np.random.default_rng(odom_seq)
+
+
+def as_pose_array(poses: ArrayLike, field: str) -> NDArray[np.float64]:
+    """Validate poses as a float array with a last axis of 3 and finite values."""
+    try:
+        q = np.asarray(poses, dtype=float)
+    except (TypeError, ValueError):
+        raise InputError("poses must be numbers (x, y, yaw)", field=field) from None
+    if q.ndim == 0 or q.shape[-1] != 3:
+        raise InputError(
+            f"poses must have a last axis of size 3 (x, y, yaw), got shape {q.shape}",
+            field=field,
+        )
+    if not np.all(np.isfinite(q)):
+        raise InputError("poses contain NaN or infinite values", field=field)
+    return q
