@@ -37,6 +37,7 @@ import itertools
 import math
 import mmap
 import multiprocessing as mp
+import time
 import traceback
 import weakref
 from collections.abc import Mapping
@@ -58,6 +59,10 @@ from worlds.errors import InputError
 _CLOSE_TIMEOUT_S = 5.0
 # Seconds between checks that a worker the parent waits for is still alive.
 _ALIVE_CHECK_S = 1.0
+# Seconds a process polls a semaphore before it sleeps on it: a wake-up that comes within
+# it costs no trip through the scheduler (about 10-60 us on 2 cores); longer waits (a
+# policy update between steps) sleep, so an idle worker does not hold a core.
+_SPIN_S = 100e-6
 # What a woken worker does (its slot of the shared "command" array): step its block, or
 # read a command from its pipe.
 _STEP, _PIPE = 0, 1
@@ -212,6 +217,8 @@ class _Worker:
 
     def wait(self) -> None:
         """Until the worker has released ``done``; raise if it died instead."""
+        if _poll(self.done):
+            return
         while not self.done.acquire(timeout=_ALIVE_CHECK_S):
             if not self.proc.is_alive():
                 raise RuntimeError(
@@ -237,7 +244,8 @@ def _serve(
         return
     conn.send(("ok", None))
     while True:
-        wake.acquire()
+        if not _poll(wake):
+            wake.acquire()
         if command[slot] == _STEP:
             try:
                 block.step()
@@ -454,6 +462,16 @@ class _BlockMaker:
 
     def __call__(self) -> _Block:
         return _Block(self.lo, self.hi, *self.args)
+
+
+def _poll(semaphore: Any) -> bool:
+    """Acquire ``semaphore`` if it is released within :data:`_SPIN_S`; whether it was."""
+    deadline = time.perf_counter() + _SPIN_S
+    while True:
+        if semaphore.acquire(False):
+            return True
+        if time.perf_counter() > deadline:
+            return False
 
 
 def _reported(values: list[Any], errors: list[str], report: bool) -> list[Any]:
