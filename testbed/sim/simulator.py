@@ -15,9 +15,12 @@ built twice, once per job, each in a client of its own:
   0.04 m margin rounds box corners). Solids are what the robot collides with, beside the
   robot's own body.
 
-The robot is moved kinematically (``resetBasePositionAndOrientation``); the physics is
-never stepped. Collisions are found with ``getClosestPoints`` against the few boxes whose
-bounding boxes a numpy broadphase picks out.
+The robot is moved kinematically (``resetBasePositionAndOrientation``, when
+:attr:`Simulator.client_id` is read: nothing the simulator computes reads the body); the
+physics is never stepped. Collisions are found with ``getClosestPoints`` against the few
+boxes whose bounding boxes a compiled broadphase picks out, except where the exact
+distance to every box proves the disc clear (:mod:`testbed.sim.clearance`): Bullet's
+answer there would be "no contact", so a step in open space costs no query at all.
 
 Odometry follows the odometry motion model of Thrun, Burgard and Fox, *Probabilistic
 Robotics*, section 5.4 (``sample_motion_model_odometry``): the true increment
@@ -29,7 +32,6 @@ from __future__ import annotations
 
 import math
 import weakref
-from dataclasses import dataclass
 from types import TracebackType
 
 import numpy as np
@@ -45,8 +47,16 @@ from testbed.sim.bodies import (
     near_boxes,
     yaw_quaternion,
 )
+from testbed.sim.clearance import CLEARANCE_MARGIN_M, box_clearance, box_clearances, box_frames
 from testbed.sim.grid_lidar import GridLidar
 from testbed.sim.motion import OdometryNoise, apply_increment, arc_increment
+from testbed.sim.records import (
+    SimulatorClosedError,
+    StepResult,
+    as_pose_array,
+    read_only,
+    spawn_rngs,
+)
 from worlds.errors import InputError
 from worlds.lidar import LidarSpec, Scan
 from worlds.records import frozen_array
@@ -67,27 +77,6 @@ BROADPHASE_CHUNK_POSES = 4096
 
 # Where the robot's body waits before the first reset: below the floor, out of the way (m).
 _PARKED_Z_M = -100.0
-
-
-class SimulatorClosedError(RuntimeError):
-    """A :class:`Simulator` was used after :meth:`Simulator.close`."""
-
-
-@dataclass(frozen=True)
-class StepResult:
-    """What one :meth:`Simulator.step` did.
-
-    Args:
-        pose_true: ``(3,)`` true pose after the step, world frame (m, m, rad).
-        odom_pose: ``(3,)`` odometry pose after the step, in the odometry frame (which
-            starts at the pose given to :meth:`Simulator.reset`).
-        collided: True when the motion would have hit an obstacle; the robot then
-            stayed where it was and odometry did not change.
-    """
-
-    pose_true: NDArray[np.float64]
-    odom_pose: NDArray[np.float64]
-    collided: bool
 
 
 class Simulator:
@@ -128,12 +117,15 @@ class Simulator:
                 field="robot.lidar_height_m",
                 hint="lower the lidar or raise the world's wall_height_m",
             )
-        self._lidar_rng, self._odom_rng = _spawn_rngs(seed)
+        self._lidar_rng, self._odom_rng = spawn_rngs(seed)
         self._angles = frozen_array(self.lidar.angles())
         self._boxes = world.box_array()
+        self._frames = box_frames(self._boxes)
         grid_backend = self.lidar.backend != "pybullet"
         self._grid_lidar = GridLidar(world, self.lidar) if grid_backend else None
         self._pose: tuple[float, float, float] | None = None
+        # The pose the robot's body was last put at (see client_id).
+        self._body_pose: tuple[float, float, float] | None = None
         self._odom: tuple[float, float, float] | None = None
 
         self._cids: list[int] = []
@@ -231,8 +223,18 @@ class Simulator:
 
     @property
     def client_id(self) -> int:
-        """The PyBullet client id (for inspection; do not disconnect it yourself)."""
-        return self._client()
+        """The PyBullet client id (for inspection; do not disconnect it yourself). Reading it
+        puts the robot's body at the current true pose: read it again after moving."""
+        cid = self._client()
+        if self._body_pose is not self._pose:
+            pose = self._body_pose = self._pose
+            p.resetBasePositionAndOrientation(
+                self._robot_id,
+                [pose[0], pose[1], self.robot.height_m / 2.0],
+                yaw_quaternion(pose[2]),
+                physicsClientId=cid,
+            )
+        return cid
 
     @property
     def closed(self) -> bool:
@@ -285,8 +287,8 @@ class Simulator:
         """
         x, y, yaw = self._free_pose(pose)
         if seed is not None:
-            self._lidar_rng, self._odom_rng = _spawn_rngs(seed)
-        self._place((x, y, yaw))
+            self._lidar_rng, self._odom_rng = spawn_rngs(seed)
+        self._pose = (x, y, yaw)
         self._odom = self._pose
         return self.pose
 
@@ -300,13 +302,13 @@ class Simulator:
             The ``(3,)`` pose placed.
         """
         self._require_reset()
-        self._place(self._free_pose(pose))
+        self._pose = self._free_pose(pose)
         return self.pose
 
     def _free_pose(self, pose: ArrayLike) -> tuple[float, float, float]:
         """A validated pose: inside the bounds, disc clear of obstacles, yaw wrapped."""
         self._client()
-        q = _as_pose_array(pose, "pose").reshape(-1, 3)
+        q = as_pose_array(pose, "pose").reshape(-1, 3)
         if q.shape[0] != 1:
             raise InputError(f"expected one pose (3,), got shape {np.shape(pose)}", field="pose")
         x, y, yaw = (float(v) for v in q[0])
@@ -345,13 +347,13 @@ class Simulator:
         rot1, trans, rot2 = arc_increment(v_mps, w_radps, dt_s)
         new_pose = apply_increment(pose, rot1, trans, rot2)
         if self._arc_collides(pose, v_mps, w_radps, dt_s):
-            return StepResult(frozen_array(pose), frozen_array(self._odom), collided=True)
-        self._place(new_pose)
+            return StepResult(read_only(pose), read_only(self._odom), collided=True)
+        self._pose = new_pose
         # The odometry model: the encoders see the true increment, corrupted.
         s1, st, s2 = self.odometry.stds(rot1, trans, rot2)
         e1, et, e2 = self._odom_rng.standard_normal(3).tolist()
         self._odom = apply_increment(self._odom, rot1 - s1 * e1, trans - st * et, rot2 - s2 * e2)
-        return StepResult(frozen_array(new_pose), frozen_array(self._odom), collided=False)
+        return StepResult(read_only(new_pose), read_only(self._odom), collided=False)
 
     @property
     def pose(self) -> NDArray[np.float64]:
@@ -364,20 +366,15 @@ class Simulator:
         self._require_reset()
         return np.array(self._odom)
 
-    def _place(self, pose: tuple[float, float, float]) -> None:
-        self._pose = pose
-        p.resetBasePositionAndOrientation(
-            self._robot_id,
-            [pose[0], pose[1], self.robot.height_m / 2.0],
-            yaw_quaternion(pose[2]),
-            physicsClientId=self._cid,
-        )
-
     def _arc_collides(
         self, pose: tuple[float, float, float], v_mps: float, w_radps: float, dt_s: float
     ) -> bool:
         """Whether the disc hits an obstacle anywhere on the arc (end point included)."""
         arc_m = abs(v_mps) * dt_s
+        # Every point of the arc lies within its length of the start.
+        reach_m = self.robot.radius_m + CLEARANCE_MARGIN_M + arc_m
+        if box_clearance(pose[0], pose[1], self._frames) > reach_m:
+            return False
         n = max(1, math.ceil(arc_m / (ARC_CHECK_SPACING_RADII * self.robot.radius_m)))
         xy = np.empty((n, 2))
         for i in range(n):
@@ -399,7 +396,7 @@ class Simulator:
             outside the bounds are judged against the obstacles only.
         """
         self._client()
-        q = _as_pose_array(poses, "poses").reshape(-1, 3)
+        q = as_pose_array(poses, "poses").reshape(-1, 3)
         out = np.zeros(len(q), dtype=bool)
         for i in range(0, len(q), BROADPHASE_CHUNK_POSES):
             out[i : i + BROADPHASE_CHUNK_POSES] = self._discs_collide(
@@ -414,10 +411,14 @@ class Simulator:
         hit = np.zeros(len(xy), dtype=bool)
         if len(self._solid_ids) == 0:
             return hit
-        rows, cols = near_boxes(np.ascontiguousarray(xy), self._reach_lo, self._reach_hi)
+        xy = np.ascontiguousarray(xy)
+        rows, cols = near_boxes(xy, self._reach_lo, self._reach_hi)
+        if not rows:
+            return hit
+        unsure = box_clearances(xy, self._frames) <= self.robot.radius_m + CLEARANCE_MARGIN_M
         z = self.robot.height_m / 2.0
         for m, k in zip(rows, cols, strict=True):
-            if hit[m]:
+            if hit[m] or not unsure[m]:
                 continue
             points = p.getClosestPoints(
                 bodyA=-1,
@@ -448,7 +449,8 @@ class Simulator:
         pose = self._require_reset()
         # The robot's disc is clear of every box, so its centre lies in none: no inside test.
         ranges = self.lidar.corrupt(self._cast_one(pose), self._lidar_rng)
-        return Scan(ranges, self._angles, pose_world=np.array(pose), stamp_s=stamp_s)
+        ranges.setflags(write=False)
+        return Scan.unchecked(ranges, self._angles, read_only(pose), float(stamp_s))
 
     def _cast_one(self, pose: tuple[float, float, float]) -> NDArray[np.float64]:
         """``(B,)`` :meth:`_cast` ranges of one pose."""
@@ -478,7 +480,7 @@ class Simulator:
             corner by less than about 0.3 mm may count as hits (Bullet's edge tolerance).
         """
         self._client()
-        q = _as_pose_array(poses, "poses").reshape(-1, 3)
+        q = as_pose_array(poses, "poses").reshape(-1, 3)
         ranges = self._cast(q, num_threads)
         ranges[boxes_contain(self._boxes, q[:, :2]).any(axis=0)] = 0.0
         return ranges
@@ -490,25 +492,3 @@ class Simulator:
         if self._rays is None:
             return np.full((len(q), len(self._angles)), np.inf)
         return self._rays.cast(q, num_threads)
-
-
-def _spawn_rngs(seed: int) -> tuple[np.random.Generator, np.random.Generator]:
-    """Independent lidar and odometry streams from one seed."""
-    lidar_seq, odom_seq = np.random.SeedSequence(seed).spawn(2)
-    return np.random.default_rng(lidar_seq), np.random.default_rng(odom_seq)
-
-
-def _as_pose_array(poses: ArrayLike, field: str) -> NDArray[np.float64]:
-    """Validate poses as a float array with a last axis of 3 and finite values."""
-    try:
-        q = np.asarray(poses, dtype=float)
-    except (TypeError, ValueError):
-        raise InputError("poses must be numbers (x, y, yaw)", field=field) from None
-    if q.ndim == 0 or q.shape[-1] != 3:
-        raise InputError(
-            f"poses must have a last axis of size 3 (x, y, yaw), got shape {q.shape}",
-            field=field,
-        )
-    if not np.all(np.isfinite(q)):
-        raise InputError("poses contain NaN or infinite values", field=field)
-    return q
