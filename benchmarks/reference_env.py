@@ -6,12 +6,8 @@ issue 18 was filed, on the simulator as it was then:
 - **the env's step and info**: the action checked and clipped with numpy, the trail kept
   whether or not anything renders, the info built from array slices, the cost layer read
   through numpy, the observation's ranges divided into a float64 temporary;
-- **the simulator** (:class:`TodayEnvSimulator`): ``reference_loop.TodaySimulator`` (the
-  PyBullet lidar's mesh, caps included, among the solids, a scan through the general batch
-  path, the broadphase in numpy) with what issue 18 then made lean put back too: the
-  lidar noise in numpy, the checking :class:`~worlds.lidar.Scan` constructor, Bullet
-  asked about every broadphase pair, the robot's body moved every step, step results
-  through ``frozen_array``.
+- **the simulator**: ``reference_loop.TodaySimulator``, the simulator as it was then (see
+  that module).
 
 :class:`TodayEnvCode` is the first half alone (today's env code on this simulator), the
 baseline the bench used before the simulator got its share.
@@ -27,8 +23,6 @@ import math
 
 import gymnasium as gym
 import numpy as np
-import pybullet as p
-from numpy.typing import ArrayLike, NDArray
 from reference_loop import TodaySimulator
 
 from testbed import MAX_EPISODE_STEPS
@@ -36,26 +30,11 @@ from testbed.gym.cost_layer import layer_costs
 from testbed.gym.env import NavigationEnv
 from testbed.gym.observation import OBS_EXTRA, UNCERTAINTY_SCALE_M
 from testbed.localisation.protocol import particle_count
-from testbed.sim.bodies import yaw_quaternion
-from testbed.sim.motion import apply_increment, arc_increment
-from testbed.sim.simulator import ARC_CHECK_SPACING_RADII, StepResult
 from worlds.errors import InputError
-from worlds.lidar import LidarSpec, Scan
-from worlds.records import frozen_array
 from worlds.se2 import wrap_scalar
 
 TODAY_ENV_ID = "bench/TodayWarehouse-v0"
 TODAY_ENV_CODE_ID = "bench/TodayEnvCodeWarehouse-v0"
-
-
-def corrupt(lidar: LidarSpec, true_ranges_m: ArrayLike, rng: np.random.Generator):
-    """``LidarSpec.corrupt`` before issue 18: the same draws and numbers, in numpy."""
-    r = np.asarray(true_ranges_m, dtype=float)
-    noisy = r + rng.normal(0.0, lidar.range_noise_std_m, size=r.shape)
-    noisy = np.where((noisy < lidar.min_range_m) | (noisy > lidar.max_range_m), np.inf, noisy)
-    noisy = np.where(np.isfinite(r), noisy, np.inf)
-    dropped = rng.random(r.shape) < lidar.dropout_prob
-    return np.where(dropped, np.nan, noisy)
 
 
 def observation(ranges_m, max_range_m, pose_estimate, cov, goal_xy, distance_scale_m):
@@ -77,57 +56,6 @@ def observation(ranges_m, max_range_m, pose_estimate, cov, goal_xy, distance_sca
         min(math.sqrt(max(var_yaw, 0.0)) / math.pi, 1.0),
     )
     return out
-
-
-class TodayEnvSimulator(TodaySimulator):
-    """The simulator before issue 18 (see the module docstring)."""
-
-    def _place(self, pose: tuple[float, float, float]) -> None:
-        self._pose = pose
-        p.resetBasePositionAndOrientation(
-            self._robot_id,
-            [pose[0], pose[1], self.robot.height_m / 2.0],
-            yaw_quaternion(pose[2]),
-            physicsClientId=self._cid,
-        )
-
-    def reset(self, pose: ArrayLike, seed: int | None = None) -> NDArray[np.float64]:
-        placed = super().reset(pose, seed)
-        self._place(self._pose)
-        return placed
-
-    def step(self, v_mps: float, w_radps: float, dt_s: float) -> StepResult:
-        pose = self._require_reset()
-        if not (math.isfinite(v_mps) and math.isfinite(w_radps)):
-            raise InputError(f"command ({v_mps!r}, {w_radps!r}) is not finite", field="command")
-        if not (math.isfinite(dt_s) and dt_s > 0.0):
-            raise InputError(f"must be positive, got {dt_s!r}", field="dt_s")
-        rot1, trans, rot2 = arc_increment(v_mps, w_radps, dt_s)
-        new_pose = apply_increment(pose, rot1, trans, rot2)
-        if self._arc_collides(pose, v_mps, w_radps, dt_s):
-            return StepResult(frozen_array(pose), frozen_array(self._odom), collided=True)
-        self._place(new_pose)
-        s1, st, s2 = self.odometry.stds(rot1, trans, rot2)
-        e1, et, e2 = self._odom_rng.standard_normal(3).tolist()
-        self._odom = apply_increment(self._odom, rot1 - s1 * e1, trans - st * et, rot2 - s2 * e2)
-        return StepResult(frozen_array(new_pose), frozen_array(self._odom), collided=False)
-
-    def _arc_collides(
-        self, pose: tuple[float, float, float], v_mps: float, w_radps: float, dt_s: float
-    ) -> bool:
-        arc_m = abs(v_mps) * dt_s
-        n = max(1, math.ceil(arc_m / (ARC_CHECK_SPACING_RADII * self.robot.radius_m)))
-        xy = np.empty((n, 2))
-        for i in range(n):
-            rot1, trans, rot2 = arc_increment(v_mps, w_radps, dt_s * (i + 1) / n)
-            xy[i] = apply_increment(pose, rot1, trans, rot2)[:2]
-        return bool(self._discs_collide(xy[::-1], stop_at_first=True).any())
-
-    def scan(self, stamp_s: float = 0.0) -> Scan:
-        pose = self._require_reset()
-        true_ranges = self._cast(np.array([pose]), num_threads=1)[0]
-        ranges = corrupt(self.lidar, true_ranges, self._lidar_rng)
-        return Scan(ranges, self._angles, pose_world=np.array(pose), stamp_s=stamp_s)
 
 
 class TodayEnvCode(NavigationEnv):
@@ -203,7 +131,7 @@ class TodayNavigationEnv(TodayEnvCode):
         super().__init__(*args, **kwargs)
         cfg = self.config
         self._sim.close()
-        self._sim = TodayEnvSimulator(self.world, cfg.lidar, cfg.robot, cfg.odometry)
+        self._sim = TodaySimulator(self.world, cfg.lidar, cfg.robot, cfg.odometry)
 
 
 for env_id, entry_point in ((TODAY_ENV_ID, TodayNavigationEnv), (TODAY_ENV_CODE_ID, TodayEnvCode)):

@@ -1,9 +1,11 @@
 """Today's closed loop (before issue 18), kept here as the baseline of the benchmarks.
 
-The pieces of the loop that issue 18 made lean, as they were: the simulator's PyBullet
-lidar and collision broadphase (:class:`TodaySimulator`: the ray-target mesh, caps
-included, in the client of the solid boxes, a scan cast through the general batch path,
-the broadphase in numpy), the pure-pursuit follower (:class:`TodayPurePursuit`: numpy on
+The pieces of the loop that issue 18 made lean, as they were: the simulator
+(:class:`TodaySimulator`: the PyBullet lidar's ray-target mesh, caps included, in the
+client of the solid boxes, a scan cast through the general batch path and corrupted in
+numpy into a checking :class:`~worlds.lidar.Scan`; the collision broadphase in numpy with
+Bullet asked about every pair; the robot's body moved every step; step results through
+``frozen_array``), the pure-pursuit follower (:class:`TodayPurePursuit`: numpy on
 the few segments of its window) and the pose algebra of the carried estimate
 (:func:`compose`, :func:`relative`: numpy on single poses).
 :func:`today_loop` swaps them, with ``reference_mcl.TodayMCL``, into the experiment runner.
@@ -26,9 +28,17 @@ import testbed.experiments.runner
 import testbed.localisation.protocol
 import testbed.sim.simulator
 from testbed.control.pure_pursuit import MIN_LOOKAHEAD_DISTANCE_M, Command, PurePursuit, _as_pose
-from testbed.sim.bodies import RAY_BATCH_SIZE, RAY_OWN_GROUP, RAY_TARGET_GROUP
-from testbed.sim.simulator import CONTACT_TOLERANCE_M, Simulator
-from worlds.lidar import Scan
+from testbed.sim.bodies import RAY_BATCH_SIZE, RAY_OWN_GROUP, RAY_TARGET_GROUP, yaw_quaternion
+from testbed.sim.motion import apply_increment, arc_increment
+from testbed.sim.simulator import (
+    ARC_CHECK_SPACING_RADII,
+    CONTACT_TOLERANCE_M,
+    Simulator,
+    StepResult,
+)
+from worlds.errors import InputError
+from worlds.lidar import LidarSpec, Scan
+from worlds.records import frozen_array
 from worlds.se2 import wrap_angle
 
 
@@ -53,9 +63,19 @@ def add_box_mesh(cid: int, corners: NDArray[np.float64], height_m: float) -> int
     return body
 
 
+def corrupt(lidar: LidarSpec, true_ranges_m: ArrayLike, rng: np.random.Generator):
+    """``LidarSpec.corrupt`` before issue 18: the same draws and numbers, in numpy."""
+    r = np.asarray(true_ranges_m, dtype=float)
+    noisy = r + rng.normal(0.0, lidar.range_noise_std_m, size=r.shape)
+    noisy = np.where((noisy < lidar.min_range_m) | (noisy > lidar.max_range_m), np.inf, noisy)
+    noisy = np.where(np.isfinite(r), noisy, np.inf)
+    dropped = rng.random(r.shape) < lidar.dropout_prob
+    return np.where(dropped, np.nan, noisy)
+
+
 class TodaySimulator(Simulator):
-    """The simulator with its PyBullet lidar and collision broadphase as before issue 18
-    (grid backends unchanged)."""
+    """The simulator as before issue 18 (grid backends unchanged; see the module
+    docstring)."""
 
     def _build_ray_targets(self, corners: NDArray[np.float64], height_m: float) -> int:
         """The mesh among the solids, in the one client, instead of a client of its own."""
@@ -92,10 +112,51 @@ class TodaySimulator(Simulator):
                 break
         return hit
 
+    def _place(self, pose: tuple[float, float, float]) -> None:
+        self._pose = pose
+        p.resetBasePositionAndOrientation(
+            self._robot_id,
+            [pose[0], pose[1], self.robot.height_m / 2.0],
+            yaw_quaternion(pose[2]),
+            physicsClientId=self._cid,
+        )
+
+    def reset(self, pose: ArrayLike, seed: int | None = None) -> NDArray[np.float64]:
+        placed = super().reset(pose, seed)
+        self._place(self._pose)
+        return placed
+
+    def step(self, v_mps: float, w_radps: float, dt_s: float) -> StepResult:
+        pose = self._require_reset()
+        if not (math.isfinite(v_mps) and math.isfinite(w_radps)):
+            raise InputError(f"command ({v_mps!r}, {w_radps!r}) is not finite", field="command")
+        if not (math.isfinite(dt_s) and dt_s > 0.0):
+            raise InputError(f"must be positive, got {dt_s!r}", field="dt_s")
+        rot1, trans, rot2 = arc_increment(v_mps, w_radps, dt_s)
+        new_pose = apply_increment(pose, rot1, trans, rot2)
+        if self._arc_collides(pose, v_mps, w_radps, dt_s):
+            return StepResult(frozen_array(pose), frozen_array(self._odom), collided=True)
+        self._place(new_pose)
+        s1, st, s2 = self.odometry.stds(rot1, trans, rot2)
+        e1, et, e2 = self._odom_rng.standard_normal(3).tolist()
+        self._odom = apply_increment(self._odom, rot1 - s1 * e1, trans - st * et, rot2 - s2 * e2)
+        return StepResult(frozen_array(new_pose), frozen_array(self._odom), collided=False)
+
+    def _arc_collides(
+        self, pose: tuple[float, float, float], v_mps: float, w_radps: float, dt_s: float
+    ) -> bool:
+        arc_m = abs(v_mps) * dt_s
+        n = max(1, math.ceil(arc_m / (ARC_CHECK_SPACING_RADII * self.robot.radius_m)))
+        xy = np.empty((n, 2))
+        for i in range(n):
+            rot1, trans, rot2 = arc_increment(v_mps, w_radps, dt_s * (i + 1) / n)
+            xy[i] = apply_increment(pose, rot1, trans, rot2)[:2]
+        return bool(self._discs_collide(xy[::-1], stop_at_first=True).any())
+
     def scan(self, stamp_s: float = 0.0) -> Scan:
         pose = self._require_reset()
         true_ranges = self._cast(np.array([pose]), num_threads=1)[0]
-        ranges = self.lidar.corrupt(true_ranges, self._lidar_rng)
+        ranges = corrupt(self.lidar, true_ranges, self._lidar_rng)
         return Scan(ranges, self._angles, pose_world=np.array(pose), stamp_s=stamp_s)
 
     def _cast(self, q: NDArray[np.float64], num_threads: int) -> NDArray[np.float64]:
