@@ -3,7 +3,10 @@
 :func:`train` trains Stable-Baselines3's PPO (Schulman et al. 2017) on a task's training
 env (ground-truth localisation), seeded, with checkpoints, a monitor log per env
 (``env<i>.monitor.csv``: each episode's return, length, cost and success) and the
-resolved :class:`TrainConfig` written as ``config.yaml`` beside ``model.zip``.
+resolved :class:`TrainConfig` written as ``config.yaml`` beside ``model.zip``, and
+Stable-Baselines3's own training statistics per rollout (losses, entropy, KL, explained
+variance) in ``progress.csv`` there too (its default would make an empty folder in the
+system's temporary directory for every run).
 
 The cost-constrained agent (``agent="ppo_lagrangian"``) is PPO on the Lagrangian of the
 constrained problem ``max E[return] s.t. E[episode cost] <= budget`` (Ray, Achiam and
@@ -36,6 +39,7 @@ import torch
 from numpy.typing import NDArray
 from stable_baselines3 import PPO
 from stable_baselines3.common.callbacks import BaseCallback, CallbackList, CheckpointCallback
+from stable_baselines3.common.logger import configure
 from stable_baselines3.common.monitor import Monitor
 from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv
 
@@ -165,6 +169,7 @@ def train(
     out.mkdir(parents=True, exist_ok=True)
     write_spec(config, out / CONFIG_FILE)
     model = make_model(config, out)
+    model.set_logger(configure(str(out), ["csv"]))
 
     callbacks: list[BaseCallback] = [
         ProgressCallback(config.steps, progress),

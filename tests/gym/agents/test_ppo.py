@@ -40,8 +40,12 @@ def test_training_is_deterministic_for_a_seed(tmp_path):
     assert runs[0].steps == 128 and (runs[0].out_dir / "config.yaml").is_file()
 
 
-def test_a_saved_checkpoint_reloads_and_evaluates_identically(tmp_path):
+def test_a_saved_checkpoint_reloads_and_evaluates_identically(tmp_path, monkeypatch):
+    monkeypatch.setattr("tempfile.tempdir", str(tmp_path / "tmp"))
     result = train(TrainConfig(seed=1, **SHORT), tmp_path / "run")
+    # SB3's statistics land in the run's folder, one row per rollout, none in the tmp dir.
+    assert len((result.out_dir / "progress.csv").read_text().splitlines()) == 1 + 2
+    assert not list((tmp_path / "tmp").glob("SB3-*"))
     task = get_task("corridor")
     episodes = evaluation_episodes(task)[:1]
     live = evaluate(task, [PPOAgent.from_model(result.model, "live")], "train", episodes)
