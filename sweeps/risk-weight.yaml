@@ -4,7 +4,7 @@
 #   testbed sweep sweeps/risk-weight.yaml --workers 2
 #   testbed report results/experiments.db --sweep risk-weight
 # Pairs 0 and 1 of each world (warehouse: aisles 1 and 2; corridor: corridors 1 and 2)
-# keep it to 144 distinct runs (about 25 minutes on 2 busy cores); drop `pairs` for
+# keep it to 144 distinct runs (48 s on 2 idle cores); drop `pairs` for
 # every pair (9 and 4).
 name: risk-weight
 base:
