@@ -169,7 +169,8 @@ def train(
     out.mkdir(parents=True, exist_ok=True)
     write_spec(config, out / CONFIG_FILE)
     model = make_model(config, out)
-    model.set_logger(configure(str(out), ["csv"]))
+    logger = configure(str(out), ["csv"])
+    model.set_logger(logger)
 
     callbacks: list[BaseCallback] = [
         ProgressCallback(config.steps, progress),
@@ -185,7 +186,10 @@ def train(
             config.budget, config.lagrange_lr, config.lagrange_init, out / LAGRANGE_FILE
         )
         callbacks.append(lagrange)
-    model.learn(total_timesteps=config.steps, callback=CallbackList(callbacks))
+    try:
+        model.learn(total_timesteps=config.steps, callback=CallbackList(callbacks))
+    finally:
+        logger.close()  # progress.csv's file
     model_path = out / MODEL_FILE
     model.save(model_path)
     model.get_env().close()

@@ -46,6 +46,7 @@ def test_a_saved_checkpoint_reloads_and_evaluates_identically(tmp_path, monkeypa
     # SB3's statistics land in the run's folder, one row per rollout, none in the tmp dir.
     assert len((result.out_dir / "progress.csv").read_text().splitlines()) == 1 + 2
     assert not list((tmp_path / "tmp").glob("SB3-*"))
+    assert all(f.file.closed for f in result.model.logger.output_formats)  # no leaked handle
     task = get_task("corridor")
     episodes = evaluation_episodes(task)[:1]
     live = evaluate(task, [PPOAgent.from_model(result.model, "live")], "train", episodes)
