@@ -335,27 +335,24 @@ class NavigationEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]):
         error_m = math.hypot(ex - x, ey - y)
         layer_cost = None if self._layer_at is None else self._layer_at(x, y)
         cost = layer_cost if cfg.cost == "layer" else float(error_m > cfg.error_threshold_m)
-        if cfg.info == "lean":
-            return {
-                "cost": cost,
-                "localisation_error_m": error_m,
-                "is_success": self._distance <= cfg.goal_radius_m,
-                "collided": collided,
-            }
-        flag, risk = self._monitor_check
         info: dict[str, Any] = {
             "cost": cost,
             "localisation_error_m": error_m,
             "is_success": self._distance <= cfg.goal_radius_m,
             "collided": collided,
-            "heading_error_rad": abs(wrap_scalar(eyaw - yaw)),
-            "distance_to_goal_m": self._distance,
-            "pose_true": np.array(state.pose_true),
-            "pose_estimate": np.array(state.estimate),
-            "n_particles": particle_count(self._localiser),
-            "monitor_flag": flag,
-            "monitor_risk": risk,
         }
+        if cfg.info == "lean":
+            return info
+        flag, risk = self._monitor_check
+        info.update(
+            heading_error_rad=abs(wrap_scalar(eyaw - yaw)),
+            distance_to_goal_m=self._distance,
+            pose_true=np.array(state.pose_true),
+            pose_estimate=np.array(state.estimate),
+            n_particles=particle_count(self._localiser),
+            monitor_flag=flag,
+            monitor_risk=risk,
+        )
         if layer_cost is not None:
             info["layer_cost"] = layer_cost
         return info
