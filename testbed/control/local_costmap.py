@@ -125,14 +125,20 @@ class LocalCostmap:
 
 
 @numba.njit(cache=True)
+def _cell(x, y, window_m, resolution_m):
+    """The window cell ``(ix, iy)`` of one robot-frame point: :meth:`LocalCostmap._cell_of`
+    for one point, for the compiled passes below."""
+    return math.floor((x + window_m) / resolution_m), math.floor((y + window_m) / resolution_m)
+
+
+@numba.njit(cache=True)
 def _cells_inside(points, window_m, resolution_m, cells):
     """Flat indices ``iy * cells + ix`` of the window cells of ``(M, 2)`` robot-frame
     points, in order, those outside the window left out (:meth:`LocalCostmap._cell_of`)."""
     out = np.empty(len(points), np.int64)
     n = 0
     for k in range(len(points)):
-        ix = math.floor((points[k, 0] + window_m) / resolution_m)
-        iy = math.floor((points[k, 1] + window_m) / resolution_m)
+        ix, iy = _cell(points[k, 0], points[k, 1], window_m, resolution_m)
         if 0 <= ix < cells and 0 <= iy < cells:
             out[n] = iy * cells + ix
             n += 1
@@ -146,8 +152,7 @@ def _brute_force_clearance(xy, window_m, resolution_m, cells, occupied, slack_m)
     the window or with no occupied cell (:meth:`LocalCostmap._from_cell_distance`)."""
     out = np.full(len(xy), np.inf)
     for k in range(len(xy)):
-        ix = math.floor((xy[k, 0] + window_m) / resolution_m)
-        iy = math.floor((xy[k, 1] + window_m) / resolution_m)
+        ix, iy = _cell(xy[k, 0], xy[k, 1], window_m, resolution_m)
         if len(occupied) == 0 or not (0 <= ix < cells and 0 <= iy < cells):
             continue
         best = -1
