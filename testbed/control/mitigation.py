@@ -47,7 +47,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable
-from typing import Annotated, Literal
+from typing import Annotated, Literal, get_args
 
 import numpy as np
 from numpy.typing import NDArray
@@ -62,7 +62,8 @@ from worlds.se2 import relative, segment_lengths
 # A fraction strictly between 0 and 1.
 Share = Annotated[float, Strict(), Field(gt=0.0, lt=1.0)]
 
-POLICIES = ("none", "relocalise", "slow_down", "replan_via_alignable", "dead_reckon")
+Policy = Literal["none", "relocalise", "slow_down", "replan_via_alignable", "dead_reckon"]
+POLICIES: tuple[str, ...] = get_args(Policy)
 
 # ``relocalise(pose, cov)``: add hypotheses around a pose to the localiser.
 Relocalise = Callable[[NDArray[np.float64], NDArray[np.float64]], None]
@@ -100,9 +101,7 @@ class MitigationConfig:
             restart's particles around the reference.
     """
 
-    policy: Literal["none", "relocalise", "slow_down", "replan_via_alignable", "dead_reckon"] = (
-        "none"
-    )
+    policy: Policy = "none"
     persist_steps: Count = 3
     relocalise_std: tuple[PositiveFloat, PositiveFloat, PositiveFloat] = (3.0, 1.0, 0.15)
     relocalise_particles: Count = 1500
