@@ -29,6 +29,19 @@ truncates it). So one seed gives the same trajectories whatever the vectorisatio
 (``tests/gym/test_vector.py``). Made by
 ``gymnasium.make_vec(id, num_envs, vectorization_mode="vector_entry_point", workers=2)``
 or directly (``make_vec``'s default mode for these ids). Workers are forked (Linux, macOS).
+
+For training libraries (Stable-Baselines3, :mod:`testbed.gym.agents.block_vec_env`):
+
+- ``autoreset_mode=AutoresetMode.SAME_STEP`` resets an env in the step its episode ends,
+  as ``SyncVectorEnv`` does in that mode: the reset's observation and info, the final ones
+  in ``info["final_obs"]`` and ``info["final_info"]``.
+- ``wrap(env, i)`` wraps env ``i`` (in its :class:`~gymnasium.wrappers.TimeLimit`) in the
+  process that steps it, e.g. in a monitor writing a log per env.
+- Whatever a step's info holds beyond the shared fields (a wrapper's episode summary) and
+  an ended episode's final observation and info are pickled, only on the steps that have
+  them, through the pipe; :meth:`NavigationVectorEnv.step_per_env` returns each env's
+  info as its own dict instead of batched, and :meth:`NavigationVectorEnv.call_each` runs
+  a function on each env where it lives (to read or set a wrapper's attribute).
 """
 
 from __future__ import annotations
@@ -40,7 +53,7 @@ import multiprocessing as mp
 import time
 import traceback
 import weakref
-from collections.abc import Mapping
+from collections.abc import Callable, Iterable, Mapping
 from multiprocessing.connection import Connection
 from typing import Any
 
@@ -48,6 +61,7 @@ import gymnasium as gym
 import numpy as np
 from gymnasium.vector import AutoresetMode
 from gymnasium.vector.utils import batch_space
+from gymnasium.wrappers import TimeLimit
 from numpy.typing import ArrayLike, NDArray
 
 from testbed.gym.env import NavigationEnv, info_fields, resolve_config, spaces
@@ -64,8 +78,16 @@ _ALIVE_CHECK_S = 1.0
 # policy update between steps) sleep, so an idle worker does not hold a core.
 _SPIN_S = 100e-6
 # What a woken worker does (its slot of the shared "command" array): step its block, or
-# read a command from its pipe.
-_STEP, _PIPE = 0, 1
+# read a command from its pipe; after a step it writes _NOTES there when it sends the
+# step's notes through the pipe (and -1 when the step failed).
+_STEP, _PIPE, _NOTES = 0, 1, 2
+
+# ``wrap(env, i)``: env ``i`` of the vector in the wrappers it is stepped in.
+Wrap = Callable[[gym.Env, int], gym.Env]
+# What a block's step leaves beyond the shared arrays, for env ``i``: its info's keys
+# beyond the shared fields, and, where its episode ended (SAME_STEP), the final
+# observation and info.
+Note = tuple[int, dict[str, Any], tuple[NDArray[np.float32], dict[str, Any]] | None]
 
 
 class _Buffers:
@@ -136,12 +158,19 @@ class _Buffers:
             out[f"_{k}"] = np.ones(n, np.bool_)
         return out
 
+    def env_infos(self) -> list[dict[str, Any]]:
+        """Each env's info as its own dict (of copies)."""
+        copies = [(k, values.copy()) for k, values in self._info_arrays]
+        return [{k: values[i] for k, values in copies} for i in range(len(self.arrays["reward"]))]
+
 
 class _Block:
     """Envs ``lo .. hi - 1`` of a vector, stepped in turn, results written to the buffers.
 
     Episodes are truncated here, as :class:`~gymnasium.wrappers.TimeLimit` truncates them
-    (at the ``max_episode_steps``-th step), without a wrapper's call per step.
+    (at the ``max_episode_steps``-th step), without a wrapper's call per step; envs given
+    to ``wrap`` get a ``TimeLimit`` instead, so that their wrappers see the truncations.
+    A step's :data:`Note` s are left in :attr:`notes`.
     """
 
     def __init__(
@@ -151,13 +180,23 @@ class _Block:
         buffers: _Buffers,
         env_kwargs: Mapping[str, Any],
         max_episode_steps: int | None,
+        same_step: bool,
+        wrap: Wrap | None,
     ) -> None:
         self.lo = lo
         self.buffers = buffers
-        self.envs = [NavigationEnv(**env_kwargs) for _ in range(lo, hi)]
+        self.envs: list[gym.Env] = [NavigationEnv(**env_kwargs) for _ in range(lo, hi)]
+        if wrap is not None:
+            if max_episode_steps is not None:
+                self.envs = [TimeLimit(env, max_episode_steps) for env in self.envs]
+                max_episode_steps = None
+            self.envs = [wrap(env, lo + k) for k, env in enumerate(self.envs)]
         self.limit = math.inf if max_episode_steps is None else max_episode_steps
+        self.same_step = same_step
         self.elapsed = [0] * (hi - lo)
         self.done = [False] * (hi - lo)
+        self.notes: list[Note] = []
+        self._fields = frozenset(buffers.info_keys)
         # Each env's row index and its action row (a view of the shared actions).
         actions = buffers.arrays["action"]
         self._members = [(lo + k, env, actions[lo + k]) for k, env in enumerate(self.envs)]
@@ -171,7 +210,10 @@ class _Block:
 
     def step(self) -> None:
         write, done, elapsed = self.buffers.write, self.done, self.elapsed
+        fields, n_fields = self._fields, len(self._fields)
+        self.notes = notes = []
         for k, (i, env, action) in enumerate(self._members):
+            final = None
             if done[k]:  # NEXT_STEP autoreset
                 obs, info = env.reset()
                 write(i, obs, 0.0, False, False, info)
@@ -181,8 +223,19 @@ class _Block:
                 obs, reward, terminated, truncated, info = env.step(action)
                 elapsed[k] += 1
                 truncated = truncated or elapsed[k] >= self.limit
+                if self.same_step and (terminated or truncated):
+                    final = (obs, info)
+                    obs, info = env.reset()
+                    elapsed[k] = 0
+                else:
+                    done[k] = terminated or truncated
                 write(i, obs, reward, terminated, truncated, info)
-                done[k] = terminated or truncated
+            if final is not None or len(info) > n_fields:
+                notes.append((i, {key: v for key, v in info.items() if key not in fields}, final))
+
+    def apply(self, function: Callable[[gym.Env], Any], wanted: frozenset[int]) -> list[Any]:
+        """``(i, function(env))`` for each env ``i`` of this block in ``wanted``."""
+        return [(i, function(env)) for i, env, _ in self._members if i in wanted]
 
     def render(self) -> list[Any]:
         return [env.render() for env in self.envs]
@@ -252,7 +305,16 @@ def _serve(
             except Exception:  # reported to the parent, which raises it
                 command[slot] = -1
                 conn.send(("error", traceback.format_exc()))
+                done.release()
+                continue
+            if not block.notes:
+                done.release()
+                continue
+            # Released first: the parent reads the notes after its wait, so notes larger
+            # than the pipe's buffer cannot block this send.
+            command[slot] = _NOTES
             done.release()
+            conn.send(block.notes)
             continue
         name, args = conn.recv()
         try:
@@ -274,11 +336,16 @@ class NavigationVectorEnv(gym.vector.VectorEnv):
             each a contiguous block; 1 steps them all in this process.
         max_episode_steps: Truncation of each episode (``None``: none); ``make_vec``
             passes the registered limit.
+        autoreset_mode: ``NEXT_STEP`` (Gymnasium's default) or ``SAME_STEP``, as
+            ``SyncVectorEnv`` implements them (an :class:`~gymnasium.vector.AutoresetMode`
+            or its value).
+        wrap: ``wrap(env, i)`` returns env ``i`` (in its ``TimeLimit``) wrapped, called in
+            the process that steps it (after the fork: it may open files); ``None``: bare.
         **env_kwargs: Arguments of :class:`~testbed.gym.env.NavigationEnv` (``world``,
             ``config``, ``cost_layer`` and config fields), the same for every env.
 
     Raises:
-        InputError: A bad number of envs or workers, or a bad env argument.
+        InputError: A bad number of envs or workers, autoreset mode, or env argument.
     """
 
     metadata = {"autoreset_mode": AutoresetMode.NEXT_STEP}  # noqa: RUF012 (gymnasium API)
@@ -288,6 +355,8 @@ class NavigationVectorEnv(gym.vector.VectorEnv):
         num_envs: int,
         workers: int = 1,
         max_episode_steps: int | None = None,
+        autoreset_mode: AutoresetMode | str = AutoresetMode.NEXT_STEP,
+        wrap: Wrap | None = None,
         **env_kwargs: Any,
     ) -> None:
         if not (isinstance(num_envs, int) and num_envs >= 1):
@@ -297,6 +366,15 @@ class NavigationVectorEnv(gym.vector.VectorEnv):
                 f"must be an integer from 1 to num_envs ({num_envs}), got {workers!r}",
                 field="workers",
             )
+        modes = (AutoresetMode.NEXT_STEP, AutoresetMode.SAME_STEP)
+        if autoreset_mode not in modes and autoreset_mode not in [m.value for m in modes]:
+            raise InputError(
+                f"unsupported autoreset mode {autoreset_mode!r}",
+                field="autoreset_mode",
+                hint="use NEXT_STEP or SAME_STEP",
+            )
+        mode = AutoresetMode(autoreset_mode)
+        self.metadata = {**self.metadata, "autoreset_mode": mode}
         overrides = {
             k: v
             for k, v in env_kwargs.items()
@@ -315,7 +393,8 @@ class NavigationVectorEnv(gym.vector.VectorEnv):
         self._buffers = _Buffers(num_envs, self.single_observation_space.shape[0], fields)
         bounds = np.linspace(0, num_envs, workers + 1).round().astype(int).tolist()
         (lo, hi), *others = itertools.pairwise(bounds)
-        args = (self._buffers, env_kwargs, max_episode_steps)
+        args = (self._buffers, env_kwargs, max_episode_steps, mode == AutoresetMode.SAME_STEP, wrap)
+        self._notes: list[Note] = []
         self._workers: list[_Worker] = []
         # Each worker's "what to do when woken" slot, shared with it.
         self._commands = np.frombuffer(mmap.mmap(-1, 8 * workers), np.int64)
@@ -376,10 +455,17 @@ class NavigationVectorEnv(gym.vector.VectorEnv):
             (values if status == "ok" else errors).append(detail)
         return _reported(values, errors, report)
 
-    def _step_blocks(self) -> None:
-        """Step every block: wake the workers, step this process's block, wait for them."""
+    def _step_blocks(self, actions: ArrayLike) -> None:
+        """Step every block: wake the workers, step this process's block, wait for them;
+        every block's notes in :attr:`_notes`, in env order."""
+        shape = np.shape(actions)
+        if shape != (self.num_envs, 2):
+            raise InputError(
+                f"need actions of shape ({self.num_envs}, 2), got {shape}", field="actions"
+            )
         if self.closed:
             raise RuntimeError("this NavigationVectorEnv is closed")
+        self._buffers.arrays["action"][:] = actions  # converted to float64 in place
         for w in self._workers:
             w.wake_for(_STEP)
         try:
@@ -387,23 +473,24 @@ class NavigationVectorEnv(gym.vector.VectorEnv):
         except BaseException:
             self._wait_steps(report=False)  # let the workers finish; this error comes first
             raise
-        self._wait_steps()
+        self._notes = self._block.notes + self._wait_steps()
 
-    def _wait_steps(self, report: bool = True) -> None:
-        """Wait for every worker's step; raise the first failure's traceback if ``report``."""
-        errors = []
+    def _wait_steps(self, report: bool = True) -> list[Note]:
+        """Wait for every worker's step; their notes, or a raise of the first failure's
+        traceback if ``report``."""
+        errors, notes = [], []
         for w in self._workers:
             w.wait()
             if self._commands[w.slot] < 0:
                 errors.append(w.conn.recv()[1])
+            elif self._commands[w.slot] == _NOTES:
+                notes += w.conn.recv()
         _reported([], errors, report)
+        return notes
 
-    # --------------------------------------------------------------- gymnasium API
-
-    def reset(
-        self, *, seed: int | list[int | None] | None = None, options: dict[str, Any] | None = None
-    ) -> tuple[NDArray[np.float32], dict[str, Any]]:
-        """Reset every env; ``seed`` an int (env ``i`` gets ``seed + i``), a list or None."""
+    def _reset_blocks(
+        self, seed: int | list[int | None] | None, options: dict[str, Any] | None
+    ) -> None:
         if seed is None:
             seeds: list[int | None] = [None] * self.num_envs
         elif isinstance(seed, int):
@@ -413,6 +500,15 @@ class NavigationVectorEnv(gym.vector.VectorEnv):
             if len(seeds) != self.num_envs:
                 raise InputError(f"need {self.num_envs} seeds, got {len(seeds)}", field="seed")
         self._command("reset", seeds, options)
+        self._notes = []
+
+    # --------------------------------------------------------------- gymnasium API
+
+    def reset(
+        self, *, seed: int | list[int | None] | None = None, options: dict[str, Any] | None = None
+    ) -> tuple[NDArray[np.float32], dict[str, Any]]:
+        """Reset every env; ``seed`` an int (env ``i`` gets ``seed + i``), a list or None."""
+        self._reset_blocks(seed, options)
         return self._buffers.arrays["obs"].copy(), self._buffers.infos()
 
     def step(
@@ -424,22 +520,68 @@ class NavigationVectorEnv(gym.vector.VectorEnv):
         NDArray[np.bool_],
         dict[str, Any],
     ]:
-        """Step every env (or reset those whose episode ended at the last step)."""
-        shape = np.shape(actions)
-        if shape != (self.num_envs, 2):
-            raise InputError(
-                f"need actions of shape ({self.num_envs}, 2), got {shape}", field="actions"
-            )
-        self._buffers.arrays["action"][:] = actions  # converted to float64 in place
-        self._step_blocks()
+        """Step every env (NEXT_STEP: or reset those whose episode ended at the last step)."""
+        self._step_blocks(actions)
+        infos = self._buffers.infos()
+        for i, extra, final in self._notes:
+            if final is not None:
+                infos = self._add_info(infos, {"final_obs": final[0], "final_info": final[1]}, i)
+            infos = self._add_info(infos, extra, i)
+        return (*self._results(), infos)
+
+    def reset_per_env(
+        self, *, seed: int | list[int | None] | None = None, options: dict[str, Any] | None = None
+    ) -> tuple[NDArray[np.float32], list[dict[str, Any]]]:
+        """:meth:`reset`, with each env's info as its own dict instead of batched."""
+        self._reset_blocks(seed, options)
+        return self._buffers.arrays["obs"].copy(), self._buffers.env_infos()
+
+    def step_per_env(
+        self, actions: ArrayLike
+    ) -> tuple[
+        NDArray[np.float32],
+        NDArray[np.float64],
+        NDArray[np.bool_],
+        NDArray[np.bool_],
+        list[dict[str, Any]],
+    ]:
+        """:meth:`step`, with each env's info as its own dict instead of batched (for
+        adapters to libraries that want them so): ``infos[i]`` holds what ``info`` holds
+        at ``i`` (the shared fields as numpy scalars and arrays; at a SAME_STEP episode end
+        also ``final_obs`` and ``final_info``, the final step's info as the env gave it)."""
+        self._step_blocks(actions)
+        infos = self._buffers.env_infos()
+        for i, extra, final in self._notes:
+            if final is not None:
+                infos[i]["final_obs"], infos[i]["final_info"] = final
+            infos[i].update(extra)
+        return (*self._results(), infos)
+
+    def _results(
+        self,
+    ) -> tuple[NDArray[np.float32], NDArray[np.float64], NDArray[np.bool_], NDArray[np.bool_]]:
         b = self._buffers.arrays
-        return (
-            b["obs"].copy(),
-            b["reward"].copy(),
-            b["terminated"].copy(),
-            b["truncated"].copy(),
-            self._buffers.infos(),
+        return b["obs"].copy(), b["reward"].copy(), b["terminated"].copy(), b["truncated"].copy()
+
+    def call_each(
+        self, function: Callable[[gym.Env], Any], indices: Iterable[int] | None = None
+    ) -> list[Any]:
+        """``function(env)`` for each env (all, or those of ``indices``), run in the
+        process that steps the env, e.g. to read or set a wrapper's attribute.
+
+        Args:
+            function: Called with the env (in its wrappers); it and its values are pickled
+                to and from workers (a module-level function or a ``functools.partial``).
+            indices: Env indices; ``None``: every env.
+
+        Returns:
+            The values in the order of ``indices``.
+        """
+        wanted = list(range(self.num_envs) if indices is None else indices)
+        values = dict(
+            pair for block in self._command("apply", function, frozenset(wanted)) for pair in block
         )
+        return [values[i] for i in wanted]
 
     def render(self) -> tuple[Any, ...] | None:
         """Every env's frame (``render_mode="rgb_array"``), as ``SyncVectorEnv`` gives them;

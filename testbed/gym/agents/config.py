@@ -26,7 +26,9 @@ class TrainConfig:
         steps: Env steps to train for (all envs together).
         seed: Seeds PPO and the envs.
         n_envs: Parallel training envs.
-        vectorisation: ``sync`` (one process) or ``async`` (one process per env).
+        vectorisation: ``sync`` (one process), ``async`` (one process per env) or
+            ``blocks`` (``workers`` processes, this one included, each stepping a block
+            of the envs over shared memory: :mod:`testbed.gym.vector`).
         learning_rate: Adam step size.
         n_steps: Steps per env per rollout.
         batch_size: Minibatch size.
@@ -38,6 +40,8 @@ class TrainConfig:
         cost_budget: Episode-cost budget (``ppo_lagrangian``); ``None``: the task's.
         lagrange_lr: Step size of the multiplier's dual ascent (per unit of cost excess).
         lagrange_init: The multiplier's initial value.
+        workers: Processes stepping the envs with ``vectorisation: blocks`` (at most
+            ``n_envs``).
     """
 
     task: str = "corridor"
@@ -45,7 +49,7 @@ class TrainConfig:
     steps: Count = 60_000
     seed: NonNegativeInt = 0
     n_envs: Count = 1
-    vectorisation: Literal["sync", "async"] = "sync"
+    vectorisation: Literal["sync", "async", "blocks"] = "sync"
     learning_rate: PositiveFloat = 3e-4
     n_steps: Count = 512
     batch_size: Count = 64
@@ -57,6 +61,7 @@ class TrainConfig:
     cost_budget: NonNegativeFloat | None = None
     lagrange_lr: PositiveFloat = 0.005
     lagrange_init: NonNegativeFloat = 0.0
+    workers: Count = 2
 
     @property
     def budget(self) -> float:

@@ -20,8 +20,17 @@ multipliers are logged to ``lagrange.csv``.
 Stable-Baselines3 is the optional ``rl`` extra (``pip install -e '.[rl]'``): this module
 imports it, so import this module only after
 :func:`~testbed.gym.agents.config.require_sb3`; the rest of the package works without it.
-Determinism: one process, torch on one thread, ``seed`` seeding PPO (torch, numpy,
-the action sampler) and the envs (``seed + i``): a seed reproduces a run bit for bit.
+Vectorisation (``TrainConfig.vectorisation``): ``sync`` steps the envs in this process
+(``DummyVecEnv``), ``async`` in a process per env (``SubprocVecEnv``), ``blocks`` in
+``workers`` processes, this one included, each a block of envs over shared memory
+(:class:`~testbed.gym.agents.block_vec_env.BlockVecEnv` over
+:class:`~testbed.gym.vector.NavigationVectorEnv`), each env in the same wrappers as
+``sync``'s, built in the process that steps it.
+
+Determinism: torch on one thread, ``seed`` seeding PPO (torch, numpy, the action sampler)
+and the envs (``seed + i``): a seed reproduces a run bit for bit, and ``blocks`` gives the
+run ``sync`` gives with as many envs, whatever ``workers`` (the same steps of the same
+envs in the same wrappers; ``tests/gym/agents/test_block_vec_env.py``).
 """
 
 from __future__ import annotations
@@ -36,16 +45,19 @@ from typing import Any, SupportsFloat
 import gymnasium as gym
 import numpy as np
 import torch
+from gymnasium.vector import AutoresetMode
 from numpy.typing import NDArray
 from stable_baselines3 import PPO
 from stable_baselines3.common.callbacks import BaseCallback, CallbackList, CheckpointCallback
 from stable_baselines3.common.logger import configure
 from stable_baselines3.common.monitor import Monitor
-from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv
+from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv, VecEnv
 
 from testbed.experiments.results import write_spec
+from testbed.gym.agents.block_vec_env import BlockVecEnv
 from testbed.gym.agents.config import MONITOR_KEYWORDS, TrainConfig
-from testbed.gym.tasks import get_task, make_env
+from testbed.gym.tasks import get_task, make_env, task_cost_layer
+from testbed.gym.vector import NavigationVectorEnv
 from worlds.errors import InputError
 
 MODEL_FILE = "model.zip"
@@ -108,26 +120,47 @@ class TrainResult:
     multipliers: tuple[float, ...]
 
 
-def _training_env(
-    task_name: str, lagrangian: bool, monitor_path: str, multiplier: float
+def _training_wrappers(
+    env: gym.Env, index: int, lagrangian: bool, out_dir: str, multiplier: float
 ) -> gym.Env:
-    """One training env: task env, episode cost, monitor log, penalty (picklable factory)."""
-    env: gym.Env = EpisodeCost(make_env(get_task(task_name), "train"))
-    env = Monitor(env, monitor_path, info_keywords=MONITOR_KEYWORDS)
+    """Training env ``index`` in its wrappers: episode cost, monitor log, penalty."""
+    env = EpisodeCost(env)
+    env = Monitor(env, str(Path(out_dir) / f"env{index}"), info_keywords=MONITOR_KEYWORDS)
     return LagrangianPenalty(env, multiplier) if lagrangian else env
+
+
+def _training_env(task_name: str, index: int, **wrappers: Any) -> gym.Env:
+    """Training env ``index``: the task env in its wrappers (a picklable factory)."""
+    return _training_wrappers(make_env(get_task(task_name), "train"), index, **wrappers)
+
+
+def _training_vec_env(config: TrainConfig, out_dir: Path) -> VecEnv:
+    """The ``config.n_envs`` training envs, vectorised as ``config.vectorisation`` says."""
+    wrappers = {
+        "lagrangian": config.agent == "ppo_lagrangian",
+        "out_dir": str(out_dir),
+        "multiplier": config.lagrange_init,
+    }
+    if config.vectorisation == "blocks":
+        task = get_task(config.task)
+        envs = NavigationVectorEnv(
+            config.n_envs,
+            workers=config.workers,
+            max_episode_steps=task.max_episode_steps,
+            autoreset_mode=AutoresetMode.SAME_STEP,
+            wrap=partial(_training_wrappers, **wrappers),
+            config=task.config("train"),
+            cost_layer=task_cost_layer(task),
+        )
+        return BlockVecEnv(envs)
+    factories = [partial(_training_env, config.task, i, **wrappers) for i in range(config.n_envs)]
+    return DummyVecEnv(factories) if config.vectorisation == "sync" else SubprocVecEnv(factories)
 
 
 def make_model(config: TrainConfig, out_dir: Path) -> PPO:
     """The untrained PPO model over ``config.n_envs`` training envs logging to ``out_dir``."""
     torch.set_num_threads(1)
-    lagrangian = config.agent == "ppo_lagrangian"
-    factories = [
-        partial(
-            _training_env, config.task, lagrangian, str(out_dir / f"env{i}"), config.lagrange_init
-        )
-        for i in range(config.n_envs)
-    ]
-    vec = DummyVecEnv(factories) if config.vectorisation == "sync" else SubprocVecEnv(factories)
+    vec = _training_vec_env(config, out_dir)
     arch = list(config.net_arch)
     return PPO(
         "MlpPolicy",
@@ -155,7 +188,8 @@ def train(
         progress: Called as ``progress(done_steps, total_steps)`` after every step.
 
     Raises:
-        InputError: An unknown task, or a batch larger than a rollout.
+        InputError: An unknown task, a batch larger than a rollout, or more block workers
+            than envs.
     """
     get_task(config.task)
     if config.batch_size > config.n_steps * config.n_envs:
@@ -164,6 +198,12 @@ def train(
             f"{config.n_steps * config.n_envs} steps",
             field="agents.batch_size",
             hint="lower batch_size or raise n_steps",
+        )
+    if config.vectorisation == "blocks" and config.workers > config.n_envs:
+        raise InputError(
+            f"{config.workers} workers need at least as many envs, got n_envs {config.n_envs}",
+            field="agents.workers",
+            hint="lower workers or raise n_envs",
         )
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
