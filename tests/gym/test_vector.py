@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import os
 import signal
+from typing import Any
 
 import gymnasium as gym
 import numpy as np
@@ -11,7 +12,8 @@ import pytest
 from helpers import box_world
 
 import testbed  # noqa: F401  (registers the ids)
-from testbed.gym.env import info_fields
+from testbed.gym.config import NavEnvConfig
+from testbed.gym.env import NavigationEnv, info_fields
 from testbed.gym.vector import NavigationVectorEnv
 from worlds.errors import InputError
 
@@ -45,9 +47,44 @@ def assert_same(run_a: list, run_b: list) -> None:
         for x, y in zip(arrays_a, arrays_b, strict=True):
             np.testing.assert_array_equal(x, y)
             assert x.dtype == y.dtype
-        assert sorted(info_a) == sorted(info_b)
-        for key in info_a:
-            np.testing.assert_array_equal(info_a[key], info_b[key], err_msg=key)
+        assert_same_info(info_a, info_b)
+
+
+def assert_same_info(info_a: dict, info_b: dict) -> None:
+    """Batched infos equal key by key, nested ones and object arrays (final_obs) included."""
+    assert sorted(info_a) == sorted(info_b)
+    for key, a in info_a.items():
+        b = info_b[key]
+        if isinstance(a, dict):
+            assert_same_info(a, b)
+            continue
+        assert a.dtype == b.dtype, key
+        if a.dtype == object:
+            for x, y in zip(a, b, strict=True):
+                assert (x is None) == (y is None), key
+                np.testing.assert_array_equal(x, y, err_msg=key)
+        else:
+            np.testing.assert_array_equal(a, b, err_msg=key)
+
+
+class EpisodeSummary(gym.Wrapper):
+    """Adds ``info["episode"] = {"steps", "env"}`` on an episode's last step (a nested info
+    key beyond the vector env's shared fields)."""
+
+    def __init__(self, env: gym.Env, index: int) -> None:
+        super().__init__(env)
+        self.index, self.steps = index, 0
+
+    def reset(self, **kwargs: Any) -> tuple[Any, dict]:
+        self.steps = 0
+        return self.env.reset(**kwargs)
+
+    def step(self, action: Any) -> tuple:
+        obs, reward, terminated, truncated, info = self.env.step(action)
+        self.steps += 1
+        if terminated or truncated:
+            info["episode"] = {"steps": self.steps, "env": self.index}
+        return obs, reward, terminated, truncated, info
 
 
 @pytest.mark.parametrize("info", ["full", "lean"])
@@ -74,6 +111,89 @@ def test_same_seed_same_trajectories_whatever_the_vectorisation(info):
         "testbed/World-v0", 3, vectorization_mode="async", info=info, **KWARGS
     )
     assert_same(reference, trajectory(async_envs, n_steps))
+
+
+@pytest.mark.parametrize("mode", [gym.vector.AutoresetMode.NEXT_STEP, "SameStep"])
+def test_wrapped_envs_and_same_step_autoreset_as_sync_vector_env_gives_them(mode):
+    """Per-env wrappers run where their env is stepped; their extra info keys, and in
+    SAME_STEP mode the final observations and infos, come out as SyncVectorEnv gives them."""
+    n_steps = 3 * EPISODE_STEPS
+    make = [
+        lambda i=i: EpisodeSummary(
+            gym.wrappers.TimeLimit(NavigationEnv(world=box_world()), EPISODE_STEPS), i
+        )
+        for i in range(3)
+    ]
+    reference = trajectory(gym.vector.SyncVectorEnv(make, autoreset_mode=mode), n_steps)
+    # Episodes ended: their summaries sit in the info (NEXT_STEP) or its final_info.
+    infos = [step[4].get("final_info", step[4]) for step in reference[1:]]
+    assert sum("episode" in info for info in infos) >= 2
+    assert ("final_obs" in reference[EPISODE_STEPS][4]) == (mode == "SameStep")
+    for workers in (1, 2, 3):
+        envs = NavigationVectorEnv(
+            3,
+            workers=workers,
+            max_episode_steps=EPISODE_STEPS,
+            autoreset_mode=mode,
+            wrap=EpisodeSummary,
+            world=box_world(),
+        )
+        assert envs.metadata["autoreset_mode"] == gym.vector.AutoresetMode(mode)
+        assert_same(reference, trajectory(envs, n_steps))
+
+
+def test_per_env_infos_and_calls_reach_the_envs_in_workers():
+    kwargs = {"world": box_world(), "max_episode_steps": EPISODE_STEPS, "wrap": EpisodeSummary}
+    envs = NavigationVectorEnv(3, workers=2, autoreset_mode="SameStep", **kwargs)
+    batched = NavigationVectorEnv(3, workers=2, autoreset_mode="SameStep", **kwargs)
+    _, infos = envs.reset_per_env(seed=4)
+    _, info = batched.reset(seed=4)
+    ended = 0
+    for a in actions(2 * EPISODE_STEPS, 3):
+        *arrays, infos = envs.step_per_env(a)
+        *batched_arrays, info = batched.step(a)
+        for x, y in zip(arrays, batched_arrays, strict=True):
+            np.testing.assert_array_equal(x, y)
+        for i, env_info in enumerate(infos):
+            keys = [k for k in info if not k.startswith("_") and info[f"_{k}"][i]]
+            assert sorted(env_info) == sorted(keys)
+            for k in keys:
+                if k == "final_info":
+                    ended += 1
+                    assert set(env_info[k]) == {*info_fields(NavEnvConfig(), False), "episode"}
+                    assert env_info[k]["episode"] == {"steps": EPISODE_STEPS, "env": i}
+                else:
+                    np.testing.assert_array_equal(env_info[k], info[k][i], err_msg=k)
+    assert ended == 6
+    # The outermost wrapper of each env, set and read where it is stepped (env 2: a worker).
+    assert envs.call_each(_steps) == [0, 0, 0]
+    envs.call_each(_set_index, indices=[2, 0])
+    assert envs.call_each(_index, indices=[2, 1]) == [-1, 1]
+    with pytest.raises(RuntimeError, match="worker failed"):
+        envs.call_each(_steps_per_second, indices=[2])
+    envs.close()
+    batched.close()
+
+
+def _steps(env: gym.Env) -> int:
+    return env.steps
+
+
+def _index(env: gym.Env) -> int:
+    return env.index
+
+
+def _set_index(env: gym.Env) -> None:
+    env.index = -1
+
+
+def _steps_per_second(env: gym.Env) -> float:
+    return env.steps / 0
+
+
+def test_bad_autoreset_mode_fails_clearly():
+    with pytest.raises(InputError, match="autoreset_mode"):
+        NavigationVectorEnv(2, autoreset_mode="Disabled", **KWARGS)
 
 
 def test_lean_infos_carry_only_the_training_scalars():
