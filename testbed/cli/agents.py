@@ -51,7 +51,14 @@ def train_command(
     seed: Annotated[int | None, typer.Option(help="Seed of PPO and the envs.")] = None,
     n_envs: Annotated[int | None, typer.Option(help="Parallel training envs.")] = None,
     vectorisation: Annotated[
-        str | None, typer.Option(help="sync (one process) or async (a process per env).")
+        str | None,
+        typer.Option(
+            help="sync (one process), async (a process per env) or blocks (--workers "
+            "processes, each stepping a block of envs over shared memory)."
+        ),
+    ] = None,
+    workers: Annotated[
+        int | None, typer.Option(help="Processes of --vectorisation blocks (2).")
     ] = None,
     cost_budget: Annotated[
         float | None, typer.Option(help="Episode-cost budget of ppo_lagrangian (task's).")
@@ -71,6 +78,7 @@ def train_command(
         "seed": seed,
         "n_envs": n_envs,
         "vectorisation": vectorisation,
+        "workers": workers,
         "cost_budget": cost_budget,
         "lagrange_lr": lagrange_lr,
     }
