@@ -47,284 +47,35 @@ For training libraries (Stable-Baselines3, :mod:`testbed.gym.agents.block_vec_en
 from __future__ import annotations
 
 import itertools
-import math
 import mmap
 import multiprocessing as mp
-import time
-import traceback
 import weakref
-from collections.abc import Callable, Iterable, Mapping
-from multiprocessing.connection import Connection
+from collections.abc import Callable, Iterable
 from typing import Any
 
 import gymnasium as gym
 import numpy as np
 from gymnasium.vector import AutoresetMode
 from gymnasium.vector.utils import batch_space
-from gymnasium.wrappers import TimeLimit
 from numpy.typing import ArrayLike, NDArray
 
-from testbed.gym.env import NavigationEnv, info_fields, resolve_config, spaces
+from testbed.gym.blocks import (
+    NOTES,
+    PIPE,
+    STEP,
+    Block,
+    BlockMaker,
+    Buffers,
+    Note,
+    Worker,
+    Wrap,
+    reported,
+    shutdown,
+)
+from testbed.gym.env import info_fields, resolve_config, spaces
 from testbed.gym.spawn import world_assets
 from testbed.sim.grid_lidar import GridLidar
 from worlds.errors import InputError
-
-# Seconds a closing worker gets to finish before it is terminated.
-_CLOSE_TIMEOUT_S = 5.0
-# Seconds between checks that a worker the parent waits for is still alive.
-_ALIVE_CHECK_S = 1.0
-# Seconds a process polls a semaphore before it sleeps on it: a wake-up that comes within
-# it costs no trip through the scheduler (about 10-60 us on 2 cores); longer waits (a
-# policy update between steps) sleep, so an idle worker does not hold a core.
-_SPIN_S = 100e-6
-# What a woken worker does (its slot of the shared "command" array): step its block, or
-# read a command from its pipe; after a step it writes _NOTES there when it sends the
-# step's notes through the pipe (and -1 when the step failed).
-_STEP, _PIPE, _NOTES = 0, 1, 2
-
-# ``wrap(env, i)``: env ``i`` of the vector in the wrappers it is stepped in.
-Wrap = Callable[[gym.Env, int], gym.Env]
-# What a block's step leaves beyond the shared arrays, for env ``i``: its info's keys
-# beyond the shared fields, and, where its episode ended (SAME_STEP), the final
-# observation and info.
-Note = tuple[int, dict[str, Any], tuple[NDArray[np.float32], dict[str, Any]] | None]
-
-
-class _Buffers:
-    """The vector step's arrays, views of one shared anonymous mapping (inherited by fork).
-
-    Args:
-        num_envs: Rows of every array.
-        obs_dim: Observation length.
-        fields: The info's keys with dtype and per-env shape.
-    """
-
-    def __init__(
-        self, num_envs: int, obs_dim: int, fields: Mapping[str, tuple[type, tuple[int, ...]]]
-    ) -> None:
-        layout = {
-            "action": (np.float64, (2,)),
-            "obs": (np.float32, (obs_dim,)),
-            "reward": (np.float64, ()),
-            "terminated": (np.bool_, ()),
-            "truncated": (np.bool_, ()),
-            **{f"info.{k}": v for k, v in fields.items()},
-        }
-        sizes = {
-            k: num_envs * math.prod(shape) * np.dtype(t).itemsize
-            for k, (t, shape) in layout.items()
-        }
-        # Every array starts on an 8-byte boundary.
-        offsets, total = {}, 0
-        for k, size in sizes.items():
-            offsets[k] = total
-            total += -(-size // 8) * 8
-        self._map = mmap.mmap(-1, max(total, 8))
-        self.arrays: dict[str, NDArray[Any]] = {
-            k: np.frombuffer(self._map, t, num_envs * math.prod(shape), offsets[k]).reshape(
-                num_envs, *shape
-            )
-            for k, (t, shape) in layout.items()
-        }
-        self.info_keys = tuple(fields)
-        self._info_arrays = [(k, self.arrays[f"info.{k}"]) for k in fields]
-        a = self.arrays
-        self._rows = (a["obs"], a["reward"], a["terminated"], a["truncated"])
-
-    def write(
-        self,
-        i: int,
-        obs: NDArray[np.float32],
-        reward: float,
-        terminated: bool,
-        truncated: bool,
-        info: Mapping[str, Any],
-    ) -> None:
-        """Store env ``i``'s step (or reset) in row ``i``."""
-        obs_rows, rewards, terminateds, truncateds = self._rows
-        obs_rows[i] = obs
-        rewards[i] = reward
-        terminateds[i] = terminated
-        truncateds[i] = truncated
-        for k, values in self._info_arrays:
-            values[i] = info[k]
-
-    def infos(self) -> dict[str, NDArray[Any]]:
-        """The batched info (copies), with the all-true masks SyncVectorEnv would give."""
-        n = len(self.arrays["reward"])
-        out: dict[str, NDArray[Any]] = {}
-        for k, values in self._info_arrays:
-            out[k] = values.copy()
-            out[f"_{k}"] = np.ones(n, np.bool_)
-        return out
-
-    def env_infos(self) -> list[dict[str, Any]]:
-        """Each env's info as its own dict (of copies)."""
-        copies = [(k, values.copy()) for k, values in self._info_arrays]
-        return [{k: values[i] for k, values in copies} for i in range(len(self.arrays["reward"]))]
-
-
-class _Block:
-    """Envs ``lo .. hi - 1`` of a vector, stepped in turn, results written to the buffers.
-
-    Episodes are truncated here, as :class:`~gymnasium.wrappers.TimeLimit` truncates them
-    (at the ``max_episode_steps``-th step), without a wrapper's call per step; envs given
-    to ``wrap`` get a ``TimeLimit`` instead, so that their wrappers see the truncations.
-    A step's :data:`Note` s are left in :attr:`notes`.
-    """
-
-    def __init__(
-        self,
-        lo: int,
-        hi: int,
-        buffers: _Buffers,
-        env_kwargs: Mapping[str, Any],
-        max_episode_steps: int | None,
-        same_step: bool,
-        wrap: Wrap | None,
-    ) -> None:
-        self.lo = lo
-        self.buffers = buffers
-        self.envs: list[gym.Env] = [NavigationEnv(**env_kwargs) for _ in range(lo, hi)]
-        if wrap is not None:
-            if max_episode_steps is not None:
-                self.envs = [TimeLimit(env, max_episode_steps) for env in self.envs]
-                max_episode_steps = None
-            self.envs = [wrap(env, lo + k) for k, env in enumerate(self.envs)]
-        self.limit = math.inf if max_episode_steps is None else max_episode_steps
-        self.same_step = same_step
-        self.elapsed = [0] * (hi - lo)
-        self.done = [False] * (hi - lo)
-        self.notes: list[Note] = []
-        self._fields = frozenset(buffers.info_keys)
-        # Each env's row index and its action row (a view of the shared actions).
-        actions = buffers.arrays["action"]
-        self._members = [(lo + k, env, actions[lo + k]) for k, env in enumerate(self.envs)]
-
-    def reset(self, seeds: list[int | None], options: dict[str, Any] | None) -> None:
-        for k, env in enumerate(self.envs):
-            obs, info = env.reset(seed=seeds[self.lo + k], options=options)
-            self.buffers.write(self.lo + k, obs, 0.0, False, False, info)
-            self.elapsed[k] = 0
-            self.done[k] = False
-
-    def step(self) -> None:
-        write, done, elapsed = self.buffers.write, self.done, self.elapsed
-        fields, n_fields = self._fields, len(self._fields)
-        self.notes = notes = []
-        for k, (i, env, action) in enumerate(self._members):
-            final = None
-            if done[k]:  # NEXT_STEP autoreset
-                obs, info = env.reset()
-                write(i, obs, 0.0, False, False, info)
-                elapsed[k] = 0
-                done[k] = False
-            else:
-                obs, reward, terminated, truncated, info = env.step(action)
-                elapsed[k] += 1
-                truncated = truncated or elapsed[k] >= self.limit
-                if self.same_step and (terminated or truncated):
-                    final = (obs, info)
-                    obs, info = env.reset()
-                    elapsed[k] = 0
-                else:
-                    done[k] = terminated or truncated
-                write(i, obs, reward, terminated, truncated, info)
-            if final is not None or len(info) > n_fields:
-                notes.append((i, {key: v for key, v in info.items() if key not in fields}, final))
-
-    def apply(self, function: Callable[[gym.Env], Any], wanted: frozenset[int]) -> list[Any]:
-        """``(i, function(env))`` for each env ``i`` of this block in ``wanted``."""
-        return [(i, function(env)) for i, env, _ in self._members if i in wanted]
-
-    def render(self) -> list[Any]:
-        return [env.render() for env in self.envs]
-
-    def close(self) -> None:
-        for env in self.envs:
-            env.close()
-
-
-class _Worker:
-    """A forked process stepping one block: its pipe, its two semaphores, its slot."""
-
-    def __init__(
-        self, context: Any, slot: int, make_block: _BlockMaker, commands: NDArray[np.int64]
-    ) -> None:
-        self.slot = slot
-        self.commands = commands
-        self.wake, self.done = context.Semaphore(0), context.Semaphore(0)
-        self.conn, child = context.Pipe()
-        self.proc = context.Process(
-            target=_serve,
-            args=(child, self.wake, self.done, commands, slot, make_block),
-            daemon=True,
-        )
-        self.proc.start()
-        child.close()
-
-    def wake_for(self, command: int) -> None:
-        """Wake the worker to ``_STEP`` or to read a ``_PIPE`` command."""
-        self.commands[self.slot] = command
-        self.wake.release()
-
-    def wait(self) -> None:
-        """Until the worker has released ``done``; raise if it died instead."""
-        if _poll(self.done):
-            return
-        while not self.done.acquire(timeout=_ALIVE_CHECK_S):
-            if not self.proc.is_alive():
-                raise RuntimeError(
-                    f"a NavigationVectorEnv worker died (exit code {self.proc.exitcode})"
-                )
-
-
-def _serve(
-    conn: Connection,
-    wake: Any,
-    done: Any,
-    command: NDArray[np.int64],
-    slot: int,
-    make_block: _BlockMaker,
-) -> None:
-    """A worker: build its block, then, each time it is woken, step the block (``_STEP``)
-    or run the command read from the pipe (``_PIPE``) until ``close``. A step's failure is
-    flagged in ``command`` (``-1``) and its traceback sent through the pipe."""
-    try:
-        block = make_block()
-    except Exception:  # reported to the parent, which raises it
-        conn.send(("error", traceback.format_exc()))
-        return
-    conn.send(("ok", None))
-    while True:
-        if not _poll(wake):
-            wake.acquire()
-        if command[slot] == _STEP:
-            try:
-                block.step()
-            except Exception:  # reported to the parent, which raises it
-                command[slot] = -1
-                conn.send(("error", traceback.format_exc()))
-                done.release()
-                continue
-            if not block.notes:
-                done.release()
-                continue
-            # Released first: the parent reads the notes after its wait, so notes larger
-            # than the pipe's buffer cannot block this send.
-            command[slot] = _NOTES
-            done.release()
-            conn.send(block.notes)
-            continue
-        name, args = conn.recv()
-        try:
-            if name == "close":
-                block.close()
-                conn.send(("ok", None))
-                return
-            conn.send(("ok", getattr(block, name)(*args)))
-        except Exception:  # reported to the parent, which raises it
-            conn.send(("error", traceback.format_exc()))
 
 
 class NavigationVectorEnv(gym.vector.VectorEnv):
@@ -390,23 +141,23 @@ class NavigationVectorEnv(gym.vector.VectorEnv):
         self.render_mode = env_kwargs.get("render_mode")
         self.closed = False
         fields = info_fields(config, env_kwargs.get("cost_layer") is not None)
-        self._buffers = _Buffers(num_envs, self.single_observation_space.shape[0], fields)
+        self._buffers = Buffers(num_envs, self.single_observation_space.shape[0], fields)
         bounds = np.linspace(0, num_envs, workers + 1).round().astype(int).tolist()
         (lo, hi), *others = itertools.pairwise(bounds)
         args = (self._buffers, env_kwargs, max_episode_steps, mode == AutoresetMode.SAME_STEP, wrap)
         self._notes: list[Note] = []
-        self._workers: list[_Worker] = []
+        self._workers: list[Worker] = []
         # Each worker's "what to do when woken" slot, shared with it.
         self._commands = np.frombuffer(mmap.mmap(-1, 8 * workers), np.int64)
         # This process's envs first: a bad argument fails here, as the env's own error.
         # Forked workers inherit their PyBullet clients' memory untouched (shared pages).
-        self._block = _Block(lo, hi, *args)
+        self._block = Block(lo, hi, *args)
         try:
             self._start_workers(others, args)
         except BaseException:
             self._block.close()
             raise
-        self._finalizer = weakref.finalize(self, _shutdown, self._block, self._workers)
+        self._finalizer = weakref.finalize(self, shutdown, self._block, self._workers)
 
     @property
     def _procs(self) -> list[mp.process.BaseProcess]:
@@ -425,11 +176,11 @@ class NavigationVectorEnv(gym.vector.VectorEnv):
             return
         context = mp.get_context("fork")
         for slot, (lo, hi) in enumerate(blocks):
-            self._workers.append(_Worker(context, slot, _BlockMaker(lo, hi, args), self._commands))
+            self._workers.append(Worker(context, slot, BlockMaker(lo, hi, args), self._commands))
         try:
             self._collect()
         except BaseException:
-            _shutdown(None, self._workers)
+            shutdown(None, self._workers)
             raise
 
     def _command(self, command: str, *args: Any) -> list[Any]:
@@ -439,7 +190,7 @@ class NavigationVectorEnv(gym.vector.VectorEnv):
             raise RuntimeError("this NavigationVectorEnv is closed")
         for w in self._workers:
             w.conn.send((command, args))
-            w.wake_for(_PIPE)
+            w.wake_for(PIPE)
         try:
             value = getattr(self._block, command)(*args)
         except BaseException:
@@ -453,7 +204,7 @@ class NavigationVectorEnv(gym.vector.VectorEnv):
         for w in self._workers:
             status, detail = w.conn.recv()
             (values if status == "ok" else errors).append(detail)
-        return _reported(values, errors, report)
+        return reported(values, errors, report)
 
     def _step_blocks(self, actions: ArrayLike) -> None:
         """Step every block: wake the workers, step this process's block, wait for them;
@@ -467,7 +218,7 @@ class NavigationVectorEnv(gym.vector.VectorEnv):
             raise RuntimeError("this NavigationVectorEnv is closed")
         self._buffers.arrays["action"][:] = actions  # converted to float64 in place
         for w in self._workers:
-            w.wake_for(_STEP)
+            w.wake_for(STEP)
         try:
             self._block.step()
         except BaseException:
@@ -483,9 +234,9 @@ class NavigationVectorEnv(gym.vector.VectorEnv):
             w.wait()
             if self._commands[w.slot] < 0:
                 errors.append(w.conn.recv()[1])
-            elif self._commands[w.slot] == _NOTES:
+            elif self._commands[w.slot] == NOTES:
                 notes += w.conn.recv()
-        _reported([], errors, report)
+        reported([], errors, report)
         return notes
 
     def _reset_blocks(
@@ -594,54 +345,3 @@ class NavigationVectorEnv(gym.vector.VectorEnv):
     def close_extras(self, **kwargs: Any) -> None:
         """Close the envs and stop the workers."""
         self._finalizer()
-
-
-class _BlockMaker:
-    """Builds a worker's block in the worker (after the fork)."""
-
-    def __init__(self, lo: int, hi: int, args: tuple[Any, ...]) -> None:
-        self.lo, self.hi, self.args = lo, hi, args
-
-    def __call__(self) -> _Block:
-        return _Block(self.lo, self.hi, *self.args)
-
-
-def _poll(semaphore: Any) -> bool:
-    """Acquire ``semaphore`` if it is released within :data:`_SPIN_S`; whether it was."""
-    deadline = time.perf_counter() + _SPIN_S
-    while True:
-        if semaphore.acquire(False):
-            return True
-        if time.perf_counter() > deadline:
-            return False
-
-
-def _reported(values: list[Any], errors: list[str], report: bool) -> list[Any]:
-    """``values``, or a raise of the first worker failure when there is one and ``report``."""
-    if errors and report:
-        raise RuntimeError(f"a NavigationVectorEnv worker failed:\n{errors[0]}")
-    return values
-
-
-def _shutdown(block: _Block | None, workers: list[_Worker]) -> None:
-    """Close the in-process block or ask every worker to close, then reap them."""
-    if block is not None:
-        block.close()
-    for w in workers:
-        try:
-            w.conn.send(("close", ()))
-        except (BrokenPipeError, OSError):
-            continue
-        w.wake_for(_PIPE)
-    for w in workers:
-        try:
-            if w.conn.poll(_CLOSE_TIMEOUT_S):
-                w.conn.recv()
-        except (EOFError, OSError):
-            pass
-        w.conn.close()
-    for w in workers:
-        w.proc.join(_CLOSE_TIMEOUT_S)
-        if w.proc.is_alive():
-            w.proc.terminate()
-            w.proc.join()
