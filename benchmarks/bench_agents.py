@@ -6,8 +6,11 @@ do anyway); then env steps/s of the task env (its time limit and cost layer incl
 random actions, with ground truth and with MCL in the loop; then env steps/s *during PPO
 training* (rollouts and updates together, Stable-Baselines3) with one env, and with two
 workers vectorised sync (``DummyVecEnv``, one process) and async (``SubprocVecEnv``, a
-process per env). Each loop runs ``REPEATS`` times and the best run counts. Needs the
-``rl`` extra; run with ``make bench``.
+process per env). Each loop runs ``REPEATS`` times and the best run counts. Last, PPO
+training on ``PAIR_ENVS`` envs vectorised ``blocks`` (2 workers: this process and one
+forked one, each stepping half the envs, :mod:`testbed.gym.vector`) against ``sync`` with
+as many envs, timed in turns (``ROUNDS`` rounds, the median of per-round ratios), with
+the CPU seconds of every process involved. Needs the ``rl`` extra; run with ``make bench``.
 """
 
 import importlib.util
@@ -15,10 +18,10 @@ import sys
 import tempfile
 from pathlib import Path
 
-from bench_env import random_actions
+from bench_env import random_actions, worker_cpu_seconds
 from rich.console import Console
 from rich.table import Table
-from timing import best_seconds
+from timing import best_seconds, cpu_clock, load_note, median_ratio, median_seconds, rounds_of
 
 from testbed.gym.tasks import get_task, make_env
 from testbed.sim.simulator import Simulator
@@ -31,6 +34,9 @@ ROLLOUT = 256
 TRAIN_STEPS = 1024
 REPEATS = 2
 SEED = 0
+# Blocks against sync: envs, and rounds of one training run each.
+PAIR_ENVS = 4
+ROUNDS = 3
 
 
 def raw_simulator(actions, config):
@@ -86,6 +92,49 @@ def training(n_envs, vectorisation):
     return rate
 
 
+def blocks_against_sync():
+    """PPO training on ``PAIR_ENVS`` envs, ``sync`` and ``blocks`` (2 workers) in turns:
+    per candidate the median env steps/s over the rounds and the CPU seconds per 1000
+    steps of this process and the workers; and the median per-round speed-up of blocks."""
+    from testbed.gym.agents.config import TrainConfig
+    from testbed.gym.agents.ppo import make_model
+
+    kinds = ("sync", "blocks")
+    cpu = dict.fromkeys(kinds, 0.0)
+    with tempfile.TemporaryDirectory() as folder:
+        models = {
+            kind: make_model(
+                TrainConfig(
+                    task=TASK,
+                    n_envs=PAIR_ENVS,
+                    vectorisation=kind,
+                    workers=2,
+                    n_steps=TRAIN_STEPS // PAIR_ENVS,
+                    batch_size=64,
+                    seed=SEED,
+                ),
+                Path(folder) / kind,
+            )
+            for kind in kinds
+        }
+        pids = {"sync": [], "blocks": [p.pid for p in models["blocks"].get_env().envs._procs]}
+
+        def learn(kind):
+            def run():
+                start = cpu_clock() + worker_cpu_seconds(pids[kind])
+                models[kind].learn(TRAIN_STEPS)
+                cpu[kind] += cpu_clock() + worker_cpu_seconds(pids[kind]) - start
+
+            return run
+
+        times = rounds_of([learn(kind) for kind in kinds], ROUNDS, 1)
+        for model in models.values():
+            model.get_env().close()
+    rates = {k: TRAIN_STEPS / median_seconds(times, i) for i, k in enumerate(kinds)}
+    cpu_per_1000 = {k: 1000 * cpu[k] / (ROUNDS * TRAIN_STEPS) for k in kinds}
+    return rates, cpu_per_1000, median_ratio(times, 0, 1)
+
+
 def main():
     if importlib.util.find_spec("stable_baselines3") is None:
         print("bench_agents: skipped, Stable-Baselines3 (the rl extra) is not installed")
@@ -115,7 +164,17 @@ def main():
     table.add_column("vs baseline", justify="right")
     for name, rate in rows:
         table.add_row(name, f"{rate:.0f}", f"{rate / baseline:.2f}x")
-    Console(width=120).print(table)
+    rates, cpu, speedup = blocks_against_sync()
+    for kind, label in (("sync", "DummyVecEnv"), ("blocks", "2 workers, NavigationVectorEnv")):
+        name = f"PPO training, {PAIR_ENVS} envs {kind} ({label}, total)"
+        table.add_row(name, f"{rates[kind]:.0f}", f"{rates[kind] / baseline:.2f}x")
+    console = Console(width=120)
+    console.print(table)
+    console.print(
+        f"PPO training, {PAIR_ENVS} envs, blocks (2 workers) vs sync: {speedup:.2f}x env "
+        f"steps/s (wall, median of {ROUNDS} rounds in turns); CPU s per 1000 steps, all "
+        f"processes: sync {cpu['sync']:.2f}, blocks {cpu['blocks']:.2f}; {load_note()}"
+    )
 
 
 if __name__ == "__main__":
