@@ -226,13 +226,13 @@ def train(
             config.budget, config.lagrange_lr, config.lagrange_init, out / LAGRANGE_FILE
         )
         callbacks.append(lagrange)
+    model_path = out / MODEL_FILE
     try:
         model.learn(total_timesteps=config.steps, callback=CallbackList(callbacks))
+        model.save(model_path)
     finally:
         logger.close()  # progress.csv's file
-    model_path = out / MODEL_FILE
-    model.save(model_path)
-    model.get_env().close()
+        model.get_env().close()  # the monitor logs, the workers (also when learning failed)
     history = () if lagrange is None else tuple(lagrange.history)
     return TrainResult(model, out, model_path, int(model.num_timesteps), history)
 

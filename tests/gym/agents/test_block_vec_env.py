@@ -7,6 +7,7 @@ import dataclasses
 import os
 import signal
 
+import gymnasium as gym
 import numpy as np
 import pytest
 from helpers import hide_gym_namespace
@@ -18,7 +19,7 @@ from stable_baselines3.common.monitor import Monitor
 import testbed.gym.tasks as tasks
 from testbed.gym.agents.block_vec_env import BlockVecEnv
 from testbed.gym.agents.config import TrainConfig
-from testbed.gym.agents.ppo import make_model, train
+from testbed.gym.agents.ppo import EpisodeCost, make_model, train
 from worlds.errors import InputError
 
 # Episodes of 10 steps, so two rollouts of 16 steps cross truncations and autoresets.
@@ -154,3 +155,18 @@ def test_bad_workers_and_failing_workers_fail_clearly(tmp_path):
     with pytest.raises(RuntimeError, match="worker died"):
         vec.step(np.zeros((3, 2), np.float32))
     vec.close()
+
+
+def test_an_env_failing_in_a_worker_stops_training_with_its_error(tmp_path, monkeypatch):
+    parent = os.getpid()
+
+    def step(self: gym.Wrapper, action):
+        if os.getpid() != parent:
+            raise ValueError("a broken env")
+        return gym.Wrapper.step(self, action)
+
+    monkeypatch.setattr(EpisodeCost, "step", step)  # forked workers inherit it
+    with pytest.raises(RuntimeError, match=r"worker failed(.|\n)*a broken env"):
+        train(TrainConfig(**{**SHORT, **_blocks(2)}), tmp_path / "run")
+    assert (tmp_path / "run" / "env2.monitor.csv").is_file()
+    assert not (tmp_path / "run" / "model.zip").exists()
