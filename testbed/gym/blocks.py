@@ -245,7 +245,8 @@ def serve(
 ) -> None:
     """A worker: build its block, then, each time it is woken, step the block (``STEP``)
     or run the command read from the pipe (``PIPE``) until ``close``. A step's failure is
-    flagged in ``command`` (``-1``) and its traceback sent through the pipe."""
+    flagged in ``command`` (``-1``) and its traceback sent through the pipe; a step's
+    notes, when it has any, are flagged (``NOTES``) and sent likewise."""
     try:
         block = make_block()
     except Exception:  # reported to the parent, which raises it
@@ -256,21 +257,20 @@ def serve(
         if not poll(wake):
             wake.acquire()
         if command[slot] == STEP:
+            notes = None
             try:
                 block.step()
+                notes = block.notes
             except Exception:  # reported to the parent, which raises it
                 command[slot] = -1
                 conn.send(("error", traceback.format_exc()))
-                done.release()
-                continue
-            if not block.notes:
-                done.release()
-                continue
-            # Released first: the parent reads the notes after its wait, so notes larger
-            # than the pipe's buffer cannot block this send.
-            command[slot] = NOTES
+            if notes:
+                command[slot] = NOTES
             done.release()
-            conn.send(block.notes)
+            # Notes go after the release: the parent reads them once its wait is over, so
+            # notes larger than the pipe's buffer cannot block this send.
+            if notes:
+                conn.send(notes)
             continue
         name, args = conn.recv()
         try:

@@ -175,6 +175,26 @@ def test_per_env_infos_and_calls_reach_the_envs_in_workers():
     batched.close()
 
 
+class LargeInfo(gym.Wrapper):
+    """Adds a 0.8 MB array to every step's info: notes larger than a pipe's buffer."""
+
+    def __init__(self, env: gym.Env, index: int) -> None:
+        super().__init__(env)
+
+    def step(self, action: Any) -> tuple:
+        obs, reward, terminated, truncated, info = self.env.step(action)
+        return obs, reward, terminated, truncated, {**info, "large": np.full(100_000, 1.0)}
+
+
+def test_notes_larger_than_a_pipe_buffer_come_through():
+    envs = NavigationVectorEnv(2, workers=2, wrap=LargeInfo, **KWARGS)
+    envs.reset(seed=0)
+    for _ in range(3):
+        *_, info = envs.step(np.zeros((2, 2)))
+        assert info["large"].shape == (2, 100_000) and info["_large"].all()
+    envs.close()
+
+
 def _steps(env: gym.Env) -> int:
     return env.steps
 
