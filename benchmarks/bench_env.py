@@ -55,7 +55,7 @@ ROUNDS = 3
 PARTICLES = 500
 SEED = 0
 # Envs per process of the vector envs (each process steps a block of this many in turn).
-BLOCKS = (1, 2, 4, 8)
+BLOCKS = (1, 2, 4, 8, 16)
 AIM_GRID_VS_TODAY = 5.0
 AIM_ENV_VS_RAW = 0.9
 AIM_TWO_WORKERS = 1.8
