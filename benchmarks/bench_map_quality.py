@@ -10,7 +10,8 @@ The map is 1000 x 1000 cells: the Intel Research Lab map (``../shared/data/maps`
   loop and against the batched VAE, timed in turns with it;
 * accumulation alone: the per-patch slice-add loop against the scatter, same losses.
 
-Run with ``make bench``; ``--threads N`` sets the torch threads (default 2).
+Run with ``make bench``. torch runs on one CPU thread, as in training and scoring
+(:func:`quality.map_vae.torch_session`).
 """
 
 import argparse
@@ -50,7 +51,7 @@ def per_patch_loop(model, grid, origins):
     values = remap_cells(grid)
     total = np.zeros(grid.shape)
     count = np.zeros(grid.shape)
-    with torch_session(0, model.config.threads, torch.device("cpu")), torch.no_grad():
+    with torch_session(0, torch.device("cpu")), torch.no_grad():
         for r, c in origins:
             x = torch.from_numpy(values[r : r + n, c : c + n].copy())[None, None]
             err = cell_losses(model.network(x)[0], x)[0, 0].double().numpy()
@@ -79,18 +80,16 @@ def scatter_add(shape, origins, errors, n, batch=BATCH):
 
 
 def main():
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--threads", type=int, default=2)
-    args = parser.parse_args()
+    argparse.ArgumentParser(description=__doc__.splitlines()[0]).parse_args()
     grid = tiled_intel()
-    config = VAEConfig(epochs=EPOCHS, patience=EPOCHS, threads=args.threads)
+    config = VAEConfig(epochs=EPOCHS, patience=EPOCHS)
     t0 = time.perf_counter()
     model = train_vae(grid, config)
     train_s = time.perf_counter() - t0
     epochs = len(model.history.train_loss)
     origins = scored_origins(grid, config)
-    detector_config = DetectorConfig(threads=args.threads)
-    with torch_session(0, args.threads, torch.device("cpu")):
+    detector_config = DetectorConfig()
+    with torch_session(0, torch.device("cpu")):
         detector = DefectDetector(detector_config, DefectNet(detector_config.channels).eval())
     # The VAE and the detector side by side, round after round: their ratio is not swayed
     # by a load that drifts.
@@ -118,7 +117,7 @@ def main():
     h, w = grid.shape
     title = (
         f"map-quality VAE, {w} x {h} cells (Intel tiled), {model.history.patches} training "
-        f"patches, {len(origins)} scored patches, {args.threads} torch threads"
+        f"patches, {len(origins)} scored patches, 1 torch thread"
     )
     table = Table(title=title)
     for col in ("stage", "time", "rate", "speed-up vs loop"):

@@ -20,6 +20,11 @@ from worlds.errors import InputError
 C = TypeVar("C")
 N = TypeVar("N", bound=nn.Module)
 
+# Configuration fields that older checkpoints carry and the models no longer have; reading
+# ignores them. ``threads``: torch now always runs on one CPU thread
+# (:func:`quality.map_vae.torch_session`), as the default had it.
+RETIRED_FIELDS = frozenset({"threads"})
+
 
 def read_checkpoint(path: Path, fmt: str, version: int, what: str, label: str) -> dict[str, Any]:
     """The checkpoint dict in ``path``, checked for its format and version.
@@ -54,10 +59,10 @@ def read_checkpoint(path: Path, fmt: str, version: int, what: str, label: str) -
 
 
 def checkpoint_config(cls: type[C], doc: dict[str, Any], path: Path) -> C:
-    """The checkpoint's ``config`` entry as a ``cls`` stage."""
+    """The checkpoint's ``config`` entry as a ``cls`` stage (:data:`RETIRED_FIELDS` dropped)."""
     try:
-        return cls(**doc["config"])
-    except (TypeError, KeyError) as exc:
+        return cls(**{k: v for k, v in doc["config"].items() if k not in RETIRED_FIELDS})
+    except (TypeError, KeyError, AttributeError) as exc:
         raise InputError(f"bad configuration: {exc}", source=path, field="config") from None
     except InputError as exc:
         raise exc.within(path) from None

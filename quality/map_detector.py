@@ -25,7 +25,7 @@ Inputs are the one-hot cell classes (free, occupied, unknown); training takes ra
 crops in a random one of the 8 symmetries of the square and minimises the binary
 cross-entropy over the evaluation domain (cells known in the clean or the damaged map).
 Scoring runs the whole map at once. Training and scoring run inside
-:func:`~quality.map_vae.torch_session` (seeded, pinned threads, deterministic kernels):
+:func:`~quality.map_vae.torch_session` (seeded, one CPU thread, deterministic kernels):
 the same seed gives the same detector and the same score map.
 
 Frames: grids follow :class:`~worlds.grid.OccupancyGrid` (row 0 at the bottom); the score
@@ -89,7 +89,6 @@ class DetectorConfig:
         min_known: A crop needs at least this fraction of cells in the evaluation domain.
         learning_rate: Adam step size.
         seed: Seeds the weights, the crops and their symmetries.
-        threads: torch CPU threads (one by default, see :class:`~quality.map_vae.VAEConfig`).
     """
 
     channels: Count = 16
@@ -99,7 +98,6 @@ class DetectorConfig:
     min_known: Probability = 0.2
     learning_rate: PositiveFloat = 3e-3
     seed: Integer = 0
-    threads: Count = 1
 
 
 @dataclass(frozen=True, eq=False)
@@ -179,7 +177,7 @@ class DefectDetector:
         device = torch.device(self.device)
         x = torch.from_numpy(detector_input(grid))[None].to(device)
         self.network.eval()
-        with torch_session(self.config.seed, self.config.threads, device), torch.no_grad():
+        with torch_session(self.config.seed, device), torch.no_grad():
             return self.network(x)[0, 0].cpu().numpy().astype(np.float32)
 
     def assess(
@@ -261,7 +259,7 @@ def train_detector(
     codes = [cell_classes(e.grid) for e in examples]
     targets = [np.stack([e.mask, e.domain]) for e in examples]
     dev = torch.device(device)
-    with torch_session(config.seed, config.threads, dev):
+    with torch_session(config.seed, dev):
         network = DefectNet(config.channels).to(dev)
         optimiser = torch.optim.Adam(network.parameters(), lr=config.learning_rate)
         network.train()

@@ -143,7 +143,7 @@ class MapQualityModel:
         device = torch.device(self.device)
         batch = self.config.batch_size
         self.network.eval()
-        with torch_session(self.config.seed, self.config.threads, device), torch.no_grad():
+        with torch_session(self.config.seed, device), torch.no_grad():
             for start in range(0, len(origins), batch):
                 chunk = origins[start : start + batch]
                 x = torch.from_numpy(gather_patches(values, chunk, n)).to(device)[:, None]
@@ -287,7 +287,7 @@ def train_vae(
         [gather_patches(remap_cells(g), training_origins(g, config), n) for g in grids]
     )
     dev = torch.device(device)
-    with torch_session(config.seed, config.threads, dev):
+    with torch_session(config.seed, dev):
         generator = torch.Generator(device=dev).manual_seed(config.seed)
         data = torch.from_numpy(patches)[:, None].to(dev)
         order = torch.randperm(len(data), generator=generator, device=dev)
@@ -353,7 +353,6 @@ def load_model(
     path: str | Path,
     patch_size: int | None = None,
     device: str = "cpu",
-    threads: int | None = None,
 ) -> MapQualityModel:
     """Read a checkpoint written by :meth:`MapQualityModel.save`.
 
@@ -361,7 +360,6 @@ def load_model(
         path: The checkpoint file.
         patch_size: The N the caller expects; a model trained with another N is refused.
         device: Where to put the network.
-        threads: torch CPU threads for inference; ``None`` keeps the trained value.
 
     Raises:
         InputError: Missing, unreadable or foreign file, or a patch-size mismatch.
@@ -369,8 +367,6 @@ def load_model(
     path = Path(path)
     doc = read_checkpoint(path, CHECKPOINT_FORMAT, CHECKPOINT_VERSION, "model", "map-quality model")
     config = checkpoint_config(VAEConfig, doc, path)
-    if threads is not None:
-        config = dataclasses.replace(config, threads=threads)
     if patch_size is not None and config.patch_size != patch_size:
         raise InputError(
             f"the model was trained on {config.patch_size} x {config.patch_size} patches, "

@@ -4,14 +4,21 @@ What :mod:`quality.map_quality` trains and scores with (see it for the method): 
 three-value remapping of the cells, the patch grids (every patch for the loss map, the
 filtered ones for training) and how many patches cover each cell, the convolutional VAE
 over ``N x N`` patches with per-cell class logits and its per-cell loss, the 8 symmetries
-of the square, and :func:`torch_session`, which seeds torch, pins its threads and turns on
-deterministic kernels, then restores all three.
+of the square, and :func:`torch_session`, which seeds torch, runs it on one CPU thread and
+turns on deterministic kernels, then restores all three.
+
+One thread, always: torch's CPU kernels (oneDNN convolutions in particular) split their
+sums differently for different thread counts, so the same seed gave other weights and other
+scores with two threads than with one (measured on the mapping-defect detector: its score
+map after the same training differs in the last bits at 1 and 2 threads, and ten training
+steps give other weights). A thread count that changes the numbers would break "one seed,
+one result, on any machine", so it is not a setting (one thread was the default before,
+and on a shared 2-core machine two threads ran up to 10 times slower than one).
 """
 
 from __future__ import annotations
 
 import contextlib
-import os
 from collections.abc import Iterator
 from typing import Annotated
 
@@ -71,10 +78,6 @@ class VAEConfig:
         augment: Train on a random rotation / reflection of each batch (the validation
             patches are held out in all 8 of them).
         seed: Seeds weights, split, shuffling, augmentation and the sampling noise.
-        threads: torch CPU threads (results are reproducible for a fixed count). One by
-            default: on a shared 2-core machine two threads ran up to 10 times slower
-            than one (oversubscribed OpenMP threads spin), and one thread keeps the
-            numbers independent of the machine's core count.
         threshold_percentile: Percentile of the clean map's per-cell loss that
             calibrates tau_L.
     """
@@ -94,7 +97,6 @@ class VAEConfig:
     patience: Count = 10
     augment: Flag = True
     seed: Integer = 0
-    threads: Count = 1
     threshold_percentile: Annotated[Real, Field(ge=0.0, le=100.0)] = 99.0
 
     @field_validator("patch_size")
@@ -262,14 +264,15 @@ def symmetry(x: torch.Tensor, k: int) -> torch.Tensor:
 
 
 @contextlib.contextmanager
-def torch_session(seed: int, threads: int, device: torch.device) -> Iterator[None]:
-    """Seed torch, pin its threads and force deterministic kernels; restore all on exit."""
+def torch_session(seed: int, device: torch.device) -> Iterator[None]:
+    """Seed torch, run it on one CPU thread and force deterministic kernels; restore all on
+    exit (the module doc says why one thread)."""
     threads_before = torch.get_num_threads()
     deterministic_before = torch.are_deterministic_algorithms_enabled()
     cuda = [device.index or 0] if device.type == "cuda" else []
     with torch.random.fork_rng(devices=cuda):
         torch.manual_seed(seed)
-        torch.set_num_threads(min(threads, os.cpu_count() or threads))
+        torch.set_num_threads(1)
         torch.use_deterministic_algorithms(True, warn_only=device.type != "cpu")
         try:
             yield

@@ -242,10 +242,7 @@ def room_grid() -> OccupancyGrid:
 
 
 def tiny_vae_config(**changes: object) -> VAEConfig:
-    """A map VAE that trains in a fraction of a second per epoch on :func:`room_grid`.
-
-    One thread: the test machine is shared, and oversubscribed torch threads crawl.
-    """
+    """A map VAE that trains in a fraction of a second per epoch on :func:`room_grid`."""
     from quality.map_vae import VAEConfig  # torch: imported only by the tests that train
 
     params: dict[str, object] = {
@@ -257,7 +254,6 @@ def tiny_vae_config(**changes: object) -> VAEConfig:
         "epochs": 2,
         "batch_size": 64,
         "learning_rate": 1e-2,
-        "threads": 1,
     }
     return VAEConfig(**{**params, **changes})
 

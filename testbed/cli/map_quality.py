@@ -85,9 +85,6 @@ PatchOpt = Annotated[
 ]
 SeedOpt = Annotated[int, typer.Option(help="Seed of training (and of the defects).")]
 DeviceOpt = Annotated[str, typer.Option(help="torch device: cpu (default), cuda, cuda:1...")]
-ThreadsOpt = Annotated[
-    int, typer.Option(help="torch CPU threads; results repeat exactly for the same count.")
-]
 
 
 def register(app: typer.Typer) -> None:
@@ -186,7 +183,6 @@ def map_quality(
     latent: LatentOpt = None,
     seed: SeedOpt = 0,
     device: DeviceOpt = "cpu",
-    threads: ThreadsOpt = 1,
     resolution: ResolutionOpt = 0.05,
     free_thresh: FreeThreshOpt = None,
     occupied_thresh: OccupiedThreshOpt = None,
@@ -209,11 +205,11 @@ def map_quality(
         console.print(_assessment_table(name, grid, found, detector, files))
         return
     if train:
-        config = _vae_config(patch_size, epochs, latent, seed, threads)
+        config = _vae_config(patch_size, epochs, latent, seed)
         trained = _train_with_bar(grid, config, device).calibrated(grid)
         model_path = trained.save(model if model is not None else out / "model.pt")
     elif model is not None:
-        trained = load_model(model, patch_size=patch_size, device=device, threads=threads)
+        trained = load_model(model, patch_size=patch_size, device=device)
         model_path = model
     else:
         raise InputError(
@@ -319,7 +315,6 @@ def map_quality_bench(
     latent: LatentOpt = None,
     seed: SeedOpt = 0,
     device: DeviceOpt = "cpu",
-    threads: ThreadsOpt = 1,
     resolution: ResolutionOpt = 0.05,
     free_thresh: FreeThreshOpt = None,
     occupied_thresh: OccupiedThreshOpt = None,
@@ -354,18 +349,18 @@ def map_quality_bench(
         tests = unique_names([train_map[0]], [bench_map(t, load_grid, run) for t in test or ()])
     out.mkdir(parents=True, exist_ok=True)
     if model is None:
-        config = _vae_config(patch_size, epochs, latent, seed, threads)
+        config = _vae_config(patch_size, epochs, latent, seed)
         trained = _train_with_bar(train_map[1], config, device).calibrated(train_map[1])
         trained.save(out / "model.pt")
     else:
-        trained = load_model(model, patch_size=patch_size, device=device, threads=threads)
+        trained = load_model(model, patch_size=patch_size, device=device)
         if trained.threshold is None or trained.reference is None:
             trained = trained.calibrated(train_map[1])
     found = None
     if detector is not None:
         found = load_detector(detector, device=device)
     elif detector_seeds > 0 and (detector_log or is_log(train)):
-        config = DetectorConfig(steps=detector_steps, seed=seed, threads=threads)
+        config = DetectorConfig(steps=detector_steps, seed=seed)
         with progress_bar("[bold]detector[/]", count=True, elapsed=True) as bar:
             task = bar.add_task("detector", total=None)
             found = self_supervised_detector(
@@ -395,15 +390,13 @@ def map_quality_bench(
 
 
 def _vae_config(
-    patch_size: int | None, epochs: int | None, latent: int | None, seed: int, threads: int
+    patch_size: int | None, epochs: int | None, latent: int | None, seed: int
 ) -> VAEConfig:
     """The VAE configuration: its defaults, with the options that were given."""
     from quality.map_vae import VAEConfig
 
     given = {"patch_size": patch_size, "epochs": epochs, "latent_dim": latent}
-    return VAEConfig(
-        seed=seed, threads=threads, **{k: v for k, v in given.items() if v is not None}
-    )
+    return VAEConfig(seed=seed, **{k: v for k, v in given.items() if v is not None})
 
 
 def _train_with_bar(grid: OccupancyGrid, config: VAEConfig, device: str) -> MapQualityModel:

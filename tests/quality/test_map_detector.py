@@ -105,6 +105,30 @@ def test_same_seed_same_detector_and_scores(room, detector):
     assert not np.array_equal(detector.score_map(grid), other.score_map(grid))
 
 
+def test_same_detector_and_scores_whatever_the_thread_count(room, detector, tmp_path):
+    # torch runs on one thread whatever the process or a checkpoint asks: with two, oneDNN
+    # splits its sums otherwise (measured: other score bits, other weights after 10 steps).
+    # Files of the earlier format record a thread count; it is ignored.
+    ex = room[1][0]
+    grid = dataclasses.replace(ex.grid, cells=np.tile(ex.grid.cells, (3, 3)))
+    doc = torch.load(detector.save(tmp_path / "d.pt"), weights_only=True)
+    doc["config"]["threads"] = 2
+    torch.save(doc, tmp_path / "two.pt")
+    short = dataclasses.replace(CONFIG, steps=4)
+    before = torch.get_num_threads()
+    runs = []
+    try:
+        for threads, path in ((1, tmp_path / "d.pt"), (2, tmp_path / "two.pt")):
+            torch.set_num_threads(threads)
+            runs.append((load_detector(path).score_map(grid), train_detector(room[0], short)))
+    finally:
+        torch.set_num_threads(before)
+    (score_1, trained_1), (score_2, trained_2) = runs
+    np.testing.assert_array_equal(score_1, score_2)
+    for w1, w2 in zip(trained_1.network.parameters(), trained_2.network.parameters(), strict=True):
+        np.testing.assert_array_equal(w1.detach().numpy(), w2.detach().numpy())
+
+
 def test_network_keeps_any_map_shape():
     net = DefectNet(4)
     for h, w in ((33, 40), (40, 33), (1, 1)):

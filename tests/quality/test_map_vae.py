@@ -105,7 +105,7 @@ def test_symmetries_are_the_eight_distinct_maps_of_the_square():
 def test_torch_session_restores_global_state():
     threads = torch.get_num_threads()
     deterministic = torch.are_deterministic_algorithms_enabled()
-    with torch_session(0, 1, torch.device("cpu")):
+    with torch_session(0, torch.device("cpu")):
         assert torch.get_num_threads() == 1
         assert torch.are_deterministic_algorithms_enabled()
     assert torch.get_num_threads() == threads
