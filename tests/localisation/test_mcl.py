@@ -1,6 +1,7 @@
 """Monte Carlo localisation: sensor model, tracking, global, kidnapping, KLD, estimates."""
 
 import math
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -265,3 +266,118 @@ def test_injection_around_a_wrong_estimate_recovers_the_pose(world, grid, inject
             mcl.update(sim.odom_pose, sim.scan())
         error = _error(mcl, sim.pose)
     assert (error < RELOCALISED_TOL_M) == inject, error
+
+
+# ------------------------------------------- the update against the frozen baseline
+
+BENCHMARKS = Path(__file__).resolve().parents[2] / "benchmarks"
+KIDNAP = [7.0, 5.0, 2.5]
+RECOVERY = {"recovery_alpha_slow": 0.001, "recovery_alpha_fast": 0.1}
+# Filters the baseline must match: both estimates, the four resamplers, a grid whose
+# origin is not the map's, recovery on (injections after the kidnapping) and off, and
+# KLD bounds wide enough for the particle count to change from update to update.
+REFERENCE_CASES = {
+    "mean": (MCLConfig(min_particles=30, max_particles=500, **RECOVERY), False, False),
+    "cluster-moved-stratified": (
+        MCLConfig(
+            min_particles=30,
+            max_particles=400,
+            estimate="cluster",
+            resampler="stratified",
+            **RECOVERY,
+        ),
+        True,
+        False,
+    ),
+    "cluster-global-residual": (
+        MCLConfig(
+            min_particles=40,
+            max_particles=600,
+            estimate="cluster",
+            resampler="residual",
+            selective_resampling=False,
+            recovery_alpha_slow=0.01,
+            recovery_alpha_fast=0.3,
+        ),
+        False,
+        True,
+    ),
+    "mean-moved-multinomial": (
+        MCLConfig(
+            min_particles=30,
+            max_particles=500,
+            resampler="multinomial",
+            resample_interval=2,
+        ),
+        True,
+        False,
+    ),
+}
+
+
+@pytest.fixture(scope="module")
+def today_mcl():
+    with pytest.MonkeyPatch.context() as patch:
+        patch.syspath_prepend(str(BENCHMARKS))
+        from reference_mcl import TodayMCL
+
+        yield TodayMCL
+
+
+@pytest.fixture(scope="module")
+def drive(world):
+    """``(odom, scan)`` of a drive, a kidnapping and a turn in place."""
+    steps = [(0.5, 0.0)] * 30 + [(0.4, 0.5)] * 10 + [None] + [(0.0, 1.0)] * 40
+    out = []
+    with Simulator(world, lidar=LIDAR, seed=3) as sim:
+        sim.reset(START)
+        out.append((sim.odom_pose, sim.scan()))
+        for step in steps:
+            if step is None:
+                sim.teleport(KIDNAP)
+                continue
+            sim.step(*step, 0.1)
+            out.append((sim.odom_pose, sim.scan()))
+    return out
+
+
+def _assert_same_filter(ours: MonteCarloLocalizer, today: MonteCarloLocalizer) -> None:
+    np.testing.assert_array_equal(ours.particles, today.particles)
+    np.testing.assert_array_equal(ours._log_w, today._log_w)
+    np.testing.assert_array_equal(ours.weights, today.weights)
+    np.testing.assert_array_equal(ours._injected, today._injected)
+    for got, want in zip(ours.estimate(), today.estimate(), strict=True):
+        np.testing.assert_array_equal(got, want)
+    assert ours.last_injection_prob == today.last_injection_prob
+    assert (ours._log_w_slow, ours._log_w_fast) == (today._log_w_slow, today._log_w_fast)
+    assert ours._rng.bit_generator.state == today._rng.bit_generator.state
+
+
+@pytest.mark.parametrize("case", REFERENCE_CASES)
+def test_update_is_todays_bit_for_bit(grid, drive, today_mcl, case):
+    """Particles, weights, estimate, count and generator state after every update equal
+    those of the update before issue 18 (``benchmarks/reference_mcl.TodayMCL``)."""
+    config, moved, start_global = REFERENCE_CASES[case]
+    if moved:
+        grid = OccupancyGrid(grid.cells, grid.resolution_m, np.array([0.3, -0.2, 0.05]))
+    filters = [
+        cls(grid, LIDAR, config, rng=np.random.default_rng(7))
+        for cls in (MonteCarloLocalizer, today_mcl)
+    ]
+    for f in filters:
+        if start_global:
+            f.init_global()
+        else:
+            f.init_pose(START, SMALL_COV)
+    counts, injected = set(), 0
+    for k, (odom, scan) in enumerate(drive):
+        if k == 20:
+            for f in filters:
+                f.inject_gaussian(odom, np.diag([0.2, 0.2, 0.05]), 50, 0.2)
+        updated = [f.update(odom, scan) for f in filters]
+        assert updated[0] == updated[1]
+        _assert_same_filter(*filters)
+        counts.add(filters[0].n_particles)
+        injected += filters[0].last_injection_prob > 0.0
+    assert len(counts) > 3  # KLD changed the count
+    assert (injected > 0) == config.recovery  # recovery injected random particles
