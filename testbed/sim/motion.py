@@ -167,40 +167,30 @@ def sample_odometry_motion(
     rot1, trans, rot2 = (float(v) for v in increment)
     s1, st, s2 = noise.stds(rot1, trans, rot2)
     e = rng.standard_normal((len(q), 3))
-    # The arithmetic in compiled passes, the trigonometry in numpy's (so the values are
-    # those of the plain numpy expressions bit for bit, yaw wrapped as wrap_angle does).
-    heading, t = _noisy_heading_and_translation(q, e, rot1, trans, s1, st)
-    return _advance(q, e, heading, t, np.cos(heading), np.sin(heading), rot2, s2)
+    return _move(q, e, rot1, trans, rot2, s1, st, s2)
 
 
 @numba.njit(cache=True)
-def _noisy_heading_and_translation(q, e, rot1, trans, s1, st):
-    """``q_yaw + (rot1 - s1 e1)`` and ``trans - st et`` per particle."""
-    n = q.shape[0]
-    heading = np.empty(n)
-    t = np.empty(n)
-    for i in range(n):
-        heading[i] = q[i, 2] + (rot1 - s1 * e[i, 0])
-        t[i] = trans - st * e[i, 1]
-    return heading, t
-
-
-@numba.njit(cache=True)
-def _advance(q, e, heading, t, cos_h, sin_h, rot2, s2):
-    """``(x + t cos, y + t sin, wrap(heading + rot2 - s2 e2))`` per particle."""
+def _move(q, e, rot1, trans, rot2, s1, st, s2):
+    """Every particle moved by its noisy increment, in one compiled pass: the values of the
+    plain numpy expressions bit for bit (``math.cos`` and ``math.sin`` are the C library's,
+    as numpy's are: ``tests/sim/test_motion.py`` checks it; yaw wrapped as
+    :func:`~worlds.se2.wrap_angle` does)."""
     n = q.shape[0]
     out = np.empty((n, 3))
     for i in range(n):
-        out[i, 0] = q[i, 0] + t[i] * cos_h[i]
-        out[i, 1] = q[i, 1] + t[i] * sin_h[i]
-        out[i, 2] = _wrapped(heading[i] + (rot2 - s2 * e[i, 2]))
+        heading = q[i, 2] + (rot1 - s1 * e[i, 0])
+        t = trans - st * e[i, 1]
+        out[i, 0] = q[i, 0] + t * math.cos(heading)
+        out[i, 1] = q[i, 1] + t * math.sin(heading)
+        out[i, 2] = wrap_compiled(heading + (rot2 - s2 * e[i, 2]))
     return out
 
 
 @numba.njit(cache=True)
-def _wrapped(a):
-    """:func:`~worlds.se2.wrap_angle` of one float, the same operations (``%`` is numpy's
-    ``mod``: C's ``fmod`` moved to the divisor's sign)."""
+def wrap_compiled(a):
+    """:func:`~worlds.se2.wrap_angle` of one float in compiled code, the same operations
+    (``%`` is numpy's ``mod``: C's ``fmod`` moved to the divisor's sign)."""
     if a > -math.pi and a <= math.pi:
         return a
     wrapped = math.pi - (math.pi - a) % TWO_PI

@@ -12,7 +12,9 @@ from testbed.sim.motion import (
     arc_increment,
     odometry_increment,
     sample_odometry_motion,
+    wrap_compiled,
 )
+from worlds.se2 import wrap_angle
 
 # (v, w) commands over 0.5 s: straight, arcs both ways, reversing, reversing on an arc.
 COMMANDS = [(0.5, 0.0), (0.4, 0.8), (0.3, -1.2), (-0.4, 0.0), (-0.3, 0.9), (1.0, 3.0)]
@@ -86,10 +88,26 @@ def test_same_generator_seed_same_samples():
 
 
 def test_compiled_wrap_is_wrap_angle_bit_for_bit() -> None:
-    from testbed.sim.motion import _wrapped
-    from worlds.se2 import wrap_angle
-
     rng = np.random.default_rng(0)
     edges = [math.pi, -math.pi, 3 * math.pi, -3 * math.pi, 2 * math.pi, -1e-300, 1e6]
     a = np.concatenate([rng.uniform(-30.0, 30.0, 20000), rng.normal(math.pi, 1e-12, 2000), edges])
-    np.testing.assert_array_equal([_wrapped(v) for v in a], wrap_angle(a))
+    np.testing.assert_array_equal([wrap_compiled(v) for v in a], wrap_angle(a))
+
+
+def test_compiled_motion_is_the_numpy_expressions_bit_for_bit() -> None:
+    """The compiled pass calls the C library's cos and sin, as numpy does: the particles
+    equal the plain numpy expressions' (MCL's bit-for-bit baseline relies on it)."""
+    rng = np.random.default_rng(2)
+    n = 50_000
+    q = np.column_stack([rng.uniform(-50, 50, (n, 2)), rng.uniform(-math.pi, math.pi, n)])
+    noise = OdometryNoise(0.3, 0.2, 0.3, 0.2)
+    for increment in [(0.3, 0.5, -0.2), (math.pi - 0.1, 2.0, 3.0), (-3.0, 0.01, -3.1)]:
+        got = sample_odometry_motion(q, increment, noise, np.random.default_rng(9))
+        e = np.random.default_rng(9).standard_normal((n, 3))
+        s1, st, s2 = noise.stds(*increment)
+        heading = q[:, 2] + (increment[0] - s1 * e[:, 0])
+        t = increment[1] - st * e[:, 1]
+        np.testing.assert_array_equal(got[:, 0], q[:, 0] + t * np.cos(heading))
+        np.testing.assert_array_equal(got[:, 1], q[:, 1] + t * np.sin(heading))
+        yaw = wrap_angle(heading + (increment[2] - s2 * e[:, 2]))
+        np.testing.assert_array_equal(got[:, 2], yaw)
