@@ -18,11 +18,12 @@ import numba
 import numpy as np
 from filterpy.monte_carlo import multinomial_resample, stratified_resample, systematic_resample
 
-from testbed.localisation.clustering import particle_clusters, weighted_pose_stats
+from testbed.localisation.clustering import particle_clusters
 from testbed.localisation.mcl import MonteCarloLocalizer
 from testbed.localisation.resampling import kld_limit, residual_resample
 from testbed.localisation.weights import logsumexp, normalised
 from testbed.sim.motion import odometry_increment
+from worlds import se2
 from worlds.errors import InputError
 from worlds.se2 import TWO_PI, as_poses, wrap_scalar
 
@@ -95,6 +96,17 @@ def sample_odometry_motion(particles, increment, noise, rng):
     return np.column_stack(
         [q[:, 0] + t * np.cos(heading), q[:, 1] + t * np.sin(heading), wrap_angle(heading + r2)]
     )
+
+
+def weighted_pose_stats(poses, weights):
+    """``clustering.weighted_pose_stats`` before issue 18's last pass, in plain numpy."""
+    w = weights / weights.sum()
+    yaw = math.atan2(float(w @ np.sin(poses[:, 2])), float(w @ np.cos(poses[:, 2])))
+    mean = np.array([float(w @ poses[:, 0]), float(w @ poses[:, 1]), yaw])
+    r = poses - mean
+    r[:, 2] = se2.wrap_angle(r[:, 2])
+    cov = (r * w[:, None]).T @ r
+    return mean, 0.5 * (cov + cov.T)
 
 
 @numba.njit(cache=True)

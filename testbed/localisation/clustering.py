@@ -5,35 +5,82 @@ from __future__ import annotations
 import itertools
 import math
 
+import numba
 import numpy as np
 from numpy.typing import NDArray
 from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import connected_components
 
-from worlds.se2 import wrap_angle
+from testbed.localisation.weights import pairwise_sum
+from testbed.sim.motion import wrap_compiled
 
 _TWO_PI = 2.0 * math.pi
 
 
 def weighted_pose_stats(
-    poses: NDArray[np.float64], weights: NDArray[np.float64]
+    poses: NDArray[np.float64],
+    weights: NDArray[np.float64],
+    cos_yaw: NDArray[np.float64] | None = None,
+    sin_yaw: NDArray[np.float64] | None = None,
 ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
     """Weighted mean (circular in yaw) and covariance of poses.
 
+    The elementwise work runs in compiled passes, the dot products in numpy (BLAS: their
+    order of summation is the library's), so the numbers are those of the plain numpy
+    expressions bit for bit.
+
     Args:
-        poses: ``(N, 3)`` poses ``(x, y, yaw)``, N >= 1.
+        poses: ``(N, 3)`` poses ``(x, y, yaw)``, N >= 1, C-contiguous.
         weights: ``(N,)`` non-negative weights with a positive sum (normalised here).
+        cos_yaw: ``(N,)`` contiguous ``cos`` of the yaws, when the caller has them (the
+            sensor kernel computes them); computed here otherwise.
+        sin_yaw: ``(N,)`` contiguous ``sin`` of the yaws, with ``cos_yaw``.
 
     Returns:
         ``(3,)`` mean and ``(3, 3)`` covariance, yaw residuals wrapped around the mean.
     """
-    w = weights / weights.sum()
-    yaw = math.atan2(float(w @ np.sin(poses[:, 2])), float(w @ np.cos(poses[:, 2])))
+    w = _normalised(weights)
+    if cos_yaw is None or sin_yaw is None:
+        cos_yaw, sin_yaw = _cos_sin(poses)
+    yaw = math.atan2(float(w @ sin_yaw), float(w @ cos_yaw))
     mean = np.array([float(w @ poses[:, 0]), float(w @ poses[:, 1]), yaw])
-    r = poses - mean
-    r[:, 2] = wrap_angle(r[:, 2])
-    cov = (r * w[:, None]).T @ r
+    r, r_weighted = _residuals(poses, mean, w)
+    cov = r_weighted.T @ r
     return mean, 0.5 * (cov + cov.T)
+
+
+@numba.njit(cache=True)
+def _normalised(weights):
+    """``weights / weights.sum()`` (numpy's pairwise sum)."""
+    total = pairwise_sum(weights, 0, weights.shape[0])
+    return weights / total
+
+
+@numba.njit(cache=True)
+def _cos_sin(poses):
+    """``np.cos`` and ``np.sin`` of the yaws (the C library's, as numpy's are)."""
+    n = poses.shape[0]
+    cos_yaw = np.empty(n)
+    sin_yaw = np.empty(n)
+    for i in range(n):
+        cos_yaw[i] = math.cos(poses[i, 2])
+        sin_yaw[i] = math.sin(poses[i, 2])
+    return cos_yaw, sin_yaw
+
+
+@numba.njit(cache=True)
+def _residuals(poses, mean, w):
+    """``r = poses - mean`` with the yaw residual wrapped, and ``r * w[:, None]``."""
+    n = poses.shape[0]
+    r = np.empty((n, 3))
+    r_weighted = np.empty((n, 3))
+    for i in range(n):
+        r[i, 0] = poses[i, 0] - mean[0]
+        r[i, 1] = poses[i, 1] - mean[1]
+        r[i, 2] = wrap_compiled(poses[i, 2] - mean[2])
+        for k in range(3):
+            r_weighted[i, k] = r[i, k] * w[i]
+    return r, r_weighted
 
 
 def particle_clusters(

@@ -210,25 +210,30 @@ class MonteCarloLocalizer:
         # 2. Sensor: multiply each weight by p(z | x) (add, in log).
         # (The particles are finite and wrapped already: no checks.)
         poses_grid = self._to_grid_frame(self._particles, wrapped=True)
-        log_lik = self._scan_log_likelihoods(poses_grid, scan)
+        # With the grid at the map origin the kernel's poses are the particles: it hands
+        # over the cos and sin of their yaws for the estimate.
+        yaw_trig = np.empty((2, self.n_particles)) if poses_grid is self._particles else None
+        log_lik = self._scan_log_likelihoods(poses_grid, scan, yaw_trig)
         # Steps 2-4's arithmetic in one compiled pass (see weights.weigh): the prior, the
         # posterior, the evidence and the normalised weights.
         log_prior, log_w, log_evidence, log_prior_sum, weights, self._log_w = weigh(
-            self._log_w, log_lik, self.config.squash_factor
+            self._log_w, log_lik, self.config.squash_factor, self.config.recovery
         )
         # 3. Recovery averages (augmented MCL), from the mean likelihood sum(w_prior * p)
         # over the particles that were not injected at the last resampling: counting the
         # random ones would lower the average, raise the injection rate, and spiral into a
         # cloud of random particles while the robot is well localised. (nav2 instead resets
         # both averages after an injection, which then injects only once per kidnapping.)
-        if not self._injected.any():  # the same sums as over the mask, without the copies
-            self._track_likelihood(log_evidence - log_prior_sum)
-        elif not self._injected.all():
-            tracked = ~self._injected
-            self._track_likelihood(logsumexp(log_w[tracked]) - logsumexp(log_prior[tracked]))
+        # (Without recovery nothing reads them: skipped, with their sums.)
+        if self.config.recovery:
+            if not self._injected.any():  # the same sums as over the mask, without copies
+                self._track_likelihood(log_evidence - log_prior_sum)
+            elif not self._injected.all():
+                tracked = ~self._injected
+                self._track_likelihood(logsumexp(log_w[tracked]) - logsumexp(log_prior[tracked]))
         # 4. The estimate, from this weighted posterior: resampling would only add noise,
         # and the random particles recovery injects are not part of it.
-        self._estimate = self._posterior_stats(weights)
+        self._estimate = self._posterior_stats(weights, yaw_trig)
         # 5. Resampling with KLD-sampling, when due.
         if self._resampling_due():
             self._resample(weights)
@@ -250,12 +255,22 @@ class MonteCarloLocalizer:
         wrapped = np.isfinite(poses).all() and np.all((yaw > -math.pi) & (yaw <= math.pi))
         return self._scan_log_likelihoods(self._to_grid_frame(poses, wrapped), scan)
 
-    def _scan_log_likelihoods(self, poses_grid: NDArray[np.float64], scan: Scan) -> NDArray:
-        """:meth:`log_likelihoods` of ``(N, 3)`` C-contiguous grid-frame poses."""
+    def _scan_log_likelihoods(
+        self,
+        poses_grid: NDArray[np.float64],
+        scan: Scan,
+        yaw_trig: NDArray[np.float64] | None = None,
+    ) -> NDArray:
+        """:meth:`log_likelihoods` of ``(N, 3)`` C-contiguous grid-frame poses; fills the
+        ``(2, N)`` ``yaw_trig`` with the cos and sin of their yaws when given."""
         points = self._beam_points(scan)
         if len(points) == 0:
+            if yaw_trig is not None:
+                yaw_trig[0], yaw_trig[1] = np.cos(poses_grid[:, 2]), np.sin(poses_grid[:, 2])
             return np.zeros(len(poses_grid))
-        return scan_log_likelihoods(self._table, self.grid.resolution_m, poses_grid, points)
+        return scan_log_likelihoods(
+            self._table, self.grid.resolution_m, poses_grid, points, yaw_trig
+        )
 
     def _to_grid_frame(self, poses: NDArray[np.float64], wrapped: bool) -> NDArray[np.float64]:
         """``(N, 3)`` map-frame poses in the grid frame, C-contiguous.
@@ -374,17 +389,20 @@ class MonteCarloLocalizer:
         return mean.copy(), cov.copy()
 
     def _posterior_stats(
-        self, w: NDArray[np.float64]
+        self, w: NDArray[np.float64], yaw_trig: NDArray[np.float64] | None = None
     ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
         """Mean and covariance of the particles weighted by the normalised ``w``, or of
-        their heaviest cluster."""
+        their heaviest cluster; ``yaw_trig``: ``(2, N)`` cos and sin of their yaws, if known."""
+        trig = (None, None) if yaw_trig is None else (yaw_trig[0], yaw_trig[1])
         if self.config.estimate == "mean":
-            return weighted_pose_stats(self._particles, w)
+            return weighted_pose_stats(self._particles, w, *trig)
         labels = particle_clusters(
             self._particles, self.config.kld_bin_xy_m, self.config.kld_bin_yaw_rad
         )
         keep = labels == np.argmax(np.bincount(labels, weights=w))
-        return weighted_pose_stats(self._particles[keep], w[keep])
+        if yaw_trig is not None:
+            trig = (trig[0][keep], trig[1][keep])
+        return weighted_pose_stats(self._particles[keep], w[keep], *trig)
 
 
 @numba.njit(cache=True)

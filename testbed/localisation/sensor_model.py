@@ -66,6 +66,7 @@ def scan_log_likelihoods(
     resolution_m: float,
     poses_grid: NDArray[np.float64],
     points_sensor: NDArray[np.float64],
+    yaw_trig: NDArray[np.float64] | None = None,
 ) -> NDArray[np.float64]:
     """Sum over beams of the log-likelihood of each beam's end point, for every pose.
 
@@ -84,6 +85,8 @@ def scan_log_likelihoods(
         poses_grid: ``(N, 3)`` sensor poses in the grid frame (origin at cell (0, 0)'s
             lower-left corner, axes along the grid), m, m, rad; finite.
         points_sensor: ``(B, 2)`` valid beam end points in the sensor frame (m).
+        yaw_trig: ``(2, N)`` array to fill with the cos (row 0) and sin (row 1) of every
+            pose's yaw, for a caller that needs them too (the filter's estimate), or None.
 
     Returns:
         ``(N,)`` log-likelihoods ``log p(z | x)`` (the product of beam likelihoods).
@@ -97,8 +100,13 @@ def scan_log_likelihoods(
     cells = np.empty(px.shape[0], np.int32)
     out = np.empty(poses_grid.shape[0])
     for i in range(poses_grid.shape[0]):
-        c = math.cos(poses_grid[i, 2]) * inv_res
-        s = math.sin(poses_grid[i, 2]) * inv_res
+        cos_yaw = math.cos(poses_grid[i, 2])
+        sin_yaw = math.sin(poses_grid[i, 2])
+        if yaw_trig is not None:
+            yaw_trig[0, i] = cos_yaw
+            yaw_trig[1, i] = sin_yaw
+        c = cos_yaw * inv_res
+        s = sin_yaw * inv_res
         x0 = poses_grid[i, 0] * inv_res
         y0 = poses_grid[i, 1] * inv_res
         for j in range(px.shape[0]):

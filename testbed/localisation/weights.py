@@ -20,12 +20,14 @@ PAIRWISE_BLOCK = 128
 
 
 @numba.njit(cache=True)
-def weigh(log_w, log_lik, squash):
+def weigh(log_w, log_lik, squash, prior_sum):
     """The update's weight arithmetic, numpy's numbers bit for bit.
 
     ``log_prior = log_w - logsumexp(log_w)``, ``log_post = log_prior + log_lik / squash``
     and the normalised ``log_post - logsumexp(log_post)`` with its weights (as
     :func:`normalised` makes them), through :func:`logsumexp_into` and :func:`pairwise_sum`.
+    ``logsumexp(log_prior)`` (augmented MCL's likelihood average needs it) only when
+    ``prior_sum`` is true, nan otherwise.
 
     Returns:
         ``log_prior``, ``log_post``, ``logsumexp(log_post)``, ``logsumexp(log_prior)``,
@@ -40,7 +42,7 @@ def weigh(log_w, log_lik, squash):
         log_prior[i] = log_w[i] - top
         log_post[i] = log_prior[i] + log_lik[i] / squash
     log_evidence = logsumexp_into(log_post, scratch)
-    log_prior_sum = logsumexp_into(log_prior, scratch)
+    log_prior_sum = logsumexp_into(log_prior, scratch) if prior_sum else math.nan
     log_norm = np.empty(n)
     for i in range(n):
         log_norm[i] = log_post[i] - log_evidence
@@ -67,12 +69,23 @@ def array_max(a):
 
 
 @numba.njit(cache=True)
+def is_constant(a):
+    """Whether every value equals the first (a resampled filter's equal log-weights)."""
+    i = 1
+    while i < a.shape[0] and a[i] == a[0]:
+        i += 1
+    return i >= a.shape[0]
+
+
+@numba.njit(cache=True)
 def logsumexp_into(a, scratch):
     """:func:`logsumexp`, its ``exp`` terms in ``scratch``."""
     top = array_max(a)
     if not math.isfinite(top):
         return top
     n = a.shape[0]
+    if is_constant(a):  # every term is exp(0) = 1 and their sum is n, exactly
+        return top + math.log(n)
     for i in range(n):
         scratch[i] = math.exp(a[i] - top)
     return top + math.log(pairwise_sum(scratch, 0, n))

@@ -1,5 +1,7 @@
 """The compiled log-weight arithmetic equals numpy's, bit for bit."""
 
+import math
+
 import numpy as np
 import pytest
 
@@ -19,14 +21,19 @@ def test_pairwise_sum_and_logsumexp_are_numpys_bit_for_bit(n: int) -> None:
         a = rng.normal(0.0, scale, n)
         assert pairwise_sum(a, 0, n) == np.sum(a)
         assert logsumexp_into(a, np.empty(n)) == logsumexp(a)
+    # Equal values (a resampled filter's log-weights) take the shortcut, to numpy's value.
+    for value in (-math.log(n), 0.0, -745.0, 700.0):
+        a = np.full(n, value)
+        assert logsumexp_into(a, np.empty(n)) == logsumexp(a)
 
 
-def test_weigh_is_the_numpy_update_bit_for_bit() -> None:
+@pytest.mark.parametrize("uniform", [False, True])
+def test_weigh_is_the_numpy_update_bit_for_bit(uniform: bool) -> None:
     rng = np.random.default_rng(3)
-    log_w = np.log(rng.dirichlet(np.ones(1500))) + 0.3
+    log_w = np.full(1500, -math.log(1500)) if uniform else np.log(rng.dirichlet(np.ones(1500)))
     log_lik = rng.normal(-200.0, 30.0, 1500)
-    prior, post, evidence, prior_sum, weights, log_norm = weigh(log_w, log_lik, 2.0)
-    want_prior = log_w - logsumexp(log_w)
+    prior, post, evidence, prior_sum, weights, log_norm = weigh(log_w + 0.3, log_lik, 2.0, True)
+    want_prior = log_w + 0.3 - logsumexp(log_w + 0.3)
     want_post = want_prior + log_lik / 2.0
     np.testing.assert_array_equal(prior, want_prior)
     np.testing.assert_array_equal(post, want_post)
@@ -34,3 +41,9 @@ def test_weigh_is_the_numpy_update_bit_for_bit() -> None:
     assert prior_sum == logsumexp(want_prior)
     np.testing.assert_array_equal(log_norm, want_post - evidence)
     np.testing.assert_array_equal(weights, normalised(want_post - evidence))
+    # Without the prior's sum (no recovery) the rest is the same.
+    without = weigh(log_w + 0.3, log_lik, 2.0, False)
+    assert math.isnan(without[3])
+    same = (prior, post, evidence, weights, log_norm)
+    for got, want in zip(without[:3] + without[4:], same, strict=True):
+        np.testing.assert_array_equal(got, want)
