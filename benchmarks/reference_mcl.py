@@ -19,7 +19,7 @@ import numpy as np
 from filterpy.monte_carlo import multinomial_resample, stratified_resample, systematic_resample
 
 from testbed.localisation.clustering import particle_clusters
-from testbed.localisation.mcl import MonteCarloLocalizer
+from testbed.localisation.mcl import SELECTIVE_RESAMPLING_FRACTION, MonteCarloLocalizer
 from testbed.localisation.resampling import kld_limit, residual_resample
 from testbed.localisation.weights import logsumexp, normalised
 from testbed.sim.motion import odometry_increment
@@ -195,6 +195,16 @@ class TodayMCL(MonteCarloLocalizer):
         ok = np.isfinite(r)
         r, a = r[ok], a[ok]
         return np.column_stack([r * np.cos(a), r * np.sin(a)])
+
+    def _resampling_due(self) -> bool:
+        """Today's version (copied from the library before issue 18's last pass)."""
+        if self._updates % self.config.resample_interval != 0:
+            return False
+        if not self.config.selective_resampling:
+            return True
+        w = np.exp(self._log_w)
+        n_eff = 1.0 / float(np.dot(w, w))
+        return n_eff < SELECTIVE_RESAMPLING_FRACTION * self.n_particles
 
     def _resample(self) -> None:
         """Today's version (copied from the library before issue 18)."""

@@ -36,6 +36,12 @@ from worlds.se2 import as_poses, compose, wrap_angle, wrap_scalar
 # Selective resampling (Beluga's on_effective_size_drop): resample when the effective
 # sample size 1 / sum(w^2) falls below this fraction of the particle count.
 SELECTIVE_RESAMPLING_FRACTION = 0.5
+# The effective sample size from the normalised weights differs from the one from
+# exp(log-weights) (the definition) only by rounding: the evidence's and two sums of
+# squares' (at most 2e-12 relative over 3000 random filters of up to 5000 particles and
+# log-likelihoods down to -1e4). Within this relative margin of the threshold the
+# definition decides.
+_N_EFF_MARGIN = 1e-6
 
 
 class MonteCarloLocalizer:
@@ -235,7 +241,7 @@ class MonteCarloLocalizer:
         # and the random particles recovery injects are not part of it.
         self._estimate = self._posterior_stats(weights, yaw_trig)
         # 5. Resampling with KLD-sampling, when due.
-        if self._resampling_due():
+        if self._resampling_due(weights):
             self._resample(weights)
         return True
 
@@ -335,14 +341,21 @@ class MonteCarloLocalizer:
             return 0.0
         return max(0.0, -math.expm1(self._log_w_fast - self._log_w_slow))
 
-    def _resampling_due(self) -> bool:
+    def _resampling_due(self, weights: NDArray[np.float64]) -> bool:
+        """Every ``resample_interval``-th update; with selective resampling, only when the
+        effective sample size ``1 / sum(w^2)``, ``w = exp(log_w)``, is below
+        :data:`SELECTIVE_RESAMPLING_FRACTION` of the count. Judged from the normalised
+        ``weights`` (the same answer, see :data:`_N_EFF_MARGIN`) unless too close to call."""
         if self._updates % self.config.resample_interval != 0:
             return False
         if not self.config.selective_resampling:
             return True
+        threshold = SELECTIVE_RESAMPLING_FRACTION * self.n_particles
+        n_eff = 1.0 / float(np.dot(weights, weights))
+        if abs(n_eff - threshold) > _N_EFF_MARGIN * threshold:  # False for nan
+            return n_eff < threshold
         w = np.exp(self._log_w)
-        n_eff = 1.0 / float(np.dot(w, w))
-        return n_eff < SELECTIVE_RESAMPLING_FRACTION * self.n_particles
+        return 1.0 / float(np.dot(w, w)) < threshold
 
     def _resample(self, weights: NDArray[np.float64]) -> None:
         """Draw the new set from the normalised ``weights``: resample, inject random

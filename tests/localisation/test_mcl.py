@@ -381,3 +381,27 @@ def test_update_is_todays_bit_for_bit(grid, drive, today_mcl, case):
         injected += filters[0].last_injection_prob > 0.0
     assert len(counts) > 3  # KLD changed the count
     assert (injected > 0) == config.recovery  # recovery injected random particles
+
+
+def test_selective_resampling_decides_as_the_effective_sample_size_does(grid):
+    """The shortcut through the normalised weights gives the definition's answer, also
+    with the effective sample size a hair either side of the threshold."""
+    from testbed.localisation.weights import weigh
+
+    mcl = MonteCarloLocalizer(grid, LIDAR, FAST, rng=np.random.default_rng(0))
+    rng = np.random.default_rng(4)
+    n = 400
+    mcl._reset_particles(np.zeros((n, 3)))
+    mcl._updates = 1
+    z = rng.normal(size=n)
+    for beta in np.linspace(0.0, 3.0, 301):  # n_eff from n down past n / 2 (beta ~ 0.83)
+        _, _, _, _, weights, mcl._log_w = weigh(np.zeros(n), beta * z, 1.0, False)
+        w = np.exp(mcl._log_w)
+        assert mcl._resampling_due(weights) == (1.0 / float(np.dot(w, w)) < n / 2)
+    # At the threshold (half the particles carry all the weight): too close to call from
+    # the weights, the definition decides.
+    log_lik = np.where(np.arange(n) < n // 2, 0.0, -1e4)
+    _, _, _, _, weights, mcl._log_w = weigh(np.zeros(n), log_lik, 1.0, False)
+    assert abs(1.0 / float(np.dot(weights, weights)) - n / 2) < 1e-6 * n / 2
+    w = np.exp(mcl._log_w)
+    assert mcl._resampling_due(weights) == (1.0 / float(np.dot(w, w)) < n / 2)
