@@ -24,7 +24,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from testbed.localisation.clustering import particle_clusters, weighted_pose_stats
 from testbed.localisation.config import MCLConfig
-from testbed.localisation.resampling import draw_indices, kld_count
+from testbed.localisation.resampling import draw_indices, kld_count, permutation
 from testbed.localisation.sensor_model import likelihood_field_table, scan_log_likelihoods
 from testbed.localisation.weights import logsumexp, normalised, weigh
 from testbed.sim.motion import odometry_increment, sample_odometry_motion
@@ -291,10 +291,7 @@ class MonteCarloLocalizer:
     def _beam_points(self, scan: Scan) -> NDArray[np.float64]:
         """``(B, 2)`` sensor-frame end points of the evenly subsampled, valid beams."""
         idx, cos_a, sin_a = self._beam_geometry(scan.angles_rad)
-        r = scan.ranges_m[idx]
-        ok = np.isfinite(r)
-        r = r[ok]
-        return np.column_stack([r * cos_a[ok], r * sin_a[ok]])
+        return _valid_end_points(scan.ranges_m, idx, cos_a, sin_a)
 
     def _beam_geometry(
         self, angles_rad: NDArray[np.float64]
@@ -302,7 +299,7 @@ class MonteCarloLocalizer:
         """The subsampled beams' indices and the cos and sin of their angles, kept for the
         next scan with the same angles (every scan of one lidar)."""
         cached = self._beam_cache
-        if cached is not None and np.array_equal(cached[0], angles_rad):
+        if cached is not None and _same_values(cached[0], angles_rad):
             return cached[1:]
         n = len(angles_rad)
         if n > self.config.max_beams:
@@ -365,7 +362,7 @@ class MonteCarloLocalizer:
         drawn = draw_indices(weights, m, cfg.resampler, self._rng)
         # Systematic and stratified draws come out sorted by particle; a prefix of them
         # would cover only the first particles' share of the weight, so shuffle first.
-        candidates = _gather(self._particles, drawn, self._rng.permutation(m))
+        candidates = _gather(self._particles, drawn, permutation(self._rng, m))
         p_inject = self._injection_prob() if cfg.recovery else 0.0
         self.last_injection_prob = p_inject
         if p_inject > 0.0:
@@ -428,3 +425,23 @@ def _gather(particles, drawn, order):
         out[i, 1] = particles[j, 1]
         out[i, 2] = particles[j, 2]
     return out
+
+
+@numba.njit(cache=True)
+def _valid_end_points(ranges, idx, cos_a, sin_a):
+    """``(B, 2)`` end points ``(r cos a, r sin a)`` of the beams ``idx`` with a finite range."""
+    out = np.empty((idx.shape[0], 2))
+    b = 0
+    for k in range(idx.shape[0]):
+        r = ranges[idx[k]]
+        if math.isfinite(r):
+            out[b, 0] = r * cos_a[k]
+            out[b, 1] = r * sin_a[k]
+            b += 1
+    return out[:b]
+
+
+@numba.njit(cache=True)
+def _same_values(a, b):
+    """``np.array_equal`` of two 1-D arrays."""
+    return a.shape == b.shape and np.all(a == b)

@@ -5,10 +5,12 @@
 accepts. The systematic, stratified and multinomial resamplers are filterpy 2.0's
 (``filterpy.monte_carlo``), written here as one ``searchsorted`` each instead of its
 Python loop over particles (which cost more than the whole sensor update): they take
-their uniforms from a legacy ``RandomState`` seeded from our generator, exactly as the
-filterpy functions took them from numpy's global one seeded the same way, and so return
-the same indices for the same generator state (``tests/localisation/test_resampling.py``
-checks it against filterpy).
+their uniforms from a legacy ``RandomState`` (MT19937) seeded from our generator, exactly
+as the filterpy functions took them from numpy's global one seeded the same way, and so
+return the same indices for the same generator state (``tests/localisation/test_resampling.py``
+checks it against filterpy). That MT19937 and :func:`permutation` (``Generator.permutation``)
+run compiled, drawing from the generator through its C interface: after the sensor kernel
+has filled the caches, each numpy call made from Python costs several times its idle cost.
 """
 
 from __future__ import annotations
@@ -28,28 +30,102 @@ from testbed.localisation.config import MCLConfig
 # ~N * 1e-16 rounding of a cumulative sum and far below any weight that matters.
 _CUMSUM_GUARD = 1e-12
 
-# Legacy numpy seeds are 32-bit.
-_LEGACY_SEED_LIMIT = 2**32
-
-# The legacy generator the filterpy-equivalent resamplers draw from; reseeded from the
-# caller's generator before every draw, so it carries nothing from one call to the next
-# (making a RandomState costs 50 times more than reseeding one).
-_LEGACY = np.random.RandomState()
+# MT19937, numpy's legacy generator (RandomState): state words, the twist's offset and
+# masks, the tempering masks, and init_genrand's multiplier.
+_MT_N = 624
+_MT_M = 397
+_MT_MATRIX_A = np.uint64(0x9908B0DF)
+_MT_UPPER = np.uint64(0x80000000)
+_MT_LOWER = np.uint64(0x7FFFFFFF)
+_MT_TEMPER_B = np.uint64(0x9D2C5680)
+_MT_TEMPER_C = np.uint64(0xEFC60000)
+_MT_SEED_MULTIPLIER = np.uint64(1812433253)
+_WORD = np.uint64(0xFFFFFFFF)
 
 # KLD-sampling marks occupied bins in a dense bitmap over the candidates' bounding box of
 # bins when it has at most this many (16 MB; a 40 x 34 m map at 0.5 m x 10 deg has 196k).
 _DENSE_BINS_LIMIT = 2**24
 
 
-def _legacy_uniforms(rng: np.random.Generator, size: int | None) -> NDArray[np.float64] | float:
-    """filterpy's ``numpy.random.random(size)`` after ``numpy.random.seed(rng draw)``."""
-    _LEGACY.seed(int(rng.integers(_LEGACY_SEED_LIMIT)))
-    return _LEGACY.random_sample(size)
+def _legacy_uniforms(rng: np.random.Generator, size: int) -> NDArray[np.float64]:
+    """filterpy's ``numpy.random.random(size)`` after ``numpy.random.seed(rng.integers(2**32))``,
+    compiled: the seed is the generator's next 32-bit word, taken through its C interface
+    (``integers(2**32)`` is that word), and MT19937 runs here, leaving numpy's global state
+    alone (``tests/localisation/test_resampling.py`` checks both against numpy)."""
+    bits = rng.bit_generator
+    with bits.lock:
+        return _mt19937_uniforms(bits.ctypes.next_uint32, bits.ctypes.state_address, size)
+
+
+@numba.njit(cache=True)
+def _mt19937_uniforms(next_uint32, state, size):
+    """``RandomState(seed).random_sample(size)`` with ``seed = next_uint32(state)``: MT19937
+    seeded by init_genrand, each double from two tempered words (27 and 26 bits)."""
+    key = np.empty(_MT_N, np.uint64)
+    word = np.uint64(next_uint32(state))
+    for pos in range(_MT_N):
+        key[pos] = word
+        word = (_MT_SEED_MULTIPLIER * (word ^ (word >> np.uint64(30))) + np.uint64(pos + 1)) & _WORD
+    out = np.empty(size)
+    pos = _MT_N
+    for k in range(size):
+        high, pos = _mt19937_word(key, pos)
+        low, pos = _mt19937_word(key, pos)
+        out[k] = ((high >> np.uint64(5)) * 67108864.0 + (low >> np.uint64(6))) / 9007199254740992.0
+    return out
+
+
+@numba.njit(cache=True)
+def _mt19937_word(key, pos):
+    """The tempered word at ``pos`` (twisting the state first when it is used up), and the
+    next position."""
+    if pos == _MT_N:
+        _mt19937_twist(key)
+        pos = 0
+    y = key[pos]
+    y ^= y >> np.uint64(11)
+    y ^= (y << np.uint64(7)) & _MT_TEMPER_B
+    y ^= (y << np.uint64(15)) & _MT_TEMPER_C
+    return y ^ (y >> np.uint64(18)), pos + 1
+
+
+@numba.njit(cache=True)
+def _mt19937_twist(key):
+    """MT19937's next 624 words in place (each from the words after it, updated or not, as
+    the reference loop takes them)."""
+    for i in range(_MT_N):
+        y = (key[i] & _MT_UPPER) | (key[(i + 1) % _MT_N] & _MT_LOWER)
+        odd = _MT_MATRIX_A if y & np.uint64(1) else np.uint64(0)
+        key[i] = key[(i + _MT_M) % _MT_N] ^ (y >> np.uint64(1)) ^ odd
+
+
+def permutation(rng: np.random.Generator, m: int) -> NDArray[np.int64]:
+    """``rng.permutation(m)`` bit for bit, compiled: numpy's Fisher-Yates shuffle of
+    ``arange(m)``, each swap's partner drawn by its ``random_interval`` (a masked 32-bit
+    word, redrawn while above the bound) through the generator's C interface."""
+    bits = rng.bit_generator
+    with bits.lock:
+        return _shuffled_range(m, bits.ctypes.next_uint32, bits.ctypes.state_address)
+
+
+@numba.njit(cache=True)
+def _shuffled_range(m, next_uint32, state):
+    out = np.arange(m)
+    for i in range(m - 1, 0, -1):
+        bound = np.uint64(i)
+        mask = bound  # the smallest all-ones mask covering the bound
+        for shift in (1, 2, 4, 8, 16, 32):
+            mask |= mask >> np.uint64(shift)
+        j = np.uint64(next_uint32(state)) & mask
+        while j > bound:
+            j = np.uint64(next_uint32(state)) & mask
+        out[i], out[j] = out[j], out[i]
+    return out
 
 
 def _systematic(weights: NDArray[np.float64], m: int, rng: np.random.Generator) -> NDArray[np.intp]:
     """filterpy's ``systematic_resample``: one offset, ``m`` evenly spaced positions."""
-    return _walk_cumsum(weights, m, np.array([_legacy_uniforms(rng, None)]))
+    return _walk_cumsum(weights, m, _legacy_uniforms(rng, 1))
 
 
 def _stratified(weights: NDArray[np.float64], m: int, rng: np.random.Generator) -> NDArray[np.intp]:

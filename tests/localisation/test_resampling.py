@@ -95,3 +95,24 @@ def test_kld_count_is_the_shortest_accepted_prefix(spread_m, monkeypatch):
     # Bins too spread for the dense bitmap take the sorting path, to the same answer.
     monkeypatch.setattr("testbed.localisation.resampling._DENSE_BINS_LIMIT", 8)
     assert kld_count(candidates, config) == want
+
+
+@pytest.mark.parametrize("bit_generator", ["PCG64", "MT19937", "Philox", "SFC64"])
+def test_compiled_draws_are_numpys_bit_for_bit(bit_generator):
+    """The legacy uniforms are ``RandomState(integers(2**32)).random_sample(size)`` and the
+    permutation is ``permutation(m)``, with the generator left in the same state, whatever
+    its bit generator and however many 32-bit halves it holds."""
+    from testbed.localisation.resampling import _legacy_uniforms, permutation
+
+    make = getattr(np.random, bit_generator)
+    for seed in range(6):
+        for size in (1, 2, 311, 312, 313, 624, 2000):  # MT19937 twists every 312 doubles
+            ours, theirs = np.random.Generator(make(seed)), np.random.Generator(make(seed))
+            for g in (ours, theirs):
+                g.integers(2**32, size=seed % 2)  # an odd count leaves half a word buffered
+            want = np.random.RandomState(int(theirs.integers(2**32))).random_sample(size)
+            np.testing.assert_array_equal(_legacy_uniforms(ours, size), want)
+            np.testing.assert_array_equal(permutation(ours, size), theirs.permutation(size))
+            # The same state: the same next draws, the buffered half word included.
+            after = [np.r_[g.integers(2**32, size=3), g.random(3)] for g in (ours, theirs)]
+            np.testing.assert_array_equal(*after)
