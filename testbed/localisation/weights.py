@@ -41,15 +41,21 @@ def weigh(log_w, log_lik, squash, prior_sum):
     for i in range(n):
         log_prior[i] = log_w[i] - top
         log_post[i] = log_prior[i] + log_lik[i] / squash
-    log_evidence = logsumexp_into(log_post, scratch)
+    post_terms = np.empty(n)
+    log_evidence = logsumexp_into(log_post, post_terms)
+    post_top = array_max(log_post)
     log_prior_sum = logsumexp_into(log_prior, scratch) if prior_sum else math.nan
     log_norm = np.empty(n)
     for i in range(n):
         log_norm[i] = log_post[i] - log_evidence
     top = array_max(log_norm)
     weights = np.empty(n)
+    reuse = math.isfinite(post_top)  # post_terms holds exp(log_post - post_top)
     for i in range(n):
-        weights[i] = math.exp(log_norm[i] - top)
+        # Mostly exp of the evidence's own argument (subtracting the evidence and then the
+        # new max is exact for every log-weight within a factor 2 of the evidence): reused.
+        x = log_norm[i] - top
+        weights[i] = post_terms[i] if reuse and x == log_post[i] - post_top else math.exp(x)
     total = pairwise_sum(weights, 0, n)
     for i in range(n):
         weights[i] /= total
@@ -79,15 +85,17 @@ def is_constant(a):
 
 @numba.njit(cache=True)
 def logsumexp_into(a, scratch):
-    """:func:`logsumexp`, its ``exp`` terms in ``scratch``."""
+    """:func:`logsumexp`, its terms ``exp(a - max(a))`` left in ``scratch`` (when the max is
+    finite)."""
     top = array_max(a)
     if not math.isfinite(top):
         return top
     n = a.shape[0]
-    if is_constant(a):  # every term is exp(0) = 1 and their sum is n, exactly
-        return top + math.log(n)
-    for i in range(n):
-        scratch[i] = math.exp(a[i] - top)
+    if is_constant(a):  # every term is exp(0) = 1
+        scratch[:n] = 1.0
+    else:
+        for i in range(n):
+            scratch[i] = math.exp(a[i] - top)
     return top + math.log(pairwise_sum(scratch, 0, n))
 
 
