@@ -15,11 +15,15 @@ has filled the caches, each numpy call made from Python costs several times its 
 
 from __future__ import annotations
 
+import ctypes
 import functools
 import math
 
 import numba
 import numpy as np
+from llvmlite import ir
+from numba import types
+from numba.extending import intrinsic
 from numpy.typing import NDArray
 
 from testbed.localisation.config import MCLConfig
@@ -54,20 +58,27 @@ def _legacy_uniforms(rng: np.random.Generator, size: int) -> NDArray[np.float64]
     alone (``tests/localisation/test_resampling.py`` checks both against numpy)."""
     bits = rng.bit_generator
     with bits.lock:
-        return _mt19937_uniforms(bits.ctypes.next_uint32, bits.ctypes.state_address, size)
+        return _mt19937_uniforms(*_next_uint32_of(bits), size)
 
 
 @numba.njit(cache=True)
 def _mt19937_uniforms(next_uint32, state, size):
-    """``RandomState(seed).random_sample(size)`` with ``seed = next_uint32(state)``: MT19937
-    seeded by init_genrand, each double from two tempered words (27 and 26 bits)."""
+    """``RandomState(seed).random_sample(size)`` with ``seed`` the bit generator's next 32-bit
+    word (see :func:`_next_uint32_of`): MT19937 seeded by init_genrand, each double from two
+    tempered words (27 and 26 bits).
+
+    The first twist computes only the words that are read, and the seeding only the words
+    that those read (the twist runs in index order, so a prefix of it is the same): one
+    offset (the systematic resampler) needs 399 seeded words and two twisted ones."""
+    first = min(_MT_N, 2 * size)
     key = np.empty(_MT_N, np.uint64)
-    word = np.uint64(next_uint32(state))
-    for pos in range(_MT_N):
+    word = np.uint64(_call(next_uint32, state))
+    for pos in range(min(_MT_N, first + _MT_M)):
         key[pos] = word
         word = (_MT_SEED_MULTIPLIER * (word ^ (word >> np.uint64(30))) + np.uint64(pos + 1)) & _WORD
+    _mt19937_twist(key, first)
     out = np.empty(size)
-    pos = _MT_N
+    pos = 0
     for k in range(size):
         high, pos = _mt19937_word(key, pos)
         low, pos = _mt19937_word(key, pos)
@@ -80,7 +91,7 @@ def _mt19937_word(key, pos):
     """The tempered word at ``pos`` (twisting the state first when it is used up), and the
     next position."""
     if pos == _MT_N:
-        _mt19937_twist(key)
+        _mt19937_twist(key, _MT_N)
         pos = 0
     y = key[pos]
     y ^= y >> np.uint64(11)
@@ -90,13 +101,36 @@ def _mt19937_word(key, pos):
 
 
 @numba.njit(cache=True)
-def _mt19937_twist(key):
-    """MT19937's next 624 words in place (each from the words after it, updated or not, as
-    the reference loop takes them)."""
-    for i in range(_MT_N):
+def _mt19937_twist(key, count):
+    """The first ``count`` of MT19937's next 624 words in place, in index order (each from
+    the words after it, updated or not, as the reference loop takes them)."""
+    for i in range(count):
         y = (key[i] & _MT_UPPER) | (key[(i + 1) % _MT_N] & _MT_LOWER)
         odd = _MT_MATRIX_A if y & np.uint64(1) else np.uint64(0)
         key[i] = key[(i + _MT_M) % _MT_N] ^ (y >> np.uint64(1)) ^ odd
+
+
+def _next_uint32_of(bits: np.random.BitGenerator) -> tuple[int, int]:
+    """The addresses of a bit generator's ``next_uint32`` C function and of its state, for
+    :func:`_call` (plain integers: numba dispatches on them in a fraction of the time a
+    ctypes function object takes)."""
+    interface = bits.ctypes
+    # A ctypes function object's buffer is the function's address (ctypes.cast takes 4x longer).
+    function = ctypes.c_void_p.from_buffer(interface.next_uint32).value
+    return function, interface.state_address
+
+
+@intrinsic
+def _call(typingctx, function, state):
+    """``function(state)`` for the address of a ``uint32_t (*)(void *)`` C function."""
+
+    def codegen(context, builder, signature, args):
+        pointer = ir.IntType(8).as_pointer()
+        function_type = ir.FunctionType(ir.IntType(32), [pointer])
+        target = builder.inttoptr(args[0], function_type.as_pointer())
+        return builder.call(target, [builder.inttoptr(args[1], pointer)])
+
+    return types.uint32(types.intp, types.intp), codegen
 
 
 def permutation(rng: np.random.Generator, m: int) -> NDArray[np.int64]:
@@ -105,7 +139,7 @@ def permutation(rng: np.random.Generator, m: int) -> NDArray[np.int64]:
     word, redrawn while above the bound) through the generator's C interface."""
     bits = rng.bit_generator
     with bits.lock:
-        return _shuffled_range(m, bits.ctypes.next_uint32, bits.ctypes.state_address)
+        return _shuffled_range(m, *_next_uint32_of(bits))
 
 
 @numba.njit(cache=True)
@@ -116,9 +150,9 @@ def _shuffled_range(m, next_uint32, state):
         mask = bound  # the smallest all-ones mask covering the bound
         for shift in (1, 2, 4, 8, 16, 32):
             mask |= mask >> np.uint64(shift)
-        j = np.uint64(next_uint32(state)) & mask
+        j = np.uint64(_call(next_uint32, state)) & mask
         while j > bound:
-            j = np.uint64(next_uint32(state)) & mask
+            j = np.uint64(_call(next_uint32, state)) & mask
         out[i], out[j] = out[j], out[i]
     return out
 
