@@ -24,10 +24,10 @@ from numpy.typing import ArrayLike, NDArray
 
 from testbed.localisation.clustering import particle_clusters, weighted_pose_stats
 from testbed.localisation.config import MCLConfig
-from testbed.localisation.resampling import draw_indices, kld_count, permutation
+from testbed.localisation.resampling import draw_indices, kld_count, shuffled_gather
 from testbed.localisation.sensor_model import likelihood_field_table, scan_log_likelihoods
 from testbed.localisation.weights import logsumexp, normalised, weigh
-from testbed.sim.motion import odometry_increment, sample_odometry_motion
+from testbed.sim.motion import increment_between, sample_odometry_motion
 from worlds.errors import InputError
 from worlds.grid import OccupancyGrid
 from worlds.lidar import LidarSpec, Scan
@@ -208,7 +208,7 @@ class MonteCarloLocalizer:
         turned = abs(wrap_scalar(yaw - yaw0))
         if moved < self.config.update_min_d and turned < self.config.update_min_a:
             return False
-        increment = odometry_increment(self._odom, odom)
+        increment = increment_between(x0, y0, yaw0, x, y, yaw)
         self._odom = odom
         self._updates += 1
         # 1. Motion: every particle moves by its own noisy copy of the odometry increment.
@@ -362,7 +362,7 @@ class MonteCarloLocalizer:
         drawn = draw_indices(weights, m, cfg.resampler, self._rng)
         # Systematic and stratified draws come out sorted by particle; a prefix of them
         # would cover only the first particles' share of the weight, so shuffle first.
-        candidates = _gather(self._particles, drawn, permutation(self._rng, m))
+        candidates = shuffled_gather(self._particles, drawn, self._rng)
         p_inject = self._injection_prob() if cfg.recovery else 0.0
         self.last_injection_prob = p_inject
         if p_inject > 0.0:
@@ -413,18 +413,6 @@ class MonteCarloLocalizer:
         if yaw_trig is not None:
             trig = (trig[0][keep], trig[1][keep])
         return weighted_pose_stats(self._particles[keep], w[keep], *trig)
-
-
-@numba.njit(cache=True)
-def _gather(particles, drawn, order):
-    """``particles[drawn[order]]``: the drawn particles in ``order``, one copy."""
-    out = np.empty((order.shape[0], 3))
-    for i in range(order.shape[0]):
-        j = drawn[order[i]]
-        out[i, 0] = particles[j, 0]
-        out[i, 1] = particles[j, 1]
-        out[i, 2] = particles[j, 2]
-    return out
 
 
 @numba.njit(cache=True)

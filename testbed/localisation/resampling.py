@@ -142,6 +142,28 @@ def permutation(rng: np.random.Generator, m: int) -> NDArray[np.int64]:
         return _shuffled_range(m, *_next_uint32_of(bits))
 
 
+def shuffled_gather(
+    particles: NDArray[np.float64], drawn: NDArray[np.intp], rng: np.random.Generator
+) -> NDArray[np.float64]:
+    """``particles[drawn[rng.permutation(len(drawn))]]`` bit for bit, in one compiled call and
+    one copy: the drawn particles in a random order."""
+    bits = rng.bit_generator
+    with bits.lock:
+        return _gather_shuffled(particles, drawn, *_next_uint32_of(bits))
+
+
+@numba.njit(cache=True)
+def _gather_shuffled(particles, drawn, next_uint32, state):
+    order = _shuffled_range(drawn.shape[0], next_uint32, state)
+    out = np.empty((order.shape[0], 3))
+    for i in range(order.shape[0]):
+        j = drawn[order[i]]
+        out[i, 0] = particles[j, 0]
+        out[i, 1] = particles[j, 1]
+        out[i, 2] = particles[j, 2]
+    return out
+
+
 @numba.njit(cache=True)
 def _shuffled_range(m, next_uint32, state):
     out = np.arange(m)

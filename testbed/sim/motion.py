@@ -130,8 +130,15 @@ def odometry_increment(pose_a: ArrayLike, pose_b: ArrayLike) -> tuple[float, flo
         up to rounding. For a chord shorter than :data:`MIN_CHORD_FOR_HEADING_M`,
         ``rot1 = 0`` and the (sub-centimetre) translation is taken along the heading.
     """
-    xa, ya, yawa = (float(v) for v in np.asarray(pose_a, dtype=float).reshape(3))
-    xb, yb, yawb = (float(v) for v in np.asarray(pose_b, dtype=float).reshape(3))
+    a = np.asarray(pose_a, dtype=float).reshape(3).tolist()
+    b = np.asarray(pose_b, dtype=float).reshape(3).tolist()
+    return increment_between(*a, *b)
+
+
+def increment_between(
+    xa: float, ya: float, yawa: float, xb: float, yb: float, yawb: float
+) -> tuple[float, float, float]:
+    """:func:`odometry_increment` of two poses given as Python floats (m, m, rad)."""
     dx, dy = xb - xa, yb - ya
     trans = math.hypot(dx, dy)
     rot1 = wrap_scalar(math.atan2(dy, dx) - yawa) if trans >= MIN_CHORD_FOR_HEADING_M else 0.0
