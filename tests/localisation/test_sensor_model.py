@@ -46,6 +46,10 @@ def test_kernel_sums_are_the_plain_loops_bit_for_bit():
         points = rng.uniform(-9.0, 9.0, (beams, 2))
         got = scan_log_likelihoods(table, 0.07, poses, points)
         np.testing.assert_array_equal(got, _plain_loop(table, 0.07, poses, points))
+        # Asked for them, it hands over numpy's cos and sin of the yaws, the sums unchanged.
+        trig = np.empty((2, len(poses)))
+        np.testing.assert_array_equal(scan_log_likelihoods(table, 0.07, poses, points, trig), got)
+        np.testing.assert_array_equal(trig, [np.cos(poses[:, 2]), np.sin(poses[:, 2])])
 
 
 def test_a_grid_too_large_for_the_kernels_indices_is_a_clear_error(monkeypatch):
