@@ -123,3 +123,114 @@ def particle_clusters(
     adjacency = coo_matrix((np.ones(len(r)), (r, c)), shape=(len(keys), len(keys)))
     _, bin_labels = connected_components(adjacency, directed=False)
     return bin_labels[inverse.reshape(-1)]
+
+
+# The compiled clustering labels bins in a dense array over the cloud's bounding box of
+# bins when it has at most this many (16 MB of int32; global localisation over a 40 x 34 m
+# map at 0.5 m x 10 deg has 196k); larger boxes take particle_clusters' sparse graph.
+_DENSE_CLUSTER_BINS_LIMIT = 2**22
+
+
+def heaviest_cluster(
+    poses: NDArray[np.float64], weights: NDArray[np.float64], bin_xy_m: float, bin_yaw_rad: float
+) -> NDArray[np.bool_]:
+    """Which poses belong to the cluster of :func:`particle_clusters` with the largest total
+    weight: ``labels == argmax(bincount(labels, weights))``, the same mask (the same sums,
+    in particle order, and ties to the cluster whose first bin comes first, as the labels
+    are numbered), in one compiled pass over the bins.
+
+    Args:
+        poses: ``(N, 3)`` poses ``(x, y, yaw)``, yaw in (-pi, pi], N >= 1.
+        weights: ``(N,)`` weights.
+        bin_xy_m: Bin side in x and y (m).
+        bin_yaw_rad: Bin width in yaw (rad).
+
+    Returns:
+        ``(N,)`` mask of the heaviest cluster's poses.
+    """
+    n_yaw = math.ceil(_TWO_PI / bin_yaw_rad)
+    keep = _dense_heaviest_cluster(
+        np.ascontiguousarray(poses),
+        np.ascontiguousarray(weights, dtype=float),
+        bin_xy_m,
+        bin_yaw_rad,
+        n_yaw,
+        _DENSE_CLUSTER_BINS_LIMIT,
+    )
+    if len(keep) == len(poses):
+        return keep
+    labels = particle_clusters(poses, bin_xy_m, bin_yaw_rad)
+    return labels == np.argmax(np.bincount(labels, weights=weights))
+
+
+@numba.njit(cache=True)
+def _dense_heaviest_cluster(poses, weights, bin_xy_m, bin_yaw_rad, n_yaw, dense_limit):
+    """:func:`heaviest_cluster` over a dense array of bins; empty if it would exceed
+    ``dense_limit`` bins. Clusters are flooded from each particle's bin in particle order;
+    each keeps its smallest bin index, which orders them as ``particle_clusters`` numbers
+    them (its keys sort bins by x, then y, then yaw, as this index does)."""
+    n = poses.shape[0]
+    bx = np.empty(n, np.int64)
+    by = np.empty(n, np.int64)
+    bt = np.empty(n, np.int64)
+    for i in range(n):
+        bx[i] = math.floor(poses[i, 0] / bin_xy_m)
+        by[i] = math.floor(poses[i, 1] / bin_xy_m)
+        bt[i] = math.floor((poses[i, 2] + math.pi) / bin_yaw_rad) % n_yaw
+    x0, y0 = bx.min(), by.min()
+    nx, ny = bx.max() - x0 + 1, by.max() - y0 + 1
+    if float(nx) * float(ny) * float(n_yaw) > dense_limit:
+        return np.zeros(0, np.bool_)
+    # -2: no particle; -1: occupied, not yet flooded; else the bin's cluster.
+    cluster_of = np.full(nx * ny * n_yaw, -2, np.int32)
+    cell = np.empty(n, np.int64)
+    for i in range(n):
+        cell[i] = ((bx[i] - x0) * ny + (by[i] - y0)) * n_yaw + bt[i]
+        cluster_of[cell[i]] = -1
+    first_bin = np.empty(n, np.int64)
+    stack = np.empty(n, np.int64)  # each occupied bin is pushed once: at most n
+    clusters = 0
+    for i in range(n):
+        if cluster_of[cell[i]] != -1:
+            continue
+        cluster_of[cell[i]] = clusters
+        first_bin[clusters] = cell[i]
+        stack[0] = cell[i]
+        top = 1
+        while top > 0:
+            top -= 1
+            c = stack[top]
+            first_bin[clusters] = min(first_bin[clusters], c)
+            t = c % n_yaw
+            y = (c // n_yaw) % ny
+            x = c // (n_yaw * ny)
+            for dx in range(-1, 2):
+                for dy in range(-1, 2):
+                    if not (0 <= x + dx < nx and 0 <= y + dy < ny):
+                        continue
+                    for dt in range(-1, 2):
+                        other = ((x + dx) * ny + (y + dy)) * n_yaw + (t + dt) % n_yaw
+                        if cluster_of[other] == -1:
+                            cluster_of[other] = clusters
+                            stack[top] = other
+                            top += 1
+        clusters += 1
+    total = np.zeros(clusters)
+    for i in range(n):  # bincount's sums: particle by particle
+        total[cluster_of[cell[i]]] += weights[i]
+    best = 0  # np.argmax in the labels' order: the first largest sum, or the first nan
+    for k in range(1, clusters):
+        if math.isnan(total[best]):
+            heavier = math.isnan(total[k]) and first_bin[k] < first_bin[best]
+        elif math.isnan(total[k]):
+            heavier = True
+        else:
+            heavier = total[k] > total[best] or (
+                total[k] == total[best] and first_bin[k] < first_bin[best]
+            )
+        if heavier:
+            best = k
+    keep = np.empty(n, np.bool_)
+    for i in range(n):
+        keep[i] = cluster_of[cell[i]] == best
+    return keep

@@ -22,7 +22,7 @@ import numba
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from testbed.localisation.clustering import particle_clusters, weighted_pose_stats
+from testbed.localisation.clustering import heaviest_cluster, weighted_pose_stats
 from testbed.localisation.config import MCLConfig
 from testbed.localisation.resampling import draw_indices, kld_count, shuffled_gather
 from testbed.localisation.sensor_model import likelihood_field_table, scan_log_likelihoods
@@ -406,10 +406,9 @@ class MonteCarloLocalizer:
         trig = (None, None) if yaw_trig is None else (yaw_trig[0], yaw_trig[1])
         if self.config.estimate == "mean":
             return weighted_pose_stats(self._particles, w, *trig)
-        labels = particle_clusters(
-            self._particles, self.config.kld_bin_xy_m, self.config.kld_bin_yaw_rad
+        keep = heaviest_cluster(
+            self._particles, w, self.config.kld_bin_xy_m, self.config.kld_bin_yaw_rad
         )
-        keep = labels == np.argmax(np.bincount(labels, weights=w))
         if yaw_trig is not None:
             trig = (trig[0][keep], trig[1][keep])
         return weighted_pose_stats(self._particles[keep], w[keep], *trig)

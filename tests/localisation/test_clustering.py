@@ -25,3 +25,36 @@ def test_weighted_stats_know_the_answer_across_pi():
     mean, cov = weighted_pose_stats(poses, np.array([1.0, 3.0]))
     assert mean[0] == pytest.approx(1.5) and abs(abs(mean[2]) - math.pi) < 0.06
     assert cov[0, 0] == pytest.approx(0.75)  # 0.25 * 1.5^2 + 0.75 * 0.5^2
+
+
+def _clouds(rng):
+    """Clouds to cluster: tight and spread blobs, one straddling yaw = +-pi, equal weights
+    (ties between equal clusters), a single pose."""
+    for _ in range(40):
+        blobs = []
+        for _ in range(rng.integers(1, 5)):
+            k = int(rng.integers(1, 80))
+            centre = rng.uniform([-5.0, -5.0, -math.pi], [5.0, 5.0, math.pi])
+            spread = rng.uniform(0.05, 1.0)
+            blob = centre + rng.normal(0.0, [spread, spread, spread / 2], (k, 3))
+            blobs.append(blob)
+        poses = np.vstack(blobs)
+        poses[:, 2] = wrap_angle(poses[:, 2])
+        yield poses, rng.gamma(0.5, size=len(poses))
+        yield poses, np.ones(len(poses))
+    twins = np.array([[0.0, 0.0, 3.1], [0.1, 0.0, -3.1], [5.0, 5.0, 0.0], [5.1, 5.0, 0.0]])
+    yield twins, np.ones(4)  # two clusters of equal weight: the first one's bin wins
+    yield np.array([[1.0, 2.0, 0.5]]), np.ones(1)
+
+
+@pytest.mark.parametrize("dense", [True, False])
+def test_heaviest_cluster_is_the_labels_argmax(monkeypatch, dense):
+    from testbed.localisation import clustering
+
+    if not dense:  # every cloud takes the sparse graph
+        monkeypatch.setattr(clustering, "_DENSE_CLUSTER_BINS_LIMIT", 0)
+    for poses, w in _clouds(np.random.default_rng(1)):
+        labels = particle_clusters(poses, 0.5, math.radians(10.0))
+        want = labels == np.argmax(np.bincount(labels, weights=w))
+        got = clustering.heaviest_cluster(poses, w, 0.5, math.radians(10.0))
+        np.testing.assert_array_equal(got, want)
