@@ -8,7 +8,8 @@ averages, estimate, resampling with KLD-sampling) is timed against the kernel al
 (``log_likelihoods``; the aim is within 2x) and against the update of before issue 18
 (``reference_mcl.TodayMCL``, the same numbers bit for bit), and the kernel against
 today's kernel (``reference_mcl.today_scan_log_likelihoods``), in CPU time, in turns,
-median of 3 rounds.
+median of 3 rounds. The same two updates with the ``cluster`` estimate (the heaviest
+cluster's mean) are shown for information.
 Run with ``make bench``.
 """
 
@@ -83,8 +84,8 @@ def main():
         ),
     ]
 
-    def updater(cls):
-        filt = cls(grid, spec, config, rng=np.random.default_rng(0))
+    def updater(cls, cfg=config):
+        filt = cls(grid, spec, cfg, rng=np.random.default_rng(0))
         filt.init_pose(start, np.diag([0.3**2, 0.3**2, 0.1**2]))
         odom = start.copy()
         filt.update(odom, scan)
@@ -96,6 +97,9 @@ def main():
         one_update()  # compile (or load the caches) before timing
         return one_update
 
+    clustered = MCLConfig(
+        min_particles=PARTICLES, max_particles=PARTICLES, max_beams=BEAMS, estimate="cluster"
+    )
     poses_grid = np.ascontiguousarray(grid.poses_to_grid_frame(poses))
     res = grid.resolution_m
     np.testing.assert_array_equal(today_scan_log_likelihoods(table, res, poses_grid, points), fast)
@@ -105,6 +109,8 @@ def main():
             updater(TodayMCL),
             updater(MonteCarloLocalizer),
             lambda: today_scan_log_likelihoods(table, res, poses_grid, points),
+            updater(TodayMCL, clustered),
+            updater(MonteCarloLocalizer, clustered),
         ],
         repeats=REPEATS,
         clock=cpu_clock,
@@ -113,9 +119,13 @@ def main():
     rows.append(("MonteCarloLocalizer.log_likelihoods (numba kernel)", median_seconds(times, 0)))
     rows.append(("today's full update() (before issue 18)", median_seconds(times, 1)))
     rows.append(("full update() incl. resampling, KLD, estimate", median_seconds(times, 2)))
+    rows.append(("today's full update(), estimate: cluster", median_seconds(times, 4)))
+    rows.append(("full update(), estimate: cluster", median_seconds(times, 5)))
     kernel_ratio = median_ratio(times, 2, 0)
     speedup = median_ratio(times, 1, 2)
     kernel_speedup = median_ratio(times, 3, 0)
+    cluster_ratio = median_ratio(times, 5, 0)
+    cluster_speedup = median_ratio(times, 4, 5)
     baseline = rows[0][1]
     n_beams = len(points)
     table_out = Table(title=f"MCL update, {PARTICLES} particles x {n_beams} beams, {WORLD}")
@@ -136,6 +146,10 @@ def main():
         f"{UPDATE_TARGET:g}x): {verdict}; full update() vs today's: {speedup:.2f}x faster; "
         f"the kernel vs today's kernel: {kernel_speedup:.2f}x faster, same sums bit for bit "
         f"(CPU time, medians of 3 rounds, {load_note()})"
+    )
+    console.print(
+        f"MCL full update() with estimate: cluster / kernel alone: {cluster_ratio:.2f}x; "
+        f"vs today's with that estimate: {cluster_speedup:.2f}x faster (same run)"
     )
 
 
