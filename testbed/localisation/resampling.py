@@ -8,9 +8,10 @@ Python loop over particles (which cost more than the whole sensor update): they 
 their uniforms from a legacy ``RandomState`` (MT19937) seeded from our generator, exactly
 as the filterpy functions took them from numpy's global one seeded the same way, and so
 return the same indices for the same generator state (``tests/localisation/test_resampling.py``
-checks it against filterpy). That MT19937 and :func:`permutation` (``Generator.permutation``)
-run compiled, drawing from the generator through its C interface: after the sensor kernel
-has filled the caches, each numpy call made from Python costs several times its idle cost.
+checks it against filterpy). That MT19937 and the shuffle of :func:`shuffled_gather`
+(``Generator.permutation``'s) run compiled, drawing from the generator through its C
+interface: inside the filter's update, right after the sensor kernel, the Python-level
+calls they replace cost 3-4 times their isolated time (25 us of a 560 us update).
 """
 
 from __future__ import annotations
@@ -133,15 +134,6 @@ def _call(typingctx, function, state):
     return types.uint32(types.intp, types.intp), codegen
 
 
-def permutation(rng: np.random.Generator, m: int) -> NDArray[np.int64]:
-    """``rng.permutation(m)`` bit for bit, compiled: numpy's Fisher-Yates shuffle of
-    ``arange(m)``, each swap's partner drawn by its ``random_interval`` (a masked 32-bit
-    word, redrawn while above the bound) through the generator's C interface."""
-    bits = rng.bit_generator
-    with bits.lock:
-        return _shuffled_range(m, *_next_uint32_of(bits))
-
-
 def shuffled_gather(
     particles: NDArray[np.float64], drawn: NDArray[np.intp], rng: np.random.Generator
 ) -> NDArray[np.float64]:
@@ -166,6 +158,9 @@ def _gather_shuffled(particles, drawn, next_uint32, state):
 
 @numba.njit(cache=True)
 def _shuffled_range(m, next_uint32, state):
+    """``permutation(m)`` of the generator whose ``next_uint32`` this is: numpy's Fisher-Yates
+    shuffle of ``arange(m)``, each swap's partner drawn by its ``random_interval`` (a masked
+    32-bit word, redrawn while above the bound)."""
     out = np.arange(m)
     for i in range(m - 1, 0, -1):
         bound = np.uint64(i)

@@ -99,11 +99,10 @@ def test_kld_count_is_the_shortest_accepted_prefix(spread_m, monkeypatch):
 
 @pytest.mark.parametrize("bit_generator", ["PCG64", "MT19937", "Philox", "SFC64"])
 def test_compiled_draws_are_numpys_bit_for_bit(bit_generator):
-    """The legacy uniforms are ``RandomState(integers(2**32)).random_sample(size)``, the
-    permutation is ``permutation(m)`` and the shuffled gather indexes with it, with the
-    generator left in the same state, whatever its bit generator and however many 32-bit
-    halves it holds."""
-    from testbed.localisation.resampling import _legacy_uniforms, permutation, shuffled_gather
+    """The legacy uniforms are ``RandomState(integers(2**32)).random_sample(size)`` and the
+    shuffled gather indexes with ``permutation(m)``, with the generator left in the same
+    state, whatever its bit generator and however many 32-bit halves it holds."""
+    from testbed.localisation.resampling import _legacy_uniforms, shuffled_gather
 
     make = getattr(np.random, bit_generator)
     for seed in range(6):
@@ -113,11 +112,13 @@ def test_compiled_draws_are_numpys_bit_for_bit(bit_generator):
                 g.integers(2**32, size=seed % 2)  # an odd count leaves half a word buffered
             want = np.random.RandomState(int(theirs.integers(2**32))).random_sample(size)
             np.testing.assert_array_equal(_legacy_uniforms(ours, size), want)
-            np.testing.assert_array_equal(permutation(ours, size), theirs.permutation(size))
             particles = np.random.default_rng(size).normal(size=(size, 3))
             drawn = np.random.default_rng(seed).integers(size, size=size)
             want = particles[drawn[theirs.permutation(size)]]
             np.testing.assert_array_equal(shuffled_gather(particles, drawn, ours), want)
+            # Distinct rows in index order: the rows are the permutation itself.
+            want = particles[theirs.permutation(size)]
+            np.testing.assert_array_equal(shuffled_gather(particles, np.arange(size), ours), want)
             # The same state: the same next draws, the buffered half word included.
             after = [np.r_[g.integers(2**32, size=3), g.random(3)] for g in (ours, theirs)]
             np.testing.assert_array_equal(*after)
