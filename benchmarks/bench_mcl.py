@@ -9,7 +9,7 @@ averages, estimate, resampling with KLD-sampling) is timed against the kernel al
 (``reference_mcl.TodayMCL``, the same numbers bit for bit), and the kernel against
 today's kernel (``reference_mcl.today_scan_log_likelihoods``), in CPU time, in turns,
 median of 3 rounds. The same two updates with the ``cluster`` estimate (the heaviest
-cluster's mean) are shown for information.
+cluster's mean) are shown for information, and the pieces of one update timed alone.
 Run with ``make bench``.
 """
 
@@ -19,8 +19,13 @@ from rich.console import Console
 from rich.table import Table
 from timing import best_seconds, cpu_clock, load_note, median_ratio, median_seconds, rounds_of
 
+from testbed.localisation.clustering import _residuals, weighted_pose_stats
 from testbed.localisation.config import MCLConfig
 from testbed.localisation.mcl import MonteCarloLocalizer
+from testbed.localisation.resampling import draw_indices, kld_count, shuffled_gather
+from testbed.localisation.sensor_model import scan_log_likelihoods
+from testbed.localisation.weights import weigh
+from testbed.sim.motion import _move, sample_odometry_motion
 from testbed.sim.simulator import Simulator
 from worlds import LidarSpec, OccupancyGrid
 from worlds.catalog import resolve_world
@@ -55,6 +60,45 @@ def numpy_gather(table, grid, poses, points):
     return table[np.floor(gy).astype(int) + 1, np.floor(gx).astype(int) + 1].sum(axis=1)
 
 
+def update_pieces(filt, scan, one_update):
+    """CPU seconds of the pieces of one update, each timed alone on the filter's own inputs
+    after a few updates (what an update spends where; the pieces add up to less than the
+    update, whose calls run after the kernel has evicted the caches)."""
+    for _ in range(3):
+        one_update()
+    p, n, rng = filt._particles.copy(), filt.n_particles, np.random.default_rng(1)
+    points, trig = filt._beam_points(scan), np.empty((2, n))
+    log_lik = scan_log_likelihoods(filt._table, filt.grid.resolution_m, p, points, trig)
+    weights = weigh(filt._log_w, log_lik, 1.0, False)[4]
+    e = rng.standard_normal((n, 3))
+    r, r_weighted = _residuals(p, np.array([1.0, 2.0, 0.3]), weights)
+    drawn = draw_indices(weights, n, "systematic", rng)
+    pieces = {
+        "whole update()": one_update,
+        "sensor kernel inside update() (cos, sin kept)": lambda: scan_log_likelihoods(
+            filt._table, filt.grid.resolution_m, p, points, trig
+        ),
+        "motion": lambda: sample_odometry_motion(p, (0.1, 0.3, 0.05), filt._noise, rng),
+        "  numpy's normal draws (bit for bit: fixed)": lambda: rng.standard_normal((n, 3)),
+        "  compiled pass (sincos, arithmetic, wrap)": lambda: _move(
+            p, e, 0.1, 0.3, 0.05, *(0.1,) * 3
+        ),
+        "weights (prior, evidence, normalised)": lambda: weigh(filt._log_w, log_lik, 1.0, False),
+        "estimate (weighted mean, covariance)": lambda: weighted_pose_stats(
+            p, weights, trig[0], trig[1]
+        ),
+        "  of which BLAS (4 dots, 1 matmul: fixed)": lambda: (
+            [float(weights @ v) for v in (trig[0], trig[1], p[:, 0], p[:, 1])],
+            r_weighted.T @ r,
+        ),
+        "resampling, KLD": lambda: filt._resample(weights),
+        "  systematic draw (MT19937 + walk)": lambda: draw_indices(weights, n, "systematic", rng),
+        "  permutation + gather": lambda: shuffled_gather(p, drawn, rng),
+        "  KLD count": lambda: kld_count(p, filt.config),
+    }
+    return [(name, best_seconds(fn, 50, cpu_clock)) for name, fn in pieces.items()]
+
+
 def main():
     world = resolve_world(WORLD)
     grid = OccupancyGrid.from_world(world, 0.05)
@@ -84,8 +128,10 @@ def main():
         ),
     ]
 
-    def updater(cls, cfg=config):
+    def updater(cls, cfg=config, keep=None):
         filt = cls(grid, spec, cfg, rng=np.random.default_rng(0))
+        if keep is not None:
+            keep.append(filt)
         filt.init_pose(start, np.diag([0.3**2, 0.3**2, 0.1**2]))
         odom = start.copy()
         filt.update(odom, scan)
@@ -151,6 +197,14 @@ def main():
         f"MCL full update() with estimate: cluster / kernel alone: {cluster_ratio:.2f}x; "
         f"vs today's with that estimate: {cluster_speedup:.2f}x faster (same run)"
     )
+    kept = []
+    one_update = updater(MonteCarloLocalizer, keep=kept)
+    pieces = Table(title="one full update(), its pieces timed alone (CPU time, best of 50)")
+    pieces.add_column("piece")
+    pieces.add_column("us", justify="right")
+    for name, seconds in update_pieces(kept[0], scan, one_update):
+        pieces.add_row(name, f"{seconds * 1e6:.1f}")
+    console.print(pieces)
 
 
 if __name__ == "__main__":
