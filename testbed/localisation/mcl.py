@@ -24,7 +24,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from testbed.localisation.clustering import heaviest_cluster, weighted_pose_stats
 from testbed.localisation.config import MCLConfig
-from testbed.localisation.resampling import draw_indices, kld_count, shuffled_gather
+from testbed.localisation.resampling import kld_count, resample_shuffled
 from testbed.localisation.sensor_model import likelihood_field_table, scan_log_likelihoods
 from testbed.localisation.weights import logsumexp, normalised, weigh
 from testbed.sim.motion import increment_between, sample_odometry_motion
@@ -359,10 +359,9 @@ class MonteCarloLocalizer:
         particles, keep the KLD prefix."""
         cfg = self.config
         m = cfg.max_particles
-        drawn = draw_indices(weights, m, cfg.resampler, self._rng)
         # Systematic and stratified draws come out sorted by particle; a prefix of them
         # would cover only the first particles' share of the weight, so shuffle first.
-        candidates = shuffled_gather(self._particles, drawn, self._rng)
+        candidates = resample_shuffled(self._particles, weights, m, cfg.resampler, self._rng)
         p_inject = self._injection_prob() if cfg.recovery else 0.0
         self.last_injection_prob = p_inject
         if p_inject > 0.0:

@@ -134,6 +134,32 @@ def _call(typingctx, function, state):
     return types.uint32(types.intp, types.intp), codegen
 
 
+def resample_shuffled(
+    particles: NDArray[np.float64],
+    weights: NDArray[np.float64],
+    m: int,
+    resampler: str,
+    rng: np.random.Generator,
+) -> NDArray[np.float64]:
+    """``shuffled_gather(particles, draw_indices(weights, m, resampler, rng), rng)`` bit for
+    bit: ``m`` particles drawn from ``(N,)`` normalised ``weights`` (``N <= m``), in a random
+    order. The systematic and stratified draws run in the same compiled call as the shuffle."""
+    if resampler not in ("systematic", "stratified"):
+        return shuffled_gather(particles, draw_indices(weights, m, resampler, rng), rng)
+    bits = rng.bit_generator
+    w = np.ascontiguousarray(weights, dtype=float)
+    with bits.lock:
+        return _drawn_shuffled(particles, w, m, resampler == "systematic", *_next_uint32_of(bits))
+
+
+@numba.njit(cache=True)
+def _drawn_shuffled(particles, weights, m, one_offset, next_uint32, state):
+    """The systematic (one offset) or stratified draw of :func:`_walk_cumsum`, then the
+    shuffled gather: :func:`resample_shuffled`'s compiled path."""
+    uniforms = _mt19937_uniforms(next_uint32, state, 1 if one_offset else m)
+    return _gather_shuffled(particles, _walk_cumsum(weights, m, uniforms), next_uint32, state)
+
+
 def shuffled_gather(
     particles: NDArray[np.float64], drawn: NDArray[np.intp], rng: np.random.Generator
 ) -> NDArray[np.float64]:

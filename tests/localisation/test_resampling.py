@@ -122,3 +122,18 @@ def test_compiled_draws_are_numpys_bit_for_bit(bit_generator):
             # The same state: the same next draws, the buffered half word included.
             after = [np.r_[g.integers(2**32, size=3), g.random(3)] for g in (ours, theirs)]
             np.testing.assert_array_equal(*after)
+
+
+@pytest.mark.parametrize("resampler", ["systematic", "stratified", "residual", "multinomial"])
+def test_resample_shuffled_is_the_draw_then_the_shuffled_gather(resampler):
+    from testbed.localisation.resampling import resample_shuffled, shuffled_gather
+
+    rng_weights = np.random.default_rng(9)
+    for n, m in [(300, 300), (120, 500), (1, 40)]:
+        w = rng_weights.gamma(0.3, size=n)
+        w /= w.sum()
+        particles = rng_weights.normal(size=(n, 3))
+        ours, theirs = np.random.default_rng(n), np.random.default_rng(n)
+        want = shuffled_gather(particles, draw_indices(w, m, resampler, theirs), theirs)
+        np.testing.assert_array_equal(resample_shuffled(particles, w, m, resampler, ours), want)
+        assert ours.integers(2**32) == theirs.integers(2**32)  # the same draws were taken
