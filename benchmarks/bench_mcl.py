@@ -25,7 +25,7 @@ from testbed.localisation.mcl import MonteCarloLocalizer
 from testbed.localisation.resampling import draw_indices, kld_count, shuffled_gather
 from testbed.localisation.sensor_model import scan_log_likelihoods
 from testbed.localisation.weights import weigh
-from testbed.sim.motion import _move, sample_odometry_motion
+from testbed.sim.motion import move_particles, sample_odometry_motion
 from testbed.sim.simulator import Simulator
 from worlds import LidarSpec, OccupancyGrid
 from worlds.catalog import resolve_world
@@ -80,7 +80,7 @@ def update_pieces(filt, scan, one_update):
         ),
         "motion": lambda: sample_odometry_motion(p, (0.1, 0.3, 0.05), filt._noise, rng),
         "  numpy's normal draws (bit for bit: fixed)": lambda: rng.standard_normal((n, 3)),
-        "  compiled pass (sincos, arithmetic, wrap)": lambda: _move(
+        "  compiled pass (sincos, arithmetic, wrap)": lambda: move_particles(
             p, e, 0.1, 0.3, 0.05, *(0.1,) * 3
         ),
         "weights (prior, evidence, normalised)": lambda: weigh(filt._log_w, log_lik, 1.0, False),

@@ -27,7 +27,7 @@ from testbed.localisation.config import MCLConfig
 from testbed.localisation.resampling import kld_count, resample_shuffled
 from testbed.localisation.sensor_model import likelihood_field_table, scan_log_likelihoods
 from testbed.localisation.weights import logsumexp, normalised, weigh
-from testbed.sim.motion import increment_between, sample_odometry_motion
+from testbed.sim.motion import increment_between, motion_draws, move_particles
 from worlds.errors import InputError
 from worlds.grid import OccupancyGrid
 from worlds.lidar import LidarSpec, Scan
@@ -212,19 +212,31 @@ class MonteCarloLocalizer:
         self._odom = odom
         self._updates += 1
         # 1. Motion: every particle moves by its own noisy copy of the odometry increment.
-        self._particles = sample_odometry_motion(self._particles, increment, self._noise, self._rng)
-        # 2. Sensor: multiply each weight by p(z | x) (add, in log).
-        # (The particles are finite and wrapped already: no checks.)
-        poses_grid = self._to_grid_frame(self._particles, wrapped=True)
-        # With the grid at the map origin the kernel's poses are the particles: it hands
-        # over the cos and sin of their yaws for the estimate.
-        yaw_trig = np.empty((2, self.n_particles)) if poses_grid is self._particles else None
-        log_lik = self._scan_log_likelihoods(poses_grid, scan, yaw_trig)
-        # Steps 2-4's arithmetic in one compiled pass (see weights.weigh): the prior, the
-        # posterior, the evidence and the normalised weights.
-        log_prior, log_w, log_evidence, log_prior_sum, weights, self._log_w = weigh(
-            self._log_w, log_lik, self.config.squash_factor, self.config.recovery
-        )
+        # 2. Sensor: multiply each weight by p(z | x) (add, in log); then steps 2-4's
+        # arithmetic (see weights.weigh): the prior, the posterior, the evidence and the
+        # normalised weights.
+        draws = motion_draws(self.n_particles, increment, self._noise, self._rng)
+        squash, recovery = self.config.squash_factor, self.config.recovery
+        if self._origin_is_identity:
+            # The moved particles are the kernel's grid-frame poses (finite, wrapped): one
+            # compiled call, the kernel handing over the cos and sin of their yaws for the
+            # estimate.
+            self._particles, yaw_trig, *weighed = _move_and_weigh(
+                self._particles,
+                draws,
+                self._table,
+                self.grid.resolution_m,
+                self._beam_points(scan),
+                self._log_w,
+                squash,
+                recovery,
+            )
+        else:
+            self._particles = move_particles(self._particles, *draws)
+            poses_grid = self._to_grid_frame(self._particles, wrapped=True)
+            log_lik = self._scan_log_likelihoods(poses_grid, scan)
+            yaw_trig, weighed = None, weigh(self._log_w, log_lik, squash, recovery)
+        log_prior, log_w, log_evidence, log_prior_sum, weights, self._log_w = weighed
         # 3. Recovery averages (augmented MCL), from the mean likelihood sum(w_prior * p)
         # over the particles that were not injected at the last resampling: counting the
         # random ones would lower the average, raise the injection rate, and spiral into a
@@ -261,22 +273,12 @@ class MonteCarloLocalizer:
         wrapped = np.isfinite(poses).all() and np.all((yaw > -math.pi) & (yaw <= math.pi))
         return self._scan_log_likelihoods(self._to_grid_frame(poses, wrapped), scan)
 
-    def _scan_log_likelihoods(
-        self,
-        poses_grid: NDArray[np.float64],
-        scan: Scan,
-        yaw_trig: NDArray[np.float64] | None = None,
-    ) -> NDArray:
-        """:meth:`log_likelihoods` of ``(N, 3)`` C-contiguous grid-frame poses; fills the
-        ``(2, N)`` ``yaw_trig`` with the cos and sin of their yaws when given."""
+    def _scan_log_likelihoods(self, poses_grid: NDArray[np.float64], scan: Scan) -> NDArray:
+        """:meth:`log_likelihoods` of ``(N, 3)`` C-contiguous grid-frame poses."""
         points = self._beam_points(scan)
         if len(points) == 0:
-            if yaw_trig is not None:
-                yaw_trig[0], yaw_trig[1] = np.cos(poses_grid[:, 2]), np.sin(poses_grid[:, 2])
             return np.zeros(len(poses_grid))
-        return scan_log_likelihoods(
-            self._table, self.grid.resolution_m, poses_grid, points, yaw_trig
-        )
+        return scan_log_likelihoods(self._table, self.grid.resolution_m, poses_grid, points)
 
     def _to_grid_frame(self, poses: NDArray[np.float64], wrapped: bool) -> NDArray[np.float64]:
         """``(N, 3)`` map-frame poses in the grid frame, C-contiguous.
@@ -411,6 +413,18 @@ class MonteCarloLocalizer:
         if yaw_trig is not None:
             trig = (trig[0][keep], trig[1][keep])
         return weighted_pose_stats(self._particles[keep], w[keep], *trig)
+
+
+@numba.njit(cache=True)
+def _move_and_weigh(particles, draws, table, resolution_m, points, log_w, squash, prior_sum):
+    """Motion (``draws`` from :func:`~testbed.sim.motion.motion_draws`), the sensor kernel on
+    the moved particles as grid-frame poses and :func:`~testbed.localisation.weights.weigh`,
+    in one compiled call: the moved particles, the ``(2, N)`` cos and sin of their yaws, and
+    ``weigh``'s six values (no beams: every log-likelihood 0, as the kernel sums none)."""
+    moved = move_particles(particles, *draws)
+    yaw_trig = np.empty((2, moved.shape[0]))
+    log_lik = scan_log_likelihoods(table, resolution_m, moved, points, yaw_trig)
+    return (moved, yaw_trig, *weigh(log_w, log_lik, squash, prior_sum))
 
 
 @numba.njit(cache=True)

@@ -171,18 +171,26 @@ def sample_odometry_motion(
         ``(N, 3)`` moved particles, yaw wrapped to (-pi, pi].
     """
     q = np.ascontiguousarray(particles, dtype=float).reshape(-1, 3)
+    return move_particles(q, *motion_draws(len(q), increment, noise, rng))
+
+
+def motion_draws(
+    n: int, increment: tuple[float, float, float], noise: OdometryNoise, rng: np.random.Generator
+) -> tuple[NDArray[np.float64], float, float, float, float, float, float]:
+    """What :func:`sample_odometry_motion` draws for ``n`` particles and passes on to
+    :func:`move_particles`: the ``(n, 3)`` standard normals, the increment and its noise's
+    standard deviations ``s1, st, s2``."""
     rot1, trans, rot2 = (float(v) for v in increment)
     s1, st, s2 = noise.stds(rot1, trans, rot2)
-    e = rng.standard_normal((len(q), 3))
-    return _move(q, e, rot1, trans, rot2, s1, st, s2)
+    return rng.standard_normal((n, 3)), rot1, trans, rot2, s1, st, s2
 
 
 @numba.njit(cache=True)
-def _move(q, e, rot1, trans, rot2, s1, st, s2):
-    """Every particle moved by its noisy increment, in one compiled pass: the values of the
-    plain numpy expressions bit for bit (``math.cos`` and ``math.sin`` are the C library's,
-    as numpy's are: ``tests/sim/test_motion.py`` checks it; yaw wrapped as
-    :func:`~worlds.se2.wrap_angle` does)."""
+def move_particles(q, e, rot1, trans, rot2, s1, st, s2):
+    """Every particle of ``q`` moved by its noisy increment (``e``: its standard normals), in
+    one compiled pass: the values of the plain numpy expressions bit for bit (``math.cos``
+    and ``math.sin`` are the C library's, as numpy's are: ``tests/sim/test_motion.py``
+    checks it; yaw wrapped as :func:`~worlds.se2.wrap_angle` does)."""
     n = q.shape[0]
     out = np.empty((n, 3))
     for i in range(n):
