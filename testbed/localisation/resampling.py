@@ -188,11 +188,13 @@ def _shuffled_range(m, next_uint32, state):
     shuffle of ``arange(m)``, each swap's partner drawn by its ``random_interval`` (a masked
     32-bit word, redrawn while above the bound)."""
     out = np.arange(m)
+    mask = np.uint64(max(m - 1, 0))  # the smallest all-ones mask covering the bound
+    for shift in (1, 2, 4, 8, 16, 32):
+        mask |= mask >> np.uint64(shift)
     for i in range(m - 1, 0, -1):
         bound = np.uint64(i)
-        mask = bound  # the smallest all-ones mask covering the bound
-        for shift in (1, 2, 4, 8, 16, 32):
-            mask |= mask >> np.uint64(shift)
+        while mask >> np.uint64(1) >= bound:  # the bound fell below half the mask
+            mask >>= np.uint64(1)
         j = np.uint64(_call(next_uint32, state)) & mask
         while j > bound:
             j = np.uint64(_call(next_uint32, state)) & mask
