@@ -11,6 +11,7 @@ from numpy.typing import NDArray
 from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import connected_components
 
+from testbed.localisation.resampling import bin_of, exact_inverse
 from testbed.localisation.weights import pairwise_sum
 from testbed.sim.motion import wrap_compiled
 
@@ -153,6 +154,7 @@ def heaviest_cluster(
         np.ascontiguousarray(poses),
         np.ascontiguousarray(weights, dtype=float),
         bin_xy_m,
+        exact_inverse(bin_xy_m),
         bin_yaw_rad,
         n_yaw,
         _DENSE_CLUSTER_BINS_LIMIT,
@@ -164,7 +166,7 @@ def heaviest_cluster(
 
 
 @numba.njit(cache=True)
-def _dense_heaviest_cluster(poses, weights, bin_xy_m, bin_yaw_rad, n_yaw, dense_limit):
+def _dense_heaviest_cluster(poses, weights, bin_xy_m, inverse_xy, bin_yaw_rad, n_yaw, dense_limit):
     """:func:`heaviest_cluster` over a dense array of bins; empty if it would exceed
     ``dense_limit`` bins. Clusters are flooded from each particle's bin in particle order;
     each keeps its smallest bin index, which orders them as ``particle_clusters`` numbers
@@ -174,8 +176,8 @@ def _dense_heaviest_cluster(poses, weights, bin_xy_m, bin_yaw_rad, n_yaw, dense_
     by = np.empty(n, np.int64)
     bt = np.empty(n, np.int64)
     for i in range(n):
-        bx[i] = math.floor(poses[i, 0] / bin_xy_m)
-        by[i] = math.floor(poses[i, 1] / bin_xy_m)
+        bx[i] = bin_of(poses[i, 0], bin_xy_m, inverse_xy)
+        by[i] = bin_of(poses[i, 1], bin_xy_m, inverse_xy)
         bt[i] = math.floor((poses[i, 2] + math.pi) / bin_yaw_rad) % n_yaw
     x0, y0 = bx.min(), by.min()
     nx, ny = bx.max() - x0 + 1, by.max() - y0 + 1

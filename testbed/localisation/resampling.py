@@ -304,6 +304,7 @@ def kld_count(candidates: NDArray[np.float64], config: MCLConfig) -> int:
     n = _kld_prefix(
         np.ascontiguousarray(candidates, dtype=float),
         config.kld_bin_xy_m,
+        exact_inverse(config.kld_bin_xy_m),
         config.kld_bin_yaw_rad,
         _kld_limits(config, len(candidates)),
         _DENSE_BINS_LIMIT,
@@ -336,8 +337,21 @@ def _kld_limits(config: MCLConfig, m: int) -> NDArray[np.int64]:
     return limits
 
 
+def exact_inverse(bin_size: float) -> float:
+    """``1 / bin_size`` when it is a power of two, whose inverse is exact, so that ``x *
+    inverse`` is ``x / bin_size`` bit for bit (both round the same real number); else 0."""
+    return 1.0 / bin_size if math.frexp(bin_size)[0] == 0.5 else 0.0
+
+
 @numba.njit(cache=True)
-def _kld_prefix(candidates, bin_xy_m, bin_yaw_rad, limits, dense_limit):
+def bin_of(x, bin_size, inverse):
+    """``floor(x / bin_size)`` as an integer, multiplying by its :func:`exact_inverse` when
+    there is one (a multiplication is several times cheaper than a division)."""
+    return math.floor(x * inverse) if inverse > 0.0 else math.floor(x / bin_size)
+
+
+@numba.njit(cache=True)
+def _kld_prefix(candidates, bin_xy_m, inverse_xy, bin_yaw_rad, limits, dense_limit):
     """:func:`kld_count` in one pass over a dense bin bitmap; -1 if it would exceed
     ``dense_limit`` bins (the bins are ``floor(x / bin)``, as numpy computes them)."""
     m = candidates.shape[0]
@@ -347,8 +361,8 @@ def _kld_prefix(candidates, bin_xy_m, bin_yaw_rad, limits, dense_limit):
     by = np.empty(m, np.int64)
     bt = np.empty(m, np.int64)
     for i in range(m):
-        bx[i] = math.floor(candidates[i, 0] / bin_xy_m)
-        by[i] = math.floor(candidates[i, 1] / bin_xy_m)
+        bx[i] = bin_of(candidates[i, 0], bin_xy_m, inverse_xy)
+        by[i] = bin_of(candidates[i, 1], bin_xy_m, inverse_xy)
         bt[i] = math.floor(candidates[i, 2] / bin_yaw_rad)
     x0, y0, t0 = bx.min(), by.min(), bt.min()
     nx, ny, nt = bx.max() - x0 + 1, by.max() - y0 + 1, bt.max() - t0 + 1

@@ -83,9 +83,10 @@ def _kld_reference(candidates, config):
     return int(enough[0] + 1) if len(enough) else len(candidates)
 
 
+@pytest.mark.parametrize("bin_xy_m", [0.5, 0.3])  # a power of two (its exact inverse) or not
 @pytest.mark.parametrize("spread_m", [0.3, 3.0, 40.0])
-def test_kld_count_is_the_shortest_accepted_prefix(spread_m, monkeypatch):
-    config = MCLConfig(min_particles=50, max_particles=3000)
+def test_kld_count_is_the_shortest_accepted_prefix(spread_m, bin_xy_m, monkeypatch):
+    config = MCLConfig(min_particles=50, max_particles=3000, kld_bin_xy_m=bin_xy_m)
     rng = np.random.default_rng(int(spread_m * 10))
     candidates = np.column_stack(
         [rng.normal(0, spread_m, (3000, 2)), rng.uniform(-np.pi, np.pi, 3000)]
@@ -137,3 +138,15 @@ def test_resample_shuffled_is_the_draw_then_the_shuffled_gather(resampler):
         want = shuffled_gather(particles, draw_indices(w, m, resampler, theirs), theirs)
         np.testing.assert_array_equal(resample_shuffled(particles, w, m, resampler, ours), want)
         assert ours.integers(2**32) == theirs.integers(2**32)  # the same draws were taken
+
+
+def test_power_of_two_bins_multiply_to_the_quotients_floor():
+    from testbed.localisation.resampling import bin_of, exact_inverse
+
+    rng = np.random.default_rng(2)
+    x = np.concatenate([rng.normal(0, 50, 100_000), rng.normal(0, 1e-310, 1000), [0.0, -0.0]])
+    for size in (0.5, 0.25, 2.0, 1.0, 0.3, 0.1):
+        want = np.floor(x / size).astype(np.int64)
+        got = [bin_of(v, size, exact_inverse(size)) for v in x]
+        np.testing.assert_array_equal(got, want)
+    assert exact_inverse(0.3) == 0.0 and exact_inverse(0.5) == 2.0
