@@ -43,8 +43,9 @@ def weighted_pose_stats(
     w = _normalised(weights)
     if cos_yaw is None or sin_yaw is None:
         cos_yaw, sin_yaw = _cos_sin(poses)
-    yaw = math.atan2(float(w @ sin_yaw), float(w @ cos_yaw))
-    mean = np.array([float(w @ poses[:, 0]), float(w @ poses[:, 1]), yaw])
+    # ndarray.dot runs the same BLAS dot as @ (numpy's DOUBLE_dot), with less call overhead.
+    yaw = math.atan2(float(w.dot(sin_yaw)), float(w.dot(cos_yaw)))
+    mean = np.array([float(w.dot(poses[:, 0])), float(w.dot(poses[:, 1])), yaw])
     r, r_weighted = _residuals(poses, mean, w)
     cov = r_weighted.T @ r
     return mean, 0.5 * (cov + cov.T)

@@ -58,3 +58,22 @@ def test_heaviest_cluster_is_the_labels_argmax(monkeypatch, dense):
         want = labels == np.argmax(np.bincount(labels, weights=w))
         got = clustering.heaviest_cluster(poses, w, 0.5, math.radians(10.0))
         np.testing.assert_array_equal(got, want)
+
+
+def test_weighted_stats_are_the_numpy_expressions_bit_for_bit():
+    """Compiled passes around the same BLAS calls: the plain numpy expressions' numbers,
+    with the yaws' cos and sin computed here or handed in."""
+    rng = np.random.default_rng(5)
+    for n in (1, 7, 130, 2000):
+        poses = np.column_stack([rng.normal(3.0, 2.0, (n, 2)), rng.uniform(-math.pi, math.pi, n)])
+        weights = rng.gamma(0.5, size=n)
+        w = weights / weights.sum()
+        yaw = math.atan2(float(w @ np.sin(poses[:, 2])), float(w @ np.cos(poses[:, 2])))
+        mean = np.array([float(w @ poses[:, 0]), float(w @ poses[:, 1]), yaw])
+        r = poses - mean
+        r[:, 2] = wrap_angle(r[:, 2])
+        cov = (r * w[:, None]).T @ r
+        for trig in ((), (np.cos(poses[:, 2]), np.sin(poses[:, 2]))):
+            got_mean, got_cov = weighted_pose_stats(poses, weights, *trig)
+            np.testing.assert_array_equal(got_mean, mean)
+            np.testing.assert_array_equal(got_cov, 0.5 * (cov + cov.T))
