@@ -48,7 +48,17 @@ def weighted_pose_stats(
     mean = np.array([float(w.dot(poses[:, 0])), float(w.dot(poses[:, 1])), yaw])
     r, r_weighted = _residuals(poses, mean, w)
     cov = r_weighted.T @ r
-    return mean, 0.5 * (cov + cov.T)
+    return mean, _symmetrised(cov)
+
+
+@numba.njit(cache=True)
+def _symmetrised(cov):
+    """``0.5 * (cov + cov.T)``, without numpy's per-call cost on a 3 x 3."""
+    out = np.empty_like(cov)
+    for i in range(cov.shape[0]):
+        for j in range(cov.shape[1]):
+            out[i, j] = 0.5 * (cov[i, j] + cov[j, i])
+    return out
 
 
 @numba.njit(cache=True)

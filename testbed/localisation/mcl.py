@@ -372,7 +372,8 @@ class MonteCarloLocalizer:
         n = kld_count(candidates, cfg)
         self._injected = inject[:n] if p_inject > 0.0 else np.zeros(n, dtype=bool)
         self._particles = candidates[:n]
-        self._log_w = np.full(n, -math.log(n))
+        self._log_w = np.empty(n)
+        self._log_w.fill(-math.log(n))  # np.full's value, without its Python wrapper
 
     # ------------------------------------------------------------------- estimate
 
