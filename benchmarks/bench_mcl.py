@@ -69,7 +69,7 @@ def update_pieces(filt, scan, one_update):
     p, n, rng = filt._particles.copy(), filt.n_particles, np.random.default_rng(1)
     points, trig = filt._beam_points(scan), np.empty((2, n))
     log_lik = scan_log_likelihoods(filt._table, filt.grid.resolution_m, p, points, trig)
-    weights = weigh(filt._log_w, log_lik, 1.0, False)[4]
+    weights = weigh(filt._log_w, log_lik, 1.0, False)[0][2]
     e = rng.standard_normal((n, 3))
     r, r_weighted = _residuals(p, np.array([1.0, 2.0, 0.3]), weights)
     drawn = draw_indices(weights, n, "systematic", rng)

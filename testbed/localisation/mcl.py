@@ -221,7 +221,7 @@ class MonteCarloLocalizer:
             # The moved particles are the kernel's grid-frame poses (finite, wrapped): one
             # compiled call, the kernel handing over the cos and sin of their yaws for the
             # estimate.
-            self._particles, yaw_trig, *weighed = _move_and_weigh(
+            self._particles, yaw_trig, rows, log_evidence, log_prior_sum = _move_and_weigh(
                 self._particles,
                 draws,
                 self._table,
@@ -235,8 +235,9 @@ class MonteCarloLocalizer:
             self._particles = move_particles(self._particles, *draws)
             poses_grid = self._to_grid_frame(self._particles, wrapped=True)
             log_lik = self._scan_log_likelihoods(poses_grid, scan)
-            yaw_trig, weighed = None, weigh(self._log_w, log_lik, squash, recovery)
-        log_prior, log_w, log_evidence, log_prior_sum, weights, self._log_w = weighed
+            yaw_trig = None
+            rows, log_evidence, log_prior_sum = weigh(self._log_w, log_lik, squash, recovery)
+        log_prior, log_w, weights, self._log_w = rows
         # 3. Recovery averages (augmented MCL), from the mean likelihood sum(w_prior * p)
         # over the particles that were not injected at the last resampling: counting the
         # random ones would lower the average, raise the injection rate, and spiral into a
@@ -421,7 +422,7 @@ def _move_and_weigh(particles, draws, table, resolution_m, points, log_w, squash
     """Motion (``draws`` from :func:`~testbed.sim.motion.motion_draws`), the sensor kernel on
     the moved particles as grid-frame poses and :func:`~testbed.localisation.weights.weigh`,
     in one compiled call: the moved particles, the ``(2, N)`` cos and sin of their yaws, and
-    ``weigh``'s six values (no beams: every log-likelihood 0, as the kernel sums none)."""
+    ``weigh``'s three values (no beams: every log-likelihood 0, as the kernel sums none)."""
     moved = move_particles(particles, *draws)
     yaw_trig = np.empty((2, moved.shape[0]))
     log_lik = scan_log_likelihoods(table, resolution_m, moved, points, yaw_trig)

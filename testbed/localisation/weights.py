@@ -30,14 +30,15 @@ def weigh(log_w, log_lik, squash, prior_sum):
     ``prior_sum`` is true, nan otherwise.
 
     Returns:
-        ``log_prior``, ``log_post``, ``logsumexp(log_post)``, ``logsumexp(log_prior)``,
-        the normalised weights and log-weights.
+        ``(4, N)`` rows ``log_prior``, ``log_post``, the normalised weights and log-weights
+        (one array: one object to hand back to Python, not four), ``logsumexp(log_post)``
+        and ``logsumexp(log_prior)``.
     """
     n = log_w.shape[0]
     scratch = np.empty(n)
     top = logsumexp_into(log_w, scratch)
-    log_prior = np.empty(n)
-    log_post = np.empty(n)
+    rows = np.empty((4, n))
+    log_prior, log_post, weights, log_norm = rows[0], rows[1], rows[2], rows[3]
     for i in range(n):
         log_prior[i] = log_w[i] - top
         log_post[i] = log_prior[i] + log_lik[i] / squash
@@ -45,11 +46,9 @@ def weigh(log_w, log_lik, squash, prior_sum):
     log_evidence = logsumexp_into(log_post, post_terms)
     post_top = array_max(log_post)
     log_prior_sum = logsumexp_into(log_prior, scratch) if prior_sum else math.nan
-    log_norm = np.empty(n)
     for i in range(n):
         log_norm[i] = log_post[i] - log_evidence
     top = array_max(log_norm)
-    weights = np.empty(n)
     reuse = math.isfinite(post_top)  # post_terms holds exp(log_post - post_top)
     for i in range(n):
         # Mostly exp of the evidence's own argument (subtracting the evidence and then the
@@ -59,7 +58,7 @@ def weigh(log_w, log_lik, squash, prior_sum):
     total = pairwise_sum(weights, 0, n)
     for i in range(n):
         weights[i] /= total
-    return log_prior, log_post, log_evidence, log_prior_sum, weights, log_norm
+    return rows, log_evidence, log_prior_sum
 
 
 @numba.njit(cache=True)

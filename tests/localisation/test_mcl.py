@@ -406,13 +406,13 @@ def test_selective_resampling_decides_as_the_effective_sample_size_does(grid):
     mcl._updates = 1
     z = rng.normal(size=n)
     for beta in np.linspace(0.0, 3.0, 301):  # n_eff from n down past n / 2 (beta ~ 0.83)
-        _, _, _, _, weights, mcl._log_w = weigh(np.zeros(n), beta * z, 1.0, False)
+        (_, _, weights, mcl._log_w), _, _ = weigh(np.zeros(n), beta * z, 1.0, False)
         w = np.exp(mcl._log_w)
         assert mcl._resampling_due(weights) == (1.0 / float(np.dot(w, w)) < n / 2)
     # At the threshold (half the particles carry all the weight): too close to call from
     # the weights, the definition decides.
     log_lik = np.where(np.arange(n) < n // 2, 0.0, -1e4)
-    _, _, _, _, weights, mcl._log_w = weigh(np.zeros(n), log_lik, 1.0, False)
+    (_, _, weights, mcl._log_w), _, _ = weigh(np.zeros(n), log_lik, 1.0, False)
     assert abs(1.0 / float(np.dot(weights, weights)) - n / 2) < 1e-6 * n / 2
     w = np.exp(mcl._log_w)
     assert mcl._resampling_due(weights) == (1.0 / float(np.dot(w, w)) < n / 2)

@@ -32,7 +32,7 @@ def test_weigh_is_the_numpy_update_bit_for_bit(uniform: bool) -> None:
     rng = np.random.default_rng(3)
     log_w = np.full(1500, -math.log(1500)) if uniform else np.log(rng.dirichlet(np.ones(1500)))
     log_lik = rng.normal(-200.0, 30.0, 1500)
-    prior, post, evidence, prior_sum, weights, log_norm = weigh(log_w + 0.3, log_lik, 2.0, True)
+    (prior, post, weights, log_norm), evidence, prior_sum = weigh(log_w + 0.3, log_lik, 2.0, True)
     want_prior = log_w + 0.3 - logsumexp(log_w + 0.3)
     want_post = want_prior + log_lik / 2.0
     np.testing.assert_array_equal(prior, want_prior)
@@ -42,8 +42,6 @@ def test_weigh_is_the_numpy_update_bit_for_bit(uniform: bool) -> None:
     np.testing.assert_array_equal(log_norm, want_post - evidence)
     np.testing.assert_array_equal(weights, normalised(want_post - evidence))
     # Without the prior's sum (no recovery) the rest is the same.
-    without = weigh(log_w + 0.3, log_lik, 2.0, False)
-    assert math.isnan(without[3])
-    same = (prior, post, evidence, weights, log_norm)
-    for got, want in zip(without[:3] + without[4:], same, strict=True):
-        np.testing.assert_array_equal(got, want)
+    rows, evidence_again, no_sum = weigh(log_w + 0.3, log_lik, 2.0, False)
+    assert math.isnan(no_sum) and evidence_again == evidence
+    np.testing.assert_array_equal(rows, [prior, post, weights, log_norm])
