@@ -22,12 +22,12 @@ import numba
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from testbed.localisation.clustering import particle_clusters, weighted_pose_stats
+from testbed.localisation.clustering import heaviest_cluster, weighted_pose_stats
 from testbed.localisation.config import MCLConfig
-from testbed.localisation.resampling import draw_indices, kld_count
+from testbed.localisation.resampling import kld_count, resample_shuffled
 from testbed.localisation.sensor_model import likelihood_field_table, scan_log_likelihoods
 from testbed.localisation.weights import logsumexp, normalised, weigh
-from testbed.sim.motion import odometry_increment, sample_odometry_motion
+from testbed.sim.motion import increment_between, motion_draws, move_particles
 from worlds.errors import InputError
 from worlds.grid import OccupancyGrid
 from worlds.lidar import LidarSpec, Scan
@@ -36,6 +36,12 @@ from worlds.se2 import as_poses, compose, wrap_angle, wrap_scalar
 # Selective resampling (Beluga's on_effective_size_drop): resample when the effective
 # sample size 1 / sum(w^2) falls below this fraction of the particle count.
 SELECTIVE_RESAMPLING_FRACTION = 0.5
+# The effective sample size from the normalised weights differs from the one from
+# exp(log-weights) (the definition) only by rounding: the evidence's and two sums of
+# squares' (at most 2e-12 relative over 3000 random filters of up to 5000 particles and
+# log-likelihoods down to -1e4). Within this relative margin of the threshold the
+# definition decides.
+_N_EFF_MARGIN = 1e-6
 
 
 class MonteCarloLocalizer:
@@ -202,35 +208,53 @@ class MonteCarloLocalizer:
         turned = abs(wrap_scalar(yaw - yaw0))
         if moved < self.config.update_min_d and turned < self.config.update_min_a:
             return False
-        increment = odometry_increment(self._odom, odom)
+        increment = increment_between(x0, y0, yaw0, x, y, yaw)
         self._odom = odom
         self._updates += 1
         # 1. Motion: every particle moves by its own noisy copy of the odometry increment.
-        self._particles = sample_odometry_motion(self._particles, increment, self._noise, self._rng)
-        # 2. Sensor: multiply each weight by p(z | x) (add, in log).
-        # (The particles are finite and wrapped already: no checks.)
-        poses_grid = self._to_grid_frame(self._particles, wrapped=True)
-        log_lik = self._scan_log_likelihoods(poses_grid, scan)
-        # Steps 2-4's arithmetic in one compiled pass (see weights.weigh): the prior, the
-        # posterior, the evidence and the normalised weights.
-        log_prior, log_w, log_evidence, log_prior_sum, weights, self._log_w = weigh(
-            self._log_w, log_lik, self.config.squash_factor
-        )
+        # 2. Sensor: multiply each weight by p(z | x) (add, in log); then steps 2-4's
+        # arithmetic (see weights.weigh): the prior, the posterior, the evidence and the
+        # normalised weights.
+        draws = motion_draws(self.n_particles, increment, self._noise, self._rng)
+        squash, recovery = self.config.squash_factor, self.config.recovery
+        if self._origin_is_identity:
+            # The moved particles are the kernel's grid-frame poses (finite, wrapped): one
+            # compiled call, the kernel handing over the cos and sin of their yaws for the
+            # estimate.
+            self._particles, yaw_trig, rows, log_evidence, log_prior_sum = _move_and_weigh(
+                self._particles,
+                draws,
+                self._table,
+                self.grid.resolution_m,
+                self._beam_points(scan),
+                self._log_w,
+                squash,
+                recovery,
+            )
+        else:
+            self._particles = move_particles(self._particles, *draws)
+            poses_grid = self._to_grid_frame(self._particles, wrapped=True)
+            log_lik = self._scan_log_likelihoods(poses_grid, scan)
+            yaw_trig = None
+            rows, log_evidence, log_prior_sum = weigh(self._log_w, log_lik, squash, recovery)
+        log_prior, log_w, weights, self._log_w = rows
         # 3. Recovery averages (augmented MCL), from the mean likelihood sum(w_prior * p)
         # over the particles that were not injected at the last resampling: counting the
         # random ones would lower the average, raise the injection rate, and spiral into a
         # cloud of random particles while the robot is well localised. (nav2 instead resets
         # both averages after an injection, which then injects only once per kidnapping.)
-        if not self._injected.any():  # the same sums as over the mask, without the copies
-            self._track_likelihood(log_evidence - log_prior_sum)
-        elif not self._injected.all():
-            tracked = ~self._injected
-            self._track_likelihood(logsumexp(log_w[tracked]) - logsumexp(log_prior[tracked]))
+        # (Without recovery nothing reads them: skipped, with their sums.)
+        if self.config.recovery:
+            if not self._injected.any():  # the same sums as over the mask, without copies
+                self._track_likelihood(log_evidence - log_prior_sum)
+            elif not self._injected.all():
+                tracked = ~self._injected
+                self._track_likelihood(logsumexp(log_w[tracked]) - logsumexp(log_prior[tracked]))
         # 4. The estimate, from this weighted posterior: resampling would only add noise,
         # and the random particles recovery injects are not part of it.
-        self._estimate = self._posterior_stats(weights)
+        self._estimate = self._posterior_stats(weights, yaw_trig)
         # 5. Resampling with KLD-sampling, when due.
-        if self._resampling_due():
+        if self._resampling_due(weights):
             self._resample(weights)
         return True
 
@@ -270,10 +294,7 @@ class MonteCarloLocalizer:
     def _beam_points(self, scan: Scan) -> NDArray[np.float64]:
         """``(B, 2)`` sensor-frame end points of the evenly subsampled, valid beams."""
         idx, cos_a, sin_a = self._beam_geometry(scan.angles_rad)
-        r = scan.ranges_m[idx]
-        ok = np.isfinite(r)
-        r = r[ok]
-        return np.column_stack([r * cos_a[ok], r * sin_a[ok]])
+        return _valid_end_points(scan.ranges_m, idx, cos_a, sin_a)
 
     def _beam_geometry(
         self, angles_rad: NDArray[np.float64]
@@ -281,7 +302,7 @@ class MonteCarloLocalizer:
         """The subsampled beams' indices and the cos and sin of their angles, kept for the
         next scan with the same angles (every scan of one lidar)."""
         cached = self._beam_cache
-        if cached is not None and np.array_equal(cached[0], angles_rad):
+        if cached is not None and _same_values(cached[0], angles_rad):
             return cached[1:]
         n = len(angles_rad)
         if n > self.config.max_beams:
@@ -320,24 +341,30 @@ class MonteCarloLocalizer:
             return 0.0
         return max(0.0, -math.expm1(self._log_w_fast - self._log_w_slow))
 
-    def _resampling_due(self) -> bool:
+    def _resampling_due(self, weights: NDArray[np.float64]) -> bool:
+        """Every ``resample_interval``-th update; with selective resampling, only when the
+        effective sample size ``1 / sum(w^2)``, ``w = exp(log_w)``, is below
+        :data:`SELECTIVE_RESAMPLING_FRACTION` of the count. Judged from the normalised
+        ``weights`` (the same answer, see :data:`_N_EFF_MARGIN`) unless too close to call."""
         if self._updates % self.config.resample_interval != 0:
             return False
         if not self.config.selective_resampling:
             return True
+        threshold = SELECTIVE_RESAMPLING_FRACTION * self.n_particles
+        n_eff = 1.0 / float(np.dot(weights, weights))
+        if abs(n_eff - threshold) > _N_EFF_MARGIN * threshold:  # False for nan
+            return n_eff < threshold
         w = np.exp(self._log_w)
-        n_eff = 1.0 / float(np.dot(w, w))
-        return n_eff < SELECTIVE_RESAMPLING_FRACTION * self.n_particles
+        return 1.0 / float(np.dot(w, w)) < threshold
 
     def _resample(self, weights: NDArray[np.float64]) -> None:
         """Draw the new set from the normalised ``weights``: resample, inject random
         particles, keep the KLD prefix."""
         cfg = self.config
         m = cfg.max_particles
-        drawn = draw_indices(weights, m, cfg.resampler, self._rng)
         # Systematic and stratified draws come out sorted by particle; a prefix of them
         # would cover only the first particles' share of the weight, so shuffle first.
-        candidates = _gather(self._particles, drawn, self._rng.permutation(m))
+        candidates = resample_shuffled(self._particles, weights, m, cfg.resampler, self._rng)
         p_inject = self._injection_prob() if cfg.recovery else 0.0
         self.last_injection_prob = p_inject
         if p_inject > 0.0:
@@ -346,7 +373,8 @@ class MonteCarloLocalizer:
         n = kld_count(candidates, cfg)
         self._injected = inject[:n] if p_inject > 0.0 else np.zeros(n, dtype=bool)
         self._particles = candidates[:n]
-        self._log_w = np.full(n, -math.log(n))
+        self._log_w = np.empty(n)
+        self._log_w.fill(-math.log(n))  # np.full's value, without its Python wrapper
 
     # ------------------------------------------------------------------- estimate
 
@@ -374,26 +402,48 @@ class MonteCarloLocalizer:
         return mean.copy(), cov.copy()
 
     def _posterior_stats(
-        self, w: NDArray[np.float64]
+        self, w: NDArray[np.float64], yaw_trig: NDArray[np.float64] | None = None
     ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
         """Mean and covariance of the particles weighted by the normalised ``w``, or of
-        their heaviest cluster."""
+        their heaviest cluster; ``yaw_trig``: ``(2, N)`` cos and sin of their yaws, if known."""
+        trig = (None, None) if yaw_trig is None else (yaw_trig[0], yaw_trig[1])
         if self.config.estimate == "mean":
-            return weighted_pose_stats(self._particles, w)
-        labels = particle_clusters(
-            self._particles, self.config.kld_bin_xy_m, self.config.kld_bin_yaw_rad
+            return weighted_pose_stats(self._particles, w, *trig)
+        keep = heaviest_cluster(
+            self._particles, w, self.config.kld_bin_xy_m, self.config.kld_bin_yaw_rad
         )
-        keep = labels == np.argmax(np.bincount(labels, weights=w))
-        return weighted_pose_stats(self._particles[keep], w[keep])
+        if yaw_trig is not None:
+            trig = (trig[0][keep], trig[1][keep])
+        return weighted_pose_stats(self._particles[keep], w[keep], *trig)
 
 
 @numba.njit(cache=True)
-def _gather(particles, drawn, order):
-    """``particles[drawn[order]]``: the drawn particles in ``order``, one copy."""
-    out = np.empty((order.shape[0], 3))
-    for i in range(order.shape[0]):
-        j = drawn[order[i]]
-        out[i, 0] = particles[j, 0]
-        out[i, 1] = particles[j, 1]
-        out[i, 2] = particles[j, 2]
-    return out
+def _move_and_weigh(particles, draws, table, resolution_m, points, log_w, squash, prior_sum):
+    """Motion (``draws`` from :func:`~testbed.sim.motion.motion_draws`), the sensor kernel on
+    the moved particles as grid-frame poses and :func:`~testbed.localisation.weights.weigh`,
+    in one compiled call: the moved particles, the ``(2, N)`` cos and sin of their yaws, and
+    ``weigh``'s three values (no beams: every log-likelihood 0, as the kernel sums none)."""
+    moved = move_particles(particles, *draws)
+    yaw_trig = np.empty((2, moved.shape[0]))
+    log_lik = scan_log_likelihoods(table, resolution_m, moved, points, yaw_trig)
+    return (moved, yaw_trig, *weigh(log_w, log_lik, squash, prior_sum))
+
+
+@numba.njit(cache=True)
+def _valid_end_points(ranges, idx, cos_a, sin_a):
+    """``(B, 2)`` end points ``(r cos a, r sin a)`` of the beams ``idx`` with a finite range."""
+    out = np.empty((idx.shape[0], 2))
+    b = 0
+    for k in range(idx.shape[0]):
+        r = ranges[idx[k]]
+        if math.isfinite(r):
+            out[b, 0] = r * cos_a[k]
+            out[b, 1] = r * sin_a[k]
+            b += 1
+    return out[:b]
+
+
+@numba.njit(cache=True)
+def _same_values(a, b):
+    """``np.array_equal`` of two 1-D arrays."""
+    return a.shape == b.shape and np.all(a == b)

@@ -20,38 +20,45 @@ PAIRWISE_BLOCK = 128
 
 
 @numba.njit(cache=True)
-def weigh(log_w, log_lik, squash):
+def weigh(log_w, log_lik, squash, prior_sum):
     """The update's weight arithmetic, numpy's numbers bit for bit.
 
     ``log_prior = log_w - logsumexp(log_w)``, ``log_post = log_prior + log_lik / squash``
     and the normalised ``log_post - logsumexp(log_post)`` with its weights (as
     :func:`normalised` makes them), through :func:`logsumexp_into` and :func:`pairwise_sum`.
+    ``logsumexp(log_prior)`` (augmented MCL's likelihood average needs it) only when
+    ``prior_sum`` is true, nan otherwise.
 
     Returns:
-        ``log_prior``, ``log_post``, ``logsumexp(log_post)``, ``logsumexp(log_prior)``,
-        the normalised weights and log-weights.
+        ``(4, N)`` rows ``log_prior``, ``log_post``, the normalised weights and log-weights
+        (one array: one object to hand back to Python, not four), ``logsumexp(log_post)``
+        and ``logsumexp(log_prior)``.
     """
     n = log_w.shape[0]
     scratch = np.empty(n)
     top = logsumexp_into(log_w, scratch)
-    log_prior = np.empty(n)
-    log_post = np.empty(n)
+    rows = np.empty((4, n))
+    log_prior, log_post, weights, log_norm = rows[0], rows[1], rows[2], rows[3]
     for i in range(n):
         log_prior[i] = log_w[i] - top
         log_post[i] = log_prior[i] + log_lik[i] / squash
-    log_evidence = logsumexp_into(log_post, scratch)
-    log_prior_sum = logsumexp_into(log_prior, scratch)
-    log_norm = np.empty(n)
+    post_terms = np.empty(n)
+    log_evidence = logsumexp_into(log_post, post_terms)
+    post_top = array_max(log_post)
+    log_prior_sum = logsumexp_into(log_prior, scratch) if prior_sum else math.nan
     for i in range(n):
         log_norm[i] = log_post[i] - log_evidence
     top = array_max(log_norm)
-    weights = np.empty(n)
+    reuse = math.isfinite(post_top)  # post_terms holds exp(log_post - post_top)
     for i in range(n):
-        weights[i] = math.exp(log_norm[i] - top)
+        # Mostly exp of the evidence's own argument (subtracting the evidence and then the
+        # new max is exact for every log-weight within a factor 2 of the evidence): reused.
+        x = log_norm[i] - top
+        weights[i] = post_terms[i] if reuse and x == log_post[i] - post_top else math.exp(x)
     total = pairwise_sum(weights, 0, n)
     for i in range(n):
         weights[i] /= total
-    return log_prior, log_post, log_evidence, log_prior_sum, weights, log_norm
+    return rows, log_evidence, log_prior_sum
 
 
 @numba.njit(cache=True)
@@ -67,14 +74,27 @@ def array_max(a):
 
 
 @numba.njit(cache=True)
+def is_constant(a):
+    """Whether every value equals the first (a resampled filter's equal log-weights)."""
+    i = 1
+    while i < a.shape[0] and a[i] == a[0]:
+        i += 1
+    return i >= a.shape[0]
+
+
+@numba.njit(cache=True)
 def logsumexp_into(a, scratch):
-    """:func:`logsumexp`, its ``exp`` terms in ``scratch``."""
+    """:func:`logsumexp`, its terms ``exp(a - max(a))`` left in ``scratch`` (when the max is
+    finite)."""
     top = array_max(a)
     if not math.isfinite(top):
         return top
     n = a.shape[0]
-    for i in range(n):
-        scratch[i] = math.exp(a[i] - top)
+    if is_constant(a):  # every term is exp(0) = 1
+        scratch[:n] = 1.0
+    else:
+        for i in range(n):
+            scratch[i] = math.exp(a[i] - top)
     return top + math.log(pairwise_sum(scratch, 0, n))
 
 
