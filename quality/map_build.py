@@ -28,7 +28,7 @@ corner). Pure numpy; reading logs and writing files is :mod:`testbed.experiments
 
 from __future__ import annotations
 
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -170,18 +170,58 @@ def build_grid(
     h, w = shape
     hits = np.zeros(h * w, np.int64)
     misses = np.zeros(h * w, np.int64)
-    for chunk in _chunks(scans, config):
-        chunk_hits, chunk_misses = _cast(scans, poses, chunk, config, origin, shape)
+    for chunk_hits, _, chunk_misses, _ in cast_scans(
+        scans, poses, config, (origin, shape), progress
+    ):
         hits += np.bincount(chunk_hits, minlength=h * w)
         misses += np.bincount(chunk_misses, minlength=h * w)
-        if progress is not None:
-            progress(int(chunk[-1]) + 1, len(scans))
     logodds = config.hit_logodds * hits + config.miss_logodds * misses
     cells = np.full(h * w, UNKNOWN, np.int8)
     seen = (hits + misses) > 0
     cells[seen & (logodds < config.free_logodds)] = FREE
     cells[seen & (logodds > config.occupied_logodds)] = OCCUPIED
     return OccupancyGrid(cells.reshape(h, w), config.resolution_m, origin)
+
+
+def cast_scans(
+    scans: Sequence[Scan],
+    poses: NDArray[np.float64],
+    config: MapBuildConfig,
+    frame: tuple[NDArray[np.float64], tuple[int, int]],
+    progress: Callable[[int, int], None] | None = None,
+) -> Iterator[tuple[NDArray[np.int64], NDArray[np.int64], NDArray[np.int64], NDArray[np.int64]]]:
+    """The cells the beams of the scans hit and pass through, one chunk of scans at a time.
+
+    The ray casting of :func:`build_grid` (which sums these), for callers that need to
+    know which scan touched which cell.
+
+    Args:
+        scans: The scans.
+        poses: ``(K, 3)`` sensor poses, world frame.
+        config: Mapping parameters.
+        frame: ``(origin, shape)`` of the grid; beams leaving it are cut at its border.
+        progress: ``progress(done, total)`` scans after each chunk.
+
+    Yields:
+        ``(hits, hit_scans, misses, miss_scans)``: flat cell indices ``iy * W + ix`` of the
+        chunk's beam end cells and passed-through cells, each with the index of the scan
+        whose beam it was.
+    """
+    origin, shape = frame
+    for chunk in _chunks(scans, config):
+        yield _cast(scans, poses, chunk, config, origin, shape)
+        if progress is not None:
+            progress(int(chunk[-1]) + 1, len(scans))
+
+
+def error_share(n_scans: int, first: int, last: int) -> NDArray[np.float64]:
+    """``(K,)`` share of a pose corruption's full error each pose carries.
+
+    0 before ``first``, rising linearly to 1 at ``last`` (at once for a jump,
+    ``first == last``), 1 after.
+    """
+    steps = np.arange(n_scans) - (first - 1)
+    return np.clip(steps / max(last - first + 1, 1), 0.0, 1.0)
 
 
 def corrupt_poses(
@@ -230,10 +270,7 @@ def corrupt_poses(
         last = min(first + max(round(config.segment_fraction * k_total), 1), k_total - 1)
     direction = rng.uniform(-np.pi, np.pi)
     error = np.array([length_m * np.cos(direction), length_m * np.sin(direction), yaw])
-    # Share of the full error each later pose carries: 0 before ``first``, rising
-    # linearly to 1 at ``last`` (at once for a jump), 1 after.
-    steps = np.arange(k_total) - (first - 1)
-    share = np.clip(steps / max(last - first + 1, 1), 0.0, 1.0)
+    share = error_share(k_total, first, last)
     # The error is a motion in the frame of the pose before the defect: pose j becomes
     # anchor * (share * error) * anchor^-1 * pose_j, a rigid motion of the later map.
     anchor = poses[first - 1]
@@ -296,8 +333,9 @@ def _chunks(scans: Sequence[Scan], config: MapBuildConfig) -> list[NDArray[np.in
 
 def _beams(
     scans: Sequence[Scan], poses: NDArray[np.float64], chunk: NDArray[np.int64], max_range: float
-) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.bool_]]:
-    """Origins ``(M, 2)``, end points ``(M, 2)`` and hit flags ``(M,)`` of the used beams.
+) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.bool_], NDArray[np.int64]]:
+    """Origins ``(M, 2)``, end points ``(M, 2)``, hit flags ``(M,)`` and scan indices
+    ``(M,)`` of the used beams.
 
     A beam is used if it returned (finite, positive range); one longer than ``max_range``
     is cut there and is no hit.
@@ -312,7 +350,7 @@ def _beams(
     heading = pose[:, 2] + a
     start = pose[:, :2]
     end = start + r[:, None] * np.stack([np.cos(heading), np.sin(heading)], axis=1)
-    return start, end, hit
+    return start, end, hit, owner[used]
 
 
 def _cast(
@@ -322,15 +360,16 @@ def _cast(
     config: MapBuildConfig,
     origin: NDArray[np.float64],
     shape: tuple[int, int],
-) -> tuple[NDArray[np.int64], NDArray[np.int64]]:
-    """Flat cell indices of the hits and of the passed-through cells of a chunk's beams.
+) -> tuple[NDArray[np.int64], NDArray[np.int64], NDArray[np.int64], NDArray[np.int64]]:
+    """Flat cell indices of the hits and of the passed-through cells of a chunk's beams,
+    each with its beam's scan index: ``(hits, hit_scans, misses, miss_scans)``.
 
     Each beam is sampled every ``1 / SAMPLES_PER_CELL`` of a cell from its origin to its
     end; consecutive samples in one cell count once, the end cell of a hit is not a miss,
     and samples off the grid are dropped.
     """
     res = config.resolution_m
-    start, end, hit = _beams(scans, poses, chunk, config.max_range_m)
+    start, end, hit, owner = _beams(scans, poses, chunk, config.max_range_m)
     step = res / SAMPLES_PER_CELL
     length = np.hypot(*(end - start).T)
     counts = np.floor(length / step).astype(np.int64) + 1
@@ -344,8 +383,8 @@ def _cast(
     repeat = np.zeros(len(cell), bool)
     repeat[1:] = (beam[1:] == beam[:-1]) & (cell[1:] == cell[:-1])
     miss = (cell >= 0) & ~repeat & ~(hit[beam] & (cell == end_cell[beam]))
-    hits = end_cell[hit & (end_cell >= 0)]
-    return hits, cell[miss]
+    is_hit = hit & (end_cell >= 0)
+    return end_cell[is_hit], owner[is_hit], cell[miss], owner[beam[miss]]
 
 
 def _flat_cells(

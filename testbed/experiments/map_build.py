@@ -32,8 +32,16 @@ from quality.map_build import (
     defect_mask,
     grid_frame,
 )
+from quality.map_defects import evaluation_domain, score_cells
+from quality.map_observability import (
+    error_groups,
+    mixed_cells,
+    observable_cells,
+    oracle_average_precision,
+    wall_strata,
+)
 from testbed.experiments.results import write_spec
-from worlds.carmen import read_carmen
+from worlds.carmen import CarmenLog, read_carmen
 from worlds.config import Integer, stage
 from worlds.errors import InputError
 from worlds.grid import OccupancyGrid
@@ -67,6 +75,7 @@ class LogMaps:
         damaged: The map at the corrupted poses (same frame), or ``None``.
         mask: ``(H, W)`` bool cells that differ, or ``None``.
         corruption: What was corrupted, or ``None``.
+        poses: ``(K, 3)`` the corrupted poses the damaged map was built at, or ``None``.
     """
 
     name: str
@@ -74,6 +83,7 @@ class LogMaps:
     damaged: OccupancyGrid | None = None
     mask: NDArray[np.bool_] | None = None
     corruption: PoseCorruption | None = None
+    poses: NDArray[np.float64] | None = None
 
 
 def is_log(path: str | Path) -> bool:
@@ -106,7 +116,7 @@ def log_maps(
     """
     run = run or MapBuildRun()
     streams = [(d, np.random.default_rng([run.seed, i])) for i, d in enumerate(defects)]
-    return _build_maps(path, streams, run, progress)
+    return _build_maps(read_carmen(path), streams, run, progress)
 
 
 def training_maps(
@@ -132,17 +142,123 @@ def training_maps(
     streams = [
         (d, np.random.default_rng([seed, i])) for seed in seeds for i, d in enumerate(POSE_DEFECTS)
     ]
-    return _build_maps(path, streams, run or MapBuildRun(), progress)
+    return _build_maps(read_carmen(path), streams, run or MapBuildRun(), progress)
+
+
+@dataclass(frozen=True)
+class DefectObservability:
+    """How much of one mapping defect a map-only method could see
+    (:mod:`quality.map_observability`), and the AP that allows.
+
+    Args:
+        log: The log's name.
+        defect: The mapping defect.
+        context_cells: ``r``: a mask cell is observable within this many cells of a mixed
+            cell.
+        domain_cells: Cells of the evaluation domain (known in either map).
+        mask_cells: Defect cells (all in the domain).
+        mixed_cells: Domain cells touched by scans of two error groups.
+        observable_cells: Observable defect cells.
+        oracle_ap: Expected AP of the oracle ranking the observable defect cells first,
+            the rest in random order.
+        oracle_ap_strata: The same with the rest ranked by stratum (the damaged map's cell
+            state and distance to its nearest wall), most defect-prone stratum first.
+        score_ap: AP of the given score (``nan`` without one), as the benchmark scores it.
+        score_ap_observable: Its AP with the unobservable defect cells left out of the
+            domain: how well it finds what can be found.
+    """
+
+    log: str
+    defect: str
+    context_cells: float
+    domain_cells: int
+    mask_cells: int
+    mixed_cells: int
+    observable_cells: int
+    oracle_ap: float
+    oracle_ap_strata: float
+    score_ap: float
+    score_ap_observable: float
+
+    @property
+    def observable_share(self) -> float:
+        """Share of the defect cells that are observable."""
+        return self.observable_cells / self.mask_cells if self.mask_cells else float("nan")
+
+
+def defect_observability(
+    path: str | Path,
+    run: MapBuildRun | None = None,
+    context_cells: Sequence[float] = (0.0,),
+    score: Callable[[OccupancyGrid], NDArray[np.floating]] | None = None,
+    progress: Callable[[int, int], None] | None = None,
+) -> list[DefectObservability]:
+    """Observable share and oracle AP of a log's mapping defects, as the benchmark has them.
+
+    Builds the log's maps as :func:`log_maps` with both defects of
+    :data:`~quality.map_build.POSE_DEFECTS` (so seed ``run.seed`` gives the benchmark's
+    defects), casts the damaged maps' beams once more by error group
+    (:func:`quality.map_observability.mixed_cells`) and scores the oracle.
+
+    Args:
+        path: A CARMEN log.
+        run: Mapping and corruption parameters.
+        context_cells: The context radii ``r`` to report, one row per defect and radius.
+        score: A map-only score ``(H, W)`` of a damaged map (for example a detector's
+            ``score_map``), placed against the oracle; ``None`` none.
+        progress: ``progress(done, total)`` scans over the builds (not the group casts).
+
+    Returns:
+        One row per defect and context radius, defects in order.
+
+    Raises:
+        InputError: As :func:`log_maps`.
+    """
+    run = run or MapBuildRun()
+    log = read_carmen(path)
+    streams = [(d, np.random.default_rng([run.seed, i])) for i, d in enumerate(POSE_DEFECTS)]
+    rows = []
+    for m in _build_maps(log, streams, run, progress):  # a loop over the two defects
+        if m.damaged is None or m.mask is None or m.corruption is None or m.poses is None:
+            continue
+        groups = error_groups(m.corruption, len(log), run.build)
+        frame = (np.asarray(m.damaged.origin), m.damaged.shape)
+        mixed = mixed_cells(log.scans, m.poses, groups, run.build, frame)
+        domain = evaluation_domain(m.clean, m.damaged)
+        strata = wall_strata(m.damaged)[domain]
+        score_map = None if score is None else score(m.damaged)
+        for r in context_cells:  # a loop over the few radii
+            observable = observable_cells(m.mask, mixed, r)
+            ap = ap_observable = float("nan")
+            if score_map is not None:
+                ap = score_cells(score_map, m.mask, domain).average_precision
+                found = domain & ~(m.mask & ~observable)
+                ap_observable = score_cells(score_map, m.mask, found).average_precision
+            rows.append(
+                DefectObservability(
+                    m.name,
+                    m.corruption.defect,
+                    float(r),
+                    int(domain.sum()),
+                    int(m.mask.sum()),
+                    int((mixed & domain).sum()),
+                    int(observable.sum()),
+                    oracle_average_precision(m.mask[domain], observable[domain]),
+                    oracle_average_precision(m.mask[domain], observable[domain], strata),
+                    ap,
+                    ap_observable,
+                )
+            )
+    return rows
 
 
 def _build_maps(
-    path: str | Path,
+    log: CarmenLog,
     streams: Sequence[tuple[str, np.random.Generator]],
     run: MapBuildRun,
     progress: Callable[[int, int], None] | None,
 ) -> list[LogMaps]:
     """The clean map of a log and one damaged map per ``(defect, random stream)``."""
-    log = read_carmen(path)
     poses = log.poses()
     # Corrupt first: an unknown defect fails before any casting.
     corrupted = [corrupt_poses(poses, d, rng, run.defect) for d, rng in streams]
@@ -161,7 +277,8 @@ def _build_maps(
     for bad_poses, corruption in corrupted:  # a loop over the defects
         done += len(log)
         damaged = build_grid(log.scans, bad_poses, run.build, frame, step)
-        out.append(LogMaps(log.name, clean, damaged, defect_mask(clean, damaged), corruption))
+        mask = defect_mask(clean, damaged)
+        out.append(LogMaps(log.name, clean, damaged, mask, corruption, bad_poses))
     return out
 
 

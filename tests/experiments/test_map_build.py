@@ -14,6 +14,7 @@ from PIL import Image
 from quality.map_build import POSE_DEFECTS, MapBuildConfig
 from testbed.experiments.map_build import (
     MapBuildRun,
+    defect_observability,
     is_log,
     log_maps,
     training_maps,
@@ -104,3 +105,18 @@ def test_training_maps_are_log_maps_at_each_seed(log_path):
             np.testing.assert_array_equal(a.mask, b.mask)
     with pytest.raises(InputError, match="no seeds"):
         training_maps(log_path, [], RUN)
+
+
+def test_defect_observability_rows_grow_with_context_and_place_a_score(log_path):
+    rows = defect_observability(log_path, RUN, (0, 3), lambda grid: grid.occupied * 1.0)
+    assert [(r.defect, r.context_cells) for r in rows] == [
+        (d, c) for d in POSE_DEFECTS for c in (0.0, 3.0)
+    ]
+    maps = {m.corruption.defect: m for m in log_maps(log_path, POSE_DEFECTS, RUN)}
+    for tight, wide in zip(rows[::2], rows[1::2], strict=True):
+        assert tight.mask_cells == maps[tight.defect].mask.sum() > 0
+        assert tight.observable_cells <= wide.observable_cells <= wide.mask_cells
+        base_rate = tight.mask_cells / tight.domain_cells
+        assert base_rate < tight.oracle_ap <= tight.oracle_ap_strata <= 1.0
+        assert tight.oracle_ap <= wide.oracle_ap
+        assert 0.0 < tight.score_ap < 1.0 and 0.0 < tight.score_ap_observable < 1.0
