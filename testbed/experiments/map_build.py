@@ -7,7 +7,9 @@ defect, rebuilds it on the same frame from corrupted poses
 differs (:func:`quality.map_build.defect_mask`). :func:`write_log_maps` is
 ``testbed map-build``: it writes the map(s) as ROS ``map_server`` YAML + PGM, the defect
 mask as a PNG (white = defect, top row first as in map images), ``defect.json`` (what
-was corrupted) and the resolved ``config.yaml``.
+was corrupted) and the resolved ``config.yaml``. :func:`defect_observability` measures
+how much of each defect a map-only method could see (:mod:`quality.map_observability`;
+``scripts/map_defect_observability.py``).
 """
 
 from __future__ import annotations
