@@ -17,6 +17,7 @@ from pathlib import Path
 
 from rich.console import Console
 from rich.table import Table
+from timing import load_note
 
 from testbed.experiments import sweep_cache
 from testbed.experiments.sweep import execute, run_sweep, runs_of
@@ -98,7 +99,8 @@ def main():
     verdict = "meets" if speedup >= TARGET_SPEEDUP else "misses"
     console.print(
         f"2 local workers: {speedup:.2f}x serial, {verdict} the {TARGET_SPEEDUP:g}x aim "
-        "(other load on the machine lowers it)"
+        f"({len(reference)} short runs: each spawned worker's imports and cold caches count; "
+        f"{load_note()})"
     )
     saving = cold_s - warm_s
     console.print(
