@@ -1,5 +1,6 @@
 """Alignability maps: acceptance on the shipped worlds, sampling, cost maps, files, building."""
 
+import dataclasses
 import itertools
 import math
 
@@ -25,6 +26,7 @@ from worlds.catalog import resolve_world
 from worlds.config import from_mapping
 from worlds.grid import load_map, load_map_values
 from worlds.layout import MOUTH_OFFSET_M
+from worlds.se2 import inverse, transform_points
 
 LIDAR_12 = LidarSpec(beams=360, max_range_m=12.0, range_noise_std_m=0.02)
 
@@ -140,6 +142,58 @@ def test_value_at_reproduces_cell_centres_and_ignores_walls(small):
         amap.value_at("overlap", [[1.0, 1.0]], "cubic")
     with pytest.raises(InputError, match="unknown layer"):
         amap.value_at("colour", [[1.0, 1.0]])
+
+
+def _numpy_value_at(amap, name, points_xy, method):
+    """``value_at`` as numpy expressions (the code before its compiled pass)."""
+    values, (h, w) = amap.layer(name), amap.shape
+    p = np.asarray(points_xy, dtype=float)
+    g = transform_points(inverse(amap.origin), p.reshape(-1, 2)) / amap.resolution_m
+    inside = (g[:, 0] >= 0.0) & (g[:, 0] <= w) & (g[:, 1] >= 0.0) & (g[:, 1] <= h)
+    inside &= np.isfinite(g).all(axis=1)
+    g = np.where(np.isfinite(g), g, 0.0)
+    fill = amap.fill[name]
+    if method == "nearest":
+        ix = np.clip(np.floor(g[:, 0]).astype(int), 0, w - 1)
+        iy = np.clip(np.floor(g[:, 1]).astype(int), 0, h - 1)
+        out = values[iy, ix]
+    else:
+        u, v = g[:, 0] - 0.5, g[:, 1] - 0.5
+        i0, j0 = np.floor(u).astype(int), np.floor(v).astype(int)
+        fu, fv = u - i0, v - j0
+        total, weight = np.zeros(len(g)), np.zeros(len(g))
+        for di, dj, wk in ((0, 0, (1 - fu) * (1 - fv)), (1, 0, fu * (1 - fv)),
+                           (0, 1, (1 - fu) * fv), (1, 1, fu * fv)):  # fmt: skip
+            ix, iy = np.clip(i0 + di, 0, w - 1), np.clip(j0 + dj, 0, h - 1)
+            wk = wk * amap.evaluated[iy, ix]
+            total += wk * values[iy, ix]
+            weight += wk
+        out = np.where(weight > 0.0, total / np.where(weight > 0.0, weight, 1.0), fill)
+    return np.where(inside, out, fill).reshape(p.shape[:-1])
+
+
+def test_value_at_is_the_numpy_formula_bit_for_bit(small):
+    _, _, amap = small
+    moved = dataclasses.replace(amap, origin=np.array([1.3, -0.7, 0.4]))
+    rng = np.random.default_rng(3)
+    for m in (amap, moved):
+        h, w = m.shape
+        size = np.array([w, h]) * m.resolution_m
+        corner = transform_points(m.origin, np.array([[0.0, 0.0]]))[0]
+        points = np.concatenate(
+            [
+                transform_points(m.origin, rng.uniform(-0.1, 1.1, (4000, 2)) * size),
+                # Cell centres, cell corners and the map's edges, exactly.
+                transform_points(
+                    m.origin, np.array([[0.5, 0.5], [1.0, 2.0], [w, h]]) * m.resolution_m
+                ),
+                [corner, [np.nan, 1.0], [2.0, np.nan], [-1e9, 1e9]],
+            ]
+        )
+        for name, method in itertools.product(m.names, ("bilinear", "nearest")):
+            got = m.value_at(name, points, method)
+            assert np.array_equal(got, _numpy_value_at(m, name, points, method)), (name, method)
+        assert m.value_at("overlap", points[0]).shape == ()
 
 
 def test_cost_is_monotone_in_alignability_and_within_unit_interval(small):
