@@ -31,7 +31,6 @@ from pathlib import Path
 from types import MappingProxyType
 from typing import Literal
 
-import numba
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
@@ -46,6 +45,7 @@ from quality.alignability import (
     scan_geometry,
 )
 from quality.cost_ramps import CostmapConfig
+from quality.layer_sampling import sample_layer
 from quality.ndt import MapNDT, NDTConfig, covariance_at
 from worlds.config import Count, PositiveFloat, stage
 from worlds.errors import InputError
@@ -281,7 +281,7 @@ class AlignabilityMap:
         values = self.layer(name)
         p = np.asarray(points_xy, dtype=float)
         g = transform_points(inverse(self.origin), p.reshape(-1, 2)) / self.resolution_m
-        out = _sample_layer(
+        out = sample_layer(
             values, self.evaluated, np.ascontiguousarray(g), self.fill[name], method == "nearest"
         )
         return out.reshape(p.shape[:-1])
@@ -369,39 +369,6 @@ class AlignabilityMap:
 NAV2_COST_SCALE = 99
 # The grey level of a never-evaluated cell in a raw-mode layer image: above 100, unknown.
 RAW_UNKNOWN_PIXEL = 255
-
-
-@numba.njit(cache=True)
-def _sample_layer(values, evaluated, g, fill, nearest):
-    """:meth:`AlignabilityMap.value_at`'s sampling at ``(N, 2)`` grid-frame points in cell
-    units, one compiled pass: each point's floats go through the operations, in the order,
-    of the numpy expressions it replaces (four corner terms summed from 0 in the order
-    (0, 0), (1, 0), (0, 1), (1, 1); ``tests/quality/test_alignability_map.py`` checks them
-    bit for bit), without their 30-odd array temporaries (0.14 ms for one point)."""
-    h, w = values.shape
-    out = np.empty(g.shape[0])
-    for k in range(g.shape[0]):
-        gx, gy = g[k, 0], g[k, 1]
-        if not (0.0 <= gx <= w and 0.0 <= gy <= h):  # outside, or not finite
-            out[k] = fill
-        elif nearest:
-            out[k] = values[min(max(math.floor(gy), 0), h - 1), min(max(math.floor(gx), 0), w - 1)]
-        else:
-            u, v = gx - 0.5, gy - 0.5
-            i0, j0 = math.floor(u), math.floor(v)
-            fu, fv = u - i0, v - j0
-            total = 0.0
-            weight = 0.0
-            for corner in range(4):
-                di, dj = corner % 2, corner // 2
-                wk = (fu if di else 1 - fu) * (fv if dj else 1 - fv)
-                ix = min(max(i0 + di, 0), w - 1)
-                iy = min(max(j0 + dj, 0), h - 1)
-                wk = wk * evaluated[iy, ix]
-                total += wk * values[iy, ix]
-                weight += wk
-            out[k] = total / weight if weight > 0.0 else fill
-    return out
 
 
 def costs_from_values(values: ArrayLike) -> NDArray[np.float64]:
