@@ -18,7 +18,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from worlds.config import NonNegativeFloat, stage
-from worlds.se2 import TWO_PI, wrap_scalar
+from worlds.se2 import wrap_float, wrap_scalar
 
 # Below this half turn |w dt / 2| the chord factor sin(x)/x uses its Taylor series (no 0/0).
 _SMALL_ANGLE_RAD = 1e-8
@@ -202,11 +202,6 @@ def move_particles(q, e, rot1, trans, rot2, s1, st, s2):
     return out
 
 
-@numba.njit(cache=True)
-def wrap_compiled(a):
-    """:func:`~worlds.se2.wrap_angle` of one float in compiled code, the same operations
-    (``%`` is numpy's ``mod``: C's ``fmod`` moved to the divisor's sign)."""
-    if a > -math.pi and a <= math.pi:
-        return a
-    wrapped = math.pi - (math.pi - a) % TWO_PI
-    return wrapped + TWO_PI if wrapped <= -math.pi else wrapped
+# :func:`~worlds.se2.wrap_float` compiled, for the passes above: the same operations
+# (``%`` is numpy's ``mod``: C's ``fmod`` moved to the divisor's sign).
+wrap_compiled = numba.njit(cache=True)(wrap_float)
