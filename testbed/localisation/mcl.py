@@ -302,7 +302,7 @@ class MonteCarloLocalizer:
         """The subsampled beams' indices and the cos and sin of their angles, kept for the
         next scan with the same angles (every scan of one lidar)."""
         cached = self._beam_cache
-        if cached is not None and _same_values(cached[0], angles_rad):
+        if cached is not None and np.array_equal(cached[0], angles_rad):
             return cached[1:]
         n = len(angles_rad)
         if n > self.config.max_beams:
@@ -373,8 +373,7 @@ class MonteCarloLocalizer:
         n = kld_count(candidates, cfg)
         self._injected = inject[:n] if p_inject > 0.0 else np.zeros(n, dtype=bool)
         self._particles = candidates[:n]
-        self._log_w = np.empty(n)
-        self._log_w.fill(-math.log(n))  # np.full's value, without its Python wrapper
+        self._log_w = np.full(n, -math.log(n))
 
     # ------------------------------------------------------------------- estimate
 
@@ -441,9 +440,3 @@ def _valid_end_points(ranges, idx, cos_a, sin_a):
             out[b, 1] = r * sin_a[k]
             b += 1
     return out[:b]
-
-
-@numba.njit(cache=True)
-def _same_values(a, b):
-    """``np.array_equal`` of two 1-D arrays."""
-    return a.shape == b.shape and np.all(a == b)
