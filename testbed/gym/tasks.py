@@ -157,6 +157,12 @@ def _cost_layer(name: str) -> CostLayer:
     return CostLayer.on(grid, costmap_for_grid(built.map, grid, cfg.costmap.layer))
 
 
+def env_arguments(task: Task, split: Split = "train") -> dict[str, Any]:
+    """The keyword arguments of the task's :class:`~testbed.gym.env.NavigationEnv` for
+    ``split`` (its config and cost layer): one env, or each env of a vector env."""
+    return {"config": task.config(split), "cost_layer": task_cost_layer(task)}
+
+
 def make_env(task: Task, split: Split = "train", render_mode: str | None = None) -> gym.Env:
     """The task's env for ``split``, with its cost layer and time limit.
 
@@ -166,9 +172,7 @@ def make_env(task: Task, split: Split = "train", render_mode: str | None = None)
     """
     from testbed.gym.env import NavigationEnv  # pybullet: imported only when an env is made
 
-    env = NavigationEnv(
-        config=task.config(split), cost_layer=task_cost_layer(task), render_mode=render_mode
-    )
+    env = NavigationEnv(**env_arguments(task, split), render_mode=render_mode)
     return gym.wrappers.TimeLimit(env, max_episode_steps=task.max_episode_steps)
 
 

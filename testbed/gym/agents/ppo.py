@@ -56,7 +56,7 @@ from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv, VecEnv
 from testbed.experiments.results import write_spec
 from testbed.gym.agents.block_vec_env import BlockVecEnv
 from testbed.gym.agents.config import MONITOR_KEYWORDS, TrainConfig
-from testbed.gym.tasks import get_task, make_env, task_cost_layer
+from testbed.gym.tasks import env_arguments, get_task, make_env
 from testbed.gym.vector import NavigationVectorEnv
 from worlds.errors import InputError
 
@@ -149,8 +149,7 @@ def _training_vec_env(config: TrainConfig, out_dir: Path) -> VecEnv:
             max_episode_steps=task.max_episode_steps,
             autoreset_mode=AutoresetMode.SAME_STEP,
             wrap=partial(_training_wrappers, **wrappers),
-            config=task.config("train"),
-            cost_layer=task_cost_layer(task),
+            **env_arguments(task, "train"),
         )
         return BlockVecEnv(envs)
     factories = [partial(_training_env, config.task, i, **wrappers) for i in range(config.n_envs)]
