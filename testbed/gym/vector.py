@@ -77,6 +77,9 @@ from testbed.gym.spawn import world_assets
 from testbed.sim.grid_lidar import GridLidar
 from worlds.errors import InputError
 
+# A vector step's observations, rewards, terminated and truncated flags (copies).
+_Results = tuple[NDArray[np.float32], NDArray[np.float64], NDArray[np.bool_], NDArray[np.bool_]]
+
 
 class NavigationVectorEnv(gym.vector.VectorEnv):
     """``num_envs`` navigation envs in ``workers`` processes (see the module docstring).
@@ -262,15 +265,7 @@ class NavigationVectorEnv(gym.vector.VectorEnv):
         self._reset_blocks(seed, options)
         return self._buffers.arrays["obs"].copy(), self._buffers.infos()
 
-    def step(
-        self, actions: ArrayLike
-    ) -> tuple[
-        NDArray[np.float32],
-        NDArray[np.float64],
-        NDArray[np.bool_],
-        NDArray[np.bool_],
-        dict[str, Any],
-    ]:
+    def step(self, actions: ArrayLike) -> tuple[*_Results, dict[str, Any]]:
         """Step every env (NEXT_STEP: or reset those whose episode ended at the last step)."""
         self._step_blocks(actions)
         infos = self._buffers.infos()
@@ -287,15 +282,7 @@ class NavigationVectorEnv(gym.vector.VectorEnv):
         self._reset_blocks(seed, options)
         return self._buffers.arrays["obs"].copy(), self._buffers.env_infos()
 
-    def step_per_env(
-        self, actions: ArrayLike
-    ) -> tuple[
-        NDArray[np.float32],
-        NDArray[np.float64],
-        NDArray[np.bool_],
-        NDArray[np.bool_],
-        list[dict[str, Any]],
-    ]:
+    def step_per_env(self, actions: ArrayLike) -> tuple[*_Results, list[dict[str, Any]]]:
         """:meth:`step`, with each env's info as its own dict instead of batched (for
         adapters to libraries that want them so): ``infos[i]`` holds what ``info`` holds
         at ``i`` (the shared fields as numpy scalars and arrays; at a SAME_STEP episode end
@@ -308,9 +295,7 @@ class NavigationVectorEnv(gym.vector.VectorEnv):
             infos[i].update(extra)
         return (*self._results(), infos)
 
-    def _results(
-        self,
-    ) -> tuple[NDArray[np.float32], NDArray[np.float64], NDArray[np.bool_], NDArray[np.bool_]]:
+    def _results(self) -> _Results:
         b = self._buffers.arrays
         return b["obs"].copy(), b["reward"].copy(), b["terminated"].copy(), b["truncated"].copy()
 
