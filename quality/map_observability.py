@@ -36,7 +36,7 @@ Pure numpy/scipy; frames as :mod:`quality.map_build`.
 
 from __future__ import annotations
 
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterable, Sequence
 
 import numpy as np
 from numpy.typing import NDArray
@@ -49,6 +49,8 @@ from worlds.lidar import Scan
 
 # Distance buckets (cells) of the strata of :func:`wall_strata`: 0, 1, ..., 10, > 10.
 STRATUM_MAX_CELLS = 10
+# Strata of :func:`wall_strata`: three cell states times the distance buckets.
+N_STRATA = 3 * (STRATUM_MAX_CELLS + 2)
 
 
 def error_groups(
@@ -113,17 +115,52 @@ def observable_cells(
 
 
 def wall_strata(grid: OccupancyGrid) -> NDArray[np.int64]:
-    """``(H, W)`` stratum of every cell: its state (free, occupied, unknown) and its
-    distance in cells to the nearest occupied cell, 0 to :data:`STRATUM_MAX_CELLS` (more
-    is one bucket): what a map-only score can know of a cell's kind."""
-    cells = grid.cells.astype(np.int64)
-    state = np.unique(cells, return_inverse=True)[1].reshape(cells.shape)
+    """``(H, W)`` stratum of every cell, 0 to :data:`N_STRATA` - 1: its state (free,
+    occupied, unknown) and its distance in cells to the nearest occupied cell, 0 to
+    :data:`STRATUM_MAX_CELLS` (more is one bucket): what a map-only score can know of a
+    cell's kind. The same kind has the same stratum on every map."""
+    state = np.where(grid.free, 0, np.where(grid.occupied, 1, 2))
     occupied = grid.occupied
     if occupied.any():
         distance = np.rint(ndimage.distance_transform_edt(~occupied)).astype(np.int64)
     else:
-        distance = np.full(cells.shape, STRATUM_MAX_CELLS + 1)
+        distance = np.full(grid.shape, STRATUM_MAX_CELLS + 1)
     return state * (STRATUM_MAX_CELLS + 2) + np.minimum(distance, STRATUM_MAX_CELLS + 1)
+
+
+def kind_prior_rates(
+    examples: Iterable[tuple[OccupancyGrid, NDArray[np.bool_], NDArray[np.bool_]]],
+) -> NDArray[np.float64]:
+    """``(N_STRATA,)`` defect rate of every stratum (:func:`wall_strata`) over damaged maps
+    with known masks: the **kind prior**, the share of each kind of cell a mapping defect
+    changed. A stratum no example holds has rate 0.
+
+    Args:
+        examples: ``(damaged grid, (H, W) bool mask, (H, W) bool evaluation domain)``; only
+            domain cells count.
+    """
+    cells = np.zeros(N_STRATA)
+    defects = np.zeros(N_STRATA)
+    for grid, mask, domain in examples:  # a loop over the training maps
+        strata = wall_strata(grid)[domain]
+        cells += np.bincount(strata, minlength=N_STRATA)
+        defects += np.bincount(strata, weights=mask[domain], minlength=N_STRATA)
+    return np.divide(defects, cells, out=np.zeros(N_STRATA), where=cells > 0)
+
+
+def kind_prior_score(grid: OccupancyGrid, rates: NDArray[np.float64]) -> NDArray[np.float32]:
+    """``(H, W)`` float32 kind prior of every cell of ``grid``: its stratum's rate
+    (:func:`kind_prior_rates`), a map-only score that knows nothing but the cell's kind.
+
+    Raises:
+        InputError: ``rates`` not of length :data:`N_STRATA`.
+    """
+    rates = np.asarray(rates, dtype=np.float64)
+    if rates.shape != (N_STRATA,):
+        raise InputError(
+            f"a kind prior has {N_STRATA} rates, got shape {rates.shape}", field="kind_rates"
+        )
+    return rates[wall_strata(grid)].astype(np.float32)
 
 
 def expected_average_precision(sizes: NDArray[np.int64], positives: NDArray[np.int64]) -> float:

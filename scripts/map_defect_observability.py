@@ -49,7 +49,8 @@ def main() -> None:
                 f"{row.log:28s} {row.defect:13s} r={row.context_cells:4.0f} "
                 f"mask {row.mask_cells / row.domain_cells:.3f} of domain, "
                 f"observable {row.observable_share:.3f}, oracle AP {row.oracle_ap:.3f} "
-                f"(strata {row.oracle_ap_strata:.3f}), score AP {row.score_ap:.3f} "
+                f"(strata {row.oracle_ap_strata:.3f}, kinds alone {row.kinds_ap:.3f}), "
+                f"score AP {row.score_ap:.3f} "
                 f"(observable only {row.score_ap_observable:.3f})",
                 flush=True,
             )

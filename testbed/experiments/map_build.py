@@ -165,6 +165,10 @@ class DefectObservability:
             the rest in random order.
         oracle_ap_strata: The same with the rest ranked by stratum (the damaged map's cell
             state and distance to its nearest wall), most defect-prone stratum first.
+        kinds_ap: Expected AP of ranking every cell by stratum alone (nothing observable),
+            with this map's own rates: the best a score that sees only each cell's kind
+            can do (:func:`quality.map_observability.kind_prior_score` learns the rates
+            from other maps instead).
         score_ap: AP of the given score (``nan`` without one), as the benchmark scores it.
         score_ap_observable: Its AP with the unobservable defect cells left out of the
             domain: how well it finds what can be found.
@@ -179,6 +183,7 @@ class DefectObservability:
     observable_cells: int
     oracle_ap: float
     oracle_ap_strata: float
+    kinds_ap: float
     score_ap: float
     score_ap_observable: float
 
@@ -228,6 +233,7 @@ def defect_observability(
         mixed = mixed_cells(log.scans, m.poses, groups, run.build, frame)
         domain = evaluation_domain(m.clean, m.damaged)
         strata = wall_strata(m.damaged)[domain]
+        kinds_ap = oracle_average_precision(m.mask[domain], np.zeros(len(strata), bool), strata)
         score_map = None if score is None else score(m.damaged)
         for r in context_cells:  # a loop over the few radii
             observable = observable_cells(m.mask, mixed, r)
@@ -247,6 +253,7 @@ def defect_observability(
                     int(observable.sum()),
                     oracle_average_precision(m.mask[domain], observable[domain]),
                     oracle_average_precision(m.mask[domain], observable[domain], strata),
+                    kinds_ap,
                     ap,
                     ap_observable,
                 )

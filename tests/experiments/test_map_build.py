@@ -118,5 +118,7 @@ def test_defect_observability_rows_grow_with_context_and_place_a_score(log_path)
         assert tight.observable_cells <= wide.observable_cells <= wide.mask_cells
         base_rate = tight.mask_cells / tight.domain_cells
         assert base_rate < tight.oracle_ap <= tight.oracle_ap_strata <= 1.0
+        assert base_rate < tight.kinds_ap <= tight.oracle_ap_strata
+        assert tight.kinds_ap == wide.kinds_ap
         assert tight.oracle_ap <= wide.oracle_ap
         assert 0.0 < tight.score_ap < 1.0 and 0.0 < tight.score_ap_observable < 1.0

@@ -20,8 +20,11 @@ from quality.map_build import (
     grid_frame,
 )
 from quality.map_observability import (
+    N_STRATA,
     error_groups,
     expected_average_precision,
+    kind_prior_rates,
+    kind_prior_score,
     mixed_cells,
     observable_cells,
     oracle_average_precision,
@@ -29,6 +32,7 @@ from quality.map_observability import (
 )
 from worlds.carmen import read_carmen
 from worlds.errors import InputError
+from worlds.grid import FREE, OCCUPIED, UNKNOWN, OccupancyGrid
 from worlds.lidar import Scan
 
 CONFIG = MapBuildConfig(resolution_m=0.1, margin_m=0.5)
@@ -159,3 +163,37 @@ def test_wall_strata_separate_states_and_wall_distances(room_scans):
     assert len(np.unique(strata[grid.occupied])) == 1
     assert not np.isin(strata[grid.free], strata[grid.occupied]).any()
     assert len(np.unique(strata[grid.free])) > 5
+
+
+def test_wall_strata_are_the_same_kinds_on_every_map():
+    # One wall in free space, with and without an unknown margin: a cell's stratum depends
+    # on its state and wall distance only, not on which states the map holds.
+    cells = np.full((9, 9), FREE, np.int8)
+    cells[:, 4] = OCCUPIED
+    margin = np.pad(cells, 2, constant_values=UNKNOWN)
+    plain, padded = wall_strata(OccupancyGrid(cells, 0.1)), wall_strata(OccupancyGrid(margin, 0.1))
+    np.testing.assert_array_equal(plain, padded[2:-2, 2:-2])
+    assert padded.max() < N_STRATA and len(np.unique(plain)) == 5  # the wall, 1-4 cells off
+
+
+def test_kind_prior_learns_each_kinds_defect_share_and_scores_by_it():
+    cells = np.full((6, 8), FREE, np.int8)
+    cells[:, 0] = OCCUPIED
+    grid = OccupancyGrid(cells, 0.1)
+    domain = np.ones(cells.shape, bool)
+    domain[:, -1] = False  # outside the domain: not counted
+    # The wall is a defect on one map and not on the other; of the free cells beside it,
+    # the top half on the first map; the domain's last column would be all defect.
+    mask = np.zeros(cells.shape, bool)
+    mask[:, 0] = True
+    mask[3:, 1] = True
+    mask[:, -1] = True
+    rates = kind_prior_rates([(grid, mask, domain), (grid, np.zeros_like(mask), domain)])
+    strata = wall_strata(grid)
+    assert rates[strata[0, 0]] == 0.5 and rates[strata[0, 1]] == 0.25
+    assert rates[strata[0, 5]] == 0.0 and rates[strata[0, 7]] == 0.0  # 7: outside only
+    assert np.count_nonzero(rates) == 2
+    score = kind_prior_score(grid, rates)
+    assert score.dtype == np.float32 and score[2, 0] == 0.5 and score[5, 1] == 0.25
+    with pytest.raises(InputError, match="rates"):
+        kind_prior_score(grid, rates[:-1])
