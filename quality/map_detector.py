@@ -49,6 +49,7 @@ from torch import nn
 
 from quality.checkpoints import checkpoint_config, load_weights, read_checkpoint
 from quality.map_defects import window_sums
+from quality.map_observability import N_STRATA, kind_prior_rates, kind_prior_score
 from quality.map_quality import MapAssessment, per_map_threshold
 from quality.map_regions import RegionConfig, flag_regions
 from quality.map_vae import SYMMETRIES, symmetry, torch_session
@@ -165,12 +166,16 @@ class DefectDetector:
         network: The network, in eval mode.
         train_loss: Mean loss of each tenth of the training steps.
         device: Where scoring runs.
+        kind_rates: The kind prior of the same training maps
+            (:func:`~quality.map_observability.kind_prior_rates`): the baseline the
+            network has to beat; ``None`` for a checkpoint saved without one.
     """
 
     config: DetectorConfig
     network: DefectNet
     train_loss: tuple[float, ...] = ()
     device: str = "cpu"
+    kind_rates: NDArray[np.float64] | None = None
 
     def score_map(self, grid: OccupancyGrid) -> NDArray[np.float32]:
         """``(H, W)`` float32 defect logit of every cell (larger = more suspicious)."""
@@ -179,6 +184,10 @@ class DefectDetector:
         self.network.eval()
         with torch_session(self.config.seed, device), torch.no_grad():
             return self.network(x)[0, 0].cpu().numpy().astype(np.float32)
+
+    def kind_prior(self, grid: OccupancyGrid) -> NDArray[np.float32] | None:
+        """``(H, W)`` kind prior of the training maps on ``grid`` (``None`` without one)."""
+        return None if self.kind_rates is None else kind_prior_score(grid, self.kind_rates)
 
     def assess(
         self,
@@ -213,6 +222,7 @@ class DefectDetector:
                 "version": CHECKPOINT_VERSION,
                 "config": dataclasses.asdict(self.config),
                 "train_loss": list(self.train_loss),
+                "kind_rates": None if self.kind_rates is None else self.kind_rates.tolist(),
                 "state_dict": {k: v.detach().cpu() for k, v in self.network.state_dict().items()},
             },
             path,
@@ -291,7 +301,8 @@ def train_detector(
                 progress(step + 1, config.steps)
     network.eval()
     curve = tuple(float(np.mean(c)) for c in np.array_split(losses, min(10, len(losses))))
-    return DefectDetector(config, network, curve, device)
+    rates = kind_prior_rates((e.grid, e.mask, e.domain) for e in examples)
+    return DefectDetector(config, network, curve, device, rates)
 
 
 def load_detector(path: str | Path, device: str = "cpu") -> DefectDetector:
@@ -305,7 +316,16 @@ def load_detector(path: str | Path, device: str = "cpu") -> DefectDetector:
     doc = read_checkpoint(path, CHECKPOINT_FORMAT, CHECKPOINT_VERSION, "detector", "detector")
     config = checkpoint_config(DetectorConfig, doc, path)
     network = load_weights(DefectNet(config.channels), doc, path, "detector", device)
-    return DefectDetector(config, network, tuple(doc.get("train_loss", ())), device)
+    rates = doc.get("kind_rates")
+    if rates is not None:
+        rates = np.asarray(rates, dtype=np.float64)
+        if rates.shape != (N_STRATA,):
+            raise InputError(
+                f"{path}: its kind prior has {rates.size} rates, not {N_STRATA}",
+                field="detector.kind_rates",
+                hint="retrain the detector with this version",
+            )
+    return DefectDetector(config, network, tuple(doc.get("train_loss", ())), device, rates)
 
 
 def _crop_origins(example: DefectExample, config: DetectorConfig) -> NDArray[np.int64]:

@@ -64,7 +64,16 @@ from testbed.experiments.map_build import LogMaps, MapBuildRun, is_log, log_maps
 from worlds.errors import InputError
 from worlds.grid import OccupancyGrid
 
-METHODS = ("vae_loss", "vae_normalised", "local_occupied", "local_corners", "detector")
+METHODS = (
+    "vae_loss",
+    "vae_normalised",
+    "local_occupied",
+    "local_corners",
+    "kind_prior",
+    "detector",
+)
+# The methods a trained detector brings: its network and the kind prior of its training maps.
+DETECTOR_METHODS = ("kind_prior", "detector")
 # k of the per-map threshold rule, median + k MAD over the occupied cells: picked on the
 # mapping defects of the ACES log with a model trained on Intel (README), not on a test map.
 PER_MAP_K = 2.0
@@ -245,8 +254,8 @@ def bench_cases(
 def method_scores(
     model: MapQualityModel, grid: OccupancyGrid, detector: DefectDetector | None = None
 ) -> dict[str, NDArray[np.float32]]:
-    """``(H, W)`` score map of every method of :data:`METHODS` on one map (``detector``
-    only if one is given)."""
+    """``(H, W)`` score map of every method of :data:`METHODS` on one map (those of
+    :data:`DETECTOR_METHODS` only with a detector, ``kind_prior`` only if it has one)."""
     loss = model.loss_map(grid)
     scores = {
         "vae_loss": loss,
@@ -254,6 +263,9 @@ def method_scores(
         **baseline_scores(grid, model.config.patch_size),
     }
     if detector is not None:
+        prior = detector.kind_prior(grid)
+        if prior is not None:
+            scores["kind_prior"] = prior
         scores["detector"] = detector.score_map(grid)
     return scores
 

@@ -12,7 +12,7 @@ from typer.testing import CliRunner
 
 from quality.map_defects import DEFECTS
 from testbed.cli.map_quality import register
-from testbed.experiments.map_quality_bench import METHODS
+from testbed.experiments.map_quality_bench import DETECTOR_METHODS, METHODS
 from worlds.grid import OccupancyGrid
 
 
@@ -111,7 +111,7 @@ def test_cli_bench_writes_scores_and_figures(cli, map_yaml, tmp_path):
         rows = list(csv.DictReader(fh))
     assert {"map", "defect", "method", "auroc", "average_precision", "iou"} <= set(rows[0])
     # A map, not a log, to train on: no detector.
-    assert len(rows) == 2 * len(DEFECTS) * (len(METHODS) - 1)
+    assert len(rows) == 2 * len(DEFECTS) * (len(METHODS) - len(DETECTOR_METHODS))
     assert {r["map"] for r in rows} == {"room", "other"}
     for name in ("room_defects.png", "other_defects.png", "auroc.png", "global_metrics.csv"):
         assert (out / name).is_file(), name

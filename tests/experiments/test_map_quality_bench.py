@@ -13,6 +13,7 @@ from quality.map_detector import DetectorConfig
 from quality.map_quality import MapQualityModel, train_vae
 from testbed.experiments.map_build import MapBuildRun
 from testbed.experiments.map_quality_bench import (
+    DETECTOR_METHODS,
     METHODS,
     BenchMap,
     ScoreRow,
@@ -51,7 +52,7 @@ def test_bench_scores_every_defect_and_method(model, room):
         ("other", "thickened_walls"),
     ]
     for case in cases:
-        assert [r.method for r in case.rows] == [m for m in METHODS if m != "detector"]
+        assert [r.method for r in case.rows] == [m for m in METHODS if m not in DETECTOR_METHODS]
         assert all(0.0 <= r.auroc <= 1.0 and 0.0 <= r.average_precision <= 1.0 for r in case.rows)
         assert case.held_out == (case.map == "other")
         for row in case.rows:

@@ -30,6 +30,7 @@ from quality.map_detector import (
     load_detector,
     train_detector,
 )
+from quality.map_observability import kind_prior_rates
 from quality.map_quality import per_map_threshold
 from worlds.carmen import read_carmen
 from worlds.errors import InputError
@@ -76,6 +77,13 @@ def test_detector_finds_an_unseen_defect_better_than_the_local_baseline(room, de
         assert roc_auc_score(y, s) > 0.8
         local = local_occupied_proportion(ex.grid, 28)[ex.domain]
         assert ap > average_precision_score(y, local)
+        assert ap > average_precision_score(y, detector.kind_prior(ex.grid)[ex.domain])
+
+
+def test_detector_carries_the_kind_prior_of_its_training_maps(room, detector):
+    expected = kind_prior_rates((e.grid, e.mask, e.domain) for e in room[0])
+    np.testing.assert_array_equal(detector.kind_rates, expected)
+    assert expected.max() > 0
 
 
 def test_assess_flags_known_cells_in_ranked_regions(room, detector):
@@ -148,7 +156,17 @@ def test_checkpoint_round_trip(room, detector, tmp_path):
     loaded = load_detector(path)
     grid = room[1][0].grid
     np.testing.assert_array_equal(loaded.score_map(grid), detector.score_map(grid))
+    np.testing.assert_array_equal(loaded.kind_prior(grid), detector.kind_prior(grid))
     assert loaded.config == detector.config and loaded.train_loss == detector.train_loss
+    # A checkpoint of an earlier version has no kind prior: it loads without one.
+    doc = torch.load(path, weights_only=True)
+    del doc["kind_rates"]
+    torch.save(doc, tmp_path / "old.pt")
+    assert load_detector(tmp_path / "old.pt").kind_prior(grid) is None
+    doc["kind_rates"] = [0.5]
+    torch.save(doc, tmp_path / "bad.pt")
+    with pytest.raises(InputError, match="kind prior"):
+        load_detector(tmp_path / "bad.pt")
 
 
 def test_refuses_bad_files_and_no_examples(tmp_path, room):
