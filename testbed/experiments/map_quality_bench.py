@@ -22,7 +22,10 @@ log), so the IoUs and region scores need no labels.
 The ``detector`` (:mod:`quality.map_detector`) is trained on the registration mistakes
 and missed loop closures of one or several training logs (other places than the test
 maps) at the seeds :func:`training_seeds` (not the benchmark's seed): self-supervised, no
-test map seen (:func:`self_supervised_detector`).
+test map seen (:func:`self_supervised_detector`). With it comes ``kind_prior``, the
+defect rate of each kind of cell (state and wall distance) over the same training maps
+(:func:`quality.map_observability.kind_prior_rates`): what the detector would score if it
+had learned nothing but where in a map defects tend to fall.
 """
 
 from __future__ import annotations
