@@ -11,7 +11,7 @@ from numpy.typing import NDArray
 from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import connected_components
 
-from testbed.localisation.resampling import bin_of, exact_inverse
+from testbed.localisation.resampling import exact_inverse, pose_bins
 from testbed.localisation.weights import pairwise_sum
 from testbed.sim.motion import wrap_compiled
 
@@ -183,13 +183,8 @@ def _dense_heaviest_cluster(poses, weights, bin_xy_m, inverse_xy, bin_yaw_rad, n
     each keeps its smallest bin index, which orders them as ``particle_clusters`` numbers
     them (its keys sort bins by x, then y, then yaw, as this index does)."""
     n = poses.shape[0]
-    bx = np.empty(n, np.int64)
-    by = np.empty(n, np.int64)
-    bt = np.empty(n, np.int64)
-    for i in range(n):
-        bx[i] = bin_of(poses[i, 0], bin_xy_m, inverse_xy)
-        by[i] = bin_of(poses[i, 1], bin_xy_m, inverse_xy)
-        bt[i] = math.floor((poses[i, 2] + math.pi) / bin_yaw_rad) % n_yaw
+    bx, by, bt = pose_bins(poses, bin_xy_m, inverse_xy, bin_yaw_rad, math.pi)
+    bt %= n_yaw
     x0, y0 = bx.min(), by.min()
     nx, ny = bx.max() - x0 + 1, by.max() - y0 + 1
     if float(nx) * float(ny) * float(n_yaw) > dense_limit:

@@ -351,19 +351,29 @@ def bin_of(x, bin_size, inverse):
 
 
 @numba.njit(cache=True)
+def pose_bins(poses, bin_xy_m, inverse_xy, bin_yaw_rad, yaw_offset):
+    """``(N,)`` int64 bins of ``(N, 3)`` poses: ``floor(x / bin_xy_m)`` and ``floor(y /
+    bin_xy_m)`` (:func:`bin_of`, ``inverse_xy`` its :func:`exact_inverse`) and ``floor((yaw
+    + yaw_offset) / bin_yaw_rad)``."""
+    n = poses.shape[0]
+    bx = np.empty(n, np.int64)
+    by = np.empty(n, np.int64)
+    bt = np.empty(n, np.int64)
+    for i in range(n):
+        bx[i] = bin_of(poses[i, 0], bin_xy_m, inverse_xy)
+        by[i] = bin_of(poses[i, 1], bin_xy_m, inverse_xy)
+        bt[i] = math.floor((poses[i, 2] + yaw_offset) / bin_yaw_rad)
+    return bx, by, bt
+
+
+@numba.njit(cache=True)
 def _kld_prefix(candidates, bin_xy_m, inverse_xy, bin_yaw_rad, limits, dense_limit):
     """:func:`kld_count` in one pass over a dense bin bitmap; -1 if it would exceed
     ``dense_limit`` bins (the bins are ``floor(x / bin)``, as numpy computes them)."""
     m = candidates.shape[0]
     if m == 0:
         return 0
-    bx = np.empty(m, np.int64)
-    by = np.empty(m, np.int64)
-    bt = np.empty(m, np.int64)
-    for i in range(m):
-        bx[i] = bin_of(candidates[i, 0], bin_xy_m, inverse_xy)
-        by[i] = bin_of(candidates[i, 1], bin_xy_m, inverse_xy)
-        bt[i] = math.floor(candidates[i, 2] / bin_yaw_rad)
+    bx, by, bt = pose_bins(candidates, bin_xy_m, inverse_xy, bin_yaw_rad, 0.0)
     x0, y0, t0 = bx.min(), by.min(), bt.min()
     nx, ny, nt = bx.max() - x0 + 1, by.max() - y0 + 1, bt.max() - t0 + 1
     if float(nx) * float(ny) * float(nt) > dense_limit:
