@@ -171,7 +171,7 @@ def build_grid(
     hits = np.zeros(h * w, np.int64)
     misses = np.zeros(h * w, np.int64)
     for chunk_hits, _, chunk_misses, _ in cast_scans(
-        scans, poses, config, (origin, shape), progress
+        scans, poses, config, (origin, shape), progress, scan_indices=False
     ):
         hits += np.bincount(chunk_hits, minlength=h * w)
         misses += np.bincount(chunk_misses, minlength=h * w)
@@ -189,7 +189,10 @@ def cast_scans(
     config: MapBuildConfig,
     frame: tuple[NDArray[np.float64], tuple[int, int]],
     progress: Callable[[int, int], None] | None = None,
-) -> Iterator[tuple[NDArray[np.int64], NDArray[np.int64], NDArray[np.int64], NDArray[np.int64]]]:
+    scan_indices: bool = True,
+) -> Iterator[
+    tuple[NDArray[np.int64], NDArray[np.int64] | None, NDArray[np.int64], NDArray[np.int64] | None]
+]:
     """The cells the beams of the scans hit and pass through, one chunk of scans at a time.
 
     The ray casting of :func:`build_grid` (which sums these), for callers that need to
@@ -201,6 +204,8 @@ def cast_scans(
         config: Mapping parameters.
         frame: ``(origin, shape)`` of the grid; beams leaving it are cut at its border.
         progress: ``progress(done, total)`` scans after each chunk.
+        scan_indices: Also give each cell's scan; ``False``: ``None`` instead (a gather
+            per passed cell that :func:`build_grid` has no use for).
 
     Yields:
         ``(hits, hit_scans, misses, miss_scans)``: flat cell indices ``iy * W + ix`` of the
@@ -209,7 +214,7 @@ def cast_scans(
     """
     origin, shape = frame
     for chunk in _chunks(scans, config):
-        yield _cast(scans, poses, chunk, config, origin, shape)
+        yield _cast(scans, poses, chunk, config, origin, shape, scan_indices)
         if progress is not None:
             progress(int(chunk[-1]) + 1, len(scans))
 
@@ -360,9 +365,13 @@ def _cast(
     config: MapBuildConfig,
     origin: NDArray[np.float64],
     shape: tuple[int, int],
-) -> tuple[NDArray[np.int64], NDArray[np.int64], NDArray[np.int64], NDArray[np.int64]]:
+    scan_indices: bool,
+) -> tuple[
+    NDArray[np.int64], NDArray[np.int64] | None, NDArray[np.int64], NDArray[np.int64] | None
+]:
     """Flat cell indices of the hits and of the passed-through cells of a chunk's beams,
-    each with its beam's scan index: ``(hits, hit_scans, misses, miss_scans)``.
+    each with its beam's scan index if ``scan_indices`` (else ``None``): ``(hits,
+    hit_scans, misses, miss_scans)``.
 
     Each beam is sampled every ``1 / SAMPLES_PER_CELL`` of a cell from its origin to its
     end; consecutive samples in one cell count once, the end cell of a hit is not a miss,
@@ -384,6 +393,8 @@ def _cast(
     repeat[1:] = (beam[1:] == beam[:-1]) & (cell[1:] == cell[:-1])
     miss = (cell >= 0) & ~repeat & ~(hit[beam] & (cell == end_cell[beam]))
     is_hit = hit & (end_cell >= 0)
+    if not scan_indices:
+        return end_cell[is_hit], None, cell[miss], None
     return end_cell[is_hit], owner[is_hit], cell[miss], owner[beam[miss]]
 
 
