@@ -49,7 +49,7 @@ from torch import nn
 
 from quality.checkpoints import checkpoint_config, load_weights, read_checkpoint
 from quality.map_defects import window_sums
-from quality.map_observability import N_STRATA, kind_prior_rates, kind_prior_score
+from quality.map_observability import kind_prior_rates, kind_prior_score, kind_rates_array
 from quality.map_quality import MapAssessment, per_map_threshold
 from quality.map_regions import RegionConfig, flag_regions
 from quality.map_vae import SYMMETRIES, symmetry, torch_session
@@ -318,13 +318,10 @@ def load_detector(path: str | Path, device: str = "cpu") -> DefectDetector:
     network = load_weights(DefectNet(config.channels), doc, path, "detector", device)
     rates = doc.get("kind_rates")
     if rates is not None:
-        rates = np.asarray(rates, dtype=np.float64)
-        if rates.shape != (N_STRATA,):
-            raise InputError(
-                f"{path}: its kind prior has {rates.size} rates, not {N_STRATA}",
-                field="detector.kind_rates",
-                hint="retrain the detector with this version",
-            )
+        try:
+            rates = kind_rates_array(rates)
+        except InputError as exc:
+            raise exc.within(path) from None
     return DefectDetector(config, network, tuple(doc.get("train_loss", ())), device, rates)
 
 

@@ -39,7 +39,7 @@ from __future__ import annotations
 from collections.abc import Callable, Iterable, Sequence
 
 import numpy as np
-from numpy.typing import NDArray
+from numpy.typing import ArrayLike, NDArray
 from scipy import ndimage
 
 from quality.map_build import MapBuildConfig, PoseCorruption, cast_scans, error_share
@@ -155,12 +155,23 @@ def kind_prior_score(grid: OccupancyGrid, rates: NDArray[np.float64]) -> NDArray
     Raises:
         InputError: ``rates`` not of length :data:`N_STRATA`.
     """
+    return kind_rates_array(rates)[wall_strata(grid)].astype(np.float32)
+
+
+def kind_rates_array(rates: ArrayLike) -> NDArray[np.float64]:
+    """``rates`` as the ``(N_STRATA,)`` float64 array of a kind prior.
+
+    Raises:
+        InputError: Not :data:`N_STRATA` values.
+    """
     rates = np.asarray(rates, dtype=np.float64)
     if rates.shape != (N_STRATA,):
         raise InputError(
-            f"a kind prior has {N_STRATA} rates, got shape {rates.shape}", field="kind_rates"
+            f"a kind prior has {N_STRATA} rates, got {rates.size}",
+            field="kind_rates",
+            hint="retrain the detector with this version",
         )
-    return rates[wall_strata(grid)].astype(np.float32)
+    return rates
 
 
 def expected_average_precision(sizes: NDArray[np.int64], positives: NDArray[np.int64]) -> float:
