@@ -6,7 +6,7 @@ STAMP := $(VENV)/.installed
 # Optional extras `make test` installs so that their tests run rather than skip.
 EXTRAS := dev,rl,ray
 
-.PHONY: demo test test-all bench lint format clean
+.PHONY: demo test test-numerics test-all bench lint format clean
 
 $(BIN)/python:
 	$(PYTHON) -m venv $(VENV)
@@ -23,6 +23,15 @@ demo: $(STAMP)
 # Parallel workers, one per core (pytest-xdist).
 test: $(STAMP)
 	$(BIN)/python -m pytest -q -n auto
+
+# The tests that compare two implementations (-m numerics), again on generic code paths:
+# numpy without its AVX-512 kernels, numba compiling for a generic x86-64. Their bounds
+# (tests/README.md) must hold on any CPU, not only this one. numpy only warns about a name
+# it does not know, so the first line checks that the kernels are off.
+NUMERICS_ENV := NPY_DISABLE_CPU_FEATURES="X86_V4 AVX512_ICL AVX512_SPR" NUMBA_CPU_NAME=generic
+test-numerics: $(STAMP)
+	$(NUMERICS_ENV) $(BIN)/python -c 'from numpy._core._multiarray_umath import __cpu_features__ as f; on = [k for k in ("X86_V4", "AVX512_ICL", "AVX512_SPR") if f.get(k)]; assert not on, f"numpy still uses {on}"'
+	$(NUMERICS_ENV) $(BIN)/python -m pytest -q -n auto -m numerics
 
 bench: $(STAMP)
 	$(BIN)/python benchmarks/run_all.py

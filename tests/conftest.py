@@ -1,4 +1,7 @@
-"""Shared fixtures: where the real data lives (``../shared/data`` beside the checkout)."""
+"""Shared fixtures: where the real data lives (``../shared/data`` beside the checkout).
+
+Tolerances (what is bit for bit, what within bounds, ``-m numerics``): ``tests/README.md``.
+"""
 
 import atexit
 import os

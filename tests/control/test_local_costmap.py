@@ -38,7 +38,11 @@ def test_outside_the_window_and_without_returns_it_is_free():
     assert near.clearance(np.zeros(2)) < 0.8 + 1e-9
 
 
-def test_few_queries_by_brute_force_give_the_distance_transform_s_bits():
+def test_few_queries_by_brute_force_give_the_distance_transforms_clearance():
+    # Both take the square root of the same whole squared cell distance, then the same
+    # product and difference (equal today); relative 1e-12 (absolute 1e-12 m, for the
+    # clearances floored at 0) bounds whatever rounding another build of scipy's
+    # transform or the compiled loop gives them. inf outside the window: exactly.
     rng = np.random.default_rng(0)
     angles = np.linspace(-math.pi, math.pi, 360, endpoint=False)
     for _ in range(5):
@@ -48,7 +52,7 @@ def test_few_queries_by_brute_force_give_the_distance_transform_s_bits():
         brute = LocalCostmap(scan, 3.0, CELL_M).clearance(points)
         full = LocalCostmap(scan, 3.0, CELL_M)
         full.clearance_grid  # noqa: B018 (builds the transform: every query reads it)
-        np.testing.assert_array_equal(brute, full.clearance(points))
+        np.testing.assert_allclose(brute, full.clearance(points), rtol=1e-12, atol=1e-12)
         assert np.isfinite(brute).any()
 
 

@@ -16,6 +16,11 @@ def test_cost_layer_reads_the_cell_under_each_point():
 
 
 def test_cost_at_one_point_is_the_layers_value_bit_for_bit():
+    # Bit for bit on purpose: a cost is a lookup (the cell under the point, a discrete
+    # outcome), and both paths reach the cell through the same cos and sin (numpy's, taken
+    # once) and the same correctly rounded operations in one order, equal on every CPU;
+    # points on the cell edges check exactly that. A tolerance would only accept the same
+    # cell's value.
     rng = np.random.default_rng(0)
     values = rng.uniform(0.0, 1.0, (7, 9))
     for origin in ([1.0, 2.0, 0.0], [-0.3, 0.7, 0.4]):

@@ -263,7 +263,12 @@ def test_observation_uncertainty_is_the_worst_direction_std():
     np.testing.assert_allclose(obs, [1, 1, 1, 0.1, 1, 0, 0.5 / 2.0, 0.2 / math.pi], atol=1e-6)
 
 
+@pytest.mark.numerics
 def test_observation_ranges_are_numpys_fmin_and_division_rounded_once():
+    # Bit for bit on purpose: fmin, one float64 division and one cast to float32 are
+    # correctly rounded on every CPU, and that single rounding to float32 (not a division
+    # in float32, which rounds twice) is what this checks; a 1-ulp bound would let a
+    # double rounding through.
     rng = np.random.default_rng(3)
     ranges = rng.uniform(0.0, 15.0, 500)
     ranges[::7], ranges[1::11], ranges[2::13] = np.inf, np.nan, 12.0

@@ -47,8 +47,11 @@ def _clouds(rng):
     yield np.array([[1.0, 2.0, 0.5]]), np.ones(1)
 
 
+@pytest.mark.numerics
 @pytest.mark.parametrize("dense", [True, False])
 def test_heaviest_cluster_is_the_labels_argmax(monkeypatch, dense):
+    # A discrete outcome (a mask) of the same inputs through integer bins and sums of
+    # weights in the same order: exact on every CPU, so compared exactly.
     from testbed.localisation import clustering
 
     if not dense:  # every cloud takes the sparse graph
@@ -60,9 +63,16 @@ def test_heaviest_cluster_is_the_labels_argmax(monkeypatch, dense):
         np.testing.assert_array_equal(got, want)
 
 
-def test_weighted_stats_are_the_numpy_expressions_bit_for_bit():
-    """Compiled passes around the same BLAS calls: the plain numpy expressions' numbers,
-    with the yaws' cos and sin computed here or handed in."""
+@pytest.mark.numerics
+def test_weighted_stats_are_the_numpy_expressions_within_rounding():
+    """Compiled passes around the same BLAS calls: the plain numpy expressions' numbers
+    to rounding, with the yaws' cos and sin computed here or handed in.
+
+    Computed in the compiled pass they come from libm, here from numpy (SIMD kernels on
+    AVX-512, 1-2 ulps apart), and move the circular mean's atan2 and the yaw residuals by
+    a few ulps. Means (m, rad; a yaw or a one-pose mean may lie near 0): relative 1e-12,
+    absolute 1e-12. Covariances: relative 1e-12 of their largest entry (off-diagonal
+    terms can be near 0), with an absolute floor of 1e-24, the mean's floor squared."""
     rng = np.random.default_rng(5)
     for n in (1, 7, 130, 2000):
         poses = np.column_stack([rng.normal(3.0, 2.0, (n, 2)), rng.uniform(-math.pi, math.pi, n)])
@@ -75,5 +85,8 @@ def test_weighted_stats_are_the_numpy_expressions_bit_for_bit():
         cov = (r * w[:, None]).T @ r
         for trig in ((), (np.cos(poses[:, 2]), np.sin(poses[:, 2]))):
             got_mean, got_cov = weighted_pose_stats(poses, weights, *trig)
-            np.testing.assert_array_equal(got_mean, mean)
-            np.testing.assert_array_equal(got_cov, 0.5 * (cov + cov.T))
+            np.testing.assert_allclose(got_mean, mean, rtol=1e-12, atol=1e-12)
+            want_cov = 0.5 * (cov + cov.T)
+            scale = float(np.abs(want_cov).max())
+            # (A one-pose covariance is ~0: 1e-24, the mean's floor squared, bounds it.)
+            np.testing.assert_allclose(got_cov, want_cov, rtol=1e-12, atol=1e-12 * scale + 1e-24)

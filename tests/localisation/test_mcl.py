@@ -209,8 +209,12 @@ def test_cluster_estimate_picks_the_heavier_mode(grid):
     np.testing.assert_allclose(means["mean"][:2], [4.4, 3.6])  # between the modes
 
 
+@pytest.mark.numerics
 @pytest.mark.parametrize("origin", [(0.0, 0.0, 0.0), (1.5, -2.0, 0.4)])
 def test_likelihoods_are_the_kernels_on_grid_frame_poses_for_any_origin(world, grid, origin):
+    # Exact: both sides sum the same table cells of the same grid-frame poses (the
+    # identity origin's shortcut skips a transform that returns them unchanged: cos 0 = 1,
+    # sin 0 = 0 exactly), one kernel.
     from testbed.localisation.sensor_model import scan_log_likelihoods
 
     moved = OccupancyGrid(grid.cells, grid.resolution_m, np.array(origin))
@@ -349,45 +353,90 @@ def drive(world):
     return out
 
 
-def _assert_same_filter(ours: MonteCarloLocalizer, today: MonteCarloLocalizer) -> None:
-    np.testing.assert_array_equal(ours.particles, today.particles)
-    np.testing.assert_array_equal(ours._log_w, today._log_w)
-    np.testing.assert_array_equal(ours.weights, today.weights)
+def _share_state(src: MonteCarloLocalizer, dst: MonteCarloLocalizer) -> None:
+    """Give ``dst`` a copy of ``src``'s filter state, generator state included: the next
+    update of both starts from the same inputs."""
+    dst._particles = src._particles.copy()
+    dst._log_w = src._log_w.copy()
+    dst._injected = src._injected.copy()
+    dst._odom = None if src._odom is None else src._odom.copy()
+    dst._updates = src._updates
+    dst._estimate = None if src._estimate is None else tuple(a.copy() for a in src._estimate)
+    dst._log_w_slow, dst._log_w_fast = src._log_w_slow, src._log_w_fast
+    dst.last_injection_prob = src.last_injection_prob
+    dst._rng.bit_generator.state = src._rng.bit_generator.state
+
+
+# Bounds for one update from shared inputs. The compiled filter calls libm's cos, sin, exp
+# and log, the reference numpy's (SIMD kernels on AVX-512: 1-2 ulps apart). Particles
+# and estimates (m, rad; can lie near 0 in the moved grid's map frame), log-domain values
+# (the heaviest normalised log-weight is near 0) and the injection probability (near 0
+# as w_fast nears w_slow): relative 1e-12 with an absolute floor of 1e-12, far above the
+# few 1e-15 these differences reach and far below anything a filter could tell apart.
+# Weights: relative (their log's absolute error); below 1e-300 they count as zero.
+STATE_RTOL, STATE_ATOL = 1e-12, 1e-12
+WEIGHT_ATOL = 1e-300
+
+
+def _assert_close_filter(ours: MonteCarloLocalizer, today: MonteCarloLocalizer) -> None:
+    # The discrete outcomes: the same particle count, injections and generator state (the
+    # same number of draws). From shared inputs they could differ only if a candidate lay
+    # within rounding of a KLD bin edge or a draw within rounding of a cumulative weight.
+    assert ours.n_particles == today.n_particles
+    assert ours._updates == today._updates
+    np.testing.assert_array_equal(ours._odom, today._odom)  # a copy of the input
     np.testing.assert_array_equal(ours._injected, today._injected)
-    for got, want in zip(ours.estimate(), today.estimate(), strict=True):
-        np.testing.assert_array_equal(got, want)
-    assert ours.last_injection_prob == today.last_injection_prob
-    assert (ours._log_w_slow, ours._log_w_fast) == (today._log_w_slow, today._log_w_fast)
     assert ours._rng.bit_generator.state == today._rng.bit_generator.state
+    close = {"rtol": STATE_RTOL, "atol": STATE_ATOL}
+    np.testing.assert_allclose(ours.particles, today.particles, **close)
+    np.testing.assert_allclose(ours._log_w, today._log_w, **close)
+    np.testing.assert_allclose(ours.weights, today.weights, rtol=STATE_RTOL, atol=WEIGHT_ATOL)
+    (mean, cov), (want_mean, want_cov) = ours.estimate(), today.estimate()
+    np.testing.assert_allclose(mean, want_mean, **close)
+    # Covariances (m^2 .. rad^2, down to ~1e-4 for a converged cloud; off-diagonal terms
+    # near 0): relative to the largest entry, with the mean's floor squared.
+    atol = STATE_RTOL * float(np.abs(want_cov).max()) + STATE_ATOL**2
+    np.testing.assert_allclose(cov, want_cov, rtol=STATE_RTOL, atol=atol)
+    np.testing.assert_allclose(ours.last_injection_prob, today.last_injection_prob, **close)
+    for got, want in ((ours._log_w_slow, today._log_w_slow), (ours._log_w_fast, today._log_w_fast)):
+        assert (got is None) == (want is None)
+        if got is not None:
+            np.testing.assert_allclose(got, want, **close)
 
 
+@pytest.mark.numerics
 @pytest.mark.parametrize("case", REFERENCE_CASES)
-def test_update_is_todays_bit_for_bit(grid, drive, today_mcl, case):
-    """Particles, weights, estimate, count and generator state after every update equal
-    those of the update before issue 18 (``benchmarks/reference_mcl.TodayMCL``)."""
+def test_update_is_todays_within_rounding_at_every_step(grid, drive, today_mcl, case):
+    """Every update agrees with the update before issue 18
+    (``benchmarks/reference_mcl.TodayMCL``) run from the same state: particles, weights,
+    estimate and recovery averages within rounding, the same count and generator state.
+
+    Before each update the reference is given the filter's state (generator included):
+    the two use different cos, sin, exp and log (libm, numpy's SIMD kernels), whose
+    last-bit differences, carried over a drive, could flip a resampling draw or a KLD bin
+    and send the two filters apart; from shared inputs each step's choices match."""
     config, moved, start_global = REFERENCE_CASES[case]
     if moved:
         grid = OccupancyGrid(grid.cells, grid.resolution_m, np.array([0.3, -0.2, 0.05]))
-    filters = [
+    ours, today = (
         cls(grid, LIDAR, config, rng=np.random.default_rng(7))
         for cls in (MonteCarloLocalizer, today_mcl)
-    ]
-    for f in filters:
-        if start_global:
-            f.init_global()
-        else:
-            f.init_pose(START, SMALL_COV)
+    )
+    if start_global:
+        ours.init_global()
+    else:
+        ours.init_pose(START, SMALL_COV)
     counts, injected, updates = set(), 0, 0
     for k, (odom, scan) in enumerate(drive):
         if k == 20:
-            for f in filters:
-                f.inject_gaussian(odom, np.diag([0.2, 0.2, 0.05]), 50, 0.2)
-        updated = [f.update(odom, scan) for f in filters]
-        assert updated[0] == updated[1]
-        _assert_same_filter(*filters)
-        counts.add(filters[0].n_particles)
-        injected += filters[0].last_injection_prob > 0.0
-        updates += updated[0]
+            ours.inject_gaussian(odom, np.diag([0.2, 0.2, 0.05]), 50, 0.2)
+        _share_state(ours, today)
+        updated = ours.update(odom, scan)
+        assert today.update(odom, scan) == updated
+        _assert_close_filter(ours, today)
+        counts.add(ours.n_particles)
+        injected += ours.last_injection_prob > 0.0
+        updates += updated
     # Every step is a filter update without the motion gate; nav2's gate keeps 23 of 80.
     assert updates == (len(drive) - 1 if config.update_min_d == 0.0 else 23)
     assert len(counts) >= 3  # KLD changed the count

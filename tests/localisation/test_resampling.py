@@ -1,4 +1,9 @@
-"""Resampling: residual copies, KLD-sampling's bound, every resampler's index range."""
+"""Resampling: residual copies, KLD-sampling's bound, every resampler's index range.
+
+The comparisons with filterpy, numpy's legacy generator and the numpy KLD prefix are of
+discrete outcomes (indices, counts, gathered rows, generator states) from the same
+inputs, through integer arithmetic, comparisons and the same cumulative sums (additions
+in one order, correctly rounded on every CPU): exact, bit for bit (tests/README.md)."""
 
 import numpy as np
 import pytest
@@ -59,6 +64,7 @@ def _filterpy_draw(weights, m, resampler, rng):
     return np.clip(np.asarray(resample(padded), dtype=np.intp) - pad, 0, len(weights) - 1)
 
 
+@pytest.mark.numerics
 @pytest.mark.parametrize("resampler", ["systematic", "stratified", "multinomial"])
 @pytest.mark.parametrize(("n", "m"), [(300, 300), (120, 500), (1, 40)])
 def test_resamplers_draw_filterpys_indices_from_the_same_generator(resampler, n, m):
@@ -83,6 +89,7 @@ def _kld_reference(candidates, config):
     return int(enough[0] + 1) if len(enough) else len(candidates)
 
 
+@pytest.mark.numerics
 @pytest.mark.parametrize("bin_xy_m", [0.5, 0.3])  # a power of two (its exact inverse) or not
 @pytest.mark.parametrize("spread_m", [0.3, 3.0, 40.0])
 def test_kld_count_is_the_shortest_accepted_prefix(spread_m, bin_xy_m, monkeypatch):
@@ -98,6 +105,7 @@ def test_kld_count_is_the_shortest_accepted_prefix(spread_m, bin_xy_m, monkeypat
     assert kld_count(candidates, config) == want
 
 
+@pytest.mark.numerics
 @pytest.mark.parametrize("bit_generator", ["PCG64", "MT19937", "Philox", "SFC64"])
 def test_compiled_draws_are_numpys_bit_for_bit(bit_generator):
     """The legacy uniforms are ``RandomState(integers(2**32)).random_sample(size)`` and the
@@ -125,6 +133,7 @@ def test_compiled_draws_are_numpys_bit_for_bit(bit_generator):
             np.testing.assert_array_equal(*after)
 
 
+@pytest.mark.numerics
 @pytest.mark.parametrize("resampler", ["systematic", "stratified", "residual", "multinomial"])
 def test_resample_shuffled_is_the_draw_then_the_shuffled_gather(resampler):
     from testbed.localisation.resampling import resample_shuffled, shuffled_gather
@@ -140,6 +149,7 @@ def test_resample_shuffled_is_the_draw_then_the_shuffled_gather(resampler):
         assert ours.integers(2**32) == theirs.integers(2**32)  # the same draws were taken
 
 
+@pytest.mark.numerics
 def test_power_of_two_bins_multiply_to_the_quotients_floor():
     from testbed.localisation.resampling import bin_of, exact_inverse
 

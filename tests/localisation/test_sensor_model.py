@@ -1,4 +1,4 @@
-"""The likelihood-field kernel: the per-beam sums of the plain loop, bit for bit, and its
+"""The likelihood-field kernel: the per-beam sums of the plain loop to rounding, and its
 table's size limit."""
 
 import math
@@ -30,9 +30,13 @@ def _plain_loop(table, resolution_m, poses, points):
     return np.array(out)
 
 
-def test_kernel_sums_are_the_plain_loops_bit_for_bit():
+@pytest.mark.numerics
+def test_kernel_sums_are_the_plain_loops_within_rounding():
     # Poses inside and outside the map, beam counts from none to more than a vector
-    # register's multiple.
+    # register's multiple. Both sum the same table cells in beam order (a cell could
+    # differ only for an end point within rounding of a cell edge, which these random
+    # ones are not): the sums (log-likelihoods of up to 61 beams, can be near 0) within
+    # relative 1e-12, absolute 1e-12.
     grid = OccupancyGrid.from_world(box_world(), 0.07)
     table, _ = likelihood_field_table(grid, MCLConfig(), 8.0)
     rng = np.random.default_rng(4)
@@ -45,11 +49,15 @@ def test_kernel_sums_are_the_plain_loops_bit_for_bit():
         ]
         points = rng.uniform(-9.0, 9.0, (beams, 2))
         got = scan_log_likelihoods(table, 0.07, poses, points)
-        np.testing.assert_array_equal(got, _plain_loop(table, 0.07, poses, points))
-        # Asked for them, it hands over numpy's cos and sin of the yaws, the sums unchanged.
+        want = _plain_loop(table, 0.07, poses, points)
+        np.testing.assert_allclose(got, want, rtol=1e-12, atol=1e-12)
+        # Asked for them, it hands over the cos and sin of the yaws, the sums unchanged (one
+        # code path: bit for bit). Its libm values and numpy's (SIMD kernels on AVX-512)
+        # are each within 1 ulp of the exact value: 2 ulps apart at most.
         trig = np.empty((2, len(poses)))
         np.testing.assert_array_equal(scan_log_likelihoods(table, 0.07, poses, points, trig), got)
-        np.testing.assert_array_equal(trig, [np.cos(poses[:, 2]), np.sin(poses[:, 2])])
+        np.testing.assert_array_max_ulp(trig[0], np.cos(poses[:, 2]), maxulp=2)
+        np.testing.assert_array_max_ulp(trig[1], np.sin(poses[:, 2]), maxulp=2)
 
 
 def test_a_grid_too_large_for_the_kernels_indices_is_a_clear_error(monkeypatch):

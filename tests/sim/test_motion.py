@@ -87,16 +87,33 @@ def test_same_generator_seed_same_samples():
     np.testing.assert_array_equal(a, b)
 
 
-def test_compiled_wrap_is_wrap_angle_bit_for_bit() -> None:
+# Wrapped angles (rad) can lie near 0, where ulps mean nothing: the wrap's own rounding
+# is absolute, an ulp or two of the angle wrapped (pi - a is rounded at a's scale). The
+# headings below stay under 16 rad (ulp 3.6e-15): 1e-14. A result on the wrong side of
+# +-pi would be 2 pi off.
+ANGLE_ATOL = 1e-14
+
+
+@pytest.mark.numerics
+def test_compiled_wrap_is_wrap_angle_within_rounding() -> None:
     rng = np.random.default_rng(0)
     edges = [math.pi, -math.pi, 3 * math.pi, -3 * math.pi, 2 * math.pi, -1e-300, 1e6]
     a = np.concatenate([rng.uniform(-30.0, 30.0, 20000), rng.normal(math.pi, 1e-12, 2000), edges])
-    np.testing.assert_array_equal([wrap_compiled(v) for v in a], wrap_angle(a))
+    got, want = np.array([wrap_compiled(v) for v in a]), wrap_angle(a)
+    # Four ulps of each angle (and of 2 pi, for those below it).
+    bound = 4.0 * np.spacing(np.abs(a) + 2.0 * math.pi)
+    assert np.all(np.abs(got - want) <= bound), np.max(np.abs(got - want) / bound)
+    assert np.all((got > -math.pi) & (got <= math.pi))
+    assert got[-7:-5].tolist() == [math.pi, math.pi]  # -pi wraps to pi, exactly
 
 
-def test_compiled_motion_is_the_numpy_expressions_bit_for_bit() -> None:
-    """The compiled pass calls the C library's cos and sin, as numpy does: the particles
-    equal the plain numpy expressions' (MCL's bit-for-bit baseline relies on it)."""
+@pytest.mark.numerics
+def test_compiled_motion_is_the_numpy_expressions_within_rounding() -> None:
+    """The compiled pass calls the C library's cos and sin, numpy its own (SIMD kernels on
+    AVX-512): each within 1 ulp of the exact value, so 2 ulps (4.4e-16) apart at most,
+    times a translation of a few metres. Positions (m; near 0 where q and t cos cancel)
+    within relative 1e-12, absolute 1e-12; yaws (the same additions and wrap) within
+    ANGLE_ATOL."""
     rng = np.random.default_rng(2)
     n = 50_000
     q = np.column_stack([rng.uniform(-50, 50, (n, 2)), rng.uniform(-math.pi, math.pi, n)])
@@ -107,7 +124,8 @@ def test_compiled_motion_is_the_numpy_expressions_bit_for_bit() -> None:
         s1, st, s2 = noise.stds(*increment)
         heading = q[:, 2] + (increment[0] - s1 * e[:, 0])
         t = increment[1] - st * e[:, 1]
-        np.testing.assert_array_equal(got[:, 0], q[:, 0] + t * np.cos(heading))
-        np.testing.assert_array_equal(got[:, 1], q[:, 1] + t * np.sin(heading))
+        close = {"rtol": 1e-12, "atol": 1e-12}
+        np.testing.assert_allclose(got[:, 0], q[:, 0] + t * np.cos(heading), **close)
+        np.testing.assert_allclose(got[:, 1], q[:, 1] + t * np.sin(heading), **close)
         yaw = wrap_angle(heading + (increment[2] - s2 * e[:, 2]))
-        np.testing.assert_array_equal(got[:, 2], yaw)
+        np.testing.assert_allclose(got[:, 2], yaw, rtol=1e-12, atol=ANGLE_ATOL)

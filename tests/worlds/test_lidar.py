@@ -130,13 +130,21 @@ def _corrupt_in_numpy(spec: LidarSpec, r: np.ndarray, rng: np.random.Generator) 
     ],
 )
 @pytest.mark.parametrize("shape", [(60,), (7, 13), (0,)])
-def test_corrupt_draws_and_values_are_the_numpy_models_bit_for_bit(spec, shape) -> None:
+@pytest.mark.numerics
+def test_corrupt_draws_and_values_are_the_numpy_models(spec, shape) -> None:
+    """The same draws, the same no-returns and dropouts (discrete outcomes of the same
+    numbers: exact) and the same noisy ranges to rounding: one addition of the same two
+    numbers on both sides, equal today; relative 1e-12 (and 1e-12 m, for a range near a
+    min_range_m of 0) bounds any rounding another build could give it."""
     r = np.random.default_rng(0).uniform(-1.0, 5.0, shape)
     r.flat[::3], r.flat[1::5], r.flat[2::7] = np.inf, np.nan, -np.inf
     rng_a, rng_b = np.random.default_rng(5), np.random.default_rng(5)
     for ranges in (r, r.T if r.ndim == 2 else r[::-1]):  # also a non-contiguous input
         got, want = spec.corrupt(ranges, rng_a), _corrupt_in_numpy(spec, ranges, rng_b)
-        assert got.shape == want.shape and got.tobytes() == want.tobytes()
+        assert got.shape == want.shape
+        np.testing.assert_array_equal(np.isnan(got), np.isnan(want))  # dropouts
+        np.testing.assert_array_equal(np.isposinf(got), np.isposinf(want))  # no-returns
+        np.testing.assert_allclose(got, want, rtol=1e-12, atol=1e-12)
     assert rng_a.random() == rng_b.random()  # the streams were left in the same state
 
 

@@ -111,11 +111,21 @@ def test_rays_from_cell_boundaries_along_the_axes_finish_exactly():
     np.testing.assert_allclose(got[0], [0.25, 0.25, 0.25, 0.25], atol=1e-9)
 
 
+# Ranges from two paths that take the rays' directions from different cos and sin (libm's
+# and numpy's, SIMD kernels on AVX-512: 1-2 ulps apart) or from arrays of other lengths
+# and strides (which numpy may send down other loops). A grazing ray amplifies a
+# direction's rounding: moving every yaw here by 2 ulps moves the ranges by at most
+# 1.3e-13 relative; 1e-11 leaves two decades. Zero ranges (inside a wall) need the
+# absolute 1e-12 m; no-returns (inf) must match exactly.
+RANGE_RTOL, RANGE_ATOL_M = 1e-11, 1e-12
+
+
+@pytest.mark.numerics
 def test_batches_and_single_scans_give_the_same_ranges():
     # Large batches run in parallel over poses, single scans on the calling thread; both
     # march four beams side by side, so beam counts that are not a multiple of four too.
     # A batch is cast block by block of the map, whatever its order: reversed poses give
-    # the reversed ranges.
+    # the reversed ranges (to rounding: see RANGE_RTOL).
     grid = _room(0.1)
     rng = np.random.default_rng(5)
     poses = np.c_[rng.uniform(0.5, 9.5, (200, 2)), rng.uniform(-3, 3, 200)]
@@ -123,13 +133,15 @@ def test_batches_and_single_scans_give_the_same_ranges():
         spec = LidarSpec(beams=beams, max_range_m=20.0)
         batch = raycast(grid, poses, spec)
         singles = np.stack([raycast(grid, pose, spec) for pose in poses[:20]])
-        np.testing.assert_array_equal(batch[:20], singles)
-        np.testing.assert_array_equal(raycast(grid, poses[::-1], spec), batch[::-1])
+        close = {"rtol": RANGE_RTOL, "atol": RANGE_ATOL_M}
+        np.testing.assert_allclose(batch[:20], singles, **close)
+        np.testing.assert_allclose(raycast(grid, poses[::-1], spec), batch[::-1], **close)
 
 
-def test_cast_one_gives_the_batch_ranges_bit_for_bit():
-    # A simulator's scan takes the one-pose path (floats in, no batch set-up), yaws out
-    # of range included.
+@pytest.mark.numerics
+def test_cast_one_gives_the_batch_ranges_within_rounding():
+    # A simulator's scan takes the one-pose path (floats in, no batch set-up, libm's cos
+    # and sin), yaws out of range included: the batch's ranges within RANGE_RTOL.
     from worlds.raycast import RayCaster
 
     grid = _room(0.1)
@@ -138,4 +150,4 @@ def test_cast_one_gives_the_batch_ranges_bit_for_bit():
     caster = RayCaster(grid, LidarSpec(beams=45, max_range_m=20.0))
     batch = caster.cast(poses)
     singles = np.stack([caster.cast_one(*pose.tolist()) for pose in poses])
-    np.testing.assert_array_equal(singles, batch)
+    np.testing.assert_allclose(singles, batch, rtol=RANGE_RTOL, atol=RANGE_ATOL_M)

@@ -81,6 +81,19 @@ def assert_poses_close(got: np.ndarray, want: np.ndarray) -> None:
     np.testing.assert_allclose(angle_diff(got[..., 2], want[..., 2]), 0.0, atol=ATOL_YAW_RAD)
 
 
+def assert_same_poses_to_rounding(got: np.ndarray, want: np.ndarray, atol_xy_m: float) -> None:
+    """The one-pose path (libm's cos and sin) against the array path (numpy's, SIMD kernels
+    on AVX-512): each within 1 ulp of the exact value, so 2 ulps (4.4e-16) apart, times
+    the coordinates they multiply; x, y may cancel to near 0, hence ``atol_xy_m``. Yaws
+    take the same additions and wrap on both paths, rounded at the scale of the sum
+    wrapped (up to 80 rad here, ulp 1.4e-14): 1e-13; a yaw on the other side of +-pi
+    would be 2 pi off."""
+    got, want = np.asarray(got), np.asarray(want)
+    assert got.shape == want.shape
+    np.testing.assert_allclose(got[..., :2], want[..., :2], rtol=1e-12, atol=atol_xy_m)
+    np.testing.assert_allclose(got[..., 2], want[..., 2], rtol=1e-12, atol=1e-13)
+
+
 def assert_in_range(a: np.ndarray) -> None:
     a = np.asarray(a)
     assert np.all(a > -np.pi), a[a <= -np.pi]
@@ -278,6 +291,7 @@ def test_compose_does_not_edit_inputs() -> None:
     np.testing.assert_array_equal(b, b0)
 
 
+@pytest.mark.numerics
 @EXAMPLES
 @given(pose_arrays(), pose_arrays(n=1))
 def test_compose_broadcasts_single_pose(ps: np.ndarray, one: np.ndarray) -> None:
@@ -288,8 +302,10 @@ def test_compose_broadcasts_single_pose(ps: np.ndarray, one: np.ndarray) -> None
     got_right = compose(ps, q)
     assert got_left.shape == ps.shape
     assert got_right.shape == ps.shape
-    np.testing.assert_array_equal(got_left, want_left)
-    np.testing.assert_array_equal(got_right, want_right)
+    # The loop takes the one-pose path: positions up to 1 km, so 2 ulps of cos times 1e3 m
+    # (4.4e-13 m) plus the sum's rounding; 1e-11 m leaves a margin.
+    assert_same_poses_to_rounding(got_left, want_left, atol_xy_m=1e-11)
+    assert_same_poses_to_rounding(got_right, want_right, atol_xy_m=1e-11)
     assert_poses_close(relative(q, compose(q, ps)), ps)
 
 
@@ -426,9 +442,11 @@ def test_segment_lengths_of_points_and_poses():
     assert segment_lengths(np.zeros((0, 2))).shape == (0,)
 
 
-def test_one_pose_path_is_the_array_path_bit_for_bit() -> None:
-    # compose and inverse of single (3,) poses run on Python floats: the same numbers as
-    # the array path, for yaws in and far out of range and at the wrap's edges.
+@pytest.mark.numerics
+def test_one_pose_path_is_the_array_path_within_rounding() -> None:
+    # compose and inverse of single (3,) poses run on Python floats: the array path's
+    # numbers to rounding (positions up to 50 m: 1e-12 m), for yaws in and far out of
+    # range and at the wrap's edges.
     rng = np.random.default_rng(7)
     n = 5000
     a = np.column_stack([rng.uniform(-50, 50, (n, 2)), rng.uniform(-40, 40, n)])
@@ -437,5 +455,6 @@ def test_one_pose_path_is_the_array_path_bit_for_bit() -> None:
     a[: len(edges), 2] = edges
     b[: len(edges), 2] = 0.0
     got = np.stack([compose(p, q) for p, q in zip(a, b, strict=True)])
-    np.testing.assert_array_equal(got, compose(a, b))
-    np.testing.assert_array_equal(np.stack([inverse(p) for p in a]), inverse(a))
+    assert_same_poses_to_rounding(got, compose(a, b), atol_xy_m=1e-12)
+    got = np.stack([inverse(p) for p in a])
+    assert_same_poses_to_rounding(got, inverse(a), atol_xy_m=1e-12)
