@@ -230,14 +230,12 @@ class OccupancyGrid:
         Horizontal runs of cells are found per row and runs with the same column span in
         consecutive rows merge into one rectangle, so a straight wall becomes one box.
         """
-        boxes = merged_boxes(self, self.occupied, "map") + merged_boxes(
-            self, self.unknown, UNKNOWN_KIND
+        res, origin = self.resolution_m, self.origin
+        boxes = merged_boxes(self.occupied, res, origin, "map") + merged_boxes(
+            self.unknown, res, origin, UNKNOWN_KIND
         )
         h, w = self.shape
-        res = self.resolution_m
-        corners = transform_points(
-            self.origin, [[0, 0], [w * res, 0], [w * res, h * res], [0, h * res]]
-        )
+        corners = transform_points(origin, [[0, 0], [w * res, 0], [w * res, h * res], [0, h * res]])
         bounds = (*corners.min(axis=0), *corners.max(axis=0))
         return World(name=name, bounds=tuple(float(b) for b in bounds), obstacles=boxes)
 
@@ -361,7 +359,7 @@ def load_map_values(yaml_path: str | Path) -> MapValues:
     """Read a ROS ``map_server`` map (YAML + image) into the cell values ``map_server`` serves.
 
     Every mode of :data:`MAP_MODES` with nav2's rules, ``negate``, thresholds and origin;
-    what a cost layer written by :meth:`quality.alignability_map.AlignabilityMap.save_layer`
+    what a cost layer written by :meth:`quality.alignability.layers.AlignabilityMap.save_layer`
     reads back with.
 
     Raises:

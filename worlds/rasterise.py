@@ -8,16 +8,11 @@ World frame, metres; cells ``[iy, ix]`` with row 0 at the bottom.
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING
-
 import numpy as np
 from numpy.typing import NDArray
 
 from worlds.se2 import transform_points
 from worlds.world import UNKNOWN_KIND, Box, World, boxes_contain
-
-if TYPE_CHECKING:
-    from worlds.grid import OccupancyGrid
 
 
 def box_cover(
@@ -109,9 +104,18 @@ def _aligned_cover(
     return diff.cumsum(axis=0).cumsum(axis=1)[:h, :w] > 0
 
 
-def merged_boxes(grid: OccupancyGrid, solid: NDArray[np.bool_], kind: str) -> tuple[Box, ...]:
-    """Boxes of ``kind`` covering the true cells of ``solid``: row runs merged across rows."""
-    h, w = grid.shape
+def merged_boxes(
+    solid: NDArray[np.bool_], resolution_m: float, origin: NDArray[np.float64], kind: str
+) -> tuple[Box, ...]:
+    """Boxes of ``kind`` covering the true cells of ``solid``: row runs merged across rows.
+
+    Args:
+        solid: ``(H, W)`` cells to cover, ``[iy, ix]`` with row 0 at the bottom.
+        resolution_m: Cell side (m).
+        origin: ``(3,)`` pose of the lower-left corner of cell ``[0, 0]``, world frame.
+        kind: The boxes' kind.
+    """
+    h, w = solid.shape
     padded = np.zeros((h, w + 2), np.int8)
     padded[:, 1:-1] = solid
     edges = np.diff(padded, axis=1)
@@ -126,10 +130,10 @@ def merged_boxes(grid: OccupancyGrid, solid: NDArray[np.bool_], kind: str) -> tu
     first = np.nonzero(new_rect)[0]
     n_rows = np.bincount(rect_id) if len(rect_id) else np.zeros(0, np.int64)
     r0, col0, col1 = rows[first], c0[first], c1[first]
-    res = grid.resolution_m
+    res = resolution_m
     centres_grid = np.stack([(col0 + col1) / 2.0 * res, (r0 + n_rows / 2.0) * res], axis=-1)
-    centres = transform_points(grid.origin, centres_grid.reshape(-1, 2))
-    yaw = float(grid.origin[2])
+    centres = transform_points(origin, centres_grid.reshape(-1, 2))
+    yaw = float(origin[2])
     return tuple(
         Box(float(cx), float(cy), yaw, float(lx), float(ly), kind)
         for (cx, cy), lx, ly in zip(centres, (col1 - col0) * res, n_rows * res, strict=True)

@@ -1,0 +1,181 @@
+"""ROS 2 bags: a recorded run reads back with rosbags (types, frames, stamps), and replaying
+it with the same localiser and seed repeats the live run; bags without the topics are refused."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from helpers import ell_world
+from rosbags.highlevel import AnyReader
+from typer.testing import CliRunner
+
+from testbed.cli.main import app
+from testbed.experiments.results import RESULT_FILES
+from testbed.experiments.spec import ExperimentConfig
+from testbed.io.bag_messages import typestore
+from testbed.io.bags import BagTopics, record_run, replay_bag
+from testbed.localisation.config import MCLConfig
+from worlds import LidarSpec
+from worlds.config import from_mapping
+from worlds.errors import InputError
+
+runner = CliRunner()
+
+EXPECTED_TYPES = {
+    "/scan": "sensor_msgs/msg/LaserScan",
+    "/odom": "nav_msgs/msg/Odometry",
+    "/tf": "tf2_msgs/msg/TFMessage",
+    "/ground_truth": "geometry_msgs/msg/PoseStamped",
+    "/initialpose": "geometry_msgs/msg/PoseWithCovarianceStamped",
+    "/estimate": "geometry_msgs/msg/PoseWithCovarianceStamped",
+}
+
+
+@pytest.fixture(scope="module")
+def config(tmp_path_factory):
+    world = ell_world().save(tmp_path_factory.mktemp("world") / "ell.yaml")
+    return ExperimentConfig(
+        world=str(world),
+        seed=3,
+        lidar=LidarSpec(beams=90, max_range_m=12.0),
+        mcl=MCLConfig(min_particles=200, max_particles=300),
+    )
+
+
+@pytest.fixture(scope="module")
+def recording(config, tmp_path_factory):
+    return record_run(config, tmp_path_factory.mktemp("rec") / "run")
+
+
+def _messages(bag):
+    with AnyReader([bag], default_typestore=typestore()) as reader:
+        types = {c.topic: c.msgtype for c in reader.connections}
+        msgs = {topic: [] for topic in types}
+        for conn, t_ns, raw in reader.messages():
+            msgs[conn.topic].append((t_ns, reader.deserialize(raw, conn.msgtype)))
+    return types, msgs
+
+
+def test_the_bag_reads_back_with_types_frames_and_stamps(recording):
+    folder = recording.folder
+    for name in (*RESULT_FILES, "map.yaml", "map.pgm"):
+        assert (folder / name).exists(), name
+    types, msgs = _messages(recording.bag)
+    assert types == EXPECTED_TYPES
+    result = recording.result
+    steps = len(result.t_s)
+    stamps = np.round(result.t_s * 1e9).astype(np.int64)
+    for topic in ("/scan", "/odom", "/tf", "/ground_truth", "/estimate"):
+        assert len(msgs[topic]) == steps, topic
+        t_ns = np.array([t for t, _ in msgs[topic]])
+        header_ns = np.array(
+            [
+                (m.transforms[0] if topic == "/tf" else m).header.stamp.sec * 10**9
+                + (m.transforms[0] if topic == "/tf" else m).header.stamp.nanosec
+                for _, m in msgs[topic]
+            ]
+        )
+        np.testing.assert_array_equal(t_ns, stamps)
+        np.testing.assert_array_equal(header_ns, stamps)
+    assert recording.messages == 5 * steps + 1
+    scan = msgs["/scan"][3][1]
+    assert scan.header.frame_id == "base_link" and len(scan.ranges) == 90
+    assert scan.range_max == pytest.approx(12.0)
+    odom = msgs["/odom"][3][1]
+    assert (odom.header.frame_id, odom.child_frame_id) == ("odom", "base_link")
+    tf = msgs["/tf"][3][1].transforms[0]
+    assert (tf.header.frame_id, tf.child_frame_id) == ("odom", "base_link")
+    assert tf.transform.translation.x == odom.pose.pose.position.x
+    truth = msgs["/ground_truth"][3][1]
+    assert truth.header.frame_id == "map"
+    assert truth.pose.position.x == pytest.approx(result.pose_true[3, 0], abs=1e-12)
+    qz, qw = truth.pose.orientation.z, truth.pose.orientation.w
+    assert 2.0 * np.arctan2(qz, qw) == pytest.approx(result.pose_true[3, 2], abs=1e-9)
+    ((t0, initial),) = msgs["/initialpose"]
+    assert t0 == 0 and initial.header.frame_id == "map"
+    cov = np.asarray(initial.pose.covariance).reshape(6, 6)
+    assert cov[0, 0] == pytest.approx(0.01) and cov[5, 5] == pytest.approx(0.0025)
+
+
+def test_replay_with_the_same_localiser_and_seed_repeats_the_live_run(recording, config, tmp_path):
+    replay = replay_bag(recording.bag, config, tmp_path / "replay")
+    live, again = recording.result, replay.result
+    # The filter took the same path: the same particle counts and covariances, bit for bit.
+    np.testing.assert_array_equal(again.n_particles, live.n_particles)
+    np.testing.assert_array_equal(again.cov, live.cov)
+    # The estimate carried forward by odometry between updates reads the odometry through
+    # the bag's quaternions: the same to rounding.
+    np.testing.assert_allclose(again.pose_est, live.pose_est, rtol=0.0, atol=1e-12)
+    np.testing.assert_allclose(again.error_m, live.error_m, rtol=0.0, atol=1e-12)
+    for name in RESULT_FILES:
+        assert (tmp_path / "replay" / name).exists(), name
+
+
+def test_mcap_storage_and_another_localiser_on_the_bag(config, tmp_path):
+    rec = record_run(config, tmp_path / "mcap", BagTopics(storage="mcap"))
+    assert any(p.suffix == ".mcap" for p in rec.bag.iterdir())
+    ekf = from_mapping(ExperimentConfig, {"localiser": {"name": "icp_ekf"}}, config)
+    replay = replay_bag(rec.bag, ekf, tmp_path / "ekf")
+    assert np.all(replay.result.n_particles == 0)
+    assert replay.result.summary().ape_rmse_m < 0.1
+
+
+def test_replay_without_ground_truth_writes_the_estimate(recording, config, tmp_path):
+    topics = BagTopics(ground_truth="/no_truth")
+    replay = replay_bag(recording.bag, config, tmp_path / "r", topics=topics)
+    assert replay.result is None and len(replay.t_s) == len(recording.result.t_s)
+    assert (tmp_path / "r" / "estimate.tum").exists()
+
+
+@pytest.mark.parametrize(
+    ("topics", "words"),
+    [
+        ({"scan": "/laser"}, "the bag has no scan topic '/laser'"),
+        ({"odom": "/ground_truth"}, "is geometry_msgs/msg/PoseStamped, not nav_msgs/msg/Odometry"),
+    ],
+)
+def test_a_bag_without_the_topics_is_refused(recording, config, tmp_path, topics, words):
+    with pytest.raises(InputError, match="bag") as info:
+        replay_bag(recording.bag, config, tmp_path / "r", topics=BagTopics(**topics))
+    assert words in str(info.value)
+    assert not (tmp_path / "r").exists()  # nothing half-written
+
+
+def test_cli_record_then_replay(config, tmp_path):
+    spec = tmp_path / "spec.yaml"
+    spec.write_text(
+        f"world: {config.world}\nseed: 3\nlidar: {{beams: 90, max_range_m: 12.0}}\n"
+        "mcl: {min_particles: 200, max_particles: 300}\n"
+    )
+    rec = runner.invoke(app, ["record", "--config", str(spec), "--out", str(tmp_path / "run")])
+    assert rec.exit_code == 0, rec.output
+    bag = tmp_path / "run" / "bag"
+    args = ["replay", str(bag), "--out", str(tmp_path / "replay"), "--config", str(spec)]
+    result = runner.invoke(app, [*args, "--localiser", "helpers:DeadReckoning"])
+    assert result.exit_code == 0, result.output
+    assert "APE rmse" in result.output
+
+
+@pytest.mark.parametrize(
+    ("extra", "words"),
+    [
+        (["--scan-topic", "/laser"], "no scan topic '/laser'"),
+        (["--localiser", "nope"], "unknown localiser 'nope'"),
+        (["--initial-pose", "1,2"], "is not x,y,yaw"),
+    ],
+)
+def test_cli_replay_bad_input_is_one_line_and_exit_2(recording, tmp_path, extra, words):
+    args = ["replay", str(recording.bag), "--out", str(tmp_path / "r"), *extra]
+    result = runner.invoke(app, args)
+    assert result.exit_code == 2
+    lines = result.output.strip().splitlines()
+    assert len(lines) == 1 and words in lines[0], result.output
+
+
+def test_coral_evaluation_reads_a_bags_scans_at_their_ground_truth(recording):
+    from testbed.studies.coral import SimScans, load_scan_set
+
+    scans = load_scan_set(str(recording.bag), SimScans(), np.random.default_rng(0))
+    assert scans.name == "run" and len(scans.scans) == len(recording.result.t_s)
+    np.testing.assert_allclose(scans.poses(), recording.result.pose_true, atol=1e-9)
+    assert len(scans.scans[5].ranges_m) == 90

@@ -1,0 +1,187 @@
+"""Sweeps: spec expansion and errors, run keys, the database, and one set of numbers
+whatever the backend or worker count."""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+import sqlite3
+
+import pandas as pd
+import pytest
+from helpers import box_world, tiny_sweep
+
+from testbed.studies.compare import CompareConfig, run_comparison
+from testbed.sweeps.db import METRIC_NAMES, WALL_CLOCK_METRICS
+from testbed.sweeps.run import run_sweep, runs_of
+from testbed.sweeps.spec import sweep_from_mapping
+from worlds.errors import InputError
+
+# Metrics that must be equal between two runs of one config (wall-clock ones aside).
+SAME = [m for m in METRIC_NAMES if m not in WALL_CLOCK_METRICS]
+
+
+@pytest.fixture(scope="module")
+def room_file(tmp_path_factory):
+    return box_world().save(tmp_path_factory.mktemp("room") / "room.yaml")
+
+
+@pytest.fixture(scope="module")
+def cache_dir(tmp_path_factory):
+    return tmp_path_factory.mktemp("cache")
+
+
+@pytest.fixture(scope="module")
+def serial_db(room_file, cache_dir, tmp_path_factory):
+    """The tiny sweep run serially in this process."""
+    path = tmp_path_factory.mktemp("serial") / "runs.db"
+    outcome = run_sweep(sweep_from_mapping(tiny_sweep(room_file)), path, 1, cache_dir=cache_dir)
+    assert (outcome.total, outcome.done, outcome.failed) == (4, 4, 0)
+    return path
+
+
+def metrics(path) -> pd.DataFrame:
+    """Every run's deterministic metrics, by key."""
+    with sqlite3.connect(path) as con:
+        cols = ", ".join(["key", "status", *SAME])
+        return pd.read_sql(f"SELECT {cols} FROM runs ORDER BY key", con).set_index("key")
+
+
+def test_grid_is_a_cartesian_product_crossed_with_zip(room_file):
+    doc = tiny_sweep(room_file)
+    doc["grid"] = {"planner.weight": [0, 1, 2], "lidar.max_range_m": [4, 6]}
+    doc["zip"] = {"seeds": [1, 2], "mcl.min_particles": [100, 200]}
+    sweep = sweep_from_mapping(doc)
+    assert len(sweep.points) == 3 * 2 * 2
+    assert sweep.fields == ("planner.weight", "lidar.max_range_m", "seeds", "mcl.min_particles")
+    last = sweep.points[-1]
+    assert last.values == {
+        "planner.weight": 2,
+        "lidar.max_range_m": 6,
+        "seeds": 2,
+        "mcl.min_particles": 200,
+    }
+    assert last.config.planner.weight == 2.0 and last.config.lidar.max_range_m == 6.0
+    assert last.config.mcl.max_particles == 300  # the base's other fields stay
+
+
+@pytest.mark.parametrize(
+    ("change", "field"),
+    [
+        ({"grid": {"lidar.max_rang": [4]}}, "grid.lidar.max_rang"),
+        ({"grid": {"planner.weight": []}}, "grid.planner.weight"),
+        ({"grid": {}}, "grid"),
+        ({"grid": {"planner.weight": ["heavy"]}}, "grid.planner.weight"),
+        ({"grid": {"planner.weight": 4}}, "grid.planner.weight"),
+        ({"grid": {"seeds": [1.5]}}, "grid.seeds"),
+        ({"grid": {"world": ["atlantis"]}}, "grid.world"),
+        ({"base": {"world": "atlantis"}}, "base.world"),
+        ({"base": {"pairs": [7]}}, "base.pairs"),
+        ({"zip": {"seeds": [1, 2], "planner.seed": [0]}}, "zip"),
+        ({"zip": {"seeds": [1, 2]}, "grid": {"seeds": [1]}}, "zip.seeds"),
+        ({"colour": "red"}, "colour"),
+        ({"name": "no spaces"}, "name"),
+    ],
+)
+def test_bad_specs_name_the_field(room_file, change, field):
+    doc = {**tiny_sweep(room_file), **change}
+    if "base" in change:
+        doc["base"] = {**tiny_sweep(room_file)["base"], **change["base"]}
+    with pytest.raises(InputError) as err:
+        sweep_from_mapping(doc, source="s.yaml")
+    assert err.value.field == field and err.value.source == "s.yaml"
+    assert "\n" not in str(err.value)
+
+
+def test_runs_are_keyed_by_what_they_drive(room_file):
+    config = CompareConfig(world=str(room_file), seeds=2)
+    runs = list(runs_of(config))
+    assert [(r.planner, r.seed) for r in runs] == [
+        ("shortest", 0),
+        ("shortest", 1),
+        ("risk_aware", 0),
+        ("risk_aware", 1),
+    ]
+    assert len({r.key for r in runs}) == 4
+    heavier = {(r.planner, r.seed): r.key for r in runs_of(_weight(config, 8.0))}
+    none = {(r.planner, r.seed): r.key for r in runs_of(_weight(config, 0.0))}
+    for r in runs:
+        # A shortest path does not depend on the weight; a risk weight of 0 plans one.
+        assert (heavier[r.planner, r.seed] == r.key) == (r.planner == "shortest")
+        assert none[r.planner, r.seed] == none["shortest", r.seed]
+    # Seeds beyond a comparison's count do not change the runs it shares.
+    more = {r.key for r in runs_of(dataclasses.replace(config, seeds=3))}
+    assert {r.key for r in runs} < more
+
+
+def test_a_rerun_skips_what_is_done_and_the_database_reads_with_pandas(
+    serial_db, room_file, cache_dir
+):
+    before = metrics(serial_db)
+    again = run_sweep(sweep_from_mapping(tiny_sweep(room_file)), serial_db, 1, cache_dir=cache_dir)
+    assert (again.skipped, again.done, again.failed) == (4, 0, 0)
+    pd.testing.assert_frame_equal(metrics(serial_db), before)
+    with sqlite3.connect(serial_db) as con:
+        view = pd.read_sql("SELECT * FROM sweep_results WHERE sweep = 'tiny'", con)
+        (mode,) = con.execute("PRAGMA journal_mode").fetchone()
+    assert mode == "wal"
+    # Two points of two planners and two seeds; the shortest runs serve both weights.
+    assert len(view) == 8 and view.key.nunique() == 4
+    assert set(view.status) == {"done"} and view.code_version.str.len().min() > 0
+    assert (view.ape_rmse_m < 0.3).all() and view.success.all()
+    weights = view.point_values.map(lambda v: json.loads(v)["planner.weight"])
+    risk = view[(view.planner == "risk_aware") & (weights == 4)]
+    assert (risk.weight == 4.0).all() and (view[view.planner == "shortest"].weight == 0.0).all()
+
+
+@pytest.mark.slow
+def test_two_workers_give_the_same_numbers(serial_db, room_file, cache_dir, tmp_path):
+    path = tmp_path / "pool.db"
+    outcome = run_sweep(sweep_from_mapping(tiny_sweep(room_file)), path, 2, cache_dir=cache_dir)
+    assert outcome.done == 4
+    pd.testing.assert_frame_equal(metrics(path), metrics(serial_db))
+
+
+@pytest.mark.slow
+def test_ray_gives_the_same_numbers(serial_db, room_file, cache_dir, tmp_path):
+    pytest.importorskip("ray")
+    path = tmp_path / "ray.db"
+    sweep = sweep_from_mapping(tiny_sweep(room_file))
+    outcome = run_sweep(sweep, path, 2, backend="ray", cache_dir=cache_dir)
+    assert outcome.done == 4
+    pd.testing.assert_frame_equal(metrics(path), metrics(serial_db))
+
+
+def test_the_comparison_is_a_one_point_sweep(serial_db, room_file, cache_dir):
+    """``testbed compare``'s runs are the sweep's runs: same keys' numbers."""
+    point = sweep_from_mapping(tiny_sweep(room_file)).points[1]
+    comparison = run_comparison(point.config, cache_dir=cache_dir)
+    by_run = {(r.planner, r.seed): r.key for r in runs_of(point.config)}
+    stored = metrics(serial_db)
+    for row in comparison.rows():
+        db_row = stored.loc[by_run[row.planner, row.seed]]
+        for name in ("ape_rmse_m", "ape_max_m", "path_length_m", "cost_integral"):
+            assert math.isclose(db_row[name], getattr(row, name), rel_tol=0, abs_tol=0)
+
+
+def test_failed_runs_are_recorded_and_retried(room_file, cache_dir, tmp_path):
+    doc = tiny_sweep(room_file, seeds=1)
+    # The start, 0.8 m from a wall, is in collision at a 0.85 m planning radius: no path.
+    doc["base"]["robot"] = {"planning_margin_m": 0.6}
+    sweep = sweep_from_mapping(doc)
+    path = tmp_path / "failed.db"
+    first = run_sweep(sweep, path, 1, cache_dir=cache_dir)
+    assert first.failed == first.total == 2
+    with sqlite3.connect(path) as con:
+        errors = [e for (e,) in con.execute("SELECT error FROM runs WHERE status = 'failed'")]
+    assert len(errors) == 2 and all("in collision" in e for e in errors)
+    assert run_sweep(sweep, path, 1, cache_dir=cache_dir).skipped == 2
+    retried = run_sweep(sweep, path, 1, retry_failed=True, cache_dir=cache_dir)
+    assert (retried.skipped, retried.failed) == (0, 2)
+    with sqlite3.connect(path) as con:
+        assert con.execute("SELECT COUNT(*) FROM runs").fetchone() == (2,)
+
+
+def _weight(config: CompareConfig, weight: float) -> CompareConfig:
+    return dataclasses.replace(config, planner=dataclasses.replace(config.planner, weight=weight))
