@@ -26,7 +26,7 @@ import json
 import sys
 from collections.abc import Callable
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Any, Protocol
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -37,14 +37,36 @@ from testbed.localisation.protocol import Localiser, missing_methods
 from worlds.config import stage
 from worlds.errors import InputError
 from worlds.grid import OccupancyGrid
-from worlds.lidar import Scan
+from worlds.lidar import LidarSpec, Scan
 
 if TYPE_CHECKING:
-    from testbed.experiments.spec import ExperimentConfig
+    from testbed.localisation.config import MCLConfig
+    from testbed.localisation.icp_ekf import IcpEkfConfig
+
+
+class LocaliserSections(Protocol):
+    """The sections of the experiment spec that building a localiser reads.
+
+    :class:`~testbed.experiments.spec.ExperimentConfig` has them; naming them here keeps
+    this package below the spec that names its localiser (no import circle).
+    """
+
+    @property
+    def lidar(self) -> LidarSpec: ...
+
+    @property
+    def mcl(self) -> MCLConfig: ...
+
+    @property
+    def icp_ekf(self) -> IcpEkfConfig: ...
+
+    @property
+    def localiser(self) -> LocaliserSpec: ...
+
 
 # A built-in or registered localiser: ``factory(grid, config, rng)`` with the robot's map,
-# the whole experiment spec (for the localiser's own section) and its random stream.
-Factory = Callable[[OccupancyGrid, "ExperimentConfig", np.random.Generator], Localiser]
+# the experiment spec (for the localiser's own section) and its random stream.
+Factory = Callable[[OccupancyGrid, LocaliserSections, np.random.Generator], Localiser]
 
 
 class MclLocaliser:
@@ -91,11 +113,11 @@ class MclLocaliser:
         return self.mcl.log_likelihoods(poses, scan)
 
 
-def _mcl(grid: OccupancyGrid, config: ExperimentConfig, rng: np.random.Generator) -> Localiser:
+def _mcl(grid: OccupancyGrid, config: LocaliserSections, rng: np.random.Generator) -> Localiser:
     return MclLocaliser(MonteCarloLocalizer(grid, config.lidar, config.mcl, rng=rng))
 
 
-def _icp_ekf(grid: OccupancyGrid, config: ExperimentConfig, rng: np.random.Generator) -> Localiser:
+def _icp_ekf(grid: OccupancyGrid, config: LocaliserSections, rng: np.random.Generator) -> Localiser:
     from testbed.localisation.icp_ekf import IcpEkfLocaliser
 
     return IcpEkfLocaliser(grid, config.lidar, config.icp_ekf)
@@ -229,7 +251,7 @@ class LocaliserSpec:
 
 
 def make_localiser(
-    config: ExperimentConfig, grid: OccupancyGrid, rng: np.random.Generator
+    config: LocaliserSections, grid: OccupancyGrid, rng: np.random.Generator
 ) -> Localiser:
     """The localiser ``config.localiser`` names, on ``grid``, drawing from ``rng``.
 
