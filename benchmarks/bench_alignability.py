@@ -15,7 +15,7 @@ from rich.console import Console
 from rich.table import Table
 from timing import best_seconds, load_note
 
-from quality.alignability_map import (
+from quality.alignability.layers import (
     AlignabilityConfig,
     MapContext,
     build_alignability_map,

@@ -12,9 +12,9 @@ from rich.table import Table
 from scipy.spatial import cKDTree
 from timing import best_seconds
 
-from quality.coral import ENTROPY_CONST_2D, Coral, coral
-from quality.scorers import point_to_line, point_to_point
-from testbed.experiments.coral_eval import SimScans, simulate_scans
+from quality.coral.entropy import ENTROPY_CONST_2D, Coral, coral
+from quality.coral.scorers import point_to_line, point_to_point
+from testbed.studies.coral import SimScans, simulate_scans
 from worlds import LidarSpec
 from worlds.catalog import resolve_world
 

@@ -17,7 +17,7 @@ from rich.console import Console
 from rich.table import Table
 from timing import best_seconds
 
-from quality.alignability_map import AlignabilityConfig, build_alignability_map, layer_cells
+from quality.alignability.layers import AlignabilityConfig, build_alignability_map, layer_cells
 from testbed.experiments.spec import study_lidar
 from worlds import FREE, OCCUPIED, OccupancyGrid
 from worlds.catalog import resolve_grid, resolve_world

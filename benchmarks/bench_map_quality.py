@@ -5,13 +5,13 @@ The map is 1000 x 1000 cells: the Intel Research Lab map (``../shared/data/maps`
 
 * inference: one network call per patch and a per-patch slice-add into the map (the
   textbook loop), against batched reconstruction and one ``index_add_`` scatter;
-* the mapping-defect detector (:mod:`quality.map_detector`, untrained weights: its cost
+* the mapping-defect detector (:mod:`quality.maps.detector`, untrained weights: its cost
   does not depend on them) scoring the whole map in one forward pass, against the same
   loop and against the batched VAE, timed in turns with it;
 * accumulation alone: the per-patch slice-add loop against the scatter, same losses.
 
 Run with ``make bench``. torch runs on one CPU thread, as in training and scoring
-(:func:`quality.map_vae.torch_session`).
+(:func:`quality.maps.vae_net.torch_session`).
 """
 
 import argparse
@@ -24,9 +24,9 @@ from rich.console import Console
 from rich.table import Table
 from timing import best_seconds, median_ratio, median_seconds, rounds_of
 
-from quality.map_detector import DefectDetector, DefectNet, DetectorConfig
-from quality.map_quality import train_vae
-from quality.map_vae import VAEConfig, cell_losses, remap_cells, scored_origins, torch_session
+from quality.maps.detector import DefectDetector, DefectNet, DetectorConfig
+from quality.maps.vae import train_vae
+from quality.maps.vae_net import VAEConfig, cell_losses, remap_cells, scored_origins, torch_session
 from worlds.catalog import resolve_grid
 from worlds.grid import OccupancyGrid
 

@@ -19,10 +19,10 @@ from rich.console import Console
 from rich.table import Table
 from timing import load_note
 
-from testbed.experiments import sweep_cache
-from testbed.experiments.sweep import execute, run_sweep, runs_of
-from testbed.experiments.sweep_db import METRIC_NAMES, WALL_CLOCK_METRICS
-from testbed.experiments.sweep_spec import sweep_from_mapping
+from testbed.experiments import cache
+from testbed.sweeps.db import METRIC_NAMES, WALL_CLOCK_METRICS
+from testbed.sweeps.run import execute, run_sweep, runs_of
+from testbed.sweeps.spec import sweep_from_mapping
 from worlds.errors import InputError
 
 PAIRS = [0, 1, 2]
@@ -52,7 +52,7 @@ def cache_saving(sweep):
     runs = [r for r in runs_of(sweep.points[0].config) if r.planner == "risk_aware"][:CACHE_RUNS]
     cold, warm = [], []
     for run in runs:
-        sweep_cache.clear()
+        cache.clear()
         cold.append(execute(run).wall_s)
         warm.append(execute(run).wall_s)
     return sum(cold) / len(cold), sum(warm) / len(warm)
@@ -69,7 +69,7 @@ def main():
     rows = []
     with tempfile.TemporaryDirectory() as tmp:
         for label, backend, workers in backends:
-            sweep_cache.clear()
+            cache.clear()
             db = Path(tmp) / f"{backend}-{workers}.db"
             try:
                 outcome = run_sweep(sweep, db, workers=workers, backend=backend)

@@ -12,7 +12,7 @@ from __future__ import annotations
 import dataclasses
 from pathlib import Path
 
-from quality.alignability_map import AlignabilityConfig
+from quality.alignability.layers import AlignabilityConfig
 from testbed.experiments.alignability_layers import alignability_layers
 from testbed.experiments.spec import ExperimentConfig
 from worlds.catalog import resolve_world

@@ -10,7 +10,7 @@ Writes the study's CSVs and figure under ``results/alignability-vs-error/``::
 
 from pathlib import Path
 
-from testbed.experiments.alignability_study import StudyConfig, run_study, write_study
+from testbed.studies.alignability import StudyConfig, run_study, write_study
 
 OUT = Path("results/alignability-vs-error")
 

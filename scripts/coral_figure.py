@@ -19,8 +19,8 @@ from pathlib import Path
 
 import numpy as np
 
-from testbed.experiments.coral_eval import EvalConfig, load_scan_set, run_coral_eval
 from testbed.figures.coral import plot_disagreement
+from testbed.studies.coral import EvalConfig, load_scan_set, run_coral_eval
 from worlds.se2 import compose, transform_points
 
 LASER = Path(__file__).resolve().parents[2] / "shared" / "data" / "laser"

@@ -35,13 +35,13 @@ from pathlib import Path
 import numpy as np
 from numpy.typing import NDArray
 
-from quality.coral_classifier import load_classifier
+from quality.coral.classifier import load_classifier
 from quality.granger import auroc
-from testbed.experiments.coral_eval import train_monitor_classifier
 from testbed.experiments.records import CORAL_FLAG, RunResult
 from testbed.experiments.runner import run_experiment
 from testbed.experiments.spec import ExperimentConfig
 from testbed.localisation.coral_monitor import CoralMonitor
+from testbed.studies.coral import train_monitor_classifier
 from worlds import LidarSpec, Scan
 from worlds.se2 import relative
 

@@ -3,7 +3,7 @@
 For each CARMEN log, builds the benchmark's two mapping defects (``--seed``, default 0,
 the seed ``map-quality-bench`` uses) and reports per defect and context radius the
 observable share of the defect mask and the expected AP of the oracle of
-:mod:`quality.map_observability` (observable defect cells first, the rest in random
+:mod:`quality.maps.observability` (observable defect cells first, the rest in random
 order, or by stratum), and with ``--detector`` the detector's AP next to it. Writes
 ``observability.csv``. Run::
 
@@ -20,8 +20,8 @@ import argparse
 import dataclasses
 from pathlib import Path
 
-from testbed.experiments.map_build import MapBuildRun, defect_observability
-from testbed.experiments.map_quality_bench import write_csv
+from testbed.studies.log_maps import MapBuildRun, defect_observability
+from testbed.studies.map_quality import write_csv
 
 
 def main() -> None:
@@ -36,7 +36,7 @@ def main() -> None:
     args = parser.parse_args()
     score = None
     if args.detector is not None:
-        from quality.map_detector import load_detector
+        from quality.maps.detector import load_detector
 
         score = load_detector(args.detector).score_map
     rows = []

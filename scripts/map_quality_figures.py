@@ -17,10 +17,10 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from quality.map_quality import train_vae
-from quality.map_vae import VAEConfig
-from testbed.experiments.map_quality_bench import transfer_rows, write_bench, write_csv
+from quality.maps.vae import train_vae
+from quality.maps.vae_net import VAEConfig
 from testbed.figures.map_quality import plot_transfer, save_assessment
+from testbed.studies.map_quality import transfer_rows, write_bench, write_csv
 from worlds.catalog import resolve_grid
 from worlds.grid import OccupancyGrid
 

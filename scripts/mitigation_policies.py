@@ -2,14 +2,14 @@
 
 Drives the warehouse tour with the 6 m study lidar once per seed and policy, with the
 introspection monitor on, and writes ``policies.csv`` and ``policy_summary.csv``
-(:mod:`testbed.experiments.mitigation_study`). Run from the repository root::
+(:mod:`testbed.studies.mitigation`). Run from the repository root::
 
     .venv/bin/python scripts/mitigation_policies.py --laps 1 --out results/mitigation
 
 ``--merge DIR...`` instead reads the ``policies.csv`` of earlier runs (e.g. one process
 per policy) and writes the combined files to ``--out``. ``policy_stretch.csv`` counts
 the lost episodes of each pair on the stretch both runs drove
-(:func:`~testbed.experiments.mitigation_study.stretch_table`).
+(:func:`~testbed.studies.mitigation.stretch_table`).
 """
 
 from __future__ import annotations
@@ -22,15 +22,16 @@ import numpy as np
 from rich.progress import Progress
 
 from testbed.control.mitigation import POLICIES
-from testbed.experiments.alignability_study import StudyConfig, travelled
-from testbed.experiments.mitigation_study import (
+from testbed.experiments.metrics import travelled
+from testbed.experiments.spec import load_spec
+from testbed.studies.alignability import StudyConfig
+from testbed.studies.mitigation import (
     policy_table,
     read_policies,
     run_policies,
     stretch_table,
     write_policies,
 )
-from testbed.experiments.spec import load_spec
 
 
 def main() -> None:

@@ -1,7 +1,7 @@
 """Score the introspection monitor on saved runs, against scan-to-scan CorAl.
 
 Reads the ``<policy>-<seed>.npz`` series that ``scripts/mitigation_policies.py`` saves
-(:func:`testbed.experiments.mitigation_study.save_series`), trains scan-to-scan CorAl's
+(:func:`testbed.studies.mitigation.save_series`), trains scan-to-scan CorAl's
 classifier on consecutive scans simulated along the world's route, scores it on the
 monitor's checks, and writes ``monitor.csv`` (ROC-AUC per component and moving average,
 the leave-one-seed-out combination, scan-to-scan; flag rates on error < 0.1 m) and
@@ -18,14 +18,14 @@ from pathlib import Path
 
 import numpy as np
 
-from quality.coral_classifier import load_classifier
-from testbed.experiments.coral_eval import train_monitor_classifier
-from testbed.experiments.monitor_eval import (
+from quality.coral.classifier import load_classifier
+from testbed.experiments.spec import ExperimentConfig, study_lidar
+from testbed.studies.coral import train_monitor_classifier
+from testbed.studies.monitor import (
     scan_to_scan_p,
     score_monitor,
     write_monitor_scores,
 )
-from testbed.experiments.spec import ExperimentConfig, study_lidar
 
 
 def main() -> None:

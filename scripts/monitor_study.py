@@ -24,15 +24,15 @@ from pathlib import Path
 
 import numpy as np
 
-from quality.coral_classifier import load_classifier
-from testbed.experiments.alignability_study import (
+from quality.coral.classifier import load_classifier
+from testbed.localisation.introspection import MonitorConfig
+from testbed.studies.alignability import (
     StudyConfig,
     assemble_study,
     study_run,
     write_study,
 )
-from testbed.experiments.coral_eval import train_monitor_classifier
-from testbed.localisation.introspection import MonitorConfig
+from testbed.studies.coral import train_monitor_classifier
 
 
 def main() -> None:

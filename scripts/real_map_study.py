@@ -3,8 +3,8 @@ the shared ROS maps (``../shared/data/maps``) with the study's 6 m lidar.
 
 Per map: ``testbed compare`` with sampled pairs (``random:N``, ``places.seed`` 0) and
 ``testbed alignability-vs-error`` on the map's automatic tour, both through the library
-(:func:`~testbed.experiments.compare.run_comparison`,
-:func:`~testbed.experiments.alignability_study.run_study`), with the default robot
+(:func:`~testbed.studies.compare.run_comparison`,
+:func:`~testbed.studies.alignability.run_study`), with the default robot
 (planning radius 0.45 m; a 0.1 m margin made pure pursuit clip door frames). Freiburg 79's
 doors are narrower than that 0.9 m disc, so its robot region is one room: its pairs keep
 only :data:`SEPARATION_M` apart. Writes one results folder per map and job under
@@ -20,8 +20,8 @@ from pathlib import Path
 
 import numpy as np
 
-from testbed.experiments.alignability_study import StudyConfig, run_study, write_study
-from testbed.experiments.compare import CompareConfig, run_comparison, save_comparison
+from testbed.studies.alignability import StudyConfig, run_study, write_study
+from testbed.studies.compare import CompareConfig, run_comparison, save_comparison
 from worlds.config import from_mapping
 
 MAPS = Path(__file__).resolve().parents[1] / ".." / "shared" / "data" / "maps"

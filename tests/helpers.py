@@ -23,7 +23,7 @@ from worlds.world import Box, World
 if TYPE_CHECKING:
     import pytest
 
-    from quality.map_vae import VAEConfig
+    from quality.maps.vae_net import VAEConfig
 
 # Wall thickness of the synthetic rooms (m).
 WALL_M = 0.2
@@ -243,7 +243,7 @@ def room_grid() -> OccupancyGrid:
 
 def tiny_vae_config(**changes: object) -> VAEConfig:
     """A map VAE that trains in a fraction of a second per epoch on :func:`room_grid`."""
-    from quality.map_vae import VAEConfig  # torch: imported only by the tests that train
+    from quality.maps.vae_net import VAEConfig  # torch: imported only by the tests that train
 
     params: dict[str, object] = {
         "patch_size": 16,

@@ -53,7 +53,7 @@ def alignability(
     """Alignability layers of a world: NPZ, per-layer ROS map PGM + YAML, and a figure."""
     import dataclasses
 
-    from quality.alignability_map import AlignabilityConfig
+    from quality.alignability.layers import AlignabilityConfig
     from testbed.experiments.alignability_layers import alignability_layers
     from testbed.experiments.spec import ExperimentConfig
     from worlds.catalog import resolve_world

@@ -46,8 +46,8 @@ def record(
 ) -> None:
     """Drive a route like `testbed drive` and write it as a ROS 2 bag (LaserScan, Odometry,
     TF, ground truth, initial pose, estimate) with the map beside it."""
-    from testbed.experiments.bags import BagTopics, record_run
     from testbed.experiments.spec import ExperimentConfig
+    from testbed.io.bags import BagTopics, record_run
     from worlds.config import from_mapping
 
     overrides = {"world": world, "route": route, "seed": seed, "localiser.name": localiser}
@@ -95,8 +95,8 @@ def replay(
 ) -> None:
     """Run a localiser offline on a bag's odometry and scans; write the results folder
     (with APE when the bag has ground truth)."""
-    from testbed.experiments.bags import BagTopics, replay_bag
     from testbed.experiments.spec import ExperimentConfig
+    from testbed.io.bags import BagTopics, replay_bag
     from worlds.config import from_mapping
     from worlds.errors import InputError
 

@@ -64,7 +64,7 @@ def compare(
     json_out: JsonOption = False,
 ) -> None:
     """Risk-aware vs shortest paths, each driven closed loop on MCL: the main experiment."""
-    from testbed.experiments.compare import CompareConfig, run_comparison, save_comparison
+    from testbed.studies.compare import CompareConfig, run_comparison, save_comparison
 
     overrides = {
         "world": world,

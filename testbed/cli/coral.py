@@ -63,7 +63,7 @@ def register(app: typer.Typer) -> None:
         """Train CorAl and the baselines on TRAIN, plot accuracy vs translation error on TEST."""
         import dataclasses
 
-        from testbed.experiments.coral_eval import EvalConfig, run_coral_eval
+        from testbed.studies.coral import EvalConfig, run_coral_eval
 
         train_specs, test_specs = _split(train), _split(test)
         config = EvalConfig(max_pairs=max_pairs, seed=seed)

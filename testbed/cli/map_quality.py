@@ -1,20 +1,20 @@
 """``testbed map-quality``, ``map-quality-bench`` and ``map-build``: map quality from the shell.
 
 ``map-quality`` trains (``--train``) or loads (``--model``) the patch VAE of
-:mod:`quality.map_quality` and writes the three-panel figure of the source study (input
+:mod:`quality.maps.vae` and writes the three-panel figure of the source study (input
 map, reconstruction loss, flagged cells in blue, top regions outlined), ``loss.npy``,
 ``flags.npy``, ``flags.png`` and the ranked regions (``regions.csv``, ``regions.json``).
 ``map-quality-bench`` trains on one map, injects defects into it and into held-out maps
-(:mod:`quality.map_defects`), builds the mapping defects of held-out CARMEN logs, and
+(:mod:`quality.maps.defects`), builds the mapping defects of held-out CARMEN logs, and
 writes ``scores.csv``, ``global_metrics.csv`` and figures. ``map-build`` builds the
 occupancy grid of a CARMEN log, optionally with a registration or loop-closure defect
-and its ground-truth mask (:mod:`testbed.experiments.map_build`).
+and its ground-truth mask (:mod:`testbed.studies.log_maps`).
 
 A map is a ROS ``map_server`` YAML, a bare map image (PNG/PGM, read with the
 ``--resolution`` and threshold options) or any world spec (rasterised as a laser-built map
 shows it: obstacle surfaces occupied, their interiors unknown): see
 :func:`worlds.catalog.resolve_grid`. The benchmark is
-:mod:`testbed.experiments.map_quality_bench`, the figures :mod:`testbed.figures.map_quality`.
+:mod:`testbed.studies.map_quality`, the figures :mod:`testbed.figures.map_quality`.
 Heavy imports (torch, matplotlib) happen inside the commands.
 """
 
@@ -31,9 +31,9 @@ from rich.table import Table
 from testbed.terminal import console, friendly_errors, progress_bar
 
 if TYPE_CHECKING:
-    from quality.map_quality import MapAssessment, MapQualityModel
-    from quality.map_vae import VAEConfig
-    from testbed.experiments.map_quality_bench import ScoreRow
+    from quality.maps.vae import MapAssessment, MapQualityModel
+    from quality.maps.vae_net import VAEConfig
+    from testbed.studies.records import ScoreRow
     from worlds.grid import OccupancyGrid
 
 SCORE_FIELDS = (
@@ -110,8 +110,8 @@ def map_build(
     resolution: Annotated[float, typer.Option(help="Cell size (m).")] = 0.05,
 ) -> None:
     """Build an occupancy grid from a laser log (ROS map YAML + PGM), optionally with a defect."""
-    from quality.map_build import MapBuildConfig
-    from testbed.experiments.map_build import MapBuildRun, write_log_maps
+    from quality.maps.build import MapBuildConfig
+    from testbed.studies.log_maps import MapBuildRun, write_log_maps
 
     run = MapBuildRun(build=MapBuildConfig(resolution_m=resolution), seed=seed)
     with progress_bar("[bold]cast scans[/]", count=True, elapsed=True) as bar:
@@ -190,8 +190,8 @@ def map_quality(
 ) -> None:
     """Flag suspicious cells of a map with a patch VAE (or the mapping-defect detector); write
     the figure, score, flags and ranked regions."""
-    from quality.map_detector import load_detector
-    from quality.map_quality import load_model
+    from quality.maps.detector import load_detector
+    from quality.maps.vae import load_model
     from testbed.figures.map_quality import save_assessment
     from worlds.catalog import resolve_grid
     from worlds.errors import InputError
@@ -323,10 +323,10 @@ def map_quality_bench(
     """Inject defects into the training and held-out maps (and build the mapping defects of
     held-out laser logs); score the VAE, the scene-normalised score, the mapping-defect
     detector and the baselines."""
-    from quality.map_detector import DetectorConfig, load_detector
-    from quality.map_quality import load_model
-    from testbed.experiments.map_build import MapBuildRun, is_log, log_maps
-    from testbed.experiments.map_quality_bench import (
+    from quality.maps.detector import DetectorConfig, load_detector
+    from quality.maps.vae import load_model
+    from testbed.studies.log_maps import MapBuildRun, is_log, log_maps
+    from testbed.studies.map_quality import (
         bench_map,
         self_supervised_detector,
         training_seeds,
@@ -393,14 +393,14 @@ def _vae_config(
     patch_size: int | None, epochs: int | None, latent: int | None, seed: int
 ) -> VAEConfig:
     """The VAE configuration: its defaults, with the options that were given."""
-    from quality.map_vae import VAEConfig
+    from quality.maps.vae_net import VAEConfig
 
     given = {"patch_size": patch_size, "epochs": epochs, "latent_dim": latent}
     return VAEConfig(seed=seed, **{k: v for k, v in given.items() if v is not None})
 
 
 def _train_with_bar(grid: OccupancyGrid, config: VAEConfig, device: str) -> MapQualityModel:
-    from quality.map_quality import train_vae
+    from quality.maps.vae import train_vae
 
     with progress_bar("[bold]train (epochs)[/]", count=True, elapsed=True) as bar:
         task = bar.add_task("train", total=config.epochs)

@@ -49,7 +49,7 @@ def regress(
 
     Exit status 1 when a check regresses or is unrecorded (unless --update), 2 on bad input.
     """
-    from testbed.experiments.regression import (
+    from testbed.studies.regression import (
         DEFAULT_BOUNDS,
         load_bounds,
         run_regression,

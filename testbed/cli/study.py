@@ -53,7 +53,7 @@ def alignability_vs_error(
     """Correlation, ahead-of-time ROC-AUC and Granger tests of every metric against the error."""
     import numpy as np
 
-    from testbed.experiments.alignability_study import (
+    from testbed.studies.alignability import (
         METRICS,
         StudyConfig,
         lapped_config,

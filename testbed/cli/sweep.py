@@ -35,8 +35,8 @@ def sweep(
     json_out: JsonOption = False,
 ) -> None:
     """Run every run of a sweep not yet in the database (rerun to resume)."""
-    from testbed.experiments.sweep import run_sweep
-    from testbed.experiments.sweep_spec import load_sweep
+    from testbed.sweeps.run import run_sweep
+    from testbed.sweeps.spec import load_sweep
 
     plan = load_sweep(spec)
     with progress_bar(
@@ -90,7 +90,7 @@ def report(
     json_out: JsonOption = False,
 ) -> None:
     """Tables by swept field, paired tests, pareto.png and CSV from a results database."""
-    from testbed.experiments.sweep_report import build_report, save_report
+    from testbed.sweeps.report import build_report, save_report
 
     result = build_report(db, sweep_name)
     folder = save_report(result, out if out is not None else Path("results") / result.sweep)

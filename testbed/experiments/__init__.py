@@ -1,6 +1,8 @@
 """Experiments: the one experiment spec (``spec``), the runner of one closed-loop drive
-(``runner``), its records and results folder (``records``, ``results``, ``metrics``), and the
-jobs built on them: the comparison of shortest and risk-aware paths (``compare``,
-``compare_stats``), the alignability-vs-error study, the localisation regression, the
-alignability-layer cache, the CorAl evaluation, the map-quality benchmark and plan queries.
-Pipelines that load data, simulate and write files live here, not in ``quality``."""
+(``runner``), its records and results folder (``records``, ``results``, ``metrics``), the
+places of a world (``places``), plan queries (``plan_query``), the alignability-layer disk
+cache (``alignability_layers``) and what one process's runs share (``cache``).
+
+What is built on them lives beside: each study in :mod:`testbed.studies`, sweeps in
+:mod:`testbed.sweeps`, bags in :mod:`testbed.io`. ``testbed.experiments.spec.ExperimentConfig``
+is the spec's public path."""

@@ -1,6 +1,6 @@
 """Alignability layers of a map, cached on disk, and their results folder.
 
-:func:`load_or_build` returns a map's :class:`~quality.alignability_map.AlignabilityMap`
+:func:`load_or_build` returns a map's :class:`~quality.alignability.layers.AlignabilityMap`
 from the cache when everything the layers depend on (grid cells and geometry, lidar,
 configuration: :func:`cache_key`) is unchanged, and builds and stores it otherwise.
 :func:`save_outputs` writes the NPZ, one ROS map per layer's cost and the figure;
@@ -21,14 +21,14 @@ from types import MappingProxyType
 import numpy as np
 import yaml
 
-from quality.alignability_map import (
+from quality.alignability.cost_ramps import CostmapConfig
+from quality.alignability.layers import (
     AlignabilityConfig,
     AlignabilityMap,
     Progress,
     build_alignability_map,
-    nav2_parameters,
 )
-from quality.cost_ramps import CostmapConfig
+from quality.alignability.nav2 import nav2_parameters
 from worlds.errors import InputError
 from worlds.grid import OccupancyGrid
 from worlds.lidar import SIMULATION_FIELDS, LidarSpec
@@ -130,7 +130,7 @@ def save_outputs(
     Files: ``alignability.npz`` (:meth:`AlignabilityMap.save`), ``layers/<name>.pgm`` and
     ``.yaml`` per layer, nav2 ``map_server`` files in ``raw`` mode
     (:meth:`AlignabilityMap.save_layer`), ``layers/nav2_params.yaml`` to serve them and
-    read them into a costmap (:func:`~quality.alignability_map.nav2_parameters`) and
+    read them into a costmap (:func:`~quality.alignability.nav2.nav2_parameters`) and
     ``alignability.png`` (:func:`testbed.figures.alignability.plot_layers`). Returns the
     paths by name (``npz``, ``figure``, ``nav2_params``, each layer).
     """

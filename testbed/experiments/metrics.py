@@ -383,3 +383,8 @@ def read_tum(path: str | Path) -> tuple[NDArray[np.float64], NDArray[np.float64]
     # atan2 can return exactly -pi; the rest of the code base keeps yaw in (-pi, pi].
     out[:, 2] = wrap_angle(out[:, 2])
     return np.array(stamps), out
+
+
+def travelled(pose_true: NDArray[np.float64]) -> NDArray[np.float64]:
+    """``(T,)`` ground-truth distance travelled up to each row (m)."""
+    return np.r_[0.0, np.cumsum(segment_lengths(pose_true))]

@@ -164,7 +164,7 @@ def _drive(
     max_steps = math.ceil(config.time_limit_s / config.dt_s - TIME_ROUNDING_STEPS)
     coral_monitor = None
     if config.coral_classifier is not None:
-        from quality.coral_classifier import load_classifier
+        from quality.coral.classifier import load_classifier
         from testbed.localisation.coral_monitor import CoralMonitor
 
         coral_monitor = CoralMonitor(load_classifier(config.coral_classifier), CORAL_FLAG)
@@ -290,7 +290,7 @@ def _mitigation(
     cfg = config.mitigation
     replan = None
     if cfg.policy == "replan_via_alignable":
-        from quality.alignability_map import costmap_for_grid
+        from quality.alignability.layers import costmap_for_grid
         from testbed.experiments.alignability_layers import load_or_build
 
         layers = load_or_build(grid, config.lidar).map

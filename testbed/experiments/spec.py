@@ -14,7 +14,7 @@ parameters, :class:`~testbed.localisation.icp_ekf.IcpEkfConfig`), ``avoidance``
 (:class:`~testbed.localisation.introspection.MonitorConfig`) and ``mitigation``
 (:class:`~testbed.control.mitigation.MitigationConfig`), beside the world, the route or
 path, the seed and the timing. ``testbed drive`` and ``testbed regress`` read it as it
-is; the comparison (:class:`~testbed.experiments.compare.CompareConfig`), the
+is; the comparison (:class:`~testbed.studies.compare.CompareConfig`), the
 alignability study and the gym env (:class:`~testbed.gym.config.NavEnvConfig`) extend it
 with their own fields. :func:`load_spec` reads a YAML file into any of them (errors name
 the file and the dotted field); :func:`~worlds.config.to_plain` gives it back as YAML
@@ -33,7 +33,7 @@ from numpy.typing import NDArray
 from pydantic import ValidationInfo, field_validator
 
 from planners import DEFAULT_PLANNER, DEFAULT_WEIGHT, PLANNERS
-from quality.alignability_map import LAYERS
+from quality.alignability.layers import LAYERS
 from testbed.control.local_controller import AvoidanceConfig
 from testbed.control.mitigation import MitigationConfig
 from testbed.control.pure_pursuit import PursuitConfig
@@ -107,7 +107,7 @@ class CostMapSpec:
 
     Args:
         layer: The alignability layer it comes from
-            (:data:`quality.alignability_map.LAYERS`).
+            (:data:`quality.alignability.layers.LAYERS`).
     """
 
     layer: str = "alpha_nobili"

@@ -8,8 +8,8 @@ from pathlib import Path
 import numpy as np
 from matplotlib.figure import Figure
 
-from quality.alignability_map import AlignabilityMap
-from quality.cost_ramps import CostmapConfig
+from quality.alignability.cost_ramps import CostmapConfig
+from quality.alignability.layers import AlignabilityMap
 from testbed.figures.common import save_figure
 from worlds.grid import OccupancyGrid
 

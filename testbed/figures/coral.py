@@ -10,12 +10,12 @@ import numpy as np
 from matplotlib.figure import Figure
 from numpy.typing import NDArray
 
-from quality.coral import CoralResult
-from quality.scan_pairs import PAIR_KINDS
+from quality.coral.entropy import CoralResult
+from quality.coral.scan_pairs import PAIR_KINDS
 from testbed.figures.common import save_figure
 
 if TYPE_CHECKING:
-    from testbed.experiments.coral_eval import AccuracyRow
+    from testbed.studies.records import AccuracyRow
 
 
 def plot_accuracy(rows: Sequence[AccuracyRow], path: str | Path) -> Path:

@@ -20,14 +20,14 @@ from matplotlib.figure import Figure
 from matplotlib.patches import Rectangle
 from PIL import Image
 
-from quality.map_defects import DEFECTS
+from quality.maps.defects import DEFECTS
 from testbed.figures.common import save_figure
 from worlds.grid import OccupancyGrid
 
 if TYPE_CHECKING:
-    from quality.map_quality import MapAssessment
-    from quality.map_regions import Region
-    from testbed.experiments.map_quality_bench import BenchCase, ScoreRow
+    from quality.maps.regions import Region
+    from quality.maps.vae import MapAssessment
+    from testbed.studies.records import BenchCase, ScoreRow
 
 # Display values of the map panels (gray colormap): free white, unknown grey, occupied black.
 SHOW_FREE, SHOW_UNKNOWN, SHOW_OCCUPIED = 1.0, 0.7, 0.0
@@ -204,7 +204,7 @@ def plot_transfer(
     """The VAE's mean held-out ROC-AUC on the real maps, one row per training map.
 
     Args:
-        summary: ``transfer.csv`` rows (:func:`testbed.experiments.map_quality_bench.transfer_rows`
+        summary: ``transfer.csv`` rows (:func:`testbed.studies.map_quality.transfer_rows`
             of every training map).
         trained_on: The training maps, in row order.
         path: PNG to write.

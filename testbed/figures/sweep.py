@@ -11,7 +11,7 @@ from matplotlib.figure import Figure
 from testbed.figures.common import PLANNER_COLOURS, save_figure
 
 if TYPE_CHECKING:
-    from testbed.experiments.sweep_report import FrontPoint
+    from testbed.sweeps.records import FrontPoint
 
 
 def plot_pareto(

@@ -148,7 +148,7 @@ def task_cost_layer(task: Task) -> CostLayer:
 
 @lru_cache(maxsize=len(TASKS))
 def _cost_layer(name: str) -> CostLayer:
-    from quality.alignability_map import costmap_for_grid
+    from quality.alignability.layers import costmap_for_grid
     from testbed.experiments.alignability_layers import load_or_build
 
     cfg = TASKS[name].config("train")

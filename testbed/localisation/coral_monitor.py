@@ -20,8 +20,8 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from quality.coral import Coral
-from quality.coral_classifier import AlignmentClassifier
+from quality.coral.classifier import AlignmentClassifier
+from quality.coral.entropy import Coral
 from worlds.errors import InputError
 from worlds.lidar import Scan
 from worlds.se2 import as_poses, transform_points

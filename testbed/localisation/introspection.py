@@ -40,14 +40,14 @@ from pathlib import Path
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from quality.alignability_map import AlignabilityMap
-from quality.coral import Coral
-from quality.coral_classifier import (
+from quality.alignability.layers import AlignabilityMap
+from quality.coral.classifier import (
     AlignmentClassifier,
     Perturbations,
     fit_classifier,
     training_set,
 )
+from quality.coral.entropy import Coral
 from worlds.config import Count, Flag, NonNegativeInt, Probability, stage
 from worlds.errors import InputError
 from worlds.grid import OccupancyGrid

@@ -9,7 +9,7 @@ from helpers import box_world
 from PIL import Image
 from typer.testing import CliRunner
 
-from quality.alignability_map import LAYERS
+from quality.alignability.layers import LAYERS
 from testbed.cli.alignability import register
 
 app = typer.Typer()

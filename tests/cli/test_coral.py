@@ -5,7 +5,7 @@ from helpers import box_world
 from typer.testing import CliRunner
 
 from testbed.cli.coral import register
-from testbed.experiments.coral_eval import read_accuracy_csv
+from testbed.studies.coral import read_accuracy_csv
 
 METHODS = ("coral", "p2p", "p2l", "ndt")
 

@@ -10,9 +10,9 @@ import typer
 from helpers import room_grid, scattered_world, square_room_log
 from typer.testing import CliRunner
 
-from quality.map_defects import DEFECTS
+from quality.maps.defects import DEFECTS
 from testbed.cli.map_quality import register
-from testbed.experiments.map_quality_bench import DETECTOR_METHODS, METHODS
+from testbed.studies.map_quality import DETECTOR_METHODS, METHODS
 from worlds.grid import OccupancyGrid
 
 

@@ -16,9 +16,9 @@ from helpers import box_world, tiny_sweep
 from typer.testing import CliRunner
 
 from testbed.cli.main import app
-from testbed.experiments.sweep import run_sweep
-from testbed.experiments.sweep_db import METRIC_NAMES, WALL_CLOCK_METRICS
-from testbed.experiments.sweep_spec import sweep_from_mapping
+from testbed.sweeps.db import METRIC_NAMES, WALL_CLOCK_METRICS
+from testbed.sweeps.run import run_sweep
+from testbed.sweeps.spec import sweep_from_mapping
 
 SAME = [m for m in METRIC_NAMES if m not in WALL_CLOCK_METRICS]
 

@@ -10,7 +10,7 @@ import pytest
 import yaml
 from helpers import box_world
 
-from quality.alignability_map import LAYERS, AlignabilityConfig, build_alignability_map
+from quality.alignability.layers import LAYERS, AlignabilityConfig, build_alignability_map
 from testbed.experiments.alignability_layers import (
     alignability_layers,
     cache_key,

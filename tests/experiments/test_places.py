@@ -5,9 +5,9 @@ import pytest
 from helpers import building_grid
 
 from planners import CostGrid
-from testbed.experiments.compare import CompareConfig
 from testbed.experiments.places import resolve_pairs, tour_path, tour_places
 from testbed.experiments.spec import PlacesSpec
+from testbed.studies.compare import CompareConfig
 from worlds import InputError, OccupancyGrid
 from worlds.catalog import resolve_world
 from worlds.places import free_clearance, robot_region

@@ -9,10 +9,10 @@ import yaml
 from typer.testing import CliRunner
 
 from testbed.cli.main import app
-from testbed.experiments.alignability_study import StudyConfig
-from testbed.experiments.compare import CompareConfig
 from testbed.experiments.spec import ExperimentConfig, experiment_part, load_spec
 from testbed.gym.config import NavEnvConfig
+from testbed.studies.alignability import StudyConfig
+from testbed.studies.compare import CompareConfig
 from worlds import LidarSpec, RobotSpec
 from worlds.config import expand_dotted, from_mapping, merge, to_plain
 from worlds.errors import InputError

@@ -3,7 +3,7 @@
 from helpers import box_world
 from PIL import Image
 
-from quality.alignability_map import AlignabilityConfig, build_alignability_map
+from quality.alignability.layers import AlignabilityConfig, build_alignability_map
 from testbed.figures.alignability import plot_layers
 from worlds import LidarSpec, OccupancyGrid
 

@@ -4,9 +4,9 @@ import numpy as np
 import pytest
 from helpers import box_world
 
-from quality.coral import Coral
-from testbed.experiments.coral_eval import EvalConfig, SimScans, evaluate, simulate_scans
+from quality.coral.entropy import Coral
 from testbed.figures.coral import plot_accuracy, plot_disagreement
+from testbed.studies.coral import EvalConfig, SimScans, evaluate, simulate_scans
 
 SIM = SimScans(spacing_m=0.2)
 

@@ -9,9 +9,9 @@ import numpy as np
 from helpers import box_world
 from PIL import Image
 
-from quality.map_defects import DEFECTS
-from quality.map_quality import MapAssessment
-from quality.map_regions import flag_regions
+from quality.maps.defects import DEFECTS
+from quality.maps.regions import flag_regions
+from quality.maps.vae import MapAssessment
 from testbed.figures.map_quality import (
     FLAG_RGB,
     SHOW_FREE,

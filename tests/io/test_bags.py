@@ -101,6 +101,8 @@ def test_replay_with_the_same_localiser_and_seed_repeats_the_live_run(recording,
     replay = replay_bag(recording.bag, config, tmp_path / "replay")
     live, again = recording.result, replay.result
     # The filter took the same path: the same particle counts and covariances, bit for bit.
+    # One code path on the same inputs (the live localiser saw them as the bag stores
+    # them, AsStored), the same seed, one machine: a rerun, so exact.
     np.testing.assert_array_equal(again.n_particles, live.n_particles)
     np.testing.assert_array_equal(again.cov, live.cov)
     # The estimate carried forward by odometry between updates reads the odometry through

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 from helpers import box_world
 
-from quality.alignability_map import AlignabilityConfig, build_alignability_map
+from quality.alignability.layers import AlignabilityConfig, build_alignability_map
 from testbed.experiments.runner import localiser_rng
 from testbed.localisation.config import MCLConfig
 from testbed.localisation.introspection import (

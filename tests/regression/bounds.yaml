@@ -1,4 +1,4 @@
-# Localisation-error regression bounds; see testbed/experiments/regression.py.
+# Localisation-error regression bounds; see testbed/studies/regression.py.
 # Recorded by `testbed regress --update [--localiser NAME] [--workers N]`;
 # edit scenarios by hand, then re-record.
 seeds: 5

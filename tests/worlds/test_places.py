@@ -7,7 +7,7 @@ import pytest
 import yaml
 from helpers import building_grid
 
-from quality.alignability_map import layer_cells
+from quality.alignability.layers import layer_cells
 from worlds import FREE, OCCUPIED, InputError, OccupancyGrid
 from worlds.catalog import resolve_grid, resolve_world
 from worlds.grid import known_free_space

@@ -171,7 +171,14 @@ def _numpy_value_at(amap, name, points_xy, method):
     return np.where(inside, out, fill).reshape(p.shape[:-1])
 
 
-def test_value_at_is_the_numpy_formula_bit_for_bit(small):
+@pytest.mark.numerics
+def test_value_at_is_the_numpy_formula_within_rounding(small):
+    """The compiled pass takes the numpy expressions' operations in their order (equal
+    today); nearest values are a cell's (a lookup), bilinear ones a weighted mean of up to
+    four (layer values from -29 to 200, some 0 or a log-determinant near 0): relative
+    1e-12, absolute 1e-12 bound whatever rounding another build gives the weights. The
+    points include cell edges, where the same transform feeds the same floor on both
+    sides."""
     _, _, amap = small
     moved = dataclasses.replace(amap, origin=np.array([1.3, -0.7, 0.4]))
     rng = np.random.default_rng(3)
@@ -190,8 +197,10 @@ def test_value_at_is_the_numpy_formula_bit_for_bit(small):
             ]
         )
         for name, method in itertools.product(m.names, ("bilinear", "nearest")):
-            got = m.value_at(name, points, method)
-            assert np.array_equal(got, _numpy_value_at(m, name, points, method)), (name, method)
+            got, want = m.value_at(name, points, method), _numpy_value_at(m, name, points, method)
+            np.testing.assert_allclose(
+                got, want, rtol=1e-12, atol=1e-12, err_msg=f"{name} {method}"
+            )
         assert m.value_at("overlap", points[0]).shape == ()
 
 
