@@ -17,7 +17,7 @@ ALLOWED = {
     "testbed": {"worlds", "quality", "planners"},
 }
 # Modules may not exceed this many lines (split by concern instead).
-MAX_MODULE_LINES = 520
+MAX_MODULE_LINES = 500
 
 
 def _modules(*folders: str) -> list[Path]:
@@ -29,23 +29,14 @@ def _module_name(path: Path) -> str:
     return ".".join(parts[:-1] if parts[-1] == "__init__" else parts)
 
 
-def _imports(path: Path, top_level_only: bool = False) -> set[str]:
-    """First-party modules ``path`` imports (``from a.b import c`` gives ``a.b`` and ``a.b.c``).
-
-    ``top_level_only`` keeps the imports that run when the module is imported: not those
-    inside functions or under ``if TYPE_CHECKING``.
-    """
-    tree = ast.parse(path.read_text())
-    nodes = []
-    if top_level_only:
-        nodes = [n for n in tree.body if isinstance(n, ast.Import | ast.ImportFrom)]
-    else:
-        nodes = [n for n in ast.walk(tree) if isinstance(n, ast.Import | ast.ImportFrom)]
+def _imports(path: Path) -> set[str]:
+    """First-party modules ``path`` imports (``from a.b import c`` gives ``a.b`` and ``a.b.c``):
+    at the top, inside functions and under ``if TYPE_CHECKING`` alike."""
     found = set()
-    for node in nodes:
+    for node in ast.walk(ast.parse(path.read_text())):
         if isinstance(node, ast.Import):
             found |= {a.name for a in node.names}
-        elif node.module and node.level == 0:
+        elif isinstance(node, ast.ImportFrom) and node.module and node.level == 0:
             found.add(node.module)
             found |= {f"{node.module}.{a.name}" for a in node.names}
     return {m for m in found if m.split(".")[0] in PACKAGES}
@@ -67,27 +58,41 @@ def test_nothing_outside_the_cli_imports_the_cli():
         assert not bad, (path, bad)
 
 
-def test_no_import_cycles_between_modules():
-    paths = {_module_name(p): p for p in _modules(*PACKAGES)}
-    graph = {
-        name: {m for m in _imports(path, top_level_only=True) if m in paths and m != name}
-        for name, path in paths.items()
-    }
+def _first_cycle(graph: dict[str, set[str]]) -> list[str] | None:
+    """A circle of ``graph`` (``[a, b, ..., a]``), or ``None`` when it has none."""
     state: dict[str, int] = {}  # 1: on the current path, 2: done
 
-    def visit(name: str, trail: list[str]) -> None:
+    def visit(name: str, trail: list[str]) -> list[str] | None:
         state[name] = 1
         for dep in sorted(graph[name]):
             if state.get(dep) == 1:
-                cycle = [*trail[trail.index(dep) :], dep] if dep in trail else [name, dep]
-                pytest.fail(f"import cycle: {' -> '.join(cycle)}")
-            if dep not in state:
-                visit(dep, [*trail, dep])
+                return [*trail[trail.index(dep) :], dep]
+            if dep not in state and (cycle := visit(dep, [*trail, dep])):
+                return cycle
         state[name] = 2
+        return None
 
     for name in sorted(graph):
-        if name not in state:
-            visit(name, [name])
+        if name not in state and (cycle := visit(name, [name])):
+            return cycle
+    return None
+
+
+def test_the_cycle_finder_finds_a_circle_and_only_a_circle():
+    assert _first_cycle({"a": {"b"}, "b": {"c"}, "c": {"a"}, "d": {"a"}}) == ["a", "b", "c", "a"]
+    assert _first_cycle({"a": {"b", "c"}, "b": {"c"}, "c": set()}) is None
+
+
+def test_no_import_cycles_between_modules():
+    """Not even through a function's import or a type hint's: a circle there is two modules
+    that each need the other, whichever one Python happens to load first."""
+    paths = {_module_name(p): p for p in _modules(*PACKAGES)}
+    graph = {
+        name: {m for m in _imports(path) if m in paths and m != name}
+        for name, path in paths.items()
+    }
+    cycle = _first_cycle(graph)
+    assert cycle is None, f"import cycle: {' -> '.join(cycle)}"
 
 
 def test_modules_stay_small():
