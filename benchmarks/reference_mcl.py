@@ -5,7 +5,8 @@ update path the library had before issue 18 made it lean: filterpy's Python-loop
 resamplers seeded through numpy's global RNG, KLD-sampling's bins found by a row-wise
 ``np.unique``, the motion model and angle wrapping in plain numpy, every pose transformed
 to the grid frame, and the weights normalised once per use. The filter's numbers are the
-same (the library's speed-ups keep them bit for bit); only the time differs. Not library
+same to rounding (the library's speed-ups keep them within a few ulps); only the time
+differs. Not library
 code: benchmarks import it to measure "today's" loop in the same run.
 """
 

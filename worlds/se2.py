@@ -64,7 +64,7 @@ def compose(a: ArrayLike, b: ArrayLike) -> NDArray[np.float64]:
     if a.shape == b.shape == (3,):
         # One pose each (the loop's every step): the same arithmetic on Python floats,
         # in the same order, without numpy's per-call overhead; math's cos and sin are
-        # numpy's bit for bit (``tests/worlds/test_se2.py`` checks it).
+        # libm's, numpy's may differ in the last bit (``tests/worlds/test_se2.py`` bounds it).
         (xa, ya, ta), (xb, yb, tb) = a.tolist(), b.tolist()
         c, s = math.cos(ta), math.sin(ta)
         return np.array([xa + c * xb - s * yb, ya + s * xb + c * yb, wrap_float(ta + tb)])

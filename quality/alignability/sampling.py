@@ -26,7 +26,7 @@ def sample_layer(values, evaluated, g, fill, nearest):
     One compiled pass: each point's floats go through the operations, in the order, of
     the numpy expressions this replaced (the four corner terms summed from 0 in the order
     (0, 0), (1, 0), (0, 1), (1, 1); ``tests/quality/alignability/test_layers.py`` checks them
-    bit for bit), without their 30-odd array temporaries (0.14 ms for one point).
+    to rounding), without their 30-odd array temporaries (0.14 ms for one point).
     """
     h, w = values.shape
     out = np.empty(g.shape[0])

@@ -1,10 +1,11 @@
-"""The particle filter's log-weight arithmetic, compiled and equal to numpy's bit for bit.
+"""The particle filter's log-weight arithmetic, compiled, equal to numpy's to rounding.
 
 :func:`weigh` does one MCL update's weight bookkeeping (normalised prior, posterior,
 evidence, normalised weights) in a single pass. Its sums reproduce numpy's pairwise
-summation exactly (:func:`pairwise_sum`), so the compiled filter draws the same particles
-as the numpy one from the same generator. :func:`logsumexp` and :func:`normalised` are the
-numpy reference forms it is tested against.
+summation exactly (:func:`pairwise_sum`); its ``exp`` and ``log`` are libm's, which differ
+from numpy's SIMD kernels (AVX-512 ones on CPUs that have it) in the last bit, so its
+numbers are numpy's within a few ulps (``tests/README.md``). :func:`logsumexp` and
+:func:`normalised` are the numpy reference forms it is tested against.
 """
 
 from __future__ import annotations
@@ -21,7 +22,7 @@ PAIRWISE_BLOCK = 128
 
 @numba.njit(cache=True)
 def weigh(log_w, log_lik, squash, prior_sum):
-    """The update's weight arithmetic, numpy's numbers bit for bit.
+    """The update's weight arithmetic, numpy's numbers to a few ulps.
 
     ``log_prior = log_w - logsumexp(log_w)``, ``log_post = log_prior + log_lik / squash``
     and the normalised ``log_post - logsumexp(log_post)`` with its weights (as

@@ -188,9 +188,10 @@ def motion_draws(
 @numba.njit(cache=True)
 def move_particles(q, e, rot1, trans, rot2, s1, st, s2):
     """Every particle of ``q`` moved by its noisy increment (``e``: its standard normals), in
-    one compiled pass: the values of the plain numpy expressions bit for bit (``math.cos``
-    and ``math.sin`` are the C library's, as numpy's are: ``tests/sim/test_motion.py``
-    checks it; yaw wrapped as :func:`~worlds.se2.wrap_angle` does)."""
+    one compiled pass: the values of the plain numpy expressions to rounding (``math.cos``
+    and ``math.sin`` are the C library's, numpy's may be its own SIMD kernels: a last-bit
+    difference, which ``tests/sim/test_motion.py`` bounds; yaw wrapped as
+    :func:`~worlds.se2.wrap_angle` does)."""
     n = q.shape[0]
     out = np.empty((n, 3))
     for i in range(n):

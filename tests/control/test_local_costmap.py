@@ -3,6 +3,7 @@
 import math
 
 import numpy as np
+import pytest
 
 from testbed.control.local_costmap import LocalCostmap
 from worlds.lidar import Scan
@@ -38,6 +39,7 @@ def test_outside_the_window_and_without_returns_it_is_free():
     assert near.clearance(np.zeros(2)) < 0.8 + 1e-9
 
 
+@pytest.mark.numerics
 def test_few_queries_by_brute_force_give_the_distance_transforms_clearance():
     # Both take the square root of the same whole squared cell distance, then the same
     # product and difference (equal today); relative 1e-12 (absolute 1e-12 m, for the

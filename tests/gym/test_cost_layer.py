@@ -1,6 +1,7 @@
 """Cost layers: the cell under each point, the outside value, a grid's geometry."""
 
 import numpy as np
+import pytest
 
 from testbed.gym.cost_layer import CostLayer
 from worlds.grid import OccupancyGrid
@@ -15,6 +16,7 @@ def test_cost_layer_reads_the_cell_under_each_point():
     np.testing.assert_array_equal(CostLayer.on(grid, values)(pts)[:3], layer(pts)[:3])
 
 
+@pytest.mark.numerics
 def test_cost_at_one_point_is_the_layers_value_bit_for_bit():
     # Bit for bit on purpose: a cost is a lookup (the cell under the point, a discrete
     # outcome), and both paths reach the cell through the same cos and sin (numpy's, taken
