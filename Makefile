@@ -6,7 +6,7 @@ STAMP := $(VENV)/.installed
 # Optional extras `make test` installs so that their tests run rather than skip.
 EXTRAS := dev,rl,ray
 
-.PHONY: demo test test-numerics test-all bench lint format clean
+.PHONY: demo test test-numerics docs test-all bench lint format clean
 
 $(BIN)/python:
 	$(PYTHON) -m venv $(VENV)
@@ -33,6 +33,16 @@ test-numerics: $(STAMP)
 	$(NUMERICS_ENV) $(BIN)/python -c 'from numpy._core._multiarray_umath import __cpu_features__ as f; on = [k for k in ("X86_V4", "AVX512_ICL", "AVX512_SPR") if f.get(k)]; assert not on, f"numpy still uses {on}"'
 	$(NUMERICS_ENV) $(BIN)/python -m pytest -q -n auto -m numerics
 
+# The documentation site into docs/_site/ (open docs/_site/index.html); --strict: a broken
+# link, a missing page or a reference that does not resolve fails the build.
+DOCS_STAMP := $(VENV)/.docs-installed
+$(DOCS_STAMP): pyproject.toml constraints.txt $(STAMP)
+	$(BIN)/pip install --quiet -c constraints.txt -e '.[docs]'
+	touch $(DOCS_STAMP)
+
+docs: $(DOCS_STAMP)
+	NO_MKDOCS_2_WARNING=1 DISABLE_MKDOCS_2_WARNING=true $(BIN)/mkdocs build --strict --quiet -f docs/mkdocs.yml
+
 bench: $(STAMP)
 	$(BIN)/python benchmarks/run_all.py
 
@@ -45,4 +55,4 @@ format: $(STAMP)
 	$(BIN)/ruff check --fix .
 
 clean:
-	rm -rf $(VENV) results .pytest_cache
+	rm -rf $(VENV) results .pytest_cache docs/_site
