@@ -9,7 +9,7 @@ import numpy as np
 from matplotlib.figure import Figure
 from numpy.typing import NDArray
 
-from testbed.figures.common import LEGEND_BELOW, PLANNER_COLOURS, map_axes, save_figure
+from testbed.figures.common import PLANNER_COLOURS, map_axes, save_figure
 from worlds import OccupancyGrid, World
 
 # One pair's planned paths: start pose, goal pose and ``{kind: (K, 2) path}``.
@@ -35,7 +35,7 @@ def plot_comparison_paths(
         ax.plot(*goal[:2], "k*", ms=8, label="goals" if i == 0 else None)
         ax.annotate(str(i), start[:2], xytext=(3, 3), textcoords="offset points", fontsize=7)
     ax.set_title(f"{world.name}: shortest vs risk-aware (lidar {lidar_range_m:g} m)")
-    ax.legend(**LEGEND_BELOW)
+    fig.legend(loc="outside lower center", ncol=5, fontsize=8)
     return save_figure(fig, out)
 
 

@@ -9,7 +9,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from planners import PlanResult
-from testbed.figures.common import LEGEND_BELOW, map_axes, save_figure
+from testbed.figures.common import map_axes, save_figure
 from worlds import OccupancyGrid, World
 
 # Shortest red and risk-aware blue, as in the source study; the grid optimum dashed black.
@@ -41,5 +41,5 @@ def plot_plans(
     if len(first):
         ax.plot(*first[0], "go", ms=7, label="start")
         ax.plot(*first[-1], "k*", ms=10, label="goal")
-    ax.legend(**LEGEND_BELOW)
+    fig.legend(loc="outside lower center", ncol=5, fontsize=8)
     return save_figure(fig, out)
