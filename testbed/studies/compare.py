@@ -270,8 +270,10 @@ def drive(
 
 
 def save_comparison(comparison: Comparison, out_dir: str | Path) -> Path:
-    """Write ``summary.csv``, ``stats.json``, ``config.yaml``, the figures and ``runs/``."""
+    """Write ``summary.csv``, ``stats.json``, ``config.yaml``, the figures, ``runs/`` and
+    ``index.html`` (the results as a web page, :mod:`testbed.figures.pages`)."""
     from testbed.figures.compare import plot_comparison_errors, plot_comparison_paths
+    from testbed.figures.pages import write_compare_page
 
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
@@ -285,15 +287,15 @@ def save_comparison(comparison: Comparison, out_dir: str | Path) -> Path:
         folder = out / "runs" / f"{d.pair.replace('->', '-to-')}-{d.planner}-seed{d.seed}"
         save_results(d.result, d.config, folder)
     config = comparison.config
+    paths = [
+        (p.start, p.goal, {k: r.waypoints_xy for k, r in p.plans.items()}) for p in comparison.pairs
+    ]
     plot_comparison_paths(
         comparison.world,
         comparison.grid,
         comparison.cost,
         config.costmap.layer,
-        [
-            (p.start, p.goal, {k: r.waypoints_xy for k, r in p.plans.items()})
-            for p in comparison.pairs
-        ],
+        paths,
         config.lidar.max_range_m,
         out / "paths.png",
     )
@@ -311,4 +313,5 @@ def save_comparison(comparison: Comparison, out_dir: str | Path) -> Path:
         for p in comparison.pairs
     }
     plot_comparison_errors(errors, config.seeds, out / "errors.png")
+    write_compare_page(out, comparison.grid, comparison.cost, paths)
     return out

@@ -13,7 +13,8 @@ risk-aware runs), both averaged over pairs and seeds. The front is its non-domin
 points; its knee is the front point of least overhead that has :data:`KNEE_SHARE` (90 %)
 of the error reduction the front offers: where more weight stops buying error for length
 (a rule that near-equal paths whose errors differ by seed noise do not move).
-:func:`save_report` writes ``groups.csv``, ``runs.csv``, ``pareto.csv`` and ``pareto.png``.
+:func:`save_report` writes ``groups.csv``, ``runs.csv``, ``pareto.csv``, ``pareto.png`` and
+``index.html``.
 """
 
 from __future__ import annotations
@@ -134,7 +135,9 @@ def build_report(db_path: str | Path, sweep: str | None = None) -> SweepReport:
 
 
 def save_report(report: SweepReport, out_dir: str | Path) -> Path:
-    """Write ``groups.csv``, ``runs.csv``, ``pareto.csv`` and ``pareto.png``; returns the folder."""
+    """Write ``groups.csv``, ``runs.csv``, ``pareto.csv``, ``pareto.png`` and ``index.html``
+    (the report as a web page, :mod:`testbed.figures.pages`); returns the folder."""
+    from testbed.figures.pages import write_sweep_page
     from testbed.figures.sweep import plot_pareto
 
     out = Path(out_dir)
@@ -149,6 +152,7 @@ def save_report(report: SweepReport, out_dir: str | Path) -> Path:
     report.runs.to_csv(out / "runs.csv", index=False)
     pd.DataFrame([p.__dict__ for p in report.front]).to_csv(out / "pareto.csv", index=False)
     plot_pareto(report.front, report.knees, f"{report.sweep}: error vs length", out / "pareto.png")
+    write_sweep_page(out, report.sweep)
     return out
 
 

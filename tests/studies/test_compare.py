@@ -9,6 +9,7 @@ import json
 import numpy as np
 import pytest
 import yaml
+from browser import check_page
 from helpers import box_world
 
 from testbed.experiments import cache
@@ -93,6 +94,17 @@ def test_save_writes_the_results_folder(comparison, tmp_path):
     assert (out / "runs" / runs[0] / "summary.json").exists()
     for figure in ("paths.png", "errors.png"):
         assert (out / figure).stat().st_size > 10_000
+
+
+def test_the_results_page_renders_every_figure_with_the_runs_fields_on_hover(comparison, tmp_path):
+    out = save_comparison(comparison, tmp_path / "cmp")
+    page = (out / "index.html").read_text()
+    for run in (out / "runs").iterdir():
+        assert f'href="runs/{run.name}"' in page  # the table links every run's folder
+    check = check_page(out / "index.html", "ape", tmp_path / "compare.png")
+    assert check.errors == []
+    assert check.empty_figures == []
+    assert "seed 0" in check.hover_text and "APE rmse" in check.hover_text
 
 
 def _refuse(token: str) -> None:
