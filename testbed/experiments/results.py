@@ -4,7 +4,8 @@
 ``summary.json`` (a :class:`~testbed.experiments.records.RunSummary`, strict JSON),
 ``steps.csv`` (one row per control step, columns :data:`STEPS_COLUMNS`),
 ``groundtruth.tum`` / ``estimate.tum`` (``evo_ape tum groundtruth.tum estimate.tum``
-gives the same APE), ``run.npz`` (every array of the run) and ``run.png``.
+gives the same APE), ``run.npz`` (every array of the run), ``run.png`` and ``index.html``
+(the run as a web page).
 """
 
 from __future__ import annotations
@@ -55,14 +56,20 @@ def write_spec(config: object, path: str | Path) -> Path:
     return out
 
 
-def save_results(result: RunResult, config: ExperimentConfig, out_dir: str | Path) -> Path:
+def save_results(
+    result: RunResult, config: ExperimentConfig, out_dir: str | Path, page: bool = True
+) -> Path:
     """Write a run's results folder (see :data:`RESULT_FILES`); returns the folder.
 
     Args:
         result: The run.
         config: The configuration it ran with (written resolved, as ``config.yaml``).
         out_dir: Folder to write into; created if missing, files in it overwritten.
+        page: Also write ``index.html``, the run as a web page
+            (:func:`~testbed.figures.pages.write_run_page`); a comparison's runs leave it
+            to the comparison's own page.
     """
+    from testbed.figures.pages import write_run_page
     from testbed.figures.runs import plot_run  # matplotlib: imported only when plotting
 
     out = Path(out_dir)
@@ -88,6 +95,8 @@ def save_results(result: RunResult, config: ExperimentConfig, out_dir: str | Pat
         title=f"{result.world.name}: {result.outcome}, "
         f"APE rmse {summary.ape_rmse_m:.3f} m over {result.distance_m:.1f} m",
     )
+    if page:
+        write_run_page(out, result.grid)
     return out
 
 

@@ -9,6 +9,9 @@ plain plotly JSON built here, so no figure library runs in Python.
   unknown space grey and each path's pair and planner on hover; APE rmse per run, with the
   run's fields on hover; each run's error over time; ``summary.csv`` as a table, linking
   each run's folder.
+- :func:`write_run_page`: one run's folder (``testbed drive``, replay). The true and estimated
+  trajectories over the robot's map, with time and error on hover; the error over time; the
+  summary.
 - :func:`write_sweep_page`: a sweep report's folder. The error-length front per world and
   lidar range, with each point's swept fields on hover, and ``groups.csv`` as a table.
 
@@ -389,3 +392,99 @@ def _files(out: Path) -> str:
     names = sorted(p.name for p in out.iterdir() if p.name not in {"index.html", PLOTLY_FILE})
     items = "".join(f'<li><a href="{html.escape(n)}">{html.escape(n)}</a></li>' for n in names)
     return f"<ul>{items}</ul>"
+
+
+def _grid_figure_trace(grid: OccupancyGrid) -> dict:
+    """The grid as a grey heatmap (white free, black occupied, grey unknown), block-sampled."""
+    step = max(1, math.ceil(max(grid.shape) / MAX_MAP_CELLS))
+    shade = np.select([grid.free, grid.occupied], [1.0, 0.0], 0.6)[::step, ::step]
+    res = grid.resolution_m * step
+    ox, oy = grid.origin[:2]
+    return {
+        "type": "heatmap",
+        "z": shade.tolist(),
+        "x0": ox + res / 2,
+        "dx": res,
+        "y0": oy + res / 2,
+        "dy": res,
+        "colorscale": "Greys",
+        "reversescale": True,
+        "zmin": 0.0,
+        "zmax": 1.0,
+        "showscale": False,
+        "hoverinfo": "skip",
+    }
+
+
+def write_run_page(folder: str | Path, grid: OccupancyGrid) -> Path:
+    """``index.html`` of one run's results folder: the true and estimated trajectories over
+    the robot's map, with the time and error on hover; the error over time; the summary."""
+    out = Path(folder)
+    steps = np.loadtxt(out / "steps.csv", delimiter=",", skiprows=1, usecols=(0, 1, 2, 4, 5, 12))
+    steps = steps.reshape(-1, 6)[:: max(1, math.ceil(len(steps) / (2 * MAX_SERIES_POINTS)))]
+    t, x, y, x_est, y_est, error = np.round(steps, 4).T.tolist()
+    summary = json.loads((out / "summary.json").read_text())
+    hover = [f"t {a:.1f} s<br>error {e:.3f} m" for a, e in zip(t, error, strict=True)]
+    track = {
+        "data": [
+            _grid_figure_trace(grid),
+            {
+                "type": "scatter",
+                "mode": "lines",
+                "name": "truth",
+                "x": x,
+                "y": y,
+                "line": {"color": "black"},
+                "text": hover,
+                "hoverinfo": "text",
+            },
+            {
+                "type": "scatter",
+                "mode": "lines",
+                "name": "estimate",
+                "x": x_est,
+                "y": y_est,
+                "line": {"color": PLANNER_COLOURS["risk_aware"]},
+                "text": hover,
+                "hoverinfo": "text",
+            },
+        ],
+        "layout": {
+            "title": {"text": "true and estimated trajectories over the robot's map"},
+            "hovermode": "closest",
+            "xaxis": {"title": {"text": "x (m)"}, "showgrid": False},
+            "yaxis": {"title": {"text": "y (m)"}, "scaleanchor": "x", "showgrid": False},
+            "height": 600,
+        },
+    }
+    errors = {
+        "data": [
+            {
+                "type": "scatter",
+                "mode": "lines",
+                "x": t,
+                "y": error,
+                "name": "error",
+                "text": hover,
+                "hoverinfo": "text",
+            }
+        ],
+        "layout": {
+            "title": {"text": "localisation error over time"},
+            "xaxis": {"title": {"text": "t (s)"}},
+            "yaxis": {"title": {"text": "error (m)"}, "rangemode": "tozero"},
+            "height": 380,
+        },
+    }
+    rows = [{"metric": k, "value": "null" if v is None else v} for k, v in summary.items()]
+    return _page(
+        out,
+        f"Run: {out.name} ({summary.get('outcome', '')})",
+        [
+            ("Trajectory", _div("track")),
+            ("Error over time", _div("errors")),
+            ("Summary (summary.json)", _table(rows)),
+            ("Files", _files(out)),
+        ],
+        {"track": track, "errors": errors},
+    )

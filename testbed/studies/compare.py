@@ -285,7 +285,7 @@ def save_comparison(comparison: Comparison, out_dir: str | Path) -> Path:
     write_json(out / "stats.json", comparison.stats())
     for d in comparison.drives:
         folder = out / "runs" / f"{d.pair.replace('->', '-to-')}-{d.planner}-seed{d.seed}"
-        save_results(d.result, d.config, folder)
+        save_results(d.result, d.config, folder, page=False)
     config = comparison.config
     paths = [
         (p.start, p.goal, {k: r.waypoints_xy for k, r in p.plans.items()}) for p in comparison.pairs

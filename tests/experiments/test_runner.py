@@ -9,6 +9,7 @@ import json
 import numpy as np
 import pytest
 import yaml
+from browser import check_page
 from helpers import box_world, ell_world, room_walls
 
 from testbed.experiments.metrics import ape, read_tum, statistics
@@ -74,6 +75,15 @@ def test_same_seed_gives_bit_identical_runs(config, result):
         assert np.array_equal(a, b, equal_nan=a.dtype.kind == "f"), name
     other = run_experiment(dataclasses.replace(config, seed=4))
     assert not np.array_equal(result.pose_est, other.pose_est)
+
+
+def test_the_run_page_renders_its_figures_with_time_and_error_on_hover(config, result, tmp_path):
+    out = save_results(result, config, tmp_path / "run")
+    check = check_page(out / "index.html", "track", tmp_path / "run.png")
+    assert check.errors == []
+    assert check.empty_figures == []
+    assert "t 0.0 s" in check.hover_text and "error" in check.hover_text
+    assert "NaN" not in (out / "index.html").read_text()  # strict JSON: null, not NaN
 
 
 def test_progress_reports_simulated_time(config):
