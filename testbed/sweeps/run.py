@@ -349,7 +349,7 @@ def _dispatch_ray(
         if address is None:
             ray.init(num_cpus=n_workers, include_dashboard=False, log_to_driver=False)
         else:
-            ray.init(address=address, log_to_driver=False)
+            _join_cluster(ray, address)
     try:
         task = ray.remote(num_cpus=1)(execute_batch)
         folder = None if cache_dir is None else str(cache_dir)
@@ -361,6 +361,39 @@ def _dispatch_ray(
     finally:
         if started:
             ray.shutdown()
+
+
+# What a client of a token-authenticated cluster needs (Ray 2.59 and later).
+CLUSTER_HINT = (
+    "start the head there with `ray start --head --port PORT`; for a cluster with token "
+    "authentication export its RAY_AUTH_MODE=token and its token (RAY_AUTH_TOKEN, "
+    "RAY_AUTH_TOKEN_PATH or ~/.ray/auth_token; `ray get-auth-token` prints it)"
+)
+
+
+def _join_cluster(ray: Any, address: str) -> None:
+    """``ray.init(address=...)``, failing in a line: nothing listening at the address is
+    found at once (``ray.init`` would wait minutes for it), and a refused connection
+    (authentication) is one :class:`InputError` with the fix."""
+    host, _, port = address.removeprefix("ray://").rpartition(":")
+    if address != "auto" and port.isdigit():
+        try:
+            socket.create_connection((host or "127.0.0.1", int(port)), timeout=3.0).close()
+        except OSError as exc:
+            raise InputError(
+                f"nothing answers at {address}: {exc.strerror or exc}",
+                field="address",
+                hint=CLUSTER_HINT,
+            ) from None
+    try:
+        ray.init(address=address, log_to_driver=False)
+    except Exception as exc:  # Ray reports refusals as ConnectionError, RuntimeError, ...
+        first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
+        raise InputError(
+            f"cannot join the Ray cluster at {address}: {first}",
+            field="address",
+            hint=CLUSTER_HINT,
+        ) from None
 
 
 def _db_row(run: Run, record: RunRecord, version: str) -> dict[str, Any]:

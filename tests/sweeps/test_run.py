@@ -6,6 +6,7 @@ from __future__ import annotations
 import dataclasses
 import json
 import math
+import socket
 import sqlite3
 
 import pandas as pd
@@ -151,6 +152,20 @@ def test_ray_gives_the_same_numbers(serial_db, room_file, cache_dir, tmp_path):
     outcome = run_sweep(sweep, path, 2, backend="ray", cache_dir=cache_dir)
     assert outcome.done == 4
     pd.testing.assert_frame_equal(metrics(path), metrics(serial_db))
+
+
+def test_a_cluster_address_where_nothing_listens_is_one_error_at_once(room_file, tmp_path):
+    pytest.importorskip("ray")
+    with socket.socket() as s:  # a loopback port that was free a moment ago
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    sweep = sweep_from_mapping(tiny_sweep(room_file))
+    with pytest.raises(InputError) as err:
+        run_sweep(sweep, tmp_path / "r.db", 2, backend="ray", address=f"127.0.0.1:{port}")
+    # Found by connecting first, not after ray.init's minutes of retrying.
+    assert f"nothing answers at 127.0.0.1:{port}" in str(err.value)
+    assert err.value.field == "address"
+    assert "RAY_AUTH_MODE" in err.value.hint and "\n" not in str(err.value)
 
 
 def test_the_comparison_is_a_one_point_sweep(serial_db, room_file, cache_dir):
