@@ -272,30 +272,62 @@ def _batches(todo: list[Run], n_workers: int) -> list[list[Run]]:
     return [g[i : i + size] for g in groups.values() for i in range(0, len(g), size)]
 
 
+# A batch whose worker process dies (SIGKILL, out of memory) goes to a fresh pool again, at
+# most this many times in all; then its runs are recorded as failed, with the reason.
+MAX_ATTEMPTS = 3
+
+
 def _dispatch_pool(
     todo: list[Run],
     n_workers: int,
     cache_dir: str | Path | None,
     finished: Callable[[RunRecord], None],
 ) -> None:
-    """Run on a pool of fresh (spawned) processes, each keeping its own caches."""
+    """Run on a pool of fresh (spawned) processes, each keeping its own caches.
+
+    A worker that dies breaks the whole pool (``BrokenProcessPool`` for every batch not yet
+    returned): those batches go to a new pool, each at most :data:`MAX_ATTEMPTS` times. A
+    run's numbers depend on its config and seed alone, so a rerun gives the same row.
+    """
     import multiprocessing
+    from concurrent.futures.process import BrokenProcessPool
 
     context = multiprocessing.get_context("spawn")
-    pool = ProcessPoolExecutor(
-        max_workers=n_workers, mp_context=context, initializer=_die_with_parent
-    )
-    try:
-        pending = {pool.submit(execute_batch, b, cache_dir) for b in _batches(todo, n_workers)}
-        while pending:
-            done, pending = wait(pending, return_when=FIRST_COMPLETED)
-            for future in done:
-                for record in future.result():
-                    finished(record)
-    except BaseException:  # Ctrl-C: drop the queued runs, do not wait for those in flight
-        pool.shutdown(wait=False, cancel_futures=True)
-        raise
-    pool.shutdown()
+    queue = [(batch, 1) for batch in _batches(todo, n_workers)]
+    while queue:
+        pool = ProcessPoolExecutor(
+            max_workers=n_workers, mp_context=context, initializer=_die_with_parent
+        )
+        broken = []
+        try:
+            pending = {pool.submit(execute_batch, b, cache_dir): (b, n) for b, n in queue}
+            while pending:
+                done, _ = wait(pending, return_when=FIRST_COMPLETED)
+                for future in done:
+                    batch, attempt = pending.pop(future)
+                    try:
+                        records = future.result()
+                    except BrokenProcessPool:
+                        broken.append((batch, attempt))
+                        continue
+                    for record in records:
+                        finished(record)
+        except BaseException:  # Ctrl-C: drop the queued runs, do not wait for those in flight
+            pool.shutdown(wait=False, cancel_futures=True)
+            raise
+        pool.shutdown()
+        queue = [(b, n + 1) for b, n in broken if n < MAX_ATTEMPTS]
+        for batch, attempt in broken:
+            if attempt >= MAX_ATTEMPTS:
+                for run in batch:
+                    finished(_lost(run, attempt))
+
+
+def _lost(run: Run, attempts: int) -> RunRecord:
+    """The record of a run whose worker process died at every attempt."""
+    reason = f"WorkerDied: its worker process died {attempts} times (killed, or out of memory)"
+    metrics = dict.fromkeys(db.METRIC_NAMES)
+    return RunRecord(run.key, "failed", metrics, reason, _now(), 0.0, socket.gethostname())
 
 
 def _die_with_parent() -> None:

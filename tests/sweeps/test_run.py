@@ -15,7 +15,7 @@ from helpers import box_world, tiny_sweep
 
 from testbed.studies.compare import CompareConfig, run_comparison
 from testbed.sweeps.db import METRIC_NAMES, WALL_CLOCK_METRICS
-from testbed.sweeps.run import run_sweep, runs_of
+from testbed.sweeps.run import MAX_ATTEMPTS, run_sweep, runs_of
 from testbed.sweeps.spec import sweep_from_mapping
 from worlds.errors import InputError
 
@@ -166,6 +166,67 @@ def test_a_cluster_address_where_nothing_listens_is_one_error_at_once(room_file,
     assert f"nothing answers at 127.0.0.1:{port}" in str(err.value)
     assert err.value.field == "address"
     assert "RAY_AUTH_MODE" in err.value.hint and "\n" not in str(err.value)
+
+
+KILLER = """
+import os
+import signal
+from pathlib import Path
+
+from helpers import DeadReckoning
+
+
+class KillsItsWorker(DeadReckoning):
+    \"\"\"Dead reckoning whose construction SIGKILLs its own process while ``marker`` is
+    missing (``once``: and then writes it, so the run's next attempt lives).\"\"\"
+
+    def __init__(self, grid, lidar, *, rng, marker, once=True):
+        super().__init__(grid, lidar, rng=rng)
+        if not Path(marker).exists():
+            if once:
+                Path(marker).write_text("killed")
+            os.kill(os.getpid(), signal.SIGKILL)
+"""
+
+
+def _killer_sweep(room_file, tmp_path, once, seeds=2):
+    (tmp_path / "killer.py").write_text(KILLER)
+    spec = tiny_sweep(room_file, seeds=seeds)
+    spec["base"]["localiser"] = {
+        "name": f"{tmp_path / 'killer.py'}:KillsItsWorker",
+        "options": {"marker": str(tmp_path / "marker"), "once": once},
+    }
+    return sweep_from_mapping(spec)
+
+
+@pytest.mark.slow
+def test_a_killed_pool_worker_has_its_runs_retried_to_a_clean_sweeps_rows(
+    room_file, cache_dir, tmp_path
+):
+    sweep = _killer_sweep(room_file, tmp_path, once=True)
+    (tmp_path / "marker").write_text("")  # no kill: the clean sweep
+    clean = run_sweep(sweep, tmp_path / "clean.db", 1, cache_dir=cache_dir)
+    (tmp_path / "marker").unlink()  # the first localiser built kills its worker
+    killed = run_sweep(sweep, tmp_path / "killed.db", 2, cache_dir=cache_dir)
+    assert (tmp_path / "marker").read_text() == "killed"
+    assert killed.done == clean.done == 4 and killed.failed == 0
+    pd.testing.assert_frame_equal(metrics(tmp_path / "killed.db"), metrics(tmp_path / "clean.db"))
+    with sqlite3.connect(tmp_path / "killed.db") as con:
+        assert con.execute("SELECT COUNT(*), COUNT(DISTINCT key) FROM runs").fetchone() == (4, 4)
+
+
+@pytest.mark.slow
+def test_runs_whose_worker_dies_every_time_are_failed_with_the_reason(
+    room_file, cache_dir, tmp_path
+):
+    sweep = _killer_sweep(room_file, tmp_path, once=False, seeds=1)
+    outcome = run_sweep(sweep, tmp_path / "r.db", 2, cache_dir=cache_dir)
+    assert outcome.done == 0 and outcome.failed == 2
+    with sqlite3.connect(tmp_path / "r.db") as con:
+        errors = {e for (e,) in con.execute("SELECT error FROM runs WHERE status = 'failed'")}
+    assert errors == {
+        f"WorkerDied: its worker process died {MAX_ATTEMPTS} times (killed, or out of memory)"
+    }
 
 
 def test_the_comparison_is_a_one_point_sweep(serial_db, room_file, cache_dir):
