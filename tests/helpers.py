@@ -412,3 +412,34 @@ def tiny_sweep(world_file: Path, name: str = "tiny", seeds: int = 2) -> dict:
         },
         "grid": {"planner.weight": [0, 4]},
     }
+
+
+# Walkers sampled like the UCY files (2.5 Hz), for maps of dynamics.
+WALKER_PERIOD_S = 0.4
+
+
+def walker_lane(
+    start: ArrayLike,
+    heading: float,
+    speed: float,
+    people: int,
+    length_m: float,
+    first_id: int,
+    rng: np.random.Generator,
+    spacing_s: float = 5.0,
+    jitter_m: float = 0.02,
+) -> tuple[NDArray, NDArray, NDArray]:
+    """``people`` walkers along a straight lane, one every ``spacing_s``: times, ids, xy."""
+    steps = int(length_m / speed / WALKER_PERIOD_S) + 1
+    k = np.arange(steps) * WALKER_PERIOD_S
+    direction = np.array([np.cos(heading), np.sin(heading)])
+    t = (np.arange(people)[:, None] * spacing_s + k[None, :]).reshape(-1)
+    ids = np.repeat(np.arange(people) + first_id, steps)
+    xy = np.asarray(start, dtype=float) + (np.tile(k, people) * speed)[:, None] * direction
+    return t, ids, xy + rng.normal(0.0, jitter_m, xy.shape)
+
+
+def combine_lanes(*lanes: tuple[NDArray, NDArray, NDArray]) -> tuple[NDArray, NDArray, NDArray]:
+    """The rows of several :func:`walker_lane` results as one set of tracks."""
+    t, ids, xy = (np.concatenate(parts) for parts in zip(*lanes, strict=True))
+    return t, ids, xy
