@@ -25,7 +25,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from quality.dynamics.flow import fit_mixture
+from quality.dynamics.flow import TWO_PI, fit_mixture
 from quality.dynamics.samples import motion_samples
 from worlds.errors import InputError
 from worlds.records import frozen_array
@@ -59,7 +59,8 @@ class MapOfDynamics:
         passages: ``(H, W)`` people entering each cell.
         person_seconds: ``(H, W)`` time people spent in each cell (s).
         weights: ``(H, W, K)`` mixture weights (rows sum to 1, or 0 without a flow).
-        means: ``(H, W, K, 2)`` component means ``(heading rad, speed m/s)``.
+        means: ``(H, W, K, 2)`` component means ``(heading rad in [0, 2 pi) as CLiFF's
+            files have it, speed m/s)``.
         covs: ``(H, W, K, 2, 2)`` component covariances over (heading, speed).
         motion_ratio: ``(H, W)`` CLiFF's trust in the motion pattern, in ``[0, 1]``.
         observation_ratio: ``(H, W)`` CLiFF's trust in the observation, in ``[0, 1]``.
@@ -231,6 +232,7 @@ def build_map(
         n,
         max_components,
     )
+    mean[..., 0] = np.where(pi > 0.0, np.mod(mean[..., 0], TWO_PI), 0.0)
     longest = watched.max()
     return MapOfDynamics(
         origin_xy=origin,

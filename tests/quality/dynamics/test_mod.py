@@ -63,8 +63,9 @@ def test_a_crossing_gives_two_flows_at_the_centre_and_one_on_each_arm(rng):
     m = build_map(*combine(east, north), extent_xy=(0.0, 0.0, 11.0, 11.0))
     centre = m.weights[5, 5] > 0
     assert centre.sum() == 2
-    headings = np.sort(m.means[5, 5, centre, 0])
-    np.testing.assert_allclose(headings, [0.0, np.pi / 2], atol=0.03)
+    headings = m.means[5, 5, centre, 0]
+    for expected in (0.0, np.pi / 2):
+        assert np.abs(wrap(headings - expected)).min() < 0.03
     for iy, ix, heading in ((5, 2, 0.0), (5, 8, 0.0), (2, 5, np.pi / 2), (8, 5, np.pi / 2)):
         assert (m.weights[iy, ix] > 0).sum() == 1
         assert abs(wrap(m.means[iy, ix, 0, 0] - heading)) < 0.03
