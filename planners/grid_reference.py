@@ -3,8 +3,9 @@
 Moves join cell centres, 8-connected (the king's moves) or 16-connected (plus the knight's
 moves, which cut the worst-case length excess of 8-connected paths over straight lines
 from about 8 % to about 3 %). A move's cost is the exact line integral of
-``1 + weight * risk`` along it and it is valid when it touches no blocked cell: the same
-:func:`~planners.objectives.walk_segment` that OMPL's objective and motion validator use.
+``1 + weight * risk`` (plus a map of dynamics' intensity cost, or the exact upstream cost
+of the move's heading) and it is valid when it touches no blocked cell: the same
+:func:`~planners.integrals.segment_cost` that OMPL's objective and motion validator use.
 The heuristic ``min cell value x straight distance`` is admissible and consistent, so the
 search returns the optimum over the lattice. The path is ``start -> its cell centre ->
 ... -> the goal's cell centre -> goal`` and is evaluated exactly like an OMPL plan, so
@@ -21,7 +22,8 @@ import numba
 import numpy as np
 from numpy.typing import ArrayLike
 
-from planners.objectives import BLOCKED, CostGrid, walk_segment
+from planners.integrals import BLOCKED, segment_cost
+from planners.objectives import CostGrid
 from planners.planning import DEFAULT_WEIGHT, ROBOT_RADIUS_M, PlanResult, result_from_path
 from worlds.errors import InputError
 from worlds.grid import OccupancyGrid
@@ -41,12 +43,15 @@ def grid_plan(
     robot_radius_m: float = ROBOT_RADIUS_M,
     connectivity: int = 16,
     allow_unknown: bool = False,
+    dynamics: ArrayLike | None = None,
+    dynamics_weight: float = 0.0,
+    dynamics_cost: str = "intensity",
 ) -> PlanResult:
     """The optimal lattice path for the objective :func:`planners.planning.plan` uses.
 
     Args:
-        grid, start, goal, cost, weight, robot_radius_m, allow_unknown: As for
-            :func:`~planners.plan`.
+        grid, start, goal, cost, weight, robot_radius_m, allow_unknown, dynamics,
+            dynamics_weight, dynamics_cost: As for :func:`~planners.plan`.
         connectivity: 8 or 16 moves per cell.
 
     Returns:
@@ -60,12 +65,16 @@ def grid_plan(
         raise InputError(
             f"connectivity must be 8 or 16, got {connectivity!r}", field="connectivity"
         )
-    cost_grid = CostGrid.build(grid, cost, weight, robot_radius_m, allow_unknown)
+    cost_grid = CostGrid.build(
+        grid, cost, weight, robot_radius_m, allow_unknown, dynamics, dynamics_weight, dynamics_cost
+    )
     endpoints = cost_grid.check_endpoints(start, goal)
     t0 = time.perf_counter()
     (sx, sy), (gx, gy) = cost_grid.cell_of(endpoints)
     cells, expanded = _astar(
         cost_grid.values,
+        cost_grid.flow,
+        cost_grid.directional,
         cost_grid.blocked,
         MOVES[connectivity],
         sx,
@@ -82,10 +91,10 @@ def grid_plan(
 
 
 @numba.njit(cache=True)
-def _astar(values, blocked, moves, sx, sy, gx, gy, min_value):
+def _astar(values, flow, directional, blocked, moves, sx, sy, gx, gy, min_value):
     """A* from cell ``(sx, sy)`` to ``(gx, gy)``; ``(K, 2)`` cells ``(ix, iy)`` and expansions.
 
-    Edge costs are :func:`walk_segment` between cell centres (cell units); the goal must be
+    Edge costs are :func:`segment_cost` between cell centres (cell units); the goal must be
     reachable (checked by the caller).
     """
     h, w = values.shape
@@ -115,7 +124,8 @@ def _astar(values, blocked, moves, sx, sy, gx, gy, min_value):
             nb = jy * w + jx
             if closed[nb] or blocked[jy, jx]:
                 continue
-            step = walk_segment(values, blocked, ix + 0.5, iy + 0.5, jx + 0.5, jy + 0.5, True)
+            x0, y0, x1, y1 = ix + 0.5, iy + 0.5, jx + 0.5, jy + 0.5
+            step = segment_cost(values, flow, directional, blocked, x0, y0, x1, y1, True)
             if step == BLOCKED:
                 continue
             cand = g[node] + step

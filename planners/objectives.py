@@ -11,6 +11,16 @@ must be free as well, so no path squeezes diagonally between two blocked cells.
 The risk-aware objective is ``J = length + weight * integral of risk ds``: a cell
 value ``1 + weight * risk`` integrated exactly along each segment over the cells it
 crosses (the traversal length in each cell times its value).
+
+A map of dynamics adds ``dynamics_weight * integral of c ds`` (:data:`DYNAMICS_COSTS`):
+``intensity``, a cell layer ``c >= 0`` added to the values and integrated the same way, or
+``upstream``, the cost of moving at heading ``alpha`` against the flow,
+``c = sum_k pi_k (1 - cos(theta_k - alpha))`` (CLiFF-RRT*'s upstream criterion). Per cell
+that is ``m - a cos(alpha) - b sin(alpha)`` with ``m = sum pi_k``, ``a = sum pi_k cos
+theta_k``, ``b = sum pi_k sin theta_k``; a straight segment keeps one heading, so its
+upstream integral is exactly ``M - A cos(alpha) - B sin(alpha)`` with ``M, A, B`` the line
+integrals of the three layers (:func:`segment_cost`). Both costs are ``>= 0``, so
+``J >= length`` still holds and the admissible heuristics stay admissible.
 """
 
 from __future__ import annotations
@@ -18,96 +28,25 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-import numba
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from ompl import base as ob
 from scipy.ndimage import label
 
+from planners.integrals import (
+    BLOCKED,
+    NO_FLOW,
+    check_dynamics_layer,
+    polyline_costs,
+    segment_cost,
+    walk_segment,
+)
 from worlds.errors import InputError
 from worlds.grid import OccupancyGrid
 from worlds.se2 import inverse, segment_lengths, transform_points
 
-# Sentinel of :func:`walk_segment` for a segment that touches a blocked cell.
-BLOCKED = -1.0
 # Distance to the nearest obstacle at which :func:`open_space_risk` saturates (m).
 OPEN_SPACE_SCALE_M = 3.0
-
-
-@numba.njit(cache=True, nogil=True)
-def walk_segment(values, blocked, x0, y0, x1, y1, check):
-    """Exact line integral of ``values`` along a segment, walking its cells (Amanatides-Woo).
-
-    Args:
-        values: ``(H, W)`` float64 cell values (cost per unit length).
-        blocked: ``(H, W)`` bool, cells the segment must not touch (read when ``check``).
-        x0, y0, x1, y1: End points in the grid frame, in cells.
-        check: Stop with :data:`BLOCKED` as soon as the segment touches a blocked cell.
-
-    Returns:
-        Sum over crossed cells of value times traversal length, in cell units, or
-        :data:`BLOCKED`. Indices are clamped to the grid.
-    """
-    h, w = values.shape
-    dx = x1 - x0
-    dy = y1 - y0
-    ix = min(max(math.floor(x0), 0), w - 1)
-    iy = min(max(math.floor(y0), 0), h - 1)
-    sx = 1 if dx > 0.0 else -1
-    sy = 1 if dy > 0.0 else -1
-    # Segment parameter t in [0, 1] at the next x / y cell boundary, and per cell.
-    if dx != 0.0:
-        tdx = abs(1.0 / dx)
-        nx = ((ix + 1 - x0) if dx > 0.0 else (ix - x0)) / dx
-    else:
-        tdx = np.inf
-        nx = np.inf
-    if dy != 0.0:
-        tdy = abs(1.0 / dy)
-        ny = ((iy + 1 - y0) if dy > 0.0 else (iy - y0)) / dy
-    else:
-        tdy = np.inf
-        ny = np.inf
-    t = 0.0
-    acc = 0.0
-    while True:
-        if check and blocked[iy, ix]:
-            return BLOCKED
-        tn = min(nx, ny)
-        if tn >= 1.0:
-            acc += values[iy, ix] * (1.0 - t)
-            break
-        acc += values[iy, ix] * (tn - t)
-        t = tn
-        if nx < ny:
-            ix += sx
-            nx += tdx
-        elif ny < nx:
-            iy += sy
-            ny += tdy
-        else:  # through a corner: the two cells beside it must be free too
-            jx = min(max(ix + sx, 0), w - 1)
-            jy = min(max(iy + sy, 0), h - 1)
-            if check and (blocked[iy, jx] or blocked[jy, ix]):
-                return BLOCKED
-            ix += sx
-            iy += sy
-            nx += tdx
-            ny += tdy
-        ix = min(max(ix, 0), w - 1)
-        iy = min(max(iy, 0), h - 1)
-    return acc * math.sqrt(dx * dx + dy * dy)
-
-
-@numba.njit(cache=True)
-def _polyline_walks(values, blocked, points, check):
-    """:func:`walk_segment` for every segment of a ``(K, 2)`` polyline in cells, ``(K-1,)``."""
-    out = np.empty(max(points.shape[0] - 1, 0))
-    for i in range(points.shape[0] - 1):
-        out[i] = walk_segment(
-            values, blocked, points[i, 0], points[i, 1], points[i + 1, 0], points[i + 1, 1], check
-        )
-    return out
 
 
 @dataclass(frozen=True, eq=False)
@@ -123,6 +62,13 @@ class CostGrid:
         weight: The weight of the risk integral (``>= 0``).
         resolution_m: Cell side (m).
         origin: ``(3,)`` world pose of the grid frame (the map's origin).
+        dynamics: The map of dynamics' cost layers, unweighted: ``(H, W)`` intensity cost or
+            ``(3, H, W)`` upstream layers ``m, a, b`` (see the module docstring); zeros
+            ``(H, W)`` without one.
+        dynamics_weight: Its weight (``>= 0``); 0 without a layer.
+        dynamics_cost: ``intensity`` or ``upstream`` (:data:`DYNAMICS_COSTS`).
+        flow: ``(3, H, W)`` upstream layers times the weight, which the kernels read
+            (:data:`~planners.integrals.NO_FLOW` when the cost is not directional).
     """
 
     blocked: NDArray[np.bool_]
@@ -131,6 +77,10 @@ class CostGrid:
     weight: float
     resolution_m: float
     origin: NDArray[np.float64]
+    dynamics: NDArray[np.float64]
+    dynamics_weight: float
+    dynamics_cost: str
+    flow: NDArray[np.float64]
 
     @classmethod
     def build(
@@ -140,6 +90,9 @@ class CostGrid:
         weight: float,
         robot_radius_m: float,
         allow_unknown: bool = False,
+        dynamics: ArrayLike | None = None,
+        dynamics_weight: float = 0.0,
+        dynamics_cost: str = "intensity",
     ) -> CostGrid:
         """Check the inputs and inflate the grid by the robot radius.
 
@@ -152,9 +105,14 @@ class CostGrid:
             allow_unknown: Let paths cross unknown cells (nav2's ``allow_unknown``); by
                 default they are blocked and kept at ``robot_radius_m`` like obstacles
                 (:meth:`~worlds.grid.OccupancyGrid.traversable`).
+            dynamics: A map of dynamics on the grid's cells: ``(H, W)`` intensity cost
+                (finite, ``>= 0``) or ``(3, H, W)`` upstream layers, or ``None``.
+            dynamics_weight: Its weight, finite and ``>= 0`` (0 without a layer).
+            dynamics_cost: ``intensity`` or ``upstream``.
 
         Raises:
-            InputError: Naming the bad argument (``cost``, ``weight``, ``robot_radius_m``).
+            InputError: Naming the bad argument (``cost``, ``weight``, ``robot_radius_m``,
+                ``dynamics``, ``dynamics_weight``, ``dynamics_cost``).
         """
         if not (np.isfinite(weight) and weight >= 0.0):
             raise InputError(f"must be a finite number >= 0, got {weight!r}", field="weight")
@@ -186,11 +144,40 @@ class CostGrid:
                     hint="costs must be >= 0; shift or clip the layer",
                 )
         weight = float(weight) if cost is not None else 0.0
+        layer, dyn_weight = check_dynamics_layer(
+            grid.shape, dynamics, dynamics_weight, dynamics_cost
+        )
         blocked = ~grid.traversable(robot_radius_m, allow_unknown)
         values = 1.0 + weight * risk
-        for a in (blocked, risk, values):
+        flow = NO_FLOW
+        if dyn_weight > 0.0 and dynamics_cost == "intensity":
+            values = values + dyn_weight * layer
+        elif dyn_weight > 0.0:
+            flow = dyn_weight * layer
+        for a in (blocked, risk, values, layer, flow):
             a.setflags(write=False)
-        return cls(blocked, risk, values, weight, grid.resolution_m, grid.origin.copy())
+        return cls(
+            blocked,
+            risk,
+            values,
+            weight,
+            grid.resolution_m,
+            grid.origin.copy(),
+            layer,
+            dyn_weight,
+            dynamics_cost,
+            flow,
+        )
+
+    @property
+    def directional(self) -> bool:
+        """Whether the objective depends on the heading (a weighted upstream cost)."""
+        return self.dynamics_cost == "upstream" and self.dynamics_weight > 0.0
+
+    @property
+    def has_cost(self) -> bool:
+        """Whether the objective is more than the path length."""
+        return self.weight > 0.0 or self.dynamics_weight > 0.0
 
     @property
     def shape(self) -> tuple[int, int]:
@@ -268,7 +255,8 @@ class CostGrid:
 
     def segment_costs(self, points_grid: ArrayLike) -> NDArray[np.float64]:
         """Objective cost ``J`` of each segment of a grid-frame polyline ``(K, 2)``, ``(K-1,)``."""
-        return self._walks(self.values, points_grid, check=False)
+        flow = self.flow if self.directional else None
+        return self._walks(self.values, points_grid, check=False, flow=flow)
 
     def path_free(self, points_grid: ArrayLike) -> bool:
         """Whether no segment of the grid-frame polyline ``(K, 2)`` touches a blocked cell."""
@@ -282,21 +270,38 @@ class CostGrid:
         """``(length_m, risk_integral, objective)`` of a grid-frame polyline ``(K, 2)``.
 
         ``risk_integral`` is the exact integral of the risk layer over the path (risk times
-        metres); ``objective = length + weight * risk_integral``.
+        metres); ``objective = length + weight * risk_integral + dynamics_weight *``
+        :meth:`dynamics_integral`.
         """
         p = np.asarray(points_grid, dtype=float).reshape(-1, 2)
         length = float(segment_lengths(p).sum())
         risk = float(self._walks(self.risk, p, check=False).sum())
-        return length, risk, length + self.weight * risk
+        objective = length + self.weight * risk
+        if self.dynamics_weight > 0.0:
+            objective += self.dynamics_weight * self.dynamics_integral(p)
+        return length, risk, objective
 
-    def _walks(self, values: NDArray, points_grid: ArrayLike, check: bool) -> NDArray:
+    def dynamics_integral(self, points_grid: ArrayLike) -> float:
+        """Exact integral of the unweighted dynamics cost along a grid-frame polyline ``(K, 2)``."""
+        if self.dynamics.ndim == 2:
+            return float(self._walks(self.dynamics, points_grid, check=False).sum())
+        zeros = np.zeros(self.shape)
+        return float(self._walks(zeros, points_grid, check=False, flow=self.dynamics).sum())
+
+    def _walks(
+        self, values: NDArray, points_grid: ArrayLike, check: bool, flow: NDArray | None = None
+    ) -> NDArray:
+        """Segment integrals of ``values`` (plus the upstream cost of ``flow``), in metres."""
         cells = np.ascontiguousarray(np.asarray(points_grid, float).reshape(-1, 2))
-        walks = _polyline_walks(values, self.blocked, cells / self.resolution_m, check)
+        layers = NO_FLOW if flow is None else flow
+        walks = polyline_costs(
+            values, layers, flow is not None, self.blocked, cells / self.resolution_m, check
+        )
         return np.where(walks == BLOCKED, BLOCKED, walks * self.resolution_m)
 
 
 class RiskObjective(ob.PathLengthOptimizationObjective):
-    """OMPL objective ``J = length + weight * integral of risk ds``, exact over grid cells.
+    """OMPL objective ``J = length + weight * integral of risk ds`` (+ the dynamics cost), exact.
 
     A Python subclass of the path-length objective (itself an ``OptimizationObjective``)
     overriding ``motionCost`` and ``motionCostHeuristic``; both are dispatched from C++ in
@@ -313,6 +318,8 @@ class RiskObjective(ob.PathLengthOptimizationObjective):
     def __init__(self, si: ob.SpaceInformation, cost_grid: CostGrid) -> None:
         super().__init__(si)
         self._values = cost_grid.values
+        self._flow = cost_grid.flow
+        self._directional = cost_grid.directional
         self._blocked = cost_grid.blocked
         self._cell_per_m = 1.0 / cost_grid.resolution_m
         self._resolution_m = cost_grid.resolution_m
@@ -320,11 +327,19 @@ class RiskObjective(ob.PathLengthOptimizationObjective):
         self.motion_cost_calls = 0
 
     def motionCost(self, s1: ob.State, s2: ob.State) -> ob.Cost:
-        """Exact integral of the cell values along the segment ``s1 -> s2``."""
+        """Exact integral of the cell values (and the upstream cost) along ``s1 -> s2``."""
         self.motion_cost_calls += 1
         k = self._cell_per_m
-        integral = walk_segment(
-            self._values, self._blocked, s1[0] * k, s1[1] * k, s2[0] * k, s2[1] * k, False
+        integral = segment_cost(
+            self._values,
+            self._flow,
+            self._directional,
+            self._blocked,
+            s1[0] * k,
+            s1[1] * k,
+            s2[0] * k,
+            s2[1] * k,
+            False,
         )
         return ob.Cost(integral * self._resolution_m)
 

@@ -23,20 +23,19 @@ between them is collision-free exactly (for the inflated grid), so a path follow
 
 from __future__ import annotations
 
-import math
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Literal
 
-import numba
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from ompl import base as ob
 from ompl import geometric as og
 from ompl import util as ou
 
-from planners.objectives import BLOCKED, CostGrid, GridMotionValidator, RiskObjective, walk_segment
+from planners.objectives import CostGrid, GridMotionValidator, RiskObjective
+from planners.refine import refine_path
 from worlds.errors import InputError
 from worlds.grid import OccupancyGrid
 from worlds.robot import RobotSpec
@@ -52,24 +51,6 @@ DEFAULT_WEIGHT = 4.0
 # A safety cap: the planners' iteration budgets normally end the search well before it
 # (about a second on one loaded core), which keeps the default plans reproducible (s).
 DEFAULT_TIME_LIMIT_S = 5.0
-# Path refinement splits segments to at most this length (m) first, so that a shortcut
-# may start or end inside a long segment and a bend can form anywhere.
-REFINE_SPACING_M = 0.5
-# Rounds of split, relax and shortcut; later rounds rarely gain a fraction of a percent.
-REFINE_ROUNDS = 2
-# Vertex relaxation tries moves of this length first and halves it down to the smallest
-# (m): from a good fraction of an aisle's width down to half a 5 cm cell.
-RELAX_FIRST_STEP_M = 0.4
-RELAX_LAST_STEP_M = 0.025
-# Sweeps over the vertices per step length, at most (each sweep that moves nothing ends
-# that step length early).
-RELAX_SWEEPS = 8
-# A shortcut replaces a sub-path when it costs no more than this fraction above it (pure
-# rounding; collinear vertices are dropped).
-SHORTCUT_TOLERANCE = 1e-12
-# A vertex move must lower the cost of its two segments by at least this fraction, so that
-# rounding noise never moves a vertex.
-RELAX_GAIN = 1e-9
 # OMPL's seeds are 32-bit and must not be 0: seed k is passed on as k + 1.
 MAX_SEED = 2**31 - 1
 
@@ -88,6 +69,10 @@ class PlannerSpec:
             is not: it stops after one pass over its fixed sample set).
         iterations: Default iteration budget of :func:`plan`: on the shipped worlds the
             plan is then within a few percent of the grid optimum, in about a second.
+        reverses_costs: Whether it takes a motion's cost for its reverse's when it rewires
+            (OMPL's RRT* family, unless the objective's ``isSymmetric`` says otherwise, an
+            override ompl 2.0.1 does not dispatch to Python): fine for costs that ignore
+            the heading, wrong for the ``upstream`` dynamics cost, which it refuses.
     """
 
     name: str
@@ -95,6 +80,7 @@ class PlannerSpec:
     make: Callable[[ob.SpaceInformation], ob.Planner]
     anytime: bool
     iterations: int
+    reverses_costs: bool = False
 
 
 # FMT* samples once; enough for the narrowest passages of the shipped worlds (it stops by
@@ -113,9 +99,14 @@ def _fmt_star(si: ob.SpaceInformation) -> ob.Planner:
 PLANNERS: dict[str, PlannerSpec] = {
     spec.name: spec
     for spec in (
-        PlannerSpec("rrt_star", "RRT*", og.RRTstar, anytime=True, iterations=1500),
+        PlannerSpec("rrt_star", "RRT*", og.RRTstar, True, 1500, reverses_costs=True),
         PlannerSpec(
-            "informed_rrt_star", "Informed RRT*", og.InformedRRTstar, anytime=True, iterations=1500
+            "informed_rrt_star",
+            "Informed RRT*",
+            og.InformedRRTstar,
+            True,
+            1500,
+            reverses_costs=True,
         ),
         PlannerSpec("bit_star", "BIT*", og.BITstar, anytime=True, iterations=15000),
         PlannerSpec("fmt_star", "FMT*", _fmt_star, anytime=False, iterations=UNLIMITED_ITERATIONS),
@@ -143,6 +134,7 @@ class PlanResult:
         planner: Registry name of the planner (``grid_astar_16`` for the grid reference).
         iterations: Planner iterations used (termination checks; expansions for the grid).
         motion_cost_calls: Python ``motionCost`` calls (0 for the C++ length objective).
+        dynamics_integral: Exact integral of the unweighted dynamics cost (0 without one).
     """
 
     waypoints_xy: NDArray[np.float64]
@@ -155,6 +147,7 @@ class PlanResult:
     planner: str
     iterations: int
     motion_cost_calls: int
+    dynamics_integral: float = 0.0
 
     def __post_init__(self) -> None:
         waypoints = np.array(self.waypoints_xy, dtype=float).reshape(-1, 2)
@@ -192,6 +185,9 @@ def plan(
     robot_radius_m: float = ROBOT_RADIUS_M,
     refine: bool = True,
     allow_unknown: bool = False,
+    dynamics: ArrayLike | None = None,
+    dynamics_weight: float = 0.0,
+    dynamics_cost: str = "intensity",
 ) -> PlanResult:
     """Plan a path from ``start`` to ``goal`` with an OMPL planner.
 
@@ -211,10 +207,12 @@ def plan(
         refine: Post-process with the cost-aware :func:`refine_path`.
         allow_unknown: Let paths cross unknown cells, as nav2's ``allow_unknown``; by
             default they are invalid and kept at ``robot_radius_m`` like obstacles.
+        dynamics, dynamics_weight, dynamics_cost: A map of dynamics' cost on the grid's
+            cells, its weight and kind (:meth:`CostGrid.build`); weight 0 ignores it.
 
     Raises:
-        InputError: Bad cost layer, weight, radius, planner or budget; start or goal
-            outside the map or in collision; goal unreachable.
+        InputError: Bad cost layer, weight, radius, planner, budget or dynamics layer;
+            start or goal outside the map or in collision; goal unreachable.
     """
     spec = resolve_planner(planner)
     if not (np.isfinite(time_limit_s) and time_limit_s > 0.0):
@@ -227,7 +225,16 @@ def plan(
         raise InputError(
             f"must be a positive integer, got {max_iterations!r}", field="max_iterations"
         )
-    cost_grid = CostGrid.build(grid, cost, weight, robot_radius_m, allow_unknown)
+    cost_grid = CostGrid.build(
+        grid, cost, weight, robot_radius_m, allow_unknown, dynamics, dynamics_weight, dynamics_cost
+    )
+    if cost_grid.directional and spec.reverses_costs:
+        raise InputError(
+            f"{spec.label} reuses a motion's cost for its reverse, and the upstream cost "
+            "depends on the direction",
+            field="planner",
+            hint="plan the upstream cost with bit_star or fmt_star",
+        )
     endpoints = cost_grid.check_endpoints(start, goal)
     t0 = time.perf_counter()
     budget = spec.iterations if max_iterations is None else max_iterations
@@ -309,7 +316,7 @@ def simple_setup(
     ss.setStateValidityChecker(valid)
     si = ss.getSpaceInformation()
     si.setMotionValidator(GridMotionValidator(si, cost_grid))
-    if cost_grid.weight > 0.0:
+    if cost_grid.has_cost:
         objective: ob.OptimizationObjective = RiskObjective(si, cost_grid)
     else:
         objective = ob.PathLengthOptimizationObjective(si)
@@ -359,126 +366,5 @@ def result_from_path(
         planner=planner,
         iterations=iterations,
         motion_cost_calls=motion_cost_calls,
+        dynamics_integral=cost_grid.dynamics_integral(path_grid) if len(path_grid) else 0.0,
     )
-
-
-def refine_path(cost_grid: CostGrid, path_grid: ArrayLike) -> NDArray[np.float64]:
-    """Lower a grid-frame path's objective locally; deterministic, end points kept.
-
-    A greedy cost-aware shortcut first, then :data:`REFINE_ROUNDS` rounds of: split the
-    segments to at most :data:`REFINE_SPACING_M`; relax the vertices (move each one a step
-    in one of eight directions when that lowers the cost of its two segments and keeps them
-    collision-free, halving the step from :data:`RELAX_FIRST_STEP_M` to
-    :data:`RELAX_LAST_STEP_M`); shortcut again. Every accepted change lowers the objective
-    (up to rounding), so the result never costs more than the input and stays in its
-    homotopy class up to shortcuts.
-
-    Args:
-        cost_grid: Blocked cells and cost per metre.
-        path_grid: ``(K, 2)`` collision-free grid-frame polyline (m).
-
-    Returns:
-        ``(M, 2)`` collision-free grid-frame polyline (m).
-    """
-    res = cost_grid.resolution_m
-    values, blocked = cost_grid.values, cost_grid.blocked
-    cells = np.asarray(path_grid, dtype=float).reshape(-1, 2) / res
-    cells = cells[_greedy_shortcut(values, blocked, cells, SHORTCUT_TOLERANCE)]
-    for _ in range(REFINE_ROUNDS):
-        dense = _split(cells, REFINE_SPACING_M / res)
-        relaxed = _relax(
-            values, blocked, dense, RELAX_FIRST_STEP_M / res, RELAX_LAST_STEP_M / res, RELAX_SWEEPS
-        )
-        cells = relaxed[_greedy_shortcut(values, blocked, relaxed, SHORTCUT_TOLERANCE)]
-    return cells * res
-
-
-def _split(path: NDArray[np.float64], spacing: float) -> NDArray[np.float64]:
-    """Insert evenly spaced points so no segment of ``(K, 2)`` is longer than ``spacing``."""
-    delta = np.diff(path, axis=0)
-    pieces = np.maximum(np.ceil(np.hypot(delta[:, 0], delta[:, 1]) / spacing), 1).astype(int)
-    seg = np.repeat(np.arange(len(delta)), pieces)
-    frac = (np.arange(pieces.sum()) - np.repeat(np.cumsum(pieces) - pieces, pieces)) / np.repeat(
-        pieces, pieces
-    )
-    points = path[seg] + frac[:, None] * delta[seg]
-    return np.vstack([points, path[-1:]])
-
-
-@numba.njit(cache=True)
-def _greedy_shortcut(values, blocked, points, tolerance):
-    """Indices of the vertices kept by one greedy shortcut pass over ``(K, 2)`` cell points."""
-    k = points.shape[0]
-    prefix = np.zeros(k)
-    for i in range(k - 1):
-        seg = walk_segment(
-            values, blocked, points[i, 0], points[i, 1], points[i + 1, 0], points[i + 1, 1], False
-        )
-        prefix[i + 1] = prefix[i] + seg
-    keep = [0]
-    i = 0
-    while i < k - 1:
-        j = k - 1
-        while j > i + 1:
-            c = walk_segment(
-                values, blocked, points[i, 0], points[i, 1], points[j, 0], points[j, 1], True
-            )
-            if c != BLOCKED and c <= (prefix[j] - prefix[i]) * (1.0 + tolerance):
-                break
-            j -= 1
-        keep.append(j)
-        i = j
-    return np.array(keep)
-
-
-@numba.njit(cache=True)
-def _relax(values, blocked, points, first_step, last_step, sweeps):
-    """Vertex relaxation of a ``(K, 2)`` cell-unit polyline (a new array; ends fixed).
-
-    Gauss-Seidel sweeps: each inner vertex moves to the best of eight neighbours at the
-    current step length when that lowers the cost of its two adjacent segments and both
-    stay free; the step halves from ``first_step`` while it is at least ``last_step``.
-    """
-    p = points.copy()
-    k = p.shape[0]
-    h, w = values.shape
-    diag = math.sqrt(0.5)
-    dirs = np.array(
-        [
-            [1.0, 0.0],
-            [-1.0, 0.0],
-            [0.0, 1.0],
-            [0.0, -1.0],
-            [diag, diag],
-            [diag, -diag],
-            [-diag, diag],
-            [-diag, -diag],
-        ]
-    )
-    step = first_step
-    while step >= last_step:
-        for _ in range(sweeps):
-            moved = False
-            for i in range(1, k - 1):
-                ax, ay, bx, by = p[i - 1, 0], p[i - 1, 1], p[i + 1, 0], p[i + 1, 1]
-                best = walk_segment(values, blocked, ax, ay, p[i, 0], p[i, 1], False)
-                best += walk_segment(values, blocked, p[i, 0], p[i, 1], bx, by, False)
-                best_x, best_y = p[i, 0], p[i, 1]
-                for d in range(8):
-                    qx = p[i, 0] + step * dirs[d, 0]
-                    qy = p[i, 1] + step * dirs[d, 1]
-                    if qx < 0.0 or qy < 0.0 or qx >= w or qy >= h:
-                        continue
-                    c1 = walk_segment(values, blocked, ax, ay, qx, qy, True)
-                    if c1 == BLOCKED or c1 >= best:
-                        continue
-                    c2 = walk_segment(values, blocked, qx, qy, bx, by, True)
-                    if c2 != BLOCKED and c1 + c2 < best * (1.0 - RELAX_GAIN):
-                        best, best_x, best_y = c1 + c2, qx, qy
-                if best_x != p[i, 0] or best_y != p[i, 1]:
-                    p[i, 0], p[i, 1] = best_x, best_y
-                    moved = True
-            if not moved:
-                break
-        step *= 0.5
-    return p
