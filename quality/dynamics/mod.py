@@ -179,8 +179,8 @@ def build_map(
         resolution_m: Cell side (m); CLiFF maps use 0.5 to 1 m.
         extent_xy: ``(x_min, y_min, x_max, y_max)`` of the grid (m); default the tracks'
             bounding box grown to whole cells. Samples outside are dropped.
-        observation_time_s: ``(H, W)`` seconds each cell was watched; default the tracks'
-            time span everywhere.
+        observation_time_s: ``(H, W)`` seconds each cell was watched, or one number for
+            every cell; default the tracks' time span everywhere.
         max_components: Most mixture components per cell.
 
     Raises:
@@ -203,6 +203,8 @@ def build_map(
         watched = np.full(shape, float(samples.span_s[1] - samples.span_s[0]))
     else:
         watched = np.array(observation_time_s, dtype=float)
+        if watched.ndim == 0:
+            watched = np.full(shape, float(watched))
         if watched.shape != shape or not (np.isfinite(watched).all() and (watched >= 0).all()):
             raise InputError(
                 f"must be a finite (H, W) = {shape} array >= 0 (s), got shape {watched.shape}",

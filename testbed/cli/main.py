@@ -18,6 +18,7 @@ from testbed.cli import (
     compare,
     coral,
     drive,
+    dynamics,
     map_quality,
     plan,
     regress,
@@ -67,6 +68,7 @@ coral.register(app)
 agents.register(app)
 bags.register(app)
 sweep.register(app)
+dynamics.register(app)
 
 
 @world_app.command("list")

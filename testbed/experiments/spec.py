@@ -32,7 +32,7 @@ import numpy as np
 from numpy.typing import NDArray
 from pydantic import ValidationInfo, field_validator
 
-from planners import DEFAULT_PLANNER, DEFAULT_WEIGHT, PLANNERS
+from planners import DEFAULT_PLANNER, DEFAULT_WEIGHT, DYNAMICS_COSTS, PLANNERS
 from quality.alignability.layers import LAYERS
 from testbed.control.local_controller import AvoidanceConfig
 from testbed.control.mitigation import MitigationConfig
@@ -85,6 +85,12 @@ class PlannerSpec:
             The simulated robot cannot drive into unknown space, so this is for maps
             whose unknown cells are known to be open; by default they are invalid and
             kept at the planning clearance like walls.
+        dynamics_weight: Weight of a map of dynamics' cost in the objective (0: ignored,
+            today's plans).
+        dynamics_cost: ``intensity`` (avoid busy cells) or ``upstream`` (do not move against
+            the flow; needs ``bit_star`` or ``fmt_star``), :data:`planners.DYNAMICS_COSTS`.
+        dynamics_map: A map of dynamics (CLiFF CSV or XML, or ``testbed dynamics-map``'s
+            NPZ), or none.
     """
 
     name: str = DEFAULT_PLANNER
@@ -92,6 +98,16 @@ class PlannerSpec:
     time_limit_s: PositiveFloat = 30.0
     seed: NonNegativeInt = 0
     allow_unknown: Flag = False
+    dynamics_weight: NonNegativeFloat = 0.0
+    dynamics_cost: str = "intensity"
+    dynamics_map: str | None = None
+
+    @field_validator("dynamics_cost")
+    @classmethod
+    def _known_dynamics_cost(cls, value: str) -> str:
+        if value not in DYNAMICS_COSTS:
+            raise ValueError(f"unknown dynamics cost; use one of {', '.join(DYNAMICS_COSTS)}")
+        return value
 
     @field_validator("name")
     @classmethod
