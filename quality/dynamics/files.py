@@ -237,7 +237,8 @@ def _infer_grid(path: Path, loc: NDArray) -> tuple[NDArray, float, tuple[int, in
         raise InputError("has no rows", source=path, field="x")
     gaps = np.concatenate([np.diff(np.unique(loc[:, 0])), np.diff(np.unique(loc[:, 1]))])
     gaps = gaps[gaps > 0.0]
-    res = float(gaps.min()) if gaps.size else 1.0
+    # Spacings of written decimals differ in the last bits: 12 significant digits.
+    res = float(f"{gaps.min():.12g}") if gaps.size else 1.0
     low = loc.min(axis=0)
     span = np.round((loc.max(axis=0) - low) / res).astype(int) + 1
     return low - res / 2.0, res, (int(span[1]), int(span[0]))
