@@ -26,6 +26,7 @@ actor logs and replayed real people use the same record.
 from __future__ import annotations
 
 import csv
+import itertools
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -175,13 +176,13 @@ def read_tracks(
             raise InputError(f"must be a positive number, got {value!r}", field=name)
     if not path.is_file():
         raise InputError("no such file", source=path, hint="give a trajectory file")
-    rows = _rows(path)
+    head = _rows(path, limit=2)
     header = None
-    if rows and not _numeric(rows[0][0]):
-        header = tuple(HEADER_ALIASES.get(c.strip().lower(), c.strip().lower()) for c in rows[0])
-        rows = rows[1:]
-    names = _column_map(path, columns, header, rows)
-    table = _numbers(path, rows, len(names))
+    if head and not _numeric(head[0][0]):
+        header = tuple(HEADER_ALIASES.get(c.strip().lower(), c.strip().lower()) for c in head[0])
+        head = head[1:]
+    names = _column_map(path, columns, header, len(head[0]) if head else None)
+    table = _numbers(path, header is not None, len(names))
     col = {name: table[:, i] for i, name in enumerate(names) if name in COLUMN_NAMES}
     t = col["frame"] * frame_period_s if "frame" in col else col["time"] * time_unit_s
     ids = col["id"]
@@ -198,11 +199,14 @@ def read_tracks(
     return Tracks(t, ids.astype(np.int64), xy, speed, angle, str(path))
 
 
-def _rows(path: Path) -> list[list[str]]:
+def _rows(path: Path, limit: int | None = None) -> list[list[str]]:
+    """The file's non-empty rows as fields (the first ``limit`` of them)."""
     with path.open(newline="") as f:
         if path.suffix.lower() == ".csv":
-            return [r for r in csv.reader(f) if r and any(c.strip() for c in r)]
-        return [line.split() for line in f if line.strip() and not line.startswith("#")]
+            rows = (r for r in csv.reader(f) if r and any(c.strip() for c in r))
+        else:
+            rows = (line.split() for line in f if line.strip() and not line.startswith("#"))
+        return list(itertools.islice(rows, limit))
 
 
 def _numeric(text: str) -> bool:
@@ -217,9 +221,9 @@ def _column_map(
     path: Path,
     columns: tuple[str, ...] | str | None,
     header: tuple[str, ...] | None,
-    rows: list[list[str]],
+    width: int | None,
 ) -> tuple[str, ...]:
-    """The checked column map, cut to the file's width for the optional THÖR columns."""
+    """The checked column map, cut to the file's ``width`` for the optional THÖR columns."""
     if isinstance(columns, str):
         if columns not in LAYOUTS:
             raise InputError(
@@ -235,8 +239,7 @@ def _column_map(
         names = header
     else:
         names = LAYOUTS["thor" if path.suffix.lower() == ".csv" else "eth_ucy"]
-        width = len(rows[0]) if rows else len(names)
-        if 4 <= width < len(names):
+        if width is not None and 4 <= width < len(names):
             names = names[:width]  # THÖR's speed and angle columns are optional
     for name in names:
         if name not in COLUMN_NAMES and name not in DROPPED:
@@ -258,8 +261,16 @@ def _column_map(
     return names
 
 
-def _numbers(path: Path, rows: list[list[str]], width: int) -> NDArray[np.float64]:
-    """``(N, width)`` floats of the rows; InputError naming the first bad row."""
+def _numbers(path: Path, header: bool, width: int) -> NDArray[np.float64]:
+    """``(N, width)`` floats of the data rows; InputError naming the first bad row."""
+    delimiter = "," if path.suffix.lower() == ".csv" else None
+    try:
+        table = np.loadtxt(path, delimiter=delimiter, skiprows=int(header), ndmin=2)
+    except ValueError:
+        table = None  # a ragged row or a non-number: find it below
+    if table is not None and (table.shape[1] == width or table.size == 0):
+        return table.reshape(-1, width)
+    rows = _rows(path)[int(header) :]
     widths = np.array([len(r) for r in rows], dtype=int)
     bad = np.flatnonzero(widths != width)
     if bad.size:
