@@ -97,20 +97,22 @@ def read_cliff_csv(
     path = Path(path)
     if not path.is_file():
         raise InputError("no such file", source=path, hint="give a CLiFF CSV map")
-    lines = [line for line in path.read_text().splitlines() if line.strip()]
     try:
-        table = np.array([[float(v) for v in line.split(",")] for line in lines], dtype=float)
+        table = np.loadtxt(path, delimiter=",", ndmin=2)
     except ValueError as exc:
+        table, problem = None, str(exc)
+    if table is None or table.shape[1] != len(CSV_COLUMNS):
+        lines = [line for line in path.read_text().splitlines() if line.strip()]
+        width = sorted({len(line.split(",")) for line in lines})
+        if width == [len(CSV_COLUMNS)] and table is None:
+            raise InputError(
+                f"not a number ({problem})",
+                source=path,
+                field="x",
+                hint=f"CLiFF CSVs have no header; columns {', '.join(CSV_COLUMNS)}",
+            )
         raise InputError(
-            f"not a number ({exc})",
-            source=path,
-            field="x",
-            hint=f"CLiFF CSVs have no header; columns {', '.join(CSV_COLUMNS)}",
-        ) from None
-    if table.ndim != 2 or table.shape[1] != len(CSV_COLUMNS):
-        width = {len(line.split(",")) for line in lines}
-        raise InputError(
-            f"rows must have {len(CSV_COLUMNS)} columns, got {sorted(width)}",
+            f"rows must have {len(CSV_COLUMNS)} columns, got {width}",
             source=path,
             field="columns",
             hint=f"columns {', '.join(CSV_COLUMNS)}",

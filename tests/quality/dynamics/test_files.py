@@ -117,7 +117,8 @@ def test_npz_round_trip_is_exact(tmp_path, built):
 @pytest.mark.parametrize(
     ("text", "match"),
     [
-        ("x,y,motion_angle\n1,2,3\n", "not a number"),
+        ("x,y,motion_angle\n1,2,3\n", "11 columns"),
+        (",".join(["x"] * 11) + "\n" + ",".join(["1"] * 11) + "\n", "not a number"),
         ("1,2,3\n", "11 columns"),
         ("0,0,0,1,1,0,0,1,1,1,1\n0.3,0,0,1,1,0,0,1,1,1,1\n1,0,0,1,1,0,0,1,1,1,1\n", "off the grid"),
     ],
