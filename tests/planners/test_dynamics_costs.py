@@ -79,7 +79,7 @@ def test_planner_goes_around_a_busy_band_only_when_the_weight_is_on(grid, planne
         kwargs = dict(dynamics=layer, dynamics_weight=weight, robot_radius_m=0.2)
         if planner == "grid":
             return grid_plan(grid, start, goal, None, **kwargs)
-        return plan(grid, start, goal, None, seed=1, **kwargs)
+        return plan(grid, start, goal, None, seed=1, time_limit_s=300.0, **kwargs)
 
     off, on = run(0.0), run(5.0)
     assert off.length_m == pytest.approx(8.0, rel=0.05)
@@ -101,9 +101,8 @@ def test_planner_moves_into_the_lane_that_flows_its_way(grid, planner):
     if planner == "grid":
         result = grid_plan(grid, start, goal, None, dynamics_weight=1.0, **kwargs)
     else:
-        result = plan(
-            grid, start, goal, None, dynamics_weight=1.0, seed=2, planner=planner, **kwargs
-        )
+        result = plan(grid, start, goal, None, dynamics_weight=1.0, seed=2, planner=planner,
+                      time_limit_s=300.0, **kwargs)  # fmt: skip
     along = result.waypoints_xy[1:-1]
     assert (along[:, 1] > 3.0).any()
     # Mostly with the flow: far less than going 8 m straight against it (16).
@@ -113,8 +112,10 @@ def test_planner_moves_into_the_lane_that_flows_its_way(grid, planner):
 def test_weight_zero_plans_exactly_what_no_layer_plans(grid):
     start, goal = (1.0, 2.0), (9.0, 2.5)
     risk = np.random.default_rng(0).random(grid.shape)
-    plain = plan(grid, start, goal, risk, weight=2.0, seed=3)
-    with_layer = plan(grid, start, goal, risk, weight=2.0, seed=3, dynamics=band(grid))
+    # A budget, not the clock, ends both searches (so a loaded machine plans the same).
+    budget = dict(weight=2.0, seed=3, max_iterations=400, time_limit_s=300.0)
+    plain = plan(grid, start, goal, risk, **budget)
+    with_layer = plan(grid, start, goal, risk, dynamics=band(grid), **budget)
     np.testing.assert_array_equal(plain.waypoints_xy, with_layer.waypoints_xy)
     assert plain.objective == with_layer.objective
 
