@@ -48,6 +48,7 @@ nav:
       - CorAl: concepts/coral.md
       - Map quality: concepts/map-quality.md
       - Planning: concepts/planning.md
+      - Maps of dynamics: concepts/dynamics.md
       - The closed loop: concepts/closed-loop.md
       - Architecture: concepts/architecture.md
   - Reference:

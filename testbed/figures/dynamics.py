@@ -22,9 +22,10 @@ def plot_dynamics(
 ) -> Path:
     """Intensity (people per m² per s; grey where unknown) and one arrow per flow component.
 
-    An arrow starts near its cell centre (offset to its right), points along the component's mean heading, is as
-    long as ``ARROW_PER_CELL`` of a cell times the component's weight and is coloured by its
-    mean speed. ``tracks_xy`` (``(N, 2)``), when given, is drawn as faint dots beneath.
+    An arrow starts near its cell centre (offset to its right), points along the component's
+    mean heading, is as long as ``ARROW_PER_CELL`` of a cell times the component's weight and
+    is coloured by its mean speed. ``tracks_xy`` (``(N, 2)``), when given, is drawn as faint
+    dots beneath.
 
     Returns:
         The PNG path.
