@@ -301,3 +301,22 @@ def _assemble(cells, components, p, q, origin, res, shape) -> MapOfDynamics:
         motion_ratio=motion,
         observation_ratio=observed,
     )
+
+
+def read_map(path: str | Path) -> MapOfDynamics:
+    """A map of dynamics from any of its files, by suffix: ``.csv`` (CLiFF CSV), ``.xml``
+    (CLiFF XML) or ``.npz`` (ours).
+
+    Raises:
+        InputError: A missing file or another suffix (field ``dynamics_map``).
+    """
+    file = Path(path)
+    readers = {".csv": read_cliff_csv, ".xml": read_cliff_xml, ".npz": load_npz}
+    reader = readers.get(file.suffix.lower())
+    if reader is None or not file.is_file():
+        raise InputError(
+            f"no map of dynamics at {file}" if reader else f"{file}: not a map of dynamics",
+            field="dynamics_map",
+            hint="a CLiFF .csv or .xml, or the .npz that testbed dynamics-map writes",
+        )
+    return reader(file)

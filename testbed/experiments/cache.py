@@ -49,6 +49,7 @@ class _Caches:
     grids: dict[tuple[str, float], OccupancyGrid] = field(default_factory=dict)
     costs: dict[tuple[object, ...], NDArray[np.float64]] = field(default_factory=dict)
     plans: dict[tuple[object, ...], PlanResult] = field(default_factory=dict)
+    dynamics: dict[tuple[object, ...], NDArray[np.float64]] = field(default_factory=dict)
 
 
 _CACHE = _Caches()
@@ -127,8 +128,10 @@ def plan_path(
         spec, resolution_m, lidar, layer, cache_dir: Which cost map (see :func:`cost_map`).
         start, goal: World poses ``(x, y[, yaw])`` (m, rad).
         weight: The risk weight (0: a shortest path).
-        planner: Planner name, time cap, seed and ``allow_unknown`` (``planner.weight`` is
-            not used).
+        planner: Planner name, time cap, seed, ``allow_unknown`` and the map of dynamics
+            (``dynamics_map``, ``dynamics_weight``, ``dynamics_cost``), which adds to the
+            risk-aware objective only: a shortest path (``weight`` 0) stays one.
+            ``planner.weight`` is not used.
         robot_radius_m: Planning clearance (m).
     """
     key = (
@@ -145,13 +148,32 @@ def plan_path(
         planner.seed,
         planner.allow_unknown,
         robot_radius_m,
+        planner.dynamics_map,
+        planner.dynamics_weight,
+        planner.dynamics_cost,
     )
     if key not in _CACHE.plans:
         cost, _ = cost_map(spec, resolution_m, lidar, layer, cache_dir)
-        _CACHE.plans[key] = _plan(
-            grid(spec, resolution_m), start, goal, cost, weight, planner, robot_radius_m
-        )
+        g = grid(spec, resolution_m)
+        dynamics = _dynamics(g, spec, planner) if weight > 0.0 else None  # shortest stays so
+        _CACHE.plans[key] = _plan(g, start, goal, cost, weight, planner, robot_radius_m, dynamics)
     return _CACHE.plans[key]
+
+
+def _dynamics(g: OccupancyGrid, spec: str, planner: PlannerSpec) -> NDArray[np.float64] | None:
+    """``planner.dynamics_map``'s cost layer on the grid (:func:`quality.dynamics.layers.
+    planner_layer`), once per map, grid and cost kind; ``None`` without a map or weight."""
+    if planner.dynamics_map is None or planner.dynamics_weight == 0.0:
+        return None
+    key = (planner.dynamics_map, spec, g.resolution_m, planner.dynamics_cost)
+    if key not in _CACHE.dynamics:
+        from quality.dynamics.files import read_map
+        from quality.dynamics.layers import planner_layer
+
+        layer = planner_layer(read_map(planner.dynamics_map), g, planner.dynamics_cost)
+        layer.flags.writeable = False
+        _CACHE.dynamics[key] = layer
+    return _CACHE.dynamics[key]
 
 
 def _plan(
@@ -162,12 +184,16 @@ def _plan(
     weight: float,
     planner: PlannerSpec,
     robot_radius_m: float,
+    dynamics: NDArray[np.float64] | None,
 ) -> PlanResult:
     registered = PLANNERS[planner.name]
     common = {
         "weight": weight,
         "robot_radius_m": robot_radius_m,
         "allow_unknown": planner.allow_unknown,
+        "dynamics": dynamics,
+        "dynamics_weight": planner.dynamics_weight if dynamics is not None else 0.0,
+        "dynamics_cost": planner.dynamics_cost,
     }
     for doubling in range(BUDGET_DOUBLINGS + 1):
         result = plan(
