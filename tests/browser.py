@@ -24,11 +24,14 @@ CHROMIUM_ARGS = [
 
 @dataclass(frozen=True)
 class PageCheck:
-    """What the browser saw: console errors, figures without a drawing, the hover text."""
+    """What the browser saw: console errors, figures without a drawing, the hover text, and
+    how many tables and loaded images the page shows."""
 
     errors: list[str]
     empty_figures: list[str]
     hover_text: str
+    tables: int
+    images: int
 
 
 def chromium() -> str:
@@ -40,9 +43,9 @@ def chromium() -> str:
     return path
 
 
-def check_page(page_path: Path, hover_figure: str, screenshot: Path) -> PageCheck:
-    """Open ``page_path`` from disk, wait for plotly, hover the first point of
-    ``hover_figure``'s first trace that has points, and save a full-page screenshot."""
+def check_page(page_path: Path, hover_figure: str | None, screenshot: Path) -> PageCheck:
+    """Open ``page_path`` from disk, hover the first point of ``hover_figure``'s first
+    trace with hover text (none: a page without figures), and save a full-page screenshot."""
     from playwright.sync_api import sync_playwright
 
     with sync_playwright() as pw:
@@ -53,24 +56,36 @@ def check_page(page_path: Path, hover_figure: str, screenshot: Path) -> PageChec
             page.on("console", lambda m: errors.append(m.text) if m.type == "error" else None)
             page.on("pageerror", lambda e: errors.append(str(e)))
             page.goto(page_path.resolve().as_uri())
-            page.wait_for_function("typeof Plotly !== 'undefined'")
+            if hover_figure is not None:
+                page.wait_for_function("typeof Plotly !== 'undefined'")
             page.wait_for_timeout(500)
             empty = page.evaluate(
                 """() => [...document.querySelectorAll('.figure')]
                     .filter(d => !d.querySelector('svg.main-svg *'))
                     .map(d => d.id)"""
             )
-            hover = page.evaluate(
-                """(id) => {
+            hover = (
+                ""
+                if hover_figure is None
+                else page.evaluate(
+                    """(id) => {
                     const div = document.getElementById(id);
                     const curve = div.data.findIndex(t => t.text && t.text.length);
                     Plotly.Fx.hover(div, [{curveNumber: curve, pointNumber: 0}]);
                     const box = document.querySelector('.hoverlayer .hovertext');
                     return box ? box.textContent : '';
                 }""",
-                hover_figure,
+                    hover_figure,
+                )
+            )
+            tables = page.evaluate(
+                "() => [...document.querySelectorAll('table')]"
+                ".filter(t => t.querySelector('tbody tr')).length"
+            )
+            images = page.evaluate(
+                "() => [...document.images].filter(i => i.complete && i.naturalWidth > 0).length"
             )
             page.screenshot(path=str(screenshot), full_page=True)
         finally:
             browser.close()
-    return PageCheck(errors, empty, hover)
+    return PageCheck(errors, empty, hover, tables, images)

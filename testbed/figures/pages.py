@@ -100,7 +100,7 @@ def _json(value: Any) -> str:
     return json.dumps(clean(value), allow_nan=False).replace("</", "<\\/")
 
 
-def _table(rows: Sequence[Mapping[str, Any]], links: Mapping[str, str] | None = None) -> str:
+def table(rows: Sequence[Mapping[str, Any]], links: Mapping[str, str] | None = None) -> str:
     """A sortable HTML table of ``rows``; ``links`` maps a column to the row key of its href."""
     if not rows:
         return "<p>No rows.</p>"
@@ -141,28 +141,30 @@ def _format(value: Any) -> str:
     return html.escape(f"{number:.4g}")
 
 
-def _page(
+def write_page(
     out: Path, title: str, sections: Sequence[tuple[str, str]], figures: Mapping[str, Any]
 ) -> Path:
     """Write ``out/index.html`` with ``sections`` (heading, HTML) and plotly ``figures``
-    (``{div id: {"data": [...], "layout": {...}}}``), and plotly's bundle beside it."""
-    import plotly
+    (``{div id: {"data": [...], "layout": {...}}}``); with figures, plotly's bundle beside it."""
+    plotting = ""
+    if figures:
+        import plotly
 
-    bundle = Path(plotly.__file__).parent / "package_data" / PLOTLY_FILE
-    shutil.copyfile(bundle, out / PLOTLY_FILE)
+        bundle = Path(plotly.__file__).parent / "package_data" / PLOTLY_FILE
+        shutil.copyfile(bundle, out / PLOTLY_FILE)
+        plots = "".join(
+            f"Plotly.newPlot({_json(div)}, {_json(fig['data'])}, {_json(fig['layout'])}, "
+            '{"responsive": true});\n'
+            for div, fig in figures.items()
+        )
+        plotting = f"{_MISSING_JS}if (typeof Plotly !== 'undefined') {{\n{plots}}}\n"
     body = "".join(f"<h2>{html.escape(h)}</h2>\n{content}\n" for h, content in sections)
-    script = "".join(
-        f"Plotly.newPlot({_json(div)}, {_json(fig['data'])}, {_json(fig['layout'])}, "
-        '{"responsive": true});\n'
-        for div, fig in figures.items()
-    )
+    head = f'<script src="{PLOTLY_FILE}"></script>' if figures else ""
     page = (
         f'<!doctype html>\n<html lang="en"><head><meta charset="utf-8">'
-        f"<title>{html.escape(title)}</title><style>{_STYLE}</style>"
-        f'<script src="{PLOTLY_FILE}"></script></head>\n'
+        f"<title>{html.escape(title)}</title><style>{_STYLE}</style>{head}</head>\n"
         f"<body><h1>{html.escape(title)}</h1>\n{body}"
-        f"<script>{_MISSING_JS}if (typeof Plotly !== 'undefined') {{\n{script}}}\n"
-        f"{_SORT_JS}</script></body></html>\n"
+        f"<script>{plotting}{_SORT_JS}</script></body></html>\n"
     )
     path = out / "index.html"
     path.write_text(page)
@@ -323,15 +325,15 @@ def write_compare_page(
             "height": 460,
         },
     }
-    return _page(
+    return write_page(
         out,
         f"Comparison: {out.name}",
         [
             ("Paths", _div("paths")),
             ("APE per run", _div("ape")),
             ("Error over time", _div("errors")),
-            ("Runs (summary.csv; click a header to sort)", _table(rows, {"run": "run"})),
-            ("Files", _files(out)),
+            ("Runs (summary.csv; click a header to sort)", table(rows, {"run": "run"})),
+            ("Files", file_list(out)),
         ],
         {"paths": _map_figure(grid, cost, pairs), "ape": ape, "errors": errors},
     )
@@ -376,19 +378,19 @@ def write_sweep_page(folder: str | Path, sweep: str) -> Path:
             "height": 520,
         },
     }
-    return _page(
+    return write_page(
         out,
         f"Sweep: {sweep}",
         [
             ("Error against length, per risk weight (filled: on the front)", _div("pareto")),
-            ("Groups (groups.csv; click a header to sort)", _table(groups)),
-            ("Files", _files(out)),
+            ("Groups (groups.csv; click a header to sort)", table(groups)),
+            ("Files", file_list(out)),
         ],
         {"pareto": pareto},
     )
 
 
-def _files(out: Path) -> str:
+def file_list(out: Path) -> str:
     names = sorted(p.name for p in out.iterdir() if p.name not in {"index.html", PLOTLY_FILE})
     items = "".join(f'<li><a href="{html.escape(n)}">{html.escape(n)}</a></li>' for n in names)
     return f"<ul>{items}</ul>"
@@ -477,14 +479,14 @@ def write_run_page(folder: str | Path, grid: OccupancyGrid) -> Path:
         },
     }
     rows = [{"metric": k, "value": "null" if v is None else v} for k, v in summary.items()]
-    return _page(
+    return write_page(
         out,
         f"Run: {out.name} ({summary.get('outcome', '')})",
         [
             ("Trajectory", _div("track")),
             ("Error over time", _div("errors")),
-            ("Summary (summary.json)", _table(rows)),
-            ("Files", _files(out)),
+            ("Summary (summary.json)", table(rows)),
+            ("Files", file_list(out)),
         ],
         {"track": track, "errors": errors},
     )

@@ -52,6 +52,7 @@ from testbed.experiments.records import RunResult
 from testbed.experiments.results import write_spec
 from testbed.experiments.runner import run_experiment
 from testbed.experiments.spec import ExperimentConfig, experiment_part, study_lidar
+from testbed.figures.folder_page import write_folder_page
 from testbed.figures.study import plot_series
 from testbed.studies.monitor import (
     monitor_scores,
@@ -401,8 +402,8 @@ def assemble_study(config: StudyConfig, runs: Sequence[StudyRun]) -> Study:
 
 
 def write_study(study: Study, out: str | Path) -> dict[str, Path]:
-    """Write the resolved spec, the study's CSVs and the first run's figure (with the
-    Granger p-values, combined over runs when there are several) under ``out``."""
+    """Write the resolved spec, the study's CSVs, the first run's figure (with the Granger
+    p-values, combined over runs when there are several) and ``index.html`` under ``out``."""
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     paths = {"config": write_spec(study.config, out / "config.yaml")}
@@ -475,6 +476,7 @@ def write_study(study: Study, out: str | Path) -> dict[str, Path]:
         metric_event=ALPHA_EVENT,
         p_values=study.combined_p if len(study.runs) > 1 else _run_p_values(first),
     )
+    paths["page"] = write_folder_page(out, f"Alignability vs error: {out.name}")
     return paths
 
 

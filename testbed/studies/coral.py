@@ -427,12 +427,14 @@ def run_coral_eval(
     result = evaluate(train, test, config, progress)
     if out_dir is not None:
         from testbed.figures.coral import plot_accuracy  # matplotlib: only when writing
+        from testbed.figures.folder_page import write_folder_page
 
         out = Path(out_dir)
         write_accuracy_csv(result.rows, out / "accuracy.csv")
         plot_accuracy(result.rows, out / "accuracy.png")
         for (method, kind), clf in result.classifiers.items():
             clf.save(out / f"classifier-{method}-{kind}.json")
+        write_folder_page(out, f"CorAl evaluation: {out.name}")
     return result
 
 

@@ -326,11 +326,12 @@ def write_bench(
 
     Writes ``scores.csv`` (the fields of :class:`ScoreRow`),
     ``global_metrics.csv`` (Filatov metrics of every clean and damaged map), one
-    ``<map>_defects.png`` per map and ``auroc.png``.
+    ``<map>_defects.png`` per map, ``auroc.png`` and ``index.html`` (all of them on a page).
 
     Returns:
         The score rows and the files written.
     """
+    from testbed.figures.folder_page import write_folder_page
     from testbed.figures.map_quality import plot_bench_map, plot_bench_summary
 
     rows: list[ScoreRow] = []
@@ -354,6 +355,7 @@ def write_bench(
     files.insert(0, write_csv(out / "global_metrics.csv", metrics))
     files.insert(0, write_csv(out / "scores.csv", [dataclasses.asdict(r) for r in rows]))
     files.append(plot_bench_summary(rows, out / "auroc.png"))
+    files.append(write_folder_page(out, f"Map-quality benchmark: {out.name}"))
     return rows, files
 
 

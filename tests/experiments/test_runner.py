@@ -5,6 +5,7 @@ from __future__ import annotations
 import csv
 import dataclasses
 import json
+import re
 
 import numpy as np
 import pytest
@@ -83,7 +84,8 @@ def test_the_run_page_renders_its_figures_with_time_and_error_on_hover(config, r
     assert check.errors == []
     assert check.empty_figures == []
     assert "t 0.0 s" in check.hover_text and "error" in check.hover_text
-    assert "NaN" not in (out / "index.html").read_text()  # strict JSON: null, not NaN
+    # Strict JSON in the figures: null, not NaN (which JSON.parse and plotly refuse).
+    assert not re.search(r"[\[,:]\s*(NaN|Infinity)\b", (out / "index.html").read_text())
 
 
 def test_progress_reports_simulated_time(config):
