@@ -40,10 +40,20 @@ if TYPE_CHECKING:
     from testbed.control.local_controller import LocalController
     from testbed.control.pure_pursuit import PurePursuit
     from testbed.control.recoveries import Recoveries
+    from testbed.sim.records import ActorFrame
     from testbed.sim.simulator import Simulator
 
-# How a drive along a path ended.
-OUTCOMES = ("reached", "collided", "stuck", "aborted", "timed_out")
+# How a drive along a path ended: ``collided`` with an obstacle, ``collided_person`` and
+# ``collided_forklift`` with an actor (:mod:`testbed.sim.actor_scene`).
+OUTCOMES = (
+    "reached",
+    "collided",
+    "collided_person",
+    "collided_forklift",
+    "stuck",
+    "aborted",
+    "timed_out",
+)
 
 # The covariance of ground truth.
 _NO_COVARIANCE = frozen_array(np.zeros((3, 3)))
@@ -60,7 +70,10 @@ class LoopStep:
         scan: The scan taken at ``pose_true``.
         estimate: ``(3,)`` the localiser's estimate carried forward by odometry.
         cov: ``(3, 3)`` the localiser's covariance (zeros for ground truth).
-        collided: The command was blocked by an obstacle (the robot did not move).
+        collided: The command was blocked by an obstacle or an actor (the robot did not
+            move), or a forklift ran into the robot.
+        contact: The actor touched (``person``, ``forklift``; ``""`` for none or a wall).
+        actors: Where the actors were after the step (``None`` without actors).
     """
 
     t_s: float
@@ -70,6 +83,8 @@ class LoopStep:
     estimate: NDArray[np.float64]
     cov: NDArray[np.float64]
     collided: bool
+    contact: str = ""
+    actors: ActorFrame | None = None
 
 
 class ClosedLoop:
@@ -102,7 +117,7 @@ class ClosedLoop:
         if self.localiser is not None:
             self.localiser.reset(start, init_cov)
         # The first estimate is read whatever the first update returns.
-        return self._localise(pose, frozen_array(self.sim.odom_pose), collided=False, first=True)
+        return self._localise(pose, frozen_array(self.sim.odom_pose), False, "", first=True)
 
     def relocalise(self, pose: ArrayLike, cov: ArrayLike) -> None:
         """Restart the localiser around ``pose`` with ``cov`` mid-run (a mitigation); the
@@ -140,13 +155,16 @@ class ClosedLoop:
         """Hold ``(v, w)`` for one period, scan, localise."""
         result = self.sim.step(v_mps, w_radps, self.dt_s)
         self._steps += 1
-        return self._localise(result.pose_true, result.odom_pose, result.collided, first=False)
+        return self._localise(
+            result.pose_true, result.odom_pose, result.collided, result.contact, first=False
+        )
 
     def _localise(
         self,
         pose: NDArray[np.float64],
         odom: NDArray[np.float64],
         collided: bool,
+        contact: str,
         first: bool,
     ) -> LoopStep:
         scan = self.sim.scan(self._steps * self.dt_s)
@@ -154,7 +172,8 @@ class ClosedLoop:
             estimate, cov = pose, _NO_COVARIANCE
         else:
             estimate, cov = self._carried.step(odom, scan, first)
-        return LoopStep(self._steps * self.dt_s, pose, odom, scan, estimate, cov, collided)
+        t_s = self._steps * self.dt_s
+        return LoopStep(t_s, pose, odom, scan, estimate, cov, collided, contact, self.sim.actors)
 
 
 def follow_path(
@@ -246,7 +265,7 @@ def follow_path(
         if on_step is not None:
             on_step(state)
         if state.collided and stop_on_collision:
-            return "collided"
+            return f"collided_{state.contact}" if state.contact else "collided"
     return "timed_out"
 
 

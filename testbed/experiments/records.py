@@ -7,6 +7,7 @@ scalar results, with SI-unit names documented once here. ``summary.json`` is a
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass, field
 
@@ -15,6 +16,8 @@ from numpy.typing import NDArray
 
 from testbed.control.recoveries import BEHAVIOURS
 from testbed.experiments.metrics import rpe_per_metre, statistics
+from testbed.experiments.social import path_irregularity, social_metrics, time_not_moving
+from testbed.sim.records import ActorTracks
 from worlds import OccupancyGrid, World
 
 # RPE per metre needs at least one 1 m stretch of ground-truth path.
@@ -55,8 +58,20 @@ class RunSummary:
             ``recovery.continue_after_contact``).
         avoided_steps: Steps where local avoidance changed the follower's command.
         recoveries: Recovery behaviours run.
-        outcome: ``reached``, ``collided``, ``stuck``, ``aborted`` (recoveries
-            exhausted) or ``timed_out``.
+        outcome: ``reached``, ``collided`` (an obstacle), ``collided_person``,
+            ``collided_forklift``, ``stuck``, ``aborted`` (recoveries exhausted) or
+            ``timed_out``.
+        time_not_moving_s: Time the robot stood still (HuNavSim's ``time_not_moving``,
+            :mod:`testbed.experiments.social`).
+        path_irregularity_rad: Mean angle between heading and the direction to the run's
+            end (SocNavBench's ``path_irregularity``).
+        person_collisions: Steps the robot's motion was blocked by a person (HuNavSim's
+            robot-on-person collisions); ``None`` without actors.
+        forklift_collisions: Steps the robot ran into a forklift or one ran into it.
+        min_person_distance_m: Smallest distance between the robot's disc and a person's.
+        intimate_time_s: Time the nearest person was within 0.45 m (discs apart).
+        personal_time_s: Time between 0.45 and 1.2 m.
+        social_time_s: Time between 1.2 and 3.6 m.
     """
 
     ape_rmse_m: float
@@ -78,6 +93,14 @@ class RunSummary:
     avoided_steps: int
     recoveries: int
     outcome: str
+    time_not_moving_s: float
+    path_irregularity_rad: float
+    person_collisions: int | None = None
+    forklift_collisions: int | None = None
+    min_person_distance_m: float | None = None
+    intimate_time_s: float | None = None
+    personal_time_s: float | None = None
+    social_time_s: float | None = None
 
 
 @dataclass(frozen=True)
@@ -115,6 +138,10 @@ class RunResult:
         distance_m: Ground-truth path length driven (m).
         duration_s: Simulated time of the run (s).
         wall_s: Wall-clock time of the drive step (s).
+        contact: ``(T,)`` the actor the robot touched at each step (``person``,
+            ``forklift``, ``""``); ``None`` without actors.
+        actors: The actors' tracks; ``None`` without actors.
+        robot_radius_m: The robot's radius, for the social metrics' distances (m).
     """
 
     t_s: NDArray[np.float64]
@@ -137,6 +164,9 @@ class RunResult:
     wall_s: float
     world: World = field(compare=False, repr=False)
     grid: OccupancyGrid = field(compare=False, repr=False)
+    contact: NDArray[np.str_] | None = field(default=None, compare=False, repr=False)
+    actors: ActorTracks | None = field(default=None, compare=False, repr=False)
+    robot_radius_m: float = 0.0
 
     ARRAYS = (
         "t_s",
@@ -178,6 +208,9 @@ class RunResult:
                 rpe = statistics(relative.translation_m).rmse / RPE_DELTA_M
         scored = self.coral_p_aligned[np.isfinite(self.coral_p_aligned)]
         return RunSummary(
+            **self._actor_summary(),
+            time_not_moving_s=time_not_moving(self.t_s, self.pose_true),
+            path_irregularity_rad=path_irregularity(self.pose_true),
             ape_rmse_m=trans.rmse,
             ape_mean_m=trans.mean,
             ape_max_m=trans.max,
@@ -195,3 +228,20 @@ class RunResult:
             recoveries=int(np.isin(self.action, BEHAVIOURS).sum()),
             outcome=self.outcome,
         )
+
+    def _actor_summary(self) -> dict[str, float | int | None]:
+        """The actor fields of :class:`RunSummary` (none without actors)."""
+        if self.actors is None or self.contact is None:
+            return {}
+        social = social_metrics(
+            self.t_s,
+            self.pose_true[:, :2],
+            self.actors.people_xy,
+            self.actors.people_radius_m,
+            self.robot_radius_m,
+        )
+        return {
+            "person_collisions": int((self.contact == "person").sum()),
+            "forklift_collisions": int((self.contact == "forklift").sum()),
+            **dataclasses.asdict(social),
+        }

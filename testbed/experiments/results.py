@@ -4,7 +4,9 @@
 ``summary.json`` (a :class:`~testbed.experiments.records.RunSummary`, strict JSON),
 ``steps.csv`` (one row per control step, columns :data:`STEPS_COLUMNS`),
 ``groundtruth.tum`` / ``estimate.tum`` (``evo_ape tum groundtruth.tum estimate.tum``
-gives the same APE), ``run.npz`` (every array of the run) and ``run.png``.
+gives the same APE), ``run.npz`` (every array of the run; with actors also ``contact``
+and the tracks as ``actors_people_xy``, ``actors_people_radius_m``, ``actors_forklifts``)
+and ``run.png``.
 """
 
 from __future__ import annotations
@@ -17,6 +19,7 @@ import yaml
 from testbed.experiments.metrics import write_tum
 from testbed.experiments.records import RunResult
 from testbed.experiments.spec import ExperimentConfig
+from testbed.sim.records import ActorTracks
 from worlds.config import to_plain
 from worlds.records import write_json
 
@@ -73,9 +76,11 @@ def save_results(result: RunResult, config: ExperimentConfig, out_dir: str | Pat
     _write_steps(result, out / "steps.csv")
     write_tum(out / "groundtruth.tum", result.t_s, result.pose_true)
     write_tum(out / "estimate.tum", result.t_s, result.pose_est)
-    np.savez_compressed(
-        out / "run.npz", **{name: getattr(result, name) for name in RunResult.ARRAYS}
-    )
+    arrays = {name: getattr(result, name) for name in RunResult.ARRAYS}
+    if result.actors is not None:
+        arrays["contact"] = result.contact
+        arrays.update({f"actors_{n}": getattr(result.actors, n) for n in ActorTracks.ARRAYS})
+    np.savez_compressed(out / "run.npz", **arrays)
     plot_run(
         result.world,
         result.grid,
@@ -87,6 +92,7 @@ def save_results(result: RunResult, config: ExperimentConfig, out_dir: str | Pat
         out / "run.png",
         title=f"{result.world.name}: {result.outcome}, "
         f"APE rmse {summary.ape_rmse_m:.3f} m over {result.distance_m:.1f} m",
+        actors=result.actors,
     )
     return out
 

@@ -9,6 +9,7 @@ passes ``progress``.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import time
 from collections.abc import Callable
@@ -35,6 +36,8 @@ from testbed.localisation.mcl import MonteCarloLocalizer
 from testbed.localisation.protocol import Localiser, particle_count
 from testbed.localisation.registry import make_localiser
 from testbed.loop import ClosedLoop, LoopStep, follow_path
+from testbed.sim.actors import Crowd
+from testbed.sim.records import ActorTracks
 from worlds import OccupancyGrid, Scan, World
 from worlds.catalog import resolve_world
 from worlds.errors import InputError
@@ -197,8 +200,11 @@ def _drive(
         if progress is not None and step.t_s > 0.0:
             progress(step.t_s, config.time_limit_s)
 
+    crowd = None
+    if config.actors.enabled:
+        crowd = Crowd(config.actors, setup.world, setup.grid, config.seed, config.robot.radius_m)
     wall0 = time.perf_counter()
-    with Simulator(setup.world, config.lidar, config.robot, config.odometry) as sim:
+    with Simulator(setup.world, config.lidar, config.robot, config.odometry, actors=crowd) as sim:
         loop = ClosedLoop(sim, config.dt_s, localiser)
         mitigation = _mitigation(config, setup.grid, loop, follower)
         first = loop.reset(setup.route_poses[0], config.init_cov, seed=config.seed)
@@ -216,8 +222,16 @@ def _drive(
             on_action=act,
         )
     wall_s = time.perf_counter() - wall0
-    return evaluate_steps(
+    result = evaluate_steps(
         steps, counts, coral, outcome, wall_s, setup.world, setup.grid, actions, log
+    )
+    if crowd is None:
+        return result
+    return dataclasses.replace(
+        result,
+        contact=frozen_array([s.contact for s in steps], np.str_),
+        actors=ActorTracks.stack([s.actors for s in steps]),
+        robot_radius_m=config.robot.radius_m,
     )
 
 

@@ -42,6 +42,7 @@ from testbed.localisation.config import MCLConfig
 from testbed.localisation.icp_ekf import IcpEkfConfig
 from testbed.localisation.introspection import MonitorConfig
 from testbed.localisation.registry import LocaliserSpec
+from testbed.sim.actor_config import ActorsSpec
 from testbed.sim.motion import OdometryNoise
 from worlds.config import (
     Count,
@@ -173,6 +174,8 @@ class ExperimentConfig:
         monitor: The introspection monitor (scan-to-map CorAl, likelihood, alignability,
             covariance; off by default).
         mitigation: What the robot does on the monitor's flag (``none`` by default).
+        actors: People and forklifts moving in the world
+            (:class:`~testbed.sim.actor_config.ActorsSpec`; none by default).
     """
 
     world: str = "warehouse"
@@ -197,6 +200,7 @@ class ExperimentConfig:
     recovery: RecoveryConfig = dataclasses.field(default_factory=RecoveryConfig)
     monitor: MonitorConfig = dataclasses.field(default_factory=MonitorConfig)
     mitigation: MitigationConfig = dataclasses.field(default_factory=MitigationConfig)
+    actors: ActorsSpec = dataclasses.field(default_factory=ActorsSpec)
 
     @field_validator("path_xy")
     @classmethod

@@ -6,9 +6,11 @@ from pathlib import Path
 
 import numpy as np
 from matplotlib.axes import Axes
+from matplotlib.collections import EllipseCollection, LineCollection, PolyCollection
 from matplotlib.figure import Figure
 
 from testbed.figures.common import LEGEND_BELOW, draw_grid, draw_world, save_figure
+from testbed.sim.records import ActorTracks
 from worlds import OccupancyGrid, Scan, World
 
 
@@ -78,8 +80,10 @@ def plot_run(
     error_m: np.ndarray,
     out: Path,
     title: str = "",
+    actors: ActorTracks | None = None,
 ) -> Path:
-    """A driven run: map with ground truth, estimate and covariance ellipses; error over time.
+    """A driven run: map with ground truth, estimate and covariance ellipses (and the actors'
+    tracks); error over time.
 
     Args:
         world: The world (its default route is not drawn; the driven path is).
@@ -91,11 +95,15 @@ def plot_run(
         error_m: ``(T,)`` position error (m).
         out: PNG to write.
         title: Title of the map panel.
+        actors: The people's and forklifts' tracks, drawn under the robot's with their
+            last positions.
     """
     width_m, height_m = world.size_m
     fig = Figure(figsize=(12, 3.0 + 8.0 * height_m / width_m), layout="constrained")
     ax_map, ax_err = fig.subplots(2, 1, height_ratios=(3, 1))
     draw_grid(ax_map, grid)
+    if actors is not None:
+        _draw_actors(ax_map, actors)
     ax_map.plot(pose_true[:, 0], pose_true[:, 1], "-", color="tab:green", lw=1.5, label="truth")
     ax_map.plot(pose_est[:, 0], pose_est[:, 1], "--", color="tab:blue", lw=1.0, label="MCL")
     if len(t_s) > 1:
@@ -116,3 +124,40 @@ def plot_run(
     ax_err.grid(True, alpha=0.3)
     ax_err.legend(fontsize=8, loc="upper right")
     return save_figure(fig, out)
+
+
+def _draw_actors(ax: Axes, actors: ActorTracks) -> None:
+    """People's tracks (thin lines, last positions as discs) and forklifts' (centre lines,
+    last footprints)."""
+    people, boxes = actors.people_xy, actors.forklifts
+    if people.shape[1]:
+        ax.add_collection(
+            LineCollection(people.transpose(1, 0, 2), colors="tab:orange", lw=0.5, alpha=0.5)
+        )
+        last = people[-1]
+        shown = np.isfinite(last[:, 0])
+        diameters = 2.0 * actors.people_radius_m[shown]
+        ax.add_collection(
+            EllipseCollection(
+                diameters,
+                diameters,
+                np.zeros(int(shown.sum())),
+                units="xy",
+                offsets=last[shown],
+                offset_transform=ax.transData,
+                color="tab:orange",
+                alpha=0.7,
+            )
+        )
+        ax.plot([], [], "o", color="tab:orange", label=f"{people.shape[1]} people")
+    if boxes.shape[1]:
+        ax.add_collection(
+            LineCollection(boxes[:, :, :2].transpose(1, 0, 2), colors="tab:purple", lw=0.8)
+        )
+        x, y, yaw, length, width = boxes[-1].T
+        c, s = np.cos(yaw)[:, None], np.sin(yaw)[:, None]
+        u = np.array([1.0, -1.0, -1.0, 1.0])[None, :] * (length / 2)[:, None]
+        v = np.array([1.0, 1.0, -1.0, -1.0])[None, :] * (width / 2)[:, None]
+        corners = np.stack([x[:, None] + c * u - s * v, y[:, None] + s * u + c * v], axis=-1)
+        ax.add_collection(PolyCollection(corners, color="tab:purple", alpha=0.7))
+        ax.plot([], [], "s", color="tab:purple", label=f"{boxes.shape[1]} forklifts")

@@ -71,6 +71,25 @@ class MCLConfig:
             facing the wrong way and the robot drove into a shelf, where the mean gives
             0.4 m of error. Hence ``mean`` for tracking and ``cluster`` in
             :data:`GLOBAL_LOCALISATION`.
+        laser_model_type: ``likelihood_field`` (default, nav2's) or ``beam``: the beam
+            model of Probabilistic Robotics table 6.1 as nav2's ``beam_model.cpp`` mixes it,
+            ``z_hit N(z - z*; sigma_hit) + z_short lambda_short exp(-lambda_short z) [z < z*]
+            + z_max [z = max] + z_rand / max_range`` against ray-cast ranges ``z*``; its
+            short-reading term is the one that explains a person in front of a wall. Unlike
+            nav2 (which sums ``p^3`` over beams) the beams' log-likelihoods are summed, as
+            for the likelihood field here.
+        z_short: Weight of the short-reading component (``z_short``; beam model only).
+        z_max: Weight of the max-range component (``z_max``; beam model only).
+        lambda_short: Decay of the short-reading density (1/m) (``lambda_short``).
+        do_beamskip: Beam skipping for the likelihood field (``do_beamskip``): once the
+            cloud has converged (every particle within 0.5 m of the mean in x and y, nav2's
+            ``pf_update_converged`` with pf.c's ``dist_threshold``), a beam counts only if more than
+            ``beam_skip_threshold`` of the particles put its end point within
+            ``beam_skip_distance`` of the map; if ``beam_skip_error_threshold`` or more of
+            the beams would be skipped, all count again.
+        beam_skip_distance: (m) (``beam_skip_distance``).
+        beam_skip_threshold: (``beam_skip_threshold``).
+        beam_skip_error_threshold: (``beam_skip_error_threshold``).
         resampler: ``systematic`` (default), ``stratified``, ``multinomial`` (filterpy)
             or ``residual`` (our own: filterpy 2.0's ``residual_resample`` subtracts the
             copy counts from the weights instead of from ``N * w`` and never draws the
@@ -101,6 +120,14 @@ class MCLConfig:
     recovery_alpha_fast: Probability = 0.0
     estimate: Literal["mean", "cluster"] = "mean"
     resampler: Literal["systematic", "stratified", "residual", "multinomial"] = "systematic"
+    laser_model_type: Literal["likelihood_field", "beam"] = "likelihood_field"
+    z_short: NonNegativeFloat = 0.05
+    z_max: NonNegativeFloat = 0.05
+    lambda_short: PositiveFloat = 0.1
+    do_beamskip: Flag = False
+    beam_skip_distance: PositiveFloat = 0.5
+    beam_skip_threshold: Probability = 0.3
+    beam_skip_error_threshold: Probability = 0.9
 
     @field_validator("max_particles")
     @classmethod
@@ -134,6 +161,11 @@ class MCLConfig:
     def odometry_noise(self) -> OdometryNoise:
         """The motion model's noise, ``alpha1..alpha4``."""
         return OdometryNoise(self.alpha1, self.alpha2, self.alpha3, self.alpha4)
+
+    @property
+    def plain_likelihood_field(self) -> bool:
+        """Whether the sensor model is the likelihood field without beam skipping."""
+        return self.laser_model_type == "likelihood_field" and not self.do_beamskip
 
     @property
     def recovery(self) -> bool:

@@ -25,12 +25,21 @@ from numpy.typing import ArrayLike, NDArray
 from testbed.localisation.clustering import heaviest_cluster, weighted_pose_stats
 from testbed.localisation.config import MCLConfig
 from testbed.localisation.resampling import kld_count, resample_shuffled
-from testbed.localisation.sensor_model import likelihood_field_table, scan_log_likelihoods
+from testbed.localisation.sensor_model import (
+    CONVERGED_DIST_M,
+    beam_end_values,
+    beam_model_log_likelihoods,
+    beam_skip_log_likelihoods,
+    likelihood_at_distance,
+    likelihood_field_table,
+    scan_log_likelihoods,
+)
 from testbed.localisation.weights import logsumexp, normalised, weigh
 from testbed.sim.motion import increment_between, motion_draws, move_particles
 from worlds.errors import InputError
 from worlds.grid import OccupancyGrid
 from worlds.lidar import LidarSpec, Scan
+from worlds.raycast import RayCaster
 from worlds.se2 import as_poses, compose, wrap_angle, wrap_scalar
 
 # Selective resampling (Beluga's on_effective_size_drop): resample when the effective
@@ -77,6 +86,8 @@ class MonteCarloLocalizer:
         self._table, _ = likelihood_field_table(grid, self.config, lidar.max_range_m)
         self._origin_is_identity = not np.any(grid.origin)
         self._beam_cache: tuple[NDArray[np.float64], ...] | None = None
+        # The beam model's ray caster, for one set of beams (nav2's max_beams of a scan).
+        self._beam_caster: tuple[tuple[int, ...], RayCaster] | None = None
         self._free_cells = np.flatnonzero(grid.free.reshape(-1))
         if len(self._free_cells) == 0:
             raise InputError("the map has no free cell to put particles in", field="grid.cells")
@@ -217,7 +228,7 @@ class MonteCarloLocalizer:
         # normalised weights.
         draws = motion_draws(self.n_particles, increment, self._noise, self._rng)
         squash, recovery = self.config.squash_factor, self.config.recovery
-        if self._origin_is_identity:
+        if self._origin_is_identity and self.config.plain_likelihood_field:
             # The moved particles are the kernel's grid-frame poses (finite, wrapped): one
             # compiled call, the kernel handing over the cos and sin of their yaws for the
             # estimate.
@@ -234,7 +245,7 @@ class MonteCarloLocalizer:
         else:
             self._particles = move_particles(self._particles, *draws)
             poses_grid = self._to_grid_frame(self._particles, wrapped=True)
-            log_lik = self._scan_log_likelihoods(poses_grid, scan)
+            log_lik = self._scan_log_likelihoods(poses_grid, scan, self._particles)
             yaw_trig = None
             rows, log_evidence, log_prior_sum = weigh(self._log_w, log_lik, squash, recovery)
         log_prior, log_w, weights, self._log_w = rows
@@ -272,14 +283,42 @@ class MonteCarloLocalizer:
         poses = np.asarray(poses, dtype=float).reshape(-1, 3)
         yaw = poses[:, 2]
         wrapped = np.isfinite(poses).all() and np.all((yaw > -math.pi) & (yaw <= math.pi))
-        return self._scan_log_likelihoods(self._to_grid_frame(poses, wrapped), scan)
+        return self._scan_log_likelihoods(self._to_grid_frame(poses, wrapped), scan, poses)
 
-    def _scan_log_likelihoods(self, poses_grid: NDArray[np.float64], scan: Scan) -> NDArray:
-        """:meth:`log_likelihoods` of ``(N, 3)`` C-contiguous grid-frame poses."""
+    def _scan_log_likelihoods(
+        self, poses_grid: NDArray[np.float64], scan: Scan, poses: NDArray[np.float64]
+    ) -> NDArray:
+        """:meth:`log_likelihoods` of ``(N, 3)`` C-contiguous grid-frame poses (the same
+        ``poses`` in the map frame) with the configured sensor model."""
+        cfg = self.config
+        if cfg.laser_model_type == "beam":
+            return self._beam_model(poses, scan)
         points = self._beam_points(scan)
         if len(points) == 0:
             return np.zeros(len(poses_grid))
-        return scan_log_likelihoods(self._table, self.grid.resolution_m, poses_grid, points)
+        res = self.grid.resolution_m
+        if not cfg.do_beamskip:
+            return scan_log_likelihoods(self._table, res, poses_grid, points)
+        values = beam_end_values(self._table, res, poses_grid, points)
+        spread = np.abs(poses[:, :2] - poses[:, :2].mean(axis=0))
+        converged = bool(np.all(spread < CONVERGED_DIST_M))
+        near = likelihood_at_distance(cfg, cfg.beam_skip_distance, self.lidar.max_range_m)
+        return beam_skip_log_likelihoods(values, cfg, near, converged)
+
+    def _beam_model(self, poses: NDArray[np.float64], scan: Scan) -> NDArray[np.float64]:
+        """The beam model's log-likelihoods of ``(N, 3)`` map-frame poses: the subsampled
+        beams that returned a range or no return (dropouts skipped), cast from each pose."""
+        idx, _, _ = self._beam_geometry(scan.angles_rad)
+        observed = scan.ranges_m[idx]
+        used = ~np.isnan(observed)
+        key = tuple(idx[used].tolist())
+        if self._beam_caster is None or self._beam_caster[0] != key:
+            caster = RayCaster(self.grid, self.lidar, scan.angles_rad[idx[used]])
+            self._beam_caster = (key, caster)
+        expected = self._beam_caster[1].cast(poses).reshape(len(poses), -1)
+        return beam_model_log_likelihoods(
+            expected, observed[used], self.config, self.lidar.max_range_m
+        )
 
     def _to_grid_frame(self, poses: NDArray[np.float64], wrapped: bool) -> NDArray[np.float64]:
         """``(N, 3)`` map-frame poses in the grid frame, C-contiguous.

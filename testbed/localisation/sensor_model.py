@@ -1,4 +1,6 @@
-"""The likelihood-field sensor model (Probabilistic Robotics, table 6.3) and its kernel."""
+"""The lidar sensor models of MCL: the likelihood field (Probabilistic Robotics, table 6.3)
+and its kernel, nav2's beam skipping on it, and the beam model (table 6.1) whose
+``z_short`` term explains readings cut short by people."""
 
 from __future__ import annotations
 
@@ -120,3 +122,91 @@ def scan_log_likelihoods(
             total += flat[cells[j]]
         out[i] = total
     return out
+
+
+# nav2's pf.c: the cloud has converged when every particle lies within this of the mean in
+# x and in y (m) (``pf->dist_threshold``); beam skipping waits for it.
+CONVERGED_DIST_M = 0.5
+
+
+@numba.njit(cache=True)
+def beam_end_values(
+    table: NDArray[np.float64],
+    resolution_m: float,
+    poses_grid: NDArray[np.float64],
+    points_sensor: NDArray[np.float64],
+) -> NDArray[np.float64]:
+    """``(N, B)`` table values of every beam's end point for every pose: the terms that
+    :func:`scan_log_likelihoods` sums (same arguments, same lookup)."""
+    h, w = table.shape[0] - 2, table.shape[1] - 2
+    inv_res = 1.0 / resolution_m
+    out = np.empty((poses_grid.shape[0], points_sensor.shape[0]))
+    for i in range(poses_grid.shape[0]):
+        c = math.cos(poses_grid[i, 2]) * inv_res
+        s = math.sin(poses_grid[i, 2]) * inv_res
+        x0 = poses_grid[i, 0] * inv_res
+        y0 = poses_grid[i, 1] * inv_res
+        for j in range(points_sensor.shape[0]):
+            px, py = points_sensor[j, 0], points_sensor[j, 1]
+            gx = min(max(x0 + c * px - s * py, -1.0), w)
+            gy = min(max(y0 + s * px + c * py, -1.0), h)
+            out[i, j] = table[int(np.floor(gy)) + 1, int(np.floor(gx)) + 1]
+    return out
+
+
+def beam_skip_log_likelihoods(
+    values: NDArray[np.float64], config: MCLConfig, near_value: float, converged: bool
+) -> NDArray[np.float64]:
+    """nav2's beam skipping on ``(N, B)`` per-beam log-likelihoods (:func:`beam_end_values`).
+
+    A beam counts when more than ``beam_skip_threshold`` of the particles put its end point
+    within ``beam_skip_distance`` of the map (its value at least ``near_value``, the table's
+    value at that distance: the table falls with the distance), unless the cloud has not
+    ``converged`` or ``beam_skip_error_threshold`` or more of the beams would be skipped
+    (then every beam counts). Returns ``(N,)`` sums over the counted beams.
+    """
+    if not converged or values.shape[1] == 0:
+        return values.sum(axis=1)
+    agree = (values >= near_value).mean(axis=0)
+    keep = agree > config.beam_skip_threshold
+    if 1.0 - keep.mean() >= config.beam_skip_error_threshold:
+        return values.sum(axis=1)
+    return values[:, keep].sum(axis=1)
+
+
+def likelihood_at_distance(config: MCLConfig, distance_m: float, max_range_m: float) -> float:
+    """The likelihood field's per-beam log-likelihood at ``distance_m`` from the map."""
+    sigma = config.sigma_hit
+    d = min(distance_m, config.laser_likelihood_max_dist)
+    gauss = math.exp(-0.5 * (d / sigma) ** 2) / (math.sqrt(2.0 * math.pi) * sigma)
+    value = config.z_hit * gauss + config.z_rand / max_range_m
+    return math.log(value) if value > 0.0 else _LOG_LIKELIHOOD_FLOOR
+
+
+def beam_model_log_likelihoods(
+    expected_m: NDArray[np.float64],
+    observed_m: NDArray[np.float64],
+    config: MCLConfig,
+    max_range_m: float,
+) -> NDArray[np.float64]:
+    """The beam model (Probabilistic Robotics table 6.1, nav2 ``beam_model.cpp``'s mixture).
+
+    Args:
+        expected_m: ``(N, B)`` ray-cast ranges ``z*`` from each pose (``inf``: nothing in
+            range, taken as ``max_range_m``).
+        observed_m: ``(B,)`` measured ranges (``inf``: no return, taken as ``max_range_m``).
+        config: ``z_hit``, ``z_short``, ``z_max``, ``z_rand``, ``sigma_hit``, ``lambda_short``.
+        max_range_m: The lidar's maximum range (m).
+
+    Returns:
+        ``(N,)`` sums over beams of ``log(z_hit N(z - z*; sigma_hit) + z_short lambda_short
+        exp(-lambda_short z) [z < z*] + z_max [z >= max] + z_rand / max [z < max])``.
+    """
+    z = np.minimum(observed_m, max_range_m)[None, :]
+    z_star = np.minimum(expected_m, max_range_m)
+    sigma = config.sigma_hit
+    p = config.z_hit * np.exp(-0.5 * ((z - z_star) / sigma) ** 2) / (math.sqrt(2 * math.pi) * sigma)
+    short = config.z_short * config.lambda_short * np.exp(-config.lambda_short * z)
+    p = p + np.where(z < z_star, short, 0.0)
+    p = p + np.where(z >= max_range_m, config.z_max, config.z_rand / max_range_m)
+    return np.log(np.maximum(p, np.finfo(float).tiny)).sum(axis=1)

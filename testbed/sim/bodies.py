@@ -1,18 +1,23 @@
 """The PyBullet bodies of a world: one ray-target mesh and the rays cast on it
-(:class:`RayCasts`), the collision groups, and the collision broadphase.
+(:class:`RayCasts`), the actors' bodies (:class:`ActorBodies`), the collision groups, and
+the collision broadphase.
 
-Rays see only the mesh (:func:`add_box_mesh`); the solid boxes and the robot sit in
-collision groups no ray mask names (see :mod:`testbed.sim.simulator`).
+Rays see only the mesh (:func:`add_box_mesh`) and, for the live scan, the actors; the
+solid boxes and the robot sit in collision groups no ray mask names (see
+:mod:`testbed.sim.simulator`).
 """
 
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 
 import numba
 import numpy as np
 import pybullet as p
 from numpy.typing import NDArray
+
+from worlds.world import Box
 
 # Collision groups. Rays are cast with a mask that sees only the ray-target mesh; the
 # solids and the robot are in groups no ray mask names. A ray's own group is Bullet's
@@ -21,6 +26,13 @@ RAY_TARGET_GROUP = 0b001
 SOLID_GROUP = 0b010
 ROBOT_GROUP = 0b100
 RAY_OWN_GROUP = 0b001
+# The actors' bodies, in the ray targets' client: the live scan's mask names them, the
+# static casts' (expected ranges, the map's view) does not.
+ACTOR_GROUP = 0b1000
+
+# Where a body waits while absent (an actor) or before the first reset (the robot): below
+# the floor, out of every ray's way (m).
+PARKED_Z_M = -100.0
 
 # rayTestBatch accepts at most 16,384 rays, but pybullet 3.2.7 returns an empty tuple for
 # a numpy batch of exactly 16,384 and 16,383 results for such a list. Batches of 8,192
@@ -64,6 +76,46 @@ def add_box_mesh(cid: int, corners: NDArray[np.float64], height_m: float) -> int
     return body
 
 
+def add_solid_boxes(cid: int, obstacles: Sequence[Box], height_m: float) -> NDArray[np.int64]:
+    """One static ``GEOM_BOX`` body per box, in :data:`SOLID_GROUP`, with zero collision
+    margin (Bullet's default 4 cm rounds box corners); returns their ids."""
+    solids = []
+    for box in obstacles:
+        shape = p.createCollisionShape(
+            p.GEOM_BOX,
+            halfExtents=[box.length / 2.0, box.width / 2.0, height_m / 2.0],
+            physicsClientId=cid,
+        )
+        body = p.createMultiBody(
+            baseMass=0.0,
+            baseCollisionShapeIndex=shape,
+            basePosition=[box.x, box.y, height_m / 2.0],
+            baseOrientation=yaw_quaternion(box.yaw),
+            physicsClientId=cid,
+        )
+        p.changeDynamics(body, -1, collisionMargin=0.0, physicsClientId=cid)
+        p.setCollisionFilterGroupMask(body, -1, SOLID_GROUP, 0, physicsClientId=cid)
+        solids.append(body)
+    return np.array(solids, dtype=np.int64)
+
+
+def add_robot_body(cid: int, radius_m: float, height_m: float) -> tuple[int, int]:
+    """The robot's cylinder (zero margin, :data:`ROBOT_GROUP`), parked below the floor until
+    the first reset; returns its collision shape and body ids."""
+    shape = p.createCollisionShape(
+        p.GEOM_CYLINDER, radius=radius_m, height=height_m, physicsClientId=cid
+    )
+    body = p.createMultiBody(
+        baseMass=0.0,
+        baseCollisionShapeIndex=shape,
+        basePosition=[0.0, 0.0, PARKED_Z_M],
+        physicsClientId=cid,
+    )
+    p.changeDynamics(body, -1, collisionMargin=0.0, physicsClientId=cid)
+    p.setCollisionFilterGroupMask(body, -1, ROBOT_GROUP, 0, physicsClientId=cid)
+    return shape, body
+
+
 class RayCasts:
     """The lidar's rays cast on a client's ray-target mesh (``rayTestBatch``).
 
@@ -85,10 +137,13 @@ class RayCasts:
         ends[:, 2] = height_m
         self._ends = (ends, ends.copy())
         self._args = {"collisionFilterMask": RAY_TARGET_GROUP, "physicsClientId": cid}
+        self._live_args = {**self._args, "collisionFilterMask": RAY_TARGET_GROUP | ACTOR_GROUP}
 
-    def cast_one(self, x: float, y: float, yaw: float) -> NDArray[np.float64]:
+    def cast_one(
+        self, x: float, y: float, yaw: float, see_actors: bool = False
+    ) -> NDArray[np.float64]:
         """``(B,)`` ranges (m) of one pose; the numbers of :meth:`cast` (each is the same
-        float operation on the same values)."""
+        float operation on the same values). ``see_actors``: the actors' bodies are hit too."""
         heading = yaw + self._angles
         origin, end = self._ends
         origin[:, 0] = x
@@ -97,7 +152,8 @@ class RayCasts:
         end[:, 0] += x
         np.multiply(np.sin(heading), self._max_range, out=end[:, 1])
         end[:, 1] += y
-        results = p.rayTestBatch(origin, end, numThreads=1, **self._args)
+        args = self._live_args if see_actors else self._args
+        results = p.rayTestBatch(origin, end, numThreads=1, **args)
         return self._ranges_of(results, len(heading))
 
     def cast(self, q: NDArray[np.float64], num_threads: int) -> NDArray[np.float64]:
@@ -124,6 +180,70 @@ class RayCasts:
         # Records (objectUniqueId, linkIndex, hitFraction, hitPosition, normal).
         max_range, inf = self._max_range, math.inf
         return np.array([r[2] * max_range if r[0] >= 0 else inf for r in results])
+
+
+class ActorBodies:
+    """The actors as PyBullet bodies the live scan hits: a cylinder per person, a box per
+    forklift, moved to each step's :class:`~testbed.sim.records.ActorFrame`.
+
+    PyBullet moves one body per call, so :meth:`move` loops over the actors: a few
+    microseconds each, at the edge where the frame meets the engine.
+
+    Args:
+        cid: The ray targets' client.
+        radii_m: ``(P,)`` people's radii.
+        forklift_sizes_m: ``(F, 2)`` forklifts' lengths and widths.
+        height_m: Height of every body (above the scan plane).
+    """
+
+    def __init__(
+        self,
+        cid: int,
+        radii_m: NDArray[np.float64],
+        forklift_sizes_m: NDArray[np.float64],
+        height_m: float,
+    ) -> None:
+        self._cid = cid
+        self._z = height_m / 2.0
+        self._people = [
+            self._add(cid, p.GEOM_CYLINDER, radius=float(r), height=height_m) for r in radii_m
+        ]
+        self._forklifts = [
+            self._add(cid, p.GEOM_BOX, halfExtents=[float(a) / 2, float(b) / 2, height_m / 2])
+            for a, b in forklift_sizes_m
+        ]
+
+    @staticmethod
+    def _add(cid: int, geom: int, **shape: object) -> int:
+        col = p.createCollisionShape(geom, physicsClientId=cid, **shape)
+        body = p.createMultiBody(
+            baseMass=0.0,
+            baseCollisionShapeIndex=col,
+            basePosition=[0.0, 0.0, PARKED_Z_M],
+            physicsClientId=cid,
+        )
+        p.setCollisionFilterGroupMask(body, -1, ACTOR_GROUP, RAY_OWN_GROUP, physicsClientId=cid)
+        return body
+
+    def remove(self) -> None:
+        """Take every body out of the client."""
+        for body in self._people + self._forklifts:
+            p.removeBody(body, physicsClientId=self._cid)
+
+    def fits(self, n_people: int, n_forklifts: int) -> bool:
+        """Whether these bodies are one per actor of a frame with these counts."""
+        return len(self._people) == n_people and len(self._forklifts) == n_forklifts
+
+    def move(self, people_xy: NDArray[np.float64], forklifts: NDArray[np.float64]) -> None:
+        """Put the bodies at ``(P, 2)`` centres (NaN: parked) and ``(F, 5)`` footprints."""
+        cid, z = self._cid, self._z
+        for body, (x, y) in zip(self._people, people_xy.tolist(), strict=True):
+            here = [x, y, z] if math.isfinite(x) else [0.0, 0.0, PARKED_Z_M]
+            p.resetBasePositionAndOrientation(body, here, (0.0, 0.0, 0.0, 1.0), physicsClientId=cid)
+        for body, (x, y, yaw, _, _) in zip(self._forklifts, forklifts.tolist(), strict=True):
+            p.resetBasePositionAndOrientation(
+                body, [x, y, z], yaw_quaternion(yaw), physicsClientId=cid
+            )
 
 
 @numba.njit(cache=True)

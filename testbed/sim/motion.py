@@ -118,6 +118,18 @@ def apply_increment(
     return x + trans * math.cos(heading), y + trans * math.sin(heading), wrap_scalar(heading + rot2)
 
 
+def arc_points(
+    pose: tuple[float, float, float], v_mps: float, w_radps: float, dt_s: float, n: int
+) -> NDArray[np.float64]:
+    """``(n, 2)`` positions on the exact arc at ``dt_s * (i + 1) / n``, ``i < n`` (the end
+    point last)."""
+    xy = np.empty((n, 2))
+    for i in range(n):
+        rot1, trans, rot2 = arc_increment(v_mps, w_radps, dt_s * (i + 1) / n)
+        xy[i] = apply_increment(pose, rot1, trans, rot2)[:2]
+    return xy
+
+
 def odometry_increment(pose_a: ArrayLike, pose_b: ArrayLike) -> tuple[float, float, float]:
     """Thrun's decomposition of the motion between two odometry poses (table 5.6, lines 2-4).
 

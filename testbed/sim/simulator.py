@@ -22,6 +22,10 @@ boxes whose bounding boxes a compiled broadphase picks out, except where the exa
 distance to every box proves the disc clear (:mod:`testbed.sim.clearance`): Bullet's
 answer there would be "no contact", so a step in open space costs no query at all.
 
+Actors (people, forklifts; :mod:`testbed.sim.actor_scene`) move after the robot each
+step; the live scan sees them, the robot stops at them as at a wall, and
+:meth:`Simulator.expected_ranges` and :meth:`Simulator.in_collision` stay static.
+
 Odometry follows the odometry motion model of Thrun, Burgard and Fox, *Probabilistic
 Robotics*, section 5.4 (``sample_motion_model_odometry``): the true increment
 ``(rot1, trans, rot2)`` of every step is corrupted and accumulated onto the odometry pose,
@@ -38,19 +42,22 @@ import numpy as np
 import pybullet as p
 from numpy.typing import ArrayLike, NDArray
 
+from testbed.sim.actor_scene import ActorScene
+from testbed.sim.actors import Actors
 from testbed.sim.bodies import (
-    ROBOT_GROUP,
-    SOLID_GROUP,
     RayCasts,
     add_box_mesh,
+    add_robot_body,
+    add_solid_boxes,
     disconnect,
     near_boxes,
     yaw_quaternion,
 )
 from testbed.sim.clearance import CLEARANCE_MARGIN_M, box_clearance, box_clearances, box_frames
 from testbed.sim.grid_lidar import GridLidar
-from testbed.sim.motion import OdometryNoise, apply_increment, arc_increment
+from testbed.sim.motion import OdometryNoise, apply_increment, arc_increment, arc_points
 from testbed.sim.records import (
+    ActorFrame,
     SimulatorClosedError,
     StepResult,
     as_pose_array,
@@ -75,9 +82,6 @@ ARC_CHECK_SPACING_RADII = 0.5
 # (poses, boxes) mask at a few megabytes.
 BROADPHASE_CHUNK_POSES = 4096
 
-# Where the robot's body waits before the first reset: below the floor, out of the way (m).
-_PARKED_Z_M = -100.0
-
 
 class Simulator:
     """A disc robot in a :class:`~worlds.world.World`, simulated with PyBullet.
@@ -96,6 +100,7 @@ class Simulator:
         odometry: Odometry noise.
         seed: Seeds two independent streams (lidar noise, odometry noise); the same seed
             and the same commands give bit-identical scans and odometry.
+        actors: People and forklifts moving in the world (reset with the robot).
     """
 
     def __init__(
@@ -105,6 +110,7 @@ class Simulator:
         robot: RobotSpec | None = None,
         odometry: OdometryNoise | None = None,
         seed: int = 0,
+        actors: Actors | None = None,
     ) -> None:
         self.world = world
         self.lidar = LidarSpec() if lidar is None else lidar
@@ -127,6 +133,9 @@ class Simulator:
         # The pose the robot's body was last put at (see client_id).
         self._body_pose: tuple[float, float, float] | None = None
         self._odom: tuple[float, float, float] | None = None
+        self._scene = None
+        if actors is not None:
+            self._scene = ActorScene(actors, self.robot.radius_m, world.wall_height_m)
 
         self._cids: list[int] = []
         self._finalizer = weakref.finalize(self, disconnect, self._cids)
@@ -135,6 +144,8 @@ class Simulator:
             # The ray targets' client; -1 without a PyBullet lidar or without a ray target.
             self._ray_cid = -1
             self._build_world()
+            if self._scene is not None and grid_backend is False and self._ray_cid < 0:
+                self._ray_cid = self._connect()  # the actors' bodies need a ray client
             self._build_robot()
         except BaseException:
             self.close()
@@ -172,25 +183,7 @@ class Simulator:
         if seen.any() and self._grid_lidar is None:
             self._ray_cid = self._build_ray_targets(corners[seen], height)
 
-        solids = []
-        for box in self.world.obstacles:
-            shape = p.createCollisionShape(
-                p.GEOM_BOX,
-                halfExtents=[box.length / 2.0, box.width / 2.0, height / 2.0],
-                physicsClientId=cid,
-            )
-            body = p.createMultiBody(
-                baseMass=0.0,
-                baseCollisionShapeIndex=shape,
-                basePosition=[box.x, box.y, height / 2.0],
-                baseOrientation=yaw_quaternion(box.yaw),
-                physicsClientId=cid,
-            )
-            # Bullet's default margin rounds box corners by 4 cm; zero makes them exact.
-            p.changeDynamics(body, -1, collisionMargin=0.0, physicsClientId=cid)
-            p.setCollisionFilterGroupMask(body, -1, SOLID_GROUP, 0, physicsClientId=cid)
-            solids.append(body)
-        self._solid_ids = np.array(solids, dtype=np.int64)
+        self._solid_ids = add_solid_boxes(cid, self.world.obstacles, height)
         r = self.robot.radius_m
         self._reach_lo = corners.min(axis=1) - r
         self._reach_hi = corners.max(axis=1) + r
@@ -203,21 +196,9 @@ class Simulator:
         return cid
 
     def _build_robot(self) -> None:
-        cid = self._cid
-        self._robot_shape = p.createCollisionShape(
-            p.GEOM_CYLINDER,
-            radius=self.robot.radius_m,
-            height=self.robot.height_m,
-            physicsClientId=cid,
+        self._robot_shape, self._robot_id = add_robot_body(
+            self._cid, self.robot.radius_m, self.robot.height_m
         )
-        self._robot_id = p.createMultiBody(
-            baseMass=0.0,
-            baseCollisionShapeIndex=self._robot_shape,
-            basePosition=[0.0, 0.0, _PARKED_Z_M],
-            physicsClientId=cid,
-        )
-        p.changeDynamics(self._robot_id, -1, collisionMargin=0.0, physicsClientId=cid)
-        p.setCollisionFilterGroupMask(self._robot_id, -1, ROBOT_GROUP, 0, physicsClientId=cid)
 
     # ------------------------------------------------------------------- life cycle
 
@@ -290,6 +271,8 @@ class Simulator:
             self._lidar_rng, self._odom_rng = spawn_rngs(seed)
         self._pose = (x, y, yaw)
         self._odom = self._pose
+        if self._scene is not None:
+            self._scene.reset((x, y), seed)
         return self.pose
 
     def teleport(self, pose: ArrayLike) -> NDArray[np.float64]:
@@ -336,8 +319,10 @@ class Simulator:
 
         Returns:
             The new true and odometry poses, and whether the motion was blocked. A
-            blocked motion (any point of the arc in collision) leaves the robot and its
-            odometry where they were.
+            blocked motion (any point of the arc in collision, with an obstacle or an
+            actor) leaves the robot and its odometry where they were; a forklift that runs
+            into the robot after it moved counts as a collision too (``contact`` says
+            which actor).
         """
         pose = self._require_reset()
         if not (math.isfinite(v_mps) and math.isfinite(w_radps)):
@@ -346,14 +331,26 @@ class Simulator:
             raise InputError(f"must be positive, got {dt_s!r}", field="dt_s")
         rot1, trans, rot2 = arc_increment(v_mps, w_radps, dt_s)
         new_pose = apply_increment(pose, rot1, trans, rot2)
-        if self._arc_collides(pose, v_mps, w_radps, dt_s):
-            return StepResult(read_only(pose), read_only(self._odom), collided=True)
+        blocked = self._arc_collides(pose, v_mps, w_radps, dt_s)
+        contact = ""
+        if self._scene is not None:
+            n = self._arc_check_count(abs(v_mps) * dt_s)
+            blocked, contact = self._scene.advance(
+                blocked, pose, new_pose, (v_mps, w_radps), dt_s, n
+            )
+        if blocked:
+            return StepResult(read_only(pose), read_only(self._odom), True, contact)
         self._pose = new_pose
         # The odometry model: the encoders see the true increment, corrupted.
         s1, st, s2 = self.odometry.stds(rot1, trans, rot2)
         e1, et, e2 = self._odom_rng.standard_normal(3).tolist()
         self._odom = apply_increment(self._odom, rot1 - s1 * e1, trans - st * et, rot2 - s2 * e2)
-        return StepResult(read_only(new_pose), read_only(self._odom), collided=False)
+        return StepResult(read_only(new_pose), read_only(self._odom), bool(contact), contact)
+
+    @property
+    def actors(self) -> ActorFrame | None:
+        """Where the actors are now (``None`` without actors)."""
+        return None if self._scene is None else self._scene.frame
 
     @property
     def pose(self) -> NDArray[np.float64]:
@@ -366,6 +363,10 @@ class Simulator:
         self._require_reset()
         return np.array(self._odom)
 
+    def _arc_check_count(self, arc_m: float) -> int:
+        """Points checked on an arc of ``arc_m``: :data:`ARC_CHECK_SPACING_RADII` apart."""
+        return max(1, math.ceil(arc_m / (ARC_CHECK_SPACING_RADII * self.robot.radius_m)))
+
     def _arc_collides(
         self, pose: tuple[float, float, float], v_mps: float, w_radps: float, dt_s: float
     ) -> bool:
@@ -375,11 +376,7 @@ class Simulator:
         reach_m = self.robot.radius_m + CLEARANCE_MARGIN_M + arc_m
         if box_clearance(pose[0], pose[1], self._frames) > reach_m:
             return False
-        n = max(1, math.ceil(arc_m / (ARC_CHECK_SPACING_RADII * self.robot.radius_m)))
-        xy = np.empty((n, 2))
-        for i in range(n):
-            rot1, trans, rot2 = arc_increment(v_mps, w_radps, dt_s * (i + 1) / n)
-            xy[i] = apply_increment(pose, rot1, trans, rot2)[:2]
+        xy = arc_points(pose, v_mps, w_radps, dt_s, self._arc_check_count(arc_m))
         # Far end first: it is where a blocked motion is usually blocked.
         return bool(self._discs_collide(xy[::-1], stop_at_first=True).any())
 
@@ -454,11 +451,17 @@ class Simulator:
 
     def _cast_one(self, pose: tuple[float, float, float]) -> NDArray[np.float64]:
         """``(B,)`` :meth:`_cast` ranges of one pose."""
+        scene = self._scene
         if self._grid_lidar is not None:
-            return self._grid_lidar.scan_ranges(*pose)
+            ranges = self._grid_lidar.scan_ranges(*pose)
+            if scene is None:
+                return ranges
+            return np.minimum(ranges, scene.cast(pose, self._angles, self.lidar.max_range_m))
         if self._rays is None:
             return np.full(len(self._angles), np.inf)
-        return self._rays.cast_one(*pose)
+        if scene is not None:
+            scene.sync_bodies(self._ray_cid)
+        return self._rays.cast_one(*pose, see_actors=scene is not None)
 
     def expected_ranges(self, poses: ArrayLike, num_threads: int = 1) -> NDArray[np.float64]:
         """Exact, noise-free lidar ranges for many poses at once.

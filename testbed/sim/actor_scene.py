@@ -1,0 +1,113 @@
+"""The actors inside the simulator: what the live scan sees of them and what the robot hits.
+
+:class:`ActorScene` sits between a :class:`~testbed.sim.simulator.Simulator` and its
+:class:`~testbed.sim.actors.Actors`. It steps them after the robot moved, tells the
+simulator whether the robot's arc runs into one (a person or a forklift: the robot stops
+as at a wall), whether a forklift ran into the robot (forklifts never yield), and adds
+them to the live scan: the ``grid`` and ``table`` lidars cast analytically against the
+discs and boxes (:func:`~testbed.sim.actor_geometry.cast_shapes`) and keep the nearer of
+that and the static hit; the ``pybullet`` lidar moves one body per actor
+(:class:`~testbed.sim.bodies.ActorBodies`) and casts against mesh and bodies together.
+Both then go through the same noise (``lidar.corrupt``). The localiser's map, the expected
+ranges and the collision checks against the world stay static.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numpy.typing import NDArray
+
+from testbed.sim.actor_geometry import cast_shapes, discs_overlap_box
+from testbed.sim.actors import Actors
+from testbed.sim.motion import arc_points
+from testbed.sim.records import ActorFrame
+
+# What the robot touched.
+PERSON = "person"
+FORKLIFT = "forklift"
+
+
+class ActorScene:
+    """Actors stepped with a simulator's robot.
+
+    Args:
+        actors: The actors (a :class:`~testbed.sim.actors.Crowd` or any
+            :class:`~testbed.sim.actors.Actors`).
+        robot_radius_m: The robot's disc.
+        body_height_m: Height of the actors' PyBullet bodies (m).
+    """
+
+    def __init__(self, actors: Actors, robot_radius_m: float, body_height_m: float) -> None:
+        self.actors = actors
+        self._radius = robot_radius_m
+        self._height = body_height_m
+        self._bodies = None
+        self.frame: ActorFrame | None = None
+
+    def reset(self, robot_xy: tuple[float, float], seed: int | None) -> ActorFrame:
+        """Place the actors for a new run."""
+        self.frame = self.actors.reset(np.array(robot_xy), seed)
+        return self.frame
+
+    def blocking(self, centres: NDArray[np.float64]) -> str:
+        """Whether the robot's disc at ``(M, 2)`` centres overlaps a person or a forklift:
+        ``person``, ``forklift`` or ``""``."""
+        f = self.frame
+        if len(f.people_xy):
+            gap = np.hypot(*(centres[:, None, :] - f.people_xy[None, :, :]).transpose(2, 0, 1))
+            if (gap < self._radius + f.people_radius_m[None, :]).any():
+                return PERSON
+        radii = np.full(len(centres), self._radius)
+        if discs_overlap_box(centres, radii, f.forklifts).any():
+            return FORKLIFT
+        return ""
+
+    def advance(
+        self,
+        blocked: bool,
+        pose: tuple[float, float, float],
+        new_pose: tuple[float, float, float],
+        command: tuple[float, float],
+        dt_s: float,
+        n_checks: int,
+    ) -> tuple[bool, str]:
+        """One simulator step among the actors: whether the robot's arc from ``pose`` under
+        ``command`` ``(v, w)`` is blocked (``blocked``: by an obstacle; else by an actor at
+        one of ``n_checks`` points of the arc), and the actor touched; the actors move on
+        meanwhile, with the robot at ``pose`` if blocked, else at ``new_pose``."""
+        contact = ""
+        if not blocked:
+            contact = self.blocking(arc_points(pose, *command, dt_s, n_checks))
+            blocked = bool(contact)
+        end = pose if blocked else new_pose
+        return blocked, self.step(dt_s, pose[:2], end[:2]) or contact
+
+    def step(self, dt_s: float, old_xy: tuple[float, float], new_xy: tuple[float, float]) -> str:
+        """Move the actors on with the robot gone from ``old_xy`` to ``new_xy``; returns
+        ``forklift`` when a forklift now overlaps the robot (it ran into it), else ``""``."""
+        here = np.array(new_xy)
+        vel = (here - np.array(old_xy)) / dt_s
+        self.frame = self.actors.step(dt_s, here, vel)
+        radii = np.full(1, self._radius)
+        return FORKLIFT if discs_overlap_box(here[None, :], radii, self.frame.forklifts)[0] else ""
+
+    def cast(
+        self, pose: tuple[float, float, float], angles_rad: NDArray[np.float64], max_range_m: float
+    ) -> NDArray[np.float64]:
+        """``(B,)`` exact ranges from ``pose`` to the actors alone (``inf``: none in range)."""
+        f = self.frame
+        return cast_shapes(
+            pose, angles_rad, f.people_xy, f.people_radius_m, f.forklifts, max_range_m
+        )
+
+    def sync_bodies(self, cid: int) -> None:
+        """Put the PyBullet bodies of client ``cid`` where the actors are (made at first use,
+        and again when the counts change)."""
+        from testbed.sim.bodies import ActorBodies
+
+        f = self.frame
+        if self._bodies is None or not self._bodies.fits(len(f.people_xy), len(f.forklifts)):
+            if self._bodies is not None:
+                self._bodies.remove()
+            self._bodies = ActorBodies(cid, f.people_radius_m, f.forklifts[:, 3:5], self._height)
+        self._bodies.move(f.people_xy, f.forklifts)

@@ -1,0 +1,460 @@
+"""Moving actors: people driven by the social-force model and forklifts on fixed ways.
+
+:class:`Crowd` is what :class:`~testbed.sim.simulator.Simulator` steps when a spec has
+``actors:`` (:class:`~testbed.sim.actor_config.ActorsSpec`). Each control period it
+
+1. advances every person's waypoint on arrival (``reverse``, ``loop`` or ``respawn`` at a
+   way's end),
+2. sums the forces of :mod:`testbed.sim.social_force` (desired, other people, the robot
+   when people see it, forklifts, the nearest obstacle from the map's distance field,
+   the group) and integrates them with explicit Euler sub-steps (pedsim's ``Tagent::move``:
+   ``v += h a``, ``|v| <= v0``, ``p += h v``),
+3. keeps every disc out of the obstacles and out of the robot (a body cannot walk through
+   a wall or a robot: a person the forces failed to keep off is put back at contact along
+   the distance field's gradient), and
+4. drives the forklifts along their ways at their speed, yielding to nobody.
+
+Everything is vectorised over people (``(P, P)`` pair arrays: fine to a few hundred), and
+the only randomness is one :class:`numpy.random.Generator` seeded from the run seed
+(:data:`ACTOR_STREAM_KEY`): the same seed gives the same tracks.
+
+Other actors (replayed real trajectories) plug in through the :class:`Actors` protocol: an
+object whose ``reset`` and ``step`` return :class:`~testbed.sim.records.ActorFrame` s, e.g.
+one that interpolates a ``(T, P, 2)`` time-indexed track array at the simulated time.
+"""
+
+from __future__ import annotations
+
+from typing import Protocol
+
+import numpy as np
+from numpy.typing import NDArray
+
+from testbed.sim.actor_config import ActorsSpec
+from testbed.sim.actor_geometry import box_nearest
+from testbed.sim.records import ActorFrame
+from testbed.sim.social_force import desired_force, group_force, social_force, surface_force
+from worlds.distances import segment_box_distance
+from worlds.errors import InputError
+from worlds.grid import OccupancyGrid
+from worlds.world import World
+
+# Spawn key of the actors' random stream: the simulator's streams are keys 0 and 1 and the
+# localiser's key 2 (testbed.experiments.runner.MCL_STREAM_KEY).
+ACTOR_STREAM_KEY = 3
+
+# A person is kept this many map cells farther from the nearest occupied cell centre than
+# its radius: the distance field measures to cell centres, so the wall's surface may be up
+# to a cell's diagonal nearer than it says.
+WALL_MARGIN_CELLS = 1.5
+
+# Placement: candidate positions drawn per round, and rounds before giving up.
+_PLACEMENT_ROUNDS = 200
+# People of one group start within this of their leader, along and across the way (m).
+_GROUP_SPREAD_M = 1.0
+# A person walking alone starts within this of a random point of its way (m).
+_SINGLE_SPREAD_M = 0.2
+
+
+class Actors(Protocol):
+    """Anything the simulator can move through the world each step."""
+
+    def reset(self, robot_xy: NDArray[np.float64], seed: int | None = None) -> ActorFrame:
+        """Place the actors for a new run (the robot starts at ``robot_xy``)."""
+        ...
+
+    def step(
+        self, dt_s: float, robot_xy: NDArray[np.float64], robot_vel: NDArray[np.float64]
+    ) -> ActorFrame:
+        """Move the actors on by ``dt_s`` with the robot at ``robot_xy`` moving at
+        ``robot_vel`` (world frame)."""
+        ...
+
+    @property
+    def frame(self) -> ActorFrame:
+        """Where they are now."""
+        ...
+
+
+def actor_rng(seed: int) -> np.random.Generator:
+    """The actors' random stream of a run seed (see :data:`ACTOR_STREAM_KEY`)."""
+    return np.random.default_rng(np.random.SeedSequence(seed, spawn_key=(ACTOR_STREAM_KEY,)))
+
+
+def resolve_ways(spec: ActorsSpec, world: World, source: str | None = None) -> list[np.ndarray]:
+    """The ways of ``spec`` as ``(K, 2)`` waypoint arrays: ``paths``, then ``routes`` (all
+    of the world's routes when neither is given).
+
+    Raises:
+        InputError: An unknown route, a world without routes to fall back on, or a way
+            that passes closer to an obstacle than a person's radius (the segments of a
+            ``loop`` way include the one back to its start).
+    """
+    ways = [np.array(p, dtype=float) for p in spec.paths]
+    names = spec.routes if (spec.paths or spec.routes) else tuple(world.routes)
+    for name in names:
+        if name not in world.routes:
+            raise InputError(
+                f"unknown route {name!r}; the world has {', '.join(world.routes) or 'none'}",
+                source=source,
+                field="actors.routes",
+            )
+        ways.append(world.route_poses(name)[:, :2])
+    if not ways:
+        raise InputError(
+            f"world {world.name!r} has no routes for the actors to walk",
+            source=source,
+            field="actors.paths",
+            hint="give actors.paths as waypoint lists",
+        )
+    labels = [f"actors.paths.{i}" for i in range(len(spec.paths))] + [
+        f"actors.routes ({n})" for n in names
+    ]
+    boxes = world.box_array()
+    x0, y0, x1, y1 = world.bounds
+    for way, label in zip(ways, labels, strict=True):
+        outside = (way[:, 0] < x0) | (way[:, 0] > x1) | (way[:, 1] < y0) | (way[:, 1] > y1)
+        if outside.any():
+            k = int(np.flatnonzero(outside)[0])
+            raise InputError(
+                f"waypoint {k} ({way[k, 0]:g}, {way[k, 1]:g}) lies outside the world's bounds",
+                source=source,
+                field=label,
+            )
+        closed = np.vstack([way, way[:1]]) if spec.at_end == "loop" else way
+        if len(boxes) == 0:
+            continue
+        gap = segment_box_distance(np.stack([closed[:-1], closed[1:]], axis=1), boxes).min(axis=1)
+        tight = np.flatnonzero(gap < spec.radius_m)
+        if tight.size:
+            k = int(tight[0])
+            what = "through" if gap[k] == 0.0 else f"{gap[k]:.2f} m from"
+            raise InputError(
+                f"the segment from waypoint {k} to {(k + 1) % len(way)} runs {what} an "
+                f"obstacle (a person needs {spec.radius_m} m)",
+                source=source,
+                field=label,
+                hint="move the waypoints into free space or add one around the obstacle",
+            )
+    return ways
+
+
+class Crowd:
+    """People and forklifts moving along ways (see the module docstring).
+
+    Args:
+        spec: The ``actors:`` section.
+        world: The world (its routes, bounds and boxes).
+        grid: The map whose distance field pushes people off the obstacles.
+        seed: Run seed of the actors' stream (:func:`actor_rng`).
+        robot_radius_m: The robot's radius: people are kept off its disc.
+        source: The spec's file, for error messages.
+
+    Attributes:
+        pushed_by_robot: People put back at contact with the robot in the last sub-step
+            (they walked into it: HuNavSim's person-on-robot collisions).
+    """
+
+    def __init__(
+        self,
+        spec: ActorsSpec,
+        world: World,
+        grid: OccupancyGrid,
+        seed: int = 0,
+        robot_radius_m: float = 0.0,
+        source: str | None = None,
+    ) -> None:
+        self.spec = spec
+        self.robot_radius_m = robot_radius_m
+        self.pushed_by_robot = 0
+        self.world = world
+        self.grid = grid
+        self._source = source
+        ways = resolve_ways(spec, world, source)
+        kmax = max(len(w) for w in ways)
+        self._ways = np.full((len(ways), kmax, 2), np.nan)
+        self._way_len = np.array([len(w) for w in ways])
+        for i, w in enumerate(ways):
+            self._ways[i, : len(w)] = w
+        free_m2 = float(grid.free.sum()) * grid.resolution_m**2
+        self.n_people = spec.people or round(spec.density_per_m2 * free_m2)
+        self._rng = actor_rng(seed)
+        # The distance field and its gradient, read at the nearest cell.
+        dist = np.array(grid.distance_field, dtype=float)
+        dist[~np.isfinite(dist)] = 1e6
+        gy, gx = np.gradient(dist, grid.resolution_m)
+        self._dist, self._grad = dist, np.stack([gx, gy], axis=-1)
+        self._margin_m = WALL_MARGIN_CELLS * grid.resolution_m
+        self._frame: ActorFrame | None = None
+        self._forklift_way = np.arange(spec.forklifts) % len(ways)
+        self._forklift_size = np.tile(
+            [spec.forklift_length_m, spec.forklift_width_m], (spec.forklifts, 1)
+        )
+        self._check_forklift_ways(ways)
+
+    def _check_forklift_ways(self, ways: list[np.ndarray]) -> None:
+        if self.spec.forklifts == 0 or len(self.world.obstacles) == 0:
+            return
+        half = self.spec.forklift_width_m / 2.0
+        for k in np.unique(self._forklift_way):
+            w = ways[k]
+            gap = segment_box_distance(np.stack([w[:-1], w[1:]], axis=1), self.world.box_array())
+            if gap.min() < half:
+                raise InputError(
+                    f"way {k} passes {gap.min():.2f} m from an obstacle, too close for a "
+                    f"forklift {self.spec.forklift_width_m} m wide",
+                    source=self._source,
+                    field="actors.forklift_width_m",
+                    hint="use narrower forklifts or wider ways",
+                )
+
+    # ------------------------------------------------------------------ the protocol
+
+    @property
+    def frame(self) -> ActorFrame:
+        if self._frame is None:
+            raise RuntimeError("call Crowd.reset before reading its frame")
+        return self._frame
+
+    def reset(self, robot_xy: NDArray[np.float64], seed: int | None = None) -> ActorFrame:
+        """Place everybody: people at random points of their ways (groups together), never
+        in an obstacle, on another person or within ``start_clearance_m`` of the robot;
+        forklifts spread along theirs."""
+        if seed is not None:
+            self._rng = actor_rng(seed)
+        spec, rng = self.spec, self._rng
+        n = self.n_people
+        group_of = np.arange(n) // spec.group_size
+        self._group = np.where(spec.group_size > 1, group_of, -1)
+        self._way = group_of % len(self._ways)
+        self._radius = np.full(n, spec.radius_m)
+        # One desired speed per group: people who walk together walk at one pace.
+        n_groups = int(group_of.max(initial=-1)) + 1
+        speeds = rng.normal(spec.speed_mean_mps, spec.speed_std_mps, n_groups)
+        self._speed = np.maximum(speeds, spec.min_speed_mps)[group_of]
+        # One direction per group along its way (+1 forward).
+        group_dir = rng.choice([-1, 1], size=max(n_groups, 1))
+        walk_back = spec.at_end == "reverse" and spec.start_at == "random"
+        self._dir = group_dir[group_of] if walk_back else np.ones(n, dtype=int)
+        self._pos, self._target = self._place(np.asarray(robot_xy, dtype=float), group_of)
+        self._vel = np.zeros((n, 2))
+        self._forklift_s = self._spread_forklifts()
+        self._forklift_dir = np.ones(spec.forklifts)
+        self._frame = self._make_frame()
+        return self._frame
+
+    def step(
+        self, dt_s: float, robot_xy: NDArray[np.float64], robot_vel: NDArray[np.float64]
+    ) -> ActorFrame:
+        """Move everybody on by ``dt_s`` (sub-steps of at most ``max_substep_s``)."""
+        robot_xy = np.asarray(robot_xy, dtype=float)
+        robot_vel = np.asarray(robot_vel, dtype=float)
+        n_sub = max(1, int(np.ceil(dt_s / self.spec.social_force.max_substep_s - 1e-9)))
+        h = dt_s / n_sub
+        for _ in range(n_sub):
+            self._move_forklifts(h)
+            if self.n_people:
+                self._move_people(h, robot_xy, robot_vel)
+        self._frame = self._make_frame()
+        return self._frame
+
+    # ------------------------------------------------------------------ people
+
+    def _move_people(self, h: float, robot_xy: NDArray, robot_vel: NDArray) -> None:
+        spec, sf = self.spec, self.spec.social_force
+        self._advance_waypoints(robot_xy)
+        target = self._ways[self._way, self._target]
+        walking = np.isfinite(target[:, 0])
+        target = np.where(walking[:, None], target, self._pos)
+        pos, vel = self._pos, self._vel
+        acc = sf.force_desired * desired_force(
+            pos, vel, target, self._speed, walking, sf.relaxation_time_s
+        )
+        others_pos, others_vel = [pos], [vel]
+        boxes = self._forklift_boxes()
+        if spec.see_robot:
+            others_pos.append(robot_xy[None, :])
+            others_vel.append(robot_vel[None, :])
+        others_pos.append(boxes[:, :2])
+        others_vel.append(self._forklift_vel(boxes))
+        n = len(pos)
+        same = np.zeros((n, n + sum(len(o) for o in others_pos[1:])), dtype=bool)
+        same[:, :n] = np.eye(n, dtype=bool)
+        acc += sf.force_social * social_force(
+            pos, vel, np.vstack(others_pos), np.vstack(others_vel), sf, same
+        )
+        dist, away = self._wall(pos)
+        acc += surface_force(away, dist - self._radius - self._margin_m, sf)
+        if len(boxes):
+            gap, away_f = box_nearest(pos, boxes)
+            nearest = np.argmin(gap, axis=1)
+            rows = np.arange(n)
+            acc += surface_force(away_f[rows, nearest], gap[rows, nearest] - self._radius, sf)
+        acc += group_force(pos, self._group, self._radius, sf)
+        vel = vel + h * acc
+        speed = np.hypot(vel[:, 0], vel[:, 1])
+        vel *= np.minimum(1.0, self._speed / np.maximum(speed, 1e-12))[:, None]
+        pos = pos + h * vel
+        pos, vel = self._keep_out(pos, vel, robot_xy)
+        self._pos, self._vel = pos, vel
+
+    def _advance_waypoints(self, robot_xy: NDArray[np.float64]) -> None:
+        """Arrivals move on to the next waypoint (or turn, wrap, respawn at the way's end)."""
+        target = self._ways[self._way, self._target]
+        gap = np.hypot(*(target - self._pos).T)
+        arrived = gap < self.spec.social_force.waypoint_radius_m
+        if not arrived.any():
+            return
+        last = self._way_len[self._way] - 1
+        nxt = self._target + self._dir
+        at_end = arrived & ((nxt > last) | (nxt < 0))
+        mode = self.spec.at_end
+        if mode == "reverse":
+            self._dir = np.where(at_end, -self._dir, self._dir)
+            nxt = self._target + self._dir
+        elif mode == "loop":
+            nxt = np.where(at_end, 0, nxt)
+        else:  # respawn at the source unless the robot stands on it
+            source = self._ways[self._way, 0]
+            clear = np.hypot(*(source - robot_xy).T) > self.spec.start_clearance_m
+            spawn = at_end & clear
+            self._pos = np.where(spawn[:, None], source, self._pos)
+            self._vel = np.where(spawn[:, None], 0.0, self._vel)
+            nxt = np.where(spawn, 1, np.where(at_end, self._target, nxt))
+        self._target = np.where(arrived, nxt, self._target)
+
+    def _wall(self, xy: NDArray[np.float64]) -> tuple[NDArray, NDArray]:
+        """``(P,)`` distance-field value and ``(P, 2)`` unit gradient at the nearest cells."""
+        h, w = self._dist.shape
+        cells = self.grid.world_to_cell(xy)
+        ix, iy = np.clip(cells[:, 0], 0, w - 1), np.clip(cells[:, 1], 0, h - 1)
+        grad = self._grad[iy, ix]
+        norm = np.hypot(grad[:, 0], grad[:, 1])
+        away = grad / np.where(norm > 0.0, norm, 1.0)[:, None]
+        return self._dist[iy, ix], away
+
+    def _keep_out(
+        self, pos: NDArray[np.float64], vel: NDArray[np.float64], robot_xy: NDArray[np.float64]
+    ) -> tuple[NDArray, NDArray]:
+        """Put discs the forces failed to keep off an obstacle or the robot back at contact,
+        without their velocity into it."""
+        need = self._radius + self._margin_m
+        for _ in range(2):  # a second pass settles discs pushed into a corner
+            dist, away = self._wall(pos)
+            deep = need - dist
+            inside = deep > 0.0
+            pos = np.where(inside[:, None], pos + deep[:, None] * away, pos)
+            into = np.einsum("pk,pk->p", vel, away)
+            vel = np.where((inside & (into < 0.0))[:, None], vel - into[:, None] * away, vel)
+        rel = pos - robot_xy
+        d = np.hypot(rel[:, 0], rel[:, 1])
+        contact = self._radius + self.robot_radius_m
+        pushed = d < contact
+        out = rel / np.maximum(d, 1e-12)[:, None]
+        pos = np.where(pushed[:, None], robot_xy + out * contact[:, None], pos)
+        self.pushed_by_robot = int(pushed.sum())
+        return pos, vel
+
+    def _place(
+        self, robot_xy: NDArray[np.float64], group_of: NDArray[np.int64]
+    ) -> tuple[NDArray[np.float64], NDArray[np.int64]]:
+        """Positions and next-waypoint indices: rounds of vectorised rejection sampling."""
+        n, spec = self.n_people, self.spec
+        pos = np.zeros((n, 2))
+        target = np.zeros(n, dtype=int)
+        todo = np.ones(n, dtype=bool)
+        for _ in range(_PLACEMENT_ROUNDS):
+            if not todo.any():
+                return pos, target
+            idx = np.flatnonzero(todo)
+            # The group's leader's point on the way, the members scattered about it.
+            lead_u = self._rng.random(int(group_of.max(initial=0)) + 1)
+            if spec.start_at == "first":
+                lead_u[:] = 0.0
+            xy, seg = self._point_on_way(self._way[idx], lead_u[group_of[idx]])
+            xy = xy + self._rng.uniform(-1, 1, (len(idx), 2)) * self._spread()
+            pos[idx] = xy
+            forward = self._dir[idx] > 0
+            target[idx] = np.where(forward, seg + 1, seg)
+            dist, _ = self._wall(pos)
+            ok = dist >= self._radius + self._margin_m
+            ok &= np.hypot(*(pos - robot_xy).T) >= spec.start_clearance_m + self._radius
+            gap = np.hypot(*(pos[:, None] - pos[None, :]).transpose(2, 0, 1))
+            clash = (gap < 2 * spec.radius_m) & np.triu(np.ones((n, n), dtype=bool), 1)
+            clash &= (~todo)[:, None] | todo[None, :]  # keep the placed, move the later
+            ok &= ~clash.any(axis=0)
+            todo = ~ok
+        raise InputError(
+            f"could not place {n} people of radius {spec.radius_m} m on the ways clear of "
+            "the obstacles, each other and the robot's start",
+            source=self._source,
+            field="actors.people" if spec.people else "actors.density_per_m2",
+            hint="place fewer people or give longer ways",
+        )
+
+    def _spread(self) -> float:
+        """How far (m) a person starts from its point on the way, along x and y."""
+        if self.spec.group_size > 1:
+            return _GROUP_SPREAD_M
+        return 0.0 if self.spec.start_at == "first" else _SINGLE_SPREAD_M
+
+    def _point_on_way(
+        self, way: NDArray[np.int64], u: NDArray[np.float64]
+    ) -> tuple[NDArray[np.float64], NDArray[np.int64]]:
+        """Points at arc-length fractions ``u`` of ways, and their segment index."""
+        w = self._ways[way]  # (M, K, 2)
+        seg_len = np.nan_to_num(np.hypot(*np.diff(w, axis=1).transpose(2, 0, 1)))
+        cum = np.cumsum(seg_len, axis=1)
+        s = u * cum[:, -1]
+        seg = np.minimum((cum < s[:, None]).sum(axis=1), self._way_len[way] - 2)
+        start = cum[np.arange(len(way)), seg] - seg_len[np.arange(len(way)), seg]
+        frac = (s - start) / np.maximum(seg_len[np.arange(len(way)), seg], 1e-12)
+        a, b = w[np.arange(len(way)), seg], w[np.arange(len(way)), seg + 1]
+        return a + frac[:, None] * (b - a), seg
+
+    # ------------------------------------------------------------------ forklifts
+
+    def _spread_forklifts(self) -> NDArray[np.float64]:
+        """Arc-length positions along the ways, evenly spread with a random offset."""
+        f = self.spec.forklifts
+        return (np.arange(f) + self._rng.random(f)) / max(f, 1)
+
+    def _move_forklifts(self, h: float) -> None:
+        if self.spec.forklifts == 0:
+            return
+        length = self._way_length(self._forklift_way)
+        ds = self.spec.forklift_speed_mps * h / length
+        s = self._forklift_s + self._forklift_dir * ds
+        if self.spec.at_end == "reverse":
+            flip = (s > 1.0) | (s < 0.0)
+            self._forklift_dir = np.where(flip, -self._forklift_dir, self._forklift_dir)
+            s = np.where(s > 1.0, 2.0 - s, np.where(s < 0.0, -s, s))
+        else:
+            s = np.mod(s, 1.0)
+        self._forklift_s = s
+
+    def _way_length(self, way: NDArray[np.int64]) -> NDArray[np.float64]:
+        w = self._ways[way]
+        return np.nansum(np.hypot(*np.diff(w, axis=1).transpose(2, 0, 1)), axis=1)
+
+    def _forklift_boxes(self) -> NDArray[np.float64]:
+        """``(F, 5)`` footprints, each facing its direction of travel."""
+        if self.spec.forklifts == 0:
+            return np.zeros((0, 5))
+        xy, seg = self._point_on_way(self._forklift_way, self._forklift_s)
+        w = self._ways[self._forklift_way]
+        d = w[np.arange(len(seg)), seg + 1] - w[np.arange(len(seg)), seg]
+        yaw = np.arctan2(d[:, 1], d[:, 0]) + np.where(self._forklift_dir < 0, np.pi, 0.0)
+        return np.column_stack([xy, yaw, self._forklift_size])
+
+    def _forklift_vel(self, boxes: NDArray[np.float64]) -> NDArray[np.float64]:
+        speed = self.spec.forklift_speed_mps
+        return np.column_stack([np.cos(boxes[:, 2]), np.sin(boxes[:, 2])]) * speed
+
+    def _make_frame(self) -> ActorFrame:
+        return ActorFrame(
+            people_xy=self._pos.copy(),
+            people_vel=self._vel.copy(),
+            people_radius_m=self._radius.copy(),
+            forklifts=self._forklift_boxes(),
+        )
