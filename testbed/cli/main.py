@@ -17,6 +17,7 @@ from testbed.cli import (
     bags,
     compare,
     coral,
+    crowd,
     drive,
     map_quality,
     plan,
@@ -67,6 +68,7 @@ coral.register(app)
 agents.register(app)
 bags.register(app)
 sweep.register(app)
+crowd.register(app)
 
 
 @world_app.command("list")
