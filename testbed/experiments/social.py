@@ -24,6 +24,8 @@ from worlds.se2 import wrap_angle
 
 # HuNavSim's proxemic zones (m, disc to disc): intimate < 0.45 <= personal < 1.2 <= social < 3.6.
 ZONES_M = {"intimate": (0.0, 0.45), "personal": (0.45, 1.2), "social": (1.2, 3.6)}
+# Zone codes of :func:`zone_index`: outside every zone, social, personal, intimate.
+ZONE_NAMES = ("none", "social", "personal", "intimate")
 # HuNavSim's thresholds for "not moving".
 STILL_SPEED_MPS = 0.01
 STILL_TURN_RADPS = 0.02
@@ -53,6 +55,14 @@ def nearest_person_gap(
     d = np.hypot(*(people_xy - robot_xy[:, None, :]).transpose(2, 0, 1))
     gap = d - people_radius_m[None, :] - robot_radius_m
     return np.min(np.where(np.isfinite(gap), gap, np.inf), axis=1)
+
+
+def zone_index(gap_m: float) -> int:
+    """The code in :data:`ZONE_NAMES` of a disc-to-disc distance (m)."""
+    for code, name in ((3, "intimate"), (2, "personal"), (1, "social")):
+        if gap_m < ZONES_M[name][1]:
+            return code
+    return 0
 
 
 def social_metrics(

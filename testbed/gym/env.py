@@ -55,6 +55,10 @@ introspection monitor's flag and combined risk, :mod:`testbed.localisation.intro
 with ``monitor.enabled`` and MCL; ``False`` and 0 otherwise) and, when a cost layer is
 given, ``layer_cost`` (the layer at the true position, whichever ``cost`` mode). With
 ``info="lean"`` only ``cost``, ``localisation_error_m``, ``is_success`` and ``collided``.
+With ``actors:`` (people and forklifts, :mod:`testbed.sim.actors`), both also carry
+``min_person_distance_m`` (the robot's disc to the nearest person's, ``inf`` with nobody)
+and ``person_zone`` (:data:`testbed.experiments.social.ZONE_NAMES`: 0 none, 1 social, 2
+personal, 3 intimate).
 
 **Episodes**: start and goal are drawn from ``np_random`` (so from the ``reset`` seed):
 uniform over the cells of the largest connected free region whose distance to the nearest
@@ -86,6 +90,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from testbed.experiments.runner import build_monitor, localiser_rng
+from testbed.experiments.social import nearest_person_gap, zone_index
 from testbed.gym.config import NavEnvConfig
 from testbed.gym.cost_layer import CostFunction, CostLayer, as_cost_function, layer_costs
 from testbed.gym.observation import OBS_EXTRA, observation
@@ -95,6 +100,7 @@ from testbed.localisation.introspection import IntrospectionMonitor
 from testbed.localisation.protocol import Localiser, particle_count, particles_of
 from testbed.localisation.registry import make_localiser
 from testbed.loop import ClosedLoop, LoopStep
+from testbed.sim.actors import Crowd
 from testbed.sim.simulator import Simulator
 from worlds.config import from_mapping
 from worlds.errors import InputError
@@ -161,7 +167,10 @@ class NavigationEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]):
         x0, y0, x1, y1 = self.world.bounds
         self._diagonal_m = math.hypot(x1 - x0, y1 - y0)
         self.observation_space, self.action_space = spaces(cfg)
-        self._sim = Simulator(self.world, cfg.lidar, cfg.robot, cfg.odometry)
+        crowd = None
+        if cfg.actors.enabled:
+            crowd = Crowd(cfg.actors, self.world, self.grid, robot_radius_m=cfg.robot.radius_m)
+        self._sim = Simulator(self.world, cfg.lidar, cfg.robot, cfg.odometry, actors=crowd)
         self._canvas: Canvas | None = None
         self._localiser: Localiser | None = None
         self._loop: ClosedLoop | None = None
@@ -341,6 +350,12 @@ class NavigationEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]):
             "is_success": self._distance <= cfg.goal_radius_m,
             "collided": collided,
         }
+        if state.actors is not None:
+            f = state.actors
+            gap = nearest_person_gap(
+                np.array([[x, y]]), f.people_xy[None], f.people_radius_m, cfg.robot.radius_m
+            )[0]
+            info.update(min_person_distance_m=float(gap), person_zone=zone_index(gap))
         if cfg.info == "lean":
             return info
         flag, risk = self._monitor_check
@@ -414,6 +429,8 @@ def info_fields(config: NavEnvConfig, has_layer: bool) -> dict[str, tuple[type, 
         "is_success": (np.bool_, ()),
         "collided": (np.bool_, ()),
     }
+    if config.actors.enabled:
+        fields |= {"min_person_distance_m": (np.float64, ()), "person_zone": (np.int64, ())}
     if config.info == "lean":
         return fields
     fields |= {

@@ -141,3 +141,40 @@ def test_forklifts_follow_their_way_at_their_speed_and_turn_at_its_end():
     assert np.all(np.abs(boxes[:, 1] - 5.0) < 1e-12)
     assert boxes[:, 0].min() >= 2.0 - 1e-9 and boxes[:, 0].max() <= 22.0 + 1e-9
     assert {round(abs(y), 6) for y in boxes[:, 2]} == {0.0, round(np.pi, 6)}
+
+
+def test_respawn_sends_a_person_from_the_sink_back_to_the_source():
+    world = open_world(30.0, 10.0)
+    crowd = _crowd(
+        world,
+        people=1,
+        paths=(((2.0, 5.0), (8.0, 5.0)),),
+        at_end="respawn",
+        start_at="first",
+        start_clearance_m=0.0,
+    )
+    x = _walk(crowd, 12.0)[:, 0, 0]
+    jumps = np.flatnonzero(np.diff(x) < -1.0)
+    assert len(jumps) >= 2  # sink to source, twice in 12 s of a 6 m way
+    assert np.all(np.abs(x[jumps + 1] - 2.0) < 0.05) and np.all(x[jumps] > 7.4)
+    assert x.max() < 8.0
+
+
+def test_people_who_see_the_robot_give_it_more_room():
+    world = open_world(30.0, 10.0)
+    robot = np.array([15.0, 5.0])
+    gaps = {}
+    for sees in (True, False):
+        crowd = _crowd(
+            world,
+            people=1,
+            paths=(((2.0, 5.05), (28.0, 5.05)),),
+            speed_std_mps=0.0,
+            start_at="first",
+            see_robot=sees,
+            start_clearance_m=0.0,
+        )
+        xy = _walk(crowd, 20.0, robot_xy=robot)[:, 0]
+        gaps[sees] = np.hypot(*(xy - robot).T).min()
+    assert gaps[True] > gaps[False] + 0.2
+    assert gaps[False] >= crowd.spec.radius_m - 1e-9  # kept off the robot's disc even so
