@@ -149,10 +149,6 @@ class Crowd:
         seed: Run seed of the actors' stream (:func:`actor_rng`).
         robot_radius_m: The robot's radius: people are kept off its disc.
         source: The spec's file, for error messages.
-
-    Attributes:
-        pushed_by_robot: People put back at contact with the robot in the last sub-step
-            (they walked into it: HuNavSim's person-on-robot collisions).
     """
 
     def __init__(
@@ -166,7 +162,6 @@ class Crowd:
     ) -> None:
         self.spec = spec
         self.robot_radius_m = robot_radius_m
-        self.pushed_by_robot = 0
         self.world = world
         self.grid = grid
         self._source = source
@@ -352,7 +347,6 @@ class Crowd:
         pushed = d < contact
         out = rel / np.maximum(d, 1e-12)[:, None]
         pos = np.where(pushed[:, None], robot_xy + out * contact[:, None], pos)
-        self.pushed_by_robot = int(pushed.sum())
         return pos, vel
 
     def _place(
