@@ -144,7 +144,7 @@ class Simulator:
             # The ray targets' client; -1 without a PyBullet lidar or without a ray target.
             self._ray_cid = -1
             self._build_world()
-            if self._scene is not None and grid_backend is False and self._ray_cid < 0:
+            if self._scene is not None and not grid_backend and self._ray_cid < 0:
                 self._ray_cid = self._connect()  # the actors' bodies need a ray client
             self._build_robot()
         except BaseException:
