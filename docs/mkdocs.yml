@@ -49,6 +49,7 @@ nav:
       - Map quality: concepts/map-quality.md
       - Planning: concepts/planning.md
       - Maps of dynamics: concepts/dynamics.md
+      - People and forklifts: concepts/actors.md
       - The closed loop: concepts/closed-loop.md
       - Architecture: concepts/architecture.md
   - Reference:

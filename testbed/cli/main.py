@@ -17,6 +17,7 @@ from testbed.cli import (
     bags,
     compare,
     coral,
+    crowd,
     drive,
     dynamics,
     map_quality,
@@ -69,6 +70,7 @@ agents.register(app)
 bags.register(app)
 sweep.register(app)
 dynamics.register(app)
+crowd.register(app)
 
 
 @world_app.command("list")
