@@ -132,7 +132,18 @@ def connect(path: str | Path) -> sqlite3.Connection:
     con.execute("PRAGMA journal_mode=WAL")
     con.execute("PRAGMA synchronous=NORMAL")
     con.executescript(_SCHEMA)
+    _add_new_metrics(con)
     return con
+
+
+def _add_new_metrics(con: sqlite3.Connection) -> None:
+    """Give a database made by an older version the metric columns it lacks (NULL in its
+    rows), so it resumes and takes new rows instead of failing on their columns."""
+    have = {row[1] for row in con.execute("PRAGMA table_info(runs)")}
+    with con:
+        for name, kind in METRICS:
+            if name not in have:
+                con.execute(f"ALTER TABLE runs ADD COLUMN {name} {kind}")
 
 
 def register_sweep(
