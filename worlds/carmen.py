@@ -1,5 +1,9 @@
 """Reader for CARMEN laser logs (``FLASER`` and ``ODOM`` lines), as in ``shared/data/laser``.
 
+Plain text, ``.gz`` or ``.bz2`` (:func:`open_log`). This module reads the SLAM-corrected
+logs (scans with their corrected poses, for maps); ``testbed.io.carmen`` reads raw logs
+(scans with their odometry, for replay) with the same line parsers.
+
 One message per line, space separated; ``#`` lines are comments; other message types
 (``PARAM``, ``NEFF``, ...) are skipped::
 
@@ -18,9 +22,11 @@ yields the odometry increment between consecutive scans but not the raw odometry
 
 from __future__ import annotations
 
+import bz2
 import gzip
 from dataclasses import dataclass
 from pathlib import Path
+from typing import IO
 
 import numpy as np
 from numpy.typing import NDArray
@@ -67,7 +73,22 @@ class CarmenLog:
         return len(self.scans)
 
 
-def _numbers(tokens: list[str], path: Path, line_no: int, what: str) -> NDArray[np.float64]:
+def open_log(path: Path) -> IO[str]:
+    """The log as text: ``.gz`` and ``.bz2`` decompressed, anything else read as it is."""
+    if path.suffix == ".gz":
+        return gzip.open(path, "rt")
+    if path.suffix == ".bz2":
+        return bz2.open(path, "rt")
+    return open(path)
+
+
+def no_return_limit(ranges: NDArray[np.float64], max_range_m: float | None) -> float:
+    """Readings at or beyond this are no-returns: ``max_range_m``, or when ``None`` the
+    log's largest reading less :data:`NO_RETURN_BAND_M` (its no-return code)."""
+    return ranges.max() - NO_RETURN_BAND_M if max_range_m is None else float(max_range_m)
+
+
+def numbers(tokens: list[str], path: Path, line_no: int, what: str) -> NDArray[np.float64]:
     """Parse tokens as finite floats, or fail naming the file and the line."""
     try:
         values = np.array(tokens, dtype=float)
@@ -82,7 +103,7 @@ def _numbers(tokens: list[str], path: Path, line_no: int, what: str) -> NDArray[
     return values
 
 
-def _flaser(tokens: list[str], path: Path, line_no: int) -> tuple[NDArray, NDArray, float]:
+def flaser(tokens: list[str], path: Path, line_no: int) -> tuple[NDArray, NDArray, float]:
     """One FLASER line: ranges ``(n,)``, corrected pose ``(3,)``, timestamp (s)."""
     try:
         n = int(tokens[1])
@@ -101,23 +122,23 @@ def _flaser(tokens: list[str], path: Path, line_no: int) -> tuple[NDArray, NDArr
             field=f"line {line_no}",
             hint="the line is truncated or its beam count is wrong",
         )
-    ranges = _numbers(tokens[2 : 2 + n], path, line_no, "range")
+    ranges = numbers(tokens[2 : 2 + n], path, line_no, "range")
     if np.any(ranges < 0.0):
         raise InputError("negative range", source=path, field=f"line {line_no}")
-    pose = _numbers(tokens[2 + n : 5 + n], path, line_no, "pose")
+    pose = numbers(tokens[2 + n : 5 + n], path, line_no, "pose")
     stamp_at = 2 + n + _FLASER_POSE_FIELDS
-    stamp = _stamp(tokens, stamp_at, path, line_no)
+    stamp = stamp_at(tokens, stamp_at, path, line_no)
     return ranges, pose, stamp
 
 
-def _stamp(tokens: list[str], at: int, path: Path, line_no: int) -> float:
+def stamp_at(tokens: list[str], at: int, path: Path, line_no: int) -> float:
     """The timestamp at ``tokens[at]``, or 0 when the line ends before it."""
     if len(tokens) <= at:
         return 0.0
-    return float(_numbers(tokens[at : at + 1], path, line_no, "timestamp")[0])
+    return float(numbers(tokens[at : at + 1], path, line_no, "timestamp")[0])
 
 
-def _odom(tokens: list[str], path: Path, line_no: int) -> NDArray[np.float64]:
+def odom(tokens: list[str], path: Path, line_no: int) -> NDArray[np.float64]:
     """One ODOM line: the odometry pose ``(3,)``."""
     if len(tokens) < 1 + _ODOM_FIELDS:
         raise InputError(
@@ -126,11 +147,11 @@ def _odom(tokens: list[str], path: Path, line_no: int) -> NDArray[np.float64]:
             field=f"line {line_no}",
             hint="expected 'ODOM x y theta tv rv accel ...'",
         )
-    return _numbers(tokens[1 : 1 + _ODOM_FIELDS], path, line_no, "odometry")[:3]
+    return numbers(tokens[1 : 1 + _ODOM_FIELDS], path, line_no, "odometry")[:3]
 
 
 def read_carmen(path: str | Path, max_range_m: float | None = None) -> CarmenLog:
-    """Read a CARMEN log (plain text or ``.gz``) into scans with corrected poses.
+    """Read a CARMEN log (plain text, ``.gz`` or ``.bz2``) into scans with corrected poses.
 
     Args:
         path: The log file.
@@ -148,7 +169,6 @@ def read_carmen(path: str | Path, max_range_m: float | None = None) -> CarmenLog
     path = Path(path)
     if not path.is_file():
         raise InputError("file not found", source=path, hint="check the path")
-    opener = gzip.open if path.suffix == ".gz" else open
     ranges: list[NDArray[np.float64]] = []
     poses: list[NDArray[np.float64]] = []
     stamps: list[float] = []
@@ -157,13 +177,13 @@ def read_carmen(path: str | Path, max_range_m: float | None = None) -> CarmenLog
     odom_last: NDArray[np.float64] | None = None
     odom_before: list[NDArray[np.float64] | None] = []
     try:
-        with opener(path, "rt") as f:
+        with open_log(path) as f:
             for line_no, line in enumerate(f, start=1):
                 tokens = line.split()
                 if not tokens or tokens[0].startswith("#"):
                     continue
                 if tokens[0] == "FLASER":
-                    r, pose, stamp = _flaser(tokens, path, line_no)
+                    r, pose, stamp = flaser(tokens, path, line_no)
                     ranges.append(r)
                     poses.append(pose)
                     stamps.append(stamp)
@@ -171,16 +191,16 @@ def read_carmen(path: str | Path, max_range_m: float | None = None) -> CarmenLog
                     odom_after.append(None)
                     odom_last = None
                 elif tokens[0] == "ODOM":
-                    odom = _odom(tokens, path, line_no)
+                    pose = odom(tokens, path, line_no)
                     if odom_after and odom_after[-1] is None:
-                        odom_after[-1] = odom
-                    odom_last = odom
+                        odom_after[-1] = pose
+                    odom_last = pose
     except (OSError, EOFError, UnicodeDecodeError) as exc:
         raise InputError(f"cannot read the log ({exc})", source=path) from None
     if not ranges:
         raise InputError("no FLASER lines", source=path, hint="is this a CARMEN laser log?")
     all_ranges = np.concatenate(ranges)
-    limit = all_ranges.max() - NO_RETURN_BAND_M if max_range_m is None else float(max_range_m)
+    limit = no_return_limit(all_ranges, max_range_m)
     scans = tuple(
         Scan(
             ranges_m=np.where(r >= limit, np.inf, r),
@@ -191,11 +211,17 @@ def read_carmen(path: str | Path, max_range_m: float | None = None) -> CarmenLog
         for r, pose, stamp in zip(ranges, poses, stamps, strict=True)
     )
     return CarmenLog(
-        name=path.name.removesuffix(".gz").removesuffix(".log"),
+        name=log_name(path),
         scans=scans,
         max_range_m=float(limit),
         odom_delta=_odometry_increments(odom_after[:-1], odom_before[1:]),
     )
+
+
+def log_name(path: Path) -> str:
+    """The log's file name without ``.gz`` / ``.bz2`` and ``.log`` / ``.clf``."""
+    name = path.name.removesuffix(".gz").removesuffix(".bz2")
+    return name.removesuffix(".log").removesuffix(".clf")
 
 
 def _odometry_increments(

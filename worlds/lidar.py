@@ -16,7 +16,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from pydantic import Field, ValidationInfo, field_validator
 
-from worlds.config import Count, NonNegativeFloat, PositiveFloat, Probability, stage
+from worlds.config import Count, NonNegativeFloat, PositiveFloat, Probability, Real, stage
 from worlds.errors import InputError
 from worlds.se2 import as_poses, transform_points
 
@@ -29,7 +29,7 @@ SIMULATION_FIELDS = ("backend", "grid_resolution_m", "table_angle_bins")
 
 @stage("lidar")
 class LidarSpec:
-    """A planar lidar mounted at the robot's centre, facing its heading.
+    """A planar lidar on the robot: by default at its centre, facing its heading.
 
     The defaults describe a 30 m-class scanner (Hokuyo UTM-30LX, SICK LMS1xx: 30 m range,
     1-3 cm range noise), the sensor nav2 warehouse robots carry. The source study of the
@@ -55,6 +55,9 @@ class LidarSpec:
         grid_resolution_m: Cell size of the rasterised world the ``grid`` and ``table``
             backends cast on (m).
         table_angle_bins: Angle bins over the full circle of the ``table`` backend.
+        mount: The lidar's pose in the robot's base frame, ``(x_m, y_m, yaw_rad)`` (ROS's
+            base_link -> laser transform): scans are in the lidar's frame, and the
+            simulator casts from, and the localisers read end points through, this pose.
     """
 
     beams: Count = 360
@@ -66,6 +69,7 @@ class LidarSpec:
     backend: Literal["pybullet", "grid", "table"] = "pybullet"
     grid_resolution_m: PositiveFloat = 0.05
     table_angle_bins: Count = 360
+    mount: tuple[Real, Real, Real] = (0.0, 0.0, 0.0)
 
     @field_validator("fov_rad")
     @classmethod
@@ -80,6 +84,18 @@ class LidarSpec:
         if "max_range_m" in info.data and not value < info.data["max_range_m"]:
             raise ValueError("must be below max_range_m")
         return value
+
+    @property
+    def mounted(self) -> bool:
+        """Whether the lidar sits off the robot's centre or turned from its heading."""
+        return any(v != 0.0 for v in self.mount)
+
+    def to_base(self, points_sensor: NDArray[np.float64]) -> NDArray[np.float64]:
+        """``(M, 2)`` sensor-frame points in the robot's base frame (the same array when
+        the lidar is not :attr:`mounted`)."""
+        if not self.mounted:
+            return points_sensor
+        return transform_points(np.asarray(self.mount, dtype=float), points_sensor)
 
     @property
     def full_circle(self) -> bool:

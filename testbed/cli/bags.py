@@ -1,5 +1,5 @@
 """``testbed record`` and ``testbed replay``: a closed-loop run as a ROS 2 bag, and any
-localiser run offline on a bag."""
+localiser run offline on a bag or a CARMEN log."""
 
 from __future__ import annotations
 
@@ -73,13 +73,34 @@ def record(
     console.print(table)
 
 
+def _pose_option(text: str | None, option: str) -> list[float] | None:
+    """``x,y,yaw`` as three floats, or ``None``."""
+    from worlds.errors import InputError
+
+    if text is None:
+        return None
+    try:
+        values = [float(v) for v in text.split(",")]
+    except ValueError:
+        values = []
+    if len(values) != 3:
+        raise InputError(f"{text!r} is not x,y,yaw", field=option, hint="e.g. 1.0,2.0,0")
+    return values
+
+
 @friendly_errors
 def replay(
-    bag: Annotated[Path, typer.Argument(help="rosbag2 folder (sqlite3 or MCAP).")],
+    data: Annotated[
+        Path,
+        typer.Argument(
+            help="rosbag2 folder (sqlite3 or MCAP), ROS 1 .bag, or CARMEN log "
+            "(.log/.clf, plain, .gz or .bz2)."
+        ),
+    ],
     out: Annotated[Path, typer.Option(help="Results folder.")],
     map_yaml: Annotated[
         Path | None,
-        typer.Option("--map", help="Map YAML (default: map.yaml beside the bag folder)."),
+        typer.Option("--map", help="Map YAML (default for a bag: map.yaml beside its folder)."),
     ] = None,
     config_file: ConfigOption = None,
     localiser: LocaliserOption = None,
@@ -87,45 +108,98 @@ def replay(
     scan_topic: ScanTopic = "/scan",
     odom_topic: OdomTopic = "/odom",
     truth_topic: TruthTopic = "/ground_truth",
+    base_frame: Annotated[
+        str, typer.Option(help="The robot's base frame in the bag's tf.")
+    ] = "base_link",
     initial_pose: Annotated[
         str | None,
         typer.Option(help="Start pose x,y,yaw (default: the bag's /initialpose or truth)."),
     ] = None,
+    mount: Annotated[
+        str | None,
+        typer.Option(help="The lidar's pose on the robot x,y,yaw (default: tf, then lidar.mount)."),
+    ] = None,
+    global_start: Annotated[
+        bool,
+        typer.Option(
+            "--global/--no-global",
+            help="Without a start pose in the data, find one by global localisation.",
+        ),
+    ] = True,
+    relations: Annotated[
+        Path | None, typer.Option(help="The data's .relations file (SLAM benchmark metric).")
+    ] = None,
     json_out: JsonOption = False,
 ) -> None:
-    """Run a localiser offline on a bag's odometry and scans; write the results folder
-    (with APE when the bag has ground truth)."""
+    """Run a localiser offline on a bag's or a CARMEN log's odometry and scans; write the
+    results folder (APE with ground truth, the relations metric with --relations). A bag
+    that `testbed record` wrote replays with the config.yaml beside it by default."""
     from testbed.experiments.spec import ExperimentConfig
-    from testbed.io.bags import BagTopics, replay_bag
+    from testbed.io.bags import BagTopics, recording_config, replay_bag
+    from testbed.io.carmen import is_log, replay_log
     from worlds.config import from_mapping
     from worlds.errors import InputError
 
+    log = is_log(data)
+    if config_file is None and not log:
+        config_file = recording_config(data)
     overrides = {"seed": seed, "localiser.name": localiser}
     config = build_spec(ExperimentConfig, config_file, overrides)
-    topics = from_mapping(
-        BagTopics, {"scan": scan_topic, "odom": odom_topic, "ground_truth": truth_topic}
-    )
-    start = None
-    if initial_pose is not None:
-        try:
-            start = [float(v) for v in initial_pose.split(",")]
-        except ValueError:
-            start = []
-        if len(start) != 3:
-            raise InputError(
-                f"{initial_pose!r} is not x,y,yaw", field="--initial-pose", hint="e.g. 1.0,2.0,0"
+    start = _pose_option(initial_pose, "--initial-pose")
+    lidar_mount = _pose_option(mount, "--mount")
+    with attributed_to(config_file, overrides), err_console.status(f"replaying {data}"):
+        if log:
+            if map_yaml is None:
+                raise InputError("a log needs a map", field="--map", hint="give --map MAP.yaml")
+            result = replay_log(
+                data, config, out, map_yaml, start, lidar_mount, global_start, relations
             )
-    with attributed_to(config_file, overrides), err_console.status(f"replaying {bag}"):
-        result = replay_bag(bag, config, out, map_yaml, topics, start)
+        else:
+            topics = from_mapping(
+                BagTopics,
+                {
+                    "scan": scan_topic,
+                    "odom": odom_topic,
+                    "ground_truth": truth_topic,
+                    "base_frame": base_frame,
+                },
+            )
+            result = replay_bag(
+                data, config, out, map_yaml, topics, start, lidar_mount, global_start, relations
+            )
     summary = None if result.result is None else result.result.summary()
     if json_out:
-        print_json({"summary": summary, "scans": len(result.t_s), "results": result.folder})
+        print_json(
+            {
+                "summary": summary,
+                "scans": len(result.t_s),
+                "results": result.folder,
+                "start": result.start,
+                "start_from": result.start_from,
+                "scans_per_s": result.scans_per_s,
+                "real_time_factor": result.real_time_factor,
+                "relations": result.relations,
+            }
+        )
         return
-    table = Table(title=f"replay {bag}", show_header=False)
+    table = Table(title=f"replay {data}", show_header=False)
     table.add_row("scans", str(len(result.t_s)))
+    x, y, yaw = result.start
+    table.add_row("start", f"{x:.3f}, {y:.3f}, {yaw:.3f} ({result.start_from})")
     if summary is None:
-        table.add_row("APE", "no ground truth in the bag")
+        table.add_row("APE", "no ground truth in the data")
     else:
         table.add_row("APE rmse / max", f"{summary.ape_rmse_m:.3f} m / {summary.ape_max_m:.3f} m")
+    if result.relations is not None:
+        r = result.relations
+        table.add_row(
+            "relations",
+            f"{r['trans_m'][0]:.4f} ± {r['trans_m'][1]:.4f} m, "
+            f"{r['rot_deg'][0]:.3f} ± {r['rot_deg'][1]:.3f} deg ({r['count']})",
+        )
+    table.add_row(
+        "throughput",
+        f"{result.scans_per_s:.0f} scans/s, {result.real_time_factor:.1f}x real time",
+    )
     table.add_row("results", str(result.folder))
     console.print(table)

@@ -46,10 +46,19 @@ def cache_key(grid: OccupancyGrid, lidar: LidarSpec, config: AlignabilityConfig)
     h.update(np.ascontiguousarray(grid.cells).tobytes())
     h.update(np.array(grid.shape, np.int64).tobytes())
     h.update(np.array([grid.resolution_m, *grid.origin], np.float64).tobytes())
-    sensor = {k: v for k, v in asdict(lidar).items() if k not in SIMULATION_FIELDS}
-    h.update(json.dumps(sensor, sort_keys=True).encode())
+    h.update(json.dumps(hashed_sensor(lidar), sort_keys=True).encode())
     h.update(json.dumps(hashed_config(config), sort_keys=True).encode())
     return h.hexdigest()
+
+
+def hashed_sensor(lidar: LidarSpec) -> dict:
+    """The lidar as :func:`cache_key` hashes it: what it measures, not how the simulator
+    casts it; without the mount when it is the centre, so that maps cached before the mount
+    existed keep their keys."""
+    sensor = {k: v for k, v in asdict(lidar).items() if k not in SIMULATION_FIELDS}
+    if not lidar.mounted:
+        del sensor["mount"]
+    return sensor
 
 
 def hashed_config(config: AlignabilityConfig) -> dict:

@@ -23,6 +23,8 @@ from worlds.lidar import Scan
 MAP_FRAME = "map"
 ODOM_FRAME = "odom"
 BASE_FRAME = "base_link"
+# The scan's frame when the lidar is mounted off the base (its pose on /tf_static).
+LASER_FRAME = "laser"
 # The ROS distribution whose message definitions are written.
 TYPESTORE = "ROS2_HUMBLE"
 
@@ -85,11 +87,18 @@ class Messages:
             pose=self.pose(pose), covariance=full.reshape(36)
         )
 
-    def scan(self, scan: Scan, stamp_ns: int, max_range_m: float, scan_time_s: float) -> Any:
+    def scan(
+        self,
+        scan: Scan,
+        stamp_ns: int,
+        max_range_m: float,
+        scan_time_s: float,
+        frame: str = BASE_FRAME,
+    ) -> Any:
         angles = scan.angles_rad
         increment = float(angles[1] - angles[0]) if len(angles) > 1 else 0.0
         return self.T[SCAN_TYPE](
-            header=self.header(stamp_ns, BASE_FRAME),
+            header=self.header(stamp_ns, frame),
             angle_min=float(angles[0]),
             angle_max=float(angles[-1]),
             angle_increment=increment,
@@ -114,15 +123,25 @@ class Messages:
         )
 
     def tf(self, odom_pose: ArrayLike, stamp_ns: int) -> Any:
-        p = self.pose(odom_pose)
+        """``odom -> base_link`` at the odometry pose."""
+        return self.T[TF_TYPE](
+            transforms=[self.transform(odom_pose, stamp_ns, ODOM_FRAME, BASE_FRAME)]
+        )
+
+    def tf_static(self, mount: ArrayLike, base: str = BASE_FRAME) -> Any:
+        """``base -> laser`` at the lidar's mount (once, stamp 0)."""
+        return self.T[TF_TYPE](transforms=[self.transform(mount, 0, base, LASER_FRAME)])
+
+    def transform(self, pose: ArrayLike, stamp_ns: int, parent: str, child: str) -> Any:
+        """``geometry_msgs/TransformStamped`` from ``parent`` to ``child`` at ``pose``."""
+        p = self.pose(pose)
         transform = self.T["geometry_msgs/msg/Transform"](
             translation=self.T["geometry_msgs/msg/Vector3"](x=p.position.x, y=p.position.y, z=0.0),
             rotation=p.orientation,
         )
-        stamped = self.T["geometry_msgs/msg/TransformStamped"](
-            header=self.header(stamp_ns, ODOM_FRAME), child_frame_id=BASE_FRAME, transform=transform
+        return self.T["geometry_msgs/msg/TransformStamped"](
+            header=self.header(stamp_ns, parent), child_frame_id=child, transform=transform
         )
-        return self.T[TF_TYPE](transforms=[stamped])
 
     def pose_stamped(self, pose: ArrayLike, stamp_ns: int) -> Any:
         return self.T[POSE_TYPE](header=self.header(stamp_ns, MAP_FRAME), pose=self.pose(pose))
@@ -151,16 +170,32 @@ def cov_from_msg(covariance: ArrayLike) -> NDArray[np.float64]:
     return full[np.ix_(idx, idx)].copy()
 
 
+def transform_from_msg(transform: Any) -> NDArray[np.float64]:
+    """``(3,)`` ``(x, y, yaw)`` of a ``geometry_msgs/Transform`` (its planar part)."""
+    q = transform.rotation
+    t = transform.translation
+    return np.array([t.x, t.y, _quaternion_to_yaw(q.x, q.y, q.z, q.w)])
+
+
+def stored_pose(pose: ArrayLike) -> NDArray[np.float64]:
+    """``(3,)`` a pose as a bag gives it back (yaw through a quaternion)."""
+    return pose_from_msg(Messages().pose(pose))
+
+
 def scan_from_msg(msg: Any) -> Scan:
-    """A :class:`~worlds.lidar.Scan` of a ``sensor_msgs/LaserScan`` (ranges outside
-    ``[range_min, range_max]`` are no-returns, as ROS reads them)."""
+    """A :class:`~worlds.lidar.Scan` of a ``sensor_msgs/LaserScan``, read as REP 117 and nav2
+    AMCL read it: NaN stays a dropped beam (``nan``); readings at or below ``range_min``
+    (``0``, ``-inf``: too close, or a driver's no-return), at or beyond ``range_max``, and
+    ``+inf`` are no-returns (``inf``), which the likelihood field skips as nav2 skips
+    max-range readings. Any ``angle_min`` and ``angle_increment``; beam ``i`` is at
+    ``angle_min + i * angle_increment``."""
     r = np.asarray(msg.ranges, dtype=np.float32).astype(float)
     angles = float(np.float32(msg.angle_min)) + np.arange(len(r)) * float(
         np.float32(msg.angle_increment)
     )
     with np.errstate(invalid="ignore"):
-        outside = (r < msg.range_min) | (r > msg.range_max)
-    r[outside & np.isfinite(r)] = np.inf
+        outside = (r <= msg.range_min) | (r >= msg.range_max)
+    r[outside] = np.inf
     return Scan(r, angles, stamp_s=stamp_s(msg))
 
 

@@ -8,35 +8,38 @@ MCAP storage, written with the pure-Python ``rosbags`` library, no ROS needed):
 ==================  ===================================================  ==================
 topic (default)     type                                                 frames
 ==================  ===================================================  ==================
-``/scan``           ``sensor_msgs/msg/LaserScan``                        ``base_link``
+``/scan``           ``sensor_msgs/msg/LaserScan``                        ``base_link`` or ``laser``
 ``/odom``           ``nav_msgs/msg/Odometry``                            ``odom`` -> ``base_link``
 ``/tf``             ``tf2_msgs/msg/TFMessage`` (odom -> base_link)       ``odom`` -> ``base_link``
+``/tf_static``      ``tf2_msgs/msg/TFMessage`` (once; a mounted lidar)   ``base_link`` -> ``laser``
 ``/ground_truth``   ``geometry_msgs/msg/PoseStamped`` (map -> base_link) ``map``
 ``/initialpose``    ``geometry_msgs/msg/PoseWithCovarianceStamped``      ``map``
 ``/estimate``       ``geometry_msgs/msg/PoseWithCovarianceStamped``      ``map``
 ==================  ===================================================  ==================
 
-One message of each per control step, stamped with the simulated time (ns from 0); the
-lidar sits at the robot's centre, so scans are in ``base_link``. ``/initialpose`` (once,
+One message of each per control step, stamped with the simulated time (ns from 0). A lidar
+at the robot's centre scans in ``base_link``; a mounted one (``lidar.mount``) in ``laser``,
+whose pose on the robot is on ``/tf_static``. ``/initialpose`` (once,
 as RViz's "2D Pose Estimate" gives nav2 AMCL its start) holds the start and its
 covariance; ``/estimate`` the live localiser's estimate.
 
-:func:`replay_bag` runs any localiser offline on such a bag, or on a user's recording with
-the same message types (topic names in :class:`BagTopics`): every odometry message is fed
-to the localiser, then every scan stamped at or after it, in stamp order; ground truth
-(``PoseStamped`` or ``Odometry``, nearest stamp) gives APE and the usual results folder.
+:func:`replay_bag` runs any localiser offline (:func:`testbed.io.replay.replay`) on such a
+bag, a ROS 1 bag, or a user's recording with the same message types (topic and frame names
+in :class:`BagTopics`); ground truth (``PoseStamped`` or ``Odometry``, nearest stamp) gives
+APE and the usual results folder. The lidar's pose on the robot comes from ``/tf_static``
+and ``/tf`` (the chain from ``base_frame`` to the scans' ``frame_id``), else from the spec's
+``lidar.mount``. A bag that :func:`record_run` wrote replays with the ``config.yaml``
+beside it (:func:`recording_config`): same seed, same localiser, same estimate.
 
 The live run of :func:`record_run` hands its localiser the scans and poses as the bag
 stores them (ranges as float32, angles from float32 ``angle_min`` / ``angle_increment``,
 yaw through a quaternion; :class:`~testbed.io.bag_messages.AsStored`), so
 replaying the bag with the same localiser and seed repeats the live run's localiser
-exactly.
+exactly (the mount too, as ``/tf_static`` stores it).
 """
 
 from __future__ import annotations
 
-import math
-import time
 from collections.abc import Callable
 from dataclasses import dataclass, replace
 from pathlib import Path
@@ -47,9 +50,10 @@ from numpy.typing import ArrayLike, NDArray
 
 from testbed.experiments.records import RunResult
 from testbed.experiments.results import save_results
-from testbed.experiments.runner import evaluate_steps, localiser_rng, run_experiment
+from testbed.experiments.runner import run_experiment
 from testbed.experiments.spec import ExperimentConfig
 from testbed.io.bag_messages import (
+    LASER_FRAME,
     ODOM_TYPE,
     POSE_COV_TYPE,
     POSE_TYPE,
@@ -64,45 +68,50 @@ from testbed.io.bag_messages import (
     stamp_s,
     typestore,
 )
-from testbed.localisation.protocol import CarriedEstimate, Localiser, particle_count
-from testbed.localisation.registry import make_localiser
+from testbed.io.frames import frame_id, frame_pose, tf_edges
+from testbed.io.replay import Recorded, Replay, nearest_poses, replay, with_mount
+from testbed.localisation.protocol import Localiser
 from testbed.loop import LoopStep
 from worlds.config import stage
 from worlds.errors import InputError
 from worlds.grid import load_map
 from worlds.lidar import Scan
-from worlds.records import frozen_array
 
-# Where record_run puts the bag and the map inside its folder.
+# Where record_run puts the bag, the map and the spec inside its folder.
 BAG_DIR = "bag"
 MAP_FILE = "map.yaml"
-# A truth pose further than this from a scan's stamp does not score it (s).
-TRUTH_TOLERANCE_S = 0.05
+CONFIG_FILE = "config.yaml"
 # rosbag2 metadata version written (Humble reads 8 and below).
 BAG_VERSION = 8
 
 
 @stage("bag")
 class BagTopics:
-    """Topic names of a bag, and its storage.
+    """Topic and frame names of a bag, and its storage.
 
     Args:
         scan: ``sensor_msgs/LaserScan``.
         odom: ``nav_msgs/Odometry``.
-        tf: ``tf2_msgs/TFMessage`` (written; replay reads odometry from ``odom``).
+        tf: ``tf2_msgs/TFMessage`` (written; replay reads the lidar's mount from it).
+        tf_static: ``tf2_msgs/TFMessage``, the lidar's mount (written for a mounted lidar;
+            replay reads it).
         ground_truth: ``geometry_msgs/PoseStamped`` or ``nav_msgs/Odometry`` in the map
             frame; optional on replay (no APE without it).
         initial_pose: ``geometry_msgs/PoseWithCovarianceStamped``; optional on replay.
         estimate: ``geometry_msgs/PoseWithCovarianceStamped`` (written).
+        base_frame: The robot's base frame (``base_link``, ``base_footprint``): the lidar's
+            mount is the tf chain from it to the scans' ``frame_id``.
         storage: ``sqlite3`` or ``mcap`` (written; replay reads either).
     """
 
     scan: str = "/scan"
     odom: str = "/odom"
     tf: str = "/tf"
+    tf_static: str = "/tf_static"
     ground_truth: str = "/ground_truth"
     initial_pose: str = "/initialpose"
     estimate: str = "/estimate"
+    base_frame: str = "base_link"
     storage: Literal["sqlite3", "mcap"] = "sqlite3"
 
 
@@ -120,6 +129,18 @@ class Recording:
     messages: int
 
 
+def stored_mount(config: ExperimentConfig) -> ExperimentConfig:
+    """The spec with its lidar's mount as ``/tf_static`` gives it back (yaw through a
+    quaternion), so that a live run and its replay use the same mount to the last bit."""
+    if not config.lidar.mounted:
+        return config
+    msg = Messages().tf_static(config.lidar.mount)
+    mount = frame_pose(tf_edges([msg]), msg.transforms[0].header.frame_id, LASER_FRAME)
+    assert mount is not None  # one edge, written just above
+    lidar = replace(config.lidar, mount=tuple(float(v) for v in mount))
+    return replace(config, lidar=lidar)
+
+
 def record_run(
     config: ExperimentConfig,
     out_dir: str | Path,
@@ -129,7 +150,8 @@ def record_run(
     """Drive one run and write its results folder, its map and its rosbag2.
 
     Args:
-        config: The experiment.
+        config: The experiment (a mounted lidar's mount is used as ``/tf_static`` stores
+            it, :func:`stored_mount`; ``config.yaml`` holds that).
         out_dir: The folder (created; its ``bag/`` must not exist yet).
         topics: Topic names and storage.
         progress: ``progress(t_s, time_limit_s)`` after every control step.
@@ -140,6 +162,7 @@ def record_run(
     from rosbags.rosbag2 import StoragePlugin, Writer
 
     topics = BagTopics() if topics is None else topics
+    config = stored_mount(config)
     out = Path(out_dir)
     bag = out / BAG_DIR
     if bag.exists():
@@ -161,17 +184,21 @@ def record_run(
     plugin = StoragePlugin.MCAP if topics.storage == "mcap" else StoragePlugin.SQLITE3
     ts = msgs.ts
     count = 0
+    scan_frame = LASER_FRAME if config.lidar.mounted else topics.base_frame
+    written = [
+        ("initial_pose", POSE_COV_TYPE),
+        ("odom", ODOM_TYPE),
+        ("tf", TF_TYPE),
+        ("scan", SCAN_TYPE),
+        ("ground_truth", POSE_TYPE),
+        ("estimate", POSE_COV_TYPE),
+    ]
+    if config.lidar.mounted:
+        written.append(("tf_static", TF_TYPE))
     with Writer(bag, version=BAG_VERSION, storage_plugin=plugin) as writer:
         conns = {
             name: writer.add_connection(getattr(topics, name), msgtype, typestore=ts)
-            for name, msgtype in (
-                ("initial_pose", POSE_COV_TYPE),
-                ("odom", ODOM_TYPE),
-                ("tf", TF_TYPE),
-                ("scan", SCAN_TYPE),
-                ("ground_truth", POSE_TYPE),
-                ("estimate", POSE_COV_TYPE),
-            )
+            for name, msgtype in written
         }
 
         def put(name: str, msg: Any, stamp: int) -> None:
@@ -179,13 +206,16 @@ def record_run(
             writer.write(conns[name], stamp, ts.serialize_cdr(msg, msg.__msgtype__))
             count += 1
 
+        if config.lidar.mounted:
+            put("tf_static", msgs.tf_static(config.lidar.mount, topics.base_frame), 0)
         start, start_cov = wrapped[0].reset_to
         put("initial_pose", msgs.pose_cov_stamped(start, start_cov, 0), 0)
         for step in steps:
             t = stamp_ns(step.t_s)
+            scan = msgs.scan(step.scan, t, config.lidar.max_range_m, config.dt_s, scan_frame)
             put("odom", msgs.odometry(step.odom_pose, t), t)
             put("tf", msgs.tf(step.odom_pose, t), t)
-            put("scan", msgs.scan(step.scan, t, config.lidar.max_range_m, config.dt_s), t)
+            put("scan", scan, t)
             put("ground_truth", msgs.pose_stamped(step.pose_true, t), t)
             put("estimate", msgs.pose_cov_stamped(step.estimate, step.cov, t), t)
     return Recording(out, bag, map_yaml, result, count)
@@ -194,23 +224,10 @@ def record_run(
 # ------------------------------------------------------------------------- replay
 
 
-@dataclass(frozen=True)
-class Replay:
-    """A localiser replayed on a bag.
-
-    Args:
-        result: The run (``None`` without ground truth).
-        t_s: ``(T,)`` scan stamps (s).
-        pose_est: ``(T, 3)`` estimates at the scans, map frame.
-        cov: ``(T, 3, 3)`` covariances.
-        folder: The results folder written.
-    """
-
-    result: RunResult | None
-    t_s: NDArray[np.float64]
-    pose_est: NDArray[np.float64]
-    cov: NDArray[np.float64]
-    folder: Path
+def recording_config(bag: str | Path) -> Path | None:
+    """The ``config.yaml`` that :func:`record_run` wrote beside a bag, or ``None``."""
+    path = Path(bag).parent / CONFIG_FILE
+    return path if (Path(bag).parent / BAG_DIR) == Path(bag) and path.is_file() else None
 
 
 def _read(bag: Path, topics: BagTopics) -> dict[str, list[Any]]:
@@ -224,6 +241,8 @@ def _read(bag: Path, topics: BagTopics) -> dict[str, list[Any]]:
         topics.odom: "odom",
         topics.ground_truth: "ground_truth",
         topics.initial_pose: "initial_pose",
+        topics.tf: "tf",
+        topics.tf_static: "tf_static",
     }
     out: dict[str, list[Any]] = {name: [] for name in wanted.values()}
     try:
@@ -258,16 +277,16 @@ def _read(bag: Path, topics: BagTopics) -> dict[str, list[Any]]:
 
 
 def is_bag(path: str | Path) -> bool:
-    """Whether ``path`` is a rosbag2: a folder with ``metadata.yaml``, or an ``.mcap`` /
-    ``.db3`` file."""
+    """Whether ``path`` is a bag: a rosbag2 folder with ``metadata.yaml``, an ``.mcap`` /
+    ``.db3`` file, or a ROS 1 ``.bag``."""
     p = Path(path)
-    return (p.is_dir() and (p / "metadata.yaml").exists()) or p.suffix in (".mcap", ".db3")
+    return (p.is_dir() and (p / "metadata.yaml").exists()) or p.suffix in (".mcap", ".db3", ".bag")
 
 
 def bag_scans(bag: str | Path, topics: BagTopics | None = None) -> tuple[Scan, ...]:
     """A bag's scans with their ground-truth poses as ``pose_world`` (nearest stamp), for
     tools that need aligned scans (CorAl's evaluation); scans without a truth pose within
-    :data:`TRUTH_TOLERANCE_S` are left out.
+    :data:`~testbed.io.replay.TRUTH_TOLERANCE_S` are left out.
 
     Raises:
         InputError: No bag, no scan or odometry topic, or no ground truth on ``topics``.
@@ -282,9 +301,10 @@ def bag_scans(bag: str | Path, topics: BagTopics | None = None) -> tuple[Scan, .
         )
     scans = [scan_from_msg(m) for m in sorted(data["scan"], key=stamp_s)]
     t_s = np.array([s.stamp_s for s in scans])
-    truth, ok = _nearest_truth(data["ground_truth"], t_s)
+    truth_t, truth = _stamped_truth(data["ground_truth"])
+    poses, ok = nearest_poses(truth_t, truth, t_s)
     return tuple(
-        replace(s, pose_world=p) for s, p, keep in zip(scans, truth, ok, strict=True) if keep
+        replace(s, pose_world=p) for s, p, keep in zip(scans, poses, ok, strict=True) if keep
     )
 
 
@@ -294,6 +314,76 @@ def _truth_pose(msg: Any) -> NDArray[np.float64]:
     return pose_from_msg(pose)
 
 
+def _stamped_truth(msgs: list[Any]) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """``(G,)`` stamps and ``(G, 3)`` poses of truth messages, in stamp order."""
+    msgs = sorted(msgs, key=stamp_s)
+    return np.array([stamp_s(m) for m in msgs]), np.array([_truth_pose(m) for m in msgs])
+
+
+def _mount(
+    data: dict[str, list[Any]], topics: BagTopics, mount_known: bool, bag: Path
+) -> NDArray[np.float64] | None:
+    """``(3,)`` the lidar's pose in the base frame from the bag's tf, or ``None`` (the scans
+    are in the base frame, or the caller knows the mount).
+
+    Raises:
+        InputError: The scans' frame has no transform to the base frame and the caller
+            knows no mount.
+    """
+    scan_frame = frame_id(data["scan"][0].header.frame_id)
+    base = frame_id(topics.base_frame)
+    mount = frame_pose(tf_edges(data["tf_static"] + data["tf"]), base, scan_frame)
+    if mount is not None and scan_frame != base:
+        return mount
+    if scan_frame in (base, "") or mount_known:
+        return None
+    raise InputError(
+        f"the scans' frame {scan_frame!r} has no transform to the base frame {base!r} on "
+        f"{topics.tf_static} or {topics.tf}",
+        source=bag,
+        hint="name the base frame with --base-frame, or give the lidar's pose with --mount x,y,yaw",
+    )
+
+
+def read_bag(
+    bag: str | Path, topics: BagTopics | None = None, mount_known: bool = False
+) -> Recorded:
+    """A bag's odometry, scans, ground truth, initial pose and the lidar's mount.
+
+    Args:
+        bag: The rosbag2 folder (or file) or ROS 1 ``.bag``.
+        topics: Topic and frame names.
+        mount_known: The caller has the lidar's mount (the spec's, or given): a scan
+            frame without tf to the base frame is then no error.
+
+    Raises:
+        InputError: No bag, a missing scan or odometry topic, or a scan frame with no
+            transform to the base frame (:func:`_mount`).
+    """
+    topics = BagTopics() if topics is None else topics
+    bag = Path(bag)
+    data = _read(bag, topics)
+    odom = sorted(data["odom"], key=stamp_s)
+    scans = tuple(scan_from_msg(m) for m in sorted(data["scan"], key=stamp_s))
+    truth_t, truth = _stamped_truth(data["ground_truth"]) if data["ground_truth"] else (None, None)
+    start = start_cov = None
+    if data["initial_pose"]:
+        msg = data["initial_pose"][0]
+        start, start_cov = pose_from_msg(msg.pose.pose), cov_from_msg(msg.pose.covariance)
+    return Recorded(
+        source=bag,
+        scans=scans,
+        odom_t_s=np.array([stamp_s(m) for m in odom]),
+        odom=np.array([pose_from_msg(m.pose.pose) for m in odom]).reshape(-1, 3),
+        truth_t_s=truth_t,
+        truth=truth,
+        start=start,
+        start_cov=start_cov,
+        mount=_mount(data, topics, mount_known, bag),
+        duration_s=scans[-1].stamp_s - scans[0].stamp_s,
+    )
+
+
 def replay_bag(
     bag: str | Path,
     config: ExperimentConfig,
@@ -301,133 +391,38 @@ def replay_bag(
     map_yaml: str | Path | None = None,
     topics: BagTopics | None = None,
     initial_pose: ArrayLike | None = None,
+    mount: ArrayLike | None = None,
+    find_start: bool = False,
+    relations: str | Path | None = None,
 ) -> Replay:
     """Run the spec's localiser on a bag's odometry and scans; write a results folder.
 
     Args:
-        bag: The rosbag2 folder (or file).
+        bag: The rosbag2 folder (or file) or ROS 1 ``.bag``.
         config: Its ``localiser`` (with the built-ins' sections), ``seed`` (the localiser's
-            random stream, as a live run's) and ``init_std`` (when the bag has no initial
-            pose message) are used.
+            random stream, as a live run's), ``lidar`` and ``init_std`` (when the bag has
+            no initial pose message) are used; a recording's own is
+            :func:`recording_config`.
         out_dir: Results folder (the usual files with ground truth; else ``config.yaml``,
-            ``estimate.tum`` and ``steps.csv``).
+            ``estimate.tum`` and ``replay.json``).
         map_yaml: The map; default ``map.yaml`` beside the bag folder (where
             :func:`record_run` puts it).
-        topics: Topic names.
+        topics: Topic and frame names.
         initial_pose: ``(3,)`` start pose, overriding the bag's initial pose message and
             its first ground truth.
+        mount: ``(3,)`` the lidar's pose in the base frame, overriding the bag's tf.
+        find_start: Without a start pose in the bag, find one by global localisation.
+        relations: A ``.relations`` file for the bag's stamps (their metric).
 
     Raises:
-        InputError: No bag, no map, missing scan or odometry topic, no start pose.
+        InputError: No bag, no map, missing scan or odometry topic, a scan frame with no
+            transform to the base frame, no start pose.
     """
-    from testbed.experiments.metrics import write_tum
-    from testbed.experiments.results import write_spec
-
-    topics = BagTopics() if topics is None else topics
     bag = Path(bag)
     map_path = Path(map_yaml) if map_yaml is not None else bag.parent / MAP_FILE
     if not map_path.exists():
         raise InputError(f"no map at {map_path}", field="--map", hint="give the map YAML")
     grid = load_map(map_path)
-    data = _read(bag, topics)
-    config = replace(config, world=str(map_path))
-    start, cov = _start(data, config, initial_pose, bag)
-    localiser = make_localiser(config, grid, localiser_rng(config.seed))
-    localiser.reset(start, cov)
-    carried = CarriedEstimate(localiser)
-    odom = sorted(data["odom"], key=stamp_s)
-    scans = sorted(data["scan"], key=stamp_s)
-    rows: list[tuple[float, Scan, NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]]
-    rows = []
-    counts: list[int] = []
-    k = 0
-    newest: NDArray[np.float64] | None = None
-    wall0 = time.perf_counter()
-    for msg in scans:
-        t = stamp_s(msg)
-        # Every odometry message up to the scan: all but the newest here, the newest with
-        # the scan.
-        arrived = []
-        while k < len(odom) and stamp_s(odom[k]) <= t:
-            arrived.append(pose_from_msg(odom[k].pose.pose))
-            k += 1
-        for pose in arrived[:-1]:
-            localiser.update_odometry(pose)
-        newest = arrived[-1] if arrived else newest
-        if newest is None:
-            continue  # no odometry yet
-        scan = scan_from_msg(msg)
-        estimate, c = carried.step(newest, scan, first=not rows)
-        rows.append((t, scan, newest, estimate, c))
-        counts.append(particle_count(localiser))
-    wall_s = time.perf_counter() - wall0
-    if not rows:
-        raise InputError(
-            f"no scan on {topics.scan!r} comes at or after an odometry message on {topics.odom!r}",
-            source=bag,
-        )
-    out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
-    t_s = np.array([r[0] for r in rows])
-    est = np.array([r[3] for r in rows]).reshape(-1, 3)
-    covs = np.array([r[4] for r in rows]).reshape(-1, 3, 3)
-    truth = _truth_at(data["ground_truth"], t_s)
-    if truth is None:
-        write_spec(config, out / "config.yaml")
-        write_tum(out / "estimate.tum", t_s, est)
-        return Replay(None, t_s, est, covs, out)
-    steps = [
-        LoopStep(t - t_s[0], frozen_array(p), o, s, e, cv, False)
-        for (t, s, o, e, cv), p in zip(rows, truth, strict=True)
-    ]
-    coral = [math.nan] * len(steps)
-    world = grid.to_world(map_path.stem)
-    result = evaluate_steps(steps, counts, coral, "replayed", wall_s, world, grid)
-    save_results(result, config, out)
-    return Replay(result, t_s, est, covs, out)
-
-
-def _start(
-    data: dict[str, list[Any]],
-    config: ExperimentConfig,
-    initial_pose: ArrayLike | None,
-    bag: Path,
-) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-    """The start pose and covariance: the option, the bag's initial pose, its first truth."""
-    if initial_pose is not None:
-        return np.asarray(initial_pose, dtype=float).reshape(3), config.init_cov
-    if data["initial_pose"]:
-        msg = data["initial_pose"][0]
-        return pose_from_msg(msg.pose.pose), cov_from_msg(msg.pose.covariance)
-    if data["ground_truth"]:
-        first = min(data["ground_truth"], key=stamp_s)
-        return _truth_pose(first), config.init_cov
-    raise InputError(
-        "the bag has no initial pose nor ground truth to start the localiser from",
-        source=bag,
-        hint="give --initial-pose x,y,yaw",
-    )
-
-
-def _truth_at(msgs: list[Any], t_s: NDArray[np.float64]) -> NDArray[np.float64] | None:
-    """Ground truth at the scan stamps (nearest message within the tolerance), or ``None``
-    when the bag has none or it does not cover every scan."""
-    if not msgs:
-        return None
-    truth, ok = _nearest_truth(msgs, t_s)
-    return truth if ok.all() else None
-
-
-def _nearest_truth(
-    msgs: list[Any], t_s: NDArray[np.float64]
-) -> tuple[NDArray[np.float64], NDArray[np.bool_]]:
-    """``(T, 3)`` the truth pose nearest each stamp, and whether it is within the tolerance."""
-    msgs = sorted(msgs, key=stamp_s)
-    stamps = np.array([stamp_s(m) for m in msgs])
-    poses = np.array([_truth_pose(m) for m in msgs])
-    idx = np.clip(np.searchsorted(stamps, t_s), 1, len(stamps) - 1) if len(stamps) > 1 else None
-    if idx is None:
-        nearest = np.zeros(len(t_s), dtype=np.int64)
-    else:
-        nearest = np.where(np.abs(stamps[idx - 1] - t_s) <= np.abs(stamps[idx] - t_s), idx - 1, idx)
-    return poses[nearest], np.abs(stamps[nearest] - t_s) <= TRUTH_TOLERANCE_S
+    data = read_bag(bag, topics, mount_known=mount is not None or config.lidar.mounted)
+    config = with_mount(replace(config, world=str(map_path)), data, mount)
+    return replay(data, config, grid, out_dir, initial_pose, find_start, relations)

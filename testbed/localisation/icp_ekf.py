@@ -26,7 +26,7 @@ nav2 AMCL it only updates after the odometry moved ``update_min_d`` or turned
 ``update_min_a``. It is a tracker: it cannot localise globally and does not recover once
 the truth leaves its gate (MCL's particles may). Frames: state and estimate in the map
 (world) frame, odometry poses in the odometry frame, scan points in the sensor frame
-(the lidar sits at the robot's centre); m, rad.
+(taken to the base frame through ``lidar.mount`` before registration); m, rad.
 """
 
 from __future__ import annotations
@@ -262,7 +262,8 @@ class IcpEkfLocaliser:
 
     Args:
         grid: The map (its occupied cells are what scans are registered to).
-        lidar: The lidar the scans come from (its beams are subsampled to ``max_beams``).
+        lidar: The lidar the scans come from (its beams are subsampled to ``max_beams``;
+            its ``mount`` takes their end points to the base frame).
         config: Filter and registration parameters.
     """
 
@@ -270,6 +271,7 @@ class IcpEkfLocaliser:
         self, grid: OccupancyGrid, lidar: LidarSpec, config: IcpEkfConfig | None = None
     ) -> None:
         self.config = IcpEkfConfig() if config is None else config
+        self._lidar = lidar
         self._map = DistanceMap.from_grid(grid, 2.0 * self.config.max_dist_m)
         self._ekf = _PoseEKF(dim_x=3, dim_z=3)
         self._odom: NDArray[np.float64] | None = None  # the newest odometry pose
@@ -328,7 +330,7 @@ class IcpEkfLocaliser:
     def _correct(self, scan: Scan) -> None:
         """Register the scan from the prediction; fuse the pose if it passes the gate."""
         cfg = self.config
-        points = _subsampled_points(scan, cfg.max_beams)
+        points = self._lidar.to_base(_subsampled_points(scan, cfg.max_beams))
         prior = self._ekf.x.reshape(3).copy()
         match = register_scan(self._map, points, prior, cfg)
         if match.inliers < cfg.min_inliers:

@@ -10,8 +10,8 @@ differs from nav2 on purpose the field's or method's docstring says so.
 
 Frames: particles and estimates are poses ``(x, y, yaw)`` in the map (world) frame, in
 metres and radians; the odometry poses given to :meth:`MonteCarloLocalizer.update` are in
-the odometry frame, and only their differences are used. The lidar sits at the robot's
-centre facing its heading (:class:`~worlds.lidar.LidarSpec`).
+the odometry frame, and only their differences are used. Scans are in the lidar's frame;
+``lidar.mount`` (:class:`~worlds.lidar.LidarSpec`) takes their end points to the robot's.
 """
 
 from __future__ import annotations
@@ -292,9 +292,10 @@ class MonteCarloLocalizer:
         return np.ascontiguousarray(self.grid.poses_to_grid_frame(poses))
 
     def _beam_points(self, scan: Scan) -> NDArray[np.float64]:
-        """``(B, 2)`` sensor-frame end points of the evenly subsampled, valid beams."""
+        """``(B, 2)`` base-frame end points of the evenly subsampled, valid beams (through
+        the lidar's mount; the sensor frame itself for a lidar at the robot's centre)."""
         idx, cos_a, sin_a = self._beam_geometry(scan.angles_rad)
-        return _valid_end_points(scan.ranges_m, idx, cos_a, sin_a)
+        return self.lidar.to_base(_valid_end_points(scan.ranges_m, idx, cos_a, sin_a))
 
     def _beam_geometry(
         self, angles_rad: NDArray[np.float64]

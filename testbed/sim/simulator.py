@@ -61,7 +61,7 @@ from worlds.errors import InputError
 from worlds.lidar import LidarSpec, Scan
 from worlds.records import frozen_array
 from worlds.robot import RobotSpec
-from worlds.se2 import wrap_scalar
+from worlds.se2 import compose, wrap_scalar
 from worlds.world import UNKNOWN_KIND, World, boxes_contain
 
 # Touching is not a collision; 1 nm absorbs rounding in Bullet's distance queries.
@@ -443,11 +443,15 @@ class Simulator:
             stamp_s: Time stamp to put on the scan (s).
 
         Returns:
-            A :class:`~worlds.lidar.Scan` with ``pose_world`` the true pose; noise,
+            A :class:`~worlds.lidar.Scan` in the lidar's frame, with ``pose_world`` the
+            lidar's true pose (the robot's when it is not mounted); noise,
             no-returns (``inf``) and dropouts (``nan``) as ``lidar.corrupt`` makes them.
         """
         pose = self._require_reset()
-        # The robot's disc is clear of every box, so its centre lies in none: no inside test.
+        if self.lidar.mounted:  # cast from the lidar, where the mount puts it on the robot
+            pose = tuple(float(v) for v in compose(pose, self.lidar.mount).reshape(3))
+        # The robot's disc is clear of every box, so its centre lies in none (nor the
+        # lidar, mounted on the robot): no inside test.
         ranges = self.lidar.corrupt(self._cast_one(pose), self._lidar_rng)
         ranges.setflags(write=False)
         return Scan.unchecked(ranges, self._angles, read_only(pose), float(stamp_s))

@@ -3,7 +3,6 @@ and the report."""
 
 import dataclasses
 import json
-from dataclasses import asdict
 
 import numpy as np
 import pytest
@@ -16,11 +15,11 @@ from testbed.experiments.alignability_layers import (
     cache_key,
     default_cache_dir,
     hashed_config,
+    hashed_sensor,
     layer_stats,
     load_or_build,
 )
 from worlds import LidarSpec, OccupancyGrid
-from worlds.lidar import SIMULATION_FIELDS
 
 
 @pytest.fixture(scope="module")
@@ -112,8 +111,7 @@ def test_default_config_hashes_as_before():
         '0.5], "step_tolerance": 0.01}, "resolution_m": 0.5}'
     )
     # The simulator's backend is not part of the sensor the maps depend on.
-    sensor = {k: v for k, v in asdict(LidarSpec()).items() if k not in SIMULATION_FIELDS}
-    assert json.dumps(sensor, sort_keys=True) == (
+    assert json.dumps(hashed_sensor(LidarSpec()), sort_keys=True) == (
         '{"beams": 360, "dropout_prob": 0.0, "fov_rad": 6.283185307179586, "max_range_m": 30.0, '
         '"min_range_m": 0.05, "range_noise_std_m": 0.02}'
     )
