@@ -126,8 +126,7 @@ def flaser(tokens: list[str], path: Path, line_no: int) -> tuple[NDArray, NDArra
     if np.any(ranges < 0.0):
         raise InputError("negative range", source=path, field=f"line {line_no}")
     pose = numbers(tokens[2 + n : 5 + n], path, line_no, "pose")
-    stamp_at = 2 + n + _FLASER_POSE_FIELDS
-    stamp = stamp_at(tokens, stamp_at, path, line_no)
+    stamp = stamp_at(tokens, 2 + n + _FLASER_POSE_FIELDS, path, line_no)
     return ranges, pose, stamp
 
 

@@ -244,7 +244,8 @@ def _read(bag: Path, topics: BagTopics) -> dict[str, list[Any]]:
         topics.tf: "tf",
         topics.tf_static: "tf_static",
     }
-    out: dict[str, list[Any]] = {name: [] for name in wanted.values()}
+    # (tf and tf_static on one topic: its messages go to one of them; replay reads both)
+    out: dict[str, list[Any]] = {name: [] for name in (*wanted.values(), "tf", "tf_static")}
     try:
         with AnyReader([bag], default_typestore=typestore()) as reader:
             types = {c.topic: c.msgtype for c in reader.connections}

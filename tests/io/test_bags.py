@@ -3,6 +3,8 @@ it with the same localiser and seed repeats the live run; bags without the topic
 
 from __future__ import annotations
 
+import json
+
 import numpy as np
 import pytest
 from helpers import ell_world
@@ -11,13 +13,14 @@ from typer.testing import CliRunner
 
 from testbed.cli.main import app
 from testbed.experiments.results import RESULT_FILES
-from testbed.experiments.spec import ExperimentConfig
-from testbed.io.bag_messages import typestore
+from testbed.experiments.spec import ExperimentConfig, load_spec
+from testbed.io.bag_messages import Messages, scan_from_msg, typestore
 from testbed.io.bags import BagTopics, record_run, replay_bag
 from testbed.localisation.config import MCLConfig
 from worlds import LidarSpec
 from worlds.config import from_mapping
 from worlds.errors import InputError
+from worlds.lidar import Scan
 
 runner = CliRunner()
 
@@ -181,3 +184,84 @@ def test_coral_evaluation_reads_a_bags_scans_at_their_ground_truth(recording):
     assert scans.name == "run" and len(scans.scans) == len(recording.result.t_s)
     np.testing.assert_allclose(scans.poses(), recording.result.pose_true, atol=1e-9)
     assert len(scans.scans[5].ranges_m) == 90
+
+
+MOUNT = (0.2, 0.0, np.pi / 2)  # 0.2 m forward, turned 90 degrees left
+
+
+@pytest.fixture(scope="module")
+def mounted(config, tmp_path_factory):
+    spec = from_mapping(ExperimentConfig, {"lidar": {"mount": list(MOUNT)}}, config)
+    return spec, record_run(spec, tmp_path_factory.mktemp("mounted") / "run")
+
+
+def test_a_mounted_lidar_is_written_on_tf_static_and_scans_in_its_frame(mounted):
+    _spec, rec = mounted
+    types, msgs = _messages(rec.bag)
+    assert types["/tf_static"] == "tf2_msgs/msg/TFMessage" and len(msgs["/tf_static"]) == 1
+    (edge,) = msgs["/tf_static"][0][1].transforms
+    assert (edge.header.frame_id, edge.child_frame_id) == ("base_link", "laser")
+    assert edge.transform.translation.x == pytest.approx(0.2, abs=1e-12)
+    assert {m.header.frame_id for _, m in msgs["/scan"]} == {"laser"}
+    # The live run tracked: its localiser read the scans through the mount.
+    assert rec.result.summary().ape_rmse_m < 0.1
+
+
+def test_a_mounted_recording_replays_to_the_live_estimate_with_no_flags(mounted, tmp_path):
+    _spec, rec = mounted
+    result = runner.invoke(app, ["replay", str(rec.bag), "--out", str(tmp_path / "r"), "--json"])
+    assert result.exit_code == 0, result.output
+    replayed = load_spec(ExperimentConfig, tmp_path / "r" / "config.yaml")
+    assert replayed.seed == 3 and replayed.lidar.mount == rec_mount(rec)
+    summary = json.loads(result.output)["summary"]
+    # The recording's config.yaml (seed 3, MCL) and the mount from /tf_static: one code path
+    # on the inputs the live run saw; the carried estimate to rounding (quaternions).
+    live = rec.result.summary()
+    assert summary["ape_rmse_m"] == pytest.approx(live.ape_rmse_m, rel=0, abs=1e-12)
+    again = replay_bag(rec.bag, replayed, tmp_path / "lib")
+    np.testing.assert_array_equal(again.result.cov, rec.result.cov)
+    np.testing.assert_allclose(again.pose_est, rec.result.pose_est, rtol=0.0, atol=1e-12)
+
+
+def rec_mount(rec):
+    return load_spec(ExperimentConfig, rec.folder / "config.yaml").lidar.mount
+
+
+def test_a_scan_frame_without_a_transform_to_the_base_is_refused(mounted, config, tmp_path):
+    _spec, rec = mounted
+    no_tf = BagTopics(tf_static="/none", tf="/none")
+    with pytest.raises(InputError, match="'laser' has no transform to the base frame"):
+        replay_bag(rec.bag, config, tmp_path / "r", topics=no_tf)
+    # On the command line, with a spec that gives no mount (the recording's own gives it,
+    # which replay would then fall back to).
+    spec = tmp_path / "spec.yaml"
+    spec.write_text("seed: 3\n")
+    args = ["replay", str(rec.bag), "--out", str(tmp_path / "c"), "--config", str(spec)]
+    result = runner.invoke(app, [*args, "--base-frame", "base_footprint"])
+    assert result.exit_code == 2
+    lines = result.output.strip().splitlines()
+    assert len(lines) == 1 and "no transform to the base frame 'base_footprint'" in lines[0]
+    # A mount given by hand replaces the missing transform.
+    ok = replay_bag(rec.bag, config, tmp_path / "m", topics=no_tf, mount=rec_mount(rec))
+    assert ok.result.summary().ape_rmse_m < 0.1
+
+
+def test_rep_117_readings(tmp_path):
+    msgs = Messages()
+    scan = Scan(np.ones(6), np.linspace(-1.0, 1.0, 6))
+    msg = msgs.scan(scan, 0, 10.0, 0.1)
+    msg.range_min = 0.1
+    msg.ranges = np.array([0.0, 0.05, np.nan, np.inf, -np.inf, 10.0], dtype=np.float32)
+    got = scan_from_msg(msg)
+    # 0 and below range_min: too close or a driver's no-return, never a hit; NaN stays a
+    # dropped beam; +inf, -inf and range_max: no return.
+    assert (
+        np.isinf(got.ranges_m[[0, 1, 3, 4, 5]]).all() and (got.ranges_m[[0, 1, 3, 4, 5]] > 0).all()
+    )
+    assert np.isnan(got.ranges_m[2])
+    assert len(got.points()) == 0
+    msg.ranges = np.array([0.5, 9.99, 1.0, 2.0, 3.0, 4.0], dtype=np.float32)
+    np.testing.assert_allclose(scan_from_msg(msg).ranges_m, msg.ranges, rtol=1e-7)
+    # Any angle range and increment: beam i at angle_min + i * angle_increment.
+    msg.angle_min, msg.angle_increment = 2.0, -0.25
+    np.testing.assert_allclose(scan_from_msg(msg).angles_rad, 2.0 - 0.25 * np.arange(6), atol=1e-6)
