@@ -325,7 +325,8 @@ def map_quality_bench(
     detector and the baselines."""
     from quality.maps.detector import DetectorConfig, load_detector
     from quality.maps.vae import load_model
-    from testbed.studies.log_maps import MapBuildRun, is_log, log_maps
+    from testbed.io.carmen import is_log
+    from testbed.studies.log_maps import MapBuildRun, log_maps
     from testbed.studies.map_quality import (
         bench_map,
         self_supervised_detector,

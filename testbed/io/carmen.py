@@ -59,7 +59,7 @@ _OFFSETS = ("robot_frontlaser_offset", "robot_rearlaser_offset")
 
 def is_log(path: str | Path) -> bool:
     """Whether ``path`` names a CARMEN log (``.log`` / ``.clf``, maybe ``.gz`` / ``.bz2``)."""
-    name = Path(path).name.removesuffix(".gz").removesuffix(".bz2")
+    name = Path(path).name.lower().removesuffix(".gz").removesuffix(".bz2")
     return name.endswith(LOG_SUFFIXES)
 
 

@@ -48,9 +48,6 @@ from worlds.config import Integer, stage
 from worlds.errors import InputError
 from worlds.grid import OccupancyGrid
 
-# Suffixes of the files ``map-build`` and the benchmark take for CARMEN logs.
-LOG_SUFFIXES = (".log", ".log.gz", ".clf", ".clf.gz")
-
 
 @stage("map_build_run")
 class MapBuildRun:
@@ -86,11 +83,6 @@ class LogMaps:
     mask: NDArray[np.bool_] | None = None
     corruption: PoseCorruption | None = None
     poses: NDArray[np.float64] | None = None
-
-
-def is_log(path: str | Path) -> bool:
-    """Whether a path names a CARMEN log (by its suffix, see :data:`LOG_SUFFIXES`)."""
-    return str(path).lower().endswith(LOG_SUFFIXES)
 
 
 def log_maps(

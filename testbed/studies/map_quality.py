@@ -63,7 +63,8 @@ from quality.maps.regions import (
     ranked_precision_recall,
 )
 from quality.maps.vae import MapQualityModel, per_map_threshold
-from testbed.studies.log_maps import LogMaps, MapBuildRun, is_log, log_maps, training_maps
+from testbed.io.carmen import is_log
+from testbed.studies.log_maps import LogMaps, MapBuildRun, log_maps, training_maps
 from testbed.studies.records import BenchCase, ScoreRow
 from worlds.errors import InputError
 from worlds.grid import OccupancyGrid
@@ -303,7 +304,7 @@ def bench_map(
     """A held-out map: a CARMEN log (its clean map and both mapping defects) or any map.
 
     Args:
-        spec: A log (:func:`~testbed.studies.log_maps.is_log`) or what ``load_grid`` reads.
+        spec: A log (:func:`~testbed.io.carmen.is_log`) or what ``load_grid`` reads.
         load_grid: Reads a map that is not a log, as ``(name, grid)``.
         run: How logs are mapped and their poses corrupted.
     """
