@@ -6,6 +6,7 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Annotated
 
+import numpy as np
 import typer
 from rich.table import Table
 
@@ -179,6 +180,7 @@ def replay(
                 "scans_per_s": result.scans_per_s,
                 "real_time_factor": result.real_time_factor,
                 "relations": result.relations,
+                "outcome": None if result.agreement is None else result.agreement.outcome,
             }
         )
         return
@@ -197,9 +199,20 @@ def replay(
             f"{r['trans_m'][0]:.4f} ± {r['trans_m'][1]:.4f} m, "
             f"{r['rot_deg'][0]:.3f} ± {r['rot_deg'][1]:.3f} deg ({r['count']})",
         )
+    a = result.agreement
+    if a is not None:
+        table.add_row(
+            "scan-to-map agreement",
+            f"mean {np.nanmean(a.share):.2f}, min {np.nanmin(a.share):.2f} ({a.outcome})",
+        )
     table.add_row(
         "throughput",
         f"{result.scans_per_s:.0f} scans/s, {result.real_time_factor:.1f}x real time",
     )
     table.add_row("results", str(result.folder))
     console.print(table)
+    if a is not None and a.lost_at_s is not None:
+        err_console.print(
+            f"[bold red]lost the map[/] at t = {a.lost_at_s:.1f} s: the scans stopped fitting "
+            "the map (see run.png); check the start pose, the lidar mount and the map"
+        )

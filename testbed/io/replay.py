@@ -12,8 +12,11 @@ truth), or found by global localisation (:func:`global_start`): MCL with
 estimate carried back to the first scan by odometry (the chosen start is reported).
 
 With ground truth the usual results folder (APE and the rest); with relations
-(:mod:`testbed.io.relations`) their metric in ``relations.json``; without either,
-``config.yaml``, ``estimate.tum`` and the throughput.
+(:mod:`testbed.io.relations`) their metric in ``relations.json``; without ground truth
+``config.yaml``, ``estimate.tum``, and the scan-to-map agreement along the run
+(:mod:`testbed.io.agreement`: ``agreement.csv``, ``summary.json`` with a null APE and the
+outcome, ``tracked`` or ``lost_map``, and ``run.png``). ``replay.json`` holds the throughput
+(scans/s, real-time factor) and the start.
 """
 
 from __future__ import annotations
@@ -31,6 +34,7 @@ from testbed.experiments.records import RunResult
 from testbed.experiments.results import save_results, write_spec
 from testbed.experiments.runner import evaluate_steps, localiser_rng
 from testbed.experiments.spec import ExperimentConfig
+from testbed.io.agreement import Agreement, scan_agreement, write_agreement
 from testbed.localisation.config import GLOBAL_LOCALISATION
 from testbed.localisation.protocol import CarriedEstimate, particle_count
 from testbed.localisation.registry import make_localiser
@@ -92,6 +96,7 @@ class Replay:
         duration_s: The data's own duration (s).
         relations: The relations metric (:func:`testbed.io.relations.relations_metric`'s
             record as a dict), or ``None``.
+        agreement: Scan-to-map agreement along the run (:mod:`testbed.io.agreement`).
     """
 
     result: RunResult | None
@@ -104,6 +109,7 @@ class Replay:
     wall_s: float
     duration_s: float
     relations: dict | None = None
+    agreement: Agreement | None = None
 
     @property
     def scans_per_s(self) -> float:
@@ -230,11 +236,14 @@ def replay(
         (out / "relations.json").write_text(json.dumps(made["relations"], indent=2) + "\n")
     truth = _truth_at(data, t_s)
     _write_throughput(out, len(rows), wall_s, data.duration_s, start, start_from)
+    agreement = scan_agreement([r[1] for r in rows], est, grid, config)
+    made["agreement"] = agreement
     if truth is None:
         from testbed.experiments.metrics import write_tum
 
         write_spec(config, out / "config.yaml")
         write_tum(out / "estimate.tum", t_s, est)
+        write_agreement(out, agreement, grid, est, None)
         return Replay(None, **made)
     steps = [
         LoopStep(t - t_s[0], frozen_array(p), o, s, e, cv, False)

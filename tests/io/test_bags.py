@@ -265,3 +265,21 @@ def test_rep_117_readings(tmp_path):
     # Any angle range and increment: beam i at angle_min + i * angle_increment.
     msg.angle_min, msg.angle_increment = 2.0, -0.25
     np.testing.assert_allclose(scan_from_msg(msg).angles_rad, 2.0 - 0.25 * np.arange(6), atol=1e-6)
+
+
+def test_without_a_reference_the_scan_to_map_agreement_tells_a_lost_map(mounted, tmp_path):
+    spec, rec = mounted
+    no_truth = BagTopics(ground_truth="/none")
+    good = replay_bag(rec.bag, spec, tmp_path / "good", topics=no_truth)
+    summary = json.loads((tmp_path / "good" / "summary.json").read_text())
+    assert summary["ape_rmse_m"] is None and summary["outcome"] == "tracked"
+    assert summary["agreement_mean"] > 0.8 and (tmp_path / "good" / "run.png").exists()
+    assert good.agreement.outcome == "tracked"
+    # The mount ignored (the lidar read as facing forward, as replay once did): the scans
+    # stop fitting the map, and the run says so.
+    args = ["replay", str(rec.bag), "--out", str(tmp_path / "bad"), "--mount", "0,0,0"]
+    result = runner.invoke(app, [*args, "--truth-topic", "/none"])
+    assert result.exit_code == 0, result.output
+    assert "lost the map" in result.output
+    summary = json.loads((tmp_path / "bad" / "summary.json").read_text())
+    assert summary["outcome"] == "lost_map" and summary["agreement_mean"] < 0.5
