@@ -152,13 +152,13 @@ def global_start(
 ) -> NDArray[np.float64]:
     """``(3,)`` the pose at the first scan found by global localisation.
 
-    MCL with :data:`~testbed.localisation.config.GLOBAL_LOCALISATION` (the spec's sensor
-    model and motion noise) starts uniform over the free cells, runs over the first
+    MCL with :data:`~testbed.localisation.config.GLOBAL_LOCALISATION` (its beams and motion
+    noise, the spec's likelihood field) starts uniform over the free cells, runs over the first
     ``scans`` scans, and its estimate there is carried back to the first scan by odometry.
     """
     from testbed.localisation.mcl import MonteCarloLocalizer
 
-    keep = ("z_hit", "z_rand", "sigma_hit", "laser_likelihood_max_dist", "max_beams")
+    keep = ("z_hit", "z_rand", "sigma_hit", "laser_likelihood_max_dist")
     mcl_config = replace(GLOBAL_LOCALISATION, **{k: getattr(config.mcl, k) for k in keep})
     mcl = MonteCarloLocalizer(grid, config.lidar, mcl_config, rng=localiser_rng(config.seed))
     mcl.init_global()

@@ -283,3 +283,19 @@ def test_without_a_reference_the_scan_to_map_agreement_tells_a_lost_map(mounted,
     assert "lost the map" in result.output
     summary = json.loads((tmp_path / "bad" / "summary.json").read_text())
     assert summary["outcome"] == "lost_map" and summary["agreement_mean"] < 0.5
+
+
+def test_a_ros1_copy_of_a_bag_replays_to_the_same_estimate(mounted, tmp_path):
+    from rosbags.convert import convert
+
+    spec, rec = mounted
+    ros1 = tmp_path / "run.bag"
+    convert([rec.bag], ros1, "sqlite3", 8, None, "file", typestore(), None, [], [], [], [])
+    with AnyReader([ros1]) as reader:
+        assert reader.is2 is False  # a ROS 1 bag, with its own message definitions
+    a = replay_bag(rec.bag, spec, tmp_path / "ros2")
+    b = replay_bag(ros1, spec, tmp_path / "ros1", map_yaml=rec.map_yaml)
+    # The same messages (the mount on /tf_static too): the same estimate, bit for bit.
+    np.testing.assert_array_equal(b.pose_est, a.pose_est)
+    np.testing.assert_array_equal(b.cov, a.cov)
+    assert b.agreement.outcome == "tracked"
