@@ -8,9 +8,12 @@ Per scan, at the estimate (through the lidar's mount):
   the scan's valid end points.
 
 A run **loses the map** when the agreement stays below :data:`LOST_AGREEMENT` for at least
-:data:`LOST_AFTER_S` seconds of scans: the estimate has left the place the scans were
-taken, or the map is not of this place. :func:`write_agreement` writes ``agreement.csv``,
-``summary.json`` (APE null without a reference) and ``run.png``.
+:data:`LOST_AFTER_S` seconds of scans while the robot drives at least :data:`LOST_AFTER_M`
+(odometry): the estimate has left the place the scans were taken, or the map is not of
+this place. A robot standing before a scene the map does not hold (a door, a crowd) is not
+lost: on the ACES log it stood 20 s at 0.2 agreement, then drove on at 0.8.
+:func:`write_agreement` writes ``agreement.csv``, ``summary.json`` (APE null without a
+reference) and ``run.png``.
 """
 
 from __future__ import annotations
@@ -34,8 +37,9 @@ NEAR_CELLS = 1
 # Below this share of agreeing end points a scan does not fit the map (the issue's lost
 # run fell from 0.87 to 0.04; tracked runs on the shipped data stay above 0.7).
 LOST_AGREEMENT = 0.3
-# ... and this long in a row (s) is a lost map, not a doorway or a crowd.
+# ... this long in a row (s) and this far driven (m) is a lost map, not a doorway or a crowd.
 LOST_AFTER_S = 5.0
+LOST_AFTER_M = 2.0
 
 
 @dataclass(frozen=True)
@@ -63,10 +67,12 @@ class Agreement:
 def scan_agreement(
     scans: list[Scan],
     poses: NDArray[np.float64],
+    odom: NDArray[np.float64],
     grid: OccupancyGrid,
     config: ExperimentConfig,
 ) -> Agreement:
-    """Agreement of every scan at its ``(T, 3)`` estimate (see the module docstring)."""
+    """Agreement of every scan at its ``(T, 3)`` estimate, with the ``(T, 3)`` odometry at
+    the scans (see the module docstring)."""
     table, _ = likelihood_field_table(grid, config.mcl, config.lidar.max_range_m)
     near = grid.distance_field <= NEAR_CELLS * grid.resolution_m + 1e-9
     h, w = grid.shape
@@ -87,16 +93,23 @@ def scan_agreement(
         ll = scan_log_likelihoods(table, grid.resolution_m, poses_grid[i : i + 1], points)
         loglik[i] = ll[0] / len(points)
     t_s = np.array([s.stamp_s for s in scans])
-    return Agreement(t_s, share, loglik, _lost_at(t_s, share))
+    travelled = np.concatenate([[0.0], np.cumsum(np.hypot(*np.diff(odom[:, :2], axis=0).T))])
+    return Agreement(t_s, share, loglik, _lost_at(t_s, travelled, share))
 
 
-def _lost_at(t_s: NDArray[np.float64], share: NDArray[np.float64]) -> float | None:
-    """The first stamp of a stretch at least :data:`LOST_AFTER_S` long where every scan's
-    agreement is below :data:`LOST_AGREEMENT`, or ``None``."""
+def _lost_at(
+    t_s: NDArray[np.float64], travelled_m: NDArray[np.float64], share: NDArray[np.float64]
+) -> float | None:
+    """The first stamp of a stretch at least :data:`LOST_AFTER_S` long and
+    :data:`LOST_AFTER_M` driven (``travelled_m``: odometry path length at each scan) where
+    every scan's agreement is below :data:`LOST_AGREEMENT`, or ``None``."""
     low = (np.nan_to_num(share, nan=1.0) < LOST_AGREEMENT).astype(np.int8)
     steps = np.diff(np.concatenate([[0], low, [0]]))
     starts, ends = np.flatnonzero(steps == 1), np.flatnonzero(steps == -1) - 1
-    long_enough = np.flatnonzero(t_s[ends] - t_s[starts] >= LOST_AFTER_S)
+    long_enough = np.flatnonzero(
+        (t_s[ends] - t_s[starts] >= LOST_AFTER_S)
+        & (travelled_m[ends] - travelled_m[starts] >= LOST_AFTER_M)
+    )
     return float(t_s[starts[long_enough[0]]]) if len(long_enough) else None
 
 
@@ -128,6 +141,7 @@ def write_agreement(
         "near_cells": NEAR_CELLS,
         "lost_agreement": LOST_AGREEMENT,
         "lost_after_s": LOST_AFTER_S,
+        "lost_after_m": LOST_AFTER_M,
     }
     (out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
     replay_figure(grid, poses, agreement.share, out / "run.png")

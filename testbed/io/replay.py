@@ -236,7 +236,8 @@ def replay(
         (out / "relations.json").write_text(json.dumps(made["relations"], indent=2) + "\n")
     truth = _truth_at(data, t_s)
     _write_throughput(out, len(rows), wall_s, data.duration_s, start, start_from)
-    agreement = scan_agreement([r[1] for r in rows], est, grid, config)
+    odom = np.array([r[2] for r in rows]).reshape(-1, 3)
+    agreement = scan_agreement([r[1] for r in rows], est, odom, grid, config)
     made["agreement"] = agreement
     if truth is None:
         from testbed.experiments.metrics import write_tum
