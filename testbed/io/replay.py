@@ -197,8 +197,9 @@ def replay(
             metric on the estimates goes into ``relations.json``.
 
     Raises:
-        InputError: No start pose, no scan after the first odometry, a bad relations
-            file or one whose stamps fall outside the scans'.
+        InputError: No start pose, a start outside the map (a map that does not cover
+            the data), no scan after the first odometry, a bad relations file or one
+            whose stamps fall outside the scans'.
     """
     from testbed.io.relations import check_span, read_relations, relations_metric
 
@@ -209,6 +210,15 @@ def replay(
     if rel is not None:
         check_span(rel, pairs[0][0].stamp_s, pairs[-1][0].stamp_s, relations)
     start, cov, start_from = _start(data, config, grid, initial_pose, find_start)
+    if not grid.in_bounds(grid.world_to_cell(start[:2]))[()]:
+        w, h = grid.size_m
+        raise InputError(
+            f"the start ({start[0]:.2f}, {start[1]:.2f}) from the {start_from} pose lies outside "
+            f"the map ({w:.1f} x {h:.1f} m from {grid.origin[0]:.2f}, {grid.origin[1]:.2f})",
+            source=config.world,
+            field="--map",
+            hint="give the map of the place the data was recorded in, or its start in this map",
+        )
     localiser = make_localiser(config, grid, localiser_rng(config.seed))
     localiser.reset(start, cov)
     carried = CarriedEstimate(localiser)

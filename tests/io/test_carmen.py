@@ -134,3 +134,6 @@ def test_replay_of_a_log_in_its_map_with_relations(tmp_path):
     late.write_text("1000 1001 0 0 0 0 0 0\n")
     result = runner.invoke(app, [*args, "--relations", str(late)])
     assert result.exit_code == 2 and "fall outside the log" in result.output
+    # A map that does not cover the data: the start lies outside it.
+    with pytest.raises(InputError, match=r"the start \(100.00, 5.00\) from the given pose lies"):
+        replay_log(log, spec, tmp_path / "far", map_yaml, [100.0, 5.0, 0.0])
