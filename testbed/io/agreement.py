@@ -2,8 +2,9 @@
 
 Per scan, at the estimate (through the lidar's mount):
 
-- **agreement**: the share of valid end points within :data:`NEAR_CELLS` cells of an
-  occupied cell (the map's distance field; an end point outside the map is not near);
+- **agreement**: the share of valid end points within :data:`NEAR_CELLS` cells, and at
+  least :data:`NEAR_MIN_M`, of an occupied cell (the map's distance field; an end point
+  outside the map is not near);
 - **log-likelihood**: MCL's likelihood-field sensor model (``mcl`` section), its mean over
   the scan's valid end points.
 
@@ -32,10 +33,15 @@ from worlds.grid import OccupancyGrid
 from worlds.lidar import Scan
 from worlds.se2 import transform_points
 
-# An end point this many cells or fewer from an occupied cell agrees with the map.
+# An end point this many cells or fewer from an occupied cell agrees with the map ...
 NEAR_CELLS = 1
+# ... or this close (m), whatever the resolution: one 2.5 cm cell is finer than a real
+# lidar's noise (the ACES runs at 0.78-0.84 agreement on a 5 cm map read 0.60-0.70 on a
+# 2.5 cm one with one cell).
+NEAR_MIN_M = 0.05
 # Below this share of agreeing end points a scan does not fit the map (the issue's lost
-# run fell from 0.87 to 0.04; tracked runs on the shipped data stay above 0.7).
+# run fell from 0.87 to 0.04; the tracked ACES runs average 0.75-0.84, the one that
+# started half a turn off 0.30).
 LOST_AGREEMENT = 0.3
 # ... this long in a row (s) and this far driven (m) is a lost map, not a doorway or a crowd.
 LOST_AFTER_S = 5.0
@@ -74,7 +80,7 @@ def scan_agreement(
     """Agreement of every scan at its ``(T, 3)`` estimate, with the ``(T, 3)`` odometry at
     the scans (see the module docstring)."""
     table, _ = likelihood_field_table(grid, config.mcl, config.lidar.max_range_m)
-    near = grid.distance_field <= NEAR_CELLS * grid.resolution_m + 1e-9
+    near = grid.distance_field <= max(NEAR_CELLS * grid.resolution_m, NEAR_MIN_M) + 1e-9
     h, w = grid.shape
     share = np.full(len(scans), np.nan)
     loglik = np.full(len(scans), np.nan)
@@ -138,7 +144,7 @@ def write_agreement(
         if len(share)
         else None,
         "log_likelihood_mean": float(np.nanmean(agreement.log_likelihood)),
-        "near_cells": NEAR_CELLS,
+        "near_m": max(NEAR_CELLS * grid.resolution_m, NEAR_MIN_M),
         "lost_agreement": LOST_AGREEMENT,
         "lost_after_s": LOST_AFTER_S,
         "lost_after_m": LOST_AFTER_M,

@@ -63,7 +63,7 @@ def is_log(path: str | Path) -> bool:
     return name.endswith(LOG_SUFFIXES)
 
 
-def _flaser(tokens: list[str], path: Path, line_no: int):
+def _flaser(tokens: list[str], path: Path, line_no: int) -> tuple:
     """A FLASER / RLASER line: ranges, angles, odometry pose, stamp."""
     try:
         n = int(tokens[1])
@@ -82,7 +82,7 @@ def _flaser(tokens: list[str], path: Path, line_no: int):
     return ranges, angles, pose, stamp_at(tokens, 8 + n, path, line_no)
 
 
-def _robotlaser(tokens: list[str], path: Path, line_no: int):
+def _robotlaser(tokens: list[str], path: Path, line_no: int) -> tuple:
     """A ROBOTLASER1 line: ranges, angles, robot pose, stamp, and the laser's mount."""
     try:
         head = numbers(tokens[1:_ROBOTLASER_HEAD], path, line_no, "laser parameter")
@@ -123,6 +123,7 @@ def read_log(path: str | Path, max_range_m: float | None = None) -> Recorded:
     path = Path(path)
     if not path.is_file():
         raise InputError("file not found", source=path, hint="check the path")
+    # Per laser type, its lines: (ranges, angles, odometry pose, stamp[, mount]).
     lasers: dict[str, list[tuple]] = {"FLASER": [], "RLASER": [], "ROBOTLASER1": []}
     odometry: list[tuple[float, NDArray[np.float64]]] = []
     params: dict[str, float] = {}
@@ -158,8 +159,16 @@ def read_log(path: str | Path, max_range_m: float | None = None) -> Recorded:
     return _recorded(path, kind, lasers[kind], odometry, params, max_range_m)
 
 
-def _recorded(path, kind, lines, odometry, params, max_range_m) -> Recorded:
-    """The :class:`Recorded` of one laser's lines and the log's odometry."""
+def _recorded(
+    path: Path,
+    kind: str,
+    lines: list[tuple],
+    odometry: list[tuple[float, NDArray[np.float64]]],
+    params: dict[str, float],
+    max_range_m: float | None,
+) -> Recorded:
+    """The :class:`Recorded` of one laser's lines (:func:`_flaser`, :func:`_robotlaser`)
+    and the log's ``(stamp, pose)`` odometry."""
     limit = no_return_limit(np.concatenate([line[0] for line in lines]), max_range_m)
     scans = tuple(Scan(np.where(r >= limit, np.inf, r), a, stamp_s=t) for r, a, _p, t, *_ in lines)
     stamps = [t for _r, _a, _p, t, *_ in lines] + [t for t, _ in odometry]

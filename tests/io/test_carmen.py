@@ -53,6 +53,11 @@ def test_a_hand_written_raw_log(tmp_path, suffix):
     assert data.duration_s == pytest.approx(1.0)
 
 
+def test_is_log_knows_carmen_suffixes():
+    assert is_log("a/intel-corrected.log.gz") and is_log("x.LOG") and is_log("y.clf.bz2")
+    assert not is_log("map.yaml") and not is_log("bag/metadata.yaml") and not is_log("r.bag")
+
+
 def test_rlaser_and_robotlaser1(tmp_path):
     path = tmp_path / "r.log"
     path.write_text(

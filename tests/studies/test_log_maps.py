@@ -15,7 +15,6 @@ from quality.maps.build import POSE_DEFECTS, MapBuildConfig
 from testbed.studies.log_maps import (
     MapBuildRun,
     defect_observability,
-    is_log,
     log_maps,
     training_maps,
     write_log_maps,
@@ -88,11 +87,6 @@ def test_refused_logs_and_defects_write_nothing(log_path, tmp_path):
         with pytest.raises(InputError, match=message):
             write_log_maps(path, out, defect, RUN)
         assert not out.exists()
-
-
-def test_is_log_knows_carmen_suffixes():
-    assert is_log("a/intel-corrected.log.gz") and is_log("x.LOG") and is_log("y.clf")
-    assert not is_log("map.yaml") and not is_log("map.pgm")
 
 
 def test_training_maps_are_log_maps_at_each_seed(log_path):
