@@ -112,6 +112,10 @@ def replay(
     base_frame: Annotated[
         str, typer.Option(help="The robot's base frame in the bag's tf.")
     ] = "base_link",
+    odom_frame: Annotated[
+        str,
+        typer.Option(help="The odometry frame in the bag's tf (odometry without --odom-topic)."),
+    ] = "odom",
     initial_pose: Annotated[
         str | None,
         typer.Option(help="Start pose x,y,yaw (default: the bag's /initialpose or truth)."),
@@ -163,6 +167,7 @@ def replay(
                     "odom": odom_topic,
                     "ground_truth": truth_topic,
                     "base_frame": base_frame,
+                    "odom_frame": odom_frame,
                 },
             )
             result = replay_bag(

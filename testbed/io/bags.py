@@ -66,6 +66,7 @@ from testbed.io.bag_messages import (
     scan_from_msg,
     stamp_ns,
     stamp_s,
+    transform_from_msg,
     typestore,
 )
 from testbed.io.frames import frame_id, frame_pose, tf_edges
@@ -91,7 +92,7 @@ class BagTopics:
 
     Args:
         scan: ``sensor_msgs/LaserScan``.
-        odom: ``nav_msgs/Odometry``.
+        odom: ``nav_msgs/Odometry`` (else the odometry comes from ``tf``).
         tf: ``tf2_msgs/TFMessage`` (written; replay reads the lidar's mount from it).
         tf_static: ``tf2_msgs/TFMessage``, the lidar's mount (written for a mounted lidar;
             replay reads it).
@@ -101,6 +102,8 @@ class BagTopics:
         estimate: ``geometry_msgs/PoseWithCovarianceStamped`` (written).
         base_frame: The robot's base frame (``base_link``, ``base_footprint``): the lidar's
             mount is the tf chain from it to the scans' ``frame_id``.
+        odom_frame: The odometry frame: without messages on ``odom``, replay reads the
+            odometry from the ``odom_frame -> base_frame`` transforms on ``tf``.
         storage: ``sqlite3`` or ``mcap`` (written; replay reads either).
     """
 
@@ -112,6 +115,7 @@ class BagTopics:
     initial_pose: str = "/initialpose"
     estimate: str = "/estimate"
     base_frame: str = "base_link"
+    odom_frame: str = "odom"
     storage: Literal["sqlite3", "mcap"] = "sqlite3"
 
 
@@ -253,14 +257,14 @@ def _read(bag: Path, topics: BagTopics) -> dict[str, list[Any]]:
                 (topics.scan, "scan", (SCAN_TYPE,)),
                 (topics.odom, "odom", (ODOM_TYPE,)),
             ):
-                if topic not in types:
+                if topic not in types and not (kind == "odom" and topics.tf in types):
                     raise InputError(
                         f"the bag has no {kind} topic {topic!r} (topics: "
                         f"{', '.join(sorted(types)) or 'none'})",
                         source=bag,
                         hint=f"name it with --{kind}-topic",
                     )
-                if types[topic] not in msgtype:
+                if topic in types and types[topic] not in msgtype:
                     raise InputError(
                         f"topic {topic!r} is {types[topic]}, not {msgtype[0]}", source=bag
                     )
@@ -271,10 +275,41 @@ def _read(bag: Path, topics: BagTopics) -> dict[str, list[Any]]:
         raise
     except Exception as exc:  # a corrupt or foreign file is the user's input
         raise InputError(f"cannot read the bag: {type(exc).__name__}: {exc}", source=bag) from None
-    if not out["scan"] or not out["odom"]:
-        empty = topics.scan if not out["scan"] else topics.odom
-        raise InputError(f"the bag has no messages on {empty!r}", source=bag)
+    if not out["scan"]:
+        raise InputError(f"the bag has no messages on {topics.scan!r}", source=bag)
     return out
+
+
+def _odometry(
+    data: dict[str, list[Any]], topics: BagTopics, bag: Path
+) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """``(K,)`` stamps and ``(K, 3)`` poses of the odometry, in stamp order: the odometry
+    topic's messages, else the ``odom_frame -> base_frame`` transforms on ``/tf``.
+
+    Raises:
+        InputError: Neither.
+    """
+    if data["odom"]:
+        odom = sorted(data["odom"], key=stamp_s)
+        poses = np.array([pose_from_msg(m.pose.pose) for m in odom]).reshape(-1, 3)
+        return np.array([stamp_s(m) for m in odom]), poses
+    pair = (frame_id(topics.odom_frame), frame_id(topics.base_frame))
+    edges = [
+        t
+        for msg in data["tf"]
+        for t in msg.transforms
+        if (frame_id(t.header.frame_id), frame_id(t.child_frame_id)) == pair
+    ]
+    if not edges:
+        raise InputError(
+            f"the bag has no odometry: no messages on {topics.odom!r} and no {pair[0]} -> "
+            f"{pair[1]} transform on {topics.tf!r}",
+            source=bag,
+            hint="name them with --odom-topic, --odom-frame or --base-frame",
+        )
+    edges.sort(key=stamp_s)
+    poses = np.array([transform_from_msg(t.transform) for t in edges])
+    return np.array([stamp_s(t) for t in edges]), poses
 
 
 def is_bag(path: str | Path) -> bool:
@@ -364,7 +399,7 @@ def read_bag(
     topics = BagTopics() if topics is None else topics
     bag = Path(bag)
     data = _read(bag, topics)
-    odom = sorted(data["odom"], key=stamp_s)
+    odom_t_s, odom = _odometry(data, topics, bag)
     scans = tuple(scan_from_msg(m) for m in sorted(data["scan"], key=stamp_s))
     truth_t, truth = _stamped_truth(data["ground_truth"]) if data["ground_truth"] else (None, None)
     start = start_cov = None
@@ -374,8 +409,8 @@ def read_bag(
     return Recorded(
         source=bag,
         scans=scans,
-        odom_t_s=np.array([stamp_s(m) for m in odom]),
-        odom=np.array([pose_from_msg(m.pose.pose) for m in odom]).reshape(-1, 3),
+        odom_t_s=odom_t_s,
+        odom=odom,
         truth_t_s=truth_t,
         truth=truth,
         start=start,

@@ -299,3 +299,20 @@ def test_a_ros1_copy_of_a_bag_replays_to_the_same_estimate(mounted, tmp_path):
     np.testing.assert_array_equal(b.pose_est, a.pose_est)
     np.testing.assert_array_equal(b.cov, a.cov)
     assert b.agreement.outcome == "tracked"
+
+
+def test_without_an_odometry_topic_the_odometry_comes_from_tf(recording, config, tmp_path):
+    a = replay_bag(recording.bag, config, tmp_path / "odom")
+    b = replay_bag(recording.bag, config, tmp_path / "tf", topics=BagTopics(odom="/none"))
+    # odom -> base_link on /tf holds the same poses as /odom: the same estimate.
+    np.testing.assert_array_equal(b.pose_est, a.pose_est)
+    np.testing.assert_array_equal(b.cov, a.cov)
+    with pytest.raises(InputError, match="no odometry: no messages on '/none' and no odom2"):
+        replay_bag(
+            recording.bag,
+            config,
+            tmp_path / "x",
+            topics=BagTopics(odom="/none", odom_frame="odom2"),
+        )
+    with pytest.raises(InputError, match="no odom topic '/none'"):
+        replay_bag(recording.bag, config, tmp_path / "y", topics=BagTopics(odom="/none", tf="/no"))
