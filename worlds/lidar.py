@@ -152,8 +152,9 @@ class Scan:
     Args:
         ranges_m: ``(B,)`` ranges; ``inf`` no return, ``nan`` dropped.
         angles_rad: ``(B,)`` beam angles in the sensor frame.
-        pose_world: ``(3,)`` pose the scan was taken at (ground truth in simulation, the
-            corrected pose for logs), or ``None`` when unknown.
+        pose_world: ``(3,)`` pose the scan was taken at, the lidar's (ground truth in
+            simulation, the robot's pose composed with ``LidarSpec.mount``; the corrected
+            pose for logs), or ``None`` when unknown.
         stamp_s: Time stamp in seconds.
     """
 
