@@ -40,6 +40,7 @@ nav:
   - Tutorials:
       - Your own site: tutorials/own-site.md
       - Your own localiser: tutorials/own-localiser.md
+      - Real bags and logs: tutorials/real-data.md
       - Sweeps: tutorials/sweeps.md
       - A sweep on a Ray cluster: tutorials/ray-cluster.md
       - Gym environment and agents: tutorials/agents.md

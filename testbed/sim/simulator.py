@@ -447,8 +447,7 @@ class Simulator:
         pose = self._require_reset()
         if self.lidar.mounted:  # cast from the lidar, where the mount puts it on the robot
             pose = tuple(float(v) for v in compose(pose, self.lidar.mount).reshape(3))
-        # The robot's disc is clear of every box, so its centre lies in none (nor the
-        # lidar, mounted on the robot): no inside test.
+        # The robot's disc, and the lidar on it, is clear of every box: no inside test.
         ranges = self.lidar.corrupt(self._cast_one(pose), self._lidar_rng)
         ranges.setflags(write=False)
         return Scan.unchecked(ranges, self._angles, read_only(pose), float(stamp_s))
