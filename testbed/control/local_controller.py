@@ -35,7 +35,7 @@ from dataclasses import dataclass, replace
 from typing import Literal
 
 import numpy as np
-from numpy.typing import NDArray
+from numpy.typing import ArrayLike, NDArray
 
 from testbed.control.local_costmap import LocalCostmap, ScanMemory
 from testbed.control.pure_pursuit import Command, PurePursuit
@@ -136,12 +136,20 @@ class LocalController:
         config: Avoidance settings.
         radius_m: The robot's disc radius (m).
         dt_s: Control period (s): the rollouts' sample spacing.
+        mount: ``(3,)`` the lidar's pose on the robot (``lidar.mount``); ``None``: at the
+            robot's centre, facing forward.
     """
 
     def __init__(
-        self, follower: PurePursuit, config: AvoidanceConfig, radius_m: float, dt_s: float
+        self,
+        follower: PurePursuit,
+        config: AvoidanceConfig,
+        radius_m: float,
+        dt_s: float,
+        mount: ArrayLike | None = None,
     ) -> None:
         self.follower = follower
+        self.mount = mount
         self.config = config
         self.radius_m = radius_m
         self.dt_s = dt_s
@@ -152,7 +160,9 @@ class LocalController:
         vv, ww = np.meshgrid(np.r_[0.0, v], w)
         self._lattice = np.column_stack([vv.ravel(), ww.ravel()])
         self.memory = (
-            ScanMemory(config.memory_scans, config.clear_margin_m) if config.memory_scans else None
+            ScanMemory(config.memory_scans, config.clear_margin_m, mount)
+            if config.memory_scans
+            else None
         )
 
     def clear(self) -> None:
@@ -172,7 +182,7 @@ class LocalController:
         Args:
             estimate: ``(3,)`` the pose estimate (world frame): the follower's input.
             t_s: Time (s), non-decreasing.
-            scan: The current scan, taken at the true pose (robot frame).
+            scan: The current scan, taken at the true pose (the lidar's frame).
             odom_pose: ``(3,)`` the odometry pose of the scan (moves the costmap's memory;
                 needed with ``memory_scans``).
         """
@@ -185,7 +195,7 @@ class LocalController:
             remembered = self.memory.update(scan, odom_pose)
         if cmd.done or cmd.stuck:
             return LocalCommand(cmd, False, math.inf)
-        costmap = LocalCostmap(scan, cfg.window_m, cfg.resolution_m, remembered)
+        costmap = LocalCostmap(scan, cfg.window_m, cfg.resolution_m, remembered, self.mount)
         if costmap.n_obstacles == 0:
             return LocalCommand(cmd, False, math.inf)
         lethal = self.radius_m + cfg.safety_margin_m

@@ -44,11 +44,13 @@ class LocalCostmap:
     """The clearance field of one scan around the robot.
 
     Args:
-        scan: The current scan; its sensor frame is the robot frame.
+        scan: The current scan, in the lidar's frame.
         window_m: Half the side of the square window (m).
         resolution_m: Cell side (m).
         remembered: ``(M, 2)`` robot-frame obstacle points of earlier scans
             (:meth:`ScanMemory.update`) marked as well.
+        mount: ``(3,)`` the lidar's pose on the robot (``lidar.mount``); ``None``: at the
+            robot's centre, facing forward.
     """
 
     def __init__(
@@ -57,11 +59,12 @@ class LocalCostmap:
         window_m: float,
         resolution_m: float,
         remembered: NDArray[np.float64] | None = None,
+        mount: ArrayLike | None = None,
     ) -> None:
         self.window_m = float(window_m)
         self.resolution_m = float(resolution_m)
         self.cells = max(1, math.ceil(2.0 * self.window_m / self.resolution_m))
-        points = scan.points()
+        points = to_robot(scan.points(), mount)
         if remembered is not None and len(remembered):
             points = np.vstack([points, remembered])
         # Occupied cells as flat indices iy * cells + ix (a cell hit twice, twice).
@@ -165,6 +168,11 @@ def _brute_force_clearance(xy, window_m, resolution_m, cells, occupied, slack_m)
     return out
 
 
+def to_robot(points: NDArray[np.float64], mount: ArrayLike | None) -> NDArray[np.float64]:
+    """``(M, 2)`` lidar-frame points in the robot frame (the same array without a mount)."""
+    return points if mount is None else transform_points(np.asarray(mount, float), points)
+
+
 class ScanMemory:
     """The end points of the last few scans, carried by odometry, cleared by free rays.
 
@@ -173,11 +181,13 @@ class ScanMemory:
         clear_margin_m: A remembered point is cleared when a current beam in its
             direction reaches this much beyond it (m), so the noise of a beam on the same
             obstacle does not clear it.
+        mount: ``(3,)`` the lidar's pose on the robot; ``None``: at the robot's centre.
     """
 
-    def __init__(self, scans: int, clear_margin_m: float) -> None:
+    def __init__(self, scans: int, clear_margin_m: float, mount: ArrayLike | None = None) -> None:
         self.scans = scans
         self.clear_margin_m = clear_margin_m
+        self.mount = None if mount is None else np.asarray(mount, dtype=float).reshape(3)
         self._held: list[NDArray[np.float64]] = []  # odometry-frame points, oldest first
 
     def clear(self) -> None:
@@ -188,8 +198,8 @@ class ScanMemory:
         """Remember ``scan``; return the earlier scans' points still standing.
 
         Args:
-            scan: The current scan (robot frame).
-            odom_pose: ``(3,)`` the odometry pose it was taken at.
+            scan: The current scan (the lidar's frame).
+            odom_pose: ``(3,)`` the odometry pose of the robot it was taken at.
 
         Returns:
             ``(M, 2)`` points of the remembered scans in the current robot frame, those
@@ -201,7 +211,8 @@ class ScanMemory:
         standing = ~self._passed_through(scan, local)
         parts = np.split(standing, np.cumsum([len(h) for h in self._held]))[:-1]
         self._held = [h[keep] for h, keep in zip(self._held, parts, strict=True)]
-        self._held = [*self._held, transform_points(odom, scan.points())][-self.scans :]
+        here = to_robot(scan.points(), self.mount)
+        self._held = [*self._held, transform_points(odom, here)][-self.scans :]
         return local[standing]
 
     def _passed_through(self, scan: Scan, points: NDArray[np.float64]) -> NDArray[np.bool_]:
@@ -210,6 +221,8 @@ class ScanMemory:
         nothing)."""
         if len(points) == 0:
             return np.zeros(0, dtype=bool)
+        if self.mount is not None:  # bearings and ranges are the lidar's
+            points = transform_points(inverse(self.mount), points)
         order = np.argsort(scan.angles_rad)
         angles = scan.angles_rad[order]
         bearing = np.arctan2(points[:, 1], points[:, 0])

@@ -29,6 +29,7 @@ import math
 from typing import Literal
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from testbed.control.local_controller import rollouts
 from testbed.control.local_costmap import LocalCostmap
@@ -79,10 +80,18 @@ class Recoveries:
         config: The behaviours and their parameters.
         radius_m: The robot's disc radius (m), for the back-up's collision check.
         dt_s: Control period (s).
+        mount: ``(3,)`` the lidar's pose on the robot; ``None``: at the robot's centre.
     """
 
-    def __init__(self, config: RecoveryConfig, radius_m: float, dt_s: float) -> None:
+    def __init__(
+        self,
+        config: RecoveryConfig,
+        radius_m: float,
+        dt_s: float,
+        mount: ArrayLike | None = None,
+    ) -> None:
         self.config = config
+        self.mount = mount
         self.radius_m = radius_m
         self.dt_s = dt_s
         self.retries = 0
@@ -139,5 +148,5 @@ class Recoveries:
         if v_mps >= 0.0:
             return False
         arc = rollouts(np.array([v_mps]), np.zeros(1), self.dt_s, BACK_UP_LOOKAHEAD_STEPS)
-        costmap = LocalCostmap(scan, window_m, resolution_m)
+        costmap = LocalCostmap(scan, window_m, resolution_m, mount=self.mount)
         return bool(costmap.clearance(arc).min() < self.radius_m)

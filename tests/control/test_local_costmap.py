@@ -5,7 +5,7 @@ import math
 import numpy as np
 import pytest
 
-from testbed.control.local_costmap import LocalCostmap
+from testbed.control.local_costmap import LocalCostmap, ScanMemory
 from worlds.lidar import Scan
 
 CELL_M = 0.05
@@ -85,3 +85,37 @@ def test_free_rays_clear_remembered_points_and_a_recovery_clears_all():
     assert len(memory.update(dropped, np.zeros(3))) > 50  # dropped beams clear nothing
     memory.clear()
     assert len(memory.update(dropped, np.zeros(3))) == 0
+
+
+# A lidar 0.2 m forward of the robot's centre, turned 90 deg to its left.
+MOUNT = (0.2, 0.0, math.pi / 2)
+
+
+def mounted_wall_scan(x_m: float, beams: int = 360) -> Scan:
+    """The scan of a wall at ``x = x_m`` (robot frame) from a lidar on :data:`MOUNT`: in
+    the lidar's frame the wall is at ``y = -(x_m - 0.2)``."""
+    angles = np.linspace(-math.pi, math.pi, beams, endpoint=False)
+    with np.errstate(divide="ignore"):
+        ranges = np.where(-np.sin(angles) > 0.05, (x_m - 0.2) / -np.sin(angles), np.inf)
+    return Scan(ranges, angles)
+
+
+def test_a_mounted_lidars_points_are_placed_on_the_robot_where_it_sits():
+    scan = mounted_wall_scan(1.0)
+    placed = LocalCostmap(scan, 3.0, CELL_M, mount=MOUNT)
+    origin = np.zeros((1, 2))
+    assert placed.clearance(origin)[0] == pytest.approx(1.0, abs=TOL_M)
+    assert placed.clearance(origin)[0] == pytest.approx(
+        LocalCostmap(wall_scan(1.0), 3.0, CELL_M).clearance(origin)[0], abs=CELL_M
+    )
+    # Read as if the lidar sat at the centre facing forward, the wall is 0.8 m to the right.
+    unmounted = LocalCostmap(scan, 3.0, CELL_M)
+    assert unmounted.clearance(np.array([[0.0, -0.8]]))[0] < TOL_M
+
+
+def test_a_mounted_lidars_free_beams_clear_the_remembered_points_they_pass():
+    memory = ScanMemory(scans=3, clear_margin_m=0.1, mount=MOUNT)
+    odom = np.zeros(3)
+    memory.update(mounted_wall_scan(1.0), odom)  # remembers the wall at x = 1 m
+    assert len(memory.update(mounted_wall_scan(1.0), odom))  # still there: the same wall
+    assert len(memory.update(mounted_wall_scan(3.0), odom)) == 0  # beams now pass it
