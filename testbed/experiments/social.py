@@ -20,7 +20,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-from worlds.se2 import wrap_angle
+from worlds.se2 import segment_lengths, wrap_angle
 
 # HuNavSim's proxemic zones (m, disc to disc): intimate < 0.45 <= personal < 1.2 <= social < 3.6.
 ZONES_M = {"intimate": (0.0, 0.45), "personal": (0.45, 1.2), "social": (1.2, 3.6)}
@@ -93,7 +93,7 @@ def time_not_moving(t_s: NDArray[np.float64], poses: NDArray[np.float64]) -> flo
     if len(t_s) < 2:
         return 0.0
     dt = np.diff(t_s)
-    step = np.hypot(*np.diff(poses[:, :2], axis=0).T)
+    step = segment_lengths(poses)
     turn = np.abs(wrap_angle(np.diff(poses[:, 2])))
     still = (step < STILL_SPEED_MPS * dt) & (turn < STILL_TURN_RADPS * dt)
     return float(dt[still].sum())

@@ -27,6 +27,7 @@ from pathlib import Path
 import numpy as np
 from numpy.typing import NDArray
 
+from testbed.experiments.metrics import travelled
 from testbed.experiments.spec import ExperimentConfig
 from testbed.localisation.sensor_model import likelihood_field_table, scan_log_likelihoods
 from worlds.grid import OccupancyGrid
@@ -99,8 +100,7 @@ def scan_agreement(
         ll = scan_log_likelihoods(table, grid.resolution_m, poses_grid[i : i + 1], points)
         loglik[i] = ll[0] / len(points)
     t_s = np.array([s.stamp_s for s in scans])
-    travelled = np.concatenate([[0.0], np.cumsum(np.hypot(*np.diff(odom[:, :2], axis=0).T))])
-    return Agreement(t_s, share, loglik, _lost_at(t_s, travelled, share))
+    return Agreement(t_s, share, loglik, _lost_at(t_s, travelled(odom), share))
 
 
 def _lost_at(
