@@ -35,12 +35,12 @@ from dataclasses import dataclass, replace
 from typing import Literal
 
 import numpy as np
-from numpy.typing import ArrayLike, NDArray
+from numpy.typing import NDArray
 
 from testbed.control.local_costmap import LocalCostmap, ScanMemory
 from testbed.control.pure_pursuit import Command, PurePursuit
 from worlds.config import Count, Flag, NonNegativeFloat, NonNegativeInt, PositiveFloat, stage
-from worlds.lidar import Scan
+from worlds.lidar import LidarSpec, Scan
 
 # Below this turn rate an arc is a straight line (rad/s).
 STRAIGHT_W_RADPS = 1e-9
@@ -136,8 +136,8 @@ class LocalController:
         config: Avoidance settings.
         radius_m: The robot's disc radius (m).
         dt_s: Control period (s): the rollouts' sample spacing.
-        mount: ``(3,)`` the lidar's pose on the robot (``lidar.mount``); ``None``: at the
-            robot's centre, facing forward.
+        lidar: The lidar, for where it sits on the robot (``lidar.mount``); ``None``: at
+            the robot's centre, facing forward.
     """
 
     def __init__(
@@ -146,10 +146,10 @@ class LocalController:
         config: AvoidanceConfig,
         radius_m: float,
         dt_s: float,
-        mount: ArrayLike | None = None,
+        lidar: LidarSpec | None = None,
     ) -> None:
         self.follower = follower
-        self.mount = mount
+        self.lidar = lidar
         self.config = config
         self.radius_m = radius_m
         self.dt_s = dt_s
@@ -160,7 +160,7 @@ class LocalController:
         vv, ww = np.meshgrid(np.r_[0.0, v], w)
         self._lattice = np.column_stack([vv.ravel(), ww.ravel()])
         self.memory = (
-            ScanMemory(config.memory_scans, config.clear_margin_m, mount)
+            ScanMemory(config.memory_scans, config.clear_margin_m, lidar)
             if config.memory_scans
             else None
         )
@@ -195,7 +195,7 @@ class LocalController:
             remembered = self.memory.update(scan, odom_pose)
         if cmd.done or cmd.stuck:
             return LocalCommand(cmd, False, math.inf)
-        costmap = LocalCostmap(scan, cfg.window_m, cfg.resolution_m, remembered, self.mount)
+        costmap = LocalCostmap(scan, cfg.window_m, cfg.resolution_m, remembered, self.lidar)
         if costmap.n_obstacles == 0:
             return LocalCommand(cmd, False, math.inf)
         lethal = self.radius_m + cfg.safety_margin_m

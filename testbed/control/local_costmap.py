@@ -32,7 +32,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from scipy.ndimage import distance_transform_edt
 
-from worlds.lidar import Scan
+from worlds.lidar import LidarSpec, Scan
 from worlds.se2 import inverse, transform_points, wrap_angle
 
 # Above this many (query point, occupied cell) pairs a clearance query builds the
@@ -49,8 +49,8 @@ class LocalCostmap:
         resolution_m: Cell side (m).
         remembered: ``(M, 2)`` robot-frame obstacle points of earlier scans
             (:meth:`ScanMemory.update`) marked as well.
-        mount: ``(3,)`` the lidar's pose on the robot (``lidar.mount``); ``None``: at the
-            robot's centre, facing forward.
+        lidar: The lidar, for where it sits on the robot (:meth:`LidarSpec.to_base
+            <worlds.lidar.LidarSpec.to_base>`); ``None``: at the robot's centre.
     """
 
     def __init__(
@@ -59,12 +59,12 @@ class LocalCostmap:
         window_m: float,
         resolution_m: float,
         remembered: NDArray[np.float64] | None = None,
-        mount: ArrayLike | None = None,
+        lidar: LidarSpec | None = None,
     ) -> None:
         self.window_m = float(window_m)
         self.resolution_m = float(resolution_m)
         self.cells = max(1, math.ceil(2.0 * self.window_m / self.resolution_m))
-        points = to_robot(scan.points(), mount)
+        points = scan.points() if lidar is None else lidar.to_base(scan.points())
         if remembered is not None and len(remembered):
             points = np.vstack([points, remembered])
         # Occupied cells as flat indices iy * cells + ix (a cell hit twice, twice).
@@ -168,11 +168,6 @@ def _brute_force_clearance(xy, window_m, resolution_m, cells, occupied, slack_m)
     return out
 
 
-def to_robot(points: NDArray[np.float64], mount: ArrayLike | None) -> NDArray[np.float64]:
-    """``(M, 2)`` lidar-frame points in the robot frame (the same array without a mount)."""
-    return points if mount is None else transform_points(np.asarray(mount, float), points)
-
-
 class ScanMemory:
     """The end points of the last few scans, carried by odometry, cleared by free rays.
 
@@ -181,13 +176,13 @@ class ScanMemory:
         clear_margin_m: A remembered point is cleared when a current beam in its
             direction reaches this much beyond it (m), so the noise of a beam on the same
             obstacle does not clear it.
-        mount: ``(3,)`` the lidar's pose on the robot; ``None``: at the robot's centre.
+        lidar: The lidar, for where it sits on the robot; ``None``: at the robot's centre.
     """
 
-    def __init__(self, scans: int, clear_margin_m: float, mount: ArrayLike | None = None) -> None:
+    def __init__(self, scans: int, clear_margin_m: float, lidar: LidarSpec | None = None) -> None:
         self.scans = scans
         self.clear_margin_m = clear_margin_m
-        self.mount = None if mount is None else np.asarray(mount, dtype=float).reshape(3)
+        self.lidar = lidar
         self._held: list[NDArray[np.float64]] = []  # odometry-frame points, oldest first
 
     def clear(self) -> None:
@@ -211,7 +206,7 @@ class ScanMemory:
         standing = ~self._passed_through(scan, local)
         parts = np.split(standing, np.cumsum([len(h) for h in self._held]))[:-1]
         self._held = [h[keep] for h, keep in zip(self._held, parts, strict=True)]
-        here = to_robot(scan.points(), self.mount)
+        here = scan.points() if self.lidar is None else self.lidar.to_base(scan.points())
         self._held = [*self._held, transform_points(odom, here)][-self.scans :]
         return local[standing]
 
@@ -221,8 +216,8 @@ class ScanMemory:
         nothing)."""
         if len(points) == 0:
             return np.zeros(0, dtype=bool)
-        if self.mount is not None:  # bearings and ranges are the lidar's
-            points = transform_points(inverse(self.mount), points)
+        if self.lidar is not None and self.lidar.mounted:  # bearings and ranges are the lidar's
+            points = transform_points(inverse(self.lidar.mount), points)
         order = np.argsort(scan.angles_rad)
         angles = scan.angles_rad[order]
         bearing = np.arctan2(points[:, 1], points[:, 0])

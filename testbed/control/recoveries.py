@@ -29,12 +29,11 @@ import math
 from typing import Literal
 
 import numpy as np
-from numpy.typing import ArrayLike
 
 from testbed.control.local_controller import rollouts
 from testbed.control.local_costmap import LocalCostmap
 from worlds.config import Flag, NonNegativeInt, PositiveFloat, stage
-from worlds.lidar import Scan
+from worlds.lidar import LidarSpec, Scan
 
 # A back-up checks this many control periods of reversing ahead.
 BACK_UP_LOOKAHEAD_STEPS = 3
@@ -80,7 +79,7 @@ class Recoveries:
         config: The behaviours and their parameters.
         radius_m: The robot's disc radius (m), for the back-up's collision check.
         dt_s: Control period (s).
-        mount: ``(3,)`` the lidar's pose on the robot; ``None``: at the robot's centre.
+        lidar: The lidar, for where it sits on the robot; ``None``: at the robot's centre.
     """
 
     def __init__(
@@ -88,10 +87,10 @@ class Recoveries:
         config: RecoveryConfig,
         radius_m: float,
         dt_s: float,
-        mount: ArrayLike | None = None,
+        lidar: LidarSpec | None = None,
     ) -> None:
         self.config = config
-        self.mount = mount
+        self.lidar = lidar
         self.radius_m = radius_m
         self.dt_s = dt_s
         self.retries = 0
@@ -148,5 +147,5 @@ class Recoveries:
         if v_mps >= 0.0:
             return False
         arc = rollouts(np.array([v_mps]), np.zeros(1), self.dt_s, BACK_UP_LOOKAHEAD_STEPS)
-        costmap = LocalCostmap(scan, window_m, resolution_m, mount=self.mount)
+        costmap = LocalCostmap(scan, window_m, resolution_m, lidar=self.lidar)
         return bool(costmap.clearance(arc).min() < self.radius_m)

@@ -159,11 +159,10 @@ def _drive(
         localiser = wrap_localiser(localiser)
     follower = PurePursuit(setup.route_poses[:, :2], config.control)
     avoidance = None
-    mount = config.lidar.mount if config.lidar.mounted else None  # None: today's arrays
-    radius_m = config.robot.radius_m
+    radius_m, lidar = config.robot.radius_m, config.lidar
     if config.avoidance.enabled:
-        avoidance = LocalController(follower, config.avoidance, radius_m, config.dt_s, mount)
-    recoveries = Recoveries(config.recovery, radius_m, config.dt_s, mount)
+        avoidance = LocalController(follower, config.avoidance, radius_m, config.dt_s, lidar)
+    recoveries = Recoveries(config.recovery, radius_m, config.dt_s, lidar)
     monitor = build_monitor(config, setup.grid, localiser) if config.monitor.enabled else None
     # Integer step count, so the time limit does not depend on float accumulation.
     max_steps = math.ceil(config.time_limit_s / config.dt_s - TIME_ROUNDING_STEPS)

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from testbed.control.local_costmap import LocalCostmap, ScanMemory
-from worlds.lidar import Scan
+from worlds.lidar import LidarSpec, Scan
 
 CELL_M = 0.05
 # The clearance is conservative by at most a cell diagonal plus half of one.
@@ -88,11 +88,11 @@ def test_free_rays_clear_remembered_points_and_a_recovery_clears_all():
 
 
 # A lidar 0.2 m forward of the robot's centre, turned 90 deg to its left.
-MOUNT = (0.2, 0.0, math.pi / 2)
+MOUNTED = LidarSpec(mount=(0.2, 0.0, math.pi / 2))
 
 
 def mounted_wall_scan(x_m: float, beams: int = 360) -> Scan:
-    """The scan of a wall at ``x = x_m`` (robot frame) from a lidar on :data:`MOUNT`: in
+    """The scan of a wall at ``x = x_m`` (robot frame) from the lidar :data:`MOUNTED`: in
     the lidar's frame the wall is at ``y = -(x_m - 0.2)``."""
     angles = np.linspace(-math.pi, math.pi, beams, endpoint=False)
     with np.errstate(divide="ignore"):
@@ -102,7 +102,7 @@ def mounted_wall_scan(x_m: float, beams: int = 360) -> Scan:
 
 def test_a_mounted_lidars_points_are_placed_on_the_robot_where_it_sits():
     scan = mounted_wall_scan(1.0)
-    placed = LocalCostmap(scan, 3.0, CELL_M, mount=MOUNT)
+    placed = LocalCostmap(scan, 3.0, CELL_M, lidar=MOUNTED)
     origin = np.zeros((1, 2))
     assert placed.clearance(origin)[0] == pytest.approx(1.0, abs=TOL_M)
     assert placed.clearance(origin)[0] == pytest.approx(
@@ -114,7 +114,7 @@ def test_a_mounted_lidars_points_are_placed_on_the_robot_where_it_sits():
 
 
 def test_a_mounted_lidars_free_beams_clear_the_remembered_points_they_pass():
-    memory = ScanMemory(scans=3, clear_margin_m=0.1, mount=MOUNT)
+    memory = ScanMemory(scans=3, clear_margin_m=0.1, lidar=MOUNTED)
     odom = np.zeros(3)
     memory.update(mounted_wall_scan(1.0), odom)  # remembers the wall at x = 1 m
     assert len(memory.update(mounted_wall_scan(1.0), odom))  # still there: the same wall
