@@ -175,36 +175,53 @@ def _div(name: str) -> str:
     return f'<div id="{name}" class="figure"></div>'
 
 
+def _steps_columns(path: Path, *names: str) -> NDArray[np.float64]:
+    """``(T, len(names))`` the named columns of a run's ``steps.csv``, found by its header."""
+    with path.open() as f:
+        header = f.readline().strip().split(",")
+    columns = tuple(header.index(name) for name in names)
+    return np.loadtxt(path, delimiter=",", skiprows=1, usecols=columns, ndmin=2)
+
+
 def _read_csv(path: Path) -> list[dict[str, str]]:
     with path.open(newline="") as f:
         return list(csv.DictReader(f))
 
 
+def _map_step(grid: OccupancyGrid) -> int:
+    """Cells of ``grid`` per drawn cell, so a map is at most :data:`MAX_MAP_CELLS` wide."""
+    return max(1, math.ceil(max(grid.shape) / MAX_MAP_CELLS))
+
+
+def _heatmap(grid: OccupancyGrid, step: int, z: NDArray[np.float64], **style: Any) -> dict:
+    """A plotly heatmap of ``z``, one value per ``step`` x ``step`` block of ``grid``'s
+    cells, placed on the grid's cells in world metres."""
+    res = grid.resolution_m * step
+    ox, oy = grid.origin[:2]
+    return {"type": "heatmap", "z": z.tolist(), "x0": ox + res / 2, "dx": res,
+            "y0": oy + res / 2, "dy": res, **style}  # fmt: skip
+
+
 def _map_figure(grid: OccupancyGrid, cost: NDArray[np.float64], pairs: Sequence[PairPaths]) -> dict:
     """The cost over the free cells (block means; unknown and walls left out, over grey),
     and every pair's paths on top."""
-    step = max(1, math.ceil(max(grid.shape) / MAX_MAP_CELLS))
+    step = _map_step(grid)
     h, w = (s // step * step for s in grid.shape)
     free = grid.free[:h, :w].reshape(h // step, step, w // step, step)
     values = np.where(grid.free, cost, 0.0)[:h, :w].reshape(free.shape)
     counts = free.sum(axis=(1, 3))
     shown = np.where(counts > 0, values.sum(axis=(1, 3)) / np.maximum(counts, 1), np.nan)
-    res = grid.resolution_m * step
-    ox, oy = grid.origin[:2]
     data: list[dict] = [
-        {
-            "type": "heatmap",
-            "z": np.round(shown, 3).tolist(),
-            "x0": ox + res / 2,
-            "dx": res,
-            "y0": oy + res / 2,
-            "dy": res,
-            "colorscale": "Reds",
-            "zmin": 0.0,
-            "zmax": 1.0,
-            "colorbar": {"title": {"text": "cost"}},
-            "hovertemplate": "x %{x:.1f} m, y %{y:.1f} m<br>cost %{z:.2f}<extra></extra>",
-        }
+        _heatmap(
+            grid,
+            step,
+            np.round(shown, 3),
+            colorscale="Reds",
+            zmin=0.0,
+            zmax=1.0,
+            colorbar={"title": {"text": "cost"}},
+            hovertemplate="x %{x:.1f} m, y %{y:.1f} m<br>cost %{z:.2f}<extra></extra>",
+        )
     ]
     for name, points, symbol in (
         ("starts", [s for s, _, _ in pairs], "circle"),
@@ -302,7 +319,7 @@ def write_compare_page(
         steps = out / row["run"] / "steps.csv"
         if not steps.is_file():
             continue
-        t, error = np.loadtxt(steps, delimiter=",", skiprows=1, usecols=(0, 12), ndmin=2).T
+        t, error = _steps_columns(steps, "t_s", "error_m").T
         every = max(1, math.ceil(len(t) / MAX_SERIES_POINTS))
         series.append(
             {
@@ -398,32 +415,20 @@ def file_list(out: Path) -> str:
 
 def _grid_figure_trace(grid: OccupancyGrid) -> dict:
     """The grid as a grey heatmap (white free, black occupied, grey unknown), block-sampled."""
-    step = max(1, math.ceil(max(grid.shape) / MAX_MAP_CELLS))
+    step = _map_step(grid)
     shade = np.select([grid.free, grid.occupied], [1.0, 0.0], 0.6)[::step, ::step]
-    res = grid.resolution_m * step
-    ox, oy = grid.origin[:2]
-    return {
-        "type": "heatmap",
-        "z": shade.tolist(),
-        "x0": ox + res / 2,
-        "dx": res,
-        "y0": oy + res / 2,
-        "dy": res,
-        "colorscale": "Greys",
-        "reversescale": True,
-        "zmin": 0.0,
-        "zmax": 1.0,
-        "showscale": False,
-        "hoverinfo": "skip",
-    }
+    return _heatmap(
+        grid, step, shade, colorscale="Greys", reversescale=True, zmin=0.0, zmax=1.0,
+        showscale=False, hoverinfo="skip",
+    )  # fmt: skip
 
 
 def write_run_page(folder: str | Path, grid: OccupancyGrid) -> Path:
     """``index.html`` of one run's results folder: the true and estimated trajectories over
     the robot's map, with the time and error on hover; the error over time; the summary."""
     out = Path(folder)
-    steps = np.loadtxt(out / "steps.csv", delimiter=",", skiprows=1, usecols=(0, 1, 2, 4, 5, 12))
-    steps = steps.reshape(-1, 6)[:: max(1, math.ceil(len(steps) / (2 * MAX_SERIES_POINTS)))]
+    steps = _steps_columns(out / "steps.csv", "t_s", "x", "y", "x_est", "y_est", "error_m")
+    steps = steps[:: max(1, math.ceil(len(steps) / (2 * MAX_SERIES_POINTS)))]
     t, x, y, x_est, y_est, error = np.round(steps, 4).T.tolist()
     summary = json.loads((out / "summary.json").read_text())
     hover = [f"t {a:.1f} s<br>error {e:.3f} m" for a, e in zip(t, error, strict=True)]
