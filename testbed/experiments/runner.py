@@ -171,7 +171,9 @@ def _drive(
         from quality.coral.classifier import load_classifier
         from testbed.localisation.coral_monitor import CoralMonitor
 
-        coral_monitor = CoralMonitor(load_classifier(config.coral_classifier), CORAL_FLAG)
+        coral_monitor = CoralMonitor(
+            load_classifier(config.coral_classifier), CORAL_FLAG, lidar=config.lidar
+        )
     steps: list[LoopStep] = []
     coral: list[float] = []
     counts: list[int] = []

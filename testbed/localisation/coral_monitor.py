@@ -23,7 +23,7 @@ from numpy.typing import ArrayLike, NDArray
 from quality.coral.classifier import AlignmentClassifier
 from quality.coral.entropy import Coral
 from worlds.errors import InputError
-from worlds.lidar import Scan
+from worlds.lidar import LidarSpec, Scan
 from worlds.se2 import as_poses, transform_points
 
 
@@ -60,10 +60,16 @@ class CoralMonitor:
         threshold: Steps with ``p_aligned`` below this are flagged.
         lag: Compare with the scan this many updates back (1: the previous one). A
             longer lag sees the estimate's drift accumulated over ``lag`` steps.
+        lidar: The lidar whose scans are scored: its ``mount`` places the end points on
+            the robot (``None``: the lidar sits at the robot's centre).
     """
 
     def __init__(
-        self, classifier: AlignmentClassifier, threshold: float = 0.5, lag: int = 1
+        self,
+        classifier: AlignmentClassifier,
+        threshold: float = 0.5,
+        lag: int = 1,
+        lidar: LidarSpec | None = None,
     ) -> None:
         if not isinstance(classifier.scorer, Coral):
             raise InputError(
@@ -79,6 +85,7 @@ class CoralMonitor:
         self._scorer: Coral = classifier.scorer
         self._threshold = threshold
         self._history: deque[NDArray[np.float64]] = deque(maxlen=lag + 1)
+        self._lidar = lidar
 
     def reset(self) -> None:
         """Forget the earlier scans (start of a new run)."""
@@ -89,7 +96,8 @@ class CoralMonitor:
         estimate (early in a run, the oldest one seen).
 
         Args:
-            scan: The newest scan (its sensor-frame points are used, not its pose).
+            scan: The newest scan (its sensor-frame points, through the lidar's mount,
+                are used, not its pose).
             pose_est: ``(3,)`` the localiser's estimate of the pose ``scan`` was taken at
                 (map frame).
 
@@ -100,7 +108,8 @@ class CoralMonitor:
             pose = as_poses(pose_est).reshape(3)
         except ValueError as exc:
             raise InputError(str(exc), field="pose_est") from None
-        current = transform_points(pose, scan.points())
+        points = scan.points() if self._lidar is None else self._lidar.to_base(scan.points())
+        current = transform_points(pose, points)
         self._history.append(current)
         if len(self._history) < 2:
             return FIRST_CHECK

@@ -53,6 +53,7 @@ from worlds.errors import InputError
 from worlds.grid import OccupancyGrid
 from worlds.lidar import LidarSpec, Scan
 from worlds.raycast import RayCaster, raycast
+from worlds.se2 import compose
 
 # The components, in the order of the combiner's features.
 COMPONENTS = ("coral_map", "likelihood", "alignability", "covariance")
@@ -336,12 +337,13 @@ class IntrospectionMonitor:
     def components(self, scan: Scan, estimate: ArrayLike, cov: ArrayLike) -> NDArray[np.float64]:
         """``(4,)`` badness per :data:`COMPONENTS` of ``scan`` at ``estimate``."""
         pose = np.asarray(estimate, dtype=float).reshape(3)
-        x, y, yaw = (float(v) for v in pose)
+        x, y, yaw = (float(v) for v in self._sensor_pose(pose))
         expected = Scan(self._caster.cast_one(x, y, yaw), self._angles).points()
         seen = scan.points()
         if len(seen) and len(expected):
-            # Both clouds are placed at the estimate, and CorAl's entropies do not change
-            # under a rigid motion of both: score them in the sensor frame.
+            # The expected scan is cast from where the lidar sits at the estimate, and
+            # CorAl's entropies do not change under a rigid motion of both clouds: score
+            # them in the sensor frame.
             small, wide = self._scorer.scores(expected, seen)
             p = float(self.classifier.p_aligned_features(Coral.features_of(small, wide))[0])
         else:
@@ -354,6 +356,12 @@ class IntrospectionMonitor:
         return np.array(
             [1.0 - p, -loglik, -math.log(max(alpha, floor)), math.log(max(std, MIN_STD_M))]
         )
+
+    def _sensor_pose(self, pose: NDArray[np.float64]) -> NDArray[np.float64]:
+        """``(3,)`` the lidar's pose for a robot pose (the same pose when not mounted)."""
+        if not self.lidar.mounted:
+            return pose
+        return compose(pose, np.asarray(self.lidar.mount, dtype=float)).reshape(3)
 
     def update(self, scan: Scan, estimate: ArrayLike, cov: ArrayLike) -> MonitorCheck:
         """This step's components, risk and flag."""

@@ -55,7 +55,7 @@ def scan_to_scan_p(
     p = np.full(len(pose_est), math.nan)
     steps = np.flatnonzero(checked)
     for k in steps[steps > 0]:
-        monitor = CoralMonitor(classifier, CORAL_FLAG)
+        monitor = CoralMonitor(classifier, CORAL_FLAG, lidar=lidar)
         monitor.update(Scan(ranges_m[k - 1], angles), pose_est[k - 1])
         p[k] = monitor.update(Scan(ranges_m[k], angles), pose_est[k]).p_aligned
     return p

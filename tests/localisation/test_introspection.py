@@ -23,6 +23,7 @@ from testbed.localisation.mcl import MonteCarloLocalizer
 from worlds import LidarSpec, OccupancyGrid, Scan
 from worlds.errors import InputError
 from worlds.raycast import raycast
+from worlds.se2 import compose
 
 LIDAR = LidarSpec(beams=90, max_range_m=8.0)
 # Poses in box_world's open middle, facing different ways.
@@ -99,3 +100,21 @@ def test_features_add_moving_averages_that_start_at_the_first_check():
     assert np.all(avg[:10] == 0.0) and np.all(np.diff(avg[10:]) > 0.0)
     assert avg[10] == pytest.approx(0.1) and avg[-1] < 1.0
     np.testing.assert_allclose(monitor_features(np.ones((3, 4)))[:, 4:], 1.0)
+
+
+def test_a_mounted_lidar_is_checked_where_it_sits_on_the_robot(monitor):
+    """The monitor of a lidar 0.3 m forward and turned 90 deg scores a robot pose as the
+    centred monitor scores the lidar's own pose; read as centred, the same scans look
+    misaligned."""
+    mount = (0.3, 0.0, np.pi / 2)
+    lidar = LidarSpec(beams=90, max_range_m=8.0, mount=mount)
+    mounted = IntrospectionMonitor(
+        monitor.grid, lidar, monitor.classifier, monitor.layers, monitor.log_likelihood
+    )
+    cov = np.diag([0.01, 0.01, 0.001])
+    sensors = compose(POSES, mount)
+    for scan, robot, sensor in zip(scans_at(monitor.grid, sensors), POSES, sensors, strict=True):
+        centred = monitor.components(scan, sensor, cov)
+        got = mounted.components(scan, robot, cov)
+        np.testing.assert_allclose(got[0], centred[0], rtol=1e-9)
+        assert got[0] < 0.5 < monitor.components(scan, robot, cov)[0]

@@ -24,7 +24,7 @@ from testbed.localisation.mcl import MCLConfig
 from worlds import LidarSpec, OccupancyGrid, Scan
 from worlds.errors import InputError
 from worlds.raycast import raycast
-from worlds.se2 import compose, relative
+from worlds.se2 import compose, inverse, relative
 
 SPEC = LidarSpec(beams=360, max_range_m=12.0, range_noise_std_m=0.01)
 # Consecutive scans: 0.2 m ahead and a little turn.
@@ -283,3 +283,20 @@ def test_bad_perturbations_name_the_field(kwargs, name):
     with pytest.raises(InputError, match=rf"perturbations\.{name}"):
         Perturbations(**kwargs)
     assert Perturbations(per_pair=60).per_pair == 60  # 5 magnitudes x 4 directions x 3 yaws
+
+
+def test_monitor_places_a_mounted_lidars_points_on_the_robot(trained):
+    """Scans of a lidar 0.2 m forward and turned 90 deg, at the robot's poses, score as the
+    centred scans at the lidar's poses; without the mount the same estimates look like a jump."""
+    clf, pairs = trained
+    a, b = pairs[0]
+    mount = np.array([0.2, 0.0, np.pi / 2])
+    lidar = LidarSpec(beams=len(a.ranges_m), mount=tuple(mount))
+    robot_a, robot_b = (compose(s.pose_world, inverse(mount)) for s in (a, b))
+    centred, mounted, unaware = CoralMonitor(clf), CoralMonitor(clf, lidar=lidar), CoralMonitor(clf)
+    centred.update(a, a.pose_world)
+    mounted.update(a, robot_a)
+    unaware.update(a, robot_a)
+    want = centred.update(b, b.pose_world).p_aligned
+    assert mounted.update(b, robot_b).p_aligned == pytest.approx(want, rel=1e-9)
+    assert want >= 0.5 and unaware.update(b, robot_b).flagged
