@@ -179,7 +179,7 @@ def _drive(
     counts: list[int] = []
     actions: list[str] = []
     action = [""]
-    log = _MonitorLog()
+    log = MonitorLog()
     mitigation: Mitigation | None = None
 
     def act(name: str) -> None:
@@ -238,7 +238,7 @@ def _drive(
     )
 
 
-class _MonitorLog:
+class MonitorLog:
     """The monitor's and the mitigation's per-step series."""
 
     def __init__(self) -> None:
@@ -336,7 +336,7 @@ def evaluate_steps(
     world: World,
     grid: OccupancyGrid,
     actions: list[str] | None = None,
-    log: _MonitorLog | None = None,
+    log: MonitorLog | None = None,
 ) -> RunResult:
     """Step 5: stack the series and compute the per-step errors.
 
@@ -355,7 +355,7 @@ def evaluate_steps(
     if actions is None:
         actions = [""] * len(steps)
     if log is None:
-        log = _MonitorLog()
+        log = MonitorLog()
         for i, step in enumerate(steps):
             log.record(i, step, None, 1, None)
     pose_true = np.array([s.pose_true for s in steps]).reshape(-1, 3)

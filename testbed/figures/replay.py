@@ -14,10 +14,16 @@ from worlds import OccupancyGrid
 
 
 def replay_figure(
-    grid: OccupancyGrid, poses: NDArray[np.float64], agreement: NDArray[np.float64], out: Path
+    grid: OccupancyGrid,
+    poses: NDArray[np.float64],
+    agreement: NDArray[np.float64],
+    end_points: list[NDArray[np.float64]],
+    out: Path,
 ) -> Path:
     """``run.png``: the grid, the ``(T, 3)`` estimates coloured by the ``(T,)`` agreement
-    (share of scan end points near an occupied cell; 0 red to 1 green), start and end marked."""
+    (share of scan end points near an occupied cell; 0 red to 1 green), start and end
+    marked, and ``end_points`` (each ``(M, 2)``, map frame: a few scans placed at their
+    estimates) over the map, where a misplaced scan shows as points off the walls."""
     w, h = grid.size_m
     fig = Figure(figsize=(9, 1.5 + 8.0 * h / w), layout="constrained")
     ax = fig.subplots()
@@ -25,6 +31,9 @@ def replay_figure(
     dots = ax.scatter(
         poses[:, 0], poses[:, 1], c=agreement, cmap="RdYlGn", vmin=0.0, vmax=1.0, s=4, zorder=3
     )
+    for k, points in enumerate(end_points):
+        label = "scan end points at the estimate" if k == 0 else None
+        ax.plot(points[:, 0], points[:, 1], ".", color="tab:blue", ms=2, label=label, zorder=3)
     ax.plot(*poses[0, :2], "k^", ms=8, label="start", zorder=4)
     ax.plot(*poses[-1, :2], "ks", ms=7, label="end", zorder=4)
     pad = 2.0

@@ -13,8 +13,9 @@ A run **loses the map** when the agreement stays below :data:`LOST_AGREEMENT` fo
 (odometry): the estimate has left the place the scans were taken, or the map is not of
 this place. A robot standing before a scene the map does not hold (a door, a crowd) is not
 lost: on the ACES log it stood 20 s at 0.2 agreement, then drove on at 0.8.
-:func:`write_agreement` writes ``agreement.csv``, ``summary.json`` (APE null without a
-reference) and ``run.png``.
+:func:`write_agreement` writes ``agreement.csv`` (with the introspection monitor's risk and
+the alignability at the estimate), ``summary.json`` (APE null without a reference) and
+``run.png`` (the map, the trajectory coloured by agreement, and a few scans' end points).
 """
 
 from __future__ import annotations
@@ -28,10 +29,12 @@ import numpy as np
 from numpy.typing import NDArray
 
 from testbed.experiments.metrics import travelled
+from testbed.experiments.runner import MonitorLog
 from testbed.experiments.spec import ExperimentConfig
+from testbed.localisation.introspection import COMPONENTS
 from testbed.localisation.sensor_model import likelihood_field_table, scan_log_likelihoods
 from worlds.grid import OccupancyGrid
-from worlds.lidar import Scan
+from worlds.lidar import LidarSpec, Scan
 from worlds.se2 import transform_points
 
 # An end point this many cells or fewer from an occupied cell agrees with the map ...
@@ -47,6 +50,8 @@ LOST_AGREEMENT = 0.3
 # ... this long in a row (s) and this far driven (m) is a lost map, not a doorway or a crowd.
 LOST_AFTER_S = 5.0
 LOST_AFTER_M = 2.0
+# Scans whose end points run.png draws at their estimates, spread evenly over the run.
+SHOWN_SCANS = 4
 
 
 @dataclass(frozen=True)
@@ -125,14 +130,37 @@ def write_agreement(
     grid: OccupancyGrid,
     poses: NDArray[np.float64],
     ape_rmse_m: float | None,
+    monitor: MonitorLog,
+    scans: list[Scan],
+    lidar: LidarSpec,
 ) -> None:
-    """``agreement.csv`` (per scan), ``summary.json`` and ``run.png`` into ``out``."""
+    """``agreement.csv`` (per scan: agreement, log-likelihood, the introspection monitor's
+    risk and flag and Nobili's alpha at the estimate, NaN where it did not check),
+    ``summary.json`` and ``run.png`` (with the end points of :data:`SHOWN_SCANS` scans)
+    into ``out``."""
     from testbed.figures.replay import replay_figure
 
+    risk = np.asarray(monitor.risk, dtype=float)
+    alpha = np.exp(
+        -np.array(monitor.components).reshape(len(risk), -1)[:, COMPONENTS.index("alignability")]
+    )
+    checked = np.isfinite(risk)
     with (out / "agreement.csv").open("w", newline="") as f:
         writer = csv.writer(f)
-        writer.writerow(["t_s", "agreement", "log_likelihood"])
-        writer.writerows(zip(agreement.t_s, agreement.share, agreement.log_likelihood, strict=True))
+        writer.writerow(
+            ["t_s", "agreement", "log_likelihood", "monitor_risk", "monitor_flag", "alpha_nobili"]
+        )
+        writer.writerows(
+            zip(
+                agreement.t_s,
+                agreement.share,
+                agreement.log_likelihood,
+                risk,
+                np.asarray(monitor.flag, dtype=int),
+                alpha,
+                strict=True,
+            )
+        )
     share = agreement.share[np.isfinite(agreement.share)]
     summary = {
         "ape_rmse_m": ape_rmse_m,
@@ -144,10 +172,18 @@ def write_agreement(
         if len(share)
         else None,
         "log_likelihood_mean": float(np.nanmean(agreement.log_likelihood)),
+        "monitor_checks": int(checked.sum()),
+        "monitor_flagged_share": float(np.asarray(monitor.flag)[checked].mean())
+        if checked.any()
+        else None,
+        "monitor_risk_mean": float(risk[checked].mean()) if checked.any() else None,
+        "alpha_nobili_mean": float(alpha[checked].mean()) if checked.any() else None,
         "near_m": max(NEAR_CELLS * grid.resolution_m, NEAR_MIN_M),
         "lost_agreement": LOST_AGREEMENT,
         "lost_after_s": LOST_AFTER_S,
         "lost_after_m": LOST_AFTER_M,
     }
     (out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
-    replay_figure(grid, poses, agreement.share, out / "run.png")
+    shown = np.unique(np.linspace(0, len(scans) - 1, min(SHOWN_SCANS, len(scans))).astype(int))
+    end_points = [transform_points(poses[i], lidar.to_base(scans[i].points())) for i in shown]
+    replay_figure(grid, poses, agreement.share, end_points, out / "run.png")

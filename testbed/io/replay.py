@@ -15,8 +15,10 @@ With ground truth the usual results folder (APE and the rest); with relations
 (:mod:`testbed.io.relations`) their metric in ``relations.json``; without ground truth
 ``config.yaml``, ``estimate.tum``, and the scan-to-map agreement along the run
 (:mod:`testbed.io.agreement`: ``agreement.csv``, ``summary.json`` with a null APE and the
-outcome, ``tracked`` or ``lost_map``, and ``run.png``). ``replay.json`` holds the throughput
-(scans/s, real-time factor) and the start.
+outcome, ``tracked`` or ``lost_map``, and ``run.png``). Either way the introspection
+monitor (:func:`monitor_log`) scores the estimates: its risk and the alignability at the
+estimate go into ``agreement.csv``, or with ground truth into the run's series.
+``replay.json`` holds the throughput (scans/s, real-time factor) and the start.
 """
 
 from __future__ import annotations
@@ -32,11 +34,11 @@ from numpy.typing import ArrayLike, NDArray
 
 from testbed.experiments.records import RunResult
 from testbed.experiments.results import save_results, write_spec
-from testbed.experiments.runner import evaluate_steps, localiser_rng
+from testbed.experiments.runner import MonitorLog, build_monitor, evaluate_steps, localiser_rng
 from testbed.experiments.spec import ExperimentConfig
 from testbed.io.agreement import Agreement, scan_agreement, write_agreement
 from testbed.localisation.config import GLOBAL_LOCALISATION
-from testbed.localisation.protocol import CarriedEstimate, particle_count
+from testbed.localisation.protocol import CarriedEstimate, Localiser, particle_count
 from testbed.localisation.registry import make_localiser
 from testbed.loop import LoopStep
 from worlds.errors import InputError
@@ -97,6 +99,7 @@ class Replay:
         relations: The relations metric (:func:`testbed.io.relations.relations_metric`'s
             record as a dict), or ``None``.
         agreement: Scan-to-map agreement along the run (:mod:`testbed.io.agreement`).
+        monitor: The introspection monitor along the run (:func:`monitor_log`).
     """
 
     result: RunResult | None
@@ -110,6 +113,7 @@ class Replay:
     duration_s: float
     relations: dict | None = None
     agreement: Agreement | None = None
+    monitor: MonitorLog | None = None
 
     @property
     def scans_per_s(self) -> float:
@@ -249,22 +253,38 @@ def replay(
     odom = np.array([r[2] for r in rows]).reshape(-1, 3)
     agreement = scan_agreement([r[1] for r in rows], est, odom, grid, config)
     made["agreement"] = agreement
+    unknown = np.full((len(rows), 3), np.nan)
+    steps = [
+        LoopStep(t - t_s[0], frozen_array(p), o, s, e, cv, False)
+        for (t, s, o, e, cv), p in zip(rows, unknown if truth is None else truth, strict=True)
+    ]
+    log = monitor_log(steps, config, grid, localiser)
     if truth is None:
         from testbed.experiments.metrics import write_tum
 
         write_spec(config, out / "config.yaml")
         write_tum(out / "estimate.tum", t_s, est)
-        write_agreement(out, agreement, grid, est, None)
-        return Replay(None, **made)
-    steps = [
-        LoopStep(t - t_s[0], frozen_array(p), o, s, e, cv, False)
-        for (t, s, o, e, cv), p in zip(rows, truth, strict=True)
-    ]
+        scans = [r[1] for r in rows]
+        write_agreement(out, agreement, grid, est, None, log, scans, config.lidar)
+        return Replay(None, **made, monitor=log)
     coral = [math.nan] * len(steps)
     world = grid.to_world(Path(config.world).stem)
-    result = evaluate_steps(steps, counts, coral, "replayed", wall_s, world, grid)
+    result = evaluate_steps(steps, counts, coral, "replayed", wall_s, world, grid, log=log)
     save_results(result, config, out)
-    return Replay(result, **made)
+    return Replay(result, **made, monitor=log)
+
+
+def monitor_log(
+    steps: list[LoopStep], config: ExperimentConfig, grid: OccupancyGrid, localiser: Localiser
+) -> MonitorLog:
+    """The introspection monitor (``config.monitor``: its combiner, threshold and period,
+    here in scans) along a replay: its risk, flag and components, the alignability at the
+    estimate among them, every ``monitor.period_steps`` scans."""
+    monitor = build_monitor(config, grid, localiser)
+    log = MonitorLog()
+    for i, step in enumerate(steps):
+        log.record(i, step, monitor, config.monitor.period_steps, None)
+    return log
 
 
 def _write_throughput(

@@ -3,6 +3,7 @@ it with the same localiser and seed repeats the live run; bags without the topic
 
 from __future__ import annotations
 
+import csv
 import json
 
 import numpy as np
@@ -281,8 +282,16 @@ def test_without_a_reference_the_scan_to_map_agreement_tells_a_lost_map(mounted,
     result = runner.invoke(app, [*args, "--truth-topic", "/none"])
     assert result.exit_code == 0, result.output
     assert "lost the map" in result.output
-    summary = json.loads((tmp_path / "bad" / "summary.json").read_text())
-    assert summary["outcome"] == "lost_map" and summary["agreement_mean"] < 0.5
+    lost = json.loads((tmp_path / "bad" / "summary.json").read_text())
+    assert lost["outcome"] == "lost_map" and lost["agreement_mean"] < 0.5
+    # The introspection monitor, every period_steps scans, sees it too.
+    rows = list(csv.DictReader((tmp_path / "good" / "agreement.csv").open()))
+    checked = [r for r in rows if r["monitor_risk"] != "nan"]
+    period = spec.monitor.period_steps
+    assert len(checked) == summary["monitor_checks"] == -(-len(rows) // period)
+    assert all(0.0 < float(r["alpha_nobili"]) <= 1.0 for r in checked)
+    assert lost["monitor_risk_mean"] > summary["monitor_risk_mean"]
+    assert lost["monitor_flagged_share"] > summary["monitor_flagged_share"]
 
 
 def test_a_ros1_copy_of_a_bag_replays_to_the_same_estimate(mounted, tmp_path):
