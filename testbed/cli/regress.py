@@ -54,8 +54,8 @@ def regress(
         load_bounds,
         run_regression,
         write_bounds,
-        write_junit,
     )
+    from testbed.studies.regression_junit import write_junit
 
     loaded = load_bounds(DEFAULT_BOUNDS if bounds is None else bounds)
     with err_console.status("") as status:
@@ -106,18 +106,20 @@ def regress(
 def _table(bounds, checks: list) -> Table:
     table = Table(
         title=f"localisation regression over {bounds.seeds} seeds, APE in m ({bounds.path}); "
-        "median [95% bootstrap interval] vs the bound on the median"
+        "median [95% bootstrap interval] vs the bound on the median; replayed data with "
+        "relations (rel.): mean relation error, translational (m) and rotational (deg)"
     )
     for col in ("scenario", "localiser", "APE rmse", "bound", "APE max", "bound", "failed"):
         table.add_column(col, overflow="fold")
     table.add_column("result")
     for c in checks:
         cells = []
-        for metric in ("ape_rmse_m", "ape_max_m"):
+        for metric in c.scenario.metrics:
             low, high = c.intervals[metric]
             median = c.measured.stats[metric]["median"]
+            kind = "rel. " if metric.startswith("relations") else ""
             cells += [
-                f"{median:.3f} [{low:.3f}, {high:.3f}]",
+                f"{kind}{median:.3f} [{low:.3f}, {high:.3f}]",
                 "-" if c.limits is None else f"{c.limits[metric]:.3f}",
             ]
         failed = f"{c.measured.failure_rate:.0%}"

@@ -56,6 +56,7 @@ class RelationsMetric:
         trans_sq_m2: Of its square (m^2).
         rot_deg: Mean and std of the absolute rotational error (deg).
         rot_sq_deg2: Of its square (deg^2).
+        trans_max_m: The largest translational error (m).
     """
 
     count: int
@@ -63,6 +64,7 @@ class RelationsMetric:
     trans_sq_m2: tuple[float, float]
     rot_deg: tuple[float, float]
     rot_sq_deg2: tuple[float, float]
+    trans_max_m: float
 
     def as_dict(self) -> dict:
         return asdict(self)
@@ -176,4 +178,5 @@ def relations_metric(
         trans_sq_m2=_mean_std(trans**2),
         rot_deg=_mean_std(rot_deg),
         rot_sq_deg2=_mean_std(rot_deg**2),
+        trans_max_m=float(trans.max()),
     )

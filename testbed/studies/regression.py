@@ -25,14 +25,14 @@ relative) + absolute_m``, or the failure rate exceeds the recorded one by more t
 single-seed bound a lot. Every check also reports a percentile-bootstrap 95 % interval of
 the new median (:func:`bootstrap_median_interval`). Runs are deterministic per seed
 whatever the worker count; ``testbed regress --update`` re-records on purpose, and
-:func:`write_junit` writes the checks as JUnit XML for a CI server.
+:func:`testbed.studies.regression_junit.write_junit` writes the checks as JUnit XML for a CI
+server. Scenarios can also replay recorded robot data (:mod:`testbed.studies.regression_data`).
 """
 
 from __future__ import annotations
 
 import math
 import time
-import xml.etree.ElementTree as ET
 from collections.abc import Callable
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass, replace
@@ -46,12 +46,23 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError
 from testbed.experiments.runner import run_experiment
 from testbed.experiments.spec import ExperimentConfig
 from testbed.localisation.registry import check_localiser_name
+from testbed.studies.regression_data import (
+    APE_METRICS,
+    ReplayJob,
+    ReplaySource,
+    resolve_source,
+    run_replay,
+)
 from worlds.config import from_mapping
 from worlds.errors import InputError
 from worlds.world import read_yaml
 
-# The metrics a scenario records, fields of RunSummary (m).
-METRICS = ("ape_rmse_m", "ape_max_m")
+# The metrics a simulated scenario records, fields of RunSummary (m).
+METRICS = APE_METRICS
+# A run's outcomes that are not failures: a drive's and a replay's.
+SUCCESS = ("reached", "tracked")
+# The measured values a run fails by when one exceeds the bounds file's failure_m (m).
+MAX_ERRORS = ("ape_max_m", "relations_trans_max_m")
 # The statistics recorded of each metric over a scenario's seeds.
 STATISTICS = ("median", "p90", "worst")
 
@@ -80,15 +91,14 @@ class _Stats(BaseModel):
 
 
 class _Record(BaseModel):
-    model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
-    ape_rmse_m: _Stats
-    ape_max_m: _Stats
+    model_config = ConfigDict(extra="allow", allow_inf_nan=False)
     failure_rate: float = Field(ge=0.0, le=1.0)
 
 
 class _Scenario(BaseModel):
     model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
     config: dict[str, Any]
+    replay: ReplaySource | None = None
     recorded: dict[str, _Record] = Field(default_factory=dict)
 
 
@@ -115,19 +125,27 @@ class Record:
     def plain(self) -> dict[str, Any]:
         """As the bounds file holds it (metrics rounded up to the millimetre)."""
         return {
-            **{m: {s: _rounded_up(v) for s, v in self.stats[m].items()} for m in METRICS},
+            **{m: {s: _rounded_up(v) for s, v in st.items()} for m, st in self.stats.items()},
             "failure_rate": round(self.failure_rate, 6),
         }
 
 
 @dataclass(frozen=True)
 class Scenario:
-    """One fixed run, driven with ``seeds`` run seeds, and its records by localiser name."""
+    """One fixed run, driven (or with ``replay``, recorded data replayed) with ``seeds``
+    run seeds, and its records by localiser name."""
 
     name: str
     config: ExperimentConfig
     config_dict: dict[str, Any]
     recorded: dict[str, Record]
+    replay: ReplayJob | None = None
+    replay_dict: dict[str, Any] | None = None
+
+    @property
+    def metrics(self) -> tuple[str, ...]:
+        """What its runs record: the APE, or a replay's (:mod:`regression_data`)."""
+        return METRICS if self.replay is None else self.replay.metrics
 
     def seed_configs(self, seeds: int, localiser: str) -> list[ExperimentConfig]:
         """The scenario's runs: ``localiser`` on seeds ``seed .. seed + seeds - 1`` (the
@@ -239,11 +257,18 @@ def load_bounds(path: str | Path = DEFAULT_BOUNDS) -> Bounds:
         except InputError as exc:
             field = f"scenarios.{name}.config" + (f".{exc.field}" if exc.field else "")
             raise InputError(exc.problem, source=path, field=field, hint=exc.hint) from None
+        job = (
+            None if s.replay is None else resolve_source(s.replay, path, f"scenarios.{name}.replay")
+        )
+        metrics = METRICS if job is None else job.metrics
         recorded = {
-            loc: Record({m: getattr(r, m).model_dump() for m in METRICS}, r.failure_rate)
+            loc: Record(
+                _record_stats(r, metrics, path, f"scenarios.{name}.recorded.{loc}"), r.failure_rate
+            )
             for loc, r in s.recorded.items()
         }
-        scenarios.append(Scenario(name, config, s.config, recorded))
+        replay_dict = None if s.replay is None else s.replay.model_dump(exclude_none=True)
+        scenarios.append(Scenario(name, config, s.config, recorded, job, replay_dict))
     tol = doc.tolerance
     return Bounds(
         path,
@@ -256,10 +281,30 @@ def load_bounds(path: str | Path = DEFAULT_BOUNDS) -> Bounds:
     )
 
 
-def summarise(runs: list[Run] | tuple[Run, ...], failure_m: float) -> Record:
+def _record_stats(
+    record: _Record, metrics: tuple[str, ...], path: Path, field: str
+) -> dict[str, dict[str, float]]:
+    """A record's statistics of exactly the scenario's ``metrics``."""
+    extra = dict(record.model_extra or {})
+    if set(extra) != set(metrics):
+        raise InputError(
+            f"records {sorted(extra)}, not this scenario's metrics {list(metrics)}",
+            source=path,
+            field=field,
+            hint="re-record it: testbed regress --update",
+        )
+    try:
+        return {m: _Stats.model_validate(extra[m]).model_dump() for m in metrics}
+    except ValidationError as exc:
+        raise InputError.from_validation(exc, path, show_input=False, prefix=field) from None
+
+
+def summarise(
+    runs: list[Run] | tuple[Run, ...], failure_m: float, metrics: tuple[str, ...] = METRICS
+) -> Record:
     """The median, 90th percentile and worst of each metric, and the failure rate."""
     stats = {}
-    for m in METRICS:
+    for m in metrics:
         v = np.array([r.measured[m] for r in runs])
         stats[m] = {
             "median": float(np.median(v)),
@@ -271,8 +316,10 @@ def summarise(runs: list[Run] | tuple[Run, ...], failure_m: float) -> Record:
 
 
 def failed(run: Run, failure_m: float) -> bool:
-    """A run fails when it does not reach the goal or its APE max exceeds ``failure_m``."""
-    return run.outcome != "reached" or run.measured["ape_max_m"] > failure_m
+    """A run fails when it does not reach the goal (a replay: when it loses the map) or its
+    largest error (the APE max, or a replay's largest relation error) exceeds ``failure_m``."""
+    worst = max(run.measured.get(m, 0.0) for m in MAX_ERRORS)
+    return run.outcome not in SUCCESS or worst > failure_m
 
 
 def bootstrap_median_interval(values: Any, seed: int = BOOTSTRAP_SEED) -> tuple[float, float]:
@@ -289,9 +336,14 @@ def bootstrap_median_interval(values: Any, seed: int = BOOTSTRAP_SEED) -> tuple[
     return float(low), float(high)
 
 
-def _run_one(config: ExperimentConfig) -> Run:
-    """One seed of a scenario (a module function, so a process pool can run it)."""
+def _run_one(job: tuple[ExperimentConfig, ReplayJob | None]) -> Run:
+    """One seed of a scenario, driven or replayed (a module function, so a process pool
+    can run it)."""
+    config, source = job
     t0 = time.perf_counter()
+    if source is not None:
+        measured, outcome = run_replay(config, source)
+        return Run(config.seed, measured, outcome, time.perf_counter() - t0)
     summary = run_experiment(config).summary()
     return Run(
         config.seed,
@@ -337,7 +389,7 @@ def run_regression(
         except ValueError as exc:
             raise InputError(str(exc), field="--localiser") from None
     jobs = [(s, loc) for s in bounds.scenarios if not names or s.name in names for loc in chosen]
-    configs = [c for s, loc in jobs for c in s.seed_configs(bounds.seeds, loc)]
+    configs = [(c, s.replay) for s, loc in jobs for c in s.seed_configs(bounds.seeds, loc)]
     labels = [f"{s.name} / {loc}" for s, loc in jobs for _ in range(bounds.seeds)]
     runs = _run_all(configs, workers, progress, labels)
     checks = []
@@ -348,7 +400,7 @@ def run_regression(
 
 
 def _run_all(
-    configs: list[ExperimentConfig],
+    configs: list[tuple[ExperimentConfig, ReplayJob | None]],
     workers: int,
     progress: Callable[[str], None] | None,
     labels: list[str],
@@ -357,7 +409,7 @@ def _run_all(
 
     def report(k: int) -> None:
         if progress is not None:
-            progress(f"{labels[k]} seed {configs[k].seed} ({k + 1}/{len(configs)})")
+            progress(f"{labels[k]} seed {configs[k][0].seed} ({k + 1}/{len(configs)})")
 
     if workers <= 1:
         runs = []
@@ -375,12 +427,14 @@ def _run_all(
 
 def check_runs(bounds: Bounds, scenario: Scenario, localiser: str, runs: tuple[Run, ...]) -> Check:
     """A localiser's runs of a scenario against the scenario's record for it."""
-    measured = summarise(runs, bounds.failure_m)
-    intervals = {m: bootstrap_median_interval([r.measured[m] for r in runs]) for m in METRICS}
+    measured = summarise(runs, bounds.failure_m, scenario.metrics)
+    intervals = {
+        m: bootstrap_median_interval([r.measured[m] for r in runs]) for m in scenario.metrics
+    }
     record = scenario.recorded.get(localiser)
     if record is None:
         return Check(scenario, localiser, runs, measured, intervals, None, None)
-    limits = {m: bounds.limit(record.stats[m]["median"]) for m in METRICS}
+    limits = {m: bounds.limit(record.stats[m]["median"]) for m in scenario.metrics}
     failure_limit = min(1.0, record.failure_rate + bounds.failure_tolerance)
     return Check(scenario, localiser, runs, measured, intervals, limits, failure_limit)
 
@@ -408,6 +462,7 @@ def write_bounds(bounds: Bounds, checks: list[Check]) -> Path:
                 records[loc] = record
         doc["scenarios"][s.name] = {
             "config": s.config_dict,
+            **({} if s.replay_dict is None else {"replay": s.replay_dict}),
             "recorded": {loc: r.plain() for loc, r in records.items()},
         }
     header = (
@@ -419,53 +474,6 @@ def write_bounds(bounds: Bounds, checks: list[Check]) -> Path:
         header + yaml.safe_dump(doc, sort_keys=False, default_flow_style=None, width=100)
     )
     return bounds.path
-
-
-def write_junit(checks: list[Check], path: str | Path) -> Path:
-    """The checks as JUnit XML: a test case per scenario and localiser, a failure per
-    regression (CI servers show it as a test report)."""
-    failures = sum(not c.passed for c in checks)
-    wall = sum(r.wall_s for c in checks for r in c.runs)
-    suite = ET.Element(
-        "testsuite",
-        name="testbed-regress",
-        tests=str(len(checks)),
-        failures=str(failures),
-        errors="0",
-        time=f"{wall:.3f}",
-    )
-    for c in checks:
-        case = ET.SubElement(
-            suite,
-            "testcase",
-            classname=f"regress.{c.localiser}",
-            name=c.scenario.name,
-            time=f"{sum(r.wall_s for r in c.runs):.3f}",
-        )
-        if not c.passed:
-            ET.SubElement(case, "failure", message="; ".join(c.regressions)).text = _details(c)
-        ET.SubElement(case, "system-out").text = _details(c)
-    root = ET.Element("testsuites", tests=str(len(checks)), failures=str(failures))
-    root.append(suite)
-    out = Path(path)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    ET.ElementTree(root).write(out, encoding="utf-8", xml_declaration=True)
-    return out
-
-
-def _details(check: Check) -> str:
-    """A check's numbers, one line per metric, for the JUnit report."""
-    lines = []
-    for m in METRICS:
-        st = check.measured.stats[m]
-        low, high = check.intervals[m]
-        bound = "-" if check.limits is None else f"{check.limits[m]:.3f}"
-        lines.append(
-            f"{m}: median {st['median']:.3f} (95% bootstrap {low:.3f}..{high:.3f}), "
-            f"p90 {st['p90']:.3f}, bound on the median {bound}"
-        )
-    lines.append(f"failure rate {check.measured.failure_rate:.2f} over {len(check.runs)} seeds")
-    return "\n".join(lines)
 
 
 def _rounded_up(value: float) -> float:

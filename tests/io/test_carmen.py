@@ -142,26 +142,3 @@ def test_replay_of_a_log_in_its_map_with_relations(tmp_path):
     # A map that does not cover the data: the start lies outside it.
     with pytest.raises(InputError, match=r"the start \(100.00, 5.00\) from the given pose lies"):
         replay_log(log, spec, tmp_path / "far", map_yaml, [100.0, 5.0, 0.0])
-
-
-@pytest.mark.slow
-def test_the_aces_raw_log_in_a_map_of_the_building(shared_data, tmp_path):
-    # docs/real-data.md's first row: MCL with its defaults, the start found by global
-    # localisation, in the 5 cm map built from the corrected log (measured 0.0583 m,
-    # 0.79 deg; the published SLAM results are 0.044 and 0.0375 m).
-    from testbed.studies.log_maps import log_maps
-
-    laser = shared_data / "laser"
-    grid = log_maps(laser / "aces-corrected.log.gz")[0].clean
-    map_yaml = grid.save(tmp_path / "aces.yaml")
-    replay = replay_log(
-        laser / "raw" / "aces.clf.bz2",
-        ExperimentConfig(),
-        tmp_path / "out",
-        map_yaml,
-        find_start=True,
-        relations=laser / "raw" / "aces.relations",
-    )
-    assert replay.start_from == "global" and replay.agreement.outcome == "tracked"
-    assert replay.relations["count"] == 1279
-    assert replay.relations["trans_m"][0] < 0.065 and replay.relations["rot_deg"][0] < 0.9

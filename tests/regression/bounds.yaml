@@ -70,3 +70,16 @@ scenarios:
         ape_rmse_m: {median: 0.025, p90: 0.027, worst: 0.027}
         ape_max_m: {median: 0.116, p90: 0.158, worst: 0.17}
         failure_rate: 0.0
+  aces-raw-log:
+    config: {seed: 0}
+    replay: {data: ../../../shared/data/laser/raw/aces.clf.bz2, map: ../../../shared/data/laser/aces-corrected.log.gz,
+      relations: ../../../shared/data/laser/raw/aces.relations}
+    recorded:
+      mcl:
+        relations_trans_m: {median: 0.059, p90: 0.059, worst: 0.059}
+        relations_rot_deg: {median: 0.794, p90: 0.796, worst: 0.797}
+        failure_rate: 0.0
+      icp_ekf:
+        relations_trans_m: {median: 0.054, p90: 0.054, worst: 0.054}
+        relations_rot_deg: {median: 0.795, p90: 0.795, worst: 0.795}
+        failure_rate: 0.0

@@ -19,8 +19,8 @@ from testbed.studies.regression import (
     run_regression,
     summarise,
     write_bounds,
-    write_junit,
 )
+from testbed.studies.regression_junit import write_junit
 from worlds.errors import InputError
 
 SHIPPED = load_bounds()
@@ -39,7 +39,7 @@ def test_shipped_scenario_first_seed_within_its_recorded_worst(scenario, localis
     )
     record = scenario.recorded[localiser]
     assert check.runs[0].seed == config.seed
-    for metric in ("ape_rmse_m", "ape_max_m"):
+    for metric in scenario.metrics:
         worst = record.stats[metric]["worst"]
         assert check.runs[0].measured[metric] <= SHIPPED.limit(worst), metric
 
@@ -48,12 +48,19 @@ def test_both_built_in_localisers_have_bounds_for_every_shipped_scenario():
     assert SHIPPED.seeds == 5
     for s in SHIPPED.scenarios:
         assert {"mcl", "icp_ekf"} <= set(s.recorded), s.name
+    # Real data among them: the ACES raw log, scored by the SLAM benchmark's relations.
+    (aces,) = [s for s in SHIPPED.scenarios if s.replay is not None]
+    assert aces.metrics == ("relations_trans_m", "relations_rot_deg")
 
 
 def test_the_cropped_lidar_scenario_is_the_worst_for_mcl():
     # The 6 m lidar is there to provoke errors; its bound must stay the loosest, or the
     # scenario no longer tests what it is named after.
-    rmse = {s.name: s.recorded["mcl"].stats["ape_rmse_m"]["median"] for s in SHIPPED.scenarios}
+    rmse = {
+        s.name: s.recorded["mcl"].stats["ape_rmse_m"]["median"]
+        for s in SHIPPED.scenarios
+        if s.replay is None
+    }
     assert max(rmse, key=rmse.get) == "warehouse-tour-6m-lidar"
 
 
