@@ -17,6 +17,7 @@ from testbed.cli.common import (
     WorldOption,
     attributed_to,
     build_spec,
+    pose_option,
     print_json,
 )
 from testbed.terminal import console, err_console, friendly_errors, progress_bar
@@ -72,21 +73,6 @@ def record(
     table.add_row("map", str(rec.map_yaml))
     table.add_row("results", str(rec.folder))
     console.print(table)
-
-
-def _pose_option(text: str | None, option: str) -> list[float] | None:
-    """``x,y,yaw`` as three floats, or ``None``."""
-    from worlds.errors import InputError
-
-    if text is None:
-        return None
-    try:
-        values = [float(v) for v in text.split(",")]
-    except ValueError:
-        values = []
-    if len(values) != 3:
-        raise InputError(f"{text!r} is not x,y,yaw", field=option, hint="e.g. 1.0,2.0,0")
-    return values
 
 
 @friendly_errors
@@ -150,8 +136,8 @@ def replay(
         config_file = recording_config(data)
     overrides = {"seed": seed, "localiser.name": localiser}
     config = build_spec(ExperimentConfig, config_file, overrides)
-    start = _pose_option(initial_pose, "--initial-pose")
-    lidar_mount = _pose_option(mount, "--mount")
+    start = pose_option(initial_pose, "--initial-pose")
+    lidar_mount = pose_option(mount, "--mount")
     with attributed_to(config_file, overrides), err_console.status(f"replaying {data}"):
         if log:
             if map_yaml is None:

@@ -93,3 +93,16 @@ def attributed_to(config_file: Path | None, options: Mapping[str, Any]) -> Itera
     except InputError as exc:
         from_file = config_file is not None and exc.field is not None and exc.field not in given
         raise (exc.within(config_file) if from_file else exc) from None
+
+
+def pose_option(text: str | None, option: str) -> list[float] | None:
+    """``x,y,yaw`` as three floats, or ``None``."""
+    if text is None:
+        return None
+    try:
+        values = [float(v) for v in text.split(",")]
+    except ValueError:
+        values = []
+    if len(values) != 3:
+        raise InputError(f"{text!r} is not x,y,yaw", field=option, hint="e.g. 1.0,2.0,0")
+    return values

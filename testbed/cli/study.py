@@ -9,8 +9,15 @@ from typing import Annotated
 import typer
 from rich.table import Table
 
-from testbed.cli.common import ConfigOption, WorldOption, attributed_to, build_spec, safe_name
-from testbed.terminal import console, friendly_errors, progress_bar
+from testbed.cli.common import (
+    ConfigOption,
+    WorldOption,
+    attributed_to,
+    build_spec,
+    pose_option,
+    safe_name,
+)
+from testbed.terminal import console, err_console, friendly_errors, progress_bar
 from worlds.errors import InputError
 
 
@@ -49,10 +56,31 @@ def alignability_vs_error(
         Path | None,
         typer.Option(help="Folder to write (default results/alignability-vs-error/<world>)."),
     ] = None,
+    data: Annotated[
+        Path | None,
+        typer.Option(
+            help="Real robot data instead of a simulated drive: a bag or CARMEN log, replayed "
+            "with the spec's localiser (needs ground truth or --relations)."
+        ),
+    ] = None,
+    map_yaml: Annotated[
+        Path | None, typer.Option("--map", help="The data's map (a bag's default: map.yaml).")
+    ] = None,
+    relations: Annotated[
+        Path | None, typer.Option(help="The data's .relations file: the error's reference.")
+    ] = None,
+    initial_pose: Annotated[
+        str | None,
+        typer.Option(help="The data's start x,y,yaw (default: the data's, else found globally)."),
+    ] = None,
 ) -> None:
     """Correlation, ahead-of-time ROC-AUC and Granger tests of every metric against the error."""
     import numpy as np
 
+    if data is not None:
+        start = pose_option(initial_pose, "--initial-pose")
+        _on_data(config_file, data, map_yaml, relations, start, out)
+        return
     from testbed.studies.alignability import (
         METRICS,
         StudyConfig,
@@ -134,3 +162,43 @@ def alignability_vs_error(
             f"{c.fraction_constrained:.0%} of those where one scan constrains every direction"
         )
     console.print(f"wrote {', '.join(str(p) for p in paths.values())}")
+
+
+def _on_data(
+    config_file: Path | None,
+    data: Path,
+    map_yaml: Path | None,
+    relations: Path | None,
+    start: list[float] | None,
+    out: Path | None,
+) -> None:
+    """The study on replayed robot data (:mod:`testbed.studies.alignability_data`)."""
+    import numpy as np
+
+    from testbed.experiments.spec import ExperimentConfig
+    from testbed.studies.alignability import METRICS
+    from testbed.studies.alignability_data import run_data_study
+
+    config = build_spec(ExperimentConfig, config_file, {})
+    out = out or Path("results/alignability-vs-error") / safe_name(data.name)
+    with attributed_to(config_file, {}), err_console.status(f"replaying {data}"):
+        study, replay, paths = run_data_study(data, map_yaml, config, out, relations, start)
+    console.print(
+        f"{data.name}: {len(replay.t_s)} scans replayed with {config.localiser.name} "
+        f"(start {replay.start_from}); error from the {study.reference}: {len(study.t_s)} "
+        f"points, median {np.median(study.error_m):.3f} m, ROC-AUC threshold "
+        f"{study.failure_m:.3f} m (90th percentile)"
+    )
+    table = Table(title=f"alignability at the estimate vs the error, {data.name}")
+    for col in ("metric", "spearman rho", "AUROC", "p metric->error", "p error->metric", "lag"):
+        table.add_column(col, justify="left" if col == "metric" else "right")
+    for name in METRICS:
+        c, g = study.correlation[name], study.granger.get(name)
+        tested = (
+            ["-", "-", "-"]
+            if g is None
+            else [f"{g.p_value:.1e}", f"{g.reverse_p_value:.1e}", str(g.lag)]
+        )
+        table.add_row(name, f"{c.spearman_rho:.3f}", f"{c.auroc:.3f}", *tested)
+    console.print(table)
+    console.print(f"wrote {', '.join(str(p) for p in paths.values())} and {replay.folder}")

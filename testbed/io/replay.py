@@ -43,7 +43,7 @@ from testbed.localisation.registry import make_localiser
 from testbed.loop import LoopStep
 from worlds.errors import InputError
 from worlds.grid import OccupancyGrid
-from worlds.lidar import Scan
+from worlds.lidar import LidarSpec, Scan
 from worlds.records import frozen_array
 from worlds.se2 import compose, relative
 
@@ -96,6 +96,9 @@ class Replay:
             ``given``, ``data``, ``truth`` or ``global``).
         wall_s: Wall-clock time of the localiser's pass (s).
         duration_s: The data's own duration (s).
+        lidar: The lidar replayed with (the spec's, with the mount used).
+        grid: The map replayed in.
+        scan_angles_rad: ``(B,)`` the beam angles of the data's first scan.
         relations: The relations metric (:func:`testbed.io.relations.relations_metric`'s
             record as a dict), or ``None``.
         agreement: Scan-to-map agreement along the run (:mod:`testbed.io.agreement`).
@@ -111,6 +114,9 @@ class Replay:
     start_from: str
     wall_s: float
     duration_s: float
+    lidar: LidarSpec
+    grid: OccupancyGrid
+    scan_angles_rad: NDArray[np.float64]
     relations: dict | None = None
     agreement: Agreement | None = None
     monitor: MonitorLog | None = None
@@ -244,7 +250,8 @@ def replay(
     est = np.array([r[3] for r in rows]).reshape(-1, 3)
     covs = np.array([r[4] for r in rows]).reshape(-1, 3, 3)
     made = dict(t_s=t_s, pose_est=est, cov=covs, folder=out, start=start, start_from=start_from)
-    made |= dict(wall_s=wall_s, duration_s=data.duration_s)
+    made |= dict(wall_s=wall_s, duration_s=data.duration_s, lidar=config.lidar, grid=grid)
+    made["scan_angles_rad"] = pairs[0][0].angles_rad
     if rel is not None:
         made["relations"] = relations_metric(rel, t_s, est, relations).as_dict()
         (out / "relations.json").write_text(json.dumps(made["relations"], indent=2) + "\n")

@@ -133,13 +133,12 @@ def run_replay(config: ExperimentConfig, job: ReplayJob) -> tuple[dict[str, floa
     """One seed of a replay scenario: what it measured (:attr:`ReplayJob.metrics`, and
     the largest error a failure is judged by) and its outcome (``tracked`` or
     ``lost_map``)."""
-    from testbed.io.bags import replay_bag
-    from testbed.io.carmen import replay_log
+    from testbed.io.any_data import replay_data
 
-    how = dict(initial_pose=job.initial_pose, find_start=True, relations=job.relations)
-    replay_data = replay_log if is_log(job.data) else replay_bag
     with tempfile.TemporaryDirectory(prefix="regress-replay-") as out:
-        done = replay_data(job.data, config, out, map_yaml(job), **how)
+        done = replay_data(
+            job.data, config, out, map_yaml(job), job.initial_pose, relations=job.relations
+        )
     outcome = "tracked" if done.agreement is None else done.agreement.outcome
     if job.relations is None:
         if done.result is None:
