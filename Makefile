@@ -41,7 +41,7 @@ $(DOCS_STAMP): pyproject.toml constraints.txt $(STAMP)
 	touch $(DOCS_STAMP)
 
 docs: $(DOCS_STAMP)
-	NO_MKDOCS_2_WARNING=1 DISABLE_MKDOCS_2_WARNING=true $(BIN)/mkdocs build --strict --quiet -f docs/mkdocs.yml
+	NO_MKDOCS_2_WARNING=1 DISABLE_MKDOCS_2_WARNING=true $(BIN)/mkdocs build --strict -f docs/mkdocs.yml
 
 bench: $(STAMP)
 	$(BIN)/python benchmarks/run_all.py

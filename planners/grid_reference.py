@@ -49,9 +49,9 @@ def grid_plan(
 ) -> PlanResult:
     """The optimal lattice path for the objective :func:`planners.planning.plan` uses.
 
+    The arguments but ``connectivity`` are :func:`~planners.plan`'s.
+
     Args:
-        grid, start, goal, cost, weight, robot_radius_m, allow_unknown, dynamics,
-            dynamics_weight, dynamics_cost: As for :func:`~planners.plan`.
         connectivity: 8 or 16 moves per cell.
 
     Returns:
