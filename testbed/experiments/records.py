@@ -18,6 +18,7 @@ from testbed.control.recoveries import BEHAVIOURS
 from testbed.experiments.metrics import rpe_per_metre, statistics
 from testbed.experiments.social import path_irregularity, social_metrics, time_not_moving
 from testbed.sim.records import ActorTracks
+from testbed.sim.replay import tracks_in_obstacles
 from worlds import OccupancyGrid, World
 
 # RPE per metre needs at least one 1 m stretch of ground-truth path.
@@ -72,6 +73,9 @@ class RunSummary:
         intimate_time_s: Time the nearest person was within 0.45 m (discs apart).
         personal_time_s: Time between 0.45 and 1.2 m.
         social_time_s: Time between 1.2 and 3.6 m.
+        person_steps_in_obstacles: Steps times people whose centre lay on an occupied
+            cell of the map (replayed real tracks can; simulated people never do).
+        first_in_obstacle_s: When the first of them was (s); ``None`` without any.
     """
 
     ape_rmse_m: float
@@ -101,6 +105,8 @@ class RunSummary:
     intimate_time_s: float | None = None
     personal_time_s: float | None = None
     social_time_s: float | None = None
+    person_steps_in_obstacles: int | None = None
+    first_in_obstacle_s: float | None = None
 
 
 @dataclass(frozen=True)
@@ -240,7 +246,10 @@ class RunResult:
             self.actors.people_radius_m,
             self.robot_radius_m,
         )
+        inside = tracks_in_obstacles(self.t_s, self.actors.people_xy, self.grid)
         return {
+            "person_steps_in_obstacles": inside.rows,
+            "first_in_obstacle_s": inside.first_s,
             "person_collisions": int((self.contact == "person").sum()),
             "forklift_collisions": int((self.contact == "forklift").sum()),
             **dataclasses.asdict(social),

@@ -36,7 +36,7 @@ from testbed.localisation.mcl import MonteCarloLocalizer
 from testbed.localisation.protocol import Localiser, particle_count
 from testbed.localisation.registry import make_localiser
 from testbed.loop import ClosedLoop, LoopStep, follow_path
-from testbed.sim.actors import Crowd
+from testbed.sim.actor_set import build_actors
 from testbed.sim.records import ActorTracks
 from worlds import OccupancyGrid, Scan, World
 from worlds.catalog import resolve_world
@@ -201,9 +201,7 @@ def _drive(
         if progress is not None and step.t_s > 0.0:
             progress(step.t_s, config.time_limit_s)
 
-    crowd = None
-    if config.actors.enabled:
-        crowd = Crowd(config.actors, setup.world, setup.grid, config.seed, config.robot.radius_m)
+    crowd = build_actors(config.actors, setup.world, setup.grid, config.seed, config.robot.radius_m)
     wall0 = time.perf_counter()
     with Simulator(setup.world, config.lidar, config.robot, config.odometry, actors=crowd) as sim:
         loop = ClosedLoop(sim, config.dt_s, localiser)

@@ -149,7 +149,8 @@ def _draw_actors(ax: Axes, actors: ActorTracks) -> None:
                 alpha=0.7,
             )
         )
-        ax.plot([], [], "o", color="tab:orange", label=f"{people.shape[1]} people")
+        seen = int(np.isfinite(people[..., 0]).any(axis=0).sum())  # replayed people come and go
+        ax.plot([], [], "o", color="tab:orange", label=f"{seen} people")
     if boxes.shape[1]:
         ax.add_collection(
             LineCollection(boxes[:, :, :2].transpose(1, 0, 2), colors="tab:purple", lw=0.8)

@@ -100,7 +100,7 @@ from testbed.localisation.introspection import IntrospectionMonitor
 from testbed.localisation.protocol import Localiser, particle_count, particles_of
 from testbed.localisation.registry import make_localiser
 from testbed.loop import ClosedLoop, LoopStep
-from testbed.sim.actors import Crowd
+from testbed.sim.actor_set import build_actors
 from testbed.sim.simulator import Simulator
 from worlds.config import from_mapping
 from worlds.errors import InputError
@@ -167,9 +167,7 @@ class NavigationEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]):
         x0, y0, x1, y1 = self.world.bounds
         self._diagonal_m = math.hypot(x1 - x0, y1 - y0)
         self.observation_space, self.action_space = spaces(cfg)
-        crowd = None
-        if cfg.actors.enabled:
-            crowd = Crowd(cfg.actors, self.world, self.grid, robot_radius_m=cfg.robot.radius_m)
+        crowd = build_actors(cfg.actors, self.world, self.grid, robot_radius_m=cfg.robot.radius_m)
         self._sim = Simulator(self.world, cfg.lidar, cfg.robot, cfg.odometry, actors=crowd)
         self._canvas: Canvas | None = None
         self._localiser: Localiser | None = None

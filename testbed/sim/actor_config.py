@@ -17,6 +17,11 @@ routes) are the ways; each person and each forklift walks one of them, assigned 
 (on to the first waypoint) or ``respawn`` (the last waypoint is a sink and the first a
 source: the actor reappears there). How many people: ``people``, or ``density_per_m2``
 people per square metre of the map's free space.
+
+Real people: ``replay`` lists trajectory files (:func:`testbed.io.trajectories.read_tracks`:
+ETH/UCY frame files, CSVs with a column map), each placed into the world by a transform
+(:class:`ReplaySpec`) and replayed by :class:`testbed.sim.replay.ReplayedTracks` instead of
+simulated people (forklifts may drive among them).
 """
 
 from __future__ import annotations
@@ -72,6 +77,39 @@ class SocialForceSpec:
     max_substep_s: PositiveFloat = 0.05
 
 
+@stage("actors.replay")
+class ReplaySpec:
+    """One trajectory file replayed as people: a file position ``p`` plays at
+    ``R(yaw_rad) p + offset_m`` in the world, and a file time ``t`` at the simulated time
+    ``time_offset_s + (t - t0) / time_scale``, ``t0`` being the file's first time.
+
+    Args:
+        file: The trajectory file (a path, as the shell sees it).
+        columns: A column map (one name per column: ``frame`` or ``time``, ``id``, ``x``,
+            ``y``, ``-`` to drop one; :data:`testbed.io.trajectories.COLUMN_NAMES`), a
+            layout name (``eth_ucy``, ``obsmat``, ``thor``, ``atc``), or none: the file's
+            header, else ``eth_ucy`` (whitespace) or ``thor`` (CSV).
+        frame_period_s: Seconds per frame of a ``frame`` column (UCY: 0.04).
+        time_unit_s: Seconds per unit of a ``time`` column (ATC's milliseconds: 0.001).
+        length_unit_m: Metres per unit of the positions (ATC's millimetres: 0.001).
+        offset_m: Where the file's origin lies in the world (m).
+        yaw_rad: The file's frame turned by this about its origin (rad).
+        time_offset_s: The simulated time at which the file's first row plays (s); a
+            negative offset starts the replay part way through the file.
+        time_scale: File seconds per simulated second (2 plays twice as fast).
+    """
+
+    file: str
+    columns: tuple[str, ...] | str | None = None
+    frame_period_s: PositiveFloat = 0.04
+    time_unit_s: PositiveFloat = 1.0
+    length_unit_m: PositiveFloat = 1.0
+    offset_m: tuple[Real, Real] = (0.0, 0.0)
+    yaw_rad: Real = 0.0
+    time_offset_s: Real = 0.0
+    time_scale: PositiveFloat = 1.0
+
+
 @stage("actors")
 class ActorsSpec:
     """People and forklifts that move in the world (none by default).
@@ -102,6 +140,9 @@ class ActorsSpec:
         forklift_width_m: Footprint width (m).
         start_clearance_m: Nobody is placed closer than this to the robot's start (m).
         social_force: The people's model.
+        replay: Trajectory files replayed as people (:class:`ReplaySpec`); with any,
+            ``people`` and ``density_per_m2`` must be 0 (``radius_m`` is the replayed
+            people's radius).
     """
 
     people: NonNegativeInt = 0
@@ -122,6 +163,7 @@ class ActorsSpec:
     forklift_width_m: PositiveFloat = 1.0
     start_clearance_m: NonNegativeFloat = 1.5
     social_force: SocialForceSpec = dataclasses.field(default_factory=SocialForceSpec)
+    replay: tuple[ReplaySpec, ...] = ()
 
     @field_validator("paths")
     @classmethod
@@ -138,7 +180,21 @@ class ActorsSpec:
             raise ValueError("give people or density_per_m2, not both")
         return value
 
+    @field_validator("replay")
+    @classmethod
+    def _replay_or_simulated(
+        cls, value: tuple[ReplaySpec, ...], info: ValidationInfo
+    ) -> tuple[ReplaySpec, ...]:
+        if value and (info.data.get("people", 0) > 0 or info.data.get("density_per_m2", 0) > 0):
+            raise ValueError("replayed people replace simulated ones: set people and density 0")
+        return value
+
     @property
     def enabled(self) -> bool:
         """Whether any actor moves."""
+        return self.simulated or bool(self.replay)
+
+    @property
+    def simulated(self) -> bool:
+        """Whether the social-force crowd has anybody to move (people or forklifts)."""
         return self.people > 0 or self.density_per_m2 > 0.0 or self.forklifts > 0

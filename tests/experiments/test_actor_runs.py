@@ -1,6 +1,8 @@
 """A closed-loop run among people: deterministic, scored, written with the tracks."""
 
+import dataclasses
 import json
+from pathlib import Path
 
 import numpy as np
 from helpers import box_world
@@ -8,7 +10,7 @@ from helpers import box_world
 from testbed.control.pure_pursuit import PursuitConfig
 from testbed.experiments.results import save_results
 from testbed.experiments.runner import run_experiment
-from testbed.experiments.spec import ExperimentConfig
+from testbed.experiments.spec import ExperimentConfig, load_spec
 from testbed.sim.actor_config import ActorsSpec
 from worlds.lidar import LidarSpec
 
@@ -49,3 +51,27 @@ def test_without_actors_the_summary_has_no_social_fields():
     assert result.actors is None
     assert s.person_collisions is None and s.min_person_distance_m is None
     assert s.time_not_moving_s >= 0.0
+
+
+def test_the_robot_crosses_a_ucy_replay_with_its_social_metrics(shared_data):
+    example = Path(__file__).parents[2] / "docs" / "examples" / "ucy-zara01"
+    spec = load_spec(ExperimentConfig, example / "spec.yaml")
+    replay = dataclasses.replace(
+        spec.actors.replay[0], file=str(shared_data / "people" / "ucy-crowds_zara01.txt")
+    )
+    config = dataclasses.replace(
+        spec,
+        world=str(example / "world.yaml"),
+        lidar=LidarSpec(beams=90, backend="grid"),
+        actors=dataclasses.replace(spec.actors, replay=(replay,)),
+    )
+    a, b = run_experiment(config), run_experiment(config)
+    assert np.array_equal(a.pose_est, b.pose_est)
+    assert np.array_equal(a.actors.people_xy, b.actors.people_xy, equal_nan=True)
+    s = a.summary()
+    assert s.outcome == "reached" and s.person_steps_in_obstacles == 0
+    # It crossed the street the people walk along: some came within the social zone.
+    assert s.min_person_distance_m is not None and s.min_person_distance_m < 3.6
+    assert s.social_time_s > 0.0
+    seen = np.isfinite(a.actors.people_xy[..., 0]).any(axis=0)
+    assert 5 <= seen.sum() < a.actors.people_xy.shape[1]  # people came and went
