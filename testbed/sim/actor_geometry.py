@@ -2,13 +2,18 @@
 
 The grid lidar sees actors by casting its beams analytically against people's discs and
 forklifts' boxes (:func:`cast_shapes`) and keeping the nearer of that and the static hit;
-the crowd pushes people away from forklifts with :func:`box_nearest`. Pure numpy, all
-beams and all shapes at once: ``(B, P)`` and ``(B, F)`` arrays, a few hundred kilobytes
-for a 360-beam scan among a hundred people.
+the crowd pushes people away from forklifts with :func:`box_nearest`. Compiled with numba:
+a loop over beams and shapes, ``B x (P + F)`` ray-shape tests without the pair arrays of
+the numpy version they replaced, with which they agree to rounding
+(``tests/sim/test_actor_geometry.py`` against ``tests/actor_reference.py``). A disc whose
+centre is NaN (a replayed person who is absent) is never hit.
 """
 
 from __future__ import annotations
 
+import math
+
+import numba
 import numpy as np
 from numpy.typing import NDArray
 
@@ -16,87 +21,79 @@ from numpy.typing import NDArray
 _PARALLEL = 1e-12
 
 
-def cast_discs(
-    origin: NDArray[np.float64],
-    dirs: NDArray[np.float64],
-    centres: NDArray[np.float64],
-    radii: NDArray[np.float64],
-) -> NDArray[np.float64]:
-    """``(B,)`` distance (m) along ``(B, 2)`` unit rays from ``(2,)`` ``origin`` to the first of
-    ``(P, 2)`` discs of ``(P,)`` radii; ``inf`` for a miss. A ray starting inside a disc hits
-    it at 0."""
-    if len(centres) == 0:
-        return np.full(len(dirs), np.inf)
-    rel = centres - origin  # (P, 2)
-    along = dirs @ rel.T  # (B, P): projection of each centre on each ray
-    closest_sq = np.einsum("pk,pk->p", rel, rel)[None, :] - along**2
-    half_chord_sq = radii[None, :] ** 2 - closest_sq
-    hit = half_chord_sq >= 0.0
-    half = np.sqrt(np.where(hit, half_chord_sq, 0.0))
-    near = along - half
-    inside = np.einsum("pk,pk->p", rel, rel) <= radii**2
-    t = np.where(inside[None, :], 0.0, near)
-    t = np.where(hit & ((t >= 0.0) | inside[None, :]), t, np.inf)
-    return t.min(axis=1)
+@numba.njit(cache=True)
+def _cast_disc(ox, oy, dx, dy, cx, cy, r):
+    """Distance along the unit ray ``(dx, dy)`` from ``(ox, oy)`` to the disc at ``(cx, cy)``
+    of radius ``r``; ``inf`` for a miss, 0 from inside."""
+    rx, ry = cx - ox, cy - oy
+    along = dx * rx + dy * ry  # the centre's projection on the ray
+    rel_sq = rx * rx + ry * ry
+    half_chord_sq = r * r - (rel_sq - along * along)
+    if not half_chord_sq >= 0.0:  # a miss (or a NaN centre)
+        return math.inf
+    if rel_sq <= r * r:
+        return 0.0
+    t = along - math.sqrt(half_chord_sq)
+    return t if t >= 0.0 else math.inf
 
 
-def cast_boxes(
-    origin: NDArray[np.float64], dirs: NDArray[np.float64], boxes: NDArray[np.float64]
-) -> NDArray[np.float64]:
-    """``(B,)`` distance (m) along ``(B, 2)`` unit rays from ``(2,)`` ``origin`` to the first of
-    ``(F, 5)`` boxes ``[x, y, yaw, length, width]`` (slab method in each box's frame); ``inf``
-    for a miss, 0 from inside a box."""
-    if len(boxes) == 0:
-        return np.full(len(dirs), np.inf)
-    c, s = np.cos(boxes[:, 2]), np.sin(boxes[:, 2])
-    dx, dy = origin[0] - boxes[:, 0], origin[1] - boxes[:, 1]
-    t_in = np.zeros((len(dirs), len(boxes)))
-    t_out = np.full((len(dirs), len(boxes)), np.inf)
+@numba.njit(cache=True)
+def _cast_box(ox, oy, dx, dy, box):
+    """Distance along the unit ray ``(dx, dy)`` from ``(ox, oy)`` to the box ``[x, y, yaw,
+    length, width]`` (slab method in its frame); ``inf`` for a miss, 0 from inside."""
+    c, s = math.cos(box[2]), math.sin(box[2])
+    rx, ry = ox - box[0], oy - box[1]
+    t_in, t_out = 0.0, math.inf
     for start, step, half in (
-        (c * dx + s * dy, np.outer(dirs[:, 0], c) + np.outer(dirs[:, 1], s), boxes[:, 3] / 2),
-        (-s * dx + c * dy, -np.outer(dirs[:, 0], s) + np.outer(dirs[:, 1], c), boxes[:, 4] / 2),
+        (c * rx + s * ry, dx * c + dy * s, box[3] / 2),
+        (-s * rx + c * ry, -(dx * s) + dy * c, box[4] / 2),
     ):
-        moving = np.abs(step) > _PARALLEL
-        safe = np.where(moving, step, 1.0)
-        t1, t2 = (-half - start) / safe, (half - start) / safe
-        t_in = np.where(moving, np.maximum(t_in, np.minimum(t1, t2)), t_in)
-        t_out = np.where(moving, np.minimum(t_out, np.maximum(t1, t2)), t_out)
-        # A ray parallel to this axis misses unless it runs between the two sides.
-        t_out = np.where(~moving & (np.abs(start) > half)[None, :], -1.0, t_out)
-    return np.where(t_in <= t_out, t_in, np.inf).min(axis=1)
+        if abs(step) > _PARALLEL:
+            t1, t2 = (-half - start) / step, (half - start) / step
+            t_in = max(t_in, min(t1, t2))
+            t_out = min(t_out, max(t1, t2))
+        elif abs(start) > half:  # parallel to this axis, outside its two sides
+            t_out = -1.0
+    return t_in if t_in <= t_out else math.inf
 
 
-def cast_shapes(
-    pose: tuple[float, float, float],
-    angles_rad: NDArray[np.float64],
-    centres: NDArray[np.float64],
-    radii: NDArray[np.float64],
-    boxes: NDArray[np.float64],
-    max_range_m: float,
-) -> NDArray[np.float64]:
-    """``(B,)`` ranges (m) of beams at ``angles_rad`` (sensor frame) from a world ``pose`` to
-    the nearest disc or box; ``inf`` where none lies within ``max_range_m``."""
-    heading = pose[2] + angles_rad
-    dirs = np.column_stack([np.cos(heading), np.sin(heading)])
-    origin = np.array(pose[:2])
-    t = np.minimum(cast_discs(origin, dirs, centres, radii), cast_boxes(origin, dirs, boxes))
-    return np.where(t <= max_range_m, t, np.inf)
+@numba.njit(cache=True)
+def cast_shapes(pose, angles_rad, centres, radii, boxes, max_range_m):
+    """``(B,)`` ranges (m) of beams at ``angles_rad`` (sensor frame) from a world ``pose``
+    ``(x, y, yaw)`` to the nearest of ``(P, 2)`` discs of ``(P,)`` radii and ``(F, 5)`` boxes
+    ``[x, y, yaw, length, width]``; ``inf`` where none lies within ``max_range_m``."""
+    ox, oy = pose[0], pose[1]
+    out = np.empty(len(angles_rad))
+    for k in range(len(angles_rad)):
+        heading = pose[2] + angles_rad[k]
+        dx, dy = math.cos(heading), math.sin(heading)
+        t = math.inf
+        for p in range(len(centres)):
+            t = min(t, _cast_disc(ox, oy, dx, dy, centres[p, 0], centres[p, 1], radii[p]))
+        for f in range(len(boxes)):
+            t = min(t, _cast_box(ox, oy, dx, dy, boxes[f]))
+        out[k] = t if t <= max_range_m else math.inf
+    return out
 
 
-def box_nearest(
-    points: NDArray[np.float64], boxes: NDArray[np.float64]
-) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+@numba.njit(cache=True)
+def box_nearest(points, boxes):
     """Distance from ``(P, 2)`` points to ``(F, 5)`` boxes and the unit vectors from each
     box's nearest point to the point: ``(P, F)`` and ``(P, F, 2)`` (zero vectors inside)."""
-    c, s = np.cos(boxes[:, 2]), np.sin(boxes[:, 2])
-    dx = points[:, None, 0] - boxes[None, :, 0]
-    dy = points[:, None, 1] - boxes[None, :, 1]
-    u, v = c * dx + s * dy, -s * dx + c * dy
-    du = u - np.clip(u, -boxes[:, 3] / 2, boxes[:, 3] / 2)
-    dv = v - np.clip(v, -boxes[:, 4] / 2, boxes[:, 4] / 2)
-    dist = np.hypot(du, dv)
-    scale = np.where(dist > 0.0, 1.0 / np.where(dist > 0.0, dist, 1.0), 0.0)
-    away = np.stack([(c * du - s * dv) * scale, (s * du + c * dv) * scale], axis=-1)
+    dist = np.empty((len(points), len(boxes)))
+    away = np.zeros((len(points), len(boxes), 2))
+    for f in range(len(boxes)):
+        c, s = math.cos(boxes[f, 2]), math.sin(boxes[f, 2])
+        hl, hw = boxes[f, 3] / 2, boxes[f, 4] / 2
+        for p in range(len(points)):
+            dx, dy = points[p, 0] - boxes[f, 0], points[p, 1] - boxes[f, 1]
+            u, v = c * dx + s * dy, -s * dx + c * dy
+            du, dv = u - min(max(u, -hl), hl), v - min(max(v, -hw), hw)
+            d = math.hypot(du, dv)
+            dist[p, f] = d
+            if d > 0.0:
+                away[p, f, 0] = (c * du - s * dv) * (1.0 / d)
+                away[p, f, 1] = (s * du + c * dv) * (1.0 / d)
     return dist, away
 
 

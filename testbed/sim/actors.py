@@ -25,15 +25,16 @@ one that interpolates a ``(T, P, 2)`` time-indexed track array at the simulated 
 
 from __future__ import annotations
 
+import math
 from typing import Protocol
 
+import numba
 import numpy as np
 from numpy.typing import NDArray
 
 from testbed.sim.actor_config import ActorsSpec
-from testbed.sim.actor_geometry import box_nearest
 from testbed.sim.records import ActorFrame
-from testbed.sim.social_force import desired_force, group_force, social_force, surface_force
+from testbed.sim.social_force import ForceConstants, crowd_substep, field_values, grid_transform
 from worlds.distances import segment_box_distance
 from worlds.errors import InputError
 from worlds.grid import OccupancyGrid
@@ -54,6 +55,10 @@ _PLACEMENT_ROUNDS = 200
 _GROUP_SPREAD_M = 1.0
 # A person walking alone starts within this of a random point of its way (m).
 _SINGLE_SPREAD_M = 0.2
+
+
+# What happens at a way's end, as :func:`advance_waypoints` takes it.
+_AT_END = {"reverse": 0, "loop": 1, "respawn": 2}
 
 
 class Actors(Protocol):
@@ -178,8 +183,10 @@ class Crowd:
         dist = np.array(grid.distance_field, dtype=float)
         dist[~np.isfinite(dist)] = 1e6
         gy, gx = np.gradient(dist, grid.resolution_m)
-        self._dist, self._grad = dist, np.stack([gx, gy], axis=-1)
         self._margin_m = WALL_MARGIN_CELLS * grid.resolution_m
+        to_grid = grid_transform(grid.origin, grid.resolution_m)
+        self._walls = (dist, np.stack([gx, gy], axis=-1), to_grid, self._margin_m)
+        self._constants = ForceConstants.of(spec.social_force)
         self._frame: ActorFrame | None = None
         self._forklift_way = np.arange(spec.forklifts) % len(ways)
         self._forklift_size = np.tile(
@@ -256,98 +263,27 @@ class Crowd:
     # ------------------------------------------------------------------ people
 
     def _move_people(self, h: float, robot_xy: NDArray, robot_vel: NDArray) -> None:
-        spec, sf = self.spec, self.spec.social_force
-        self._advance_waypoints(robot_xy)
-        target = self._ways[self._way, self._target]
-        walking = np.isfinite(target[:, 0])
-        target = np.where(walking[:, None], target, self._pos)
-        pos, vel = self._pos, self._vel
-        acc = sf.force_desired * desired_force(
-            pos, vel, target, self._speed, walking, sf.relaxation_time_s
+        self._pos, self._vel, self._target, self._dir = advance_waypoints(
+            (self._pos, self._vel, self._target, self._dir),
+            self._way,
+            self._ways,
+            self._way_len,
+            robot_xy,
+            _AT_END[self.spec.at_end],
+            self.spec.social_force.waypoint_radius_m,
+            self.spec.start_clearance_m,
         )
-        others_pos, others_vel = [pos], [vel]
+        goal = self._ways[self._way, self._target]
         boxes = self._forklift_boxes()
-        if spec.see_robot:
-            others_pos.append(robot_xy[None, :])
-            others_vel.append(robot_vel[None, :])
-        others_pos.append(boxes[:, :2])
-        others_vel.append(self._forklift_vel(boxes))
-        n = len(pos)
-        same = np.zeros((n, n + sum(len(o) for o in others_pos[1:])), dtype=bool)
-        same[:, :n] = np.eye(n, dtype=bool)
-        acc += sf.force_social * social_force(
-            pos, vel, np.vstack(others_pos), np.vstack(others_vel), sf, same
+        extra_pos, extra_vel = boxes[:, :2], self._forklift_vel(boxes)
+        if self.spec.see_robot:
+            extra_pos = np.concatenate((robot_xy[None, :], extra_pos))
+            extra_vel = np.concatenate((robot_vel[None, :], extra_vel))
+        people = (self._pos, self._vel, goal, self._speed, self._radius, self._group)
+        robot = (float(robot_xy[0]), float(robot_xy[1]), float(self.robot_radius_m))
+        self._pos, self._vel = crowd_substep(
+            h, people, extra_pos, extra_vel, boxes, self._walls, robot, self._constants
         )
-        dist, away = self._wall(pos)
-        acc += surface_force(away, dist - self._radius - self._margin_m, sf)
-        if len(boxes):
-            gap, away_f = box_nearest(pos, boxes)
-            nearest = np.argmin(gap, axis=1)
-            rows = np.arange(n)
-            acc += surface_force(away_f[rows, nearest], gap[rows, nearest] - self._radius, sf)
-        acc += group_force(pos, self._group, self._radius, sf)
-        vel = vel + h * acc
-        speed = np.hypot(vel[:, 0], vel[:, 1])
-        vel *= np.minimum(1.0, self._speed / np.maximum(speed, 1e-12))[:, None]
-        pos = pos + h * vel
-        pos, vel = self._keep_out(pos, vel, robot_xy)
-        self._pos, self._vel = pos, vel
-
-    def _advance_waypoints(self, robot_xy: NDArray[np.float64]) -> None:
-        """Arrivals move on to the next waypoint (or turn, wrap, respawn at the way's end)."""
-        target = self._ways[self._way, self._target]
-        gap = np.hypot(*(target - self._pos).T)
-        arrived = gap < self.spec.social_force.waypoint_radius_m
-        if not arrived.any():
-            return
-        last = self._way_len[self._way] - 1
-        nxt = self._target + self._dir
-        at_end = arrived & ((nxt > last) | (nxt < 0))
-        mode = self.spec.at_end
-        if mode == "reverse":
-            self._dir = np.where(at_end, -self._dir, self._dir)
-            nxt = self._target + self._dir
-        elif mode == "loop":
-            nxt = np.where(at_end, 0, nxt)
-        else:  # respawn at the source unless the robot stands on it
-            source = self._ways[self._way, 0]
-            clear = np.hypot(*(source - robot_xy).T) > self.spec.start_clearance_m
-            spawn = at_end & clear
-            self._pos = np.where(spawn[:, None], source, self._pos)
-            self._vel = np.where(spawn[:, None], 0.0, self._vel)
-            nxt = np.where(spawn, 1, np.where(at_end, self._target, nxt))
-        self._target = np.where(arrived, nxt, self._target)
-
-    def _wall(self, xy: NDArray[np.float64]) -> tuple[NDArray, NDArray]:
-        """``(P,)`` distance-field value and ``(P, 2)`` unit gradient at the nearest cells."""
-        h, w = self._dist.shape
-        cells = self.grid.world_to_cell(xy)
-        ix, iy = np.clip(cells[:, 0], 0, w - 1), np.clip(cells[:, 1], 0, h - 1)
-        grad = self._grad[iy, ix]
-        norm = np.hypot(grad[:, 0], grad[:, 1])
-        away = grad / np.where(norm > 0.0, norm, 1.0)[:, None]
-        return self._dist[iy, ix], away
-
-    def _keep_out(
-        self, pos: NDArray[np.float64], vel: NDArray[np.float64], robot_xy: NDArray[np.float64]
-    ) -> tuple[NDArray, NDArray]:
-        """Put discs the forces failed to keep off an obstacle or the robot back at contact,
-        without their velocity into it."""
-        need = self._radius + self._margin_m
-        for _ in range(2):  # a second pass settles discs pushed into a corner
-            dist, away = self._wall(pos)
-            deep = need - dist
-            inside = deep > 0.0
-            pos = np.where(inside[:, None], pos + deep[:, None] * away, pos)
-            into = np.einsum("pk,pk->p", vel, away)
-            vel = np.where((inside & (into < 0.0))[:, None], vel - into[:, None] * away, vel)
-        rel = pos - robot_xy
-        d = np.hypot(rel[:, 0], rel[:, 1])
-        contact = self._radius + self.robot_radius_m
-        pushed = d < contact
-        out = rel / np.maximum(d, 1e-12)[:, None]
-        pos = np.where(pushed[:, None], robot_xy + out * contact[:, None], pos)
-        return pos, vel
 
     def _place(
         self, robot_xy: NDArray[np.float64], group_of: NDArray[np.int64]
@@ -370,7 +306,7 @@ class Crowd:
             pos[idx] = xy
             forward = self._dir[idx] > 0
             target[idx] = np.where(forward, seg + 1, seg)
-            dist, _ = self._wall(pos)
+            dist, _ = field_values(pos, *self._walls[:3])
             ok = dist >= self._radius + self._margin_m
             ok &= np.hypot(*(pos - robot_xy).T) >= spec.start_clearance_m + self._radius
             gap = np.hypot(*(pos[:, None] - pos[None, :]).transpose(2, 0, 1))
@@ -442,6 +378,8 @@ class Crowd:
         return np.column_stack([xy, yaw, self._forklift_size])
 
     def _forklift_vel(self, boxes: NDArray[np.float64]) -> NDArray[np.float64]:
+        if len(boxes) == 0:
+            return np.zeros((0, 2))
         speed = self.spec.forklift_speed_mps
         return np.column_stack([np.cos(boxes[:, 2]), np.sin(boxes[:, 2])]) * speed
 
@@ -452,3 +390,43 @@ class Crowd:
             people_radius_m=self._radius.copy(),
             forklifts=self._forklift_boxes(),
         )
+
+
+@numba.njit(cache=True)
+def advance_waypoints(people, way, ways, way_len, robot_xy, at_end, radius_m, clearance_m):
+    """Arrivals move on to their next waypoint, or at their way's end turn back
+    (``at_end`` 0), wrap to the first (1) or respawn at the first unless the robot stands
+    within ``clearance_m`` of it (2, then on to the second).
+
+    Args:
+        people: ``(pos, vel, target, direction)``: ``(P, 2)`` centres and velocities,
+            ``(P,)`` next-waypoint indices and walking directions (+1, -1).
+        way: ``(P,)`` each person's way; ``ways``: ``(W, K, 2)`` waypoints (NaN-padded),
+            ``way_len``: ``(W,)`` their counts.
+        robot_xy: ``(2,)`` the robot.
+        at_end: The mode code above.
+        radius_m: A waypoint is reached this close.
+        clearance_m: A source this close to the robot spawns nobody.
+
+    Returns:
+        New ``(pos, vel, target, direction)``.
+    """
+    pos, vel, target, direction = people
+    pos, vel, target, direction = pos.copy(), vel.copy(), target.copy(), direction.copy()
+    for i in range(len(pos)):
+        w, k = way[i], target[i]
+        if not math.hypot(ways[w, k, 0] - pos[i, 0], ways[w, k, 1] - pos[i, 1]) < radius_m:
+            continue
+        nxt = k + direction[i]
+        if 0 <= nxt < way_len[w]:
+            target[i] = nxt
+        elif at_end == 0:
+            direction[i] = -direction[i]
+            target[i] = k + direction[i]
+        elif at_end == 1:
+            target[i] = 0
+        elif math.hypot(ways[w, 0, 0] - robot_xy[0], ways[w, 0, 1] - robot_xy[1]) > clearance_m:
+            pos[i, 0], pos[i, 1] = ways[w, 0, 0], ways[w, 0, 1]
+            vel[i, 0] = vel[i, 1] = 0.0
+            target[i] = 1
+    return pos, vel, target, direction
