@@ -32,6 +32,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from testbed.localisation.protocol import CarriedEstimate, Localiser
+from testbed.sim.actor_scene import COLLISIONS
 from worlds.errors import InputError
 from worlds.lidar import Scan
 from worlds.records import frozen_array
@@ -72,7 +73,8 @@ class LoopStep:
         cov: ``(3, 3)`` the localiser's covariance (zeros for ground truth).
         collided: The command was blocked by an obstacle or an actor (the robot did not
             move), or a forklift ran into the robot.
-        contact: The actor touched (``person``, ``forklift``; ``""`` for none or a wall).
+        contact: The actor touched (``person``, ``forklift``, ``person_on_robot``: see
+            :class:`~testbed.sim.records.StepResult`; ``""`` for none or a wall).
         actors: Where the actors were after the step (``None`` without actors).
     """
 
@@ -265,7 +267,7 @@ def follow_path(
         if on_step is not None:
             on_step(state)
         if state.collided and stop_on_collision:
-            return f"collided_{state.contact}" if state.contact else "collided"
+            return f"collided_{state.contact}" if state.contact in COLLISIONS else "collided"
     return "timed_out"
 
 

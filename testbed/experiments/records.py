@@ -69,6 +69,9 @@ class RunSummary:
         person_collisions: Steps the robot's motion was blocked by a person (HuNavSim's
             robot-on-person collisions); ``None`` without actors.
         forklift_collisions: Steps the robot ran into a forklift or one ran into it.
+        person_on_robot_contacts: Steps a person walked into the robot (came within
+            HuNavSim's 0.02 m of its disc by walking nearer; its person-on-robot
+            collisions), without the robot's motion being blocked.
         min_person_distance_m: Smallest distance between the robot's disc and a person's.
         intimate_time_s: Time the nearest person was within 0.45 m (discs apart).
         personal_time_s: Time between 0.45 and 1.2 m.
@@ -101,6 +104,7 @@ class RunSummary:
     path_irregularity_rad: float
     person_collisions: int | None = None
     forklift_collisions: int | None = None
+    person_on_robot_contacts: int | None = None
     min_person_distance_m: float | None = None
     intimate_time_s: float | None = None
     personal_time_s: float | None = None
@@ -252,5 +256,6 @@ class RunResult:
             "first_in_obstacle_s": inside.first_s,
             "person_collisions": int((self.contact == "person").sum()),
             "forklift_collisions": int((self.contact == "forklift").sum()),
+            "person_on_robot_contacts": int((self.contact == "person_on_robot").sum()),
             **dataclasses.asdict(social),
         }

@@ -61,19 +61,46 @@ def _cast_box(ox, oy, dx, dy, box):
 def cast_shapes(pose, angles_rad, centres, radii, boxes, max_range_m):
     """``(B,)`` ranges (m) of beams at ``angles_rad`` (sensor frame) from a world ``pose``
     ``(x, y, yaw)`` to the nearest of ``(P, 2)`` discs of ``(P,)`` radii and ``(F, 5)`` boxes
-    ``[x, y, yaw, length, width]``; ``inf`` where none lies within ``max_range_m``."""
+    ``[x, y, yaw, length, width]``; ``inf`` where none lies within ``max_range_m``.
+
+    Shapes wholly beyond the range (their nearest point, or their bounding circle's, farther
+    than ``max_range_m``) are left out first: none of their hits could count.
+    """
     ox, oy = pose[0], pose[1]
+    near_discs = [
+        p
+        for p in range(len(centres))
+        if math.hypot(centres[p, 0] - ox, centres[p, 1] - oy) - radii[p] <= max_range_m
+    ]
+    near_boxes = [
+        f
+        for f in range(len(boxes))
+        if math.hypot(boxes[f, 0] - ox, boxes[f, 1] - oy) - math.hypot(boxes[f, 3], boxes[f, 4]) / 2
+        <= max_range_m
+    ]
     out = np.empty(len(angles_rad))
     for k in range(len(angles_rad)):
         heading = pose[2] + angles_rad[k]
         dx, dy = math.cos(heading), math.sin(heading)
         t = math.inf
-        for p in range(len(centres)):
+        for p in near_discs:
             t = min(t, _cast_disc(ox, oy, dx, dy, centres[p, 0], centres[p, 1], radii[p]))
-        for f in range(len(boxes)):
+        for f in near_boxes:
             t = min(t, _cast_box(ox, oy, dx, dy, boxes[f]))
         out[k] = t if t <= max_range_m else math.inf
     return out
+
+
+@numba.njit(cache=True)
+def discs_touch(centres, radius_m, others, others_radius_m):
+    """Whether any disc of radius ``radius_m`` at ``(M, 2)`` centres overlaps any of
+    ``(P, 2)`` others of ``(P,)`` radii (touching is free; a NaN centre overlaps nothing)."""
+    for m in range(len(centres)):
+        for p in range(len(others)):
+            gap = math.hypot(centres[m, 0] - others[p, 0], centres[m, 1] - others[p, 1])
+            if gap < radius_m + others_radius_m[p]:
+                return True
+    return False
 
 
 @numba.njit(cache=True)

@@ -17,14 +17,21 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import NDArray
 
-from testbed.sim.actor_geometry import cast_shapes, discs_overlap_box
+from testbed.sim.actor_geometry import cast_shapes, discs_overlap_box, discs_touch
 from testbed.sim.actors import Actors
 from testbed.sim.motion import arc_points
 from testbed.sim.records import ActorFrame
 
-# What the robot touched.
+# What the robot touched: it ran into a person, a forklift ran into it (or it into one), a
+# person walked into it.
 PERSON = "person"
 FORKLIFT = "forklift"
+PERSON_ON_ROBOT = "person_on_robot"
+# The contacts that are the robot's collisions (a run ends ``collided_<contact>``).
+COLLISIONS = (PERSON, FORKLIFT)
+# A person within this of the robot (discs apart, m) touches it: HuNavSim's collision
+# distance (hunav_evaluator: centre distance minus radii below 0.02 m).
+TOUCH_M = 0.02
 
 
 class ActorScene:
@@ -53,10 +60,8 @@ class ActorScene:
         """Whether the robot's disc at ``(M, 2)`` centres overlaps a person or a forklift:
         ``person``, ``forklift`` or ``""``."""
         f = self.frame
-        if len(f.people_xy):
-            gap = np.hypot(*(centres[:, None, :] - f.people_xy[None, :, :]).transpose(2, 0, 1))
-            if (gap < self._radius + f.people_radius_m[None, :]).any():
-                return PERSON
+        if discs_touch(centres, self._radius, f.people_xy, f.people_radius_m):
+            return PERSON
         radii = np.full(len(centres), self._radius)
         if discs_overlap_box(centres, radii, f.forklifts).any():
             return FORKLIFT
@@ -73,23 +78,41 @@ class ActorScene:
     ) -> tuple[bool, str]:
         """One simulator step among the actors: whether the robot's arc from ``pose`` under
         ``command`` ``(v, w)`` is blocked (``blocked``: by an obstacle; else by an actor at
-        one of ``n_checks`` points of the arc), and the actor touched; the actors move on
-        meanwhile, with the robot at ``pose`` if blocked, else at ``new_pose``."""
+        one of ``n_checks`` points of the arc), and the actor touched (a forklift that ran
+        into the robot first, then the robot's own contact, then a person who walked into
+        it); the actors move on meanwhile, with the robot at ``pose`` if blocked, else at
+        ``new_pose``."""
         contact = ""
         if not blocked:
             contact = self.blocking(arc_points(pose, *command, dt_s, n_checks))
             blocked = bool(contact)
         end = pose if blocked else new_pose
-        return blocked, self.step(dt_s, pose[:2], end[:2]) or contact
+        moved = self.step(dt_s, pose[:2], end[:2])
+        return blocked, (moved if moved == FORKLIFT else contact or moved)
 
     def step(self, dt_s: float, old_xy: tuple[float, float], new_xy: tuple[float, float]) -> str:
         """Move the actors on with the robot gone from ``old_xy`` to ``new_xy``; returns
-        ``forklift`` when a forklift now overlaps the robot (it ran into it), else ``""``."""
+        ``forklift`` when a forklift now overlaps the robot (it ran into it),
+        ``person_on_robot`` when a person came within :data:`TOUCH_M` of it by walking
+        nearer (the robot standing at ``new_xy``), else ``""``."""
         here = np.array(new_xy)
         vel = (here - np.array(old_xy)) / dt_s
+        before = self._gaps(here)
         self.frame = self.actors.step(dt_s, here, vel)
         radii = np.full(1, self._radius)
-        return FORKLIFT if discs_overlap_box(here[None, :], radii, self.frame.forklifts)[0] else ""
+        if discs_overlap_box(here[None, :], radii, self.frame.forklifts)[0]:
+            return FORKLIFT
+        after = self._gaps(here)
+        if before.shape != after.shape:  # the actors' count changed: all of them new
+            before = np.full(after.shape, np.inf)
+        walked_in = (after < TOUCH_M) & (after < before)  # NaN (absent): never
+        return PERSON_ON_ROBOT if walked_in.any() else ""
+
+    def _gaps(self, xy: NDArray[np.float64]) -> NDArray[np.float64]:
+        """``(P,)`` distance (m) between the robot's disc at ``xy`` and each person's."""
+        f = self.frame
+        d = np.hypot(f.people_xy[:, 0] - xy[0], f.people_xy[:, 1] - xy[1])
+        return d - f.people_radius_m - self._radius
 
     def cast(
         self, pose: tuple[float, float, float], angles_rad: NDArray[np.float64], max_range_m: float

@@ -34,7 +34,12 @@ from numpy.typing import NDArray
 
 from testbed.sim.actor_config import ActorsSpec
 from testbed.sim.records import ActorFrame
-from testbed.sim.social_force import ForceConstants, crowd_substep, field_values, grid_transform
+from testbed.sim.social_force import (
+    ForceConstants,
+    crowd_substep,
+    field_values,
+    grid_transform,
+)
 from worlds.distances import segment_box_distance
 from worlds.errors import InputError
 from worlds.grid import OccupancyGrid
@@ -248,42 +253,31 @@ class Crowd:
     def step(
         self, dt_s: float, robot_xy: NDArray[np.float64], robot_vel: NDArray[np.float64]
     ) -> ActorFrame:
-        """Move everybody on by ``dt_s`` (sub-steps of at most ``max_substep_s``)."""
+        """Move everybody on by ``dt_s`` (sub-steps of at most ``max_substep_s``): the
+        forklifts first (they heed nobody), then the people among them, compiled."""
         robot_xy = np.asarray(robot_xy, dtype=float)
         robot_vel = np.asarray(robot_vel, dtype=float)
         n_sub = max(1, int(np.ceil(dt_s / self.spec.social_force.max_substep_s - 1e-9)))
         h = dt_s / n_sub
-        for _ in range(n_sub):
+        boxes = np.empty((n_sub, self.spec.forklifts, 5))
+        for k in range(n_sub):
             self._move_forklifts(h)
-            if self.n_people:
-                self._move_people(h, robot_xy, robot_vel)
+            boxes[k] = self._forklift_boxes()
+        if self.n_people:
+            spec = self.spec
+            self._pos, self._vel, self._target, self._dir = crowd_step(
+                h,
+                (self._pos, self._vel, self._target, self._dir),
+                (self._speed, self._radius, self._group, self._way),
+                (self._ways, self._way_len, _AT_END[spec.at_end]),
+                (spec.social_force.waypoint_radius_m, spec.start_clearance_m),
+                (boxes, spec.forklift_speed_mps),
+                (robot_xy, robot_vel, float(self.robot_radius_m), spec.see_robot),
+                self._walls,
+                self._constants,
+            )
         self._frame = self._make_frame()
         return self._frame
-
-    # ------------------------------------------------------------------ people
-
-    def _move_people(self, h: float, robot_xy: NDArray, robot_vel: NDArray) -> None:
-        self._pos, self._vel, self._target, self._dir = advance_waypoints(
-            (self._pos, self._vel, self._target, self._dir),
-            self._way,
-            self._ways,
-            self._way_len,
-            robot_xy,
-            _AT_END[self.spec.at_end],
-            self.spec.social_force.waypoint_radius_m,
-            self.spec.start_clearance_m,
-        )
-        goal = self._ways[self._way, self._target]
-        boxes = self._forklift_boxes()
-        extra_pos, extra_vel = boxes[:, :2], self._forklift_vel(boxes)
-        if self.spec.see_robot:
-            extra_pos = np.concatenate((robot_xy[None, :], extra_pos))
-            extra_vel = np.concatenate((robot_vel[None, :], extra_vel))
-        people = (self._pos, self._vel, goal, self._speed, self._radius, self._group)
-        robot = (float(robot_xy[0]), float(robot_xy[1]), float(self.robot_radius_m))
-        self._pos, self._vel = crowd_substep(
-            h, people, extra_pos, extra_vel, boxes, self._walls, robot, self._constants
-        )
 
     def _place(
         self, robot_xy: NDArray[np.float64], group_of: NDArray[np.int64]
@@ -377,12 +371,6 @@ class Crowd:
         yaw = np.arctan2(d[:, 1], d[:, 0]) + np.where(self._forklift_dir < 0, np.pi, 0.0)
         return np.column_stack([xy, yaw, self._forklift_size])
 
-    def _forklift_vel(self, boxes: NDArray[np.float64]) -> NDArray[np.float64]:
-        if len(boxes) == 0:
-            return np.zeros((0, 2))
-        speed = self.spec.forklift_speed_mps
-        return np.column_stack([np.cos(boxes[:, 2]), np.sin(boxes[:, 2])]) * speed
-
     def _make_frame(self) -> ActorFrame:
         return ActorFrame(
             people_xy=self._pos.copy(),
@@ -429,4 +417,60 @@ def advance_waypoints(people, way, ways, way_len, robot_xy, at_end, radius_m, cl
             pos[i, 0], pos[i, 1] = ways[w, 0, 0], ways[w, 0, 1]
             vel[i, 0] = vel[i, 1] = 0.0
             target[i] = 1
+    return pos, vel, target, direction
+
+
+@numba.njit(cache=True)
+def crowd_step(h, state, people, ways, arrival, forklifts, robot, walls, c):
+    """The people's sub-steps of one control period: per sub-step, arrivals move on
+    (:func:`advance_waypoints`), then :func:`~testbed.sim.social_force.crowd_substep`.
+
+    Args:
+        h: The sub-step (s).
+        state: ``(pos, vel, target, direction)`` (see :func:`advance_waypoints`).
+        people: ``(speed, radius, group, way)``: ``(P,)`` desired speeds, radii, group ids
+            (-1: none) and ways.
+        ways: ``(ways, way_len, at_end)`` of :func:`advance_waypoints`.
+        arrival: ``(waypoint radius, start clearance)`` (m).
+        forklifts: ``(boxes, speed)``: ``(S, F, 5)`` footprints after each of the ``S``
+            sub-steps, and their speed (m/s) along their yaw.
+        robot: ``(xy, vel, radius, seen)``: ``(2,)`` position and velocity, its radius, and
+            whether people react to it.
+        walls, c: As :func:`~testbed.sim.social_force.crowd_substep` takes them.
+
+    Returns:
+        The new ``state``.
+    """
+    pos, vel, target, direction = state
+    speed, radius, group, way = people
+    all_ways, way_len, at_end = ways
+    boxes_seq, forklift_speed = forklifts
+    robot_xy, robot_vel, robot_r, seen = robot
+    n_extra = (1 if seen else 0) + boxes_seq.shape[1]
+    extra_pos, extra_vel = np.empty((n_extra, 2)), np.empty((n_extra, 2))
+    if seen:
+        extra_pos[0], extra_vel[0] = robot_xy, robot_vel
+    goal = np.empty_like(pos)
+    for k in range(len(boxes_seq)):
+        pos, vel, target, direction = advance_waypoints(
+            (pos, vel, target, direction), way, all_ways, way_len, robot_xy, at_end, *arrival
+        )
+        for i in range(len(pos)):
+            goal[i] = all_ways[way[i], target[i]]
+        boxes = boxes_seq[k]
+        for f in range(len(boxes)):
+            j = n_extra - len(boxes) + f
+            extra_pos[j, 0], extra_pos[j, 1] = boxes[f, 0], boxes[f, 1]
+            extra_vel[j, 0] = math.cos(boxes[f, 2]) * forklift_speed
+            extra_vel[j, 1] = math.sin(boxes[f, 2]) * forklift_speed
+        pos, vel = crowd_substep(
+            h,
+            (pos, vel, goal, speed, radius, group),
+            extra_pos,
+            extra_vel,
+            boxes,
+            walls,
+            (robot_xy[0], robot_xy[1], robot_r),
+            c,
+        )
     return pos, vel, target, direction

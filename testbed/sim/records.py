@@ -27,7 +27,9 @@ class StepResult:
         collided: True when the motion would have hit an obstacle or an actor; the robot
             then stayed where it was and odometry did not change. Also true when a
             forklift ran into the robot after it moved.
-        contact: The actor touched: ``person``, ``forklift``, or ``""`` (none, or a wall).
+        contact: The actor touched: ``person`` (the robot ran into one), ``forklift``,
+            ``person_on_robot`` (a person walked into the robot: counted, not a collision),
+            or ``""`` (none, or a wall).
     """
 
     pose_true: NDArray[np.float64]

@@ -42,7 +42,7 @@ import numpy as np
 import pybullet as p
 from numpy.typing import ArrayLike, NDArray
 
-from testbed.sim.actor_scene import ActorScene
+from testbed.sim.actor_scene import FORKLIFT, ActorScene
 from testbed.sim.actors import Actors
 from testbed.sim.bodies import (
     RayCasts,
@@ -322,7 +322,7 @@ class Simulator:
             blocked motion (any point of the arc in collision, with an obstacle or an
             actor) leaves the robot and its odometry where they were; a forklift that runs
             into the robot after it moved counts as a collision too (``contact`` says
-            which actor).
+            which actor; ``person_on_robot``, a person who walked into it, is not one).
         """
         pose = self._require_reset()
         if not (math.isfinite(v_mps) and math.isfinite(w_radps)):
@@ -345,7 +345,7 @@ class Simulator:
         s1, st, s2 = self.odometry.stds(rot1, trans, rot2)
         e1, et, e2 = self._odom_rng.standard_normal(3).tolist()
         self._odom = apply_increment(self._odom, rot1 - s1 * e1, trans - st * et, rot2 - s2 * e2)
-        return StepResult(read_only(new_pose), read_only(self._odom), bool(contact), contact)
+        return StepResult(read_only(new_pose), read_only(self._odom), contact == FORKLIFT, contact)
 
     @property
     def actors(self) -> ActorFrame | None:
