@@ -53,6 +53,13 @@ def drive(
         typer.Option(help="Results folder (default results/drive/<world>-<route>-seed<k>)."),
     ] = None,
     json_out: JsonOption = False,
+    animate: Annotated[
+        bool,
+        typer.Option(
+            help="Also write run.gif: the robot, its scan, its estimate and the actors, "
+            "step by step."
+        ),
+    ] = False,
 ) -> None:
     """Drive a route in closed loop on the localiser's estimate; write and summarise the
     results."""
@@ -82,13 +89,32 @@ def drive(
         ) as bar,
     ):
         task = bar.add_task("drive", total=config.time_limit_s)
-        result = run_experiment(config, progress=lambda t, _limit: bar.update(task, completed=t))
+        scans: list = []
+        result = run_experiment(
+            config,
+            progress=lambda t, _limit: bar.update(task, completed=t),
+            on_step=(lambda step: scans.append(step.scan.points_world())) if animate else None,
+        )
     if out is None:
         route_name = config.route if config.route is not None else "default"
         spec = config.world
         world_name = Path(spec).stem if spec.endswith((".yaml", ".yml")) else spec
         out = Path("results/drive") / f"{safe_name(world_name)}-{route_name}-seed{config.seed}"
     folder = save_results(result, config, out)
+    if animate:
+        from testbed.figures.animation import animate_run
+
+        animate_run(
+            result.world,
+            result.grid,
+            result.t_s,
+            result.pose_true,
+            result.pose_est,
+            scans,
+            folder / "run.gif",
+            result.actors,
+            config.robot.radius_m,
+        )
     s = result.summary()
     if json_out:
         print_json({"summary": s, "results": folder})

@@ -155,10 +155,14 @@ def _draw_actors(ax: Axes, actors: ActorTracks) -> None:
         ax.add_collection(
             LineCollection(boxes[:, :, :2].transpose(1, 0, 2), colors="tab:purple", lw=0.8)
         )
-        x, y, yaw, length, width = boxes[-1].T
-        c, s = np.cos(yaw)[:, None], np.sin(yaw)[:, None]
-        u = np.array([1.0, -1.0, -1.0, 1.0])[None, :] * (length / 2)[:, None]
-        v = np.array([1.0, 1.0, -1.0, -1.0])[None, :] * (width / 2)[:, None]
-        corners = np.stack([x[:, None] + c * u - s * v, y[:, None] + s * u + c * v], axis=-1)
-        ax.add_collection(PolyCollection(corners, color="tab:purple", alpha=0.7))
+        ax.add_collection(PolyCollection(footprints(boxes[-1]), color="tab:purple", alpha=0.7))
         ax.plot([], [], "s", color="tab:purple", label=f"{boxes.shape[1]} forklifts")
+
+
+def footprints(boxes: np.ndarray) -> np.ndarray:
+    """``(F, 4, 2)`` corners of ``(F, 5)`` footprints ``[x, y, yaw, length, width]``."""
+    x, y, yaw, length, width = boxes.T
+    c, s = np.cos(yaw)[:, None], np.sin(yaw)[:, None]
+    u = np.array([1.0, -1.0, -1.0, 1.0])[None, :] * (length / 2)[:, None]
+    v = np.array([1.0, 1.0, -1.0, -1.0])[None, :] * (width / 2)[:, None]
+    return np.stack([x[:, None] + c * u - s * v, y[:, None] + s * u + c * v], axis=-1)

@@ -78,12 +78,13 @@ class ActorScene:
     ) -> tuple[bool, str]:
         """One simulator step among the actors: whether the robot's arc from ``pose`` under
         ``command`` ``(v, w)`` is blocked (``blocked``: by an obstacle; else by an actor at
-        one of ``n_checks`` points of the arc), and the actor touched (a forklift that ran
+        one of ``n_checks`` points of the arc; a robot that does not drive, ``v = 0``, runs
+        into nobody), and the actor touched (a forklift that ran
         into the robot first, then the robot's own contact, then a person who walked into
         it); the actors move on meanwhile, with the robot at ``pose`` if blocked, else at
         ``new_pose``."""
         contact = ""
-        if not blocked:
+        if not blocked and command[0] != 0.0:  # turning on the spot moves no part of the disc
             contact = self.blocking(arc_points(pose, *command, dt_s, n_checks))
             blocked = bool(contact)
         end = pose if blocked else new_pose

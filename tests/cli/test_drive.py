@@ -107,3 +107,18 @@ def test_cli_drive_follows_the_automatic_tour_of_a_map_without_routes(tmp_path):
     summary = json.loads((out / "summary.json").read_text())
     assert summary["outcome"] == "reached" and summary["distance_m"] > 2.0
     assert summary["ape_rmse_m"] < APE_RMSE_BOUND_M
+
+
+def test_cli_drive_animate_writes_a_gif_of_the_run(world_file, tmp_path, monkeypatch):
+    from PIL import Image
+
+    from testbed.figures import animation
+
+    monkeypatch.setattr(animation, "MAX_FRAMES", 8)  # a short GIF: the frames are tested there
+    out = tmp_path / "drive"
+    args = ["drive", "--world", str(world_file), "--particles", "300", "--animate"]
+    result = runner.invoke(app, [*args, "--out", str(out)])
+    assert result.exit_code == 0, result.output
+    steps = len((out / "steps.csv").read_text().splitlines()) - 1
+    with Image.open(out / "run.gif") as gif:
+        assert gif.n_frames == -(-steps // -(-steps // 8)) <= 8  # every k-th step

@@ -131,3 +131,40 @@ def test_a_forklift_runs_into_a_standing_robot():
     # It drives through where the robot stands, yielding to nobody: a collision each pass.
     assert any(h.collided and h.contact == "forklift" for h in hits)
     assert all(np.array_equal(h.pose_true, [10.0, 5.0, 0.0]) for h in hits)
+
+
+class WalkingPerson:
+    """One person walking west at 1 m/s from ``x0``, heeding nobody (as a replayed one)."""
+
+    def __init__(self, x0, y=5.0):
+        self.x0, self.y, self.t = x0, y, 0.0
+
+    def _frame(self):
+        xy = np.array([[self.x0 - self.t, self.y]])
+        return ActorFrame(xy, np.array([[-1.0, 0.0]]), np.full(1, PERSON_R), np.zeros((0, 5)))
+
+    def reset(self, robot_xy, seed=None):
+        self.t = 0.0
+        self.frame = self._frame()
+        return self.frame
+
+    def step(self, dt_s, robot_xy, robot_vel):
+        self.t += dt_s
+        self.frame = self._frame()
+        return self.frame
+
+
+def test_a_person_walking_into_a_standing_robot_is_a_person_on_robot_contact():
+    world = _room()
+    with Simulator(world, LidarSpec(beams=8, backend="grid"), actors=WalkingPerson(8.0)) as sim:
+        sim.reset([5.0, 5.0, 0.0])
+        steps = [sim.step(0.0, 0.0, 0.1) for _ in range(40)]
+        radius = sim.robot.radius_m
+    contact = [s.contact for s in steps]
+    # Discs apart after step k: 3 - 0.1 (k + 1) - both radii, shrinking until the centres
+    # meet at 3 s; a contact where that is below HuNavSim's 0.02 m.
+    gap = 3.0 - 0.1 * (np.arange(40) + 1) - PERSON_R - radius
+    want = (gap < 0.02) & (np.arange(40) < 30)
+    assert np.array_equal(np.array(contact) == "person_on_robot", want) and want.sum() > 3
+    assert not any(s.collided for s in steps)  # counted, not the robot's collision
+    assert all(np.array_equal(s.pose_true, [5.0, 5.0, 0.0]) for s in steps)
