@@ -6,8 +6,8 @@ file of ``actors.replay`` (:class:`~testbed.sim.actor_config.ReplaySpec`) is rea
 (:func:`place_tracks`): positions turned by ``yaw_rad`` about the file's origin and moved by
 ``offset_m``, the file's clock started at ``time_offset_s`` of simulated time and run
 ``time_scale`` times as fast. At a simulated time each person is linearly interpolated
-between the two of its rows around it (:func:`sample_tracks`, one ``searchsorted`` for
-everybody); a person exists from its first row to its last and is absent (NaN, as in
+between the two of its rows around it (:func:`sample_tracks`, one ``searchsorted`` for the
+people present); a person exists from its first row to its last and is absent (NaN, as in
 :class:`~testbed.sim.records.ActorTracks`) before and after, so people appear and
 disappear with their tracks. Their velocity is that of the segment they are on.
 
@@ -106,20 +106,22 @@ def sample_tracks(
         ``(P, 2)`` positions (NaN for a person before its first or after its last row) and
         ``(P, 2)`` velocities (m/s; that of the segment a person is on, 0 on a lone row).
     """
+    pos = np.full((len(first), 2), np.nan)
+    vel = np.zeros((len(first), 2))
+    here = np.flatnonzero((t >= t_s[first]) & (t <= t_s[last]))
+    first, last = first[here], last[here]
     # Clamped into the rows' span, a query never reaches the next person's keys.
     tq = min(max(t - t0_s, 0.0), stride_s - 1.0)
-    people = np.arange(len(first))
-    j = np.searchsorted(key, tq + people * stride_s, side="right") - 1
+    j = np.searchsorted(key, tq + here * stride_s, side="right") - 1
     a = np.clip(j, first, np.maximum(last - 1, first))
     b = np.minimum(a + 1, last)
     dt = t_s[b] - t_s[a]
     moving = dt > 0.0
     step = np.where(moving, dt, 1.0)
     w = np.clip(np.where(moving, (t - t_s[a]) / step, 0.0), 0.0, 1.0)
-    pos = xy[a] + w[:, None] * (xy[b] - xy[a])
-    vel = np.where(moving[:, None], (xy[b] - xy[a]) / step[:, None], 0.0)
-    present = (t >= t_s[first]) & (t <= t_s[last])
-    return np.where(present[:, None], pos, np.nan), np.where(present[:, None], vel, 0.0)
+    pos[here] = xy[a] + w[:, None] * (xy[b] - xy[a])
+    vel[here] = np.where(moving[:, None], (xy[b] - xy[a]) / step[:, None], 0.0)
+    return pos, vel
 
 
 def in_obstacle_report(
