@@ -14,13 +14,14 @@
    the distance field's gradient), and
 4. drives the forklifts along their ways at their speed, yielding to nobody.
 
-Everything is vectorised over people (``(P, P)`` pair arrays: fine to a few hundred), and
-the only randomness is one :class:`numpy.random.Generator` seeded from the run seed
+Steps 1-3 of a whole control period run compiled with numba (:func:`crowd_step`: loops
+over people and pairs, ``O(P^2)``, fine to a few hundred); placement and the forklifts are
+numpy. The only randomness is one :class:`numpy.random.Generator` seeded from the run seed
 (:data:`ACTOR_STREAM_KEY`): the same seed gives the same tracks.
 
-Other actors (replayed real trajectories) plug in through the :class:`Actors` protocol: an
-object whose ``reset`` and ``step`` return :class:`~testbed.sim.records.ActorFrame` s, e.g.
-one that interpolates a ``(T, P, 2)`` time-indexed track array at the simulated time.
+Other actors plug in through the :class:`Actors` protocol: an object whose ``reset`` and
+``step`` return :class:`~testbed.sim.records.ActorFrame` s, such as the replayed real
+people of :class:`~testbed.sim.replay.ReplayedTracks`.
 """
 
 from __future__ import annotations
