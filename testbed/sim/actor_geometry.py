@@ -92,13 +92,17 @@ def cast_shapes(pose, angles_rad, centres, radii, boxes, max_range_m):
 
 
 @numba.njit(cache=True)
-def discs_touch(centres, radius_m, others, others_radius_m):
-    """Whether any disc of radius ``radius_m`` at ``(M, 2)`` centres overlaps any of
-    ``(P, 2)`` others of ``(P,)`` radii (touching is free; a NaN centre overlaps nothing)."""
-    for m in range(len(centres)):
-        for p in range(len(others)):
+def discs_approach(start, centres, radius_m, others, others_radius_m):
+    """Whether a disc of radius ``radius_m`` moving from ``(2,)`` ``start`` through ``(M, 2)``
+    centres overlaps one of ``(P, 2)`` others of ``(P,)`` radii at a centre nearer to it
+    than ``start`` is (touching is free; a NaN centre overlaps nothing): a disc already
+    overlapping another may move away from it, not further in."""
+    for p in range(len(others)):
+        reach = radius_m + others_radius_m[p]
+        was = math.hypot(start[0] - others[p, 0], start[1] - others[p, 1])
+        for m in range(len(centres)):
             gap = math.hypot(centres[m, 0] - others[p, 0], centres[m, 1] - others[p, 1])
-            if gap < radius_m + others_radius_m[p]:
+            if gap < reach and gap < was:
                 return True
     return False
 

@@ -17,7 +17,7 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import NDArray
 
-from testbed.sim.actor_geometry import cast_shapes, discs_overlap_box, discs_touch
+from testbed.sim.actor_geometry import cast_shapes, discs_approach, discs_overlap_box
 from testbed.sim.actors import Actors
 from testbed.sim.motion import arc_points
 from testbed.sim.records import ActorFrame
@@ -56,11 +56,13 @@ class ActorScene:
         self.frame = self.actors.reset(np.array(robot_xy), seed)
         return self.frame
 
-    def blocking(self, centres: NDArray[np.float64]) -> str:
-        """Whether the robot's disc at ``(M, 2)`` centres overlaps a person or a forklift:
-        ``person``, ``forklift`` or ``""``."""
+    def blocking(self, start: NDArray[np.float64], centres: NDArray[np.float64]) -> str:
+        """Whether the robot's disc moving from ``(2,)`` ``start`` through ``(M, 2)`` centres
+        runs into a person (overlaps one nearer than at ``start``: a person who walked onto
+        the robot does not hold it) or overlaps a forklift: ``person``, ``forklift`` or
+        ``""``."""
         f = self.frame
-        if discs_touch(centres, self._radius, f.people_xy, f.people_radius_m):
+        if discs_approach(start, centres, self._radius, f.people_xy, f.people_radius_m):
             return PERSON
         radii = np.full(len(centres), self._radius)
         if discs_overlap_box(centres, radii, f.forklifts).any():
@@ -85,7 +87,8 @@ class ActorScene:
         ``new_pose``."""
         contact = ""
         if not blocked and command[0] != 0.0:  # turning on the spot moves no part of the disc
-            contact = self.blocking(arc_points(pose, *command, dt_s, n_checks))
+            centres = arc_points(pose, *command, dt_s, n_checks)
+            contact = self.blocking(np.array(pose[:2]), centres)
             blocked = bool(contact)
         end = pose if blocked else new_pose
         moved = self.step(dt_s, pose[:2], end[:2])

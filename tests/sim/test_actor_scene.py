@@ -168,3 +168,15 @@ def test_a_person_walking_into_a_standing_robot_is_a_person_on_robot_contact():
     assert np.array_equal(np.array(contact) == "person_on_robot", want) and want.sum() > 3
     assert not any(s.collided for s in steps)  # counted, not the robot's collision
     assert all(np.array_equal(s.pose_true, [5.0, 5.0, 0.0]) for s in steps)
+
+
+def test_a_robot_a_person_stands_on_may_drive_away_but_not_further_in():
+    world = _room()
+    lidar = LidarSpec(beams=8, backend="grid")
+    with Simulator(world, lidar, actors=StandingPeople([[5.3, 5.0]])) as sim:
+        sim.reset([5.0, 5.0, 0.0])  # the person 0.3 m ahead: the discs overlap
+        into = sim.step(0.5, 0.0, 0.1)
+        away = sim.step(-0.5, 0.0, 0.1)
+    assert into.collided and into.contact == "person"
+    assert np.array_equal(into.pose_true, [5.0, 5.0, 0.0])
+    assert not away.collided and away.pose_true[0] == pytest.approx(4.95, abs=1e-12)
