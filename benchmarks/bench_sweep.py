@@ -21,7 +21,8 @@ from timing import load_note
 
 from testbed.experiments import cache
 from testbed.sweeps.db import METRIC_NAMES, WALL_CLOCK_METRICS
-from testbed.sweeps.run import execute, run_sweep, runs_of
+from testbed.sweeps.run import run_sweep
+from testbed.sweeps.runs import execute, runs_of
 from testbed.sweeps.spec import sweep_from_mapping
 from worlds.errors import InputError
 

@@ -4,7 +4,7 @@ Tables (``pandas.read_sql("SELECT * FROM sweep_results", sqlite3.connect(path))`
 them as they are):
 
 - ``runs``: one row per run, keyed by ``key`` (a hash of the run's resolved config and
-  seed, :func:`~testbed.sweeps.run.run_key`); a column per metric of
+  seed, :func:`~testbed.sweeps.runs.run_key`); a column per metric of
   :data:`METRICS` (SI units, named as in :class:`~testbed.studies.compare_stats.SummaryRow`
   and :class:`~testbed.experiments.records.RunSummary`; NaN is ``NULL``), the identity
   columns ``world``, ``pair``, ``seed``, ``weight`` (the risk weight the path was planned

@@ -15,7 +15,9 @@ from helpers import box_world, tiny_sweep
 
 from testbed.studies.compare import CompareConfig, run_comparison
 from testbed.sweeps.db import METRIC_NAMES, WALL_CLOCK_METRICS
-from testbed.sweeps.run import MAX_ATTEMPTS, run_sweep, runs_of
+from testbed.sweeps.dispatch import MAX_ATTEMPTS
+from testbed.sweeps.run import run_sweep
+from testbed.sweeps.runs import runs_of
 from testbed.sweeps.spec import sweep_from_mapping
 from worlds.errors import InputError
 
@@ -225,7 +227,7 @@ def test_runs_whose_worker_dies_every_time_are_failed_with_the_reason(
     with sqlite3.connect(tmp_path / "r.db") as con:
         errors = {e for (e,) in con.execute("SELECT error FROM runs WHERE status = 'failed'")}
     assert errors == {
-        f"WorkerDied: its worker process died {MAX_ATTEMPTS} times (killed, or out of memory)"
+        f"WorkerDied: its worker died {MAX_ATTEMPTS} times (killed, out of memory, node lost)"
     }
 
 
