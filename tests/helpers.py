@@ -414,6 +414,20 @@ def tiny_sweep(world_file: Path, name: str = "tiny", seeds: int = 2) -> dict:
     }
 
 
+def sweep_metrics(db_path: Path):
+    """Every run's status and deterministic metrics (wall-clock ones aside) in a sweep
+    database, a pandas frame by run key, rows in key order."""
+    import sqlite3
+
+    import pandas as pd
+
+    from testbed.sweeps.db import METRIC_NAMES, WALL_CLOCK_METRICS
+
+    cols = ", ".join(["key", "status", *(m for m in METRIC_NAMES if m not in WALL_CLOCK_METRICS)])
+    with sqlite3.connect(db_path) as con:
+        return pd.read_sql(f"SELECT {cols} FROM runs ORDER BY key", con).set_index("key")
+
+
 # Walkers sampled like the UCY files (2.5 Hz), for maps of dynamics.
 WALKER_PERIOD_S = 0.4
 

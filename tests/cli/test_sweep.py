@@ -12,15 +12,12 @@ import time
 import pandas as pd
 import pytest
 import yaml
-from helpers import box_world, tiny_sweep
+from helpers import box_world, sweep_metrics, tiny_sweep
 from typer.testing import CliRunner
 
 from testbed.cli.main import app
-from testbed.sweeps.db import METRIC_NAMES, WALL_CLOCK_METRICS
 from testbed.sweeps.run import run_sweep
 from testbed.sweeps.spec import sweep_from_mapping
-
-SAME = [m for m in METRIC_NAMES if m not in WALL_CLOCK_METRICS]
 
 
 @pytest.fixture(scope="module")
@@ -62,8 +59,16 @@ def test_unknown_backend_writes_nothing(room_file, tmp_path):
 
 
 @pytest.mark.slow
-def test_a_killed_sweep_resumes_to_the_uninterrupted_numbers(room_file, tmp_path, monkeypatch):
-    """SIGKILL mid-sweep, run again: one row per run, the numbers of a run never killed."""
+@pytest.mark.parametrize(
+    "backend", [["--workers", "1"], ["--backend", "ray", "--workers", "2"]], ids=["serial", "ray"]
+)
+def test_a_killed_sweep_resumes_to_the_uninterrupted_numbers(
+    room_file, tmp_path, monkeypatch, backend
+):
+    """SIGKILL the coordinator mid-sweep, run again: one row per run, the numbers of a run
+    never killed (serially, and on a local Ray instance, which dies with its driver)."""
+    if "ray" in backend:
+        pytest.importorskip("ray")
     monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path / "cache"))
     doc = tiny_sweep(room_file, seeds=3)
     spec = write_spec(tmp_path, doc)
@@ -72,7 +77,7 @@ def test_a_killed_sweep_resumes_to_the_uninterrupted_numbers(room_file, tmp_path
     run_sweep(sweep_from_mapping(doc), reference_db, 1)  # also fills the cost-map cache
     total = 6
     cmd = [sys.executable, "-m", "testbed.cli.main", "sweep", spec, "--db", str(killed_db)]
-    proc = subprocess.Popen([*cmd, "--workers", "1"], env=os.environ | {"PYTHONPATH": _path()})
+    proc = subprocess.Popen([*cmd, *backend], env=os.environ | {"PYTHONPATH": _path()})
     try:
         rows = _wait_for_rows(killed_db, proc)
         proc.send_signal(signal.SIGKILL)
@@ -81,13 +86,13 @@ def test_a_killed_sweep_resumes_to_the_uninterrupted_numbers(room_file, tmp_path
         proc.kill()
     at_kill = _count(killed_db)
     assert 1 <= rows <= at_kill < total, "the kill must land mid-sweep"
-    resumed = CliRunner().invoke(app, ["sweep", spec, "--db", str(killed_db), "--workers", "1"])
+    resumed = CliRunner().invoke(app, ["sweep", spec, "--db", str(killed_db), *backend])
     assert resumed.exit_code == 0, resumed.output
     assert f"{at_kill} already in" in resumed.output
     with sqlite3.connect(killed_db) as con:
         keys = [k for (k,) in con.execute("SELECT key FROM runs")]
     assert len(keys) == len(set(keys)) == total
-    pd.testing.assert_frame_equal(_metrics(killed_db), _metrics(reference_db))
+    pd.testing.assert_frame_equal(sweep_metrics(killed_db), sweep_metrics(reference_db))
 
     report = CliRunner().invoke(app, ["report", str(killed_db), "--out", str(tmp_path / "rep")])
     assert report.exit_code == 0, report.output
@@ -122,12 +127,6 @@ def _count(path) -> int:
             return con.execute("SELECT COUNT(*) FROM runs").fetchone()[0]
     except sqlite3.OperationalError:  # the schema is not there yet
         return 0
-
-
-def _metrics(path) -> pd.DataFrame:
-    with sqlite3.connect(path) as con:
-        cols = ", ".join(["key", "status", *SAME])
-        return pd.read_sql(f"SELECT {cols} FROM runs ORDER BY key", con).set_index("key")
 
 
 def _path() -> str:

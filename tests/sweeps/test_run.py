@@ -11,28 +11,14 @@ import sqlite3
 
 import pandas as pd
 import pytest
-from helpers import box_world, tiny_sweep
+from helpers import sweep_metrics, tiny_sweep
 
 from testbed.studies.compare import CompareConfig, run_comparison
-from testbed.sweeps.db import METRIC_NAMES, WALL_CLOCK_METRICS
 from testbed.sweeps.dispatch import MAX_ATTEMPTS
 from testbed.sweeps.run import run_sweep
 from testbed.sweeps.runs import runs_of
 from testbed.sweeps.spec import sweep_from_mapping
 from worlds.errors import InputError
-
-# Metrics that must be equal between two runs of one config (wall-clock ones aside).
-SAME = [m for m in METRIC_NAMES if m not in WALL_CLOCK_METRICS]
-
-
-@pytest.fixture(scope="module")
-def room_file(tmp_path_factory):
-    return box_world().save(tmp_path_factory.mktemp("room") / "room.yaml")
-
-
-@pytest.fixture(scope="module")
-def cache_dir(tmp_path_factory):
-    return tmp_path_factory.mktemp("cache")
 
 
 @pytest.fixture(scope="module")
@@ -42,13 +28,6 @@ def serial_db(room_file, cache_dir, tmp_path_factory):
     outcome = run_sweep(sweep_from_mapping(tiny_sweep(room_file)), path, 1, cache_dir=cache_dir)
     assert (outcome.total, outcome.done, outcome.failed) == (4, 4, 0)
     return path
-
-
-def metrics(path) -> pd.DataFrame:
-    """Every run's deterministic metrics, by key."""
-    with sqlite3.connect(path) as con:
-        cols = ", ".join(["key", "status", *SAME])
-        return pd.read_sql(f"SELECT {cols} FROM runs ORDER BY key", con).set_index("key")
 
 
 def test_grid_is_a_cartesian_product_crossed_with_zip(room_file):
@@ -121,10 +100,10 @@ def test_runs_are_keyed_by_what_they_drive(room_file):
 def test_a_rerun_skips_what_is_done_and_the_database_reads_with_pandas(
     serial_db, room_file, cache_dir
 ):
-    before = metrics(serial_db)
+    before = sweep_metrics(serial_db)
     again = run_sweep(sweep_from_mapping(tiny_sweep(room_file)), serial_db, 1, cache_dir=cache_dir)
     assert (again.skipped, again.done, again.failed) == (4, 0, 0)
-    pd.testing.assert_frame_equal(metrics(serial_db), before)
+    pd.testing.assert_frame_equal(sweep_metrics(serial_db), before)
     with sqlite3.connect(serial_db) as con:
         view = pd.read_sql("SELECT * FROM sweep_results WHERE sweep = 'tiny'", con)
         (mode,) = con.execute("PRAGMA journal_mode").fetchone()
@@ -143,7 +122,7 @@ def test_two_workers_give_the_same_numbers(serial_db, room_file, cache_dir, tmp_
     path = tmp_path / "pool.db"
     outcome = run_sweep(sweep_from_mapping(tiny_sweep(room_file)), path, 2, cache_dir=cache_dir)
     assert outcome.done == 4
-    pd.testing.assert_frame_equal(metrics(path), metrics(serial_db))
+    pd.testing.assert_frame_equal(sweep_metrics(path), sweep_metrics(serial_db))
 
 
 @pytest.mark.slow
@@ -153,7 +132,7 @@ def test_ray_gives_the_same_numbers(serial_db, room_file, cache_dir, tmp_path):
     sweep = sweep_from_mapping(tiny_sweep(room_file))
     outcome = run_sweep(sweep, path, 2, backend="ray", cache_dir=cache_dir)
     assert outcome.done == 4
-    pd.testing.assert_frame_equal(metrics(path), metrics(serial_db))
+    pd.testing.assert_frame_equal(sweep_metrics(path), sweep_metrics(serial_db))
 
 
 def test_a_cluster_address_where_nothing_listens_is_one_error_at_once(room_file, tmp_path):
@@ -212,7 +191,9 @@ def test_a_killed_pool_worker_has_its_runs_retried_to_a_clean_sweeps_rows(
     killed = run_sweep(sweep, tmp_path / "killed.db", 2, cache_dir=cache_dir)
     assert (tmp_path / "marker").read_text() == "killed"
     assert killed.done == clean.done == 4 and killed.failed == 0
-    pd.testing.assert_frame_equal(metrics(tmp_path / "killed.db"), metrics(tmp_path / "clean.db"))
+    pd.testing.assert_frame_equal(
+        sweep_metrics(tmp_path / "killed.db"), sweep_metrics(tmp_path / "clean.db")
+    )
     with sqlite3.connect(tmp_path / "killed.db") as con:
         assert con.execute("SELECT COUNT(*), COUNT(DISTINCT key) FROM runs").fetchone() == (4, 4)
 
@@ -236,7 +217,7 @@ def test_the_comparison_is_a_one_point_sweep(serial_db, room_file, cache_dir):
     point = sweep_from_mapping(tiny_sweep(room_file)).points[1]
     comparison = run_comparison(point.config, cache_dir=cache_dir)
     by_run = {(r.planner, r.seed): r.key for r in runs_of(point.config)}
-    stored = metrics(serial_db)
+    stored = sweep_metrics(serial_db)
     for row in comparison.rows():
         db_row = stored.loc[by_run[row.planner, row.seed]]
         for name in ("ape_rmse_m", "ape_max_m", "path_length_m", "cost_integral"):
