@@ -142,9 +142,7 @@ def execute_batch(runs: list[Run], cache_dir: str | Path | None = None) -> list[
 
 def lost(run: Run, attempts: int) -> RunRecord:
     """The record of a run whose worker (process or node) died at every attempt."""
-    reason = (
-        f"WorkerDied: its worker died {attempts} times (killed, out of memory, node lost)"
-    )
+    reason = f"WorkerDied: its worker died {attempts} times (killed, out of memory, node lost)"
     metrics = dict.fromkeys(db.METRIC_NAMES)
     return RunRecord(run.key, "failed", metrics, reason, now(), 0.0, socket.gethostname())
 
