@@ -4,7 +4,7 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 # Optional extras `make test` installs so that their tests run rather than skip.
-EXTRAS := dev,rl,ray
+EXTRAS := dev,rl,ray,search
 
 .PHONY: demo test test-numerics docs test-all bench lint format clean
 

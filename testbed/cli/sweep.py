@@ -3,13 +3,17 @@
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Annotated
+from typing import TYPE_CHECKING, Annotated
 
 import typer
 from rich.table import Table
 
 from testbed.cli.common import JsonOption, print_json
 from testbed.terminal import console, friendly_errors, progress_bar
+
+if TYPE_CHECKING:
+    from testbed.sweeps.report import SweepReport
+    from testbed.sweeps.search import SearchOutcome
 
 DEFAULT_DB = Path("results/experiments.db")
 
@@ -22,7 +26,9 @@ def register(app: typer.Typer) -> None:
 
 @friendly_errors
 def sweep(
-    spec: Annotated[Path, typer.Argument(help="Sweep spec YAML (name, base, grid, zip).")],
+    spec: Annotated[
+        Path, typer.Argument(help="Sweep spec YAML (name, base, and grid and zip, or search).")
+    ],
     db: Annotated[Path, typer.Option(help="Results database (SQLite).")] = DEFAULT_DB,
     workers: Annotated[
         int | None, typer.Option(help="Worker processes (default: every core); 1 runs inline.")
@@ -34,8 +40,10 @@ def sweep(
     retry_failed: Annotated[bool, typer.Option(help="Run the runs that failed again.")] = False,
     json_out: JsonOption = False,
 ) -> None:
-    """Run every run of a sweep not yet in the database (rerun to resume)."""
+    """Run every run of a sweep, or every trial of a search, not yet in the database (rerun
+    to resume)."""
     from testbed.sweeps.run import run_sweep
+    from testbed.sweeps.search import run_search
     from testbed.sweeps.spec import load_sweep
 
     plan = load_sweep(spec)
@@ -54,15 +62,14 @@ def sweep(
                 task = bar.add_task(plan.name, total=total, completed=done, failed=failed)
             bar.update(task, completed=done, failed=failed)
 
-        outcome = run_sweep(
-            plan,
-            db,
-            workers=workers,
-            backend=backend,
-            address=address,
-            retry_failed=retry_failed,
-            progress=progress,
-        )
+        common = {"workers": workers, "backend": backend, "address": address}
+        if plan.config.search is not None:
+            found = run_search(plan, db, progress=progress, **common)
+        else:
+            outcome = run_sweep(plan, db, retry_failed=retry_failed, progress=progress, **common)
+    if plan.config.search is not None:
+        _print_search(plan.name, db, found, json_out)
+        return
     if json_out:
         print_json({"sweep": plan.name, "db": db, "outcome": outcome})
         return
@@ -78,6 +85,27 @@ def sweep(
             "[yellow]failed runs keep their error in the runs table; --retry-failed reruns them"
         )
     console.print(f"testbed report {db} --sweep {plan.name}", highlight=False)
+
+
+def _print_search(name: str, db: Path, found: SearchOutcome, json_out: bool) -> None:
+    if json_out:
+        print_json({"sweep": name, "db": db, "outcome": found})
+        return
+    console.print(
+        f"{name}: {found.trials} trials ({found.resumed} already in {db}); "
+        f"{found.runs_done} runs done, {found.runs_failed} failed now in {found.wall_s:.0f} s",
+        highlight=False,
+    )
+    if found.best_number is not None:
+        values = ", ".join(
+            f"{k} = {v:.4g}" if isinstance(v, float) else f"{k} = {v}"
+            for k, v in found.best_params.items()
+        )
+        console.print(
+            f"best: trial {found.best_number}, {values}: objective {found.best_value:.4g}",
+            highlight=False,
+        )
+    console.print(f"testbed report {db} --sweep {name}", highlight=False)
 
 
 @friendly_errors
@@ -124,4 +152,28 @@ def report(
             f"length {knee.length_overhead:+.0%})",
             highlight=False,
         )
+    if result.trials is not None:
+        _print_trials(result)
     console.print(f"results in {folder} (groups.csv, runs.csv, pareto.png)", highlight=False)
+
+
+def _print_trials(result: SweepReport) -> None:
+    """A search's history and its best trial."""
+    assert result.trials is not None
+    table = Table(title=f"{result.sweep}: search history")
+    for col in result.trials.columns:
+        table.add_column(col.replace("_", " "))
+    for row in result.trials.itertuples(index=False):
+        table.add_row(*(f"{v:.4g}" if isinstance(v, float) else str(v) for v in row))
+    console.print(table)
+    best = result.best_trial
+    if best is not None:
+        values = ", ".join(
+            f"{f} = {best[f]:.4g}" if isinstance(best[f], float) else f"{f} = {best[f]}"
+            for f in result.fields
+        )
+        console.print(
+            f"best: trial {int(best.number)}, {values}: objective {best.value:.4g} "
+            "(trials.csv, search.png)",
+            highlight=False,
+        )

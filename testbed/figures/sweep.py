@@ -1,4 +1,5 @@
-"""The figure of a sweep over the risk weight: localisation error against path length."""
+"""The figures of a sweep: over the risk weight, localisation error against path length; of a
+search, the objective of each trial and the best so far."""
 
 from __future__ import annotations
 
@@ -11,6 +12,8 @@ from matplotlib.figure import Figure
 from testbed.figures.common import PLANNER_COLOURS, save_figure
 
 if TYPE_CHECKING:
+    import pandas as pd
+
     from testbed.sweeps.records import FrontPoint
 
 
@@ -70,4 +73,21 @@ def plot_pareto(
         ax.set_ylabel("mean APE rmse (m)")
         ax.grid(alpha=0.3)
         ax.legend(fontsize=8)
+    return save_figure(fig, out)
+
+
+def plot_search(trials: pd.DataFrame, title: str, out: str | Path) -> Path:
+    """A search's history: each trial's objective (dots) and the best so far (steps), by
+    trial number; trials without a value are left out."""
+    fig = Figure(figsize=(6.0, 4.0), layout="constrained")
+    ax = fig.add_subplot(1, 1, 1)
+    scored = trials[trials.value.notna()]
+    colour = PLANNER_COLOURS["risk_aware"]
+    ax.plot(scored.number, scored.value, "o", color=colour, label="trial")
+    ax.step(scored.number, scored.best_so_far, where="post", color="k", lw=1.2, label="best so far")
+    ax.set_title(title)
+    ax.set_xlabel("trial")
+    ax.set_ylabel("objective")
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8)
     return save_figure(fig, out)

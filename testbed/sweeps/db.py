@@ -17,6 +17,9 @@ them as they are):
   ``point_values`` holds the point's swept values as JSON. Two points may share a run
   (every risk weight drives the same shortest path).
 - ``sweep_results``: a view, ``sweep_runs`` joined with ``runs``.
+- ``search_trials``: a search's finished trials (:mod:`~testbed.sweeps.search`): its
+  ``number`` (the point of its runs in ``sweep_runs``), ``params`` (the point's values
+  as JSON) and the objective's ``value`` (``NULL`` where no run gave one).
 
 Only the coordinating process writes, one transaction per finished run, in WAL mode:
 a process killed at any moment leaves every committed run whole and no other, and
@@ -88,6 +91,14 @@ CREATE TABLE IF NOT EXISTS sweep_runs (
     PRIMARY KEY (sweep, point, planner, pair, seed)
 );
 CREATE INDEX IF NOT EXISTS sweep_runs_key ON sweep_runs (key);
+CREATE TABLE IF NOT EXISTS search_trials (
+    sweep TEXT NOT NULL REFERENCES sweeps (name),
+    number INTEGER NOT NULL,
+    params TEXT NOT NULL,
+    value REAL,
+    finished_at TEXT NOT NULL,
+    PRIMARY KEY (sweep, number)
+);
 CREATE VIEW IF NOT EXISTS sweep_results AS
     SELECT m.sweep, m.point, m.point_values, m.planner, r.*
     FROM sweep_runs AS m JOIN runs AS r ON r.key = m.key;
@@ -163,14 +174,49 @@ def register_sweep(
             (name, json.dumps(spec), json.dumps(list(swept)), now),
         )
         con.execute("DELETE FROM sweep_runs WHERE sweep = ?", (name,))
-        con.executemany(
-            "INSERT INTO sweep_runs (sweep, point, point_values, planner, pair, seed, key) "
-            "VALUES (?, ?, ?, ?, ?, ?, ?)",
-            [
-                (name, m.point, json.dumps(m.point_values), m.planner, m.pair, m.seed, m.key)
-                for m in members
-            ],
+        _insert_members(con, name, members)
+
+
+def add_members(con: sqlite3.Connection, name: str, members: Iterable[Member]) -> None:
+    """Add members to a registered sweep (a search's next trial), in one transaction."""
+    with con:
+        _insert_members(con, name, members)
+
+
+def _insert_members(con: sqlite3.Connection, name: str, members: Iterable[Member]) -> None:
+    con.executemany(
+        "INSERT OR REPLACE INTO sweep_runs (sweep, point, point_values, planner, pair, seed, key) "
+        "VALUES (?, ?, ?, ?, ?, ?, ?)",
+        [
+            (name, m.point, json.dumps(m.point_values), m.planner, m.pair, m.seed, m.key)
+            for m in members
+        ],
+    )
+
+
+def write_trial(
+    con: sqlite3.Connection,
+    name: str,
+    number: int,
+    params: dict[str, Any],
+    value: float | None,
+    now: str,
+) -> None:
+    """Record a search's finished trial, in one transaction."""
+    with con:
+        con.execute(
+            "INSERT OR REPLACE INTO search_trials (sweep, number, params, value, finished_at) "
+            "VALUES (?, ?, ?, ?, ?)",
+            (name, number, json.dumps(params), value, now),
         )
+
+
+def trials(con: sqlite3.Connection, name: str) -> list[tuple[int, dict[str, Any], float | None]]:
+    """A search's finished trials, ``(number, params, value)`` in number order."""
+    rows = con.execute(
+        "SELECT number, params, value FROM search_trials WHERE sweep = ? ORDER BY number", (name,)
+    )
+    return [(n, json.loads(p), v) for n, p, v in rows]
 
 
 def statuses(con: sqlite3.Connection) -> dict[str, str]:

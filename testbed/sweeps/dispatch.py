@@ -244,8 +244,8 @@ def _ray_workers(n_workers: int, address: str | None, cache_dir: str | Path | No
             hint="pip install -e '.[ray]', or use --backend local",
         ) from None
     started = not ray.is_initialized()  # else: the caller's own Ray session, used as it is
-    if started and address is None:
-        ray.init(num_cpus=n_workers, include_dashboard=False, log_to_driver=False)
+    if started and address is None:  # "local": a new instance, never a cluster found here
+        ray.init(address="local", num_cpus=n_workers, include_dashboard=False, log_to_driver=False)
     elif started:
         _join_cluster(ray, address)
     if address is not None:

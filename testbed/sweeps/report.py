@@ -15,6 +15,10 @@ of the error reduction the front offers: where more weight stops buying error fo
 (a rule that near-equal paths whose errors differ by seed noise do not move).
 :func:`save_report` writes ``groups.csv``, ``runs.csv``, ``pareto.csv``, ``pareto.png`` and
 ``index.html``.
+
+A search sweep (:mod:`~testbed.sweeps.search`) adds its history: each trial's values and
+objective and the best so far (:func:`read_trials`), the best trial, ``trials.csv`` and
+``search.png``.
 """
 
 from __future__ import annotations
@@ -78,6 +82,16 @@ class SweepReport:
     front: tuple[FrontPoint, ...]
     knees: tuple[FrontPoint, ...]
     runs: pd.DataFrame
+    trials: pd.DataFrame | None = None
+    minimize: bool = True
+
+    @property
+    def best_trial(self) -> pd.Series | None:
+        """A search's best trial (``number``, the fields, ``value``); ``None`` for a grid."""
+        if self.trials is None or self.trials.value.isna().all():
+            return None
+        values = self.trials.value
+        return self.trials.loc[values.idxmin() if self.minimize else values.idxmax()]
 
 
 def read_sweep(
@@ -122,6 +136,7 @@ def build_report(db_path: str | Path, sweep: str | None = None) -> SweepReport:
     """Group a sweep's runs and find its risk-weight front (see the module docstring)."""
     name, fields, frame = read_sweep(db_path, sweep)
     done = frame[frame.status == "done"]
+    trials, minimize = read_trials(db_path, name)
     return SweepReport(
         sweep=name,
         fields=tuple(fields),
@@ -131,14 +146,45 @@ def build_report(db_path: str | Path, sweep: str | None = None) -> SweepReport:
         front=(front := tuple(_front(done))),
         knees=tuple(_knees(front)),
         runs=frame,
+        trials=trials,
+        minimize=minimize,
     )
+
+
+def read_trials(db_path: str | Path, sweep: str) -> tuple[pd.DataFrame | None, bool]:
+    """A search's trials in number order, and whether it minimises.
+
+    Returns:
+        ``(trials, minimize)``: ``trials`` has ``number``, one column per searched field,
+        ``value`` (NaN: no run gave one) and ``best_so_far``; ``None`` for a grid sweep.
+    """
+    con = sqlite3.connect(f"file:{Path(db_path)}?mode=ro", uri=True)
+    try:
+        (spec,) = con.execute("SELECT spec FROM sweeps WHERE name = ?", (sweep,)).fetchone()
+        rows = con.execute(
+            "SELECT number, params, value FROM search_trials WHERE sweep = ? ORDER BY number",
+            (sweep,),
+        ).fetchall()
+    finally:
+        con.close()
+    search = json.loads(spec).get("search")
+    if search is None:
+        return None, True
+    minimize = search["objective"]["direction"] == "minimize"
+    trials = pd.DataFrame(
+        [{"number": n, **json.loads(p), "value": math.nan if v is None else v} for n, p, v in rows],
+        columns=["number", *search["fields"], "value"],
+    )
+    trials["best_so_far"] = trials.value.cummin() if minimize else trials.value.cummax()
+    return trials, minimize
 
 
 def save_report(report: SweepReport, out_dir: str | Path) -> Path:
     """Write ``groups.csv``, ``runs.csv``, ``pareto.csv``, ``pareto.png`` and ``index.html``
-    (the report as a web page, :mod:`testbed.figures.pages`); returns the folder."""
+    (the report as a web page, :mod:`testbed.figures.pages`), and for a search
+    ``trials.csv`` and ``search.png``; returns the folder."""
     from testbed.figures.pages import write_sweep_page
-    from testbed.figures.sweep import plot_pareto
+    from testbed.figures.sweep import plot_pareto, plot_search
 
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
@@ -152,6 +198,9 @@ def save_report(report: SweepReport, out_dir: str | Path) -> Path:
     report.runs.to_csv(out / "runs.csv", index=False)
     pd.DataFrame([p.__dict__ for p in report.front]).to_csv(out / "pareto.csv", index=False)
     plot_pareto(report.front, report.knees, f"{report.sweep}: error vs length", out / "pareto.png")
+    if report.trials is not None:
+        report.trials.to_csv(out / "trials.csv", index=False)
+        plot_search(report.trials, f"{report.sweep}: objective by trial", out / "search.png")
     write_sweep_page(out, report.sweep)
     return out
 
@@ -162,13 +211,11 @@ def _groups(done: pd.DataFrame, fields: list[str]) -> list[Group]:
     for _, rows in done.groupby("point", sort=True):
         values = {f: rows[f].iloc[0] for f in fields}
         p_value = _paired_p(rows)
-        shortest = rows[rows.planner == "shortest"].groupby("pair").path_length_m.mean()
         for kind in PLANNER_KINDS:
             part = rows[rows.planner == kind]
             if part.empty:
                 continue
-            lengths = part.groupby("pair").path_length_m.mean()
-            overhead = (lengths / shortest.reindex(lengths.index) - 1.0).mean()
+            overhead = length_overhead(part, rows[rows.planner == "shortest"])
             out.append(
                 Group(
                     values=values,
@@ -184,6 +231,14 @@ def _groups(done: pd.DataFrame, fields: list[str]) -> list[Group]:
                 )
             )
     return out
+
+
+def length_overhead(rows: pd.DataFrame, shortest: pd.DataFrame) -> float:
+    """Mean over pairs of the rows' mean path length over the shortest rows' (same pair),
+    minus one; NaN where no pair has both."""
+    lengths = rows.groupby("pair").path_length_m.mean()
+    short = shortest.groupby("pair").path_length_m.mean()
+    return float((lengths / short.reindex(lengths.index) - 1.0).mean())
 
 
 def _paired_p(rows: pd.DataFrame) -> float | None:
@@ -227,11 +282,9 @@ def _front(done: pd.DataFrame) -> list[FrontPoint]:
         short = shortest_rows[
             (shortest_rows.world == world) & (shortest_rows.lidar_range_m == lidar)
         ]
-        short_len = short.groupby("pair").path_length_m.mean()
         points = []
         for weight, rows in risk.groupby("weight", sort=True):
-            lengths = rows.groupby("pair").path_length_m.mean()
-            overhead = float((lengths / short_len.reindex(lengths.index) - 1.0).mean())
+            overhead = length_overhead(rows, short)
             points.append((float(weight), float(rows.ape_rmse_m.mean()), overhead))
         for weight, error, overhead in points:
             dominated = any(

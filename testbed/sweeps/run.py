@@ -27,7 +27,7 @@ from testbed.experiments import cache
 from testbed.sweeps import db
 from testbed.sweeps.dispatch import Workers, open_workers
 from testbed.sweeps.runs import Run, RunRecord, now, runs_of
-from testbed.sweeps.spec import Sweep
+from testbed.sweeps.spec import Sweep, SweepPoint
 from worlds.config import to_plain
 from worlds.errors import InputError
 
@@ -172,11 +172,19 @@ def _expand(sweep: Sweep) -> tuple[dict[str, Run], list[db.Member]]:
     runs: dict[str, Run] = {}
     members = []
     for point in sweep.points:
-        for run in runs_of(point.config):
+        point_runs, point_members = runs_of_point(point)
+        for run in point_runs:
             runs.setdefault(run.key, run)
-            members.append(
-                db.Member(point.index, point.values, run.planner, run.pair_name, run.seed, run.key)
-            )
+        members += point_members
+    return runs, members
+
+
+def runs_of_point(point: SweepPoint) -> tuple[list[Run], list[db.Member]]:
+    """A point's runs (:func:`~testbed.sweeps.runs.runs_of`) and its members, in order."""
+    runs = list(runs_of(point.config))
+    members = [
+        db.Member(point.index, point.values, r.planner, r.pair_name, r.seed, r.key) for r in runs
+    ]
     return runs, members
 
 
