@@ -96,7 +96,8 @@ class _Queue:
 
 
 class Workers:
-    """Started workers (see the module docstring): :meth:`run` does runs on them."""
+    """Started workers (see the module docstring): :meth:`run` does runs on them. This
+    base is one worker, this process, doing the runs in order."""
 
     def __init__(self, n_workers: int, cache_dir: str | Path | None) -> None:
         self.n_workers = n_workers
@@ -108,7 +109,7 @@ class Workers:
             finished(execute(run, self.cache_dir))
 
     def close(self) -> None:
-        """Stop the workers."""
+        """Stop the workers (this process goes on)."""
 
 
 class _PoolWorkers(Workers):
