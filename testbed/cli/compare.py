@@ -1,4 +1,5 @@
-"""``testbed compare``: the main job, risk-aware against shortest paths driven closed loop."""
+"""``testbed compare``: the main job, risk-aware against shortest paths driven closed loop
+(and ``risk_dynamics`` paths with a map of dynamics)."""
 
 from __future__ import annotations
 
@@ -60,6 +61,19 @@ def compare(
             help="Planning time cap per path (s); default 30 (the iteration budget ends it)."
         ),
     ] = None,
+    dynamics_map: Annotated[
+        Path | None,
+        typer.Option(
+            help="A map of dynamics (CLiFF CSV or XML, or dynamics-map's NPZ): adds the "
+            "risk_dynamics planner."
+        ),
+    ] = None,
+    dynamics_weight: Annotated[
+        float | None, typer.Option(help="Weight of the map of dynamics' cost (risk_dynamics).")
+    ] = None,
+    dynamics_cost: Annotated[
+        str | None, typer.Option(help="intensity (busy cells) or upstream (against the flow).")
+    ] = None,
     out: Annotated[Path, typer.Option(help="Results folder.")] = Path("results/compare"),
     json_out: JsonOption = False,
 ) -> None:
@@ -75,6 +89,9 @@ def compare(
         "planner.weight": weight,
         "planner.name": planner,
         "planner.time_limit_s": time_limit,
+        "planner.dynamics_map": None if dynamics_map is None else str(dynamics_map),
+        "planner.dynamics_weight": dynamics_weight,
+        "planner.dynamics_cost": dynamics_cost,
     }
     config = build_spec(CompareConfig, config_file, overrides)
     with (
@@ -93,7 +110,11 @@ def compare(
     stats = comparison.stats()
     if json_out:
         print_json(
-            {"stats": stats, "cost_map_cache_hit": comparison.cost_map_cache_hit, "results": folder}
+            {
+                "stats": stats.document(),
+                "cost_map_cache_hit": comparison.cost_map_cache_hit,
+                "results": folder,
+            }
         )
         return
     table = Table(
@@ -104,8 +125,10 @@ def compare(
     for col in ("planner", "length (m)", "success", "APE rmse (m)", "APE max (m)"):
         table.add_column(col)
     for name, entry in stats.pairs.items():
-        for kind in ("shortest", "risk_aware"):
-            e = getattr(entry, kind)
+        kinds = {"shortest": entry.shortest, "risk_aware": entry.risk_aware}
+        if stats.risk_dynamics is not None:
+            kinds["risk_dynamics"] = stats.risk_dynamics.pairs[name]
+        for kind, e in kinds.items():
             table.add_row(
                 name if kind == "shortest" else "",
                 kind,
@@ -122,6 +145,13 @@ def compare(
         f"of {stats.n_pairs} pairs; paired Wilcoxon (shortest > risk-aware) over "
         f"{test.n} runs: p = {'-' if p_value is None else f'{p_value:.3g}'}"
     )
+    if stats.social is not None:
+        for kind, s in stats.social.planners.items():
+            console.print(
+                f"{kind}: personal-space intrusion {s.intrusion_time_s:.1f} s per drive, "
+                f"contact in {s.drives_with_contact:.0%} of the drives, closest "
+                f"{s.min_person_distance_m:.2f} m"
+            )
     cache = "cached" if comparison.cost_map_cache_hit else "built"
     console.print(f"cost map {cache}; results in {folder} (summary.csv, stats.json, paths.png)")
 

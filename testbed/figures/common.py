@@ -76,8 +76,9 @@ def draw_grid(ax: Axes, grid: OccupancyGrid) -> None:
     ax.set_xlabel("x (m)")
 
 
-# Shortest paths in red, risk-aware in blue, as in the source study's figures.
-PLANNER_COLOURS = {"shortest": "tab:red", "risk_aware": "tab:blue"}
+# Shortest paths in red, risk-aware in blue, as in the source study's figures; risk-aware
+# with the map of dynamics in green.
+PLANNER_COLOURS = {"shortest": "tab:red", "risk_aware": "tab:blue", "risk_dynamics": "tab:green"}
 
 
 def draw_cost(ax: Axes, grid: OccupancyGrid, cost: np.ndarray, label: str) -> None:

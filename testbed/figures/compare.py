@@ -1,4 +1,4 @@
-"""Figures of the comparison of shortest and risk-aware paths."""
+"""Figures of the comparison of shortest, risk-aware (and risk-dynamics) paths."""
 
 from __future__ import annotations
 
@@ -45,16 +45,19 @@ def plot_comparison_errors(
     """Box plot of the per-step localisation error per pair and planner, over all seeds.
 
     Args:
-        errors: ``{pair: {kind: (N,) errors of every step of every seed (m)}}``.
+        errors: ``{pair: {kind: (N,) errors of every step of every seed (m)}}``, the kinds
+            in the same order for every pair.
         seeds: Runs per pair and planner (for the title).
         out: PNG to write.
     """
     names = list(errors)
-    fig = Figure(figsize=(max(6.0, 1.2 * len(names) + 2.0), 4.5), layout="constrained")
+    kinds = list(errors[names[0]]) if names else []
+    step = len(kinds) + 1.0  # a box per kind, then a gap
+    fig = Figure(figsize=(max(6.0, 0.4 * step * len(names) + 2.0), 4.5), layout="constrained")
     ax = fig.add_subplot()
-    for k, kind in enumerate(("shortest", "risk_aware")):
+    for k, kind in enumerate(kinds):
         data = [errors[n][kind] for n in names]
-        positions = np.arange(len(names)) * 3.0 + k
+        positions = np.arange(len(names)) * step + k
         parts = ax.boxplot(
             data, positions=positions, widths=0.8, patch_artist=True, showfliers=False
         )
@@ -62,7 +65,13 @@ def plot_comparison_errors(
             box.set_facecolor(PLANNER_COLOURS[kind])
             box.set_alpha(0.6)
         ax.plot([], [], "s", color=PLANNER_COLOURS[kind], label=kind.replace("_", "-"))
-    ax.set_xticks(np.arange(len(names)) * 3.0 + 0.5, names, rotation=30, ha="right", fontsize=7)
+    ax.set_xticks(
+        np.arange(len(names)) * step + (len(kinds) - 1) / 2,
+        names,
+        rotation=30,
+        ha="right",
+        fontsize=7,
+    )
     ax.set_ylabel("localisation error (m)")
     ax.set_title(f"localisation error per pair ({seeds} seeds, whiskers 1.5 IQR)")
     ax.legend()

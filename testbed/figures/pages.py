@@ -37,8 +37,8 @@ from testbed.figures.compare import PairPaths
 from worlds.grid import OccupancyGrid
 
 PLOTLY_FILE = "plotly.min.js"
-# Plotly's colours of the two planners, as in the PNG figures.
-PLANNER_COLOURS = {"shortest": "#d62728", "risk_aware": "#1f77b4"}
+# Plotly's colours of the planners, as in the PNG figures.
+PLANNER_COLOURS = {"shortest": "#d62728", "risk_aware": "#1f77b4", "risk_dynamics": "#2ca02c"}
 # The cost map is drawn at most this many cells wide (block means of the free cells).
 MAX_MAP_CELLS = 240
 # An error series is drawn with at most this many points.

@@ -6,6 +6,12 @@ cropped so that feature-poor stretches provoke errors, repeat with several seeds
 compare the localisation error each planner's paths suffer. :func:`run_comparison` is the
 pipeline (world, cost map, plans, drives, statistics); :func:`save_comparison` writes the
 results folder with ``summary.csv``, ``stats.json``, the figures and every run's folder.
+
+With a map of dynamics (``planner.dynamics_map``) a third path is planned per pair,
+``risk_dynamics``: the risk-aware objective plus ``planner.dynamics_weight`` times the map's
+``planner.dynamics_cost``; the ``risk_aware`` path then stays on alignability alone, so the
+two differ by the map only (:func:`planner_kinds`). With actors in the world every drive
+also gets its social row (``social.csv``: intrusions, contacts, distance to people).
 """
 
 from __future__ import annotations
@@ -27,11 +33,19 @@ from testbed.experiments.places import PairsField, StartGoal, check_pairs_text, 
 from testbed.experiments.records import RunResult
 from testbed.experiments.results import save_results, write_spec
 from testbed.experiments.runner import run_experiment
-from testbed.experiments.spec import ExperimentConfig, experiment_part, study_lidar
+from testbed.experiments.spec import (
+    ExperimentConfig,
+    PlannerSpec,
+    experiment_part,
+    study_lidar,
+)
 from testbed.studies.compare_stats import (
+    DYNAMICS_KIND,
     PLANNER_KINDS,
+    SOCIAL_COLUMNS,
     SUMMARY_COLUMNS,
     ComparisonStats,
+    SocialRow,
     SummaryRow,
     comparison_stats,
 )
@@ -75,9 +89,16 @@ class CompareConfig(ExperimentConfig):
         return check_pairs_text(value) if isinstance(value, str) else value
 
 
+def planner_kinds(config: ExperimentConfig) -> tuple[str, ...]:
+    """The kinds of path compared: ``shortest``, ``risk_aware``, and ``risk_dynamics`` when
+    the spec names a map of dynamics."""
+    extra = (DYNAMICS_KIND,) if config.planner.dynamics_map is not None else ()
+    return (*PLANNER_KINDS, *extra)
+
+
 @dataclass(frozen=True)
 class PairPlans:
-    """The two paths planned for one start/goal pair."""
+    """The paths planned for one start/goal pair, by kind."""
 
     name: str
     start: NDArray[np.float64]
@@ -115,6 +136,22 @@ class Drive:
             outcome=s.outcome,
         )
 
+    def social_row(self) -> SocialRow | None:
+        """Its ``social.csv`` row; ``None`` without actors."""
+        s = self.result.summary()
+        if s.person_collisions is None:
+            return None
+        gap = s.min_person_distance_m
+        return SocialRow(
+            pair=self.pair,
+            planner=self.planner,
+            seed=self.seed,
+            intrusion_time_s=(s.intimate_time_s or 0.0) + (s.personal_time_s or 0.0),
+            intimate_time_s=s.intimate_time_s or 0.0,
+            person_collisions=s.person_collisions,
+            min_person_distance_m=math.nan if gap is None else gap,
+        )
+
 
 @dataclass(frozen=True)
 class Comparison:
@@ -132,9 +169,14 @@ class Comparison:
         by_name = {p.name: p for p in self.pairs}
         return [d.row(by_name[d.pair]) for d in self.drives]
 
+    def social_rows(self) -> list[SocialRow] | None:
+        """Every drive's social row; ``None`` without actors."""
+        rows = [d.social_row() for d in self.drives]
+        return None if any(r is None for r in rows) else rows
+
     def stats(self) -> ComparisonStats:
         """Per pair mean errors by planner, and paired tests across (pair, seed)."""
-        return comparison_stats(self.rows())
+        return comparison_stats(self.rows(), self.social_rows())
 
 
 def run_comparison(
@@ -192,7 +234,8 @@ def plan_pairs(
     progress: Progress | None = None,
     cache_dir: str | Path | None = None,
 ) -> tuple[PairPlans, ...]:
-    """Step 2: a shortest and a risk-aware path per pair (the shortest scored on the cost)."""
+    """Step 2: a path per pair and kind (:func:`planner_kinds`; the shortest scored on the
+    cost)."""
     out = []
     for n, pair in enumerate(pairs):
         out.append(plan_pair(config, pair, cache_dir))
@@ -204,7 +247,7 @@ def plan_pairs(
 def plan_pair(
     config: CompareConfig, pair: StartGoal, cache_dir: str | Path | None = None
 ) -> PairPlans:
-    """One pair's two paths, from this process's cache
+    """One pair's paths by kind, from this process's cache
     (:func:`~testbed.experiments.cache.plan_path`) on :func:`run_comparison`'s cost map.
 
     Raises:
@@ -220,10 +263,10 @@ def plan_pair(
             pair.start,
             pair.goal,
             weight=0.0 if kind == "shortest" else config.planner.weight,
-            planner=config.planner,
+            planner=kind_planner(config, kind),
             robot_radius_m=config.robot.planning_radius_m,
         )
-        for kind in PLANNER_KINDS
+        for kind in planner_kinds(config)
     }
     for kind, p in plans.items():
         if not p.solved:
@@ -235,6 +278,14 @@ def plan_pair(
     return PairPlans(pair.name, pair.start, pair.goal, plans)
 
 
+def kind_planner(config: ExperimentConfig, kind: str) -> PlannerSpec:
+    """The planner section a kind plans with: the map of dynamics' weight for
+    ``risk_dynamics`` only (0 for ``risk_aware``; a shortest path ignores it)."""
+    if kind == DYNAMICS_KIND:
+        return config.planner
+    return dataclasses.replace(config.planner, dynamics_weight=0.0)
+
+
 def _drive_all(
     config: CompareConfig,
     pairs: tuple[PairPlans, ...],
@@ -244,7 +295,10 @@ def _drive_all(
 ) -> tuple[Drive, ...]:
     """Step 3: drive every planned path with every seed."""
     jobs = [
-        (p, kind, seed) for p in pairs for kind in PLANNER_KINDS for seed in range(config.seeds)
+        (p, kind, seed)
+        for p in pairs
+        for kind in planner_kinds(config)
+        for seed in range(config.seeds)
     ]
     drives = []
     for n, (p, kind, seed) in enumerate(jobs):
@@ -271,7 +325,8 @@ def drive(
 
 def save_comparison(comparison: Comparison, out_dir: str | Path) -> Path:
     """Write ``summary.csv``, ``stats.json``, ``config.yaml``, the figures, ``runs/`` and
-    ``index.html`` (the results as a web page, :mod:`testbed.figures.pages`)."""
+    ``index.html`` (the results as a web page, :mod:`testbed.figures.pages`); with actors
+    also ``social.csv``."""
     from testbed.figures.compare import plot_comparison_errors, plot_comparison_paths
     from testbed.figures.pages import write_compare_page
 
@@ -282,7 +337,13 @@ def save_comparison(comparison: Comparison, out_dir: str | Path) -> Path:
         writer = csv.DictWriter(f, fieldnames=SUMMARY_COLUMNS)
         writer.writeheader()
         writer.writerows(dataclasses.asdict(row) for row in comparison.rows())
-    write_json(out / "stats.json", comparison.stats())
+    social = comparison.social_rows()
+    if social is not None:
+        with (out / "social.csv").open("w", newline="") as f:
+            writer = csv.DictWriter(f, fieldnames=SOCIAL_COLUMNS)
+            writer.writeheader()
+            writer.writerows(dataclasses.asdict(row) for row in social)
+    write_json(out / "stats.json", comparison.stats().document())
     for d in comparison.drives:
         folder = out / "runs" / f"{d.pair.replace('->', '-to-')}-{d.planner}-seed{d.seed}"
         save_results(d.result, d.config, folder, page=False)
@@ -308,7 +369,7 @@ def save_comparison(comparison: Comparison, out_dir: str | Path) -> Path:
                     if d.pair == p.name and d.planner == kind
                 ]
             )
-            for kind in PLANNER_KINDS
+            for kind in planner_kinds(config)
         }
         for p in comparison.pairs
     }
