@@ -93,3 +93,17 @@ def attributed_to(config_file: Path | None, options: Mapping[str, Any]) -> Itera
     except InputError as exc:
         from_file = config_file is not None and exc.field is not None and exc.field not in given
         raise (exc.within(config_file) if from_file else exc) from None
+
+
+def numbers(text: str | None, cast: type, field: str) -> tuple | None:
+    """``a,b,c`` as a tuple of ``cast`` values (``None`` stays ``None``).
+
+    Raises:
+        InputError: A value ``cast`` refuses (naming ``field``).
+    """
+    if text is None:
+        return None
+    try:
+        return tuple(cast(v) for v in text.split(","))
+    except ValueError:
+        raise InputError(f"expected comma-separated numbers, got {text!r}", field=field) from None

@@ -8,23 +8,13 @@ from typing import Annotated
 
 import typer
 
-from testbed.cli.common import ConfigOption, attributed_to, build_spec
+from testbed.cli.common import ConfigOption, attributed_to, build_spec, numbers
 from testbed.terminal import console, friendly_errors
-from worlds.errors import InputError
 
 
 def register(app: typer.Typer) -> None:
     """Add the ``crowd-study`` command to ``app``."""
     app.command("crowd-study")(crowd_study)
-
-
-def _numbers(text: str | None, cast: type, field: str) -> tuple | None:
-    if text is None:
-        return None
-    try:
-        return tuple(cast(v) for v in text.split(","))
-    except ValueError:
-        raise InputError(f"expected comma-separated numbers, got {text!r}", field=field) from None
 
 
 @friendly_errors
@@ -48,8 +38,8 @@ def crowd_study(
     from testbed.studies.crowd import CrowdStudyConfig, run_crowd_study, write_crowd_study
 
     overrides = {
-        "people": _numbers(people, int, "people"),
-        "lidar_ranges_m": _numbers(ranges, float, "ranges"),
+        "people": numbers(people, int, "people"),
+        "lidar_ranges_m": numbers(ranges, float, "ranges"),
         "models": None if models is None else tuple(models.split(",")),
         "seeds": None if seeds is None else tuple(range(seeds)),
         "workers": workers,

@@ -20,6 +20,7 @@ from testbed.cli import (
     crowd,
     drive,
     dynamics,
+    dynamics_study,
     map_quality,
     plan,
     regress,
@@ -70,6 +71,7 @@ agents.register(app)
 bags.register(app)
 sweep.register(app)
 dynamics.register(app)
+dynamics_study.register(app)
 crowd.register(app)
 
 

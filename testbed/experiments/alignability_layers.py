@@ -133,20 +133,21 @@ def save_outputs(
     out_dir: str | Path,
     title: str = "",
     config: CostmapConfig | None = None,
+    stem: str = "alignability",
 ) -> dict[str, Path]:
     """Write a map's results folder.
 
-    Files: ``alignability.npz`` (:meth:`AlignabilityMap.save`), ``layers/<name>.pgm`` and
+    Files: ``<stem>.npz`` (:meth:`AlignabilityMap.save`), ``layers/<name>.pgm`` and
     ``.yaml`` per layer, nav2 ``map_server`` files in ``raw`` mode
     (:meth:`AlignabilityMap.save_layer`), ``layers/nav2_params.yaml`` to serve them and
     read them into a costmap (:func:`~quality.alignability.nav2.nav2_parameters`) and
-    ``alignability.png`` (:func:`testbed.figures.alignability.plot_layers`). Returns the
+    ``<stem>.png`` (:func:`testbed.figures.alignability.plot_layers`). Returns the
     paths by name (``npz``, ``figure``, ``nav2_params``, each layer).
     """
     from testbed.figures.alignability import plot_layers  # matplotlib: only when writing
 
     out = Path(out_dir)
-    paths = {"npz": amap.save(out / "alignability.npz")}
+    paths = {"npz": amap.save(out / f"{stem}.npz")}
     layers = {
         name: amap.save_layer(name, out / "layers" / f"{name}.yaml", config) for name in amap.names
     }
@@ -154,7 +155,7 @@ def save_outputs(
     params = out / "layers" / "nav2_params.yaml"
     params.write_text(yaml.safe_dump(nav2_parameters(layers), sort_keys=False))
     paths["nav2_params"] = params
-    paths["figure"] = plot_layers(amap, grid, out / "alignability.png", title, config)
+    paths["figure"] = plot_layers(amap, grid, out / f"{stem}.png", title, config)
     return paths
 
 

@@ -10,6 +10,9 @@ inputs gets the same object back instead of rebuilding it:
   with it;
 - the alignability cost map per (world, grid resolution, lidar, layer) (:func:`cost_map`,
   also cached on disk by :func:`~testbed.experiments.alignability_layers.load_or_build`);
+- the occlusion layer of a map of dynamics and its combination with the alignability cost
+  (:func:`occlusion`, also cached on disk by
+  :func:`~testbed.experiments.dynamics_layers.load_or_build_occlusion`);
 - every planned path, keyed by all its planning inputs (:func:`plan_path`). The planner
   has its own seed and its iteration budget ends the search (``planner.time_limit_s`` is
   only a cap; an anytime planner that misses the goal retries with the budget doubled,
@@ -30,7 +33,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from planners import PLANNERS, PlanResult, grid_plan, plan
-from quality.alignability.layers import costmap_for_grid
+from quality.alignability.layers import AlignabilityMap, costmap_for_grid
 from testbed.experiments.alignability_layers import load_or_build
 from testbed.experiments.spec import PlannerSpec
 from worlds import LidarSpec, OccupancyGrid, World
@@ -50,6 +53,7 @@ class _Caches:
     costs: dict[tuple[object, ...], NDArray[np.float64]] = field(default_factory=dict)
     plans: dict[tuple[object, ...], PlanResult] = field(default_factory=dict)
     dynamics: dict[tuple[object, ...], NDArray[np.float64]] = field(default_factory=dict)
+    occlusion: dict[tuple[object, ...], AlignabilityMap] = field(default_factory=dict)
 
 
 _CACHE = _Caches()
@@ -101,6 +105,51 @@ def cost_map(
     cost.setflags(write=False)
     _CACHE.costs[key] = cost
     return cost, built.cache_hit
+
+
+def occlusion(
+    spec: str,
+    resolution_m: float,
+    lidar: LidarSpec,
+    layer: str,
+    dynamics_map: str,
+    cache_dir: str | Path | None = None,
+) -> AlignabilityMap:
+    """The occlusion layer of ``dynamics_map`` and its combination with the alignability
+    ``layer``'s cost, on the alignability layers' cells (layers ``occlusion`` and
+    ``combined``, :func:`~testbed.experiments.dynamics_layers.occlusion_map`).
+
+    Args:
+        spec, resolution_m, lidar, layer: Which world, grid, lidar and alignability layer
+            (as :func:`cost_map`).
+        dynamics_map: A map of dynamics file (:func:`quality.dynamics.files.read_map`).
+        cache_dir: The alignability cache folder (``None``: the user caches); the
+            occlusion layers go into its ``occlusion`` subfolder.
+    """
+    key = (
+        spec,
+        resolution_m,
+        lidar,
+        layer,
+        dynamics_map,
+        None if cache_dir is None else str(cache_dir),
+    )
+    if key not in _CACHE.occlusion:
+        from quality.dynamics.files import read_map
+        from testbed.experiments.dynamics_layers import load_or_build_occlusion
+
+        g = grid(spec, resolution_m)
+        amap = load_or_build(g, lidar, cache_dir=cache_dir).map
+        folder = None if cache_dir is None else Path(cache_dir) / "occlusion"
+        _CACHE.occlusion[key] = load_or_build_occlusion(
+            g,
+            lidar,
+            read_map(dynamics_map),
+            amap.resolution_m,
+            amap.to_costmap(layer),
+            cache_dir=folder,
+        ).map
+    return _CACHE.occlusion[key]
 
 
 def plan_path(

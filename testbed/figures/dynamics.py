@@ -1,14 +1,16 @@
-"""The figure of a map of dynamics: intensity shading and flow arrows scaled by weight."""
+"""The figures of maps of dynamics: intensity shading and flow arrows scaled by weight, and
+the Pareto of intrusions against length over the weight of the map's cost."""
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from pathlib import Path
 
 import numpy as np
 from matplotlib.figure import Figure
 
 from quality.dynamics.mod import MapOfDynamics
-from testbed.figures.common import save_figure
+from testbed.figures.common import PLANNER_COLOURS, save_figure
 
 # The longest arrow (a component of weight 1) spans this share of a cell.
 ARROW_PER_CELL = 0.9
@@ -73,4 +75,37 @@ def plot_dynamics(
     ax.set_ylabel("y (m)")
     ax.set_title(title or "map of dynamics", fontsize=10)
     fig.tight_layout()
+    return save_figure(fig, out)
+
+
+def plot_pareto(
+    planners: Sequence[str],
+    weights: Sequence[float],
+    length_overhead: Sequence[float],
+    intrusion_time_s: Sequence[float],
+    out: str | Path,
+) -> Path:
+    """Mean personal-space intrusion time against mean length overhead, one point per
+    planner and weight of the map of dynamics' cost, the ``risk_dynamics`` points joined in
+    weight order. Writes a PNG."""
+    fig = Figure(figsize=(6.0, 4.5), layout="constrained")
+    ax = fig.add_subplot()
+    x = 100.0 * np.asarray(length_overhead, dtype=float)
+    y = np.asarray(intrusion_time_s, dtype=float)
+    kinds = np.asarray(planners)
+    w = np.asarray(weights, dtype=float)
+    dyn = np.flatnonzero(kinds == "risk_dynamics")
+    dyn = dyn[np.argsort(w[dyn])]
+    ax.plot(x[dyn], y[dyn], "-", color=PLANNER_COLOURS["risk_dynamics"], lw=1.0)
+    for kind in dict.fromkeys(kinds.tolist()):
+        pick = kinds == kind
+        ax.plot(x[pick], y[pick], "o", color=PLANNER_COLOURS[kind], label=kind.replace("_", "-"))
+    for i in dyn:
+        ax.annotate(
+            f"w={w[i]:g}", (x[i], y[i]), xytext=(4, 4), textcoords="offset points", fontsize=8
+        )
+    ax.set_xlabel("length overhead over the shortest paths (%)")
+    ax.set_ylabel("personal-space intrusion per drive (s)")
+    ax.set_title("intrusions against length, by weight of the map of dynamics")
+    ax.legend()
     return save_figure(fig, out)

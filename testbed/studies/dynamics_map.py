@@ -1,5 +1,8 @@
 """Build a map of dynamics from trajectory files and write it: ``testbed dynamics-map``.
 
+The same from the simulator: :func:`map_from_runs` builds the map from the actors logged
+over closed-loop runs (:func:`actor_tracks`), every run a recording of the whole world.
+
 ``run()`` is four steps: read the files (:func:`testbed.io.trajectories.read_tracks`), put
 them on one clock, build the map (:func:`quality.dynamics.mod.build_map`), write the CLiFF
 CSV, the NPZ, the figure and ``summary.json``. Several files are several recordings of one
@@ -20,6 +23,7 @@ from quality.dynamics.files import save_npz, write_cliff_csv
 from quality.dynamics.flow import TWO_PI
 from quality.dynamics.mod import MapOfDynamics, build_map
 from testbed.io.trajectories import Tracks, read_tracks
+from testbed.sim.records import ActorTracks
 from worlds.records import write_json
 
 OUTPUT_FILES = {
@@ -116,6 +120,35 @@ def run(
     summary = summarise(mod, inputs, len(t), people, observed, seconds, files)
     write_json(files["summary"], summary)
     return summary
+
+
+def actor_tracks(t_s: np.ndarray, actors: ActorTracks) -> Tracks:
+    """The people of a run as tracks: ``(T,)`` step times and the run's ``(T, P, 2)``
+    positions, person ``p``'s id ``p``; steps where a person is absent are left out."""
+    n_steps, n_people = actors.people_xy.shape[:2]
+    xy = actors.people_xy.reshape(-1, 2)
+    here = np.isfinite(xy).all(axis=1)
+    t = np.repeat(np.asarray(t_s, dtype=float), n_people)
+    ids = np.tile(np.arange(n_people), n_steps)
+    return Tracks.from_arrays(t[here], ids[here], xy[here], source="actors")
+
+
+def map_from_runs(
+    runs: list[tuple[np.ndarray, ActorTracks]],
+    resolution_m: float,
+    extent_xy: tuple[float, float, float, float],
+) -> MapOfDynamics:
+    """A map of dynamics of the people of several runs (``(t_s, actors)`` each).
+
+    The runs are put on one clock as the files of :func:`run` are (no track joins across
+    runs) and the simulator saw every person all the time, so every cell counts as
+    watched for the runs' summed duration. ``extent_xy`` is the world's
+    ``(x_min, y_min, x_max, y_max)`` (m), so the map covers the robot's map.
+    """
+    t, ids, xy, observed = _one_clock([actor_tracks(t_s, a) for t_s, a in runs])
+    return build_map(
+        t, ids, xy, resolution_m=resolution_m, extent_xy=extent_xy, observation_time_s=observed
+    )
 
 
 def _one_clock(tracks: list[Tracks]) -> tuple[np.ndarray, np.ndarray, np.ndarray, float]:

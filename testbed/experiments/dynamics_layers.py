@@ -1,0 +1,160 @@
+"""The occlusion layer of a map of dynamics, cached on disk and exported like the
+alignability layers.
+
+:func:`occlusion_map` puts :func:`quality.dynamics.layers.occlusion_layer` (the expected
+share of the scan's wall returns that people hide) and, given an alignability cost on the
+same cells, :func:`~quality.dynamics.layers.combined_cost` (the cost of the scan that
+remains) into an :class:`~quality.alignability.layers.AlignabilityMap`, so that everything
+that reads, samples, plots or exports alignability layers takes them too. Both layers are
+already costs in ``[0, 1]``; :data:`OCCLUSION_RAMPS` passes them through unchanged.
+
+:func:`load_or_build_occlusion` caches the map as
+:func:`~testbed.experiments.alignability_layers.load_or_build` caches the alignability
+layers: under the SHA-256 of everything it depends on (:func:`occlusion_cache_key`).
+:func:`save_occlusion_outputs` writes the results folder: ``occlusion.npz``, one nav2
+``map_server`` map per layer and the parameters that serve them into a costmap
+(:func:`~testbed.experiments.alignability_layers.save_outputs`), and the figure.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+from numpy.typing import NDArray
+
+from quality.alignability.cost_ramps import CostmapConfig, CostRamp
+from quality.alignability.layers import AlignabilityMap
+from quality.dynamics.layers import PERSON_RADIUS_M, combined_cost, occlusion_layer
+from quality.dynamics.mod import MapOfDynamics
+from testbed.experiments.alignability_layers import (
+    CACHE_APP_DIR,
+    hashed_sensor,
+    save_outputs,
+)
+from worlds.errors import InputError
+from worlds.grid import OccupancyGrid
+from worlds.lidar import LidarSpec
+
+# Bump when the occlusion model changes, so that cached layers of older code are not reused.
+OCCLUSION_CACHE_VERSION = 1
+OCCLUSION = "occlusion"
+COMBINED = "combined"
+# Both layers are costs already: the identity ramp on [0, 1].
+OCCLUSION_RAMPS = CostmapConfig(
+    ramps={OCCLUSION: CostRamp(good=0.0, bad=1.0), COMBINED: CostRamp(good=0.0, bad=1.0)}
+)
+
+
+def occlusion_map(
+    grid: OccupancyGrid,
+    lidar: LidarSpec,
+    mod: MapOfDynamics,
+    resolution_m: float,
+    alignability_cost: NDArray[np.float64] | None = None,
+    headings: int = 1,
+) -> AlignabilityMap:
+    """The occlusion layer (and the combined risk) on the alignability layers' cells.
+
+    Args:
+        grid, lidar, mod, resolution_m, headings: As
+            :func:`~quality.dynamics.layers.occlusion_layer`.
+        alignability_cost: ``(h, w)`` alignability cost on the same cells
+            (:meth:`AlignabilityMap.to_costmap`), for the ``combined`` layer; ``None``:
+            the occlusion layer only.
+
+    Returns:
+        Layers ``occlusion`` (and ``combined``), evaluated where a beam returns; the other
+        cells hold 0 (nothing to hide).
+    """
+    occ = occlusion_layer(grid, lidar, mod, resolution_m, headings)
+    layers = {OCCLUSION: np.nan_to_num(occ, nan=0.0)}
+    if alignability_cost is not None:
+        layers[COMBINED] = combined_cost(alignability_cost, occ)
+    return AlignabilityMap(
+        layers, resolution_m, grid.origin, np.isfinite(occ), dict.fromkeys(layers, 0.0)
+    )
+
+
+def occlusion_cache_key(
+    grid: OccupancyGrid,
+    lidar: LidarSpec,
+    mod: MapOfDynamics,
+    resolution_m: float,
+    alignability_cost: NDArray[np.float64] | None,
+    headings: int,
+) -> str:
+    """SHA-256 of everything :func:`occlusion_map` depends on."""
+    h = hashlib.sha256()
+    h.update(f"occlusion-v{OCCLUSION_CACHE_VERSION}".encode())
+    h.update(np.ascontiguousarray(grid.cells).tobytes())
+    h.update(np.array(grid.shape, np.int64).tobytes())
+    h.update(np.array([grid.resolution_m, *grid.origin], np.float64).tobytes())
+    h.update(json.dumps(hashed_sensor(lidar), sort_keys=True).encode())
+    h.update(np.ascontiguousarray(np.nan_to_num(mod.density, nan=0.0)).tobytes())
+    h.update(np.array(mod.shape, np.int64).tobytes())
+    h.update(np.array([mod.resolution_m, *mod.origin_xy], np.float64).tobytes())
+    h.update(np.array([resolution_m, headings, PERSON_RADIUS_M], np.float64).tobytes())
+    if alignability_cost is not None:
+        h.update(np.ascontiguousarray(alignability_cost, dtype=np.float64).tobytes())
+    return h.hexdigest()
+
+
+def default_occlusion_cache_dir() -> Path:
+    """``$XDG_CACHE_HOME/risk-aware-testbed/occlusion`` (``~/.cache`` without it)."""
+    base = os.environ.get("XDG_CACHE_HOME") or str(Path.home() / ".cache")
+    return Path(base) / CACHE_APP_DIR / "occlusion"
+
+
+@dataclass(frozen=True)
+class CachedOcclusion:
+    """A map from :func:`load_or_build_occlusion` and where it came from."""
+
+    map: AlignabilityMap
+    cache_hit: bool
+    path: Path
+    seconds: float
+
+
+def load_or_build_occlusion(
+    grid: OccupancyGrid,
+    lidar: LidarSpec,
+    mod: MapOfDynamics,
+    resolution_m: float,
+    alignability_cost: NDArray[np.float64] | None = None,
+    headings: int = 1,
+    cache_dir: str | Path | None = None,
+) -> CachedOcclusion:
+    """:func:`occlusion_map` from the cache when its inputs are unchanged, else built and
+    cached (in ``cache_dir``, default :func:`default_occlusion_cache_dir`)."""
+    folder = Path(cache_dir) if cache_dir is not None else default_occlusion_cache_dir()
+    key = occlusion_cache_key(grid, lidar, mod, resolution_m, alignability_cost, headings)
+    path = folder / f"{key}.npz"
+    t0 = time.perf_counter()
+    if path.is_file():
+        try:
+            amap = AlignabilityMap.load(path)
+        except InputError:
+            pass
+        else:
+            return CachedOcclusion(amap, True, path, time.perf_counter() - t0)
+    amap = occlusion_map(grid, lidar, mod, resolution_m, alignability_cost, headings)
+    folder.mkdir(parents=True, exist_ok=True)
+    partial = path.with_name(f"{path.stem}.{os.getpid()}.partial.npz")
+    amap.save(partial)
+    partial.replace(path)
+    return CachedOcclusion(amap, False, path, time.perf_counter() - t0)
+
+
+def save_occlusion_outputs(
+    amap: AlignabilityMap, grid: OccupancyGrid, out_dir: str | Path, title: str = ""
+) -> dict[str, Path]:
+    """The results folder of :func:`save_outputs` for the occlusion layers:
+    ``occlusion.npz``, ``layers/<name>.pgm|yaml``, ``layers/nav2_params.yaml`` and
+    ``occlusion.png``."""
+    return save_outputs(amap, grid, out_dir, title, OCCLUSION_RAMPS, stem=OCCLUSION)
