@@ -41,6 +41,16 @@ def alignability(
             "1 degree bins, faster screening)."
         ),
     ] = "exact",
+    dynamics_map: Annotated[
+        Path | None,
+        typer.Option(
+            help="A map of dynamics (CLiFF CSV or XML, or dynamics-map's NPZ): also write its "
+            "occlusion layer and its combination with --layer into <out>/occlusion."
+        ),
+    ] = None,
+    layer: Annotated[
+        str, typer.Option(help="The alignability layer the occlusion combines with.")
+    ] = "alpha_nobili",
     as_json: Annotated[
         bool,
         typer.Option(
@@ -53,10 +63,12 @@ def alignability(
     """Alignability layers of a world: NPZ, per-layer ROS map PGM + YAML, and a figure."""
     import dataclasses
 
-    from quality.alignability.layers import AlignabilityConfig
+    from quality.alignability.layers import AlignabilityConfig, AlignabilityMap
     from testbed.experiments.alignability_layers import alignability_layers
+    from testbed.experiments.dynamics_layers import occlusion_layers
     from testbed.experiments.spec import ExperimentConfig
     from worlds.catalog import resolve_world
+    from worlds.grid import OccupancyGrid
     from worlds.records import dumps
 
     w = resolve_world(world)
@@ -76,8 +88,20 @@ def alignability(
             cache_dir=cache_dir,
             progress=lambda done, total: bar.update(task, completed=done, total=total),
         )
+    occlusion = None
+    if dynamics_map is not None:
+        occlusion = occlusion_layers(
+            OccupancyGrid.from_world(w, grid_resolution),
+            lidar,
+            AlignabilityMap.load(report.cache_file),
+            dynamics_map,
+            out / "occlusion",
+            layer,
+            cache_dir=None if cache_dir is None else cache_dir / "occlusion",
+            title=f"{w.name}: occlusion by the people of {dynamics_map.name}",
+        )
     if as_json:
-        typer.echo(dumps(report))
+        typer.echo(dumps(report if occlusion is None else {**vars(report), "occlusion": occlusion}))
         return
     h, w_cells = report.shape
     table = Table(title=f"alignability {report.world} ({w_cells} x {h} cells)")
@@ -93,4 +117,11 @@ def alignability(
     summary.add_row("time", f"{report.seconds:.2f} s")
     summary.add_row("cache file", str(report.cache_file))
     summary.add_row("results", f"{paths['npz']}, {out / 'layers'}, {paths['figure']}")
+    if occlusion is not None:
+        summary.add_row(
+            "occlusion",
+            f"mean {occlusion.occlusion_mean:.3f}, max {occlusion.occlusion_max:.3f} over "
+            f"{occlusion.cells_evaluated} cells ({'cached' if occlusion.cache_hit else 'built'}); "
+            f"{occlusion.outputs['npz'].parent}",
+        )
     console.print(summary)

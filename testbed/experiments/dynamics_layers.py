@@ -13,7 +13,9 @@ already costs in ``[0, 1]``; :data:`OCCLUSION_RAMPS` passes them through unchang
 layers: under the SHA-256 of everything it depends on (:func:`occlusion_cache_key`).
 :func:`save_occlusion_outputs` writes the results folder: ``occlusion.npz``, one nav2
 ``map_server`` map per layer and the parameters that serve them into a costmap
-(:func:`~testbed.experiments.alignability_layers.save_outputs`), and the figure.
+(:func:`~testbed.experiments.alignability_layers.save_outputs`), and the figure;
+:func:`occlusion_layers` does both for a map of dynamics file (``testbed alignability
+--dynamics-map``).
 """
 
 from __future__ import annotations
@@ -30,6 +32,7 @@ from numpy.typing import NDArray
 
 from quality.alignability.cost_ramps import CostmapConfig, CostRamp
 from quality.alignability.layers import AlignabilityMap
+from quality.dynamics.files import read_map
 from quality.dynamics.layers import PERSON_RADIUS_M, combined_cost, occlusion_layer
 from quality.dynamics.mod import MapOfDynamics
 from testbed.experiments.alignability_layers import (
@@ -158,3 +161,76 @@ def save_occlusion_outputs(
     ``occlusion.npz``, ``layers/<name>.pgm|yaml``, ``layers/nav2_params.yaml`` and
     ``occlusion.png``."""
     return save_outputs(amap, grid, out_dir, title, OCCLUSION_RAMPS, stem=OCCLUSION)
+
+
+@dataclass(frozen=True)
+class OcclusionReport:
+    """What :func:`occlusion_layers` built and wrote.
+
+    Args:
+        dynamics_map: The map of dynamics file.
+        layer: The alignability layer combined with the occlusion.
+        cells_evaluated: Layer cells where a beam returns.
+        occlusion_max, occlusion_mean: Over those cells.
+        cache_hit: Whether the layers were read from the cache.
+        cache_file: The cache file.
+        outputs: The files written (:func:`save_occlusion_outputs`), by name.
+    """
+
+    dynamics_map: str
+    layer: str
+    cells_evaluated: int
+    occlusion_max: float
+    occlusion_mean: float
+    cache_hit: bool
+    cache_file: Path
+    outputs: dict[str, Path]
+
+
+def occlusion_layers(
+    grid: OccupancyGrid,
+    lidar: LidarSpec,
+    alignability: AlignabilityMap,
+    dynamics_map: str | Path,
+    out_dir: str | Path,
+    layer: str = "alpha_nobili",
+    cache_dir: str | Path | None = None,
+    title: str = "",
+) -> OcclusionReport:
+    """A map of dynamics' occlusion layer and its combination with an alignability layer,
+    on that map's cells, from the cache or built, and their results folder.
+
+    Args:
+        grid, lidar: The robot's map and lidar.
+        alignability: The world's alignability layers (its cells and ``layer``'s cost).
+        dynamics_map: A map of dynamics file (:func:`quality.dynamics.files.read_map`).
+        out_dir: Results folder (:func:`save_occlusion_outputs`).
+        layer: The alignability layer of the ``combined`` layer.
+        cache_dir: As :func:`load_or_build_occlusion`.
+        title: The figure's title.
+
+    Raises:
+        InputError: An unreadable map of dynamics, one whose extent misses the grid, or an
+            unknown layer.
+    """
+    mod = read_map(dynamics_map)
+    built = load_or_build_occlusion(
+        grid,
+        lidar,
+        mod,
+        alignability.resolution_m,
+        alignability.to_costmap(layer),
+        cache_dir=cache_dir,
+    )
+    amap = built.map
+    occ = amap.layer(OCCLUSION)[amap.evaluated]
+    return OcclusionReport(
+        dynamics_map=str(dynamics_map),
+        layer=layer,
+        cells_evaluated=int(amap.evaluated.sum()),
+        occlusion_max=float(occ.max()) if occ.size else 0.0,
+        occlusion_mean=float(occ.mean()) if occ.size else 0.0,
+        cache_hit=built.cache_hit,
+        cache_file=built.path,
+        outputs=save_occlusion_outputs(amap, grid, out_dir, title),
+    )

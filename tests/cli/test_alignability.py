@@ -5,11 +5,13 @@ import json
 import numpy as np
 import pytest
 import typer
-from helpers import box_world
+from helpers import box_world, combine_lanes, walker_lane
 from PIL import Image
 from typer.testing import CliRunner
 
 from quality.alignability.layers import LAYERS
+from quality.dynamics.files import save_npz
+from quality.dynamics.mod import build_map
 from testbed.cli.alignability import register
 
 app = typer.Typer()
@@ -97,3 +99,26 @@ def test_cli_unknown_caster_is_one_clear_line(tmp_path):
     assert result.exit_code == 2
     assert "alignability.caster" in result.output
     assert "Traceback" not in result.output
+
+
+def test_cli_exports_the_occlusion_of_a_map_of_dynamics(tmp_path):
+    world_file = box_world().save(tmp_path / "box.yaml")
+    t, ids, xy = combine_lanes(
+        walker_lane((0.5, 4.0), 0.0, 1.2, 20, 9.0, 0, np.random.default_rng(0))
+    )
+    mod_file = save_npz(
+        tmp_path / "lane.npz", build_map(t, ids, xy, extent_xy=(0.0, 0.0, 10.0, 8.0))
+    )
+    args = ["--world", str(world_file), "--resolution", "0.5", "--lidar-range", "6",
+            "--out", str(tmp_path / "out"), "--cache-dir", str(tmp_path / "cache"),
+            "--dynamics-map", str(mod_file), "--json"]  # fmt: skip
+    result = CliRunner().invoke(app, args)
+    assert result.exit_code == 0, result.output
+    doc = json.loads(result.output)["occlusion"]
+    assert 0.0 < doc["occlusion_mean"] < doc["occlusion_max"] <= 1.0
+    for name in ("occlusion", "combined"):
+        assert (tmp_path / "out" / "occlusion" / "layers" / f"{name}.yaml").is_file()
+    assert list((tmp_path / "cache" / "occlusion").glob("*.npz"))
+    far = save_npz(tmp_path / "far.npz", build_map(t, ids, xy + 100.0))
+    missed = CliRunner().invoke(app, [*args[:-2], str(far)])
+    assert missed.exit_code == 2 and "dynamics_map" in missed.output
