@@ -263,7 +263,7 @@ def _drive_row(d: Drive, weight: float, mod: MapOfDynamics, occ: AlignabilityMap
     dt = np.diff(d.result.t_s, append=d.result.t_s[-1])
     rate = np.nan_to_num(mod.intensity, nan=0.0)
     cells, inside = mod.cells_of(xy)
-    busy = inside & (rate[cells[:, 0], cells[:, 1]] >= BUSY_SHARE * rate.max())
+    busy = inside & (rate[cells[:, 0], cells[:, 1]] >= BUSY_SHARE * rate.max()) & (rate.max() > 0)
     path = np.asarray(d.config.path_xy, dtype=float)
     return DriveRow(
         pair=d.pair,
