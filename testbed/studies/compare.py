@@ -279,11 +279,12 @@ def plan_pair(
 
 
 def kind_planner(config: ExperimentConfig, kind: str) -> PlannerSpec:
-    """The planner section a kind plans with: the map of dynamics' weight for
-    ``risk_dynamics`` only (0 for ``risk_aware``; a shortest path ignores it)."""
+    """The planner section a kind plans with: the map of dynamics for ``risk_dynamics``
+    only (the other kinds plan without it, so their paths are those of a comparison
+    without a map, from the same cache entries)."""
     if kind == DYNAMICS_KIND:
         return config.planner
-    return dataclasses.replace(config.planner, dynamics_weight=0.0)
+    return dataclasses.replace(config.planner, dynamics_weight=0.0, dynamics_map=None)
 
 
 def _drive_all(

@@ -118,5 +118,5 @@ def test_a_map_of_dynamics_adds_the_third_planner_and_only_it_weighs_the_map():
     with_map = CompareConfig(planner=spec)
     assert planner_kinds(with_map) == KINDS
     assert kind_planner(with_map, "risk_dynamics").dynamics_weight == 3.0
-    assert kind_planner(with_map, "risk_aware").dynamics_weight == 0.0
+    assert kind_planner(with_map, "risk_aware") == PlannerSpec()
     assert kind_planner(plain, "risk_aware") == plain.planner  # today's plans
