@@ -34,7 +34,8 @@ def plot_comparison_paths(
         ax.plot(*start[:2], "go", ms=5, label="starts" if i == 0 else None)
         ax.plot(*goal[:2], "k*", ms=8, label="goals" if i == 0 else None)
         ax.annotate(str(i), start[:2], xytext=(3, 3), textcoords="offset points", fontsize=7)
-    ax.set_title(f"{world.name}: shortest vs risk-aware (lidar {lidar_range_m:g} m)")
+    kinds = dict.fromkeys(k.replace("_", "-") for _, _, paths in pairs for k in paths)
+    ax.set_title(f"{world.name}: {' vs '.join(kinds)} (lidar {lidar_range_m:g} m)")
     fig.legend(loc="outside lower center", ncol=5, fontsize=8)
     return save_figure(fig, out)
 
