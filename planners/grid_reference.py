@@ -50,8 +50,8 @@ def grid_plan(
     """The optimal lattice path for the objective :func:`planners.planning.plan` uses.
 
     Args:
-        grid, start, goal, cost, weight, robot_radius_m, allow_unknown, dynamics,
-            dynamics_weight, dynamics_cost: As for :func:`~planners.plan`.
+        grid, start, goal, cost, weight, robot_radius_m: As for :func:`~planners.plan`.
+        allow_unknown, dynamics, dynamics_weight, dynamics_cost: Likewise.
         connectivity: 8 or 16 moves per cell.
 
     Returns:
