@@ -95,14 +95,28 @@ def attributed_to(config_file: Path | None, options: Mapping[str, Any]) -> Itera
         raise (exc.within(config_file) if from_file else exc) from None
 
 
+def numbers(text: str | None, cast: type, field: str) -> tuple | None:
+    """``a,b,c`` as a tuple of ``cast`` values (``None`` stays ``None``).
+
+    Raises:
+        InputError: A value ``cast`` refuses (naming ``field``).
+    """
+    if text is None:
+        return None
+    try:
+        return tuple(cast(v) for v in text.split(","))
+    except ValueError:
+        raise InputError(f"expected comma-separated numbers, got {text!r}", field=field) from None
+
+
 def pose_option(text: str | None, option: str) -> list[float] | None:
     """``x,y,yaw`` as three floats, or ``None``."""
     if text is None:
         return None
     try:
-        values = [float(v) for v in text.split(",")]
-    except ValueError:
-        values = []
+        values = numbers(text, float, option) or ()
+    except InputError:
+        values = ()
     if len(values) != 3:
         raise InputError(f"{text!r} is not x,y,yaw", field=option, hint="e.g. 1.0,2.0,0")
-    return values
+    return list(values)

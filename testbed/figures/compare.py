@@ -1,4 +1,4 @@
-"""Figures of the comparison of shortest and risk-aware paths."""
+"""Figures of the comparison of shortest, risk-aware (and risk-dynamics) paths."""
 
 from __future__ import annotations
 
@@ -34,7 +34,8 @@ def plot_comparison_paths(
         ax.plot(*start[:2], "go", ms=5, label="starts" if i == 0 else None)
         ax.plot(*goal[:2], "k*", ms=8, label="goals" if i == 0 else None)
         ax.annotate(str(i), start[:2], xytext=(3, 3), textcoords="offset points", fontsize=7)
-    ax.set_title(f"{world.name}: shortest vs risk-aware (lidar {lidar_range_m:g} m)")
+    kinds = dict.fromkeys(k.replace("_", "-") for _, _, paths in pairs for k in paths)
+    ax.set_title(f"{world.name}: {' vs '.join(kinds)} (lidar {lidar_range_m:g} m)")
     fig.legend(loc="outside lower center", ncol=5, fontsize=8)
     return save_figure(fig, out)
 
@@ -45,16 +46,19 @@ def plot_comparison_errors(
     """Box plot of the per-step localisation error per pair and planner, over all seeds.
 
     Args:
-        errors: ``{pair: {kind: (N,) errors of every step of every seed (m)}}``.
+        errors: ``{pair: {kind: (N,) errors of every step of every seed (m)}}``, the kinds
+            in the same order for every pair.
         seeds: Runs per pair and planner (for the title).
         out: PNG to write.
     """
     names = list(errors)
-    fig = Figure(figsize=(max(6.0, 1.2 * len(names) + 2.0), 4.5), layout="constrained")
+    kinds = list(errors[names[0]]) if names else []
+    step = len(kinds) + 1.0  # a box per kind, then a gap
+    fig = Figure(figsize=(max(6.0, 0.4 * step * len(names) + 2.0), 4.5), layout="constrained")
     ax = fig.add_subplot()
-    for k, kind in enumerate(("shortest", "risk_aware")):
+    for k, kind in enumerate(kinds):
         data = [errors[n][kind] for n in names]
-        positions = np.arange(len(names)) * 3.0 + k
+        positions = np.arange(len(names)) * step + k
         parts = ax.boxplot(
             data, positions=positions, widths=0.8, patch_artist=True, showfliers=False
         )
@@ -62,7 +66,13 @@ def plot_comparison_errors(
             box.set_facecolor(PLANNER_COLOURS[kind])
             box.set_alpha(0.6)
         ax.plot([], [], "s", color=PLANNER_COLOURS[kind], label=kind.replace("_", "-"))
-    ax.set_xticks(np.arange(len(names)) * 3.0 + 0.5, names, rotation=30, ha="right", fontsize=7)
+    ax.set_xticks(
+        np.arange(len(names)) * step + (len(kinds) - 1) / 2,
+        names,
+        rotation=30,
+        ha="right",
+        fontsize=7,
+    )
     ax.set_ylabel("localisation error (m)")
     ax.set_title(f"localisation error per pair ({seeds} seeds, whiskers 1.5 IQR)")
     ax.legend()
