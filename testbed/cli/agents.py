@@ -45,7 +45,8 @@ def train_command(
     config_file: ConfigOption = None,
     task: Annotated[str | None, typer.Option(help=TASK_HELP)] = None,
     agent: Annotated[
-        str | None, typer.Option(help="ppo or ppo_lagrangian (cost-constrained).")
+        str | None,
+        typer.Option(help="ppo, ppo_lagrangian or ppo_pid_lagrangian (cost-constrained)."),
     ] = None,
     steps: Annotated[int | None, typer.Option(help="Env steps to train for.")] = None,
     seed: Annotated[int | None, typer.Option(help="Seed of PPO and the envs.")] = None,
@@ -66,9 +67,15 @@ def train_command(
     lagrange_lr: Annotated[
         float | None, typer.Option(help="Dual step size of ppo_lagrangian's multiplier; 0.005.")
     ] = None,
+    step_cost_budget: Annotated[
+        float | None,
+        typer.Option(
+            help="Budget of ppo_pid_lagrangian: episode cost per step of the time limit; 0.06."
+        ),
+    ] = None,
     out: Annotated[Path, typer.Option(help="Run folder.")] = Path("results/agents/ppo"),
 ) -> None:
-    """Train PPO or PPO-Lagrangian (seeded, checkpoints, monitor logs, config.yaml)."""
+    """Train PPO, PPO-Lagrangian or PPO-PID-Lagrangian (seeded; checkpoints, logs, config)."""
     from testbed.gym.agents.config import TrainConfig, require_sb3
 
     overrides = {
@@ -81,6 +88,7 @@ def train_command(
         "workers": workers,
         "cost_budget": cost_budget,
         "lagrange_lr": lagrange_lr,
+        "step_cost_budget": step_cost_budget,
     }
     config = build_spec(TrainConfig, config_file, overrides)
     require_sb3()

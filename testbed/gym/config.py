@@ -43,6 +43,9 @@ class NavEnvConfig(ExperimentConfig):
         spawn_clearance_m: Random starts and goals are at cells at least this far from
             the nearest occupied cell (m); more than the robot radius plus two cells.
         progress_reward: Reward per metre of progress towards the goal.
+        progress: How progress is measured: ``euclidean`` (the straight-line distance
+            to the goal falls) or ``geodesic`` (the distance along free space falls,
+            :mod:`testbed.gym.geodesic`: a goal behind an obstacle is no local optimum).
         time_penalty: Subtracted every step.
         goal_reward: Added when the goal is reached.
         collision_penalty: Subtracted on a collision or leaving the bounds.
@@ -68,6 +71,7 @@ class NavEnvConfig(ExperimentConfig):
     min_goal_distance_m: NonNegativeFloat = 3.0
     spawn_clearance_m: PositiveFloat = 0.5
     progress_reward: NonNegativeFloat = 1.0
+    progress: Literal["euclidean", "geodesic"] = "euclidean"
     time_penalty: NonNegativeFloat = 0.01
     goal_reward: NonNegativeFloat = 10.0
     collision_penalty: NonNegativeFloat = 10.0

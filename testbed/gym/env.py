@@ -29,7 +29,9 @@ outside are clipped. Each step holds the command for ``dt_s``.
 
 (the last two are 0 with ground-truth localisation, and clipped at 1).
 
-**Reward**: ``progress_reward * (d_before - d_after)`` (true distance to the goal, m)
+**Reward**: ``progress_reward * (d_before - d_after)`` (true distance to the goal, m:
+straight-line, or along free space with ``progress: geodesic``, where a step onto a cell
+no path leaves earns no progress)
 ``- time_penalty`` every step, ``+ goal_reward`` on reaching the goal (true position
 within ``goal_radius_m``), ``- collision_penalty`` on a collision (the motion is blocked,
 see :meth:`Simulator.step <testbed.sim.simulator.Simulator.step>`) or on leaving the
@@ -93,6 +95,7 @@ from testbed.experiments.runner import build_monitor, localiser_rng
 from testbed.experiments.social import nearest_person_gap, zone_index
 from testbed.gym.config import NavEnvConfig
 from testbed.gym.cost_layer import CostFunction, CostLayer, as_cost_function, layer_costs
+from testbed.gym.geodesic import GeodesicDistance
 from testbed.gym.observation import OBS_EXTRA, observation
 from testbed.gym.render import Canvas, make_canvas, render_frame
 from testbed.gym.spawn import sample_start_goal, world_assets
@@ -180,6 +183,9 @@ class NavigationEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]):
         self._path: NDArray[np.float64] | None = None
         self._trail: list[NDArray[np.float64]] = []
         self._distance = math.inf
+        geodesic = cfg.progress == "geodesic"
+        self._geodesic = GeodesicDistance(self.grid, cfg.robot.radius_m) if geodesic else None
+        self._potential = math.inf
         self._monitor: IntrospectionMonitor | None = None
         self._monitor_check: tuple[bool, float] = (False, 0.0)
         self._steps = 0
@@ -203,6 +209,9 @@ class NavigationEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]):
         self._state = self._loop.reset(start, cfg.init_cov, seed=episode_seed)
         self._trail = [self._state.pose_true[:2].copy()]
         self._distance = self._distance_to_goal()
+        self._potential = self._distance
+        if self._geodesic is not None:
+            self._potential = self._geodesic.reset(goal, self._state.pose_true)
         if cfg.monitor.enabled and self._localiser is not None and self._monitor is None:
             self._monitor = build_monitor(cfg, self.grid, self._localiser)
         if self._monitor is not None:
@@ -240,9 +249,12 @@ class NavigationEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]):
         gx, gy = self._goal_xy
         distance = math.hypot(x - gx, y - gy)
         reached = distance <= cfg.goal_radius_m
-        reward = cfg.progress_reward * (self._distance - distance) - cfg.time_penalty
+        geodesic = self._geodesic
+        potential = distance if geodesic is None else geodesic.at(x, y, self._potential)
+        progress = self._potential - potential if math.isfinite(self._potential) else 0.0
+        reward = cfg.progress_reward * progress - cfg.time_penalty
         reward += cfg.goal_reward * reached - cfg.collision_penalty * collided
-        self._distance = distance
+        self._distance, self._potential = distance, potential
         info = self._info(collided, pose)
         return self._observe(), float(reward), reached or collided, False, info
 

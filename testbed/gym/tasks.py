@@ -119,6 +119,13 @@ TASKS: Mapping[str, Task] = MappingProxyType(
             name="warehouse",
             description="shipped warehouse; evaluation on its 9 pairs x 2 seeds, 6 m lidar",
             world="warehouse",
+            # Training sees the evaluation's lidar (the observation holds its beams), cast
+            # on the grid (fast; within a cell of PyBullet's rays), and is paid for
+            # progress along free space: most random goals lie behind a shelf row.
+            train={
+                "lidar": {**to_plain(study_lidar()), "backend": "grid"},
+                "progress": "geodesic",
+            },
             evaluate={"localisation": "mcl", "lidar": to_plain(study_lidar())},
             max_episode_steps=2000,
             pairs=True,

@@ -55,7 +55,8 @@ from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv, VecEnv
 
 from testbed.experiments.results import write_spec
 from testbed.gym.agents.block_vec_env import BlockVecEnv
-from testbed.gym.agents.config import MONITOR_KEYWORDS, TrainConfig
+from testbed.gym.agents.config import CONSTRAINED_KINDS, MONITOR_KEYWORDS, TrainConfig
+from testbed.gym.agents.multiplier import AnnealedBudget, DualAscent, PIDLagrangian
 from testbed.gym.tasks import env_arguments, get_task, make_env
 from testbed.gym.vector import NavigationVectorEnv
 from worlds.errors import InputError
@@ -63,6 +64,14 @@ from worlds.errors import InputError
 MODEL_FILE = "model.zip"
 CONFIG_FILE = "config.yaml"
 LAGRANGE_FILE = "lagrange.csv"
+LAGRANGE_COLUMNS = (
+    "timesteps",
+    "episodes",
+    "mean_episode_cost",
+    "measured_cost",
+    "budget",
+    "multiplier",
+)
 CHECKPOINT_DIR = "checkpoints"
 
 # ``progress(done_steps, total_steps)``.
@@ -137,7 +146,7 @@ def _training_env(task_name: str, index: int, **wrappers: Any) -> gym.Env:
 def _training_vec_env(config: TrainConfig, out_dir: Path) -> VecEnv:
     """The ``config.n_envs`` training envs, vectorised as ``config.vectorisation`` says."""
     wrappers = {
-        "lagrangian": config.agent == "ppo_lagrangian",
+        "lagrangian": config.agent in CONSTRAINED_KINDS,
         "out_dir": str(out_dir),
         "multiplier": config.lagrange_init,
     }
@@ -220,10 +229,8 @@ def train(
         ),
     ]
     lagrange = None
-    if config.agent == "ppo_lagrangian":
-        lagrange = LagrangeMultiplier(
-            config.budget, config.lagrange_lr, config.lagrange_init, out / LAGRANGE_FILE
-        )
+    if config.agent in CONSTRAINED_KINDS:
+        lagrange = multiplier_callback(config, out / LAGRANGE_FILE)
         callbacks.append(lagrange)
     model_path = out / MODEL_FILE
     try:
@@ -250,26 +257,36 @@ class ProgressCallback(BaseCallback):
 
 
 class LagrangeMultiplier(BaseCallback):
-    """Updates the Lagrange multiplier after every rollout (dual ascent on the budget).
+    """Updates the Lagrange multiplier after every rollout from the episodes it finished.
 
     Args:
-        budget: Episode-cost budget.
-        lr: Dual step size.
-        initial: Initial multiplier.
-        log_path: CSV of ``timesteps, episodes, mean_episode_cost, multiplier`` per update,
-            written when training ends.
+        law: The update law (:class:`DualAscent` or :class:`PIDLagrangian`).
+        budget: The budget, in the units of the measured cost.
+        horizon: The measured cost is the mean episode cost over ``horizon`` (1: the
+            episode cost; the task's time limit: cost per step of the horizon).
+        log_path: CSV of ``timesteps, episodes, mean_episode_cost, measured_cost,
+            budget, multiplier``, a row appended at every update.
 
     Attributes:
         history: The multiplier after every update.
     """
 
-    def __init__(self, budget: float, lr: float, initial: float, log_path: Path) -> None:
+    def __init__(
+        self,
+        law: DualAscent | PIDLagrangian,
+        budget: AnnealedBudget,
+        horizon: float,
+        log_path: Path,
+    ) -> None:
         super().__init__()
-        self.budget, self.lr, self.log_path = budget, lr, log_path
-        self.multiplier = float(initial)
+        self.law, self.budget, self.horizon, self.log_path = law, budget, horizon, log_path
         self.history: list[float] = []
         self._costs: list[float] = []
-        self._rows: list[tuple[int, int, float, float]] = []
+
+    @property
+    def multiplier(self) -> float:
+        """The multiplier in force."""
+        return self.law.multiplier
 
     def _on_step(self) -> bool:
         self._costs += [i["episode_cost"] for i in self.locals["infos"] if "episode_cost" in i]
@@ -279,18 +296,40 @@ class LagrangeMultiplier(BaseCallback):
         # A rollout that finished no episode leaves the multiplier as it is.
         if not self._costs:
             return
-        mean = float(np.mean(self._costs))
-        self.multiplier = max(0.0, self.multiplier + self.lr * (mean - self.budget))
-        self.training_env.set_attr("multiplier", self.multiplier)
-        self.history.append(self.multiplier)
-        self._rows.append((self.num_timesteps, len(self._costs), mean, self.multiplier))
+        episode_cost = float(np.mean(self._costs))
+        measured = episode_cost / self.horizon
+        budget = self.budget.at(self.num_timesteps, measured)
+        multiplier = self.law.update(measured, budget)
+        self.training_env.set_attr("multiplier", multiplier)
+        self.history.append(multiplier)
+        row = (self.num_timesteps, len(self._costs), episode_cost, measured, budget, multiplier)
+        with self.log_path.open("a", newline="") as f:
+            csv.writer(f).writerow(row)
         self._costs = []
 
-    def _on_training_end(self) -> None:
+    def _on_training_start(self) -> None:
         with self.log_path.open("w", newline="") as f:
-            writer = csv.writer(f)
-            writer.writerow(["timesteps", "episodes", "mean_episode_cost", "multiplier"])
-            writer.writerows(self._rows)
+            csv.writer(f).writerow(LAGRANGE_COLUMNS)
+
+
+def multiplier_callback(config: TrainConfig, log_path: Path) -> LagrangeMultiplier:
+    """The multiplier of a constrained agent's run, as its config says."""
+    if config.agent == "ppo_lagrangian":
+        law: DualAscent | PIDLagrangian = DualAscent(config.lagrange_lr, config.lagrange_init)
+        return LagrangeMultiplier(law, AnnealedBudget(config.budget), 1.0, log_path)
+    law = PIDLagrangian(
+        kp=config.pid_kp,
+        ki=config.pid_ki,
+        kd=config.pid_kd,
+        d_delay=config.pid_d_delay,
+        p_ema=config.pid_ema,
+        d_ema=config.pid_ema,
+        initial=config.lagrange_init,
+        maximum=config.lagrange_max,
+    )
+    budget = AnnealedBudget(config.step_cost_budget, config.budget_anneal_steps)
+    horizon = float(get_task(config.task).max_episode_steps)
+    return LagrangeMultiplier(law, budget, horizon, log_path)
 
 
 class PPOAgent:
