@@ -120,8 +120,10 @@ def evaluate_command(
     agent: Annotated[
         list[str] | None,
         typer.Option(
-            help="An agent: random, shortest, risk_aware, or a run folder of 'testbed agents "
-            "train'; repeat the option for several (default: the three built-in ones)."
+            help="An agent: random, shortest, risk_aware, a run folder (or model.zip, or "
+            "checkpoint) of 'testbed agents train', or label=run,run,... (several runs, e.g. "
+            "seeds, pooled under one label); repeat the option for several (default: the "
+            "three built-in ones)."
         ),
     ] = None,
     split: Annotated[
@@ -137,7 +139,7 @@ def evaluate_command(
         BUILTIN_AGENTS,
         evaluate,
         format_summary,
-        make_agent,
+        make_agents,
         save_evaluation,
     )
     from testbed.gym.tasks import SPLITS, evaluation_episodes, get_task
@@ -148,8 +150,7 @@ def evaluate_command(
     if episodes is not None and episodes < 1:
         raise InputError(f"must be at least 1, got {episodes}", field="episodes")
     t = get_task(task)
-    names = list(agent or BUILTIN_AGENTS)
-    agents = [make_agent(n, t) for n in names]
+    agents = [a for spec in agent or BUILTIN_AGENTS for a in make_agents(spec, t)]
     chosen = evaluation_episodes(t)[:episodes]
     with progress_bar(f"[bold]evaluate[/] {t.name}", count=True, elapsed=True) as bar:
         bar_task = bar.add_task("", total=len(agents) * len(chosen))
@@ -160,8 +161,7 @@ def evaluate_command(
             chosen,
             progress=lambda done, total: bar.update(bar_task, completed=done),
         )
-    runs = [n for n in names if n not in BUILTIN_AGENTS]
-    folder = save_evaluation(result, out, runs)
+    folder = save_evaluation(result, out)
     rows = [format_summary(s) for s in result.summaries()]
     table = Table(title=f"{t.name}: {len(chosen)} held-out episodes, {split} split")
     for col in rows[0]:
@@ -169,5 +169,33 @@ def evaluate_command(
     for row in rows:
         table.add_row(*row.values())
     console.print(table)
-    figure = ", curves.png" if runs else ""
-    console.print(f"results in {folder} (episodes.csv, summary.csv{figure})")
+    figure = ", curves.png" if (folder / "curves.png").is_file() else ""
+    console.print(f"results in {folder} (episodes.csv, summary.csv, paths.png{figure})")
+
+
+@agents_app.command("curves")
+@friendly_errors
+def curves_command(
+    run: Annotated[
+        list[str],
+        typer.Option(
+            help="label=run,run,... : training runs (e.g. seeds) of one agent, pooled; "
+            "repeat the option for several agents."
+        ),
+    ],
+    max_steps: Annotated[
+        int | None, typer.Option(help="Last training step drawn (default: the shortest run's).")
+    ] = None,
+    out: Annotated[Path, typer.Option(help="PNG to write.")] = Path("results/agents/curves.png"),
+) -> None:
+    """Learning curves over training seeds: mean and std of return, success and cost."""
+    from testbed.figures.agents import plot_seed_curves
+    from testbed.gym.agents.curves import CURVE_WINDOW, pooled_runs, seed_curves
+
+    groups = pooled_runs(run)
+    curves = {label: seed_curves(runs, max_steps) for label, runs in groups.items()}
+    path = plot_seed_curves(curves, CURVE_WINDOW, out)
+    for label, c in curves.items():
+        ends = ", ".join(f"{c.mean[k][-1]:.2f} ± {c.std[k][-1]:.2f} {k}" for k in c.mean)
+        console.print(f"{label} ({c.runs} runs) at {c.steps[-1]:.0f} steps: {ends}")
+    console.print(f"curves in {path}")

@@ -18,6 +18,8 @@ CONSTRAINED_KINDS = ("ppo_lagrangian", "ppo_pid_lagrangian")
 # beyond Stable-Baselines3's ``r, l, t`` come from the info of an episode's last step.
 MONITOR_GLOB = "env*.monitor.csv"
 MONITOR_KEYWORDS = ("episode_cost", "is_success")
+# A run's checkpoints, ``model_<steps>_steps.zip``, are in this folder of the run's.
+CHECKPOINT_DIR = "checkpoints"
 
 
 @stage("agents")

@@ -55,7 +55,13 @@ from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv, VecEnv
 
 from testbed.experiments.results import write_spec
 from testbed.gym.agents.block_vec_env import BlockVecEnv
-from testbed.gym.agents.config import CONSTRAINED_KINDS, MONITOR_KEYWORDS, TrainConfig
+from testbed.gym.agents.config import (
+    CHECKPOINT_DIR,
+    CONSTRAINED_KINDS,
+    MONITOR_KEYWORDS,
+    TrainConfig,
+)
+from testbed.gym.agents.curves import trained_run_dir
 from testbed.gym.agents.multiplier import AnnealedBudget, DualAscent, PIDLagrangian
 from testbed.gym.tasks import env_arguments, get_task, make_env
 from testbed.gym.vector import NavigationVectorEnv
@@ -72,7 +78,6 @@ LAGRANGE_COLUMNS = (
     "budget",
     "multiplier",
 )
-CHECKPOINT_DIR = "checkpoints"
 
 # ``progress(done_steps, total_steps)``.
 Progress = Callable[[int, int], None]
@@ -336,8 +341,12 @@ class PPOAgent:
     """A trained PPO policy acting deterministically (the mean action).
 
     Args:
-        model_path: ``model.zip`` (or a checkpoint) written by :func:`train`.
+        model_path: A run folder, its ``model.zip`` or a checkpoint, written by
+            :func:`train`.
         name: Label; the run folder's name by default.
+
+    Attributes:
+        run: The model file.
     """
 
     done = False
@@ -353,13 +362,14 @@ class PPOAgent:
                 hint="give a folder written by 'testbed agents train' or its model.zip",
             )
         self.model = PPO.load(path, device="cpu")
-        self.name = name or path.parent.name
+        self.name = name or trained_run_dir(path).name
+        self.run = str(path)
 
     @classmethod
     def from_model(cls, model: PPO, name: str) -> PPOAgent:
         """An agent acting with a model in memory (e.g. :attr:`TrainResult.model`)."""
         agent = cls.__new__(cls)
-        agent.model, agent.name = model, name
+        agent.model, agent.name, agent.run = model, name, ""
         return agent
 
     def reset(

@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 
 from testbed.experiments.spec import load_spec
-from testbed.figures.agents import running_mean
-from testbed.gym.agents.evaluation import evaluate, make_agent, save_evaluation
+from testbed.gym.agents.curves import running_mean
+from testbed.gym.agents.evaluation import evaluate, make_agent, make_agents, save_evaluation
 from testbed.gym.config import NavEnvConfig
 from testbed.gym.tasks import evaluation_episodes, get_task
 from worlds.errors import InputError
@@ -31,12 +31,16 @@ def test_evaluation_with_mcl_measures_localisation_error_and_writes_tables(tmp_p
     assert [r["agent"] for r in rows] == ["random", "shortest"]
     assert float(rows[1]["success_rate"]) == 1.0
     assert (folder / "episodes.csv").read_text().count("\n") == 5
+    assert (folder / "paths.png").is_file() and not (folder / "curves.png").exists()
+    assert [len(p) for p in result.paths] == [r.steps + 1 for r in result.records]
     env = load_spec(NavEnvConfig, folder / "env.yaml")
     assert env.localisation == "mcl" and env.world == task.world
     with pytest.raises(InputError, match="repeat"):
         evaluate(task, [agents[0], agents[0]], "eval", episodes)
     with pytest.raises(InputError, match="unknown agent"):
         make_agent("nobody", task)
+    with pytest.raises(InputError, match="label=run"):
+        make_agents("ppo=", task)
 
 
 def test_running_mean():

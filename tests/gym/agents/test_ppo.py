@@ -1,5 +1,6 @@
-"""PPO and PPO-Lagrangian: seeded training repeats, checkpoints reload identically, the
-multiplier rises while the cost exceeds the budget (skipped without Stable-Baselines3)."""
+"""PPO, PPO-Lagrangian and PPO-PID-Lagrangian: seeded training repeats, checkpoints reload
+identically, the multiplier rises while the cost exceeds the budget, several seeds pool
+into one evaluation and one set of curves (skipped without Stable-Baselines3)."""
 
 import numpy as np
 import pytest
@@ -8,8 +9,9 @@ from helpers import hide_gym_namespace
 pytest.importorskip("stable_baselines3")
 
 from testbed.gym.agents.config import TrainConfig
-from testbed.gym.agents.evaluation import evaluate, learning_curve
-from testbed.gym.agents.ppo import LagrangianPenalty, PPOAgent, train
+from testbed.gym.agents.curves import learning_curve, seed_curves
+from testbed.gym.agents.evaluation import evaluate, make_agents, save_evaluation
+from testbed.gym.agents.ppo import LAGRANGE_COLUMNS, LagrangianPenalty, PPOAgent, train
 from testbed.gym.tasks import evaluation_episodes, get_task, make_env
 
 # Two rollouts of 64 steps: seconds, yet every part of training runs.
@@ -80,5 +82,32 @@ def test_lagrangian_penalty_and_multiplier(tmp_path):
     history = np.array(result.multipliers)
     assert len(history) >= 1 and history[0] > 0.0 and np.all(np.diff(history) >= 0.0)
     lines = (tmp_path / "lag" / "lagrange.csv").read_text().splitlines()
-    assert lines[0] == "timesteps,episodes,mean_episode_cost,multiplier"
+    assert lines[0] == ",".join(LAGRANGE_COLUMNS)
     assert len(lines) == 1 + len(history)
+
+
+def test_pid_lagrangian_training_is_deterministic_and_its_seeds_pool(tmp_path):
+    # A zero budget: the first update that sees an episode with cost raises the multiplier.
+    config = {"agent": "ppo_pid_lagrangian", "step_cost_budget": 0.0, **SHORT}
+    runs = [
+        train(TrainConfig(seed=s, **config), tmp_path / f"s{i}") for i, s in enumerate((2, 2, 5))
+    ]
+    for a, b in zip(_parameters(runs[0].model), _parameters(runs[1].model), strict=True):
+        np.testing.assert_array_equal(a, b)
+    assert runs[0].multipliers == runs[1].multipliers and runs[0].multipliers[0] > 0.0
+    logs = [(r.out_dir / "lagrange.csv").read_text() for r in runs]
+    assert logs[0] == logs[1] and logs[0].count("\n") == 1 + len(runs[0].multipliers)
+    # Seeds 2 and 5 under one label: each run drives the episode, the summary pools them.
+    task = get_task("corridor")
+    episodes = evaluation_episodes(task)[:1]
+    agents = make_agents(f"pid={runs[0].out_dir},{runs[2].out_dir}", task)
+    result = evaluate(task, agents, "train", episodes)
+    (summary,) = result.summaries()
+    assert summary.agent == "pid" and summary.runs == 2 and summary.episodes == 2
+    per_run = [r.episode_cost for r in result.records]
+    assert summary.episode_cost_std == pytest.approx(np.std(per_run))
+    folder = save_evaluation(result, tmp_path / "eval")
+    assert (folder / "curves.png").is_file() and (folder / "paths.png").is_file()
+    curves = seed_curves([r.out_dir for r in runs[:2]], points=5)
+    assert curves.runs == 2 and np.all(curves.std["cost"] == 0.0)  # one seed twice
+    assert np.all(np.diff(curves.steps) >= 0.0) and curves.steps[-1] <= 128
