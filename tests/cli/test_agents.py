@@ -58,5 +58,12 @@ def test_train_then_evaluate_draws_curves(tmp_path, monkeypatch):
     result = runner.invoke(_app(), [*args, "--out", str(out)])
     assert result.exit_code == 0, result.output
     assert (out / "curves.png").stat().st_size > 0
+    figure = tmp_path / "seeds.png"
+    args = ["agents", "curves", "--run", f"ppo={run},{run}", "--out", str(figure)]
+    result = runner.invoke(_app(), args)
+    assert result.exit_code == 0 and "ppo (2 runs)" in result.output, result.output
+    assert figure.stat().st_size > 0
+    bad = runner.invoke(_app(), ["agents", "curves", "--run", "ppo=", "--out", str(figure)])
+    assert bad.exit_code == 2 and "label=run" in bad.output, bad.output
     bad = runner.invoke(_app(), ["agents", "train", "--agent", "sac", "--out", str(run)])
     assert bad.exit_code == 2 and "agents.agent" in bad.output

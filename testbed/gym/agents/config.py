@@ -89,12 +89,12 @@ class TrainConfig:
     workers: Count = 2
     step_cost_budget: Probability = 0.06
     budget_anneal_steps: NonNegativeInt = 0
-    pid_kp: NonNegativeFloat = 5.0
-    pid_ki: NonNegativeFloat = 0.5
-    pid_kd: NonNegativeFloat = 5.0
+    pid_kp: NonNegativeFloat = 1.0
+    pid_ki: NonNegativeFloat = 0.05
+    pid_kd: NonNegativeFloat = 1.0
     pid_d_delay: Count = 10
     pid_ema: Annotated[float, Field(ge=0.0, lt=1.0)] = 0.9
-    lagrange_max: PositiveFloat = 1.0
+    lagrange_max: PositiveFloat = 0.15
 
     @property
     def budget(self) -> float:

@@ -99,12 +99,19 @@ def seed_curves(
         points: Steps to read at, evenly spaced from the first step at which every run
             has ended an episode.
 
+    Returns:
+        The curves of the runs that ended an episode (``runs`` counts them).
+
     Raises:
-        InputError: No runs, or a run without monitor logs.
+        InputError: No run ended an episode, or a run has no monitor logs.
     """
-    if not runs:
-        raise InputError("no runs to pool", field="run", hint="give one run folder or more")
-    curves = [learning_curve(r) for r in runs]
+    curves = [c for c in (learning_curve(r) for r in runs) if len(c["steps"])]
+    if not curves:
+        raise InputError(
+            "no finished training episode in these runs",
+            field="run",
+            hint="give run folders of 'testbed agents train' that ended episodes",
+        )
     first = max(c["steps"][0] for c in curves)
     last = min(c["steps"][-1] for c in curves)
     last = last if max_steps is None else min(last, max_steps)

@@ -292,11 +292,13 @@ def save_evaluation(evaluation: Evaluation, out_dir: str | Path) -> Path:
     finally:
         env.close()
     trained = {a: [Path(u) for u in runs if u] for a, runs in spec["runs"].items()}
-    curves = {
-        a: seed_curves([trained_run_dir(u) for u in runs], _steps(runs))
-        for a, runs in trained.items()
-        if runs
-    }
+    curves = {}
+    for label, runs in trained.items():
+        if runs:
+            try:
+                curves[label] = seed_curves([trained_run_dir(u) for u in runs], _steps(runs))
+            except InputError:  # no run of this agent ended a training episode
+                continue
     if curves:
         plot_seed_curves(curves, CURVE_WINDOW, out / CURVES_FILE)
     return out

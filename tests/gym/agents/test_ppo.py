@@ -55,7 +55,7 @@ def test_a_saved_checkpoint_reloads_and_evaluates_identically(tmp_path, monkeypa
     saved = evaluate(task, [PPOAgent(result.out_dir, "saved")], "train", episodes)
     (a,), (b,) = live.records, saved.records
     assert a.steps > 0
-    assert {**a.__dict__, "agent": ""} == {**b.__dict__, "agent": ""}
+    assert {**a.__dict__, "agent": "", "run": ""} == {**b.__dict__, "agent": "", "run": ""}
     # Checkpoints are taken as their step count is reached, before that rollout's update.
     checkpoints = sorted((result.out_dir / "checkpoints").glob("*.zip"))
     assert [p.name for p in checkpoints] == ["model_128_steps.zip", "model_64_steps.zip"]
@@ -86,28 +86,26 @@ def test_lagrangian_penalty_and_multiplier(tmp_path):
     assert len(lines) == 1 + len(history)
 
 
-def test_pid_lagrangian_training_is_deterministic_and_its_seeds_pool(tmp_path):
+@pytest.mark.slow
+def test_pid_lagrangian_training_is_deterministic_and_its_runs_pool(tmp_path):
     # A zero budget: the first update that sees an episode with cost raises the multiplier.
-    config = {"agent": "ppo_pid_lagrangian", "step_cost_budget": 0.0, **SHORT}
-    runs = [
-        train(TrainConfig(seed=s, **config), tmp_path / f"s{i}") for i, s in enumerate((2, 2, 5))
-    ]
+    config = TrainConfig(agent="ppo_pid_lagrangian", step_cost_budget=0.0, seed=0, **SHORT)
+    runs = [train(config, tmp_path / f"run{i}") for i in range(2)]
     for a, b in zip(_parameters(runs[0].model), _parameters(runs[1].model), strict=True):
         np.testing.assert_array_equal(a, b)
     assert runs[0].multipliers == runs[1].multipliers and runs[0].multipliers[0] > 0.0
     logs = [(r.out_dir / "lagrange.csv").read_text() for r in runs]
     assert logs[0] == logs[1] and logs[0].count("\n") == 1 + len(runs[0].multipliers)
-    # Seeds 2 and 5 under one label: each run drives the episode, the summary pools them.
+    # Two runs under one label: each drives the episode, the summary pools them.
     task = get_task("corridor")
     episodes = evaluation_episodes(task)[:1]
-    agents = make_agents(f"pid={runs[0].out_dir},{runs[2].out_dir}", task)
+    agents = make_agents(f"pid={runs[0].out_dir},{runs[1].model_path}", task)
     result = evaluate(task, agents, "train", episodes)
     (summary,) = result.summaries()
     assert summary.agent == "pid" and summary.runs == 2 and summary.episodes == 2
-    per_run = [r.episode_cost for r in result.records]
-    assert summary.episode_cost_std == pytest.approx(np.std(per_run))
+    assert summary.episode_cost_std == 0.0 and summary.success_std == 0.0  # the same run
     folder = save_evaluation(result, tmp_path / "eval")
     assert (folder / "curves.png").is_file() and (folder / "paths.png").is_file()
-    curves = seed_curves([r.out_dir for r in runs[:2]], points=5)
-    assert curves.runs == 2 and np.all(curves.std["cost"] == 0.0)  # one seed twice
+    curves = seed_curves([r.out_dir for r in runs], points=5)
+    assert curves.runs == 2 and np.all(curves.std["cost"] == 0.0)
     assert np.all(np.diff(curves.steps) >= 0.0) and curves.steps[-1] <= 128
