@@ -14,8 +14,12 @@ Amodei 2019, *Benchmarking Safe Exploration in Deep RL*, PPO-Lagrangian): every 
 reward becomes ``(r - lam * c) / (1 + lam)`` (:class:`LagrangianPenalty`; the division
 keeps the reward's scale as ``lam`` grows), and after every rollout the multiplier takes
 a projected gradient step on the dual, ``lam <- max(0, lam + lr * (mean episode cost -
-budget))``, over the episodes the rollout finished (:class:`LagrangeMultiplier`). The
-multipliers are logged to ``lagrange.csv``.
+budget))``, over the episodes the rollout finished (:class:`LagrangeMultiplier`).
+``agent="ppo_pid_lagrangian"`` trains on the same reward with the multiplier set by the
+PID Lagrangian (Stooke, Achiam and Abbeel 2020) on the episode cost per step of the time
+limit, optionally against a budget annealed from the first rollout's cost
+(:mod:`testbed.gym.agents.multiplier`). The multipliers are logged to ``lagrange.csv``,
+a row per update.
 
 Stable-Baselines3 is the optional ``rl`` extra (``pip install -e '.[rl]'``): this module
 imports it, so import this module only after
@@ -125,7 +129,7 @@ class LagrangianPenalty(gym.Wrapper):
 @dataclass(frozen=True)
 class TrainResult:
     """A training run: the trained model, where it was written, the multiplier history
-    (``ppo_lagrangian``; empty for ``ppo``)."""
+    (the constrained agents; empty for ``ppo``)."""
 
     model: PPO
     out_dir: Path
