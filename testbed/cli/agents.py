@@ -45,7 +45,8 @@ def train_command(
     config_file: ConfigOption = None,
     task: Annotated[str | None, typer.Option(help=TASK_HELP)] = None,
     agent: Annotated[
-        str | None, typer.Option(help="ppo or ppo_lagrangian (cost-constrained).")
+        str | None,
+        typer.Option(help="ppo, ppo_lagrangian or ppo_pid_lagrangian (cost-constrained)."),
     ] = None,
     steps: Annotated[int | None, typer.Option(help="Env steps to train for.")] = None,
     seed: Annotated[int | None, typer.Option(help="Seed of PPO and the envs.")] = None,
@@ -66,9 +67,15 @@ def train_command(
     lagrange_lr: Annotated[
         float | None, typer.Option(help="Dual step size of ppo_lagrangian's multiplier; 0.005.")
     ] = None,
+    step_cost_budget: Annotated[
+        float | None,
+        typer.Option(
+            help="Budget of ppo_pid_lagrangian: episode cost per step of the time limit; 0.06."
+        ),
+    ] = None,
     out: Annotated[Path, typer.Option(help="Run folder.")] = Path("results/agents/ppo"),
 ) -> None:
-    """Train PPO or PPO-Lagrangian (seeded, checkpoints, monitor logs, config.yaml)."""
+    """Train PPO, PPO-Lagrangian or PPO-PID-Lagrangian (seeded; checkpoints, logs, config)."""
     from testbed.gym.agents.config import TrainConfig, require_sb3
 
     overrides = {
@@ -81,6 +88,7 @@ def train_command(
         "workers": workers,
         "cost_budget": cost_budget,
         "lagrange_lr": lagrange_lr,
+        "step_cost_budget": step_cost_budget,
     }
     config = build_spec(TrainConfig, config_file, overrides)
     require_sb3()
@@ -112,8 +120,10 @@ def evaluate_command(
     agent: Annotated[
         list[str] | None,
         typer.Option(
-            help="An agent: random, shortest, risk_aware, or a run folder of 'testbed agents "
-            "train'; repeat the option for several (default: the three built-in ones)."
+            help="An agent: random, shortest, risk_aware, a run folder (or model.zip, or "
+            "checkpoint) of 'testbed agents train', or label=run,run,... (several runs, e.g. "
+            "seeds, pooled under one label); repeat the option for several (default: the "
+            "three built-in ones)."
         ),
     ] = None,
     split: Annotated[
@@ -129,7 +139,7 @@ def evaluate_command(
         BUILTIN_AGENTS,
         evaluate,
         format_summary,
-        make_agent,
+        make_agents,
         save_evaluation,
     )
     from testbed.gym.tasks import SPLITS, evaluation_episodes, get_task
@@ -140,8 +150,7 @@ def evaluate_command(
     if episodes is not None and episodes < 1:
         raise InputError(f"must be at least 1, got {episodes}", field="episodes")
     t = get_task(task)
-    names = list(agent or BUILTIN_AGENTS)
-    agents = [make_agent(n, t) for n in names]
+    agents = [a for spec in agent or BUILTIN_AGENTS for a in make_agents(spec, t)]
     chosen = evaluation_episodes(t)[:episodes]
     with progress_bar(f"[bold]evaluate[/] {t.name}", count=True, elapsed=True) as bar:
         bar_task = bar.add_task("", total=len(agents) * len(chosen))
@@ -152,8 +161,7 @@ def evaluate_command(
             chosen,
             progress=lambda done, total: bar.update(bar_task, completed=done),
         )
-    runs = [n for n in names if n not in BUILTIN_AGENTS]
-    folder = save_evaluation(result, out, runs)
+    folder = save_evaluation(result, out)
     rows = [format_summary(s) for s in result.summaries()]
     table = Table(title=f"{t.name}: {len(chosen)} held-out episodes, {split} split")
     for col in rows[0]:
@@ -161,5 +169,33 @@ def evaluate_command(
     for row in rows:
         table.add_row(*row.values())
     console.print(table)
-    figure = ", curves.png" if runs else ""
-    console.print(f"results in {folder} (episodes.csv, summary.csv{figure})")
+    figure = ", curves.png" if (folder / "curves.png").is_file() else ""
+    console.print(f"results in {folder} (episodes.csv, summary.csv, paths.png{figure})")
+
+
+@agents_app.command("curves")
+@friendly_errors
+def curves_command(
+    run: Annotated[
+        list[str],
+        typer.Option(
+            help="label=run,run,... : training runs (e.g. seeds) of one agent, pooled; "
+            "repeat the option for several agents."
+        ),
+    ],
+    max_steps: Annotated[
+        int | None, typer.Option(help="Last training step drawn (default: the shortest run's).")
+    ] = None,
+    out: Annotated[Path, typer.Option(help="PNG to write.")] = Path("results/agents/curves.png"),
+) -> None:
+    """Learning curves over training seeds: mean and std of return, success and cost."""
+    from testbed.figures.agents import plot_seed_curves
+    from testbed.gym.agents.curves import CURVE_WINDOW, pooled_runs, seed_curves
+
+    groups = pooled_runs(run)
+    curves = {label: seed_curves(runs, max_steps) for label, runs in groups.items()}
+    path = plot_seed_curves(curves, CURVE_WINDOW, out)
+    for label, c in curves.items():
+        ends = ", ".join(f"{c.mean[k][-1]:.2f} ± {c.std[k][-1]:.2f} {k}" for k in c.mean)
+        console.print(f"{label} ({c.runs} runs) at {c.steps[-1]:.0f} steps: {ends}")
+    console.print(f"curves in {path}")
