@@ -59,16 +59,12 @@ def test_unknown_backend_writes_nothing(room_file, tmp_path):
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize(
-    "backend", [["--workers", "1"], ["--backend", "ray", "--workers", "2"]], ids=["serial", "ray"]
-)
-def test_a_killed_sweep_resumes_to_the_uninterrupted_numbers(
-    room_file, tmp_path, monkeypatch, backend
-):
+def test_a_killed_sweep_resumes_to_the_uninterrupted_numbers(room_file, tmp_path, monkeypatch):
     """SIGKILL the coordinator mid-sweep, run again: one row per run, the numbers of a run
-    never killed (serially, and on a local Ray instance, which dies with its driver)."""
-    if "ray" in backend:
-        pytest.importorskip("ray")
+    never killed. Resuming is the coordinator's (the database), whatever the backend: the
+    same test on a local Ray instance took 50 s of the suite's five minutes, and Ray's own
+    faults are tested in tests/sweeps/test_cluster.py."""
+    backend = ["--workers", "1"]
     monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path / "cache"))
     doc = tiny_sweep(room_file, seeds=3)
     spec = write_spec(tmp_path, doc)
