@@ -13,7 +13,7 @@ import hashlib
 import json
 import os
 import time
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from dataclasses import asdict, dataclass
 from pathlib import Path
 from types import MappingProxyType
@@ -43,12 +43,17 @@ def cache_key(grid: OccupancyGrid, lidar: LidarSpec, config: AlignabilityConfig)
     """SHA-256 of everything a map depends on: grid cells and geometry, lidar, config."""
     h = hashlib.sha256()
     h.update(f"alignability-v{CACHE_VERSION}".encode())
+    hash_grid_and_sensor(h, grid, lidar)
+    h.update(json.dumps(hashed_config(config), sort_keys=True).encode())
+    return h.hexdigest()
+
+
+def hash_grid_and_sensor(h: hashlib._Hash, grid: OccupancyGrid, lidar: LidarSpec) -> None:
+    """Feed ``h`` the grid's cells and geometry and the lidar (:func:`hashed_sensor`)."""
     h.update(np.ascontiguousarray(grid.cells).tobytes())
     h.update(np.array(grid.shape, np.int64).tobytes())
     h.update(np.array([grid.resolution_m, *grid.origin], np.float64).tobytes())
     h.update(json.dumps(hashed_sensor(lidar), sort_keys=True).encode())
-    h.update(json.dumps(hashed_config(config), sort_keys=True).encode())
-    return h.hexdigest()
 
 
 def hashed_sensor(lidar: LidarSpec) -> dict:
@@ -70,15 +75,21 @@ def hashed_config(config: AlignabilityConfig) -> dict:
     return plain
 
 
+def cache_root() -> Path:
+    """``$XDG_CACHE_HOME/risk-aware-testbed`` (``~/.cache`` without it): each cache of
+    built layers or maps is a folder below it."""
+    base = os.environ.get("XDG_CACHE_HOME") or str(Path.home() / ".cache")
+    return Path(base) / CACHE_APP_DIR
+
+
 def default_cache_dir() -> Path:
     """``$XDG_CACHE_HOME/risk-aware-testbed/alignability`` (``~/.cache`` without it)."""
-    base = os.environ.get("XDG_CACHE_HOME") or str(Path.home() / ".cache")
-    return Path(base) / CACHE_APP_DIR / "alignability"
+    return cache_root() / "alignability"
 
 
 @dataclass(frozen=True)
 class CachedBuild:
-    """A map from :func:`load_or_build` and where it came from.
+    """A map from :func:`load_or_build` (or :func:`cached_map`) and where it came from.
 
     Args:
         map: The alignability map.
@@ -110,6 +121,12 @@ def load_or_build(
     config = config or AlignabilityConfig()
     folder = Path(cache_dir) if cache_dir is not None else default_cache_dir()
     path = folder / f"{cache_key(grid, lidar, config)}.npz"
+    return cached_map(path, lambda: build_alignability_map(grid, lidar, config, progress))
+
+
+def cached_map(path: Path, build: Callable[[], AlignabilityMap]) -> CachedBuild:
+    """The map cached at ``path``, or ``build()`` stored there when there is none (or it
+    cannot be read, then overwritten)."""
     t0 = time.perf_counter()
     if path.is_file():
         try:
@@ -118,8 +135,8 @@ def load_or_build(
             pass
         else:
             return CachedBuild(amap, True, path, time.perf_counter() - t0)
-    amap = build_alignability_map(grid, lidar, config, progress)
-    folder.mkdir(parents=True, exist_ok=True)
+    amap = build()
+    path.parent.mkdir(parents=True, exist_ok=True)
     # Write beside the target and rename, so a reader never sees half a file.
     partial = path.with_name(f"{path.stem}.{os.getpid()}.partial.npz")
     amap.save(partial)

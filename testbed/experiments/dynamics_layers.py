@@ -21,9 +21,6 @@ layers: under the SHA-256 of everything it depends on (:func:`occlusion_cache_ke
 from __future__ import annotations
 
 import hashlib
-import json
-import os
-import time
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -36,11 +33,12 @@ from quality.dynamics.files import read_map
 from quality.dynamics.layers import PERSON_RADIUS_M, combined_cost, occlusion_layer
 from quality.dynamics.mod import MapOfDynamics
 from testbed.experiments.alignability_layers import (
-    CACHE_APP_DIR,
-    hashed_sensor,
+    CachedBuild,
+    cache_root,
+    cached_map,
+    hash_grid_and_sensor,
     save_outputs,
 )
-from worlds.errors import InputError
 from worlds.grid import OccupancyGrid
 from worlds.lidar import LidarSpec
 
@@ -95,10 +93,7 @@ def occlusion_cache_key(
     """SHA-256 of everything :func:`occlusion_map` depends on."""
     h = hashlib.sha256()
     h.update(f"occlusion-v{OCCLUSION_CACHE_VERSION}".encode())
-    h.update(np.ascontiguousarray(grid.cells).tobytes())
-    h.update(np.array(grid.shape, np.int64).tobytes())
-    h.update(np.array([grid.resolution_m, *grid.origin], np.float64).tobytes())
-    h.update(json.dumps(hashed_sensor(lidar), sort_keys=True).encode())
+    hash_grid_and_sensor(h, grid, lidar)
     h.update(np.ascontiguousarray(np.nan_to_num(mod.density, nan=0.0)).tobytes())
     h.update(np.array(mod.shape, np.int64).tobytes())
     h.update(np.array([mod.resolution_m, *mod.origin_xy], np.float64).tobytes())
@@ -106,22 +101,6 @@ def occlusion_cache_key(
     if alignability_cost is not None:
         h.update(np.ascontiguousarray(alignability_cost, dtype=np.float64).tobytes())
     return h.hexdigest()
-
-
-def default_occlusion_cache_dir() -> Path:
-    """``$XDG_CACHE_HOME/risk-aware-testbed/occlusion`` (``~/.cache`` without it)."""
-    base = os.environ.get("XDG_CACHE_HOME") or str(Path.home() / ".cache")
-    return Path(base) / CACHE_APP_DIR / "occlusion"
-
-
-@dataclass(frozen=True)
-class CachedOcclusion:
-    """A map from :func:`load_or_build_occlusion` and where it came from."""
-
-    map: AlignabilityMap
-    cache_hit: bool
-    path: Path
-    seconds: float
 
 
 def load_or_build_occlusion(
@@ -132,26 +111,16 @@ def load_or_build_occlusion(
     alignability_cost: NDArray[np.float64] | None = None,
     headings: int = 1,
     cache_dir: str | Path | None = None,
-) -> CachedOcclusion:
+) -> CachedBuild:
     """:func:`occlusion_map` from the cache when its inputs are unchanged, else built and
-    cached (in ``cache_dir``, default :func:`default_occlusion_cache_dir`)."""
-    folder = Path(cache_dir) if cache_dir is not None else default_occlusion_cache_dir()
+    cached (in ``cache_dir``, default ``occlusion`` under
+    :func:`~testbed.experiments.alignability_layers.cache_root`)."""
+    folder = Path(cache_dir) if cache_dir is not None else cache_root() / OCCLUSION
     key = occlusion_cache_key(grid, lidar, mod, resolution_m, alignability_cost, headings)
-    path = folder / f"{key}.npz"
-    t0 = time.perf_counter()
-    if path.is_file():
-        try:
-            amap = AlignabilityMap.load(path)
-        except InputError:
-            pass
-        else:
-            return CachedOcclusion(amap, True, path, time.perf_counter() - t0)
-    amap = occlusion_map(grid, lidar, mod, resolution_m, alignability_cost, headings)
-    folder.mkdir(parents=True, exist_ok=True)
-    partial = path.with_name(f"{path.stem}.{os.getpid()}.partial.npz")
-    amap.save(partial)
-    partial.replace(path)
-    return CachedOcclusion(amap, False, path, time.perf_counter() - t0)
+    return cached_map(
+        folder / f"{key}.npz",
+        lambda: occlusion_map(grid, lidar, mod, resolution_m, alignability_cost, headings),
+    )
 
 
 def save_occlusion_outputs(

@@ -32,7 +32,7 @@ from pathlib import Path
 
 from pydantic import BaseModel, ConfigDict, Field
 
-from testbed.experiments.alignability_layers import default_cache_dir
+from testbed.experiments.alignability_layers import cache_root
 from testbed.experiments.spec import ExperimentConfig
 from testbed.io.carmen import is_log
 from worlds.errors import InputError
@@ -112,7 +112,7 @@ def resolve_source(source: ReplaySource, bounds_path: Path, field: str) -> Repla
 def map_yaml(job: ReplayJob, cache_dir: str | Path | None = None) -> Path:
     """The map YAML of a job: its ``map`` if it is one, else the map built from that CARMEN
     log with ``testbed map-build``'s defaults, cached by the log's bytes (default folder:
-    ``maps`` beside :func:`default_cache_dir`)."""
+    ``maps`` under :func:`~testbed.experiments.alignability_layers.cache_root`)."""
     if not is_log(job.map):
         return job.map
     from quality.maps.build import MapBuildConfig
@@ -121,7 +121,7 @@ def map_yaml(job: ReplayJob, cache_dir: str | Path | None = None) -> Path:
     run = MapBuildRun(build=MapBuildConfig())
     key = hashlib.sha256(job.map.read_bytes())
     key.update(f"map-v{MAP_CACHE_VERSION}{run.build!r}".encode())
-    folder = Path(cache_dir) if cache_dir is not None else default_cache_dir().parent / "maps"
+    folder = Path(cache_dir) if cache_dir is not None else cache_root() / "maps"
     path = folder / f"{job.map.name.split('.')[0]}-{key.hexdigest()[:16]}.yaml"
     if not path.is_file():
         folder.mkdir(parents=True, exist_ok=True)
