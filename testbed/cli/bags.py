@@ -126,39 +126,31 @@ def replay(
     results folder (APE with ground truth, the relations metric with --relations). A bag
     that `testbed record` wrote replays with the config.yaml beside it by default."""
     from testbed.experiments.spec import ExperimentConfig
-    from testbed.io.bags import BagTopics, recording_config, replay_bag
-    from testbed.io.carmen import is_log, replay_log
+    from testbed.io.any_data import replay_data
+    from testbed.io.bags import BagTopics, recording_config
+    from testbed.io.carmen import is_log
     from worlds.config import from_mapping
-    from worlds.errors import InputError
 
-    log = is_log(data)
-    if config_file is None and not log:
+    if config_file is None and not is_log(data):
         config_file = recording_config(data)
     overrides = {"seed": seed, "localiser.name": localiser}
     config = build_spec(ExperimentConfig, config_file, overrides)
     start = pose_option(initial_pose, "--initial-pose")
     lidar_mount = pose_option(mount, "--mount")
     with attributed_to(config_file, overrides), err_console.status(f"replaying {data}"):
-        if log:
-            if map_yaml is None:
-                raise InputError("a log needs a map", field="--map", hint="give --map MAP.yaml")
-            result = replay_log(
-                data, config, out, map_yaml, start, lidar_mount, global_start, relations
-            )
-        else:
-            topics = from_mapping(
-                BagTopics,
-                {
-                    "scan": scan_topic,
-                    "odom": odom_topic,
-                    "ground_truth": truth_topic,
-                    "base_frame": base_frame,
-                    "odom_frame": odom_frame,
-                },
-            )
-            result = replay_bag(
-                data, config, out, map_yaml, topics, start, lidar_mount, global_start, relations
-            )
+        topics = from_mapping(
+            BagTopics,
+            {
+                "scan": scan_topic,
+                "odom": odom_topic,
+                "ground_truth": truth_topic,
+                "base_frame": base_frame,
+                "odom_frame": odom_frame,
+            },
+        )
+        result = replay_data(
+            data, config, out, map_yaml, start, global_start, relations, lidar_mount, topics
+        )
     summary = None if result.result is None else result.result.summary()
     if json_out:
         print_json(
