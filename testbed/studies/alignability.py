@@ -214,12 +214,21 @@ def metric_series(
     context: MapContext, result: RunResult, ranges_m: NDArray[np.float64], metrics_from: str
 ) -> dict[str, NDArray[np.float64]]:
     """Every metric per step: the actual scan at the estimate, or the map's at the true pose."""
-    poses = result.pose_est if metrics_from == "scan" else result.pose_true
+    if metrics_from == "scan":
+        return chunked_metrics(context, result.pose_est, ranges_m)
+    return chunked_metrics(context, result.pose_true)
+
+
+def chunked_metrics(
+    context: MapContext, poses: NDArray[np.float64], ranges_m: NDArray[np.float64] | None = None
+) -> dict[str, NDArray[np.float64]]:
+    """:data:`METRICS` at ``(T, 3)`` sensor poses, with the ``(T, B)`` scans there or the
+    map's expected ones (``None``), :data:`CHUNK` poses per :func:`pose_metrics` call."""
     chunks = [
         pose_metrics(
             context,
             poses[k : k + CHUNK],
-            ranges_m[k : k + CHUNK] if metrics_from == "scan" else None,
+            None if ranges_m is None else ranges_m[k : k + CHUNK],
         )
         for k in range(0, len(poses), CHUNK)
     ]

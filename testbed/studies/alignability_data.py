@@ -31,12 +31,12 @@ from pathlib import Path
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from quality.alignability.layers import LAYERS, AlignabilityConfig, MapContext, pose_metrics
+from quality.alignability.layers import LAYERS, AlignabilityConfig, MapContext
 from quality.granger import GrangerConfig, GrangerResult, granger_test, predictive_scores
 from testbed.experiments.metrics import travelled
 from testbed.experiments.spec import ExperimentConfig
 from testbed.io.replay import Replay
-from testbed.studies.alignability import CHUNK, METRICS, log_scale
+from testbed.studies.alignability import METRICS, chunked_metrics, log_scale
 from worlds import LidarSpec
 from worlds.errors import InputError
 from worlds.se2 import compose
@@ -139,8 +139,7 @@ def study_replay(
     poses = replay.pose_est[index]
     if lidar.mounted:
         poses = compose(poses, np.asarray(lidar.mount, dtype=float))
-    chunks = [pose_metrics(context, poses[k : k + CHUNK]) for k in range(0, len(poses), CHUNK)]
-    metrics = {m: np.concatenate([c[m] for c in chunks]) for m in METRICS}
+    metrics = chunked_metrics(context, poses)
     distance = travelled(replay.pose_est)[index]
     failure_m = float(np.quantile(error, FAILURE_QUANTILE))
     step_s = float(np.median(np.diff(t_s))) if len(t_s) > 1 else 1.0
